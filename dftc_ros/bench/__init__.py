@@ -1,0 +1,1 @@
+"""Benchmarks users run with ``dftc bench NAME`` (one module per benchmark)."""

@@ -1,0 +1,1 @@
+"""Studies users run with ``dftc report NAME --out DIR`` (one module per report)."""
