@@ -1,0 +1,612 @@
+"""Time-critical, interruptible sphere-tree traversal (paper Sec. 4.2, Fig. 7).
+
+All objects' trees are packed into one set of global arrays (:class:`TreeSet`); a sphere is
+named by its *global* index ``sphere_offsets[object] + local index``. One traversal handles
+every candidate object pair at once: their root pairs start in a single FIFO (PAIRLIST), so the
+budget is shared fairly, level by level (generation by generation) over all pairs.
+
+Per popped pair ``(p1, p2)`` the kernel counts one sphere test; if the spheres overlap:
+
+- both leaves: the pair goes to COLLISIONLIST;
+- ``p2`` is not a leaf: ``(child, p1)`` is queued for every child of ``p2`` -- the descending
+  tree alternates because the child moves to the first slot (Fig. 7);
+- ``p2`` is a leaf, ``p1`` is not: ``(child, p2)`` is queued for every child of ``p1``. Fig. 7
+  queues the swapped pair ``(p2, p1)`` instead and tests it again; going straight to the
+  children gives the same pairs one redundant test earlier.
+
+Budgets (:class:`Budget`): exhaustive (run to the end, the reference), a deterministic count of
+sphere tests (exact, reproducible) or wall-clock seconds. There is no clock inside numba code,
+so the wall-clock mode runs the kernel in bounded chunks from a Python driver: each chunk gets a
+test allowance sized from the measured test rate so that it ends well before the deadline, and
+the driver stops when the time left cannot hold a minimal chunk. The clock is injectable.
+
+On an interrupt the pairs still queued are returned as ``pending`` (PAIRLIST: assumed colliding,
+see :mod:`dftc_ros.core.response`). ``order='depth_first'`` runs the same kernel with a LIFO
+stack instead of the FIFO: the counter-example the paper argues against (branches never tested).
+
+Queues are preallocated and grow by doubling between chunks up to ``max_queue`` entries; when
+that limit would be passed the traversal stops as if interrupted (reason ``'queue_limit'``), so
+memory stays bounded. The peak PAIRLIST size of every run is reported.
+"""
+
+import time
+from typing import Callable, NamedTuple, Optional, Sequence
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.spheretree.layout import SphereTree, validate_tree
+from numba import njit
+import numpy as np
+
+INDEX_DTYPE = np.int32
+OFFSET_DTYPE = np.int64
+REAL_DTYPE = np.float64
+
+# Kernel return codes.
+STATUS_DONE = 0             # PAIRLIST is empty: the answer is complete
+STATUS_BUDGET = 1           # the chunk's test allowance is used up
+STATUS_QUEUE_FULL = 2       # the next expansion does not fit into the queue
+STATUS_COLLISIONS_FULL = 3  # the next leaf pair does not fit into COLLISIONLIST
+
+# Slots of the int64 ``counters`` array shared by the kernel and its driver.
+COUNTER_HEAD = 0        # ring position of the first queued pair
+COUNTER_SIZE = 1        # queued pairs
+COUNTER_PEAK = 2        # largest queue size seen
+COUNTER_TESTS = 3       # sphere tests done
+COUNTER_COLLISIONS = 4  # entries in COLLISIONLIST
+COUNTER_LENGTH = 5
+
+ORDERS = ('breadth_first', 'depth_first')
+REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
+
+
+@njit(cache=True, nogil=True)
+def traverse_chunk(first_child, child_count, level, centers, radii, queue, collisions,
+                   counters, pair_tests, pair_level, max_tests, depth_first):
+    """Pop and test up to ``max_tests`` queued sphere pairs (one bounded chunk).
+
+    first_child: (S,) int32 -- global index of the first child, -1 for a leaf.
+    child_count: (S,) int32 -- number of children.
+    level: (S,) int32 -- depth of each sphere in its own tree.
+    centers: (S, 3) float64, metres; radii: (S,) float64, metres -- current spheres.
+    queue: (C, 3) int32 -- ring buffer of (sphere 1, sphere 2, object pair) rows.
+    collisions: (K, 3) int32 -- COLLISIONLIST rows, ``counters[4]`` of them in use.
+    counters: (5,) int64 -- head, size, peak, tests, collisions (updated in place).
+    pair_tests: (P,) int64 -- tests per object pair (updated in place).
+    pair_level: (P,) int32 -- deepest sphere level tested per object pair (updated in place).
+    max_tests: int -- test allowance of this chunk.
+    depth_first: bool -- LIFO (stack) instead of FIFO.
+
+    Returns one of the STATUS_* codes. Room is checked *before* a pair is tested, so the
+    sequence of tests does not depend on the queue capacities.
+    """
+    capacity = queue.shape[0]
+    collision_capacity = collisions.shape[0]
+    head = counters[0]
+    size = counters[1]
+    peak = counters[2]
+    tests = counters[3]
+    found = counters[4]
+    done = 0
+    status = STATUS_DONE
+    while size > 0:
+        if done >= max_tests:
+            status = STATUS_BUDGET
+            break
+        if depth_first:
+            slot = head + size - 1
+            if slot >= capacity:
+                slot -= capacity
+        else:
+            slot = head
+        s1 = queue[slot, 0]
+        s2 = queue[slot, 1]
+        pair = queue[slot, 2]
+        leaf1 = child_count[s1] == 0
+        leaf2 = child_count[s2] == 0
+        if leaf1 and leaf2:
+            if found >= collision_capacity:
+                status = STATUS_COLLISIONS_FULL
+                break
+        else:
+            need = child_count[s1] if leaf2 else child_count[s2]
+            if size - 1 + need > capacity:
+                status = STATUS_QUEUE_FULL
+                break
+        # pop
+        size -= 1
+        if not depth_first:
+            head += 1
+            if head == capacity:
+                head = 0
+        # test
+        done += 1
+        pair_tests[pair] += 1
+        deepest = level[s1]
+        if level[s2] > deepest:
+            deepest = level[s2]
+        if deepest > pair_level[pair]:
+            pair_level[pair] = deepest
+        dx = centers[s1, 0] - centers[s2, 0]
+        dy = centers[s1, 1] - centers[s2, 1]
+        dz = centers[s1, 2] - centers[s2, 2]
+        reach = radii[s1] + radii[s2]
+        if dx * dx + dy * dy + dz * dz > reach * reach:
+            continue
+        if leaf1 and leaf2:
+            collisions[found, 0] = s1
+            collisions[found, 1] = s2
+            collisions[found, 2] = pair
+            found += 1
+            continue
+        if leaf2:
+            parent = s1
+            other = s2
+        else:
+            parent = s2
+            other = s1
+        first = first_child[parent]
+        count = child_count[parent]
+        for k in range(count):
+            # depth-first pushes the last child first, so the first child is popped first
+            child = first + (count - 1 - k if depth_first else k)
+            tail = head + size
+            if tail >= capacity:
+                tail -= capacity
+            queue[tail, 0] = child
+            queue[tail, 1] = other
+            queue[tail, 2] = pair
+            size += 1
+        if size > peak:
+            peak = size
+    counters[0] = head
+    counters[1] = size
+    counters[2] = peak
+    counters[3] = tests + done
+    counters[4] = found
+    return status
+
+
+class PackedTrees(NamedTuple):
+    """Topology of all objects' sphere trees in global arrays (N objects, S spheres in all).
+
+    first_child: (S,) int32 -- global index of the first child, -1 for a leaf.
+    child_count: (S,) int32 -- number of children.
+    level: (S,) int32 -- depth of each sphere in its own tree (root 0).
+    owner: (S,) int32 -- object of each sphere.
+    sphere_offsets: (N + 1,) int64 -- first global sphere of each object, then S.
+    assoc_start: (S + 1,) int64 -- CSR offsets into assoc_vertices.
+    assoc_vertices: (K,) int32 -- V_i of each sphere as *global* coarse vertex indices.
+    assoc_rest_distance: (K,) float64, metres -- rest distance of each association.
+    vertex_offsets: (N + 1,) int64 -- first global coarse vertex of each object, then M.
+    """
+
+    first_child: np.ndarray
+    child_count: np.ndarray
+    level: np.ndarray
+    owner: np.ndarray
+    sphere_offsets: np.ndarray
+    assoc_start: np.ndarray
+    assoc_vertices: np.ndarray
+    assoc_rest_distance: np.ndarray
+    vertex_offsets: np.ndarray
+
+
+class TreeSet:
+    """The sphere trees of all objects of a scene plus their current spheres, packed.
+
+    trees: one :class:`SphereTree` per object (validated here).
+    coarse_vertex_counts: number of coarse vertices M_o of each object (V_i indices must be
+        below it).
+    names: optional object names used in error messages.
+
+    The current spheres live in :attr:`centers` (S, 3) float64 metres and :attr:`radii` (S,)
+    float64 metres, world frame; :meth:`centers_of` / :meth:`radii_of` return contiguous views
+    of one object's rows that a sphere-update kernel can write into directly. They start at the
+    rest spheres.
+    """
+
+    def __init__(self, trees: Sequence[SphereTree], coarse_vertex_counts: Sequence[int],
+                 names: Optional[Sequence[str]] = None):
+        if len(trees) == 0:
+            raise DftcError('TreeSet: at least one sphere tree is required')
+        if len(coarse_vertex_counts) != len(trees):
+            raise DftcError(f'TreeSet: {len(trees)} trees but {len(coarse_vertex_counts)} '
+                            'coarse vertex counts')
+        self.names = list(names) if names is not None else [f'object {i}'
+                                                            for i in range(len(trees))]
+        if len(self.names) != len(trees):
+            raise DftcError(f'TreeSet: {len(trees)} trees but {len(self.names)} names')
+        for name, tree, count in zip(self.names, trees, coarse_vertex_counts):
+            try:
+                validate_tree(tree, int(count))
+            except ValueError as error:
+                raise DftcError(f'{name}: sphere tree: {error}') from None
+        self.trees = list(trees)
+        sphere_counts = [t.sphere_count for t in trees]
+        sphere_offsets = np.zeros(len(trees) + 1, dtype=OFFSET_DTYPE)
+        sphere_offsets[1:] = np.cumsum(sphere_counts)
+        vertex_offsets = np.zeros(len(trees) + 1, dtype=OFFSET_DTYPE)
+        vertex_offsets[1:] = np.cumsum([int(c) for c in coarse_vertex_counts])
+        first_child, assoc_vertices, assoc_start = [], [], [np.zeros(1, dtype=OFFSET_DTYPE)]
+        for i, tree in enumerate(trees):
+            first_child.append(np.where(tree.first_child >= 0,
+                                        tree.first_child + sphere_offsets[i], -1))
+            assoc_vertices.append(tree.assoc_vertices.astype(np.int64) + vertex_offsets[i])
+            base = assoc_start[-1][-1]
+            assoc_start.append(tree.assoc_start[1:] + base)
+        self.packed = PackedTrees(
+            first_child=np.concatenate(first_child).astype(INDEX_DTYPE),
+            child_count=np.concatenate([t.child_count for t in trees]).astype(INDEX_DTYPE),
+            level=np.concatenate([t.level for t in trees]).astype(INDEX_DTYPE),
+            owner=np.repeat(np.arange(len(trees), dtype=INDEX_DTYPE), sphere_counts),
+            sphere_offsets=sphere_offsets,
+            assoc_start=np.concatenate(assoc_start).astype(OFFSET_DTYPE),
+            assoc_vertices=np.concatenate(assoc_vertices).astype(INDEX_DTYPE),
+            assoc_rest_distance=np.concatenate(
+                [t.assoc_rest_distance for t in trees]).astype(REAL_DTYPE),
+            vertex_offsets=vertex_offsets)
+        self.centers = np.ascontiguousarray(
+            np.concatenate([t.rest_centers for t in trees]), dtype=REAL_DTYPE)
+        self.radii = np.ascontiguousarray(
+            np.concatenate([t.rest_radii for t in trees]), dtype=REAL_DTYPE)
+
+    @property
+    def object_count(self) -> int:
+        return len(self.trees)
+
+    @property
+    def sphere_count(self) -> int:
+        return int(self.packed.sphere_offsets[-1])
+
+    @property
+    def vertex_count(self) -> int:
+        return int(self.packed.vertex_offsets[-1])
+
+    def sphere_range(self, obj: int) -> slice:
+        """Slice of object ``obj``'s spheres in the global arrays."""
+        return slice(int(self.packed.sphere_offsets[obj]),
+                     int(self.packed.sphere_offsets[obj + 1]))
+
+    def vertex_range(self, obj: int) -> slice:
+        """Slice of object ``obj``'s coarse vertices in the global vertex numbering."""
+        return slice(int(self.packed.vertex_offsets[obj]),
+                     int(self.packed.vertex_offsets[obj + 1]))
+
+    def centers_of(self, obj: int) -> np.ndarray:
+        """(S_o, 3) float64 view, metres: object ``obj``'s current sphere centres."""
+        return self.centers[self.sphere_range(obj)]
+
+    def radii_of(self, obj: int) -> np.ndarray:
+        """(S_o,) float64 view, metres: object ``obj``'s current sphere radii."""
+        return self.radii[self.sphere_range(obj)]
+
+    def set_spheres(self, obj: int, centers: np.ndarray, radii: np.ndarray) -> None:
+        """Copy object ``obj``'s current spheres: centers (S_o, 3), radii (S_o,), metres."""
+        rows = self.sphere_range(obj)
+        count = rows.stop - rows.start
+        centers = np.asarray(centers, dtype=REAL_DTYPE)
+        radii = np.asarray(radii, dtype=REAL_DTYPE)
+        if centers.shape != (count, 3) or radii.shape != (count,):
+            raise DftcError(f'{self.names[obj]}: spheres must be ({count}, 3) centres and '
+                            f'({count},) radii, got {centers.shape} and {radii.shape}')
+        if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(radii))):
+            raise DftcError(f'{self.names[obj]}: sphere centres and radii must be finite')
+        self.centers[rows] = centers
+        self.radii[rows] = radii
+
+    def local_index(self, spheres: np.ndarray) -> np.ndarray:
+        """Local (per-object) index of global sphere indices (any shape, int32)."""
+        spheres = np.asarray(spheres)
+        return (spheres - self.packed.sphere_offsets[self.packed.owner[spheres]]).astype(
+            INDEX_DTYPE)
+
+    def root_spheres(self):
+        """Return the current root spheres: centers (N, 3) and radii (N,), metres."""
+        roots = self.packed.sphere_offsets[:-1]
+        return self.centers[roots], self.radii[roots]
+
+
+class Budget(NamedTuple):
+    """How long a traversal may run.
+
+    kind: 'exhaustive' (to the end), 'tests' (a number of sphere tests) or 'seconds'.
+    value: the test count or the deadline in seconds (ignored when exhaustive).
+    clock: for 'seconds', a callable returning seconds (default ``time.perf_counter``).
+    """
+
+    kind: str
+    value: float = 0.0
+    clock: Optional[Callable[[], float]] = None
+
+    @staticmethod
+    def exhaustive() -> 'Budget':
+        return Budget('exhaustive')
+
+    @staticmethod
+    def tests(count: int) -> 'Budget':
+        if int(count) != count or count < 0:
+            raise DftcError(f'test budget must be a non-negative integer, got {count!r}')
+        return Budget('tests', int(count))
+
+    @staticmethod
+    def seconds(deadline: float, clock: Optional[Callable[[], float]] = None) -> 'Budget':
+        if not np.isfinite(deadline) or deadline <= 0.0:
+            raise DftcError(f'deadline must be a positive finite number of seconds, '
+                            f'got {deadline!r}')
+        return Budget('seconds', float(deadline), clock)
+
+
+class TraversalResult(NamedTuple):
+    """The answer of one traversal; sphere indices are global (see :class:`TreeSet`).
+
+    pairs: (P, 2) int32 -- the candidate object pairs (a, b) traversed.
+    collisions: (K, 3) int32 -- COLLISIONLIST: (sphere of a, sphere of b, pair) leaf pairs
+        that overlap, in the order found.
+    pending: (Q, 3) int32 -- PAIRLIST left untested by an interrupt, same layout, queue order.
+    tests: total sphere tests done.
+    pair_tests: (P,) int64 -- sphere tests per object pair.
+    pair_level: (P,) int32 -- deepest tree level of a sphere tested per pair (-1: none).
+    peak_queue: largest PAIRLIST size during the run (entries of 12 bytes).
+    queue_capacity: PAIRLIST capacity at the end (entries).
+    interrupted: True when pending pairs remain.
+    reason: 'complete', 'deadline', 'test_budget' or 'queue_limit'.
+    order: 'breadth_first' or 'depth_first'.
+    elapsed_s: wall time of the whole call, seconds, on the budget's clock (or perf_counter).
+    deadline_s: the deadline in seconds, or None.
+    overshoot_s: max(0, elapsed_s - deadline_s), 0 without a deadline.
+    chunks: kernel calls made.
+    """
+
+    pairs: np.ndarray
+    collisions: np.ndarray
+    pending: np.ndarray
+    tests: int
+    pair_tests: np.ndarray
+    pair_level: np.ndarray
+    peak_queue: int
+    queue_capacity: int
+    interrupted: bool
+    reason: str
+    order: str
+    elapsed_s: float
+    deadline_s: Optional[float]
+    overshoot_s: float
+    chunks: int
+
+    @property
+    def pair_collisions(self) -> np.ndarray:
+        """(P,) int64: COLLISIONLIST entries per object pair."""
+        return np.bincount(self.collisions[:, 2], minlength=self.pairs.shape[0])
+
+    @property
+    def pair_pending(self) -> np.ndarray:
+        """(P,) int64: PAIRLIST entries left per object pair."""
+        return np.bincount(self.pending[:, 2], minlength=self.pairs.shape[0])
+
+
+def check_pairs(pairs, object_count: int) -> np.ndarray:
+    """Return candidate object pairs as (P, 2) int32 after checking them.
+
+    Raises DftcError naming the first bad row: out of range, self pair or duplicate.
+    """
+    pairs = np.asarray(pairs)
+    if pairs.size == 0:
+        return np.zeros((0, 2), dtype=INDEX_DTYPE)
+    if pairs.ndim != 2 or pairs.shape[1] != 2 or not np.issubdtype(pairs.dtype, np.integer):
+        raise DftcError(f'object pairs must be a (P, 2) integer array, got {pairs.shape} '
+                        f'{pairs.dtype}')
+    bad = np.nonzero((pairs < 0).any(axis=1) | (pairs >= object_count).any(axis=1))[0]
+    if bad.size:
+        raise DftcError(f'object pair {bad[0]} = {tuple(pairs[bad[0]])}: object index '
+                        f'outside 0..{object_count - 1}')
+    same = np.nonzero(pairs[:, 0] == pairs[:, 1])[0]
+    if same.size:
+        raise DftcError(f'object pair {same[0]} = {tuple(pairs[same[0]])}: an object cannot '
+                        'be paired with itself (self-collision is not supported)')
+    key = np.sort(pairs, axis=1)
+    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        row = int(np.sort(first[counts > 1])[0])
+        raise DftcError(f'object pair {row} = {tuple(pairs[row])} is listed more than once')
+    return np.ascontiguousarray(pairs, dtype=INDEX_DTYPE)
+
+
+class Traverser:
+    """Reusable driver of :func:`traverse_chunk` over a :class:`TreeSet`.
+
+    trees: the packed trees; their current spheres are read at every :meth:`run`.
+    order: 'breadth_first' (FIFO, the paper's) or 'depth_first' (LIFO counter-example).
+    initial_capacity: starting PAIRLIST / COLLISIONLIST capacity, entries.
+    max_queue: hard limit of either list, entries (memory bound).
+    min_chunk_tests: the wall-clock driver stops when the time left holds fewer tests.
+    max_chunk_tests: largest test allowance of one chunk in the wall-clock mode.
+    chunk_fraction: share of the time left that one chunk may use (0 < f < 1).
+    test_rate: initial estimate of sphere tests per second (refined from every timed chunk).
+    """
+
+    def __init__(self, trees: TreeSet, order: str = 'breadth_first',
+                 initial_capacity: int = 4096, max_queue: int = 1 << 22,
+                 min_chunk_tests: int = 64, max_chunk_tests: int = 1 << 16,
+                 chunk_fraction: float = 0.6, test_rate: float = 2.0e7):
+        if order not in ORDERS:
+            raise DftcError(f'traversal order {order!r} unknown; expected one of {ORDERS}')
+        if not 0.0 < chunk_fraction < 1.0:
+            raise DftcError(f'chunk_fraction must lie in (0, 1), got {chunk_fraction!r}')
+        if initial_capacity < 1 or max_queue < initial_capacity:
+            raise DftcError(f'need 1 <= initial_capacity <= max_queue, got {initial_capacity}'
+                            f' and {max_queue}')
+        if min_chunk_tests < 1 or max_chunk_tests < min_chunk_tests:
+            raise DftcError(f'need 1 <= min_chunk_tests <= max_chunk_tests, got '
+                            f'{min_chunk_tests} and {max_chunk_tests}')
+        if not np.isfinite(test_rate) or test_rate <= 0.0:
+            raise DftcError(f'test_rate must be positive, got {test_rate!r}')
+        self.trees = trees
+        self.order = order
+        self.max_queue = int(max_queue)
+        self.min_chunk_tests = int(min_chunk_tests)
+        self.max_chunk_tests = int(max_chunk_tests)
+        self.chunk_fraction = float(chunk_fraction)
+        self.test_rate = float(test_rate)
+        self.finish_estimate_s = 0.0
+        self._queue = np.zeros((int(initial_capacity), 3), dtype=INDEX_DTYPE)
+        self._collisions = np.zeros((int(initial_capacity), 3), dtype=INDEX_DTYPE)
+        self._counters = np.zeros(COUNTER_LENGTH, dtype=np.int64)
+
+    @property
+    def tests_done(self) -> int:
+        """Sphere tests done so far in the current (or last) run."""
+        return int(self._counters[COUNTER_TESTS])
+
+    def warm_up(self) -> None:
+        """Compile the kernel (if not cached) before anything is timed."""
+        if self.trees.object_count >= 2:
+            self.run(np.array([[0, 1]]), Budget.exhaustive())
+        else:
+            self._call(np.zeros(1, dtype=np.int64), np.zeros(1, dtype=INDEX_DTYPE), 0)
+
+    def _call(self, pair_tests, pair_level, allowance: int) -> int:
+        packed = self.trees.packed
+        return traverse_chunk(packed.first_child, packed.child_count, packed.level,
+                              self.trees.centers, self.trees.radii, self._queue,
+                              self._collisions, self._counters, pair_tests, pair_level,
+                              allowance, self.order == 'depth_first')
+
+    def _ring_in_order(self) -> np.ndarray:
+        head = int(self._counters[COUNTER_HEAD])
+        size = int(self._counters[COUNTER_SIZE])
+        capacity = self._queue.shape[0]
+        if head + size <= capacity:
+            return self._queue[head:head + size].copy()
+        return np.concatenate([self._queue[head:], self._queue[:head + size - capacity]])
+
+    def _grow(self, status: int) -> bool:
+        """Enlarge the list that is full; False when ``max_queue`` forbids it."""
+        if status == STATUS_QUEUE_FULL:
+            capacity = self._queue.shape[0]
+            if capacity >= self.max_queue:
+                return False
+            rows = self._ring_in_order()
+            self._queue = np.zeros((min(2 * capacity, self.max_queue), 3), dtype=INDEX_DTYPE)
+            self._queue[:rows.shape[0]] = rows
+            self._counters[COUNTER_HEAD] = 0
+            return True
+        capacity = self._collisions.shape[0]
+        if capacity >= self.max_queue:
+            return False
+        grown = np.zeros((min(2 * capacity, self.max_queue), 3), dtype=INDEX_DTYPE)
+        grown[:capacity] = self._collisions
+        self._collisions = grown
+        return True
+
+    def run(self, pairs, budget: Budget = Budget.exhaustive()) -> TraversalResult:
+        """Traverse every candidate object pair under one shared budget.
+
+        pairs: (P, 2) int -- object pairs (a, b), a != b, each pair once.
+        budget: see :class:`Budget`.
+        """
+        clock = budget.clock if budget.clock is not None else time.perf_counter
+        start = clock()
+        pairs = check_pairs(pairs, self.trees.object_count)
+        if budget.kind not in ('exhaustive', 'tests', 'seconds'):
+            raise DftcError(f'budget kind {budget.kind!r} unknown')
+        count = pairs.shape[0]
+        offsets = self.trees.packed.sphere_offsets
+        if count > self._queue.shape[0]:
+            if count > self.max_queue:
+                raise DftcError(f'{count} object pairs exceed max_queue = {self.max_queue}')
+            self._queue = np.zeros((max(count, 2 * self._queue.shape[0]), 3),
+                                   dtype=INDEX_DTYPE)
+        self._queue[:count, 0] = offsets[pairs[:, 0]]
+        self._queue[:count, 1] = offsets[pairs[:, 1]]
+        self._queue[:count, 2] = np.arange(count, dtype=INDEX_DTYPE)
+        counters = self._counters
+        counters[:] = 0
+        counters[COUNTER_SIZE] = count
+        counters[COUNTER_PEAK] = count
+        pair_tests = np.zeros(count, dtype=np.int64)
+        pair_level = np.full(count, -1, dtype=INDEX_DTYPE)
+        chunks = 0
+        reason = 'complete'
+        if budget.kind == 'seconds':
+            reason, chunks = self._run_timed(start, budget.value, clock, pair_tests,
+                                             pair_level)
+        else:
+            limit = budget.value if budget.kind == 'tests' else np.iinfo(np.int64).max
+            while True:
+                allowance = int(min(limit - counters[COUNTER_TESTS], np.iinfo(np.int64).max))
+                status = self._call(pair_tests, pair_level, allowance)
+                chunks += 1
+                if status == STATUS_DONE:
+                    break
+                if status == STATUS_BUDGET:
+                    reason = 'test_budget'
+                    break
+                if not self._grow(status):
+                    reason = 'queue_limit'
+                    break
+        finish_start = clock()
+        result = self._package(pairs, pair_tests, pair_level, reason, chunks)
+        end = clock()
+        self._learn_finish(end - finish_start)
+        elapsed = end - start
+        deadline = budget.value if budget.kind == 'seconds' else None
+        overshoot = max(0.0, elapsed - deadline) if deadline is not None else 0.0
+        return result._replace(elapsed_s=float(elapsed), deadline_s=deadline,
+                               overshoot_s=float(overshoot))
+
+    def _learn_finish(self, seconds: float) -> None:
+        if seconds >= 0.0:
+            self.finish_estimate_s = max(seconds, 0.8 * self.finish_estimate_s + 0.2 * seconds)
+
+    def _run_timed(self, start: float, deadline: float, clock, pair_tests, pair_level):
+        counters = self._counters
+        end_time = start + deadline
+        chunks = 0
+        now = clock()
+        while True:
+            remaining = end_time - now - self.finish_estimate_s
+            allowance = int(remaining * self.test_rate * self.chunk_fraction)
+            if allowance < self.min_chunk_tests:
+                return 'deadline', chunks
+            allowance = min(allowance, self.max_chunk_tests)
+            before = counters[COUNTER_TESTS]
+            status = self._call(pair_tests, pair_level, allowance)
+            chunks += 1
+            after = clock()
+            done = counters[COUNTER_TESTS] - before
+            spent = after - now
+            now = after
+            if done >= self.min_chunk_tests and spent > 0.0:
+                # cautious estimate: fall at once, rise slowly
+                rate = done / spent
+                self.test_rate = rate if rate < self.test_rate else (
+                    0.9 * self.test_rate + 0.1 * rate)
+            if status == STATUS_DONE:
+                return 'complete', chunks
+            if status in (STATUS_QUEUE_FULL, STATUS_COLLISIONS_FULL) and not self._grow(status):
+                return 'queue_limit', chunks
+
+    def _package(self, pairs, pair_tests, pair_level, reason: str, chunks: int):
+        counters = self._counters
+        owner = self.trees.packed.owner
+        found = int(counters[COUNTER_COLLISIONS])
+        collisions = _orient(self._collisions[:found].copy(), pairs, owner)
+        pending = _orient(self._ring_in_order(), pairs, owner)
+        if pending.shape[0] == 0:
+            reason = 'complete'
+        return TraversalResult(
+            pairs=pairs, collisions=collisions, pending=pending,
+            tests=int(counters[COUNTER_TESTS]), pair_tests=pair_tests, pair_level=pair_level,
+            peak_queue=int(counters[COUNTER_PEAK]), queue_capacity=int(self._queue.shape[0]),
+            interrupted=bool(pending.shape[0] > 0), reason=reason, order=self.order,
+            elapsed_s=0.0, deadline_s=None, overshoot_s=0.0, chunks=chunks)
+
+
+def _orient(rows: np.ndarray, pairs: np.ndarray, owner: np.ndarray) -> np.ndarray:
+    """Swap the sphere columns where the first sphere is not from the pair's first object."""
+    if rows.shape[0] == 0:
+        return rows
+    flip = owner[rows[:, 0]] != pairs[rows[:, 2], 0]
+    if np.any(flip):
+        rows[flip, 0], rows[flip, 1] = rows[flip, 1].copy(), rows[flip, 0].copy()
+    return rows
