@@ -45,3 +45,13 @@ class PreparationError(DftcError):
         self.stage = stage
         self.defect = defect
         super().__init__(f'{source}: {stage}: {defect}')
+
+
+class ParameterRangeError(DftcError, ValueError):
+    """A parameter object got a value outside its range: names the field and the range."""
+
+    def __init__(self, field: str, value, expected: str):
+        self.field = field
+        self.value = value
+        self.expected = expected
+        super().__init__(f'{field} = {value!r}: expected {expected}')

@@ -1,0 +1,200 @@
+"""Offline preparation of scene objects (dense mesh, coarse model, sphere tree), cached on disk.
+
+Each stage is cached separately under ``<cache root>/prepared/`` (see
+:func:`dftc_ros.core.cache_dir.default_cache_dir`), keyed by a SHA-256 of everything it depends
+on: the dense stage by the mesh file's bytes (or the shape parameters) and scale, the coarse
+stage by the dense mesh's arrays and :class:`~dftc_ros.core.coarse.CoarseParams`, the tree stage
+by the dense and coarse arrays and the tree parameters. A stage version constant is part of each
+key, so changing an algorithm invalidates exactly its own entries. Entries are ``.npz`` files
+written atomically (temporary file, then rename), so concurrent preparers never see half a file.
+"""
+
+from dataclasses import dataclass, field
+import hashlib
+import json
+import os
+from pathlib import Path
+import tempfile
+import time
+from typing import Callable, Dict, Optional, Tuple
+
+from dftc_ros.core.cache_dir import default_cache_dir
+from dftc_ros.core.coarse import build_coarse_model, CoarseModel
+from dftc_ros.core.mesh_io import DenseMesh, mesh_from_spec
+from dftc_ros.core.scene import ObjectSpec
+import numpy as np
+
+DENSE_STAGE_VERSION = 1
+COARSE_STAGE_VERSION = 1
+
+
+def _digest(*parts) -> str:
+    h = hashlib.sha256()
+    for part in parts:
+        if isinstance(part, np.ndarray):
+            h.update(str(part.dtype).encode())
+            h.update(str(part.shape).encode())
+            h.update(np.ascontiguousarray(part).tobytes())
+        elif isinstance(part, bytes):
+            h.update(part)
+        else:
+            h.update(json.dumps(part, sort_keys=True, default=str).encode())
+        h.update(b'\x00')
+    return h.hexdigest()
+
+
+class PreparedCache:
+    """A folder of ``<stage>-<key>.npz`` entries; ``root=None`` uses the default location."""
+
+    def __init__(self, root: Optional[os.PathLike] = None, enabled: bool = True):
+        self.root = Path(root) if root is not None else default_cache_dir() / 'prepared'
+        self.enabled = enabled
+
+    def _path(self, stage: str, key: str) -> Path:
+        return self.root / f'{stage}-{key[:32]}.npz'
+
+    def load(self, stage: str, key: str) -> Optional[Dict[str, np.ndarray]]:
+        if not self.enabled:
+            return None
+        path = self._path(stage, key)
+        if not path.exists():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {name: data[name] for name in data.files}
+        except (OSError, ValueError, EOFError):
+            return None  # unreadable entry: rebuild and overwrite it
+        if str(arrays.get('__key__', '')) != key:
+            return None
+        return arrays
+
+    def store(self, stage: str, key: str, arrays: Dict[str, np.ndarray]) -> None:
+        if not self.enabled:
+            return
+        self.root.mkdir(parents=True, exist_ok=True)
+        path = self._path(stage, key)
+        fd, tmp = tempfile.mkstemp(prefix=path.stem, suffix='.tmp.npz', dir=self.root)
+        os.close(fd)
+        try:
+            np.savez(tmp, __key__=np.array(key), **arrays)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+@dataclass
+class StageResult:
+    """How one stage went: seconds spent and whether it came from the cache."""
+
+    seconds: float
+    cache_hit: bool
+
+
+@dataclass
+class PreparedObject:
+    """Everything offline about one object. ``tree`` is None when no pair needs it."""
+
+    spec: ObjectSpec
+    dense: DenseMesh
+    coarse: CoarseModel
+    tree: Optional[object] = None
+    stages: Dict[str, StageResult] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+def _cached(cache: PreparedCache, stage: str, key: str, build: Callable[[], Dict],
+            stages: Dict[str, StageResult]) -> Dict[str, np.ndarray]:
+    start = time.perf_counter()
+    arrays = cache.load(stage, key)
+    hit = arrays is not None
+    if not hit:
+        arrays = build()
+        cache.store(stage, key, arrays)
+    stages[stage] = StageResult(time.perf_counter() - start, hit)
+    return arrays
+
+
+def _dense_key(spec: ObjectSpec) -> str:
+    if spec.mesh is not None:
+        try:
+            content = Path(spec.mesh).read_bytes()
+        except OSError:
+            content = b''  # the loader reports the missing file with its own message
+        return _digest('dense', DENSE_STAGE_VERSION, Path(spec.mesh).suffix.lower(), content,
+                       spec.scale)
+    return _digest('dense', DENSE_STAGE_VERSION, spec.shape, spec.scale)
+
+
+def _text_array(items: Tuple[str, ...]) -> np.ndarray:
+    return np.array(list(items), dtype=np.str_) if items else np.zeros(0, dtype='<U1')
+
+
+def prepare_dense(spec: ObjectSpec, cache: PreparedCache,
+                  stages: Dict[str, StageResult]) -> DenseMesh:
+    """Load and validate the object's dense surface (cached)."""
+    def build():
+        mesh = mesh_from_spec(spec.mesh, spec.shape, spec.scale)
+        return {'vertices': mesh.vertices, 'faces': mesh.faces,
+                'source': np.array(mesh.source), 'repairs': _text_array(mesh.repairs)}
+
+    arrays = _cached(cache, 'dense', _dense_key(spec), build, stages)
+    return DenseMesh(arrays['vertices'], arrays['faces'], str(arrays['source']),
+                     tuple(str(r) for r in arrays['repairs']))
+
+
+def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
+                   stages: Dict[str, StageResult]) -> CoarseModel:
+    """Simplify and tetrahedralize (cached)."""
+    key = _digest('coarse', COARSE_STAGE_VERSION, dense.vertices, dense.faces,
+                  spec.coarse.cache_key())
+
+    def build():
+        model = build_coarse_model(dense, spec.coarse)
+        return {'vertices': model.vertices, 'tets': model.tets,
+                'surface_vertices': model.surface_vertices,
+                'surface_faces': model.surface_faces,
+                'quality': np.array([model.min_radius_ratio, model.min_dihedral_deg]),
+                'notes': _text_array(model.notes)}
+
+    a = _cached(cache, 'coarse', key, build, stages)
+    return CoarseModel(a['vertices'], a['tets'], a['surface_vertices'], a['surface_faces'],
+                       float(a['quality'][0]), float(a['quality'][1]),
+                       tuple(str(n) for n in a['notes']))
+
+
+def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
+                 cache: PreparedCache, stages: Dict[str, StageResult]):
+    """Build the object's sphere tree (cached)."""
+    from dftc_ros.core.spheretree import build as tree_build
+    from dftc_ros.core.spheretree.layout import SphereTree
+
+    params = tree_build.TreeParams(**spec.sphere_tree)
+    key = _digest('tree', tree_build.BUILDER_VERSION, dense.vertices, dense.faces,
+                  coarse.vertices, params.cache_key())
+
+    def build():
+        tree = tree_build.build_sphere_tree(dense.vertices, dense.faces, coarse.vertices,
+                                            params)
+        return dict(tree._asdict())
+
+    a = _cached(cache, 'tree', key, build, stages)
+    return SphereTree(**{name: a[name] for name in SphereTree._fields})
+
+
+def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
+                   cache: Optional[PreparedCache] = None) -> PreparedObject:
+    """Run (or load) every offline stage the object needs.
+
+    Static and kinematic objects still get a coarse model: its surface vertices carry the
+    sphere associations and receive forces like any other object's.
+    """
+    cache = cache if cache is not None else PreparedCache()
+    stages: Dict[str, StageResult] = {}
+    dense = prepare_dense(spec, cache, stages)
+    coarse = prepare_coarse(dense, spec, cache, stages)
+    tree = prepare_tree(dense, coarse, spec, cache, stages) if needs_tree else None
+    return PreparedObject(spec, dense, coarse, tree, stages)

@@ -1,0 +1,70 @@
+"""``dftc prepare [SCENE]``: build (or load from cache) every object a scene needs."""
+
+from pathlib import Path
+import time
+
+from dftc_ros.core.prepare import prepare_object, PreparedCache
+from dftc_ros.core.scene import find_scene, load_scene
+
+DESCRIPTION = ('Prepare every object of a scene (dense mesh, coarse tets, sphere tree), '
+               'cached on disk, and print what each stage cost.')
+
+
+def add_arguments(parser):
+    parser.add_argument('scene', nargs='?', default='default',
+                        help='scene file, or the name of a shipped scene (default: default)')
+    parser.add_argument('--cache-dir', default=None,
+                        help='cache folder (default: $DFTC_CACHE_DIR or ~/.cache/dftc_ros)')
+    parser.add_argument('--no-cache', action='store_true',
+                        help='rebuild everything and write nothing to the cache')
+
+
+def objects_needing_trees(scene):
+    """Return the indices of objects that appear in at least one collision pair."""
+    return {i for pair in scene.collision_pairs() for i in pair}
+
+
+def prepare_scene(scene, cache):
+    """Prepare every object of ``scene``; returns the PreparedObject list in scene order."""
+    with_tree = objects_needing_trees(scene)
+    return [prepare_object(spec, needs_tree=i in with_tree, cache=cache)
+            for i, spec in enumerate(scene.objects)]
+
+
+def format_table(prepared) -> str:
+    header = ('object', 'kind', 'dense V', 'dense F', 'coarse V', 'tets', 'min q', 'spheres',
+              'dense s', 'coarse s', 'tree s', 'cache')
+    rows = [header]
+    for p in prepared:
+        def stage(name):
+            s = p.stages.get(name)
+            return '-' if s is None else f'{s.seconds:.3f}'
+        hits = [name for name, s in p.stages.items() if s.cache_hit]
+        cache = 'hit' if len(hits) == len(p.stages) else ('miss' if not hits else
+                                                          'partial: ' + ','.join(hits))
+        rows.append((p.name, p.spec.kind, str(p.dense.vertices.shape[0]),
+                     str(p.dense.faces.shape[0]), str(p.coarse.vertices.shape[0]),
+                     str(p.coarse.tets.shape[0]), f'{p.coarse.min_radius_ratio:.3f}',
+                     '-' if p.tree is None else str(p.tree.sphere_count),
+                     stage('dense'), stage('coarse'), stage('tree'), cache))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ['  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines.insert(1, '  '.join('-' * w for w in widths))
+    return '\n'.join(lines)
+
+
+def run(args) -> int:
+    path = find_scene(args.scene)
+    scene = load_scene(path)
+    root = None if args.cache_dir is None else Path(args.cache_dir) / 'prepared'
+    cache = PreparedCache(root, enabled=not args.no_cache)
+    start = time.perf_counter()
+    prepared = prepare_scene(scene, cache)
+    print(f'scene {scene.name} ({path}): {len(prepared)} objects, '
+          f'cache {cache.root if cache.enabled else "disabled"}')
+    print(format_table(prepared))
+    for p in prepared:
+        for note in p.dense.repairs + p.coarse.notes:
+            print(f'  {p.name}: {note}')
+    print(f'prepared in {time.perf_counter() - start:.2f} s (q = tet radius ratio, 1 = regular)')
+    return 0
