@@ -178,6 +178,7 @@ class PackedTrees(NamedTuple):
     assoc_vertices: (K,) int32 -- V_i of each sphere as *global* coarse vertex indices.
     assoc_rest_distance: (K,) float64, metres -- rest distance of each association.
     vertex_offsets: (N + 1,) int64 -- first global coarse vertex of each object, then M.
+    vertex_owner: (M,) int32 -- object of each global coarse vertex.
     """
 
     first_child: np.ndarray
@@ -189,6 +190,7 @@ class PackedTrees(NamedTuple):
     assoc_vertices: np.ndarray
     assoc_rest_distance: np.ndarray
     vertex_offsets: np.ndarray
+    vertex_owner: np.ndarray
 
 
 class TreeSet:
@@ -244,7 +246,9 @@ class TreeSet:
             assoc_vertices=np.concatenate(assoc_vertices).astype(INDEX_DTYPE),
             assoc_rest_distance=np.concatenate(
                 [t.assoc_rest_distance for t in trees]).astype(REAL_DTYPE),
-            vertex_offsets=vertex_offsets)
+            vertex_offsets=vertex_offsets,
+            vertex_owner=np.repeat(np.arange(len(trees), dtype=INDEX_DTYPE),
+                                   [int(c) for c in coarse_vertex_counts]))
         self.centers = np.ascontiguousarray(
             np.concatenate([t.rest_centers for t in trees]), dtype=REAL_DTYPE)
         self.radii = np.ascontiguousarray(

@@ -4,25 +4,13 @@ from dftc_ros.core.errors import DftcError
 from dftc_ros.core.traversal import Budget, Traverser, TreeSet
 import numpy as np
 import pytest
-from reference.naive_collision import (brute_force_leaf_pairs, build_test_tree, descent_path,
+from reference.naive_collision import (blob_tree, brute_force_leaf_pairs, descent_path,
                                        traversal_leaf_pairs)
 
 
-def blob_points(seed, count=300, radius=0.1, wobble=0.3):
-    """Points on a bumpy closed surface around the origin (deterministic)."""
-    rng = np.random.default_rng(seed)
-    direction = rng.normal(size=(count, 3))
-    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    bump = 1.0 + wobble * np.sin(3.0 * direction[:, 0]) * np.cos(2.0 * direction[:, 1])
-    return radius * bump[:, None] * direction
-
-
 def make_tree(seed, offset=(0.0, 0.0, 0.0), branching=4, depth=3, nested=True,
-              min_points=3, count=300):
-    points = blob_points(seed, count) + np.asarray(offset)
-    coarse = points[::7]
-    tree = build_test_tree(points, coarse, branching=branching, depth=depth, nested=nested,
-                           min_points=min_points)
+              min_points=3):
+    tree, coarse = blob_tree(seed, offset, branching, depth, nested, min_points)
     return tree, coarse.shape[0]
 
 

@@ -12,6 +12,25 @@ import numpy as np
 # --------------------------------------------------------------------------------------------
 # A small deterministic sphere-tree builder for tests (top-down split of surface points).
 
+def blob_points(seed, count=300, radius=0.1, wobble=0.3):
+    """Return (count, 3) points on a bumpy closed surface around the origin, metres."""
+    rng = np.random.default_rng(seed)
+    direction = rng.normal(size=(count, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    bump = 1.0 + wobble * np.sin(3.0 * direction[:, 0]) * np.cos(2.0 * direction[:, 1])
+    return radius * bump[:, None] * direction
+
+
+def blob_tree(seed, offset=(0.0, 0.0, 0.0), branching=4, depth=3, nested=True, min_points=3,
+              count=300):
+    """Return (tree, coarse vertices (M, 3)) of a blob moved by ``offset``, metres."""
+    points = blob_points(seed, count) + np.asarray(offset, dtype=float)
+    coarse = points[::7].copy()
+    tree = build_test_tree(points, coarse, branching=branching, depth=depth, nested=nested,
+                           min_points=min_points)
+    return tree, coarse
+
+
 def build_test_tree(points, coarse_vertices, branching=4, depth=3, nested=True,
                     min_points=3, vertices_per_sphere=3):
     """Build a sphere tree over ``points`` by recursive splitting into ``branching`` groups.

@@ -1,0 +1,338 @@
+"""Penalty contact response from a traversal answer (paper Sec. 4.3, Eq. 11).
+
+Every contact is a sphere pair (s_a of object a, s_b of object b): the COLLISIONLIST leaf pairs
+and, after an interrupt, the untested PAIRLIST pairs (assumed colliding, but a pending pair
+contributes only if its spheres really overlap). For an overlapping pair
+
+    depth = r_a + r_b - |O_b - O_a|   (metres),   n = (O_b - O_a) / |O_b - O_a|   (Eq. 11)
+
+and the penalty force on b is ``f n`` with ``f = k depth - c (v_b - v_a).n`` clamped at zero
+(k stiffness N/m, c optional damping N s/m along the normal, v the mean velocity of the
+sphere's V_i); a gets ``-f n``. Coincident centres use the direction between the objects'
+centres of mass (or +z), never NaN.
+
+Distribution: the paper applies each sphere's force to its associated coarse vertices V_i and
+lets every coarse vertex average what it receives. Averaging per vertex on each side alone would
+break Newton's third law (the two sides share contacts differently), so here each contact's
+force is split evenly over its V_i and divided by its *sharing* -- the mean, over both spheres'
+V_i, of how many active contacts use each vertex. When several contacts land on the same
+vertices this is exactly the average the paper asks for; the forces on the two objects stay
+equal and opposite contact by contact. ``averaging=False`` sums instead.
+"""
+
+import time
+from typing import NamedTuple, Optional
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.traversal import TraversalResult, TreeSet
+from numba import njit
+import numpy as np
+
+
+@njit(cache=True, nogil=True)
+def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
+                   velocities, use_velocity, stiffness, damping, centers_of_mass, averaging,
+                   depth, normal, magnitude, active, uses, forces):
+    """Compute Eq. 11 penalty forces of sphere-pair contacts and spread them on coarse vertices.
+
+    rows: (K, 3) int32 -- (sphere a, sphere b, object pair), global sphere indices.
+    centers: (S, 3) float64, metres; radii: (S,) float64, metres.
+    owner: (S,) int32 -- object of each sphere.
+    assoc_start: (S + 1,) int64; assoc_vertices: (A,) int32 -- V_i, global vertex indices.
+    velocities: (M, 3) float64, m/s -- coarse vertex velocities, read only when use_velocity.
+    stiffness, damping: (P,) float64 -- N/m and N s/m per object pair.
+    centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
+    averaging: divide each contact by its vertex sharing (see module docstring).
+    depth: (K,) float64 out, metres; normal: (K, 3) float64 out, unit, a -> b.
+    magnitude: (K,) float64 out, N -- force on b along normal after sharing.
+    active: (K,) bool out -- spheres overlap (depth > 0).
+    uses: (M,) float64 scratch out -- active contacts using each vertex.
+    forces: (M, 3) float64 out, N -- force on every coarse vertex.
+    """
+    count = rows.shape[0]
+    for v in range(forces.shape[0]):
+        uses[v] = 0.0
+        forces[v, 0] = 0.0
+        forces[v, 1] = 0.0
+        forces[v, 2] = 0.0
+    for k in range(count):
+        a = rows[k, 0]
+        b = rows[k, 1]
+        pair = rows[k, 2]
+        dx = centers[b, 0] - centers[a, 0]
+        dy = centers[b, 1] - centers[a, 1]
+        dz = centers[b, 2] - centers[a, 2]
+        distance = np.sqrt(dx * dx + dy * dy + dz * dz)
+        d = radii[a] + radii[b] - distance
+        depth[k] = d
+        active[k] = d > 0.0
+        if d <= 0.0:
+            normal[k, 0] = 0.0
+            normal[k, 1] = 0.0
+            normal[k, 2] = 0.0
+            magnitude[k] = 0.0
+            continue
+        if distance > 0.0:
+            normal[k, 0] = dx / distance
+            normal[k, 1] = dy / distance
+            normal[k, 2] = dz / distance
+        else:
+            ox = centers_of_mass[owner[b], 0] - centers_of_mass[owner[a], 0]
+            oy = centers_of_mass[owner[b], 1] - centers_of_mass[owner[a], 1]
+            oz = centers_of_mass[owner[b], 2] - centers_of_mass[owner[a], 2]
+            length = np.sqrt(ox * ox + oy * oy + oz * oz)
+            if length > 0.0:
+                normal[k, 0] = ox / length
+                normal[k, 1] = oy / length
+                normal[k, 2] = oz / length
+            else:
+                normal[k, 0] = 0.0
+                normal[k, 1] = 0.0
+                normal[k, 2] = 1.0
+        f = stiffness[pair] * d
+        if use_velocity and damping[pair] > 0.0:
+            closing = 0.0
+            for side in range(2):
+                s = a if side == 0 else b
+                sign = -1.0 if side == 0 else 1.0
+                start = assoc_start[s]
+                stop = assoc_start[s + 1]
+                share = sign / (stop - start)
+                for j in range(start, stop):
+                    v = assoc_vertices[j]
+                    closing += share * (velocities[v, 0] * normal[k, 0]
+                                        + velocities[v, 1] * normal[k, 1]
+                                        + velocities[v, 2] * normal[k, 2])
+            f -= damping[pair] * closing
+        magnitude[k] = f if f > 0.0 else 0.0
+        for s in (a, b):
+            for j in range(assoc_start[s], assoc_start[s + 1]):
+                uses[assoc_vertices[j]] += 1.0
+    for k in range(count):
+        if not active[k]:
+            continue
+        a = rows[k, 0]
+        b = rows[k, 1]
+        f = magnitude[k]
+        if averaging:
+            sharing = 0.0
+            for s in (a, b):
+                start = assoc_start[s]
+                stop = assoc_start[s + 1]
+                total = 0.0
+                for j in range(start, stop):
+                    total += uses[assoc_vertices[j]]
+                sharing += 0.5 * total / (stop - start)
+            f = f / sharing
+            magnitude[k] = f
+        for s in (a, b):
+            start = assoc_start[s]
+            stop = assoc_start[s + 1]
+            share = (f if s == b else -f) / (stop - start)
+            for j in range(start, stop):
+                v = assoc_vertices[j]
+                forces[v, 0] += share * normal[k, 0]
+                forces[v, 1] += share * normal[k, 1]
+                forces[v, 2] += share * normal[k, 2]
+    return count
+
+
+@njit(cache=True)
+def wrench_kernel(forces, positions, vertex_owner, centers_of_mass, net_force, net_torque):
+    """Sum per-vertex forces into net force and torque about each object's centre of mass.
+
+    forces: (M, 3) float64, N; positions: (M, 3) float64, metres.
+    vertex_owner: (M,) int32; centers_of_mass: (N, 3) float64, metres.
+    net_force: (N, 3) float64 out, N; net_torque: (N, 3) float64 out, N m.
+    """
+    net_force[:] = 0.0
+    net_torque[:] = 0.0
+    for v in range(forces.shape[0]):
+        fx = forces[v, 0]
+        fy = forces[v, 1]
+        fz = forces[v, 2]
+        if fx == 0.0 and fy == 0.0 and fz == 0.0:
+            continue
+        o = vertex_owner[v]
+        rx = positions[v, 0] - centers_of_mass[o, 0]
+        ry = positions[v, 1] - centers_of_mass[o, 1]
+        rz = positions[v, 2] - centers_of_mass[o, 2]
+        net_force[o, 0] += fx
+        net_force[o, 1] += fy
+        net_force[o, 2] += fz
+        net_torque[o, 0] += ry * fz - rz * fy
+        net_torque[o, 1] += rz * fx - rx * fz
+        net_torque[o, 2] += rx * fy - ry * fx
+
+
+class ContactResponse(NamedTuple):
+    """Penalty forces for every object of a :class:`TreeSet` (N objects, M coarse vertices).
+
+    vertex_forces: (M, 3) float64, N -- external load on every coarse vertex (global
+        numbering; :meth:`forces_of` gives one object's (M_o, 3) view).
+    net_force: (N, 3) float64, N -- sum of each object's vertex forces.
+    net_torque: (N, 3) float64, N m -- about each object's centre of mass.
+    centers_of_mass: (N, 3) float64, metres -- the points the torques are taken about.
+    contacts: (A, 3) int32 -- active contacts: (sphere a, sphere b, pair), global spheres.
+    depth: (A,) float64, metres -- r_a + r_b - |O_b - O_a| > 0.
+    normal: (A, 3) float64 -- unit direction from sphere a's centre to sphere b's.
+    magnitude: (A,) float64, N -- force on b along ``normal`` (a gets the opposite).
+    from_pending: (A,) bool -- the contact came from PAIRLIST (interrupted, untested).
+    pair_force: (P, 3) float64, N -- net force on pairs[p, 1] from pairs[p, 0].
+    pair_max_depth: (P,) float64, metres -- deepest sphere overlap per pair (0 if none).
+    vertex_in_contact: (M,) bool -- coarse vertices that received a contact.
+    traversal: the :class:`TraversalResult` the contacts came from.
+    response_s: seconds spent here (perf_counter).
+    vertex_offsets, sphere_offsets, sphere_owner: the TreeSet's numbering (for the views).
+    """
+
+    vertex_forces: np.ndarray
+    net_force: np.ndarray
+    net_torque: np.ndarray
+    centers_of_mass: np.ndarray
+    contacts: np.ndarray
+    depth: np.ndarray
+    normal: np.ndarray
+    magnitude: np.ndarray
+    from_pending: np.ndarray
+    pair_force: np.ndarray
+    pair_max_depth: np.ndarray
+    vertex_in_contact: np.ndarray
+    traversal: TraversalResult
+    response_s: float
+    vertex_offsets: np.ndarray
+    sphere_offsets: np.ndarray
+    sphere_owner: np.ndarray
+
+    def forces_of(self, obj: int) -> np.ndarray:
+        """(M_o, 3) float64 view, N: coarse vertex forces of object ``obj``."""
+        return self.vertex_forces[self.vertex_offsets[obj]:self.vertex_offsets[obj + 1]]
+
+    def contact_vertices(self, obj: int) -> np.ndarray:
+        """Local indices of object ``obj``'s coarse vertices that received a contact force."""
+        mask = self.vertex_in_contact[self.vertex_offsets[obj]:self.vertex_offsets[obj + 1]]
+        return np.nonzero(mask)[0].astype(np.int32)
+
+    def spheres_used(self, obj: int) -> np.ndarray:
+        """Sorted local indices of object ``obj``'s spheres in an active contact (display)."""
+        spheres = self.contacts[:, :2].ravel()
+        mine = spheres[self.sphere_owner[spheres] == obj]
+        return np.unique(mine - self.sphere_offsets[obj]).astype(np.int32)
+
+
+def _per_pair(values, pairs: np.ndarray, pair_count: int, name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim == 0:
+        array = np.full(pair_count, float(array))
+    if array.shape != (pair_count,):
+        raise DftcError(f'{name} must be a number or one value per object pair '
+                        f'({pair_count}), got shape {array.shape}')
+    if not np.all(np.isfinite(array)) or np.any(array < 0.0):
+        bad = int(np.nonzero(~np.isfinite(array) | (array < 0.0))[0][0])
+        raise DftcError(f'{name} of pair {tuple(pairs[bad])} must be finite and >= 0, '
+                        f'got {array[bad]!r}')
+    return array
+
+
+def _global_vertices(trees: TreeSet, values, name: str) -> np.ndarray:
+    total = trees.vertex_count
+    if isinstance(values, np.ndarray) and values.shape == (total, 3):
+        array = np.ascontiguousarray(values, dtype=np.float64)
+    else:
+        if len(values) != trees.object_count:
+            raise DftcError(f'{name}: expected one (M_o, 3) array per object '
+                            f'({trees.object_count}) or one ({total}, 3) array')
+        parts = []
+        for obj, part in enumerate(values):
+            count = trees.vertex_range(obj).stop - trees.vertex_range(obj).start
+            part = np.asarray(part, dtype=np.float64)
+            if part.shape != (count, 3):
+                raise DftcError(f'{trees.names[obj]}: {name} must be ({count}, 3), got '
+                                f'{part.shape}')
+            parts.append(part)
+        array = np.ascontiguousarray(np.concatenate(parts))
+    if not np.all(np.isfinite(array)):
+        row = int(np.nonzero(~np.isfinite(array).all(axis=1))[0][0])
+        obj = int(trees.packed.vertex_owner[row])
+        raise DftcError(f'{trees.names[obj]}: {name} of coarse vertex '
+                        f'{row - trees.vertex_range(obj).start} is not finite')
+    return array
+
+
+def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_positions,
+                     stiffness, damping=0.0, coarse_velocities=None,
+                     centers_of_mass: Optional[np.ndarray] = None,
+                     include_pending: bool = True, averaging: bool = True) -> ContactResponse:
+    """Turn a traversal answer into per-coarse-vertex penalty forces (Eq. 11).
+
+    trees: the TreeSet the traversal ran on (its current spheres are used).
+    traversal: COLLISIONLIST (and PAIRLIST when interrupted) of the same cycle.
+    coarse_positions: current coarse vertices, metres: one (M_o, 3) array per object or one
+        (M, 3) array in the global numbering.
+    stiffness: penalty stiffness, N/m: a number or one per object pair of the traversal.
+    damping: normal damping, N s/m, same shapes (needs coarse_velocities to act).
+    coarse_velocities: like coarse_positions, m/s, or None.
+    centers_of_mass: (N, 3) metres; default: mean of each object's coarse vertices.
+    include_pending: use the PAIRLIST left by an interrupt (where it overlaps).
+    averaging: see the module docstring; False sums the contacts.
+    """
+    started = time.perf_counter()
+    pairs = traversal.pairs
+    pair_count = pairs.shape[0]
+    stiffness = _per_pair(stiffness, pairs, pair_count, 'stiffness')
+    damping = _per_pair(damping, pairs, pair_count, 'damping')
+    positions = _global_vertices(trees, coarse_positions, 'coarse positions')
+    use_velocity = coarse_velocities is not None
+    velocities = (_global_vertices(trees, coarse_velocities, 'coarse velocities')
+                  if use_velocity else positions)
+    packed = trees.packed
+    if centers_of_mass is None:
+        counts = np.diff(packed.vertex_offsets)
+        sums = np.add.reduceat(positions, packed.vertex_offsets[:-1], axis=0)
+        centers_of_mass = sums / np.maximum(counts, 1)[:, None]
+    centers_of_mass = np.ascontiguousarray(centers_of_mass, dtype=np.float64)
+    if centers_of_mass.shape != (trees.object_count, 3):
+        raise DftcError(f'centers_of_mass must be ({trees.object_count}, 3), got '
+                        f'{centers_of_mass.shape}')
+    if include_pending and traversal.pending.shape[0]:
+        rows = np.concatenate([traversal.collisions, traversal.pending])
+    else:
+        rows = traversal.collisions
+    rows = np.ascontiguousarray(rows, dtype=np.int32)
+    count = rows.shape[0]
+    depth = np.empty(count)
+    normal = np.empty((count, 3))
+    magnitude = np.empty(count)
+    active = np.empty(count, dtype=np.bool_)
+    uses = np.empty(positions.shape[0])
+    forces = np.empty_like(positions)
+    penalty_kernel(rows, trees.centers, trees.radii, packed.owner, packed.assoc_start,
+                   packed.assoc_vertices, velocities, use_velocity, stiffness,
+                   damping, centers_of_mass, averaging, depth, normal, magnitude, active,
+                   uses, forces)
+    net_force = np.empty((trees.object_count, 3))
+    net_torque = np.empty((trees.object_count, 3))
+    wrench_kernel(forces, positions, packed.vertex_owner, centers_of_mass, net_force,
+                  net_torque)
+    keep = np.nonzero(active)[0]
+    contacts = rows[keep]
+    from_pending = keep >= traversal.collisions.shape[0]
+    pair_force = np.zeros((pair_count, 3))
+    pair_max_depth = np.zeros(pair_count)
+    if keep.size:
+        push = magnitude[keep, None] * normal[keep]
+        for axis in range(3):
+            pair_force[:, axis] = np.bincount(contacts[:, 2], weights=push[:, axis],
+                                              minlength=pair_count)
+        np.maximum.at(pair_max_depth, contacts[:, 2], depth[keep])
+    if not (np.all(np.isfinite(forces)) and np.all(np.isfinite(net_torque))):
+        raise DftcError('penalty response produced a non-finite force: check stiffness, '
+                        'damping and sphere state')
+    return ContactResponse(
+        vertex_forces=forces, net_force=net_force, net_torque=net_torque,
+        centers_of_mass=centers_of_mass, contacts=contacts, depth=depth[keep],
+        normal=normal[keep], magnitude=magnitude[keep], from_pending=from_pending,
+        pair_force=pair_force, pair_max_depth=pair_max_depth, vertex_in_contact=uses > 0.0,
+        traversal=traversal, response_s=time.perf_counter() - started,
+        vertex_offsets=packed.vertex_offsets, sphere_offsets=packed.sphere_offsets,
+        sphere_owner=packed.owner)

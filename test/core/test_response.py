@@ -1,0 +1,175 @@
+"""Tests of the Eq. 11 penalty response against the reference and physical invariants."""
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.response import penalty_response
+from dftc_ros.core.traversal import Budget, Traverser, TreeSet
+import numpy as np
+import pytest
+from reference.naive_collision import blob_tree, penalty_forces
+
+
+def scene(offsets, seed=3, branching=4, depth=3):
+    trees, coarse = [], []
+    for k, offset in enumerate(offsets):
+        tree, vertices = blob_tree(seed + k, offset, branching, depth)
+        trees.append(tree)
+        coarse.append(vertices)
+    return TreeSet(trees, [c.shape[0] for c in coarse]), coarse
+
+
+def reference_of(trees, rows, positions, **kwargs):
+    packed = trees.packed
+    assoc = [packed.assoc_vertices[packed.assoc_start[i]:packed.assoc_start[i + 1]]
+             for i in range(trees.sphere_count)]
+    return penalty_forces([(int(a), int(b)) for a, b, _ in rows], trees.centers, trees.radii,
+                          packed.owner, assoc, packed.vertex_owner, positions, **kwargs)
+
+
+def rotation(angle, axis):
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
+
+
+@pytest.mark.parametrize('averaging', [True, False])
+@pytest.mark.parametrize('budget', [None, 40, 300])
+def test_forces_match_reference(averaging, budget):
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.12, 0.01, 0.0)])
+    run_budget = Budget.exhaustive() if budget is None else Budget.tests(budget)
+    traversal = Traverser(trees).run([[0, 1]], run_budget)
+    assert traversal.interrupted == (budget is not None)
+    rng = np.random.default_rng(0)
+    velocities = [rng.normal(scale=0.3, size=c.shape) for c in coarse]
+    response = penalty_response(trees, traversal, coarse, stiffness=800.0, damping=3.0,
+                                coarse_velocities=velocities, averaging=averaging)
+    rows = np.concatenate([traversal.collisions, traversal.pending])
+    positions = np.concatenate(coarse)
+    com = np.array([c.mean(axis=0) for c in coarse])
+    expected, active = reference_of(trees, rows, positions, stiffness=800.0, damping=3.0,
+                                    velocities=np.concatenate(velocities),
+                                    centers_of_mass=com, averaging=averaging)
+    assert len(active) > 0
+    np.testing.assert_allclose(response.vertex_forces, expected, rtol=1e-12, atol=1e-12)
+    assert response.contacts.shape[0] == len(active)
+    np.testing.assert_allclose(response.depth, [row[2] for row in active], rtol=1e-12)
+    np.testing.assert_allclose(response.magnitude, [row[4] for row in active], rtol=1e-12,
+                               atol=1e-12)
+
+
+def test_forces_are_equal_and_opposite_and_torque_is_about_the_centre_of_mass():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.1, 0.0, 0.03), (0.05, 0.09, 0.0)])
+    pairs = [[0, 1], [1, 2], [2, 0]]
+    for budget in (Budget.exhaustive(), Budget.tests(50)):
+        traversal = Traverser(trees).run(pairs, budget)
+        response = penalty_response(trees, traversal, coarse, stiffness=[500.0, 900.0, 50.0])
+        assert response.contacts.shape[0] > 0
+        scale = np.abs(response.net_force).max()
+        assert scale > 0.0
+        np.testing.assert_allclose(response.net_force.sum(axis=0), 0.0, atol=1e-12 * scale)
+        # per pair: what b gets from a, a gets back with the opposite sign
+        for p, (a, b) in enumerate(pairs):
+            mine = response.contacts[:, 2] == p
+            push = (response.magnitude[mine, None] * response.normal[mine]).sum(axis=0)
+            np.testing.assert_allclose(response.pair_force[p], push, atol=1e-12 * scale)
+        np.testing.assert_allclose(response.net_force,
+                                   [response.forces_of(o).sum(axis=0) for o in range(3)],
+                                   atol=1e-12 * scale)
+        for o in range(3):
+            arm = coarse[o] - response.centers_of_mass[o]
+            np.testing.assert_allclose(response.net_torque[o],
+                                       np.cross(arm, response.forces_of(o)).sum(axis=0),
+                                       atol=1e-12 * scale)
+
+
+def test_force_pushes_objects_apart_and_grows_with_depth():
+    magnitudes = []
+    for gap in (0.17, 0.14, 0.11):
+        trees, coarse = scene([(0.0, 0.0, 0.0), (gap, 0.0, 0.0)])
+        response = penalty_response(trees, Traverser(trees).run([[0, 1]]), coarse, 1000.0)
+        assert response.net_force[1, 0] > 0.0 > response.net_force[0, 0]
+        magnitudes.append(response.pair_max_depth[0])
+    assert magnitudes[0] < magnitudes[1] < magnitudes[2]
+
+
+def test_pending_pairs_contribute_only_where_they_overlap():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.15, 0.0, 0.0)])
+    traversal = Traverser(trees).run([[0, 1]], Budget.tests(60))
+    assert traversal.interrupted
+    pending = traversal.pending
+    gap = np.linalg.norm(trees.centers[pending[:, 0]] - trees.centers[pending[:, 1]], axis=1)
+    overlapping = gap < trees.radii[pending[:, 0]] + trees.radii[pending[:, 1]]
+    assert overlapping.any() and not overlapping.all()
+    response = penalty_response(trees, traversal, coarse, 1000.0)
+    assert int(response.from_pending.sum()) == int(overlapping.sum())
+    assert np.all(response.depth > 0.0)
+    without = penalty_response(trees, traversal, coarse, 1000.0, include_pending=False)
+    assert not without.from_pending.any()
+    assert without.contacts.shape[0] == traversal.collisions.shape[0]
+
+
+def test_rigid_motion_moves_forces_with_the_frame():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.12, 0.02, 0.0)])
+    base = penalty_response(trees, Traverser(trees).run([[0, 1]]), coarse, 700.0)
+    turn = rotation(0.7, (1.0, 2.0, 0.5))
+    shift = np.array([0.3, -1.0, 2.0])
+    for obj in range(2):
+        trees.set_spheres(obj, trees.centers_of(obj) @ turn.T + shift, trees.radii_of(obj))
+    moved = [c @ turn.T + shift for c in coarse]
+    after = penalty_response(trees, Traverser(trees).run([[0, 1]]), moved, 700.0)
+    scale = np.abs(base.vertex_forces).max()
+    np.testing.assert_allclose(after.vertex_forces, base.vertex_forces @ turn.T,
+                               atol=1e-9 * scale)
+    np.testing.assert_allclose(after.net_torque, base.net_torque @ turn.T, atol=1e-9 * scale)
+
+
+def test_damping_resists_approach_only():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.12, 0.0, 0.0)])
+    traversal = Traverser(trees).run([[0, 1]])
+    still = penalty_response(trees, traversal, coarse, 1000.0)
+    approach = [np.zeros_like(coarse[0]), np.tile([-1.0, 0.0, 0.0], (coarse[1].shape[0], 1))]
+    closing = penalty_response(trees, traversal, coarse, 1000.0, damping=20.0,
+                               coarse_velocities=approach)
+    leave = [np.zeros_like(coarse[0]), -approach[1]]
+    opening = penalty_response(trees, traversal, coarse, 1000.0, damping=20.0,
+                               coarse_velocities=leave)
+    assert closing.net_force[1, 0] > still.net_force[1, 0] > opening.net_force[1, 0] >= 0.0
+    assert np.all(opening.magnitude >= 0.0)  # damping never pulls
+
+
+def test_coincident_centres_and_no_contacts_stay_finite():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.0, 0.0, 0.0)], seed=5)
+    trees.set_spheres(1, trees.centers_of(0), trees.radii_of(1)[:trees.trees[0].sphere_count])
+    moved = [coarse[0], coarse[1] + [0.0, 0.0, 0.01]]
+    response = penalty_response(trees, Traverser(trees).run([[0, 1]]), moved, 1000.0)
+    assert np.all(np.isfinite(response.vertex_forces)) and response.contacts.shape[0] > 0
+    assert np.all(np.isfinite(response.normal))
+    far, far_coarse = scene([(0.0, 0.0, 0.0), (3.0, 0.0, 0.0)])
+    empty = penalty_response(far, Traverser(far).run([[0, 1]]), far_coarse, 1000.0)
+    assert empty.contacts.shape[0] == 0 and not empty.vertex_forces.any()
+    assert empty.spheres_used(0).size == 0 and empty.contact_vertices(1).size == 0
+
+
+def test_spheres_used_and_contact_vertices_name_local_indices():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.12, 0.0, 0.0)])
+    response = penalty_response(trees, Traverser(trees).run([[0, 1]]), coarse, 1000.0)
+    local = trees.local_index(response.contacts[:, :2])
+    np.testing.assert_array_equal(response.spheres_used(0), np.unique(local[:, 0]))
+    np.testing.assert_array_equal(response.spheres_used(1), np.unique(local[:, 1]))
+    for obj in range(2):
+        touched = np.nonzero(np.abs(response.forces_of(obj)).sum(axis=1) > 0.0)[0]
+        assert set(touched) <= set(response.contact_vertices(obj))
+
+
+def test_bad_parameters_are_refused():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.12, 0.0, 0.0)])
+    traversal = Traverser(trees).run([[0, 1]])
+    with pytest.raises(DftcError, match='stiffness'):
+        penalty_response(trees, traversal, coarse, -1.0)
+    with pytest.raises(DftcError, match='stiffness'):
+        penalty_response(trees, traversal, coarse, [1.0, 2.0])
+    with pytest.raises(DftcError, match='must be'):
+        penalty_response(trees, traversal, [coarse[0], coarse[1][:-1]], 1.0)
+    broken = [coarse[0], coarse[1].copy()]
+    broken[1][4, 1] = np.nan
+    with pytest.raises(DftcError, match='vertex 4 is not finite'):
+        penalty_response(trees, traversal, broken, 1.0)
