@@ -319,3 +319,18 @@ def penetration_depths(points, vertices, faces):
     for i in np.nonzero(inside)[0]:
         depth[i] = min(point_triangle_distance(points[i], t) for t in tri)
     return depth
+
+
+# --------------------------------------------------------------------------------------------
+# Broad-phase reference.
+
+def brute_force_box_pairs(lower, upper, allowed_pairs=None):
+    """Set of (i, j), i < j, whose closed boxes overlap and whose pair is allowed."""
+    allowed = None if allowed_pairs is None else {tuple(sorted(p)) for p in allowed_pairs}
+    found = set()
+    for i in range(len(lower)):
+        for j in range(i + 1, len(lower)):
+            if np.all(lower[i] <= upper[j]) and np.all(lower[j] <= upper[i]):
+                if allowed is None or (i, j) in allowed:
+                    found.add((i, j))
+    return found
