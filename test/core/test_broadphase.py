@@ -33,8 +33,8 @@ def test_sphere_pairs_use_the_exact_sphere_test():
     radii = np.array([1.0, 1.0, 1.0, 0.5])
     # boxes of 0 and 1 overlap, the spheres do not (distance 2.12 > 2)
     assert [tuple(p) for p in sphere_pairs(centers, radii)] == [(0, 2), (1, 2)]
-    assert [tuple(p) for p in sphere_pairs(centers, radii, margin=0.1)] == [(0, 1), (0, 2),
-                                                                           (1, 2)]
+    wider = sphere_pairs(centers, radii, margin=0.1)
+    assert [tuple(p) for p in wider] == [(0, 1), (0, 2), (1, 2)]
 
 
 def test_candidates_keep_every_pair_the_traversal_finds_in_contact():
