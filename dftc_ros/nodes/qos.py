@@ -1,0 +1,190 @@
+"""Named QoS profiles of every dftc_ros topic, each chosen on purpose.
+
+Two facts drive the choices:
+
+* QoS matching is asymmetric. A RELIABLE publisher serves RELIABLE *and* BEST_EFFORT
+  subscribers; a BEST_EFFORT publisher serves only BEST_EFFORT ones (RViz subscribes RELIABLE by
+  default and would see nothing). So everything we publish is RELIABLE: it costs nothing on a
+  loopback or shared-memory link and keeps every subscriber able to connect.
+* Messages above ~64 KB are split into UDP fragments when they cross machines. With BEST_EFFORT
+  one lost fragment drops the whole message, so a 100k-vertex cloud (1.2 MB, ~20 fragments)
+  would arrive far less often than it is sent on a lossy link. RELIABLE with KEEP_LAST depth 1
+  repairs lost fragments but never queues stale frames: a slow reader gets the newest sample.
+  (On one host Fast DDS uses shared memory and no fragments at all.)
+
+Every stream is KEEP_LAST with a small depth: the simulation always wants the newest state,
+never a backlog. Only the mesh topology is latched (TRANSIENT_LOCAL), like tf2's static
+broadcaster, because it is sent once and late subscribers must still get it.
+
+Each profile is a fresh :class:`rclpy.qos.QoSProfile` returned by a function, so a caller that
+adjusts one never changes it for the others. :data:`PROFILES` lists them with their reasons for
+documentation (``doc/topics.md``) and tests.
+"""
+
+from typing import Callable, Dict, NamedTuple
+
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
+
+
+def topology_qos() -> QoSProfile:
+    """Return the QoS of the dense-mesh topology (``shape_msgs/Mesh``): sent once, latched.
+
+    RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1, as tf2's static broadcaster: the topology never
+    changes, building it costs ~100 ms, so it is sent once and every subscriber that joins later
+    (RViz, a logger) receives the stored sample. A subscriber must ask for TRANSIENT_LOCAL too,
+    or it only sees samples published after it joined.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def dense_cloud_qos() -> QoSProfile:
+    """Return the QoS of dense vertex clouds (``sensor_msgs/PointCloud2``, up to MBs).
+
+    RELIABLE, VOLATILE, KEEP_LAST 1. Big clouds are fragmented into ~64 KB UDP pieces between
+    machines and a single lost fragment drops a BEST_EFFORT message; RELIABLE repairs it, and
+    depth 1 lets the writer overwrite a sample a slow reader has not taken yet instead of
+    queueing, so readers see the newest frame and the physics step never waits. BEST_EFFORT
+    subscribers (``qos_profile_sensor_data``) still connect.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE)
+
+
+def state_qos() -> QoSProfile:
+    """Return the QoS of coarse states, contact forces and wrenches (the closed loop, KBs).
+
+    RELIABLE, VOLATILE, KEEP_LAST 1. In lockstep mode the physics node waits for the forces of
+    step k before step k+1, so a lost sample would stall the loop until its timeout: RELIABLE.
+    Depth 1 because the collision node must answer the newest state, never a queue of old ones
+    (that would add one cycle of latency per queued sample); the answer's stamp echoes the
+    state it answered, so a skipped state is visible to the physics node.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE)
+
+
+def command_qos() -> QoSProfile:
+    """Return the QoS of commands we subscribe to (a kinematic tool's PoseStamped).
+
+    RELIABLE, VOLATILE, KEEP_LAST 1. A command may be sent once ("move the tool there") and
+    must then arrive; only the newest pose matters, so depth 1. Tools such as
+    ``ros2 topic pub`` publish RELIABLE by default. A BEST_EFFORT publisher cannot connect to a
+    RELIABLE subscriber: create the subscription with :func:`overridable` so a user can switch
+    it with ``qos_overrides./TOPIC.subscription.reliability:=best_effort``.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE)
+
+
+def clock_qos() -> QoSProfile:
+    """Return the QoS of simulated time on ``/clock`` (``rosgraph_msgs/Clock``).
+
+    RELIABLE, VOLATILE, KEEP_LAST 1. rclpy's and rclcpp's time sources subscribe BEST_EFFORT
+    depth 1, recorders and bridges often RELIABLE; a RELIABLE publisher serves both. Only the
+    newest time matters, so depth 1 (a backlog of clock ticks would make time jump backwards
+    in readers' queues).
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE)
+
+
+def diagnostics_qos() -> QoSProfile:
+    """Return the QoS of statistics on ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``).
+
+    RELIABLE, VOLATILE, KEEP_LAST 10: the ROS convention (diagnostic_updater publishes with the
+    default profile, depth 10, and diagnostic_aggregator subscribes the same way). Depth 10 lets
+    an aggregator absorb a burst when several objects report in one cycle.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=10,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE)
+
+
+def markers_qos() -> QoSProfile:
+    """Return the QoS of sphere-tree markers for RViz (``visualization_msgs/MarkerArray``).
+
+    RELIABLE, VOLATILE, KEEP_LAST 1. RViz's marker display subscribes RELIABLE by default. Each
+    MarkerArray we send starts with a DELETEALL for its namespace and is complete on its own,
+    so dropping an older one in favour of the newest (depth 1) loses nothing.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE)
+
+
+def overridable() -> QoSOverridingOptions:
+    """Let users override history, depth and reliability of one endpoint by parameters.
+
+    Pass as ``qos_overriding_options=overridable()`` to ``create_publisher`` or
+    ``create_subscription``; rclpy then declares read-only parameters
+    ``qos_overrides./TOPIC.publisher.reliability`` (etc.) settable from a params file.
+    """
+    return QoSOverridingOptions.with_default_policies()
+
+
+def stale_after(seconds: float) -> Duration:
+    """Return a QoS lifespan/deadline duration of ``seconds`` (float, s, finite, >= 0).
+
+    Raises:
+        ValueError: if ``seconds`` is negative or not finite.
+
+    """
+    seconds = float(seconds)
+    if not (seconds >= 0.0 and seconds < float('inf')):
+        raise ValueError(f'QoS duration must be finite and >= 0 s, got {seconds!r}')
+    return Duration(nanoseconds=int(round(seconds * 1e9)))
+
+
+class ProfileInfo(NamedTuple):
+    """One named profile: its factory, the topics that use it and the typical rate."""
+
+    factory: Callable[[], QoSProfile]
+    topics: str
+    rate: str
+
+
+#: Every named profile, in the order of ``doc/topics.md``.
+PROFILES: Dict[str, ProfileInfo] = {
+    'topology': ProfileInfo(topology_qos, 'OBJECT/mesh (shape_msgs/Mesh)', 'once, latched'),
+    'dense_cloud': ProfileInfo(
+        dense_cloud_qos, 'OBJECT/dense_points (sensor_msgs/PointCloud2)', 'every physics step'),
+    'state': ProfileInfo(
+        state_qos, 'OBJECT/coarse_state, OBJECT/contact_forces, OBJECT/wrench',
+        'every physics / collision cycle'),
+    'command': ProfileInfo(
+        command_qos, 'OBJECT/pose_command (geometry_msgs/PoseStamped), subscribed',
+        'as the driver sends'),
+    'clock': ProfileInfo(clock_qos, '/clock (rosgraph_msgs/Clock)', 'every physics step'),
+    'diagnostics': ProfileInfo(
+        diagnostics_qos, '/diagnostics (diagnostic_msgs/DiagnosticArray)',
+        'every collision cycle (throttled by the node)'),
+    'markers': ProfileInfo(
+        markers_qos, 'OBJECT/spheres (visualization_msgs/MarkerArray)',
+        'every collision cycle, only while subscribed'),
+}
+
+
+def describe(profile: QoSProfile) -> str:
+    """Return a short human-readable summary such as ``RELIABLE, VOLATILE, KEEP_LAST 1``."""
+    history = profile.history.name
+    if profile.history == HistoryPolicy.KEEP_LAST:
+        history += f' {profile.depth}'
+    return f'{profile.reliability.name}, {profile.durability.name}, {history}'
