@@ -166,8 +166,10 @@ class ParameterSpec:
     def coerce(self, value: Any) -> Any:
         """Return ``value`` converted to this spec's type where that loses nothing.
 
-        Integers become floats for float parameters (elementwise for arrays); tuples become
-        lists. Anything else is returned unchanged for :meth:`check` to judge.
+        Integers become floats for float parameters (elementwise for arrays); tuples,
+        ``array.array`` (what rclpy hands over for arrays set through the parameter service)
+        and numpy arrays become lists. Anything else is returned unchanged for :meth:`check`
+        to judge.
         """
         if self.is_array:
             if isinstance(value, (list, tuple)) or hasattr(value, 'tolist'):
@@ -184,10 +186,13 @@ class ParameterSpec:
 
     def check(self, value: Any) -> Optional[str]:
         """Return None if ``value`` is allowed, else the reason (without the parameter name)."""
-        items = value if self.is_array else [value]
-        if self.is_array and not isinstance(value, (list, tuple)):
-            return f'must be a list of {self.scalar_type.__name__}'
-        if self.is_array and not value:
+        if self.is_array:
+            if isinstance(value, (str, bytes)) or not hasattr(value, '__len__'):
+                return f'must be a list of {self.scalar_type.__name__}'
+            items = list(value.tolist() if hasattr(value, 'tolist') else value)
+        else:
+            items = [value]
+        if self.is_array and not items:
             return 'must not be an empty list (rclpy cannot type an empty list)'
         for index, item in enumerate(items):
             where = f'element {index} ' if self.is_array else ''
@@ -302,7 +307,8 @@ class ParameterTable:
         for spec in self._specs.values():
             self._node.declare_parameter(spec.name, values[spec.name], spec.descriptor(),
                                          ignore_override=overrides is not None)
-        self._values = {name: self._node.get_parameter(name).value for name in self._specs}
+        self._values = {name: spec.coerce(self._node.get_parameter(name).value)
+                        for name, spec in self._specs.items()}
         if hasattr(self._node, 'add_pre_set_parameters_callback'):
             self._node.add_pre_set_parameters_callback(self._pre_set)
         self._node.add_on_set_parameters_callback(self._on_set)
@@ -336,12 +342,13 @@ class ParameterTable:
             spec = self._specs.get(parameter.name)
             if spec is None:
                 continue  # not ours (use_sim_time, qos_overrides.*): leave it to its owner
-            reason = spec.check(parameter.value)
+            value = spec.coerce(parameter.value)
+            reason = spec.check(value)
             if reason:
                 return SetParametersResult(
                     successful=False,
                     reason=f'parameter {spec.name!r}: {reason}')
-            proposed[spec.name] = parameter.value
+            proposed[spec.name] = value
         try:
             reason = self._cross_check(proposed)
         except Exception as error:  # a validator bug must not take the node down
@@ -352,8 +359,8 @@ class ParameterTable:
 
     def _post_set(self, parameters: List[Parameter]) -> None:
         """Record the accepted values, then run the side effects."""
-        changed = {parameter.name: parameter.value for parameter in parameters
-                   if parameter.name in self._specs}
+        changed = {parameter.name: self._specs[parameter.name].coerce(parameter.value)
+                   for parameter in parameters if parameter.name in self._specs}
         if not changed or not self._values:
             return
         self._values.update(changed)
