@@ -119,6 +119,8 @@ def _claim_domain() -> int:
 def pytest_configure(config):
     """Register markers, isolate ROS traffic and enforce DFTC_REQUIRE_ROS."""
     config.addinivalue_line('markers', 'linter: ament flake8 / pep257 checks of the package')
+    config.addinivalue_line('markers', 'flake8: the ament_flake8 check')
+    config.addinivalue_line('markers', 'pep257: the ament_pep257 check')
     config.addinivalue_line('markers', 'ros: needs rclpy and the standard message packages')
     config.addinivalue_line('markers', 'integration: starts dftc_ros executables')
     if ros_required():

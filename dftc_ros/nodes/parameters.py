@@ -109,19 +109,19 @@ class ParameterSpec:
 
     @property
     def is_array(self) -> bool:
-        """Whether the parameter holds a list."""
+        """Return whether the parameter holds a list."""
         return isinstance(self.default, (list, tuple))
 
     @property
     def scalar_type(self) -> type:
-        """The Python type of the value (of each element for arrays)."""
+        """Return the Python type of the value (of each element for arrays)."""
         if self.is_array:
             return type(self.default[0]) if self.default else type(None)
         return type(self.default)
 
     @property
     def parameter_type(self) -> Parameter.Type:
-        """The rclpy parameter type."""
+        """Return the rclpy parameter type."""
         table = _ARRAY_TYPES if self.is_array else _TYPES
         return table[self.scalar_type]
 
@@ -273,12 +273,12 @@ class ParameterTable:
 
     @property
     def specs(self) -> Mapping[str, ParameterSpec]:
-        """The spec rows by name."""
+        """Return the spec rows by name."""
         return dict(self._specs)
 
     @property
     def values(self) -> Dict[str, Any]:
-        """A copy of the current values, by name."""
+        """Return a copy of the current values, by name."""
         return dict(self._values)
 
     def __getitem__(self, name: str) -> Any:

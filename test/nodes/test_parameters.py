@@ -69,7 +69,7 @@ def make_table(ros, name='params_under_test', overrides=None, specs=SPECS):
 
 @contextlib.contextmanager
 def node_with_arguments(arguments, domain_id, name='params_under_test'):
-    """A node on its own context initialized with command-line ``arguments``."""
+    """Yield a node on its own context initialized with command-line ``arguments``."""
     context = Context()
     rclpy.init(args=['prog'] + list(arguments), context=context, domain_id=domain_id)
     node = Node(name, context=context)
