@@ -288,27 +288,27 @@ def winding_numbers(points, vertices, faces):
     return total
 
 
-def point_triangle_distance(point, tri):
-    """Distance from ``point`` (3,) to the triangle ``tri`` (3, 3), by cases.
+def point_triangle_distances(point, tri):
+    """Distance from ``point`` (3,) to each triangle of ``tri`` (T, 3, 3), by cases.
 
-    Inside the prism over the triangle: distance to the plane; otherwise the smallest
-    distance to the three edge segments.
+    Where the foot of the point on the triangle's plane lies inside the triangle: the distance
+    to the plane; otherwise the smallest distance to the three edge segments.
     """
-    a, b, c = tri
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     normal = np.cross(b - a, c - a)
-    normal = normal / np.linalg.norm(normal)
-    foot = point - np.dot(point - a, normal) * normal
-    inside = True
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    height = np.einsum('ij,ij->i', point - a, normal)
+    foot = point - height[:, None] * normal
+    inside = np.ones(tri.shape[0], dtype=bool)
+    edge_distance = np.full(tri.shape[0], np.inf)
     for u, v in ((a, b), (b, c), (c, a)):
-        if np.dot(np.cross(v - u, foot - u), normal) < 0.0:
-            inside = False
-    if inside:
-        return abs(float(np.dot(point - a, normal)))
-    best = np.inf
-    for u, v in ((a, b), (b, c), (c, a)):
-        t = np.clip(np.dot(point - u, v - u) / np.dot(v - u, v - u), 0.0, 1.0)
-        best = min(best, float(np.linalg.norm(point - (u + t * (v - u)))))
-    return best
+        side = np.einsum('ij,ij->i', np.cross(v - u, foot - u), normal)
+        inside &= side >= 0.0
+        t = np.clip(np.einsum('ij,ij->i', point - u, v - u)
+                    / np.einsum('ij,ij->i', v - u, v - u), 0.0, 1.0)
+        nearest = u + t[:, None] * (v - u)
+        edge_distance = np.minimum(edge_distance, np.linalg.norm(point - nearest, axis=1))
+    return np.where(inside, np.abs(height), edge_distance)
 
 
 def penetration_depths(points, vertices, faces):
@@ -317,7 +317,7 @@ def penetration_depths(points, vertices, faces):
     depth = np.zeros(len(points))
     tri = vertices[faces]
     for i in np.nonzero(inside)[0]:
-        depth[i] = min(point_triangle_distance(points[i], t) for t in tri)
+        depth[i] = point_triangle_distances(points[i], tri).min()
     return depth
 
 
