@@ -154,31 +154,50 @@ def stale_after(seconds: float) -> Duration:
 
 
 class ProfileInfo(NamedTuple):
-    """One named profile: its factory, the topics that use it and the typical rate."""
+    """One named profile: factory, what uses it (proposed topic names), rate and the reason."""
 
     factory: Callable[[], QoSProfile]
     topics: str
+    message_type: str
     rate: str
+    reason: str
 
 
-#: Every named profile, in the order of ``doc/topics.md``.
+#: Every named profile, in the order of ``doc/topics.md``. Topic names are relative to the
+#: object's namespace (``/bunny/dense_points``) unless absolute.
 PROFILES: Dict[str, ProfileInfo] = {
-    'topology': ProfileInfo(topology_qos, 'OBJECT/mesh (shape_msgs/Mesh)', 'once, latched'),
+    'topology': ProfileInfo(
+        topology_qos, 'mesh', 'shape_msgs/Mesh', 'once per object, latched',
+        "sent once (~100 ms to build); late subscribers get the stored sample, like tf2's "
+        '/tf_static'),
     'dense_cloud': ProfileInfo(
-        dense_cloud_qos, 'OBJECT/dense_points (sensor_msgs/PointCloud2)', 'every physics step'),
+        dense_cloud_qos, 'dense_points', 'sensor_msgs/PointCloud2 (x y z)',
+        'every physics step, only while subscribed',
+        'MB-sized, fragmented between hosts: RELIABLE repairs a lost fragment, depth 1 never '
+        'queues stale frames; BEST_EFFORT readers still connect'),
     'state': ProfileInfo(
-        state_qos, 'OBJECT/coarse_state, OBJECT/contact_forces, OBJECT/wrench',
-        'every physics / collision cycle'),
+        state_qos, 'coarse_state, contact_forces, wrench',
+        'sensor_msgs/PointCloud2 (x y z / x y z fx fy fz), geometry_msgs/WrenchStamped',
+        'every physics / collision cycle',
+        'the closed loop: lockstep must not lose a sample; depth 1 answers the newest state'),
     'command': ProfileInfo(
-        command_qos, 'OBJECT/pose_command (geometry_msgs/PoseStamped), subscribed',
-        'as the driver sends'),
-    'clock': ProfileInfo(clock_qos, '/clock (rosgraph_msgs/Clock)', 'every physics step'),
+        command_qos, 'pose_command (subscribed)', 'geometry_msgs/PoseStamped',
+        'as the driver sends',
+        'a one-shot command must arrive; newest pose wins; reliability overridable by '
+        'parameter for BEST_EFFORT drivers'),
+    'clock': ProfileInfo(
+        clock_qos, '/clock', 'rosgraph_msgs/Clock', 'every physics step',
+        'rclpy/rclcpp time sources subscribe BEST_EFFORT, recorders RELIABLE: RELIABLE '
+        'serves both; only the newest time matters'),
     'diagnostics': ProfileInfo(
-        diagnostics_qos, '/diagnostics (diagnostic_msgs/DiagnosticArray)',
-        'every collision cycle (throttled by the node)'),
+        diagnostics_qos, '/diagnostics', 'diagnostic_msgs/DiagnosticArray',
+        'every collision cycle (throttled by the node)',
+        'the diagnostic_updater/aggregator convention (depth 10) absorbs bursts'),
     'markers': ProfileInfo(
-        markers_qos, 'OBJECT/spheres (visualization_msgs/MarkerArray)',
-        'every collision cycle, only while subscribed'),
+        markers_qos, 'spheres', 'visualization_msgs/MarkerArray',
+        'every collision cycle, only while subscribed',
+        'RViz subscribes RELIABLE; each array starts with DELETEALL and stands alone, so '
+        'depth 1 loses nothing'),
 }
 
 
@@ -188,3 +207,13 @@ def describe(profile: QoSProfile) -> str:
     if profile.history == HistoryPolicy.KEEP_LAST:
         history += f' {profile.depth}'
     return f'{profile.reliability.name}, {profile.durability.name}, {history}'
+
+
+def markdown_table() -> str:
+    """Return the QoS table of ``doc/topics.md`` (one row per named profile)."""
+    rows = ['| profile | QoS | topics (proposed names) | type | rate | why |',
+            '|---|---|---|---|---|---|']
+    for name, info in PROFILES.items():
+        rows.append(f'| `{name}` | {describe(info.factory())} | {info.topics} | '
+                    f'{info.message_type} | {info.rate} | {info.reason} |')
+    return '\n'.join(rows) + '\n'
