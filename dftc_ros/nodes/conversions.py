@@ -327,6 +327,9 @@ def cloud_to_array(message: PointCloud2, expected_fields: Sequence[str], topic: 
         raise MessageError(topic, 'type', 'not a sensor_msgs/PointCloud2',
                            type(message).__name__)
     expected_fields = tuple(expected_fields)
+    if not expected_fields or len(set(expected_fields)) != len(expected_fields):
+        raise MessageError(topic, 'expected_fields', 'must be unique and non-empty',
+                           expected_fields)
     fields = list(message.fields)
     names = [field.name for field in fields]
     for name in set(names):
