@@ -86,6 +86,8 @@ def test_executables_and_ament_index_marker_are_installed(workspace):
     marker = install / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE
     assert marker.is_file()
     assert (install / 'share' / PACKAGE / 'package.xml').is_file()
+    for scene in sorted((REPO_ROOT / 'config').glob('*.yaml')):
+        assert (install / 'share' / PACKAGE / 'config' / scene.name).is_file(), scene.name
     assert (root / 'install' / 'setup.bash').is_file()
 
 
