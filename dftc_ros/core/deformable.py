@@ -1,0 +1,465 @@
+"""A deformable body: coarse tet FEM, one integrator, adaptive substeps, blow-up protection.
+
+:class:`DeformableBody` is what the simulation loop uses. Every :meth:`DeformableBody.step`:
+
+1. predicts the stable substep of the configured explicit integrator from the current
+   deformation (fem.element_health: a bound on the highest element frequency and damping
+   rate) plus the ground springs, and splits ``dt`` into enough substeps;
+   if that needs more than ``max_substeps``, the step is *adapted*: it runs with the fallback
+   integrator (implicit by default) or is *refused* when there is none;
+2. runs the integrator; every substep checks that the state is finite, no vertex is faster
+   than a speed bound derived from the energy available, and no vertex leaves a ball around
+   the body (fem blow-ups stop at the first bad substep);
+3. checks the energy balance: total mechanical energy (kinetic + elastic + gravity + ground)
+   may not grow by more than ``energy_tolerance`` times the energy scale beyond the work of
+   the external forces and the driven vertices, in this step or over the last
+   ``ENERGY_WINDOW`` steps;
+4. on a failed check restores the state of the step start and retries: the same integrator
+   with 4x the substeps, then the fallback integrator. When every attempt fails the step is
+   refused and the state is left as it was. Positions and velocities never become NaN/inf.
+
+The :class:`StepReport` says what happened (outcome, substeps, predicted stable step, energy,
+element health and the events in words).
+"""
+
+from collections import deque
+import math
+from typing import NamedTuple, Optional, Tuple
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.fem import (elastic_energy, elastic_parameters, element_health,
+                               gravity_energy, kinetic_energy, lumped_masses, prepare_tets,
+                               REAL_DTYPE, rest_spectrum)
+from dftc_ros.core.ground import ground_energy, GroundPlane
+from dftc_ros.core.integrators import (Bounds, explicit_step_limit, ForceModel,
+                                       INTEGRATORS, make_integrator, STATUS_OK, STATUS_TEXT)
+from dftc_ros.core.material import Material
+import numpy as np
+
+#: Number of recent steps over which the cumulative energy balance is checked.
+ENERGY_WINDOW = 50
+
+OUTCOMES = ('ok', 'adapted', 'recovered', 'refused')
+
+
+class EnergyTerms(NamedTuple):
+    """Mechanical energy of a body, J.
+
+    kinetic, elastic, gravity (relative to the origin, along g), ground (penalty springs) and
+    their total.
+    """
+
+    kinetic: float
+    elastic: float
+    gravity: float
+    ground: float
+    total: float
+
+
+class StepReport(NamedTuple):
+    """What one DeformableBody.step did.
+
+    ok: the state advanced by dt (outcome is not 'refused').
+    outcome: 'ok' (as planned), 'adapted' (planned integrator needed more than max_substeps:
+    fallback used), 'recovered' (an attempt blew up, was stopped and a retry succeeded) or
+    'refused' (no attempt succeeded; the state is unchanged).
+    dt: requested step, s. integrator: the integrator of the accepted attempt (the planned
+    one when refused). substeps: substeps of the accepted attempt.
+    stable_dt: predicted stable substep (s) of the configured integrator at the step start
+    (with the safety factor; inf for 'implicit').
+    energy: EnergyTerms at the end. energy_growth: (energy change - work in) / energy scale
+    of the accepted attempt (<= 0 means dissipation). min_volume_ratio, inverted_count:
+    element health at the end. max_speed: m/s at the end. attempts: how many were run.
+    events: what happened, in words.
+    """
+
+    ok: bool
+    outcome: str
+    dt: float
+    integrator: str
+    substeps: int
+    stable_dt: float
+    energy: EnergyTerms
+    energy_growth: float
+    min_volume_ratio: float
+    inverted_count: int
+    max_speed: float
+    attempts: int
+    events: Tuple[str, ...]
+
+
+def _index_array(indices, count: int, what: str) -> np.ndarray:
+    array = np.asarray(indices).reshape(-1)
+    if array.size and not np.issubdtype(array.dtype, np.integer):
+        raise DftcError(f'{what}: indices have dtype {array.dtype}; expected integers')
+    array = array.astype(np.int64)
+    bad = np.flatnonzero((array < 0) | (array >= count))
+    if bad.size:
+        raise DftcError(f'{what}: index {int(array[bad[0]])} out of range; expected '
+                        f'0 <= index < {count}')
+    return array
+
+
+def _finite_vectors(values, shape, what: str) -> np.ndarray:
+    array = np.asarray(values, dtype=REAL_DTYPE)
+    if array.shape != shape:
+        raise DftcError(f'{what}: shape {array.shape}; expected {shape}')
+    if not np.all(np.isfinite(array)):
+        row = int(np.argwhere(~np.isfinite(array))[0, 0])
+        raise DftcError(f'{what}: row {row} is not finite ({array[row].tolist()})')
+    return array
+
+
+class DeformableBody:
+    """A coarse tetrahedral FEM body (O'Brien & Hodgins elements) with one integrator.
+
+    rest_positions: (M, 3) float64, metres. tets: (T, 4) vertex indices. material: Material.
+    integrator: 'rk4' | 'symplectic' | 'implicit'. gravity: (3,) m/s^2.
+    ground: None or a ground.GroundPlane (anything with height, stiffness, damping).
+    fixed: vertex indices held at their initial positions with zero velocity.
+    positions, velocities: initial state (M, 3), metres and m/s (default: rest, zero).
+    safety: fraction of the predicted stable step used by the explicit integrators.
+    max_substeps: most substeps the planned integrator may take per step before the step is
+    adapted. fallback: integrator used when adapting or after failed attempts (None: refuse).
+    implicit_max_dt: largest substep of the implicit integrator, s (default: the whole step).
+    energy_tolerance: allowed energy growth per step, as a fraction of the energy scale.
+    max_stretch: no vertex may get farther than this many body radii from the centre.
+    inversion_stiffness, inversion_threshold: fem.elastic_parameters.
+    name: used in messages.
+    """
+
+    def __init__(self, rest_positions, tets, material: Material, integrator: str = 'rk4',
+                 gravity=(0.0, 0.0, -9.81), ground=None, fixed=None, positions=None,
+                 velocities=None, safety: float = 0.8, max_substeps: int = 1000,
+                 fallback: Optional[str] = 'implicit', implicit_max_dt: Optional[float] = None,
+                 energy_tolerance: float = 0.25, max_stretch: float = 10.0,
+                 inversion_stiffness: Optional[float] = None,
+                 inversion_threshold: float = 0.6, name: str = 'deformable'):
+        if integrator not in INTEGRATORS:
+            raise DftcError(f'{name}: integrator {integrator!r}; expected one of '
+                            f'{", ".join(INTEGRATORS)}')
+        if fallback is not None and fallback not in INTEGRATORS:
+            raise DftcError(f'{name}: fallback {fallback!r}; expected None or one of '
+                            f'{", ".join(INTEGRATORS)}')
+        if not (0.0 < safety <= 1.0):
+            raise DftcError(f'{name}: safety {safety!r}; expected 0 < safety <= 1')
+        if int(max_substeps) < 1:
+            raise DftcError(f'{name}: max_substeps {max_substeps!r}; expected >= 1')
+        if implicit_max_dt is not None and not (implicit_max_dt > 0.0):
+            raise DftcError(f'{name}: implicit_max_dt {implicit_max_dt!r}; expected > 0 s')
+        self.name = name
+        self.material = material
+        self.geometry = prepare_tets(rest_positions, tets, name)
+        self.rest_positions = np.array(rest_positions, dtype=REAL_DTYPE)
+        self.vertex_count = self.rest_positions.shape[0]
+        self.params = elastic_parameters(material, inversion_stiffness, inversion_threshold)
+        self.masses = lumped_masses(self.geometry, material.density, self.vertex_count)
+        self.total_mass = float(self.masses.sum())
+        self.rest_omega_squared, self.rest_damping_rate = rest_spectrum(
+            self.rest_positions, self.geometry, self.masses, self.params)
+        self.gravity = _finite_vectors(gravity, (3,), f'{name}: gravity')
+        self.ground = GroundPlane.coerce(ground)
+        self.integrator_name = integrator
+        self.fallback = fallback
+        self.safety = float(safety)
+        self.max_substeps = int(max_substeps)
+        self.implicit_max_dt = implicit_max_dt
+        self.energy_tolerance = float(energy_tolerance)
+        self.max_stretch = float(max_stretch)
+        self._integrators = {}
+        centre = self.rest_positions.mean(axis=0)
+        self.rest_radius = float(np.max(np.linalg.norm(self.rest_positions - centre, axis=1)))
+        self._energy_floor = 0.5 * material.youngs_modulus * float(
+            self.geometry.rest_volumes.sum()) * 1e-8
+        count = self.vertex_count
+        self._initial_positions = (self.rest_positions.copy() if positions is None else
+                                   _finite_vectors(positions, (count, 3),
+                                                   f'{name}: positions').copy())
+        self._initial_velocities = (np.zeros((count, 3)) if velocities is None else
+                                    _finite_vectors(velocities, (count, 3),
+                                                    f'{name}: velocities').copy())
+        self.fixed = (np.zeros(0, dtype=np.int64) if fixed is None else
+                      np.unique(_index_array(fixed, count, f'{name}: fixed')))
+        self._no_forces = np.zeros((count, 3))
+        self.reset()
+
+    # --- state ---------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Return to the initial positions and velocities; only ``fixed`` stays driven."""
+        self._x = self._initial_positions.copy()
+        self._v = self._initial_velocities.copy()
+        self._driven = np.zeros(self.vertex_count, dtype=bool)
+        self._driven[self.fixed] = True
+        self._v[self.fixed] = 0.0
+        self._history = deque(maxlen=ENERGY_WINDOW + 1)
+        self._work_total = 0.0
+        self.time = 0.0
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(M, 3) float64 current vertex positions, metres (read-only view)."""
+        view = self._x.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(M, 3) float64 current vertex velocities, m/s (read-only view)."""
+        view = self._v.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def driven(self) -> np.ndarray:
+        """(D,) int64 indices of the fixed and prescribed vertices."""
+        return np.flatnonzero(self._driven)
+
+    def set_state(self, positions=None, velocities=None) -> None:
+        """Overwrite positions and/or velocities ((M, 3), metres, m/s), e.g. a teleport."""
+        count = self.vertex_count
+        if positions is not None:
+            self._x = _finite_vectors(positions, (count, 3), f'{self.name}: positions').copy()
+        if velocities is not None:
+            self._v = _finite_vectors(velocities, (count, 3), f'{self.name}: velocities').copy()
+        self._history.clear()
+
+    def set_prescribed(self, indices, positions, velocities=None) -> None:
+        """Drive vertices: place them at ``positions`` ((k, 3) m) moving at ``velocities``.
+
+        velocities: (k, 3) m/s, default zero. Driven vertices keep that velocity during the
+        following steps (x += v dt) until set again or released.
+        """
+        ids = _index_array(indices, self.vertex_count, f'{self.name}: prescribed indices')
+        pos = _finite_vectors(positions, (ids.size, 3), f'{self.name}: prescribed positions')
+        vel = (np.zeros((ids.size, 3)) if velocities is None else
+               _finite_vectors(velocities, (ids.size, 3),
+                               f'{self.name}: prescribed velocities'))
+        self._x[ids] = pos
+        self._v[ids] = vel
+        self._driven[ids] = True
+        self._history.clear()
+
+    def release_prescribed(self, indices=None) -> None:
+        """Stop driving ``indices`` (default: every prescribed vertex except ``fixed``)."""
+        if indices is None:
+            self._driven[:] = False
+            self._driven[self.fixed] = True
+        else:
+            self._driven[_index_array(indices, self.vertex_count,
+                                      f'{self.name}: released indices')] = False
+        self._history.clear()
+
+    # --- diagnostics ---------------------------------------------------------------------
+
+    def energy(self) -> EnergyTerms:
+        """Return the EnergyTerms (J) of the current state."""
+        return self._energy(self._x, self._v)
+
+    def _energy(self, x, v) -> EnergyTerms:
+        kinetic = kinetic_energy(self.masses, v)
+        elastic = elastic_energy(x, self.geometry, self.params)
+        gravity = gravity_energy(self.masses, x, self.gravity)
+        ground = 0.0
+        if self.ground is not None:
+            ground = float(ground_energy(x, self.ground.normal_array(), self.ground.height,
+                                         self.ground.stiffness))
+        return EnergyTerms(kinetic, elastic, gravity, ground,
+                           kinetic + elastic + gravity + ground)
+
+    def health(self):
+        """Return fem.ElementHealth of the current state."""
+        return element_health(self._x, self.geometry, self.params, self.material.density)
+
+    def stable_time_step(self, extra_stiffness: float = 0.0, extra_damping: float = 0.0,
+                         integrator: Optional[str] = None) -> float:
+        """Return the predicted stable step (s) of an explicit integrator at the current state.
+
+        extra_stiffness: N/m, stiffest penalty spring acting on one vertex besides the ground
+        (e.g. the contact stiffness in use). extra_damping: N s/m of that contact.
+        integrator: default the configured one; 'implicit' returns inf. Includes ``safety``.
+        """
+        name = integrator or self.integrator_name
+        if name == 'implicit':
+            return math.inf
+        health = self.health()
+        return self.safety * self._limit(name, health, extra_stiffness, extra_damping)
+
+    def _limit(self, name, health, extra_stiffness=0.0, extra_damping=0.0) -> float:
+        free = ~self._driven
+        if not free.any():
+            return math.inf
+        m_min = float(self.masses[free].min())
+        stiffness = float(extra_stiffness)
+        damping = float(extra_damping)
+        if self.ground is not None:
+            stiffness += self.ground.stiffness
+            damping += self.ground.damping
+        # Exact rest spectrum scaled by the worst element's stiffening, capped by the
+        # rigorous (looser) element bound.
+        omega_sq = min(health.omega_squared_bound,
+                       self.rest_omega_squared * health.stiffness_factor) + stiffness / m_min
+        rate = min(health.damping_rate_bound,
+                   self.rest_damping_rate * health.stretch_factor) + damping / m_min
+        return explicit_step_limit(name, math.sqrt(omega_sq), rate)
+
+    # --- stepping ------------------------------------------------------------------------
+
+    def _integrator(self, name):
+        if name not in self._integrators:
+            self._integrators[name] = make_integrator(name, self.geometry, self.masses)
+        return self._integrators[name]
+
+    def _force_model(self, constant_forces) -> ForceModel:
+        inv_masses = np.where(self._driven, 0.0, 1.0 / self.masses)
+        ground = self.ground
+        p = self.params
+        return ForceModel(
+            self.geometry.tets, self.geometry.inv_rest_edges, self.geometry.rest_volumes,
+            p.lame_lambda, p.lame_mu, p.damping_phi, p.damping_psi, p.inversion_stiffness,
+            p.inversion_threshold, p.damped, inv_masses, constant_forces,
+            ground is not None,
+            ground.normal_array() if ground is not None else np.array([0.0, 0.0, 1.0]),
+            float(ground.height) if ground is not None else 0.0,
+            float(ground.stiffness) if ground is not None else 0.0,
+            float(ground.damping) if ground is not None else 0.0,
+            np.flatnonzero(self._driven).astype(np.int32))
+
+    def _bounds(self, dt, external, energy: EnergyTerms) -> Bounds:
+        x, v = self._x, self._v
+        free = ~self._driven
+        m_min = float(self.masses[free].min()) if free.any() else float(self.masses.min())
+        speed = float(np.sqrt(np.max(np.einsum('ij,ij->i', v, v))))
+        force = float(np.sqrt(np.max(np.einsum('ij,ij->i', external, external))))
+        g = float(np.linalg.norm(self.gravity))
+        available = energy.kinetic + energy.elastic + energy.ground \
+            + self.total_mass * g * (self.rest_radius + speed * dt + g * dt * dt) \
+            + force * (speed * dt + force / m_min * dt * dt) + self._energy_floor
+        speed_limit = 10.0 * (speed + g * dt + force / m_min * dt
+                              + math.sqrt(2.0 * available / m_min))
+        centre = x.mean(axis=0)
+        radius = float(np.max(np.linalg.norm(x - centre, axis=1)))
+        radius_limit = self.max_stretch * max(self.rest_radius, radius) \
+            + 2.0 * (speed * dt + 0.5 * g * dt * dt + force / m_min * dt * dt)
+        return Bounds(speed_limit, centre, radius_limit)
+
+    def _plan(self, dt, health):
+        """Return (integrator, substeps, stable_dt, events) for the first attempt."""
+        name = self.integrator_name
+        events = []
+        if name == 'implicit':
+            substeps = 1 if self.implicit_max_dt is None else \
+                max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
+            return name, substeps, math.inf, events
+        stable = self.safety * self._limit(name, health)
+        substeps = max(1, math.ceil(dt / stable - 1e-9)) if math.isfinite(stable) else 1
+        if substeps > self.max_substeps:
+            events.append(f'{name} needs {substeps} substeps of {stable:.3g} s for '
+                          f'dt={dt:.3g} s (max_substeps={self.max_substeps})')
+            if self.fallback is None or self.fallback == name:
+                return None, substeps, stable, events
+            events.append(f'adapted: using {self.fallback} for this step')
+            return self.fallback, self._fallback_substeps(dt, health), stable, events
+        return name, substeps, stable, events
+
+    def _fallback_substeps(self, dt, health):
+        if self.fallback == 'implicit':
+            if self.implicit_max_dt is None:
+                return 1
+            return max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
+        stable = self.safety * self._limit(self.fallback, health)
+        return max(1, math.ceil(dt / stable - 1e-9))
+
+    def step(self, dt: float, external_forces: Optional[np.ndarray] = None) -> StepReport:
+        """Advance the body by ``dt`` seconds and return a StepReport.
+
+        external_forces: (M, 3) float64 N per coarse vertex, constant over the step (contact
+        forces); ignored on driven vertices. A non-finite dt or force raises DftcError.
+        """
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise DftcError(f'{self.name}: step dt={dt!r}; expected a finite dt > 0 s')
+        external = self._no_forces if external_forces is None else _finite_vectors(
+            external_forces, (self.vertex_count, 3), f'{self.name}: external_forces')
+        health = self.health()
+        name, substeps, stable, events = self._plan(dt, health)
+        start_energy = self._energy(self._x, self._v)
+        if not self._history:
+            self._history.append((start_energy.total, self._work_total))
+        if name is None:
+            return self._report(False, 'refused', dt, self.integrator_name, 0, stable,
+                                start_energy, 0.0, health, 0, events + [
+                                    'refused: no fallback integrator'])
+        adapted = name != self.integrator_name
+        constant = external + self.masses[:, None] * self.gravity
+        model = self._force_model(np.ascontiguousarray(constant))
+        free = ~self._driven
+        external_free = np.where(free[:, None], external, 0.0)
+        bounds = self._bounds(dt, external, start_energy)
+        scale = max(start_energy.kinetic + start_energy.elastic + start_energy.ground
+                    + self.total_mass * float(np.linalg.norm(self.gravity))
+                    * self.rest_radius, self._energy_floor)
+        x0 = self._x.copy()
+        v0 = self._v.copy()
+        attempts = 0
+        for attempt_name, attempt_substeps in self._attempts(name, substeps, dt, health):
+            attempts += 1
+            integrator = self._integrator(attempt_name)
+            sub_dt = dt / attempt_substeps
+            result = integrator.run(self._x, self._v, sub_dt, attempt_substeps, model, bounds,
+                                    self.params)
+            label = f'attempt {attempts} ({attempt_name}, {attempt_substeps} x {sub_dt:.3g} s)'
+            problem = None
+            if result.status != STATUS_OK:
+                problem = f'{STATUS_TEXT[result.status]} at substep {result.substeps}'
+            else:
+                end_energy = self._energy(self._x, self._v)
+                work = float(np.sum(external_free * (self._x - x0))) + result.driven_work
+                growth = (end_energy.total - start_energy.total - work) / max(
+                    scale, abs(work))
+                window_energy, window_work = self._history[0]
+                window_growth = (end_energy.total - window_energy
+                                 - (self._work_total + work - window_work)) / max(
+                                     scale, abs(work))
+                if not math.isfinite(end_energy.total):
+                    problem = 'energy became non-finite'
+                elif growth > self.energy_tolerance:
+                    problem = (f'energy grew by {growth:.3g} of its scale '
+                               f'(tolerance {self.energy_tolerance:.3g})')
+                elif window_growth > 4.0 * self.energy_tolerance:
+                    problem = (f'energy grew by {window_growth:.3g} of its scale over the '
+                               f'last {len(self._history)} steps')
+            if problem is None:
+                self._work_total += work
+                self._history.append((end_energy.total, self._work_total))
+                self.time += dt
+                outcome = 'recovered' if attempts > 1 else ('adapted' if adapted else 'ok')
+                return self._report(True, outcome, dt, attempt_name, attempt_substeps, stable,
+                                    end_energy, growth, self.health(), attempts, events)
+            events.append(f'{label}: {problem}; state restored')
+            self._x[:] = x0
+            self._v[:] = v0
+        events.append('refused: every attempt failed; state left at the step start')
+        return self._report(False, 'refused', dt, name, 0, stable, start_energy, 0.0, health,
+                            attempts, events)
+
+    def _attempts(self, name, substeps, dt, health):
+        """Yield (integrator, substeps) of the first attempt and of the retries."""
+        yield name, substeps
+        if name != 'implicit':
+            yield name, substeps * 4
+        fallback = self.fallback
+        if fallback is not None and fallback != name:
+            base = self._fallback_substeps(dt, health)
+            yield fallback, base
+            yield fallback, base * 8
+        elif name == 'implicit':
+            yield name, substeps * 8
+            yield name, substeps * 64
+
+    def _report(self, ok, outcome, dt, integrator, substeps, stable, energy, growth, health,
+                attempts, events) -> StepReport:
+        speed = float(np.sqrt(np.max(np.einsum('ij,ij->i', self._v, self._v))))
+        return StepReport(ok, outcome, dt, integrator, int(substeps), float(stable), energy,
+                          float(growth), float(health.min_volume_ratio),
+                          int(health.inverted_count), speed, int(attempts), tuple(events))

@@ -1,0 +1,397 @@
+"""Time integrators of the coarse FEM behind one interface, and their stable time steps.
+
+Three integrators advance positions ``x`` and velocities ``v`` ((M, 3) float64, m and m/s)
+by ``n`` substeps of ``dt`` seconds under the tet forces, a constant per-vertex force (gravity
+plus external loads, N) and an optional penalty ground plane:
+
+* ``'rk4'`` -- classical fourth-order Runge-Kutta on (x, v), the paper's choice.
+* ``'symplectic'`` -- symplectic (semi-implicit) Euler: ``v += dt a(x, v); x += dt v``.
+* ``'implicit'`` -- backward Euler linearized once per substep (Baraff & Witkin):
+  ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``, solved with scipy.sparse; ``K`` and ``D`` are
+  the force Jacobians of fem.TangentAssembler plus the ground springs and dashpots.
+
+Driven vertices (fixed or prescribed) have zero inverse mass: they keep their velocity and move
+``x += dt v`` exactly. Each run stops at the first substep whose state is not finite, exceeds
+the speed limit or leaves the allowed ball (see :class:`Bounds`) and reports a status code, so
+a blow-up never runs on. The caller (deformable.DeformableBody) restores and retries.
+
+Stable step of the explicit schemes for the linearized mode ``x'' + c x' + w^2 x = 0``
+(:func:`explicit_step_limit`): symplectic Euler is stable for ``dt <= 4 / (c + sqrt(c^2 +
+4 w^2))`` (``2 / w`` undamped); RK4 where ``|R(dt s)| <= 1`` for both roots ``s`` of
+``s^2 + c s + w^2``, ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` (``2 sqrt(2) / w`` undamped),
+found numerically.
+"""
+
+import math
+from typing import NamedTuple
+import warnings
+
+from dftc_ros.core.fem import accumulate_tet_forces, TangentAssembler
+from dftc_ros.core.ground import accumulate_ground_forces, ground_tangent_coefficients
+from numba import njit
+import numpy as np
+import scipy.sparse.linalg
+
+INTEGRATORS = ('rk4', 'symplectic', 'implicit')
+EXPLICIT_INTEGRATORS = ('rk4', 'symplectic')
+
+STATUS_OK = 0
+STATUS_NOT_FINITE = 1
+STATUS_TOO_FAST = 2
+STATUS_ESCAPED = 3
+STATUS_SOLVE_FAILED = 4
+STATUS_TEXT = {
+    STATUS_OK: 'ok',
+    STATUS_NOT_FINITE: 'state became non-finite',
+    STATUS_TOO_FAST: 'a vertex exceeded the speed bound',
+    STATUS_ESCAPED: 'a vertex left the displacement bound',
+    STATUS_SOLVE_FAILED: 'the implicit linear solve failed',
+}
+
+
+class ForceModel(NamedTuple):
+    """Everything the force evaluation needs during one run (fixed over the run).
+
+    tets (T, 4) int32, inv_rest_edges (T, 3, 3) float64, rest_volumes (T,) float64 m^3: the
+    fem.TetGeometry arrays. lam, mu (Pa), phi, psi (Pa s), kappa (Pa), j_threshold, damped:
+    fem.ElasticParameters. inv_masses: (M,) float64 1/kg, 0 for driven vertices.
+    constant_forces: (M, 3) float64 N, gravity plus external loads. has_ground: bool;
+    ground_normal (3,) float64, ground_height m, ground_stiffness N/m, ground_damping N s/m.
+    driven_ids: (D,) int32 vertices with prescribed motion.
+    """
+
+    tets: np.ndarray
+    inv_rest_edges: np.ndarray
+    rest_volumes: np.ndarray
+    lam: float
+    mu: float
+    phi: float
+    psi: float
+    kappa: float
+    j_threshold: float
+    damped: bool
+    inv_masses: np.ndarray
+    constant_forces: np.ndarray
+    has_ground: bool
+    ground_normal: np.ndarray
+    ground_height: float
+    ground_stiffness: float
+    ground_damping: float
+    driven_ids: np.ndarray
+
+
+class Bounds(NamedTuple):
+    """Blow-up bounds checked after every substep.
+
+    speed_limit: m/s, no vertex may move faster. center: (3,) float64 m and radius_limit: m,
+    every vertex must stay inside this ball.
+    """
+
+    speed_limit: float
+    center: np.ndarray
+    radius_limit: float
+
+
+class RunResult(NamedTuple):
+    """Outcome of one integrator run.
+
+    status: STATUS_* code. substeps: substeps completed (including a failing one).
+    driven_work: J, work done on the body by the driven vertices (estimate).
+    filtered_tets: implicit only, tets whose stiffness was filtered to be definite, summed
+    over the substeps (fem.tet_tangent_blocks).
+    """
+
+    status: int
+    substeps: int
+    driven_work: float
+    filtered_tets: int = 0
+
+
+@njit(cache=True, nogil=True)
+def compute_forces(x, v, model, forces):
+    """Write the total force (N) on every vertex into ``forces`` ((M, 3) float64)."""
+    forces[:] = model.constant_forces
+    accumulate_tet_forces(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
+                          model.lam, model.mu, model.phi, model.psi, model.kappa,
+                          model.j_threshold, model.damped, forces)
+    if model.has_ground:
+        accumulate_ground_forces(x, v, model.ground_normal, model.ground_height,
+                                 model.ground_stiffness, model.ground_damping, forces)
+
+
+@njit(cache=True, nogil=True)
+def check_state(x, v, bounds):
+    """Return STATUS_OK or the first bound that (x, v) violates."""
+    speed_sq = bounds.speed_limit * bounds.speed_limit
+    radius_sq = bounds.radius_limit * bounds.radius_limit
+    worst = STATUS_OK
+    for i in range(x.shape[0]):
+        s = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        dx = x[i, 0] - bounds.center[0]
+        dy = x[i, 1] - bounds.center[1]
+        dz = x[i, 2] - bounds.center[2]
+        r = dx * dx + dy * dy + dz * dz
+        if not (np.isfinite(s) and np.isfinite(r)):
+            return STATUS_NOT_FINITE
+        if s > speed_sq:
+            worst = STATUS_TOO_FAST
+        elif r > radius_sq and worst == STATUS_OK:
+            worst = STATUS_ESCAPED
+    return worst
+
+
+@njit(cache=True, nogil=True)
+def _driven_power(forces, v, driven_ids):
+    """Return the power (W) the drivers put in: -sum over driven vertices of f . v."""
+    power = 0.0
+    for k in range(driven_ids.shape[0]):
+        i = driven_ids[k]
+        power -= forces[i, 0] * v[i, 0] + forces[i, 1] * v[i, 1] + forces[i, 2] * v[i, 2]
+    return power
+
+
+@njit(cache=True, nogil=True)
+def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces):
+    """Advance (x, v) in place by ``substeps`` symplectic Euler steps of ``dt`` seconds.
+
+    forces: (M, 3) float64 scratch. Returns (status, substeps done, driven work J).
+    """
+    work = 0.0
+    inv_m = model.inv_masses
+    for step in range(substeps):
+        compute_forces(x, v, model, forces)
+        work += dt * _driven_power(forces, v, model.driven_ids)
+        for i in range(x.shape[0]):
+            for d in range(3):
+                v[i, d] += dt * inv_m[i] * forces[i, d]
+                x[i, d] += dt * v[i, d]
+        status = check_state(x, v, bounds)
+        if status != STATUS_OK:
+            return status, step + 1, work
+    return STATUS_OK, substeps, work
+
+
+@njit(cache=True, nogil=True)
+def rk4_run(x, v, dt, substeps, model, bounds, scratch):
+    """Advance (x, v) in place by ``substeps`` classical RK4 steps of ``dt`` seconds.
+
+    scratch: (5, M, 3) float64. Returns (status, substeps done, driven work J).
+    """
+    stage_x = scratch[0]
+    stage_v = scratch[1]
+    sum_x = scratch[2]
+    sum_v = scratch[3]
+    forces = scratch[4]
+    inv_m = model.inv_masses
+    count = x.shape[0]
+    work = 0.0
+    half = 0.5 * dt
+    for step in range(substeps):
+        # Stage 1 at (x, v).
+        compute_forces(x, v, model, forces)
+        work += dt / 6.0 * _driven_power(forces, v, model.driven_ids)
+        for i in range(count):
+            for d in range(3):
+                a = inv_m[i] * forces[i, d]
+                sum_x[i, d] = v[i, d]
+                sum_v[i, d] = a
+                stage_x[i, d] = x[i, d] + half * v[i, d]
+                stage_v[i, d] = v[i, d] + half * a
+        # Stages 2 and 3 at the half step.
+        for stage in range(2):
+            compute_forces(stage_x, stage_v, model, forces)
+            work += dt / 3.0 * _driven_power(forces, stage_v, model.driven_ids)
+            step_size = half if stage == 0 else dt
+            for i in range(count):
+                for d in range(3):
+                    a = inv_m[i] * forces[i, d]
+                    kx = stage_v[i, d]
+                    sum_x[i, d] += 2.0 * kx
+                    sum_v[i, d] += 2.0 * a
+                    stage_x[i, d] = x[i, d] + step_size * kx
+                    stage_v[i, d] = v[i, d] + step_size * a
+        # Stage 4 at the full step.
+        compute_forces(stage_x, stage_v, model, forces)
+        work += dt / 6.0 * _driven_power(forces, stage_v, model.driven_ids)
+        for i in range(count):
+            for d in range(3):
+                x[i, d] += dt / 6.0 * (sum_x[i, d] + stage_v[i, d])
+                v[i, d] += dt / 6.0 * (sum_v[i, d] + inv_m[i] * forces[i, d])
+        status = check_state(x, v, bounds)
+        if status != STATUS_OK:
+            return status, step + 1, work
+    return STATUS_OK, substeps, work
+
+
+class SymplecticEuler:
+    """Symplectic Euler; explicit, stable below :func:`explicit_step_limit`."""
+
+    name = 'symplectic'
+    explicit = True
+
+    def __init__(self, vertex_count: int):
+        self._forces = np.zeros((vertex_count, 3))
+
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None):
+        """Advance (x, v) in place; return a RunResult."""
+        status, done, work = symplectic_euler_run(x, v, float(dt), int(substeps), model,
+                                                  bounds, self._forces)
+        return RunResult(int(status), int(done), float(work))
+
+
+class RungeKutta4:
+    """Classical fourth-order Runge-Kutta; explicit, stable below explicit_step_limit."""
+
+    name = 'rk4'
+    explicit = True
+
+    def __init__(self, vertex_count: int):
+        self._scratch = np.zeros((5, vertex_count, 3))
+
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None):
+        """Advance (x, v) in place; return a RunResult."""
+        status, done, work = rk4_run(x, v, float(dt), int(substeps), model, bounds,
+                                     self._scratch)
+        return RunResult(int(status), int(done), float(work))
+
+
+class BackwardEuler:
+    """Linearized backward Euler with a sparse direct solve; unconditionally stable (linear).
+
+    masses: (M,) float64 kg. project: make indefinite element stiffness blocks definite.
+    """
+
+    name = 'implicit'
+    explicit = False
+
+    def __init__(self, geometry, masses: np.ndarray, project: bool = True):
+        self.assembler = TangentAssembler(geometry, masses.shape[0])
+        self.project = project
+        self._dof_masses = np.repeat(np.asarray(masses, dtype=np.float64), 3)
+        self._forces = np.zeros((masses.shape[0], 3))
+        self._spring = np.zeros(masses.shape[0])
+        self._dashpot = np.zeros(masses.shape[0])
+        counts = np.diff(self.assembler.indptr)
+        self._slot_rows = np.repeat(np.arange(counts.size), counts)
+        self._driven_key = None
+        self._driven_mask = None
+        self._driven_dofs = None
+
+    def _driven_slots(self, driven_ids: np.ndarray):
+        key = driven_ids.tobytes()
+        if key != self._driven_key:
+            dof = np.zeros(self._dof_masses.size, dtype=bool)
+            dofs = (3 * driven_ids[:, None].astype(np.int64) + np.arange(3)).ravel()
+            dof[dofs] = True
+            self._driven_mask = dof[self._slot_rows] | dof[self.assembler.indices]
+            self._driven_dofs = dofs
+            self._driven_key = key
+        return self._driven_mask, self._driven_dofs
+
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params):
+        """Advance (x, v) in place; return a RunResult. ``params``: fem.ElasticParameters."""
+        assembler = self.assembler
+        work = 0.0
+        filtered_total = 0
+        mask, driven_dofs = self._driven_slots(model.driven_ids)
+        normal = model.ground_normal
+        outer = np.outer(normal, normal)
+        for step in range(int(substeps)):
+            compute_forces(x, v, model, self._forces)
+            work += dt * _driven_power(self._forces, v, model.driven_ids)
+            stiffness, damping, filtered = assembler.assemble(x, v, params, self.project)
+            filtered_total += filtered
+            if model.has_ground:
+                ground_tangent_coefficients(x, v, normal, model.ground_height,
+                                            model.ground_stiffness, model.ground_damping,
+                                            self._spring, self._dashpot)
+                blocks = assembler.vertex_block_slots
+                np.add.at(stiffness, blocks.ravel(),
+                          (-self._spring[:, None, None] * outer).ravel())
+                np.add.at(damping, blocks.ravel(),
+                          (-self._dashpot[:, None, None] * outer).ravel())
+            k_matrix = assembler.matrix(stiffness)
+            rhs = dt * (self._forces.ravel() + dt * (k_matrix @ v.ravel()))
+            system = -dt * damping - dt * dt * stiffness
+            system[assembler.diagonal_slots] += self._dof_masses
+            if driven_dofs.size:
+                system[mask] = 0.0
+                system[assembler.diagonal_slots[driven_dofs]] = 1.0
+                rhs[driven_dofs] = 0.0
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore')
+                try:
+                    dv = scipy.sparse.linalg.spsolve(assembler.matrix(system).tocsc(), rhs)
+                except (RuntimeError, ValueError):
+                    return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
+            if not np.all(np.isfinite(dv)):
+                return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
+            v += dv.reshape(-1, 3)
+            x += dt * v
+            status = check_state(x, v, bounds)
+            if status != STATUS_OK:
+                return RunResult(int(status), step + 1, work, filtered_total)
+        return RunResult(STATUS_OK, int(substeps), work, filtered_total)
+
+
+def make_integrator(name: str, geometry, masses: np.ndarray):
+    """Return the integrator called ``name`` (one of INTEGRATORS) for this mesh."""
+    if name == 'rk4':
+        return RungeKutta4(masses.shape[0])
+    if name == 'symplectic':
+        return SymplecticEuler(masses.shape[0])
+    if name == 'implicit':
+        return BackwardEuler(geometry, masses)
+    raise ValueError(f'integrator {name!r}: expected one of {", ".join(INTEGRATORS)}')
+
+
+@njit(cache=True)
+def _rk4_unstable(h, root_a, root_b):
+    for root in (root_a, root_b):
+        z = h * root
+        if abs(1.0 + z + z * z / 2.0 + z * z * z / 6.0 + z * z * z * z / 24.0) > 1.0 + 1e-12:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _rk4_step_limit(omega, c):
+    """Largest h with |R(h s)| <= 1 for both roots s of s^2 + c s + omega^2 (scan + bisect)."""
+    disc = np.sqrt(complex(c * c - 4.0 * omega * omega))
+    root_a = (-c + disc) / 2.0
+    root_b = (-c - disc) / 2.0
+    scale = max(abs(root_a), abs(root_b))
+    step = 3.5 / scale / 700.0
+    low = 0.0
+    high = -1.0
+    for k in range(1, 701):
+        if _rk4_unstable(k * step, root_a, root_b):
+            high = k * step
+            break
+        low = k * step
+    if high < 0.0:
+        return low
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        if _rk4_unstable(middle, root_a, root_b):
+            high = middle
+        else:
+            low = middle
+    return low
+
+
+def explicit_step_limit(integrator: str, omega: float, damping_rate: float = 0.0) -> float:
+    """Return the largest stable step (s) of ``integrator`` for ``x'' + c x' + w^2 x = 0``.
+
+    omega: w, rad/s (>= 0); damping_rate: c, 1/s (>= 0). ``inf`` for the implicit
+    integrator or a system with neither stiffness nor damping.
+    """
+    omega = float(omega)
+    c = float(damping_rate)
+    if integrator == 'implicit' or (omega <= 0.0 and c <= 0.0):
+        return math.inf
+    if integrator == 'symplectic':
+        return 4.0 / (c + math.sqrt(c * c + 4.0 * omega * omega))
+    if integrator != 'rk4':
+        raise ValueError(f'integrator {integrator!r}: expected one of {INTEGRATORS}')
+    return float(_rk4_step_limit(omega, c))

@@ -1,0 +1,112 @@
+"""Slow, literal reference of the FEM: O'Brien & Hodgins 1999 written exactly as printed.
+
+Per tet: beta = [m_0 .. m_3; 1 1 1 1]^-1, F = P beta_3, eps = F^T F - I,
+nu = F^T Fdot + Fdot^T F, sigma = lambda tr(eps) I + 2 mu eps + phi tr(nu) I + 2 psi nu,
+f = -(vol / 2) F sigma beta_3^T; plus the one-sided volume term of dftc_ros.core.fem
+(first Piola-Kirchhoff stress -kappa (J_c - J) det(F) F^-T for J < J_c). Plain numpy, one tet at
+a time, no shortcuts shared with the kernels.
+"""
+
+import numpy as np
+
+
+def beta_matrix(rest_corners):
+    """Return the 4x4 beta = [m_0..m_3; 1 1 1 1]^-1 of one tet; rest_corners (4, 3)."""
+    homogeneous = np.vstack([np.asarray(rest_corners, dtype=float).T, np.ones(4)])
+    return np.linalg.inv(homogeneous)
+
+
+def tet_volume(corners):
+    """Return the unsigned volume (m^3) of one tet; corners (4, 3)."""
+    c = np.asarray(corners, dtype=float)
+    return abs(np.dot(c[1] - c[0], np.cross(c[2] - c[0], c[3] - c[0]))) / 6.0
+
+
+def element_forces(rest_corners, corners, corner_velocities, lam, mu, phi=0.0, psi=0.0,
+                   kappa=0.0, j_threshold=0.6):
+    """Return the (4, 3) nodal forces (N) of one tet by the printed O'Brien & Hodgins formula."""
+    beta3 = beta_matrix(rest_corners)[:, :3]
+    p = np.asarray(corners, dtype=float).T
+    v = np.asarray(corner_velocities, dtype=float).T
+    f = p @ beta3
+    fdot = v @ beta3
+    eye = np.eye(3)
+    eps = f.T @ f - eye
+    nu = f.T @ fdot + fdot.T @ f
+    sigma = lam * np.trace(eps) * eye + 2.0 * mu * eps + phi * np.trace(nu) * eye \
+        + 2.0 * psi * nu
+    vol = tet_volume(rest_corners)
+    forces = -(vol / 2.0) * f @ sigma @ beta3.T
+    det = np.linalg.det(f)
+    if kappa > 0.0 and det < j_threshold:
+        piola = -kappa * (j_threshold - det) * det * np.linalg.inv(f).T
+        forces += -vol * piola @ beta3.T
+    return forces.T
+
+
+def element_energy(rest_corners, corners, lam, mu, kappa=0.0, j_threshold=0.6):
+    """Return the stored energy (J) of one tet: vol (mu/4 eps:eps + lam/8 tr(eps)^2 + ...)."""
+    beta3 = beta_matrix(rest_corners)[:, :3]
+    f = np.asarray(corners, dtype=float).T @ beta3
+    eps = f.T @ f - np.eye(3)
+    density = mu / 4.0 * np.sum(eps * eps) + lam / 8.0 * np.trace(eps) ** 2
+    det = np.linalg.det(f)
+    if kappa > 0.0 and det < j_threshold:
+        density += kappa / 2.0 * (j_threshold - det) ** 2
+    return tet_volume(rest_corners) * density
+
+
+def mesh_forces(rest, tets, positions, velocities, lam, mu, phi=0.0, psi=0.0, kappa=0.0,
+                j_threshold=0.6):
+    """Return the (M, 3) internal forces of a mesh, tet by tet."""
+    forces = np.zeros((len(rest), 3))
+    for tet in tets:
+        forces[list(tet)] += element_forces(rest[tet], positions[tet], velocities[tet], lam,
+                                            mu, phi, psi, kappa, j_threshold)
+    return forces
+
+
+def mesh_energy(rest, tets, positions, lam, mu, kappa=0.0, j_threshold=0.6):
+    """Return the stored elastic energy (J) of a mesh."""
+    return sum(element_energy(rest[t], positions[t], lam, mu, kappa, j_threshold)
+               for t in tets)
+
+
+def lumped_masses(rest, tets, density):
+    """Return (M,) masses: each tet gives a quarter of rho * vol to each of its corners."""
+    masses = np.zeros(len(rest))
+    for tet in tets:
+        for corner in tet:
+            masses[corner] += density * tet_volume(rest[tet]) / 4.0
+    return masses
+
+
+def finite_difference_jacobian(function, point, step):
+    """Return d function / d point by central differences; point (M, 3) -> (3M, 3M)."""
+    flat = np.asarray(point, dtype=float).ravel()
+    size = flat.size
+    jac = np.zeros((size, size))
+    for k in range(size):
+        plus = flat.copy()
+        minus = flat.copy()
+        plus[k] += step
+        minus[k] -= step
+        jac[:, k] = (function(plus.reshape(-1, 3)).ravel()
+                     - function(minus.reshape(-1, 3)).ravel()) / (2.0 * step)
+    return jac
+
+
+def rk4_step(x, v, dt, acceleration):
+    """One classical RK4 step of x' = v, v' = acceleration(x, v); returns (x, v)."""
+    k1x, k1v = v, acceleration(x, v)
+    k2x, k2v = v + dt / 2 * k1v, acceleration(x + dt / 2 * k1x, v + dt / 2 * k1v)
+    k3x, k3v = v + dt / 2 * k2v, acceleration(x + dt / 2 * k2x, v + dt / 2 * k2v)
+    k4x, k4v = v + dt * k3v, acceleration(x + dt * k3x, v + dt * k3v)
+    return (x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x),
+            v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
+
+
+def symplectic_euler_step(x, v, dt, acceleration):
+    """One symplectic Euler step: v += dt a(x, v); x += dt v. Returns (x, v)."""
+    v = v + dt * acceleration(x, v)
+    return x + dt * v, v
