@@ -32,6 +32,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 from dftc_ros.core.coarse import CoarseParams
 from dftc_ros.core.errors import ParameterRangeError, SceneError
+from dftc_ros.core.ground import GroundPlane
 from dftc_ros.core.material import Material
 
 KINDS = ('deformable', 'rigid', 'kinematic', 'static')
@@ -68,15 +69,6 @@ class Motion:
     twist: Twist = field(default_factory=Twist)
     start: float = 0.0
     stop: float = math.inf
-
-
-@dataclass(frozen=True)
-class GroundPlane:
-    """Horizontal plane z = height (m) pushing coarse vertices up with a penalty spring."""
-
-    height: float = 0.0
-    stiffness: float = 2.0e4
-    damping: float = 20.0
 
 
 @dataclass(frozen=True)
