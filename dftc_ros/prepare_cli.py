@@ -3,8 +3,9 @@
 from pathlib import Path
 import time
 
-from dftc_ros.core.prepare import prepare_object, PreparedCache
+from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.scene import find_scene, load_scene
+from dftc_ros.core.world import plan_scene, prepare_scene
 
 DESCRIPTION = ('Prepare every object of a scene (dense mesh, coarse tets, sphere tree), '
                'cached on disk, and print what each stage cost.')
@@ -17,18 +18,6 @@ def add_arguments(parser):
                         help='cache folder (default: $DFTC_CACHE_DIR or ~/.cache/dftc_ros)')
     parser.add_argument('--no-cache', action='store_true',
                         help='rebuild everything and write nothing to the cache')
-
-
-def objects_needing_trees(scene):
-    """Return the indices of objects that appear in at least one collision pair."""
-    return {i for pair in scene.collision_pairs() for i in pair}
-
-
-def prepare_scene(scene, cache):
-    """Prepare every object of ``scene``; returns the PreparedObject list in scene order."""
-    with_tree = objects_needing_trees(scene)
-    return [prepare_object(spec, needs_tree=i in with_tree, cache=cache)
-            for i, spec in enumerate(scene.objects)]
 
 
 def format_table(prepared) -> str:
@@ -59,10 +48,13 @@ def run(args) -> int:
     root = None if args.cache_dir is None else Path(args.cache_dir) / 'prepared'
     cache = PreparedCache(root, enabled=not args.no_cache)
     start = time.perf_counter()
-    prepared = prepare_scene(scene, cache)
+    plan = plan_scene(scene)
+    prepared = prepare_scene(scene, cache, plan)
     print(f'scene {scene.name} ({path}): {len(prepared)} objects, '
           f'cache {cache.root if cache.enabled else "disabled"}')
     print(format_table(prepared))
+    for line in plan.describe():
+        print(f'  plan: {line}')
     for p in prepared:
         for note in p.dense.repairs + p.coarse.notes:
             print(f'  {p.name}: {note}')
