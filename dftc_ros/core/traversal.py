@@ -48,8 +48,8 @@ STATUS_QUEUE_FULL = 2       # the next expansion does not fit into the queue
 STATUS_COLLISIONS_FULL = 3  # the next leaf pair does not fit into COLLISIONLIST
 
 # Slots of the int64 ``counters`` array shared by the kernel and its driver.
-COUNTER_HEAD = 0        # ring position of the first queued pair
-COUNTER_SIZE = 1        # queued pairs
+COUNTER_HEAD = 0        # queue row of the first queued pair
+COUNTER_TAIL = 1        # queue row after the last queued pair
 COUNTER_PEAK = 2        # largest queue size seen
 COUNTER_TESTS = 3       # sphere tests done
 COUNTER_COLLISIONS = 4  # entries in COLLISIONLIST
@@ -57,113 +57,191 @@ COUNTER_LENGTH = 5
 
 ORDERS = ('breadth_first', 'depth_first')
 REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
+_UNLIMITED = np.iinfo(np.int64).max
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _traverse(first_child, child_count, level, centers, radii, owner, pair_first, queue,
+              collisions, counters, pair_pushed, pair_level, max_tests, max_children,
+              depth_first):
+    capacity = queue.shape[0]
+    collision_capacity = collisions.shape[0]
+    head = counters[0]
+    tail = counters[1]
+    peak = counters[2]
+    found = counters[4]
+    done = 0
+    status = STATUS_DONE
+    while head < tail:
+        if done >= max_tests:
+            status = STATUS_BUDGET
+            break
+        if not depth_first and head > 0 and (capacity - tail) < 64 * max_children:
+            for i in range(tail - head):  # move the queued rows to the front
+                queue[i, 0] = queue[head + i, 0]
+                queue[i, 1] = queue[head + i, 1]
+                queue[i, 2] = queue[head + i, 2]
+            tail -= head
+            head = 0
+        # tests that surely fit: each pushes at most max_children rows and one collision
+        safe = min((capacity - tail) // max_children, collision_capacity - found,
+                   max_tests - done)
+        checked = safe <= 0
+        if checked:
+            safe = 1
+        stop = done + safe
+        while head < tail and done < stop:
+            if depth_first:
+                tail -= 1
+                slot = tail
+            else:
+                slot = head
+                head += 1
+            s1 = queue[slot, 0]
+            s2 = queue[slot, 1]
+            done += 1
+            dx = centers[s1, 0] - centers[s2, 0]
+            dy = centers[s1, 1] - centers[s2, 1]
+            dz = centers[s1, 2] - centers[s2, 2]
+            reach = radii[s1] + radii[s2]
+            if dx * dx + dy * dy + dz * dz > reach * reach:
+                continue
+            count1 = child_count[s1]
+            count2 = child_count[s2]
+            pair = queue[slot, 2]
+            if count1 == 0 and count2 == 0:
+                if checked and found >= collision_capacity:
+                    status = STATUS_COLLISIONS_FULL
+                    break
+                if owner[s1] == pair_first[pair]:
+                    collisions[found, 0] = s1
+                    collisions[found, 1] = s2
+                else:
+                    collisions[found, 0] = s2
+                    collisions[found, 1] = s1
+                collisions[found, 2] = pair
+                found += 1
+            else:
+                if count2 == 0:
+                    parent = s1
+                    other = s2
+                    count = count1
+                else:
+                    parent = s2
+                    other = s1
+                    count = count2
+                if checked and tail + count > capacity:
+                    status = STATUS_QUEUE_FULL
+                    break
+                first = first_child[parent]
+                for k in range(count):
+                    # depth-first pushes the last child first: the first child pops first
+                    queue[tail, 0] = first + (count - 1 - k if depth_first else k)
+                    queue[tail, 1] = other
+                    queue[tail, 2] = pair
+                    tail += 1
+                pair_pushed[pair] += count
+                if tail - head > peak:
+                    peak = tail - head
+            deepest = level[s1] if level[s1] > level[s2] else level[s2]
+            if deepest > pair_level[pair]:
+                pair_level[pair] = deepest
+        if status != STATUS_DONE:
+            # no room: give the pair back untested, so capacities never change the answer
+            done -= 1
+            if depth_first:
+                tail += 1
+            else:
+                head -= 1
+            break
+    counters[0] = head
+    counters[1] = tail
+    counters[2] = peak
+    counters[3] += done
+    counters[4] = found
+    return status
 
 
 @njit(cache=True, nogil=True)
-def traverse_chunk(first_child, child_count, level, centers, radii, queue, collisions,
-                   counters, pair_tests, pair_level, max_tests, depth_first):
-    """Pop and test up to ``max_tests`` queued sphere pairs (one bounded chunk).
+def breadth_first_chunk(first_child, child_count, level, centers, radii, owner, pair_first,
+                        queue, collisions, counters, pair_pushed, pair_level, max_tests,
+                        max_children):
+    """Pop and test up to ``max_tests`` queued sphere pairs, FIFO (one bounded chunk).
 
     first_child: (S,) int32 -- global index of the first child, -1 for a leaf.
     child_count: (S,) int32 -- number of children.
     level: (S,) int32 -- depth of each sphere in its own tree.
     centers: (S, 3) float64, metres; radii: (S,) float64, metres -- current spheres.
-    queue: (C, 3) int32 -- ring buffer of (sphere 1, sphere 2, object pair) rows.
-    collisions: (K, 3) int32 -- COLLISIONLIST rows, ``counters[4]`` of them in use.
-    counters: (5,) int64 -- head, size, peak, tests, collisions (updated in place).
-    pair_tests: (P,) int64 -- tests per object pair (updated in place).
-    pair_level: (P,) int32 -- deepest sphere level tested per object pair (updated in place).
+    owner: (S,) int32 -- object of each sphere.
+    pair_first: (P,) int32 -- first object of each object pair (orients COLLISIONLIST rows).
+    queue: (C, 3) int32 -- rows head..tail-1 are queued (sphere 1, sphere 2, object pair).
+    collisions: (K, 3) int32 -- COLLISIONLIST rows (sphere of pair_first, other, pair).
+    counters: (5,) int64 -- head, tail, peak, tests, collisions (updated in place).
+    pair_pushed: (P,) int64 -- pairs queued by each object pair's expansions (in place).
+    pair_level: (P,) int32 -- deepest sphere level found overlapping per pair (in place).
     max_tests: int -- test allowance of this chunk.
-    depth_first: bool -- LIFO (stack) instead of FIFO.
+    max_children: int >= 1 -- largest child_count of any sphere.
 
-    Returns one of the STATUS_* codes. Room is checked *before* a pair is tested, so the
-    sequence of tests does not depend on the queue capacities.
+    Returns one of the STATUS_* codes. Runs of tests that surely fit are done without room
+    checks; near the end of the queue the queued rows move to the front, and a pair that needs
+    room that is not there is put back untested, so the sequence of tests never depends on
+    the capacities.
     """
-    capacity = queue.shape[0]
-    collision_capacity = collisions.shape[0]
-    head = counters[0]
-    size = counters[1]
-    peak = counters[2]
-    tests = counters[3]
-    found = counters[4]
-    done = 0
-    status = STATUS_DONE
-    while size > 0:
-        if done >= max_tests:
-            status = STATUS_BUDGET
-            break
-        if depth_first:
-            slot = head + size - 1
-            if slot >= capacity:
-                slot -= capacity
+    return _traverse(first_child, child_count, level, centers, radii, owner, pair_first,
+                     queue, collisions, counters, pair_pushed, pair_level, max_tests,
+                     max_children, False)
+
+
+@njit(cache=True, nogil=True)
+def depth_first_chunk(first_child, child_count, level, centers, radii, owner, pair_first,
+                      queue, collisions, counters, pair_pushed, pair_level, max_tests,
+                      max_children):
+    """Do what :func:`breadth_first_chunk` does with a LIFO stack (the counter-example)."""
+    return _traverse(first_child, child_count, level, centers, radii, owner, pair_first,
+                     queue, collisions, counters, pair_pushed, pair_level, max_tests,
+                     max_children, True)
+
+
+@njit(cache=True)
+def start_kernel(pairs, sphere_offsets, queue, counters, pair_first, pair_pushed, pair_level):
+    """Queue the root pair of every object pair and reset the counters.
+
+    pairs: (P, 2) int32; sphere_offsets: (N + 1,) int64; queue: (C >= P, 3) int32;
+    counters: (5,) int64; pair_first: (P,) int32 out; pair_pushed: (P,) int64 out;
+    pair_level: (P,) int32 out.
+    """
+    count = pairs.shape[0]
+    for p in range(count):
+        queue[p, 0] = sphere_offsets[pairs[p, 0]]
+        queue[p, 1] = sphere_offsets[pairs[p, 1]]
+        queue[p, 2] = p
+        pair_first[p] = pairs[p, 0]
+        pair_pushed[p] = 0
+        pair_level[p] = -1
+    counters[0] = 0
+    counters[1] = count
+    counters[2] = count
+    counters[3] = 0
+    counters[4] = 0
+
+
+@njit(cache=True)
+def oriented_rows(queue, head, tail, owner, pair_first, out):
+    """Copy queue rows head..tail-1 into ``out`` with the pair's first object's sphere first.
+
+    queue: (C, 3) int32; owner: (S,) int32; pair_first: (P,) int32; out: (tail - head, 3).
+    """
+    for i in range(tail - head):
+        s1 = queue[head + i, 0]
+        s2 = queue[head + i, 1]
+        pair = queue[head + i, 2]
+        if owner[s1] == pair_first[pair]:
+            out[i, 0] = s1
+            out[i, 1] = s2
         else:
-            slot = head
-        s1 = queue[slot, 0]
-        s2 = queue[slot, 1]
-        pair = queue[slot, 2]
-        leaf1 = child_count[s1] == 0
-        leaf2 = child_count[s2] == 0
-        if leaf1 and leaf2:
-            if found >= collision_capacity:
-                status = STATUS_COLLISIONS_FULL
-                break
-        else:
-            need = child_count[s1] if leaf2 else child_count[s2]
-            if size - 1 + need > capacity:
-                status = STATUS_QUEUE_FULL
-                break
-        # pop
-        size -= 1
-        if not depth_first:
-            head += 1
-            if head == capacity:
-                head = 0
-        # test
-        done += 1
-        pair_tests[pair] += 1
-        deepest = level[s1]
-        if level[s2] > deepest:
-            deepest = level[s2]
-        if deepest > pair_level[pair]:
-            pair_level[pair] = deepest
-        dx = centers[s1, 0] - centers[s2, 0]
-        dy = centers[s1, 1] - centers[s2, 1]
-        dz = centers[s1, 2] - centers[s2, 2]
-        reach = radii[s1] + radii[s2]
-        if dx * dx + dy * dy + dz * dz > reach * reach:
-            continue
-        if leaf1 and leaf2:
-            collisions[found, 0] = s1
-            collisions[found, 1] = s2
-            collisions[found, 2] = pair
-            found += 1
-            continue
-        if leaf2:
-            parent = s1
-            other = s2
-        else:
-            parent = s2
-            other = s1
-        first = first_child[parent]
-        count = child_count[parent]
-        for k in range(count):
-            # depth-first pushes the last child first, so the first child is popped first
-            child = first + (count - 1 - k if depth_first else k)
-            tail = head + size
-            if tail >= capacity:
-                tail -= capacity
-            queue[tail, 0] = child
-            queue[tail, 1] = other
-            queue[tail, 2] = pair
-            size += 1
-        if size > peak:
-            peak = size
-    counters[0] = head
-    counters[1] = size
-    counters[2] = peak
-    counters[3] = tests + done
-    counters[4] = found
-    return status
+            out[i, 0] = s2
+            out[i, 1] = s1
+        out[i, 2] = pair
 
 
 class PackedTrees(NamedTuple):
@@ -349,7 +427,8 @@ class TraversalResult(NamedTuple):
     pending: (Q, 3) int32 -- PAIRLIST left untested by an interrupt, same layout, queue order.
     tests: total sphere tests done.
     pair_tests: (P,) int64 -- sphere tests per object pair.
-    pair_level: (P,) int32 -- deepest tree level of a sphere tested per pair (-1: none).
+    pair_level: (P,) int32 -- deepest tree level of a sphere in an *overlapping* tested pair,
+        per object pair (-1: not even the root pair overlapped).
     peak_queue: largest PAIRLIST size during the run (entries of 12 bytes).
     queue_capacity: PAIRLIST capacity at the end (entries).
     interrupted: True when pending pairs remain.
@@ -416,7 +495,7 @@ def check_pairs(pairs, object_count: int) -> np.ndarray:
 
 
 class Traverser:
-    """Reusable driver of :func:`traverse_chunk` over a :class:`TreeSet`.
+    """Reusable driver of the chunk kernels over a :class:`TreeSet`.
 
     trees: the packed trees; their current spheres are read at every :meth:`run`.
     order: 'breadth_first' (FIFO, the paper's) or 'depth_first' (LIFO counter-example).
@@ -452,9 +531,15 @@ class Traverser:
         self.chunk_fraction = float(chunk_fraction)
         self.test_rate = float(test_rate)
         self.finish_estimate_s = 0.0
+        self._kernel = depth_first_chunk if order == 'depth_first' else breadth_first_chunk
+        self._max_children = max(1, int(trees.packed.child_count.max()))
         self._queue = np.zeros((int(initial_capacity), 3), dtype=INDEX_DTYPE)
         self._collisions = np.zeros((int(initial_capacity), 3), dtype=INDEX_DTYPE)
         self._counters = np.zeros(COUNTER_LENGTH, dtype=np.int64)
+        self._pair_first = np.zeros(0, dtype=INDEX_DTYPE)
+        self._pair_pushed = np.zeros(0, dtype=np.int64)
+        self._pair_level = np.zeros(0, dtype=INDEX_DTYPE)
+        self._checked_pairs = None
 
     @property
     def tests_done(self) -> int:
@@ -462,37 +547,33 @@ class Traverser:
         return int(self._counters[COUNTER_TESTS])
 
     def warm_up(self) -> None:
-        """Compile the kernel (if not cached) before anything is timed."""
+        """Compile the kernels (if not cached) before anything is timed."""
         if self.trees.object_count >= 2:
             self.run(np.array([[0, 1]]), Budget.exhaustive())
-        else:
-            self._call(np.zeros(1, dtype=np.int64), np.zeros(1, dtype=INDEX_DTYPE), 0)
+            self.run(np.array([[0, 1]]), Budget.seconds(1e-3))
 
-    def _call(self, pair_tests, pair_level, allowance: int) -> int:
+    def _call(self, allowance: int) -> int:
         packed = self.trees.packed
-        return traverse_chunk(packed.first_child, packed.child_count, packed.level,
-                              self.trees.centers, self.trees.radii, self._queue,
-                              self._collisions, self._counters, pair_tests, pair_level,
-                              allowance, self.order == 'depth_first')
-
-    def _ring_in_order(self) -> np.ndarray:
-        head = int(self._counters[COUNTER_HEAD])
-        size = int(self._counters[COUNTER_SIZE])
-        capacity = self._queue.shape[0]
-        if head + size <= capacity:
-            return self._queue[head:head + size].copy()
-        return np.concatenate([self._queue[head:], self._queue[:head + size - capacity]])
+        return self._kernel(packed.first_child, packed.child_count, packed.level,
+                            self.trees.centers, self.trees.radii, packed.owner,
+                            self._pair_first, self._queue, self._collisions, self._counters,
+                            self._pair_pushed, self._pair_level, allowance,
+                            self._max_children)
 
     def _grow(self, status: int) -> bool:
         """Enlarge the list that is full; False when ``max_queue`` forbids it."""
+        counters = self._counters
         if status == STATUS_QUEUE_FULL:
             capacity = self._queue.shape[0]
             if capacity >= self.max_queue:
                 return False
-            rows = self._ring_in_order()
-            self._queue = np.zeros((min(2 * capacity, self.max_queue), 3), dtype=INDEX_DTYPE)
-            self._queue[:rows.shape[0]] = rows
-            self._counters[COUNTER_HEAD] = 0
+            head = int(counters[COUNTER_HEAD])
+            tail = int(counters[COUNTER_TAIL])
+            grown = np.zeros((min(2 * capacity, self.max_queue), 3), dtype=INDEX_DTYPE)
+            grown[:tail - head] = self._queue[head:tail]
+            self._queue = grown
+            counters[COUNTER_HEAD] = 0
+            counters[COUNTER_TAIL] = tail - head
             return True
         capacity = self._collisions.shape[0]
         if capacity >= self.max_queue:
@@ -502,6 +583,16 @@ class Traverser:
         self._collisions = grown
         return True
 
+    def _pairs(self, pairs) -> np.ndarray:
+        """Check the pairs, skipped when the caller passes the same unchanged array again."""
+        last = self._checked_pairs
+        if last is not None and pairs is last[0] and pairs.tobytes() == last[1]:
+            return last[2]
+        checked = check_pairs(pairs, self.trees.object_count)
+        if isinstance(pairs, np.ndarray):
+            self._checked_pairs = (pairs, pairs.tobytes(), checked)
+        return checked
+
     def run(self, pairs, budget: Budget = Budget.exhaustive()) -> TraversalResult:
         """Traverse every candidate object pair under one shared budget.
 
@@ -510,35 +601,30 @@ class Traverser:
         """
         clock = budget.clock if budget.clock is not None else time.perf_counter
         start = clock()
-        pairs = check_pairs(pairs, self.trees.object_count)
-        if budget.kind not in ('exhaustive', 'tests', 'seconds'):
-            raise DftcError(f'budget kind {budget.kind!r} unknown')
+        pairs = self._pairs(pairs)
+        kind = budget.kind
+        if kind not in ('exhaustive', 'tests', 'seconds'):
+            raise DftcError(f'budget kind {kind!r} unknown')
         count = pairs.shape[0]
-        offsets = self.trees.packed.sphere_offsets
         if count > self._queue.shape[0]:
             if count > self.max_queue:
                 raise DftcError(f'{count} object pairs exceed max_queue = {self.max_queue}')
             self._queue = np.zeros((max(count, 2 * self._queue.shape[0]), 3),
                                    dtype=INDEX_DTYPE)
-        self._queue[:count, 0] = offsets[pairs[:, 0]]
-        self._queue[:count, 1] = offsets[pairs[:, 1]]
-        self._queue[:count, 2] = np.arange(count, dtype=INDEX_DTYPE)
         counters = self._counters
-        counters[:] = 0
-        counters[COUNTER_SIZE] = count
-        counters[COUNTER_PEAK] = count
-        pair_tests = np.zeros(count, dtype=np.int64)
-        pair_level = np.full(count, -1, dtype=INDEX_DTYPE)
+        self._pair_first = np.empty(count, dtype=INDEX_DTYPE)
+        self._pair_pushed = np.empty(count, dtype=np.int64)
+        self._pair_level = np.empty(count, dtype=INDEX_DTYPE)
+        start_kernel(pairs, self.trees.packed.sphere_offsets, self._queue, counters,
+                     self._pair_first, self._pair_pushed, self._pair_level)
         chunks = 0
         reason = 'complete'
-        if budget.kind == 'seconds':
-            reason, chunks = self._run_timed(start, budget.value, clock, pair_tests,
-                                             pair_level)
+        if kind == 'seconds':
+            reason, chunks = self._run_timed(start, budget.value, clock)
         else:
-            limit = budget.value if budget.kind == 'tests' else np.iinfo(np.int64).max
+            limit = budget.value if kind == 'tests' else _UNLIMITED
             while True:
-                allowance = int(min(limit - counters[COUNTER_TESTS], np.iinfo(np.int64).max))
-                status = self._call(pair_tests, pair_level, allowance)
+                status = self._call(limit - int(counters[COUNTER_TESTS]))
                 chunks += 1
                 if status == STATUS_DONE:
                     break
@@ -549,20 +635,36 @@ class Traverser:
                     reason = 'queue_limit'
                     break
         finish_start = clock()
-        result = self._package(pairs, pair_tests, pair_level, reason, chunks)
+        found = int(counters[COUNTER_COLLISIONS])
+        head = int(counters[COUNTER_HEAD])
+        tail = int(counters[COUNTER_TAIL])
+        collisions = self._collisions[:found].copy()
+        pending = np.empty((tail - head, 3), dtype=INDEX_DTYPE)
+        pair_tests = self._pair_pushed + 1
+        if tail > head:
+            oriented_rows(self._queue, head, tail, self.trees.packed.owner, self._pair_first,
+                          pending)
+            pair_tests -= np.bincount(pending[:, 2], minlength=count)
+        else:
+            reason = 'complete'
         end = clock()
         self._learn_finish(end - finish_start)
         elapsed = end - start
-        deadline = budget.value if budget.kind == 'seconds' else None
-        overshoot = max(0.0, elapsed - deadline) if deadline is not None else 0.0
-        return result._replace(elapsed_s=float(elapsed), deadline_s=deadline,
-                               overshoot_s=float(overshoot))
+        deadline = budget.value if kind == 'seconds' else None
+        return TraversalResult(
+            pairs=pairs, collisions=collisions, pending=pending,
+            tests=int(counters[COUNTER_TESTS]), pair_tests=pair_tests,
+            pair_level=self._pair_level, peak_queue=int(counters[COUNTER_PEAK]),
+            queue_capacity=int(self._queue.shape[0]), interrupted=tail > head, reason=reason,
+            order=self.order, elapsed_s=float(elapsed), deadline_s=deadline,
+            overshoot_s=float(max(0.0, elapsed - deadline)) if deadline is not None else 0.0,
+            chunks=chunks)
 
     def _learn_finish(self, seconds: float) -> None:
         if seconds >= 0.0:
             self.finish_estimate_s = max(seconds, 0.8 * self.finish_estimate_s + 0.2 * seconds)
 
-    def _run_timed(self, start: float, deadline: float, clock, pair_tests, pair_level):
+    def _run_timed(self, start: float, deadline: float, clock):
         counters = self._counters
         end_time = start + deadline
         chunks = 0
@@ -573,11 +675,11 @@ class Traverser:
             if allowance < self.min_chunk_tests:
                 return 'deadline', chunks
             allowance = min(allowance, self.max_chunk_tests)
-            before = counters[COUNTER_TESTS]
-            status = self._call(pair_tests, pair_level, allowance)
+            before = int(counters[COUNTER_TESTS])
+            status = self._call(allowance)
             chunks += 1
             after = clock()
-            done = counters[COUNTER_TESTS] - before
+            done = int(counters[COUNTER_TESTS]) - before
             spent = after - now
             now = after
             if done >= self.min_chunk_tests and spent > 0.0:
@@ -589,28 +691,3 @@ class Traverser:
                 return 'complete', chunks
             if status in (STATUS_QUEUE_FULL, STATUS_COLLISIONS_FULL) and not self._grow(status):
                 return 'queue_limit', chunks
-
-    def _package(self, pairs, pair_tests, pair_level, reason: str, chunks: int):
-        counters = self._counters
-        owner = self.trees.packed.owner
-        found = int(counters[COUNTER_COLLISIONS])
-        collisions = _orient(self._collisions[:found].copy(), pairs, owner)
-        pending = _orient(self._ring_in_order(), pairs, owner)
-        if pending.shape[0] == 0:
-            reason = 'complete'
-        return TraversalResult(
-            pairs=pairs, collisions=collisions, pending=pending,
-            tests=int(counters[COUNTER_TESTS]), pair_tests=pair_tests, pair_level=pair_level,
-            peak_queue=int(counters[COUNTER_PEAK]), queue_capacity=int(self._queue.shape[0]),
-            interrupted=bool(pending.shape[0] > 0), reason=reason, order=self.order,
-            elapsed_s=0.0, deadline_s=None, overshoot_s=0.0, chunks=chunks)
-
-
-def _orient(rows: np.ndarray, pairs: np.ndarray, owner: np.ndarray) -> np.ndarray:
-    """Swap the sphere columns where the first sphere is not from the pair's first object."""
-    if rows.shape[0] == 0:
-        return rows
-    flip = owner[rows[:, 0]] != pairs[rows[:, 2], 0]
-    if np.any(flip):
-        rows[flip, 0], rows[flip, 1] = rows[flip, 1].copy(), rows[flip, 0].copy()
-    return rows
