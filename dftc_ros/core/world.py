@@ -28,7 +28,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 from dftc_ros.core.broadphase import candidate_pairs
 from dftc_ros.core.deformable import DeformableBody
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.prepare import PreparedCache, PreparedObject, prepare_object
+from dftc_ros.core.prepare import prepare_object, PreparedCache, PreparedObject
 from dftc_ros.core.response import ContactResponse, penalty_response
 from dftc_ros.core.rigid import quaternion_multiply, quaternion_to_matrix, RigidBody
 from dftc_ros.core.rigid import rotation_quaternion
@@ -403,7 +403,7 @@ class PhysicsWorld:
 
 
 def _matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a (3, 3) rotation matrix."""
+    """Return the unit quaternion (x, y, z, w) of a (3, 3) rotation matrix."""
     m = rotation
     trace = m[0, 0] + m[1, 1] + m[2, 2]
     if trace > 0:
