@@ -467,10 +467,33 @@ class TraversalResult(NamedTuple):
         return np.bincount(self.pending[:, 2], minlength=self.pairs.shape[0])
 
 
+@njit(cache=True)
+def _pair_defect(pairs, object_count):
+    """Return (code, row) of the first bad pair: 1 out of range, 2 self pair, 3 repeated."""
+    count = pairs.shape[0]
+    keys = np.empty(count, dtype=np.int64)
+    for row in range(count):
+        a = pairs[row, 0]
+        b = pairs[row, 1]
+        if a < 0 or b < 0 or a >= object_count or b >= object_count:
+            return 1, row
+        if a == b:
+            return 2, row
+        keys[row] = min(a, b) * object_count + max(a, b)
+    order = np.argsort(keys, kind='mergesort')
+    first_repeat = count
+    for i in range(1, count):
+        if keys[order[i]] == keys[order[i - 1]]:
+            first_repeat = min(first_repeat, max(order[i], order[i - 1]))
+    if first_repeat < count:
+        return 3, first_repeat
+    return 0, -1
+
+
 def check_pairs(pairs, object_count: int) -> np.ndarray:
     """Return candidate object pairs as (P, 2) int32 after checking them.
 
-    Raises DftcError naming the first bad row: out of range, self pair or duplicate.
+    Raises DftcError naming the first bad row: out of range, self pair or repeated.
     """
     pairs = np.asarray(pairs)
     if pairs.size == 0:
@@ -478,20 +501,16 @@ def check_pairs(pairs, object_count: int) -> np.ndarray:
     if pairs.ndim != 2 or pairs.shape[1] != 2 or not np.issubdtype(pairs.dtype, np.integer):
         raise DftcError(f'object pairs must be a (P, 2) integer array, got {pairs.shape} '
                         f'{pairs.dtype}')
-    bad = np.nonzero((pairs < 0).any(axis=1) | (pairs >= object_count).any(axis=1))[0]
-    if bad.size:
-        raise DftcError(f'object pair {bad[0]} = {tuple(pairs[bad[0]])}: object index '
-                        f'outside 0..{object_count - 1}')
-    same = np.nonzero(pairs[:, 0] == pairs[:, 1])[0]
-    if same.size:
-        raise DftcError(f'object pair {same[0]} = {tuple(pairs[same[0]])}: an object cannot '
-                        'be paired with itself (self-collision is not supported)')
-    key = np.sort(pairs, axis=1)
-    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
-    if np.any(counts > 1):
-        row = int(np.sort(first[counts > 1])[0])
-        raise DftcError(f'object pair {row} = {tuple(pairs[row])} is listed more than once')
-    return np.ascontiguousarray(pairs, dtype=INDEX_DTYPE)
+    pairs = np.ascontiguousarray(pairs, dtype=np.int64)
+    code, row = _pair_defect(pairs, int(object_count))
+    if code:
+        shown = (int(pairs[row, 0]), int(pairs[row, 1]))
+        problem = {1: f'object index outside 0..{object_count - 1}',
+                   2: 'an object cannot be paired with itself (self-collision is not '
+                      'supported)',
+                   3: 'is listed more than once'}[code]
+        raise DftcError(f'object pair {row} = {shown}: {problem}')
+    return pairs.astype(INDEX_DTYPE)
 
 
 class Traverser:
