@@ -167,6 +167,10 @@ class DeformableBody:
         self.energy_tolerance = float(energy_tolerance)
         self.max_stretch = float(max_stretch)
         self._integrators = {}
+        corners = self.rest_positions[self.geometry.tets]
+        self.min_edge = float(min(np.linalg.norm(corners[:, i] - corners[:, j], axis=1).min()
+                                  for i in range(4) for j in range(i + 1, 4)))
+        self._approach_speed = 0.0
         centre = self.rest_positions.mean(axis=0)
         self.rest_radius = float(np.max(np.linalg.norm(self.rest_positions - centre, axis=1)))
         self._energy_floor = 0.5 * material.youngs_modulus * float(
@@ -285,14 +289,15 @@ class DeformableBody:
         health = self.health()
         return self.safety * self._limit(name, health, extra_stiffness, extra_damping)
 
-    def _limit(self, name, health, extra_stiffness=0.0, extra_damping=0.0) -> float:
+    def _limit(self, name, health, extra_stiffness=0.0, extra_damping=0.0,
+               with_ground=True) -> float:
         free = ~self._driven
         if not free.any():
             return math.inf
         m_min = float(self.masses[free].min())
         stiffness = float(extra_stiffness)
         damping = float(extra_damping)
-        if self.ground is not None:
+        if self.ground is not None and with_ground:
             stiffness += self.ground.stiffness
             damping += self.ground.damping
         # Exact rest spectrum scaled by the worst element's stiffening, capped by the
@@ -343,15 +348,47 @@ class DeformableBody:
             + 2.0 * (speed * dt + 0.5 * g * dt * dt + force / m_min * dt * dt)
         return Bounds(speed_limit, centre, radius_limit)
 
+    def _ground_approach(self, dt):
+        """Return (ground reachable this step, largest approach speed m/s) of free vertices.
+
+        A vertex can reach the plane if its distance is below what its approach speed and
+        gravity cover in ``dt`` (plus a small margin); only then does the ground stiffness
+        limit the explicit step.
+        """
+        if self.ground is None:
+            return False, 0.0
+        free = ~self._driven
+        normal = self.ground.normal_array()
+        distance = self._x[free] @ normal - self.ground.height
+        approach = np.maximum(-(self._v[free] @ normal), 0.0)
+        fall = 0.5 * max(-float(self.gravity @ normal), 0.0) * dt * dt
+        reach = approach * dt + fall + 1e-3 * self.rest_radius
+        touching = distance < reach
+        if not touching.any():
+            return False, 0.0
+        return True, float(approach[touching].max())
+
+    def _implicit_substeps(self, dt, approach_speed):
+        """Return the substeps of the implicit integrator.
+
+        They follow implicit_max_dt, and, since the linearization holds only over small
+        motions into the ground, at most half the smallest rest edge of approach per substep.
+        """
+        substeps = 1 if self.implicit_max_dt is None else \
+            max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
+        if approach_speed > 0.0:
+            substeps = max(substeps, math.ceil(approach_speed * dt / (0.5 * self.min_edge)))
+        return substeps
+
     def _plan(self, dt, health):
         """Return (integrator, substeps, stable_dt, events) for the first attempt."""
         name = self.integrator_name
         events = []
+        ground_near, approach = self._ground_approach(dt)
+        self._approach_speed = approach
         if name == 'implicit':
-            substeps = 1 if self.implicit_max_dt is None else \
-                max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
-            return name, substeps, math.inf, events
-        stable = self.safety * self._limit(name, health)
+            return name, self._implicit_substeps(dt, approach), math.inf, events
+        stable = self.safety * self._limit(name, health, with_ground=ground_near)
         substeps = max(1, math.ceil(dt / stable - 1e-9)) if math.isfinite(stable) else 1
         if substeps > self.max_substeps:
             events.append(f'{name} needs {substeps} substeps of {stable:.3g} s for '
@@ -364,9 +401,7 @@ class DeformableBody:
 
     def _fallback_substeps(self, dt, health):
         if self.fallback == 'implicit':
-            if self.implicit_max_dt is None:
-                return 1
-            return max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
+            return self._implicit_substeps(dt, self._approach_speed)
         stable = self.safety * self._limit(self.fallback, health)
         return max(1, math.ceil(dt / stable - 1e-9))
 

@@ -110,3 +110,14 @@ def symplectic_euler_step(x, v, dt, acceleration):
     """One symplectic Euler step: v += dt a(x, v); x += dt v. Returns (x, v)."""
     v = v + dt * acceleration(x, v)
     return x + dt * v, v
+
+
+def ground_forces(positions, velocities, normal, height, stiffness, damping):
+    """Return (M, 3) penalty ground forces: max(0, k d - c n.v) n where d = h - n.x > 0."""
+    normal = np.asarray(normal, dtype=float)
+    forces = np.zeros((len(positions), 3))
+    for i, (x, v) in enumerate(zip(positions, velocities)):
+        depth = height - normal @ x
+        if depth > 0:
+            forces[i] = max(0.0, stiffness * depth - damping * (normal @ v)) * normal
+    return forces

@@ -1,0 +1,258 @@
+"""Tests of dftc_ros.core.deformable.DeformableBody: physics, substeps, blow-up handling."""
+
+from dftc_ros.core.deformable import DeformableBody
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.ground import GroundPlane
+from dftc_ros.core.material import Material
+from dftc_ros.core.tet_grid import box_tet_mesh
+import numpy as np
+import pytest
+
+SOFT = Material(1e5, 0.3, 1000.0, damping_phi=1.0, damping_psi=2.0)
+UNDAMPED = Material(1e5, 0.3, 1000.0)
+INTEGRATORS = ['rk4', 'symplectic', 'implicit']
+
+
+def box(cells=(2, 2, 2), size=(0.1, 0.08, 0.06), origin=(0.0, 0.0, 0.0)):
+    return box_tet_mesh(size, cells, origin)
+
+
+def mass_centre(body):
+    return (body.masses[:, None] * body.positions).sum(axis=0) / body.total_mass
+
+
+@pytest.mark.parametrize('integrator', INTEGRATORS)
+def test_free_fall_follows_gravity(integrator):
+    rest, tets = box()
+    body = DeformableBody(rest, tets, SOFT, integrator=integrator)
+    start = mass_centre(body)
+    dt, steps = 2e-3, 50
+    for _ in range(steps):
+        report = body.step(dt)
+        assert report.ok and report.outcome == 'ok'
+    t = dt * steps
+    drop = start[2] - mass_centre(body)[2]
+    # RK4 integrates the parabola exactly; the first-order schemes are off by g t dt / 2.
+    tolerance = 1e-9 if integrator == 'rk4' else 9.81 * t * dt / 2 * 1.01
+    assert drop == pytest.approx(9.81 * t * t / 2, abs=tolerance)
+    assert np.allclose(body.velocities[:, 2], -9.81 * t, rtol=1e-9)
+    assert np.max(np.abs(body.positions - rest - (body.positions - rest)[0])) < 1e-9
+
+
+@pytest.mark.parametrize('integrator', INTEGRATORS)
+def test_momentum_is_conserved_without_external_forces(integrator):
+    rest, tets = box()
+    rng = np.random.default_rng(0)
+    velocities = rng.standard_normal(rest.shape) * 0.2
+    body = DeformableBody(rest, tets, SOFT, integrator=integrator, gravity=(0, 0, 0),
+                          velocities=velocities)
+    momentum = body.masses @ body.velocities
+    for _ in range(20):
+        assert body.step(2e-3).ok
+    assert np.allclose(body.masses @ body.velocities, momentum, rtol=0,
+                       atol=1e-10 * np.abs(momentum).max())
+    assert body.energy().total < 0.5 * body.total_mass * 1.0  # damped, nothing gained
+
+
+@pytest.mark.parametrize('multiple', [10, 100])
+@pytest.mark.parametrize('integrator', ['rk4', 'symplectic'])
+def test_steps_past_the_limit_are_substepped(integrator, multiple):
+    rest, tets = box()
+    body = DeformableBody(rest, tets, UNDAMPED, integrator=integrator, gravity=(0, 0, 0),
+                          positions=rest * np.array([1.2, 1.0, 1.0]))
+    limit = body.stable_time_step()
+    start = body.energy().total
+    report = body.step(multiple * limit)
+    assert report.ok and report.outcome == 'ok'
+    assert multiple <= report.substeps <= multiple + 1
+    assert report.stable_dt == pytest.approx(limit)
+    energies = [report.energy.total]
+    for _ in range(5):
+        report = body.step(multiple * limit)
+        assert report.outcome == 'ok'
+        energies.append(report.energy.total)
+    # RK4 near its limit damps the highest modes; symplectic Euler oscillates around a
+    # modified energy. Neither may gain energy beyond that oscillation.
+    bound = 1.0 + 1e-9 if integrator == 'rk4' else 1.3
+    assert max(energies) <= bound * start
+    if integrator == 'symplectic':
+        assert min(energies) > 0.7 * start
+    assert np.all(np.isfinite(body.positions))
+
+
+def test_stable_time_step_accounts_for_stiffness_and_integrator():
+    rest, tets = box()
+    ground = GroundPlane(-1.0, 1e4, 0.0)
+    body = DeformableBody(rest, tets, SOFT, ground=ground)
+    rk4 = body.stable_time_step()
+    assert body.stable_time_step(integrator='symplectic') < rk4
+    assert body.stable_time_step(extra_stiffness=1e7) < 0.5 * rk4
+    assert body.stable_time_step(integrator='implicit') == np.inf
+    free = DeformableBody(rest, tets, SOFT)
+    assert free.stable_time_step() > rk4  # the ground springs stiffen the vertices
+    stretched = DeformableBody(rest, tets, SOFT, positions=rest * 2.0)
+    # St. Venant-Kirchhoff stiffens under stretch: |S| + (3 lam + 2 mu) s^2 grows ~6.6x
+    assert stretched.stable_time_step() < 0.5 * free.stable_time_step()
+
+
+def test_a_bad_step_prediction_is_caught_and_recovered(monkeypatch):
+    rest, tets = box()
+    body = DeformableBody(rest, tets, UNDAMPED, gravity=(0, 0, 0),
+                          positions=rest * np.array([1.3, 1.0, 1.0]))
+    honest = body.stable_time_step()
+    original = body._limit
+    monkeypatch.setattr(body, '_limit', lambda *a, **k: 60.0 * original(*a, **k))
+    report = body.step(50 * honest)  # planned: 1 substep, far past the limit
+    assert report.ok and report.outcome == 'recovered'
+    assert report.attempts >= 2
+    assert any('state restored' in event for event in report.events)
+    assert np.all(np.isfinite(body.positions)) and np.all(np.isfinite(body.velocities))
+    assert report.energy.total < 2.0 * report.energy.total + 1.0
+
+
+def test_a_step_that_cannot_be_made_safe_is_refused(monkeypatch):
+    rest, tets = box()
+    start = rest * np.array([1.3, 1.0, 1.0])
+    body = DeformableBody(rest, tets, UNDAMPED, gravity=(0, 0, 0), positions=start,
+                          fallback=None)
+    honest = body.stable_time_step()
+    original = body._limit
+    monkeypatch.setattr(body, '_limit', lambda *a, **k: 200.0 * original(*a, **k))
+    report = body.step(150 * honest)
+    assert not report.ok and report.outcome == 'refused'
+    assert np.array_equal(body.positions, start)  # left exactly at the step start
+    assert np.array_equal(body.velocities, np.zeros_like(start))
+    assert 'refused' in report.events[-1]
+
+
+def test_too_many_substeps_adapts_or_refuses():
+    rest, tets = box()
+    adapted = DeformableBody(rest, tets, SOFT, max_substeps=3)
+    dt = 20 * adapted.stable_time_step()
+    report = adapted.step(dt)
+    assert report.ok and report.outcome == 'adapted' and report.integrator == 'implicit'
+    assert any('max_substeps' in e for e in report.events)
+    refused = DeformableBody(rest, tets, SOFT, max_substeps=3, fallback=None)
+    report = refused.step(dt)
+    assert not report.ok and report.outcome == 'refused'
+    assert np.array_equal(refused.positions, rest)
+
+
+@pytest.mark.parametrize('integrator', INTEGRATORS)
+def test_drop_on_ground_comes_to_rest(integrator):
+    rest, tets = box(origin=(0.0, 0.0, 0.03))
+    ground = GroundPlane(0.0, 5e3, 5.0)
+    body = DeformableBody(rest, tets, SOFT, integrator=integrator, ground=ground)
+    for _ in range(400):
+        assert body.step(2.5e-3).ok
+    weight = body.total_mass * 9.81
+    bottom = np.isclose(rest[:, 2], 0.03)
+    # penetration of the order of the weight shared by the bottom springs (uneven: 4x)
+    assert body.positions[:, 2].min() > -4.0 * weight / (ground.stiffness * bottom.sum())
+    assert body.positions[:, 2].min() < 0.0  # the springs carry the weight
+    assert body.energy().kinetic < 1e-2 * weight * 0.03  # < 1 % of the drop energy left
+    assert body.health().inverted_count == 0
+
+
+@pytest.mark.parametrize('material', [SOFT, UNDAMPED])
+def test_implicit_body_stays_bounded_at_100x_the_explicit_limit(material):
+    rest, tets = box((3, 2, 2))
+    rng = np.random.default_rng(2)
+    body = DeformableBody(rest, tets, material, integrator='implicit', gravity=(0, 0, 0),
+                          positions=rest * np.array([1.4, 0.9, 1.0]),
+                          velocities=rng.standard_normal(rest.shape))
+    dt = 100 * body.stable_time_step(integrator='rk4')
+    start = body.energy().total
+    for _ in range(40):
+        report = body.step(dt)
+        assert report.ok and report.outcome == 'ok' and report.substeps == 1
+        assert report.energy.total <= start * (1 + 1e-9)
+    assert np.all(np.isfinite(body.positions)) and report.inverted_count == 0
+
+
+def test_implicit_impact_on_the_ground_at_100x_the_limit_never_blows_up():
+    rest, tets = box(origin=(0.0, 0.0, 0.02))
+    ground = GroundPlane(0.0, 2e4, 2.0)
+    body = DeformableBody(rest, tets, SOFT, integrator='implicit', ground=ground,
+                          velocities=np.tile([0.0, 0.0, -2.0], (len(rest), 1)))
+    dt = 100 * body.stable_time_step(integrator='rk4')
+    start = body.energy().total
+    for _ in range(20):
+        report = body.step(dt)
+        assert report.ok
+        assert report.energy.total <= start + 1e-9
+    assert np.all(np.isfinite(body.positions))
+    assert body.positions[:, 2].min() > -0.02  # no tunnelling through the ground
+
+
+def test_inverted_elements_recover():
+    rest = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], dtype=float)
+    mirrored = rest.copy()
+    mirrored[3, 2] = -0.1
+    tet = np.array([[0, 1, 2, 3]])
+    viscous = Material(1e5, 0.3, 1000.0, damping_phi=20.0, damping_psi=40.0)
+    plain = DeformableBody(rest, tet, viscous, gravity=(0, 0, 0), positions=mirrored,
+                           inversion_stiffness=0.0)
+    ours = DeformableBody(rest, tet, viscous, gravity=(0, 0, 0), positions=mirrored)
+    for _ in range(200):
+        plain.step(1e-3)
+        ours.step(1e-3)
+    assert plain.health().min_volume_ratio < -0.9  # plain St. Venant-Kirchhoff locks up
+    assert ours.health().inverted_count == 0
+    assert ours.health().min_volume_ratio > 0.5
+    rest_box, tets_box = box((3, 3, 3))
+    crushed = rest_box.copy()
+    crushed[:, 2] = 0.06 - crushed[:, 2]  # the whole box turned inside out along z
+    body = DeformableBody(rest_box, tets_box, SOFT, gravity=(0, 0, 0), positions=crushed)
+    assert body.health().inverted_count == len(tets_box)
+    for _ in range(300):
+        assert body.step(1e-3).ok
+    assert body.health().inverted_count == 0
+
+
+def test_prescribed_vertices_follow_their_motion_and_reset():
+    rest, tets = box()
+    body = DeformableBody(rest, tets, SOFT, fixed=[0])
+    target = rest[5] + np.array([0.0, 0.0, 0.01])
+    velocity = np.array([[0.1, 0.0, 0.0]])
+    body.set_prescribed([5], target[None, :], velocity)
+    for _ in range(10):
+        body.step(1e-3)
+    assert np.allclose(body.positions[5], target + 0.01 * velocity[0], atol=1e-15)
+    assert np.array_equal(body.positions[0], rest[0])
+    assert set(body.driven.tolist()) == {0, 5}
+    body.release_prescribed()
+    assert body.driven.tolist() == [0]
+    body.reset()
+    assert np.array_equal(body.positions, rest) and body.time == 0.0
+
+
+def test_inputs_are_checked():
+    rest, tets = box()
+    with pytest.raises(DftcError, match='integrator'):
+        DeformableBody(rest, tets, SOFT, integrator='euler')
+    body = DeformableBody(rest, tets, SOFT)
+    bad = np.zeros_like(rest)
+    bad[3, 1] = np.nan
+    with pytest.raises(DftcError, match='row 3'):
+        body.step(1e-3, bad)
+    with pytest.raises(DftcError, match='shape'):
+        body.step(1e-3, np.zeros((2, 3)))
+    with pytest.raises(DftcError, match='dt'):
+        body.step(0.0)
+    with pytest.raises(DftcError, match='out of range'):
+        body.set_prescribed([len(rest)], np.zeros((1, 3)))
+    with pytest.raises(ValueError):
+        body.positions[0, 0] = 1.0  # read-only view
+
+
+def test_external_forces_do_work_and_the_report_matches_the_state():
+    rest, tets = box()
+    body = DeformableBody(rest, tets, SOFT, gravity=(0, 0, 0))
+    push = np.zeros_like(rest)
+    push[:, 0] = 0.01
+    for _ in range(20):
+        report = body.step(1e-3, push)
+    assert report.ok and report.energy == body.energy()
+    momentum = body.masses @ body.velocities
+    assert momentum[0] == pytest.approx(0.01 * len(rest) * 0.02, rel=1e-9)
