@@ -20,6 +20,7 @@ vertices this is exactly the average the paper asks for; the forces on the two o
 equal and opposite contact by contact. ``averaging=False`` sums instead.
 """
 
+import math
 import time
 from typing import NamedTuple, Optional
 
@@ -137,17 +138,49 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
     return count
 
 
-@njit(cache=True)
-def wrench_kernel(forces, positions, vertex_owner, centers_of_mass, net_force, net_torque):
-    """Sum per-vertex forces into net force and torque about each object's centre of mass.
+@njit(cache=True, nogil=True)
+def first_non_finite(values):
+    """Return the first row of an (M, 3) array holding a NaN or inf, or -1."""
+    for i in range(values.shape[0]):
+        for k in range(3):
+            if not np.isfinite(values[i, k]):
+                return i
+    return -1
 
-    forces: (M, 3) float64, N; positions: (M, 3) float64, metres.
-    vertex_owner: (M,) int32; centers_of_mass: (N, 3) float64, metres.
-    net_force: (N, 3) float64 out, N; net_torque: (N, 3) float64 out, N m.
+
+@njit(cache=True, nogil=True)
+def mean_positions(positions, vertex_offsets, out):
+    """Mean of each object's coarse vertices: positions (M, 3), offsets (N + 1,), out (N, 3)."""
+    for o in range(vertex_offsets.shape[0] - 1):
+        start = vertex_offsets[o]
+        stop = vertex_offsets[o + 1]
+        for k in range(3):
+            total = 0.0
+            for v in range(start, stop):
+                total += positions[v, k]
+            out[o, k] = total / max(stop - start, 1)
+
+
+@njit(cache=True, nogil=True)
+def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, vertex_owner,
+                   centers_of_mass, collision_count, uses, net_force, net_torque, pair_force,
+                   pair_max_depth, contacts, from_pending, in_contact):
+    """Net wrenches, per-pair totals, and the active contacts moved to the front.
+
+    rows (K, 3) int32; depth, magnitude (K,); normal (K, 3); active (K,) bool -- from
+    :func:`penalty_kernel` (depth, normal and magnitude are compacted in place: the first
+    ``return value`` entries are the active contacts). forces, positions: (M, 3);
+    vertex_owner: (M,) int32; centers_of_mass: (N, 3); collision_count: rows below it came
+    from COLLISIONLIST; uses: (M,) from penalty_kernel. Outputs: net_force, net_torque (N, 3)
+    N and N m; pair_force (P, 3) N (on pairs[p, 1]); pair_max_depth (P,) metres; contacts
+    (K, 3) int32 and from_pending (K,) bool (first entries); in_contact (M,) bool.
     """
     net_force[:] = 0.0
     net_torque[:] = 0.0
+    pair_force[:] = 0.0
+    pair_max_depth[:] = 0.0
     for v in range(forces.shape[0]):
+        in_contact[v] = uses[v] > 0.0
         fx = forces[v, 0]
         fy = forces[v, 1]
         fz = forces[v, 2]
@@ -163,6 +196,54 @@ def wrench_kernel(forces, positions, vertex_owner, centers_of_mass, net_force, n
         net_torque[o, 0] += ry * fz - rz * fy
         net_torque[o, 1] += rz * fx - rx * fz
         net_torque[o, 2] += rx * fy - ry * fx
+    count = 0
+    for k in range(rows.shape[0]):
+        if not active[k]:
+            continue
+        pair = rows[k, 2]
+        for axis in range(3):
+            pair_force[pair, axis] += magnitude[k] * normal[k, axis]
+            normal[count, axis] = normal[k, axis]
+            contacts[count, axis] = rows[k, axis]
+        if depth[k] > pair_max_depth[pair]:
+            pair_max_depth[pair] = depth[k]
+        depth[count] = depth[k]
+        magnitude[count] = magnitude[k]
+        from_pending[count] = k >= collision_count
+        count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def response_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, vertex_offsets,
+                    vertex_owner, positions, velocities, use_velocity, stiffness, damping,
+                    centers_of_mass, com_given, averaging, collision_count, depth, normal,
+                    magnitude, active, uses, forces, net_force, net_torque, pair_force,
+                    pair_max_depth, contacts, from_pending, in_contact):
+    """Run the whole response in one call (see the three kernels it chains).
+
+    Returns (code, value): (0, active rows) on success; (1, row) when positions row is not
+    finite, (2, row) for velocities, (3, -1) when a force came out non-finite.
+    """
+    row = first_non_finite(positions)
+    if row >= 0:
+        return 1, row
+    if use_velocity:
+        row = first_non_finite(velocities)
+        if row >= 0:
+            return 2, row
+    if not com_given:
+        mean_positions(positions, vertex_offsets, centers_of_mass)
+    penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, velocities,
+                   use_velocity, stiffness, damping, centers_of_mass, averaging, depth,
+                   normal, magnitude, active, uses, forces)
+    kept = summary_kernel(rows, depth, normal, magnitude, active, forces, positions,
+                          vertex_owner, centers_of_mass, collision_count, uses, net_force,
+                          net_torque, pair_force, pair_max_depth, contacts, from_pending,
+                          in_contact)
+    if first_non_finite(forces) >= 0 or first_non_finite(net_torque) >= 0:
+        return 3, -1
+    return 0, kept
 
 
 class ContactResponse(NamedTuple):
@@ -220,43 +301,60 @@ class ContactResponse(NamedTuple):
         return np.unique(mine - self.sphere_offsets[obj]).astype(np.int32)
 
 
+_SCALAR_ARRAYS = {}
+
+
 def _per_pair(values, pairs: np.ndarray, pair_count: int, name: str) -> np.ndarray:
+    if isinstance(values, (int, float)):
+        if not (math.isfinite(values) and values >= 0.0):
+            raise DftcError(f'{name} must be finite and >= 0, got {values!r}')
+        key = (float(values), pair_count)
+        array = _SCALAR_ARRAYS.get(key)
+        if array is None:  # read-only, shared between calls with the same value and count
+            if len(_SCALAR_ARRAYS) > 64:
+                _SCALAR_ARRAYS.clear()
+            array = np.full(pair_count, float(values))
+            array.flags.writeable = False
+            _SCALAR_ARRAYS[key] = array
+        return array
     array = np.asarray(values, dtype=np.float64)
     if array.ndim == 0:
-        array = np.full(pair_count, float(array))
+        return _per_pair(float(array), pairs, pair_count, name)
     if array.shape != (pair_count,):
         raise DftcError(f'{name} must be a number or one value per object pair '
                         f'({pair_count}), got shape {array.shape}')
     if not np.all(np.isfinite(array)) or np.any(array < 0.0):
         bad = int(np.nonzero(~np.isfinite(array) | (array < 0.0))[0][0])
-        raise DftcError(f'{name} of pair {tuple(pairs[bad])} must be finite and >= 0, '
-                        f'got {array[bad]!r}')
+        raise DftcError(f'{name} of pair {tuple(int(x) for x in pairs[bad])} must be finite '
+                        f'and >= 0, got {array[bad]!r}')
     return array
 
 
 def _global_vertices(trees: TreeSet, values, name: str) -> np.ndarray:
     total = trees.vertex_count
     if isinstance(values, np.ndarray) and values.shape == (total, 3):
-        array = np.ascontiguousarray(values, dtype=np.float64)
-    else:
-        if len(values) != trees.object_count:
-            raise DftcError(f'{name}: expected one (M_o, 3) array per object '
-                            f'({trees.object_count}) or one ({total}, 3) array')
-        parts = []
+        return np.ascontiguousarray(values, dtype=np.float64)
+    if len(values) != trees.object_count:
+        raise DftcError(f'{name}: expected one (M_o, 3) array per object '
+                        f'({trees.object_count}) or one ({total}, 3) array')
+    try:
+        array = np.concatenate(values).astype(np.float64, copy=False)
+    except ValueError:
+        array = None
+    if array is None or array.shape != (total, 3):
+        offsets = trees.packed.vertex_offsets
         for obj, part in enumerate(values):
-            count = trees.vertex_range(obj).stop - trees.vertex_range(obj).start
-            part = np.asarray(part, dtype=np.float64)
-            if part.shape != (count, 3):
+            count = int(offsets[obj + 1] - offsets[obj])
+            if np.shape(part) != (count, 3):
                 raise DftcError(f'{trees.names[obj]}: {name} must be ({count}, 3), got '
-                                f'{part.shape}')
-            parts.append(part)
-        array = np.ascontiguousarray(np.concatenate(parts))
-    if not np.all(np.isfinite(array)):
-        row = int(np.nonzero(~np.isfinite(array).all(axis=1))[0][0])
-        obj = int(trees.packed.vertex_owner[row])
-        raise DftcError(f'{trees.names[obj]}: {name} of coarse vertex '
-                        f'{row - trees.vertex_range(obj).start} is not finite')
+                                f'{np.shape(part)}')
     return array
+
+
+def _not_finite(trees: TreeSet, row: int, name: str) -> DftcError:
+    obj = int(trees.packed.vertex_owner[row])
+    local = row - int(trees.packed.vertex_offsets[obj])
+    return DftcError(f'{trees.names[obj]}: {name} of coarse vertex {local} is not finite')
 
 
 def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_positions,
@@ -286,53 +384,53 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     velocities = (_global_vertices(trees, coarse_velocities, 'coarse velocities')
                   if use_velocity else positions)
     packed = trees.packed
-    if centers_of_mass is None:
-        counts = np.diff(packed.vertex_offsets)
-        sums = np.add.reduceat(positions, packed.vertex_offsets[:-1], axis=0)
-        centers_of_mass = sums / np.maximum(counts, 1)[:, None]
-    centers_of_mass = np.ascontiguousarray(centers_of_mass, dtype=np.float64)
-    if centers_of_mass.shape != (trees.object_count, 3):
-        raise DftcError(f'centers_of_mass must be ({trees.object_count}, 3), got '
-                        f'{centers_of_mass.shape}')
-    if include_pending and traversal.pending.shape[0]:
-        rows = np.concatenate([traversal.collisions, traversal.pending])
+    objects = trees.object_count
+    com_given = centers_of_mass is not None
+    if com_given:
+        centers_of_mass = np.array(centers_of_mass, dtype=np.float64)
+        if centers_of_mass.shape != (objects, 3) or not np.all(np.isfinite(centers_of_mass)):
+            raise DftcError(f'centers_of_mass must be finite ({objects}, 3), got '
+                            f'{centers_of_mass.shape}')
     else:
-        rows = traversal.collisions
-    rows = np.ascontiguousarray(rows, dtype=np.int32)
+        centers_of_mass = np.empty((objects, 3))
+    collisions = traversal.collisions
+    if include_pending and traversal.pending.shape[0]:
+        rows = np.concatenate([collisions, traversal.pending])
+    else:
+        rows = collisions
     count = rows.shape[0]
+    vertices = positions.shape[0]
     depth = np.empty(count)
     normal = np.empty((count, 3))
     magnitude = np.empty(count)
     active = np.empty(count, dtype=np.bool_)
-    uses = np.empty(positions.shape[0])
-    forces = np.empty_like(positions)
-    penalty_kernel(rows, trees.centers, trees.radii, packed.owner, packed.assoc_start,
-                   packed.assoc_vertices, velocities, use_velocity, stiffness,
-                   damping, centers_of_mass, averaging, depth, normal, magnitude, active,
-                   uses, forces)
-    net_force = np.empty((trees.object_count, 3))
-    net_torque = np.empty((trees.object_count, 3))
-    wrench_kernel(forces, positions, packed.vertex_owner, centers_of_mass, net_force,
-                  net_torque)
-    keep = np.nonzero(active)[0]
-    contacts = rows[keep]
-    from_pending = keep >= traversal.collisions.shape[0]
-    pair_force = np.zeros((pair_count, 3))
-    pair_max_depth = np.zeros(pair_count)
-    if keep.size:
-        push = magnitude[keep, None] * normal[keep]
-        for axis in range(3):
-            pair_force[:, axis] = np.bincount(contacts[:, 2], weights=push[:, axis],
-                                              minlength=pair_count)
-        np.maximum.at(pair_max_depth, contacts[:, 2], depth[keep])
-    if not (np.all(np.isfinite(forces)) and np.all(np.isfinite(net_torque))):
+    contacts = np.empty((count, 3), dtype=np.int32)
+    from_pending = np.empty(count, dtype=np.bool_)
+    uses = np.empty(vertices)
+    in_contact = np.empty(vertices, dtype=np.bool_)
+    forces = np.empty((vertices, 3))
+    net_force = np.empty((objects, 3))
+    net_torque = np.empty((objects, 3))
+    pair_force = np.empty((pair_count, 3))
+    pair_max_depth = np.empty(pair_count)
+    code, kept = response_kernel(
+        rows, trees.centers, trees.radii, packed.owner, packed.assoc_start,
+        packed.assoc_vertices, packed.vertex_offsets, packed.vertex_owner, positions,
+        velocities, use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
+        collisions.shape[0], depth, normal, magnitude, active, uses, forces, net_force,
+        net_torque, pair_force, pair_max_depth, contacts, from_pending, in_contact)
+    if code == 1:
+        raise _not_finite(trees, kept, 'coarse positions')
+    if code == 2:
+        raise _not_finite(trees, kept, 'coarse velocities')
+    if code == 3:
         raise DftcError('penalty response produced a non-finite force: check stiffness, '
                         'damping and sphere state')
     return ContactResponse(
         vertex_forces=forces, net_force=net_force, net_torque=net_torque,
-        centers_of_mass=centers_of_mass, contacts=contacts, depth=depth[keep],
-        normal=normal[keep], magnitude=magnitude[keep], from_pending=from_pending,
-        pair_force=pair_force, pair_max_depth=pair_max_depth, vertex_in_contact=uses > 0.0,
+        centers_of_mass=centers_of_mass, contacts=contacts[:kept], depth=depth[:kept],
+        normal=normal[:kept], magnitude=magnitude[:kept], from_pending=from_pending[:kept],
+        pair_force=pair_force, pair_max_depth=pair_max_depth, vertex_in_contact=in_contact,
         traversal=traversal, response_s=time.perf_counter() - started,
         vertex_offsets=packed.vertex_offsets, sphere_offsets=packed.sphere_offsets,
         sphere_owner=packed.owner)
