@@ -58,6 +58,7 @@ COUNTER_LENGTH = 5
 ORDERS = ('breadth_first', 'depth_first')
 REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
 _UNLIMITED = np.iinfo(np.int64).max
+FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + queued rows / FINISH_ROWS)
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -226,15 +227,17 @@ def start_kernel(pairs, sphere_offsets, queue, counters, pair_first, pair_pushed
 
 
 @njit(cache=True)
-def oriented_rows(queue, head, tail, owner, pair_first, out):
+def oriented_rows(queue, head, tail, owner, pair_first, out, pair_tests):
     """Copy queue rows head..tail-1 into ``out`` with the pair's first object's sphere first.
 
     queue: (C, 3) int32; owner: (S,) int32; pair_first: (P,) int32; out: (tail - head, 3).
+    pair_tests: (P,) int64 -- decremented once per row (queued rows were never tested).
     """
     for i in range(tail - head):
         s1 = queue[head + i, 0]
         s2 = queue[head + i, 1]
         pair = queue[head + i, 2]
+        pair_tests[pair] -= 1
         if owner[s1] == pair_first[pair]:
             out[i, 0] = s1
             out[i, 1] = s2
@@ -549,7 +552,8 @@ class Traverser:
         self.max_chunk_tests = int(max_chunk_tests)
         self.chunk_fraction = float(chunk_fraction)
         self.test_rate = float(test_rate)
-        self.finish_estimate_s = 0.0
+        # seconds to package an answer, per unit of (1 + queued rows / FINISH_ROWS)
+        self.finish_unit_s = 5e-6
         self._kernel = depth_first_chunk if order == 'depth_first' else breadth_first_chunk
         self._max_children = max(1, int(trees.packed.child_count.max()))
         self._queue = np.zeros((int(initial_capacity), 3), dtype=INDEX_DTYPE)
@@ -662,12 +666,11 @@ class Traverser:
         pair_tests = self._pair_pushed + 1
         if tail > head:
             oriented_rows(self._queue, head, tail, self.trees.packed.owner, self._pair_first,
-                          pending)
-            pair_tests -= np.bincount(pending[:, 2], minlength=count)
+                          pending, pair_tests)
         else:
             reason = 'complete'
         end = clock()
-        self._learn_finish(end - finish_start)
+        self._learn_finish(end - finish_start, tail - head)
         elapsed = end - start
         deadline = budget.value if kind == 'seconds' else None
         return TraversalResult(
@@ -679,9 +682,16 @@ class Traverser:
             overshoot_s=float(max(0.0, elapsed - deadline)) if deadline is not None else 0.0,
             chunks=chunks)
 
-    def _learn_finish(self, seconds: float) -> None:
-        if seconds >= 0.0:
-            self.finish_estimate_s = max(seconds, 0.8 * self.finish_estimate_s + 0.2 * seconds)
+    def finish_estimate(self, queued_rows: int) -> float:
+        """Estimate the seconds to package an answer with ``queued_rows`` pairs in PAIRLIST."""
+        return self.finish_unit_s * (1.0 + queued_rows / FINISH_ROWS)
+
+    def _learn_finish(self, seconds: float, queued_rows: int) -> None:
+        # a preempted run must not inflate the reserve: one sample moves it at most 4x up
+        sample = seconds / (1.0 + queued_rows / FINISH_ROWS)
+        if sample >= 0.0:
+            self.finish_unit_s = 0.9 * self.finish_unit_s + 0.1 * min(sample,
+                                                                      4.0 * self.finish_unit_s)
 
     def _run_timed(self, start: float, deadline: float, clock):
         counters = self._counters
@@ -689,7 +699,8 @@ class Traverser:
         chunks = 0
         now = clock()
         while True:
-            remaining = end_time - now - self.finish_estimate_s
+            queued = int(counters[COUNTER_TAIL] - counters[COUNTER_HEAD])
+            remaining = end_time - now - self.finish_estimate(2 * queued)
             allowance = int(remaining * self.test_rate * self.chunk_fraction)
             if allowance < self.min_chunk_tests:
                 return 'deadline', chunks
@@ -702,10 +713,13 @@ class Traverser:
             spent = after - now
             now = after
             if done >= self.min_chunk_tests and spent > 0.0:
-                # cautious estimate: fall at once, rise slowly
+                # cautious: fall fast (at most halving per chunk, so one preempted chunk
+                # does not stall the next ones), rise slowly
                 rate = done / spent
-                self.test_rate = rate if rate < self.test_rate else (
-                    0.9 * self.test_rate + 0.1 * rate)
+                if rate < self.test_rate:
+                    self.test_rate = max(rate, 0.5 * self.test_rate)
+                else:
+                    self.test_rate = 0.9 * self.test_rate + 0.1 * rate
             if status == STATUS_DONE:
                 return 'complete', chunks
             if status in (STATUS_QUEUE_FULL, STATUS_COLLISIONS_FULL) and not self._grow(status):
