@@ -230,3 +230,21 @@ def test_bad_input_is_refused_with_a_named_error():
     with pytest.raises(DftcError, match='finite'):
         trees.set_spheres(0, np.full((trees.trees[0].sphere_count, 3), np.nan),
                           trees.radii_of(0))
+
+
+def test_one_preempted_run_does_not_stall_the_next_ones():
+    trees = two_objects(0.05, 2, 6, min_points=2)
+    traverser = Traverser(trees, min_chunk_tests=16, max_chunk_tests=4096)
+    full_tests = Traverser(trees).run([[0, 1]]).tests
+    clock = MachineClock(traverser)
+    for _ in range(5):
+        traverser.run([[0, 1]], Budget.seconds(1e-3, clock))
+    calm_rate = traverser.test_rate
+    # a run where every clock reading jumps by 5 ms (the process lost the CPU)
+    clock.per_call = 5e-3
+    spiked = traverser.run([[0, 1]], Budget.seconds(1e-3, clock))
+    assert spiked.overshoot_s > 0.0
+    clock.per_call = 2e-6
+    after = traverser.run([[0, 1]], Budget.seconds(1e-3, clock))
+    assert traverser.test_rate >= 0.25 * calm_rate
+    assert after.tests == full_tests and not after.interrupted
