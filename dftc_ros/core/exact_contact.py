@@ -793,3 +793,32 @@ def dense_contact(surface_a: ClosedSurface, surface_b: ClosedSurface,
     touching_b[surface_b.faces[triangle_pairs[:, 1]].reshape(-1)] = True
     return DenseContact(triangle_pairs, depth_a, push_a, depth_b, push_b, touching_a,
                         touching_b)
+
+
+def coarse_contact_mask(touching: np.ndarray, dense_to_coarse: np.ndarray,
+                        coarse_count: int) -> np.ndarray:
+    """Map a dense contact region onto coarse vertices.
+
+    touching: (N,) bool -- dense vertices in contact (e.g. DenseContact.touching_a).
+    dense_to_coarse: (N,) or (N, k) int -- the coarse vertex (or vertices, e.g. the three of a
+        rigid link) each dense vertex follows.
+    coarse_count: M. Returns (M,) bool: coarse vertices bound to a touching dense vertex.
+    """
+    touching = np.asarray(touching, dtype=bool)
+    owners = np.asarray(dense_to_coarse).reshape(touching.shape[0], -1)
+    mask = np.zeros(int(coarse_count), dtype=bool)
+    mask[owners[touching].reshape(-1)] = True
+    return mask
+
+
+def recall_precision(predicted: np.ndarray, truth: np.ndarray):
+    """Return (recall, precision) of a predicted bool mask against the true one.
+
+    Both are 1.0 when the set they divide by is empty (nothing to find / nothing claimed).
+    """
+    predicted = np.asarray(predicted, dtype=bool)
+    truth = np.asarray(truth, dtype=bool)
+    hits = int(np.count_nonzero(predicted & truth))
+    found = int(np.count_nonzero(truth))
+    claimed = int(np.count_nonzero(predicted))
+    return (hits / found if found else 1.0), (hits / claimed if claimed else 1.0)

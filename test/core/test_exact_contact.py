@@ -2,8 +2,9 @@
 
 from dftc_ros.core import shapes
 from dftc_ros.core.errors import MeshError
-from dftc_ros.core.exact_contact import (build_bvh, ClosedSurface, dense_contact,
-                                         intersecting_triangles, triangles_intersect)
+from dftc_ros.core.exact_contact import (build_bvh, ClosedSurface, coarse_contact_mask,
+                                         dense_contact, intersecting_triangles,
+                                         recall_precision, triangles_intersect)
 import numpy as np
 import pytest
 from reference.naive_collision import (intersecting_triangle_pairs, penetration_depths,
@@ -198,3 +199,17 @@ def test_open_or_broken_surfaces_are_refused():
         surface.update(broken)
     with pytest.raises(MeshError, match='keep their shape'):
         surface.update(vertices[:-1])
+
+
+def test_coarse_mask_and_scores():
+    touching = np.array([True, False, True, False])
+    links = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 0], [6, 6, 6]])
+    mask = coarse_contact_mask(touching, links, 8)
+    np.testing.assert_array_equal(np.nonzero(mask)[0], [0, 1, 2, 4, 5])
+    nearest = coarse_contact_mask(touching, np.array([7, 1, 3, 2]), 8)
+    np.testing.assert_array_equal(np.nonzero(nearest)[0], [3, 7])
+    predicted = np.array([1, 1, 0, 0], dtype=bool)
+    recall, precision = recall_precision(predicted, np.array([1, 0, 1, 0], dtype=bool))
+    assert (recall, precision) == (0.5, 0.5)
+    assert recall_precision(np.zeros(3, bool), np.zeros(3, bool)) == (1.0, 1.0)
+    assert recall_precision(np.ones(3, bool), np.zeros(3, bool)) == (1.0, 0.0)
