@@ -18,15 +18,19 @@ Budgets (:class:`Budget`): exhaustive (run to the end, the reference), a determi
 sphere tests (exact, reproducible) or wall-clock seconds. There is no clock inside numba code,
 so the wall-clock mode runs the kernel in bounded chunks from a Python driver: each chunk gets a
 test allowance sized from the measured test rate so that it ends well before the deadline, and
-the driver stops when the time left cannot hold a minimal chunk. The clock is injectable.
+the driver stops when the time left (minus a learned reserve for packaging the answer, which
+grows with the PAIRLIST) cannot hold a minimal chunk. The clock is injectable.
 
 On an interrupt the pairs still queued are returned as ``pending`` (PAIRLIST: assumed colliding,
 see :mod:`dftc_ros.core.response`). ``order='depth_first'`` runs the same kernel with a LIFO
 stack instead of the FIFO: the counter-example the paper argues against (branches never tested).
 
-Queues are preallocated and grow by doubling between chunks up to ``max_queue`` entries; when
-that limit would be passed the traversal stops as if interrupted (reason ``'queue_limit'``), so
-memory stays bounded. The peak PAIRLIST size of every run is reported.
+PAIRLIST is a preallocated linear array (rows head..tail-1 queued); near its end the kernel
+moves the queued rows to the front, and when they fill it the driver doubles it, up to
+``max_queue`` entries; past that limit the traversal stops as if interrupted (reason
+``'queue_limit'``), so memory stays bounded. COLLISIONLIST grows the same way. A pair that finds
+no room is put back untested, so the answer never depends on the capacities. The peak PAIRLIST
+size of every run is reported.
 """
 
 import time
