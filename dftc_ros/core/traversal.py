@@ -33,6 +33,7 @@ no room is put back untested, so the answer never depends on the capacities. The
 size of every run is reported.
 """
 
+import sys
 import time
 from typing import Callable, NamedTuple, Optional, Sequence
 
@@ -63,10 +64,12 @@ ORDERS = ('breadth_first', 'depth_first')
 REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
 _UNLIMITED = np.iinfo(np.int64).max
 FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + queued rows / FINISH_ROWS)
+_NO_ROWS = np.zeros((0, 3), dtype=INDEX_DTYPE)
+_NO_ROWS.flags.writeable = False
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _traverse(first_child, child_count, level, centers, radii, owner, pair_first, queue,
+def _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
               collisions, counters, pair_pushed, pair_level, max_tests, max_children,
               depth_first):
     capacity = queue.shape[0]
@@ -86,6 +89,7 @@ def _traverse(first_child, child_count, level, centers, radii, owner, pair_first
                 queue[i, 0] = queue[head + i, 0]
                 queue[i, 1] = queue[head + i, 1]
                 queue[i, 2] = queue[head + i, 2]
+                second_descends[i] = second_descends[head + i]
             tail -= head
             head = 0
         # tests that surely fit: each pushes at most max_children rows and one collision
@@ -102,53 +106,61 @@ def _traverse(first_child, child_count, level, centers, radii, owner, pair_first
             else:
                 slot = head
                 head += 1
-            s1 = queue[slot, 0]
-            s2 = queue[slot, 1]
+            sa = queue[slot, 0]
+            sb = queue[slot, 1]
             done += 1
-            dx = centers[s1, 0] - centers[s2, 0]
-            dy = centers[s1, 1] - centers[s2, 1]
-            dz = centers[s1, 2] - centers[s2, 2]
-            reach = radii[s1] + radii[s2]
+            dx = centers[sa, 0] - centers[sb, 0]
+            dy = centers[sa, 1] - centers[sb, 1]
+            dz = centers[sa, 2] - centers[sb, 2]
+            reach = radii[sa] + radii[sb]
             if dx * dx + dy * dy + dz * dz > reach * reach:
                 continue
-            count1 = child_count[s1]
-            count2 = child_count[s2]
+            count_a = child_count[sa]
+            count_b = child_count[sb]
             pair = queue[slot, 2]
-            if count1 == 0 and count2 == 0:
+            if count_a == 0 and count_b == 0:
                 if checked and found >= collision_capacity:
                     status = STATUS_COLLISIONS_FULL
                     break
-                if owner[s1] == pair_first[pair]:
-                    collisions[found, 0] = s1
-                    collisions[found, 1] = s2
-                else:
-                    collisions[found, 0] = s2
-                    collisions[found, 1] = s1
+                collisions[found, 0] = sa
+                collisions[found, 1] = sb
                 collisions[found, 2] = pair
                 found += 1
             else:
-                if count2 == 0:
-                    parent = s1
-                    other = s2
-                    count = count1
+                # Fig. 7: the pair's second sphere descends, its children take the first slot
+                # (so the other tree descends next); a leaf second lets the first descend
+                flag = second_descends[slot]
+                descend_b = count_b > 0 if flag else count_a == 0
+                # when p.2 descends the roles swap (the flag flips); when p.1 does they stay
+                if descend_b == (flag == 1):
+                    next_flag = 1 - flag
                 else:
-                    parent = s2
-                    other = s1
-                    count = count2
+                    next_flag = flag
+                if descend_b:
+                    count = count_b
+                    first = first_child[sb]
+                else:
+                    count = count_a
+                    first = first_child[sa]
                 if checked and tail + count > capacity:
                     status = STATUS_QUEUE_FULL
                     break
-                first = first_child[parent]
                 for k in range(count):
                     # depth-first pushes the last child first: the first child pops first
-                    queue[tail, 0] = first + (count - 1 - k if depth_first else k)
-                    queue[tail, 1] = other
+                    child = first + (count - 1 - k if depth_first else k)
+                    if descend_b:
+                        queue[tail, 0] = sa
+                        queue[tail, 1] = child
+                    else:
+                        queue[tail, 0] = child
+                        queue[tail, 1] = sb
                     queue[tail, 2] = pair
+                    second_descends[tail] = next_flag
                     tail += 1
                 pair_pushed[pair] += count
                 if tail - head > peak:
                     peak = tail - head
-            deepest = level[s1] if level[s1] > level[s2] else level[s2]
+            deepest = level[sa] if level[sa] > level[sb] else level[sb]
             if deepest > pair_level[pair]:
                 pair_level[pair] = deepest
         if status != STATUS_DONE:
@@ -168,19 +180,20 @@ def _traverse(first_child, child_count, level, centers, radii, owner, pair_first
 
 
 @njit(cache=True, nogil=True)
-def breadth_first_chunk(first_child, child_count, level, centers, radii, owner, pair_first,
-                        queue, collisions, counters, pair_pushed, pair_level, max_tests,
-                        max_children):
+def breadth_first_chunk(first_child, child_count, level, centers, radii, queue,
+                        second_descends, collisions, counters, pair_pushed, pair_level,
+                        max_tests, max_children):
     """Pop and test up to ``max_tests`` queued sphere pairs, FIFO (one bounded chunk).
 
     first_child: (S,) int32 -- global index of the first child, -1 for a leaf.
     child_count: (S,) int32 -- number of children.
     level: (S,) int32 -- depth of each sphere in its own tree.
     centers: (S, 3) float64, metres; radii: (S,) float64, metres -- current spheres.
-    owner: (S,) int32 -- object of each sphere.
-    pair_first: (P,) int32 -- first object of each object pair (orients COLLISIONLIST rows).
-    queue: (C, 3) int32 -- rows head..tail-1 are queued (sphere 1, sphere 2, object pair).
-    collisions: (K, 3) int32 -- COLLISIONLIST rows (sphere of pair_first, other, pair).
+    queue: (C, 3) int32 -- rows head..tail-1 are queued: (sphere of the pair's first object,
+        sphere of its second object, object pair).
+    second_descends: (C,) uint8 -- per queue row, 1 when the second column is Fig. 7's p.2
+        (the sphere that descends next), 0 when the first column is.
+    collisions: (K, 3) int32 -- COLLISIONLIST rows, same layout as the queue.
     counters: (5,) int64 -- head, tail, peak, tests, collisions (updated in place).
     pair_pushed: (P,) int64 -- pairs queued by each object pair's expansions (in place).
     pair_level: (P,) int32 -- deepest sphere level found overlapping per pair (in place).
@@ -192,27 +205,28 @@ def breadth_first_chunk(first_child, child_count, level, centers, radii, owner, 
     room that is not there is put back untested, so the sequence of tests never depends on
     the capacities.
     """
-    return _traverse(first_child, child_count, level, centers, radii, owner, pair_first,
-                     queue, collisions, counters, pair_pushed, pair_level, max_tests,
-                     max_children, False)
+    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
+                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
+                     False)
 
 
 @njit(cache=True, nogil=True)
-def depth_first_chunk(first_child, child_count, level, centers, radii, owner, pair_first,
-                      queue, collisions, counters, pair_pushed, pair_level, max_tests,
-                      max_children):
+def depth_first_chunk(first_child, child_count, level, centers, radii, queue,
+                      second_descends, collisions, counters, pair_pushed, pair_level,
+                      max_tests, max_children):
     """Do what :func:`breadth_first_chunk` does with a LIFO stack (the counter-example)."""
-    return _traverse(first_child, child_count, level, centers, radii, owner, pair_first,
-                     queue, collisions, counters, pair_pushed, pair_level, max_tests,
-                     max_children, True)
+    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
+                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
+                     True)
 
 
 @njit(cache=True)
-def start_kernel(pairs, sphere_offsets, queue, counters, pair_first, pair_pushed, pair_level):
+def start_kernel(pairs, sphere_offsets, queue, second_descends, counters, pair_pushed,
+                 pair_level):
     """Queue the root pair of every object pair and reset the counters.
 
     pairs: (P, 2) int32; sphere_offsets: (N + 1,) int64; queue: (C >= P, 3) int32;
-    counters: (5,) int64; pair_first: (P,) int32 out; pair_pushed: (P,) int64 out;
+    second_descends: (C,) uint8; counters: (5,) int64; pair_pushed: (P,) int64 out;
     pair_level: (P,) int32 out.
     """
     count = pairs.shape[0]
@@ -220,7 +234,7 @@ def start_kernel(pairs, sphere_offsets, queue, counters, pair_first, pair_pushed
         queue[p, 0] = sphere_offsets[pairs[p, 0]]
         queue[p, 1] = sphere_offsets[pairs[p, 1]]
         queue[p, 2] = p
-        pair_first[p] = pairs[p, 0]
+        second_descends[p] = 1   # Fig. 7 starts with p.1 = root of a, p.2 = root of b
         pair_pushed[p] = 0
         pair_level[p] = -1
     counters[0] = 0
@@ -228,27 +242,6 @@ def start_kernel(pairs, sphere_offsets, queue, counters, pair_first, pair_pushed
     counters[2] = count
     counters[3] = 0
     counters[4] = 0
-
-
-@njit(cache=True)
-def oriented_rows(queue, head, tail, owner, pair_first, out, pair_tests):
-    """Copy queue rows head..tail-1 into ``out`` with the pair's first object's sphere first.
-
-    queue: (C, 3) int32; owner: (S,) int32; pair_first: (P,) int32; out: (tail - head, 3).
-    pair_tests: (P,) int64 -- decremented once per row (queued rows were never tested).
-    """
-    for i in range(tail - head):
-        s1 = queue[head + i, 0]
-        s2 = queue[head + i, 1]
-        pair = queue[head + i, 2]
-        pair_tests[pair] -= 1
-        if owner[s1] == pair_first[pair]:
-            out[i, 0] = s1
-            out[i, 1] = s2
-        else:
-            out[i, 0] = s2
-            out[i, 1] = s1
-        out[i, 2] = pair
 
 
 class PackedTrees(NamedTuple):
@@ -431,9 +424,10 @@ class TraversalResult(NamedTuple):
     pairs: (P, 2) int32 -- the candidate object pairs (a, b) traversed.
     collisions: (K, 3) int32 -- COLLISIONLIST: (sphere of a, sphere of b, pair) leaf pairs
         that overlap, in the order found.
-    pending: (Q, 3) int32 -- PAIRLIST left untested by an interrupt, same layout, queue order.
+    pending: (Q, 3) int32 -- PAIRLIST left untested by an interrupt, same layout, queue order
+        (a read-only view of the traverser's queue, which the traverser then leaves alone).
     tests: total sphere tests done.
-    pair_tests: (P,) int64 -- sphere tests per object pair.
+    pair_pushed: (P,) int64 -- sphere pairs queued by each object pair's expansions.
     pair_level: (P,) int32 -- deepest tree level of a sphere in an *overlapping* tested pair,
         per object pair (-1: not even the root pair overlapped).
     peak_queue: largest PAIRLIST size during the run (entries of 12 bytes).
@@ -451,7 +445,7 @@ class TraversalResult(NamedTuple):
     collisions: np.ndarray
     pending: np.ndarray
     tests: int
-    pair_tests: np.ndarray
+    pair_pushed: np.ndarray
     pair_level: np.ndarray
     peak_queue: int
     queue_capacity: int
@@ -462,6 +456,11 @@ class TraversalResult(NamedTuple):
     deadline_s: Optional[float]
     overshoot_s: float
     chunks: int
+
+    @property
+    def pair_tests(self) -> np.ndarray:
+        """(P,) int64: sphere tests per object pair (root pair + queued - still queued)."""
+        return 1 + self.pair_pushed - self.pair_pending
 
     @property
     def pair_collisions(self) -> np.ndarray:
@@ -560,10 +559,12 @@ class Traverser:
         self.finish_unit_s = 5e-6
         self._kernel = depth_first_chunk if order == 'depth_first' else breadth_first_chunk
         self._max_children = max(1, int(trees.packed.child_count.max()))
-        self._queue = np.zeros((int(initial_capacity), 3), dtype=INDEX_DTYPE)
-        self._collisions = np.zeros((int(initial_capacity), 3), dtype=INDEX_DTYPE)
+        capacity = int(initial_capacity)
+        self._queue = np.zeros((capacity, 3), dtype=INDEX_DTYPE)
+        self._second_descends = np.zeros(capacity, dtype=np.uint8)
+        self._lent = []   # queues whose rows a returned result still shows as ``pending``
+        self._collisions = np.zeros((capacity, 3), dtype=INDEX_DTYPE)
         self._counters = np.zeros(COUNTER_LENGTH, dtype=np.int64)
-        self._pair_first = np.zeros(0, dtype=INDEX_DTYPE)
         self._pair_pushed = np.zeros(0, dtype=np.int64)
         self._pair_level = np.zeros(0, dtype=INDEX_DTYPE)
         self._checked_pairs = None
@@ -578,14 +579,29 @@ class Traverser:
         if self.trees.object_count >= 2:
             self.run(np.array([[0, 1]]), Budget.exhaustive())
             self.run(np.array([[0, 1]]), Budget.seconds(1e-3))
+            self.run(np.array([[0, 1]]), Budget.tests(1))
 
     def _call(self, allowance: int) -> int:
         packed = self.trees.packed
         return self._kernel(packed.first_child, packed.child_count, packed.level,
-                            self.trees.centers, self.trees.radii, packed.owner,
-                            self._pair_first, self._queue, self._collisions, self._counters,
+                            self.trees.centers, self.trees.radii, self._queue,
+                            self._second_descends, self._collisions, self._counters,
                             self._pair_pushed, self._pair_level, allowance,
                             self._max_children)
+
+    def _take_queue(self, capacity: int) -> None:
+        """Get a queue no result refers to: the current one, a returned one, or a new one."""
+        if self._queue is not None:
+            return
+        for i, (queue, _) in enumerate(self._lent):
+            # references: the list's tuple, ``queue`` and getrefcount's argument
+            if sys.getrefcount(queue) <= 3:
+                self._queue, self._second_descends = self._lent.pop(i)
+                return
+        if len(self._lent) >= 4:
+            self._lent.pop(0)   # the results that hold it keep it alive on their own
+        self._queue = np.zeros((capacity, 3), dtype=INDEX_DTYPE)
+        self._second_descends = np.zeros(capacity, dtype=np.uint8)
 
     def _grow(self, status: int) -> bool:
         """Enlarge the list that is full; False when ``max_queue`` forbids it."""
@@ -596,9 +612,12 @@ class Traverser:
                 return False
             head = int(counters[COUNTER_HEAD])
             tail = int(counters[COUNTER_TAIL])
-            grown = np.zeros((min(2 * capacity, self.max_queue), 3), dtype=INDEX_DTYPE)
-            grown[:tail - head] = self._queue[head:tail]
-            self._queue = grown
+            size = min(2 * capacity, self.max_queue)
+            queue = np.zeros((size, 3), dtype=INDEX_DTYPE)
+            queue[:tail - head] = self._queue[head:tail]
+            flags = np.zeros(size, dtype=np.uint8)
+            flags[:tail - head] = self._second_descends[head:tail]
+            self._queue, self._second_descends = queue, flags
             counters[COUNTER_HEAD] = 0
             counters[COUNTER_TAIL] = tail - head
             return True
@@ -633,17 +652,19 @@ class Traverser:
         if kind not in ('exhaustive', 'tests', 'seconds'):
             raise DftcError(f'budget kind {kind!r} unknown')
         count = pairs.shape[0]
+        capacity = self._queue.shape[0] if self._queue is not None else self._lent[-1][0].shape[0]
+        self._take_queue(capacity)
         if count > self._queue.shape[0]:
             if count > self.max_queue:
                 raise DftcError(f'{count} object pairs exceed max_queue = {self.max_queue}')
-            self._queue = np.zeros((max(count, 2 * self._queue.shape[0]), 3),
-                                   dtype=INDEX_DTYPE)
+            size = max(count, 2 * self._queue.shape[0])
+            self._queue = np.zeros((size, 3), dtype=INDEX_DTYPE)
+            self._second_descends = np.zeros(size, dtype=np.uint8)
         counters = self._counters
-        self._pair_first = np.empty(count, dtype=INDEX_DTYPE)
         self._pair_pushed = np.empty(count, dtype=np.int64)
         self._pair_level = np.empty(count, dtype=INDEX_DTYPE)
-        start_kernel(pairs, self.trees.packed.sphere_offsets, self._queue, counters,
-                     self._pair_first, self._pair_pushed, self._pair_level)
+        start_kernel(pairs, self.trees.packed.sphere_offsets, self._queue,
+                     self._second_descends, counters, self._pair_pushed, self._pair_level)
         chunks = 0
         reason = 'complete'
         if kind == 'seconds':
@@ -666,12 +687,17 @@ class Traverser:
         head = int(counters[COUNTER_HEAD])
         tail = int(counters[COUNTER_TAIL])
         collisions = self._collisions[:found].copy()
-        pending = np.empty((tail - head, 3), dtype=INDEX_DTYPE)
-        pair_tests = self._pair_pushed + 1
+        queue_capacity = int(self._queue.shape[0])
         if tail > head:
-            oriented_rows(self._queue, head, tail, self.trees.packed.owner, self._pair_first,
-                          pending, pair_tests)
+            # hand the queued rows over without copying; this queue is not written again
+            # while the result (or anything cut from ``pending``) is alive
+            pending = self._queue[head:tail]
+            pending.flags.writeable = False
+            self._lent.append((self._queue, self._second_descends))
+            self._queue = None
+            self._second_descends = None
         else:
+            pending = _NO_ROWS
             reason = 'complete'
         end = clock()
         self._learn_finish(end - finish_start, tail - head)
@@ -679,10 +705,11 @@ class Traverser:
         deadline = budget.value if kind == 'seconds' else None
         return TraversalResult(
             pairs=pairs, collisions=collisions, pending=pending,
-            tests=int(counters[COUNTER_TESTS]), pair_tests=pair_tests,
+            tests=int(counters[COUNTER_TESTS]), pair_pushed=self._pair_pushed,
             pair_level=self._pair_level, peak_queue=int(counters[COUNTER_PEAK]),
-            queue_capacity=int(self._queue.shape[0]), interrupted=tail > head, reason=reason,
-            order=self.order, elapsed_s=float(elapsed), deadline_s=deadline,
+            queue_capacity=queue_capacity,
+            interrupted=tail > head, reason=reason, order=self.order,
+            elapsed_s=float(elapsed), deadline_s=deadline,
             overshoot_s=float(max(0.0, elapsed - deadline)) if deadline is not None else 0.0,
             chunks=chunks)
 
@@ -717,13 +744,10 @@ class Traverser:
             spent = after - now
             now = after
             if done >= self.min_chunk_tests and spent > 0.0:
-                # cautious: fall fast (at most halving per chunk, so one preempted chunk
-                # does not stall the next ones), rise slowly
-                rate = done / spent
-                if rate < self.test_rate:
-                    self.test_rate = max(rate, 0.5 * self.test_rate)
-                else:
-                    self.test_rate = 0.9 * self.test_rate + 0.1 * rate
+                # move towards the measured rate, but by at most x0.5 / x1.25 per chunk: a
+                # preempted chunk does not stall the next ones, a fast one does not overreach
+                factor = done / spent / self.test_rate
+                self.test_rate *= min(max(factor, 0.5), 1.25)
             if status == STATUS_DONE:
                 return 'complete', chunks
             if status in (STATUS_QUEUE_FULL, STATUS_COLLISIONS_FULL) and not self._grow(status):

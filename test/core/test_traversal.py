@@ -248,3 +248,21 @@ def test_one_preempted_run_does_not_stall_the_next_ones():
     after = traverser.run([[0, 1]], Budget.seconds(1e-3, clock))
     assert traverser.test_rate >= 0.25 * calm_rate
     assert after.tests == full_tests and not after.interrupted
+
+
+def test_pending_rows_of_a_kept_result_survive_later_runs():
+    trees = two_objects(0.05, 4, 3)
+    traverser = Traverser(trees)
+    kept = traverser.run([[0, 1]], Budget.tests(40))
+    snapshot = kept.pending.copy()
+    assert snapshot.shape[0] > 0 and not kept.pending.flags.writeable
+    for budget in (10, 60, 200, 25):
+        other = traverser.run([[0, 1]], Budget.tests(budget))
+        assert other.pending.shape[0] > 0
+    np.testing.assert_array_equal(kept.pending, snapshot)
+    # results dropped at once: their queues are reused, not piled up
+    for _ in range(20):
+        traverser.run([[0, 1]], Budget.tests(30))
+    assert len(traverser._lent) <= 5
+    again = traverser.run([[0, 1]], Budget.tests(40))
+    np.testing.assert_array_equal(again.pending, snapshot)
