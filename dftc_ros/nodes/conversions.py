@@ -46,6 +46,8 @@ MAX_STAMP_NANOSECONDS = (2 ** 31 - 1) * NANOSECONDS_PER_SECOND + NANOSECONDS_PER
 
 #: Field names of a per-vertex force cloud: position (m) then force (N).
 FORCE_FIELDS = ('x', 'y', 'z', 'fx', 'fy', 'fz')
+#: Field names of a coarse-state cloud: position (m) then velocity (m/s) of each vertex.
+STATE_FIELDS = ('x', 'y', 'z', 'vx', 'vy', 'vz')
 POINT_FIELDS = ('x', 'y', 'z')
 
 #: RGBA in [0, 1]: colliding spheres are red, as in the paper's Fig. 9.
@@ -294,6 +296,40 @@ def forces_to_cloud(points, forces, header: Header, dtype=np.float32,
                            f'{points.shape}, one force per point')
     return arrays_to_cloud(header, FORCE_FIELDS, np.hstack((points, forces)), dtype=dtype,
                            topic=topic)
+
+
+def state_to_cloud(positions, velocities, header: Header, dtype=np.float64,
+                   topic: str = '') -> PointCloud2:
+    """Build a coarse-state cloud with fields x y z vx vy vz.
+
+    Args:
+        positions: (N, 3) float array-like, vertex positions, metres.
+        velocities: (N, 3) float array-like, vertex velocities, m/s.
+        header: stamp (sim time of the state) and frame.
+        dtype: ``numpy.float64`` (default: the closed loop keeps full precision, so a
+            penetration of micrometres is not lost to float32 rounding) or ``numpy.float32``.
+        topic: named in errors.
+
+    Raises:
+        MessageError: see :func:`arrays_to_cloud`.
+
+    """
+    positions = np.asarray(positions)
+    velocities = np.asarray(velocities)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise MessageError(topic, 'positions', 'wrong array shape', positions.shape, '(N, 3)')
+    if velocities.shape != positions.shape:
+        raise MessageError(topic, 'velocities', 'wrong array shape', velocities.shape,
+                           f'{positions.shape}, one velocity per point')
+    return arrays_to_cloud(header, STATE_FIELDS, np.hstack((positions, velocities)),
+                           dtype=dtype, topic=topic)
+
+
+def cloud_to_state(message: PointCloud2, topic: str = '',
+                   expected_count: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Decode a state cloud: positions (N, 3) float64 metres, velocities (N, 3) float64 m/s."""
+    table = cloud_to_array(message, STATE_FIELDS, topic=topic, expected_count=expected_count)
+    return np.ascontiguousarray(table[:, :3]), np.ascontiguousarray(table[:, 3:])
 
 
 def cloud_to_array(message: PointCloud2, expected_fields: Sequence[str], topic: str = '',

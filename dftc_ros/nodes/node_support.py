@@ -1,0 +1,132 @@
+"""Small helpers shared by the physics and collision nodes (they take a node, never subclass).
+
+* :class:`InputGuard` drops a bad incoming message: counts it per topic, keeps the last reason
+  and logs it (at most once per ``throttle_s`` per topic, so a flood of bad messages cannot
+  flood the log).
+* :func:`load_node_scene` and :func:`make_cache` turn the ``scene`` and ``cache_dir``
+  parameters into a validated scene and a prepared-object cache.
+* :class:`Timings` keeps a bounded window of durations and reports percentiles.
+* :func:`check_frame_id` is the ``frame_id`` validator of both nodes' parameter tables.
+* :func:`seconds_to_nanoseconds` rounds a duration to integer nanoseconds (stamps are ints).
+"""
+
+from collections import deque
+from pathlib import Path
+import re
+import time
+import traceback
+from typing import Callable, Dict, Optional
+
+from dftc_ros.core.prepare import PreparedCache
+from dftc_ros.core.scene import find_scene, load_scene, Scene
+import numpy as np
+
+
+_FRAME_ID = re.compile(r'^[A-Za-z0-9_][A-Za-z0-9_./-]*$')
+
+
+def check_frame_id(values) -> Optional[str]:
+    """Cross-field validator of a parameter table: refuse a malformed ``frame_id``."""
+    frame = values.get('frame_id')
+    if frame is not None and not _FRAME_ID.match(frame):
+        return (f"parameter 'frame_id': {frame!r} is not a valid frame id (letters, digits, "
+                '_ . / -; not empty; not starting with / . or -)')
+    return None
+
+
+def seconds_to_nanoseconds(seconds: float) -> int:
+    """Return ``seconds`` (float, s) as the nearest integer number of nanoseconds."""
+    return int(round(float(seconds) * 1e9))
+
+
+def load_node_scene(name_or_path: str) -> Scene:
+    """Find (path or shipped name) and validate the scene of a ``scene`` parameter."""
+    return load_scene(find_scene(name_or_path))
+
+
+def make_cache(cache_dir: str) -> PreparedCache:
+    """Return the prepared-object cache for a ``cache_dir`` parameter ('' = the default)."""
+    if not cache_dir:
+        return PreparedCache()
+    return PreparedCache(Path(cache_dir).expanduser() / 'prepared')
+
+
+class InputGuard:
+    """Counts and logs the messages a node drops, per input topic.
+
+    logger: an rclpy logger. clock: wall seconds (monotonic), for the log throttle.
+    """
+
+    def __init__(self, logger, throttle_s: float = 2.0,
+                 clock: Callable[[], float] = time.monotonic):
+        self._logger = logger
+        self._throttle_s = float(throttle_s)
+        self._clock = clock
+        self.dropped: Dict[str, int] = {}
+        self.last_reason: Dict[str, str] = {}
+        self.internal_errors = 0
+        self._last_log: Dict[str, float] = {}
+        self._suppressed: Dict[str, int] = {}
+
+    @property
+    def total(self) -> int:
+        """Return the number of messages dropped on every topic together."""
+        return sum(self.dropped.values())
+
+    def drop(self, topic: str, reason: str) -> None:
+        """Count a dropped message on ``topic`` and log ``reason`` (throttled per topic)."""
+        self.dropped[topic] = self.dropped.get(topic, 0) + 1
+        self.last_reason[topic] = reason
+        now = self._clock()
+        last = self._last_log.get(topic)
+        if last is not None and now - last < self._throttle_s:
+            self._suppressed[topic] = self._suppressed.get(topic, 0) + 1
+            return
+        skipped = self._suppressed.pop(topic, 0)
+        more = f' ({skipped} more dropped since the last report)' if skipped else ''
+        self._logger.warning(f'dropped a message on {topic}: {reason}{more}')
+        self._last_log[topic] = now
+
+    def internal_error(self, where: str, error: BaseException) -> None:
+        """Log an unexpected exception of a callback with its traceback; the node goes on."""
+        self.internal_errors += 1
+        details = ''.join(traceback.format_exception(type(error), error, error.__traceback__))
+        self._logger.error(f'{where} failed ({type(error).__name__}: {error}); the node keeps '
+                           f'running\n{details}')
+
+
+class Timings:
+    """A bounded window of durations (seconds) with percentiles for diagnostics."""
+
+    def __init__(self, size: int = 2000):
+        self._values = deque(maxlen=int(size))
+        self.count = 0
+
+    def add(self, seconds: float) -> None:
+        """Record one duration in seconds."""
+        self._values.append(float(seconds))
+        self.count += 1
+
+    def clear(self) -> None:
+        """Forget every recorded duration."""
+        self._values.clear()
+        self.count = 0
+
+    def __len__(self) -> int:
+        """Return how many durations the window holds."""
+        return len(self._values)
+
+    def percentile(self, q: float) -> Optional[float]:
+        """Return the q-th percentile, q in 0..100, of the window (None when empty)."""
+        if not self._values:
+            return None
+        return float(np.percentile(np.fromiter(self._values, dtype=np.float64), q))
+
+    def summary(self, prefix: str) -> Dict[str, float]:
+        """Return ``{prefix_p50_s, prefix_p99_s, prefix_max_s}`` (empty when no sample)."""
+        if not self._values:
+            return {}
+        values = np.fromiter(self._values, dtype=np.float64)
+        p50, p99 = np.percentile(values, [50.0, 99.0])
+        return {f'{prefix}_p50_s': float(p50), f'{prefix}_p99_s': float(p99),
+                f'{prefix}_max_s': float(values.max())}
