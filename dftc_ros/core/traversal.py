@@ -17,9 +17,10 @@ Per popped pair ``(p1, p2)`` the kernel counts one sphere test; if the spheres o
 Budgets (:class:`Budget`): exhaustive (run to the end, the reference), a deterministic count of
 sphere tests (exact, reproducible) or wall-clock seconds. There is no clock inside numba code,
 so the wall-clock mode runs the kernel in bounded chunks from a Python driver: each chunk gets a
-test allowance sized from the measured test rate so that it ends well before the deadline, and
-the driver stops when the time left (minus a learned reserve for packaging the answer, which
-grows with the PAIRLIST) cannot hold a minimal chunk. The clock is injectable.
+test allowance sized from the measured test rate so that it ends well before the deadline (at
+least ``min_chunk_tests``, at most ``max_chunk_tests``), and the driver stops when no time is
+left after a learned reserve for packaging the answer (which grows with the PAIRLIST). The
+overshoot is thus bounded by one minimal chunk plus one kernel call. The clock is injectable.
 
 On an interrupt the pairs still queued are returned as ``pending`` (PAIRLIST: assumed colliding,
 see :mod:`dftc_ros.core.response`). ``order='depth_first'`` runs the same kernel with a LIFO
@@ -33,7 +34,6 @@ no room is put back untested, so the answer never depends on the capacities. The
 size of every run is reported.
 """
 
-import sys
 import time
 from typing import Callable, NamedTuple, Optional, Sequence
 
@@ -64,8 +64,6 @@ ORDERS = ('breadth_first', 'depth_first')
 REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
 _UNLIMITED = np.iinfo(np.int64).max
 FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + queued rows / FINISH_ROWS)
-_NO_ROWS = np.zeros((0, 3), dtype=INDEX_DTYPE)
-_NO_ROWS.flags.writeable = False
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -424,8 +422,7 @@ class TraversalResult(NamedTuple):
     pairs: (P, 2) int32 -- the candidate object pairs (a, b) traversed.
     collisions: (K, 3) int32 -- COLLISIONLIST: (sphere of a, sphere of b, pair) leaf pairs
         that overlap, in the order found.
-    pending: (Q, 3) int32 -- PAIRLIST left untested by an interrupt, same layout, queue order
-        (a read-only view of the traverser's queue, which the traverser then leaves alone).
+    pending: (Q, 3) int32 -- PAIRLIST left untested by an interrupt, same layout, queue order.
     tests: total sphere tests done.
     pair_pushed: (P,) int64 -- sphere pairs queued by each object pair's expansions.
     pair_level: (P,) int32 -- deepest tree level of a sphere in an *overlapping* tested pair,
@@ -526,7 +523,7 @@ class Traverser:
     order: 'breadth_first' (FIFO, the paper's) or 'depth_first' (LIFO counter-example).
     initial_capacity: starting PAIRLIST / COLLISIONLIST capacity, entries.
     max_queue: hard limit of either list, entries (memory bound).
-    min_chunk_tests: the wall-clock driver stops when the time left holds fewer tests.
+    min_chunk_tests: smallest test allowance of one chunk in the wall-clock mode.
     max_chunk_tests: largest test allowance of one chunk in the wall-clock mode.
     chunk_fraction: share of the time left that one chunk may use (0 < f < 1).
     test_rate: initial estimate of sphere tests per second (refined from every timed chunk).
@@ -562,7 +559,6 @@ class Traverser:
         capacity = int(initial_capacity)
         self._queue = np.zeros((capacity, 3), dtype=INDEX_DTYPE)
         self._second_descends = np.zeros(capacity, dtype=np.uint8)
-        self._lent = []   # queues whose rows a returned result still shows as ``pending``
         self._collisions = np.zeros((capacity, 3), dtype=INDEX_DTYPE)
         self._counters = np.zeros(COUNTER_LENGTH, dtype=np.int64)
         self._pair_pushed = np.zeros(0, dtype=np.int64)
@@ -589,19 +585,22 @@ class Traverser:
                             self._pair_pushed, self._pair_level, allowance,
                             self._max_children)
 
-    def _take_queue(self, capacity: int) -> None:
-        """Get a queue no result refers to: the current one, a returned one, or a new one."""
-        if self._queue is not None:
-            return
-        for i, (queue, _) in enumerate(self._lent):
-            # references: the list's tuple, ``queue`` and getrefcount's argument
-            if sys.getrefcount(queue) <= 3:
-                self._queue, self._second_descends = self._lent.pop(i)
-                return
-        if len(self._lent) >= 4:
-            self._lent.pop(0)   # the results that hold it keep it alive on their own
-        self._queue = np.zeros((capacity, 3), dtype=INDEX_DTYPE)
-        self._second_descends = np.zeros(capacity, dtype=np.uint8)
+    def kernel_seconds(self, pairs, clock: Callable[[], float] = time.perf_counter):
+        """Run an exhaustive traversal and time only the kernel calls (for benchmarks).
+
+        Returns (seconds inside the kernel, sphere tests). Python-side setup and packaging
+        are left out, and so is list growth.
+        """
+        self._start(self._pairs(pairs))
+        spent = 0.0
+        while True:
+            started = clock()
+            status = self._call(_UNLIMITED)
+            spent += clock() - started
+            if status == STATUS_DONE:
+                return spent, self.tests_done
+            if not self._grow(status):
+                raise DftcError('kernel_seconds: the lists hit max_queue')
 
     def _grow(self, status: int) -> bool:
         """Enlarge the list that is full; False when ``max_queue`` forbids it."""
@@ -639,6 +638,21 @@ class Traverser:
             self._checked_pairs = (pairs, pairs.tobytes(), checked)
         return checked
 
+    def _start(self, pairs: np.ndarray) -> None:
+        """Take a free queue big enough and queue the root pairs of ``pairs``."""
+        count = pairs.shape[0]
+        if count > self._queue.shape[0]:
+            if count > self.max_queue:
+                raise DftcError(f'{count} object pairs exceed max_queue = {self.max_queue}')
+            size = max(count, 2 * self._queue.shape[0])
+            self._queue = np.zeros((size, 3), dtype=INDEX_DTYPE)
+            self._second_descends = np.zeros(size, dtype=np.uint8)
+        self._pair_pushed = np.empty(count, dtype=np.int64)
+        self._pair_level = np.empty(count, dtype=INDEX_DTYPE)
+        start_kernel(pairs, self.trees.packed.sphere_offsets, self._queue,
+                     self._second_descends, self._counters, self._pair_pushed,
+                     self._pair_level)
+
     def run(self, pairs, budget: Budget = Budget.exhaustive()) -> TraversalResult:
         """Traverse every candidate object pair under one shared budget.
 
@@ -651,20 +665,8 @@ class Traverser:
         kind = budget.kind
         if kind not in ('exhaustive', 'tests', 'seconds'):
             raise DftcError(f'budget kind {kind!r} unknown')
-        count = pairs.shape[0]
-        capacity = self._queue.shape[0] if self._queue is not None else self._lent[-1][0].shape[0]
-        self._take_queue(capacity)
-        if count > self._queue.shape[0]:
-            if count > self.max_queue:
-                raise DftcError(f'{count} object pairs exceed max_queue = {self.max_queue}')
-            size = max(count, 2 * self._queue.shape[0])
-            self._queue = np.zeros((size, 3), dtype=INDEX_DTYPE)
-            self._second_descends = np.zeros(size, dtype=np.uint8)
+        self._start(pairs)
         counters = self._counters
-        self._pair_pushed = np.empty(count, dtype=np.int64)
-        self._pair_level = np.empty(count, dtype=INDEX_DTYPE)
-        start_kernel(pairs, self.trees.packed.sphere_offsets, self._queue,
-                     self._second_descends, counters, self._pair_pushed, self._pair_level)
         chunks = 0
         reason = 'complete'
         if kind == 'seconds':
@@ -688,16 +690,8 @@ class Traverser:
         tail = int(counters[COUNTER_TAIL])
         collisions = self._collisions[:found].copy()
         queue_capacity = int(self._queue.shape[0])
-        if tail > head:
-            # hand the queued rows over without copying; this queue is not written again
-            # while the result (or anything cut from ``pending``) is alive
-            pending = self._queue[head:tail]
-            pending.flags.writeable = False
-            self._lent.append((self._queue, self._second_descends))
-            self._queue = None
-            self._second_descends = None
-        else:
-            pending = _NO_ROWS
+        pending = self._queue[head:tail].copy()   # rows are stored oriented: a plain copy
+        if tail == head:
             reason = 'complete'
         end = clock()
         self._learn_finish(end - finish_start, tail - head)
@@ -732,10 +726,11 @@ class Traverser:
         while True:
             queued = int(counters[COUNTER_TAIL] - counters[COUNTER_HEAD])
             remaining = end_time - now - self.finish_estimate(2 * queued)
-            allowance = int(remaining * self.test_rate * self.chunk_fraction)
-            if allowance < self.min_chunk_tests:
+            if remaining <= 0.0:
                 return 'deadline', chunks
-            allowance = min(allowance, self.max_chunk_tests)
+            # at least a minimal chunk while time is left, so a low rate estimate can recover
+            allowance = int(remaining * self.test_rate * self.chunk_fraction)
+            allowance = min(max(allowance, self.min_chunk_tests), self.max_chunk_tests)
             before = int(counters[COUNTER_TESTS])
             status = self._call(allowance)
             chunks += 1
