@@ -1,0 +1,386 @@
+"""The collision node: answers "what touches what, with which forces" within a deadline.
+
+It subscribes to ``<object>/coarse_state`` of every object that is in a collision pair (the
+others get no sphere tree and no subscription). Once every such object has sent the state of
+the same time stamp, it runs one query of :class:`dftc_ros.core.world.CollisionWorld`: sphere
+update, broad phase, the time-critical breadth-first traversal under ``deadline`` (or a
+deterministic test count, ``budget_mode: tests``) and the penalty response. Then it publishes,
+per object, ``contact_forces`` (x y z fx fy fz per coarse vertex) and ``wrench`` (net force and
+torque about the object's centre of mass), both stamped with the state they answer, and the
+contact spheres as red markers on ``spheres`` while someone listens. Statistics (time used,
+interrupted or not, PAIRLIST / COLLISIONLIST sizes, level reached, and the counters of what was
+left out) go to ``/diagnostics`` every ``diagnostics_period``.
+
+``deadline``, ``budget_mode`` and ``test_budget`` may change at run time; their defaults are
+the scene's ``collision`` section. A bad state message is dropped with a logged reason.
+"""
+
+from dataclasses import replace
+import sys
+import time
+from typing import Dict, List, Optional, Tuple
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.scene import BUDGET_MODES, TREE_UPDATES
+from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, prepare_scene
+from dftc_ros.nodes import conversions as conv
+from dftc_ros.nodes import qos
+from dftc_ros.nodes import topics
+from dftc_ros.nodes.node_support import check_frame_id, InputGuard, load_node_scene
+from dftc_ros.nodes.node_support import make_cache, Timings
+from dftc_ros.nodes.parameters import DEADLINE, declare_parameters, ParameterSpec
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+#: Parameters read before the scene is known (start-up only).
+STARTUP_PARAMETERS = (
+    ParameterSpec(
+        'scene', 'default',
+        'Scene file (.yaml path) or the name of a shipped scene in config/', read_only=True),
+    ParameterSpec(
+        'cache_dir', '',
+        "Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros)",
+        read_only=True),
+)
+
+#: Parameters whose defaults come from the scene's ``collision`` section (see
+#: :func:`query_parameters`); the values here are those of the shipped default scene.
+QUERY_PARAMETERS = (
+    replace(DEADLINE, default=0.001),
+    ParameterSpec(
+        'budget_mode', 'wall',
+        "wall: the query stops at 'deadline'; tests: after 'test_budget' sphere tests "
+        '(deterministic, for tests and reports)', choices=BUDGET_MODES),
+    ParameterSpec(
+        'test_budget', 100000, "Sphere tests per query in budget_mode 'tests'",
+        minimum=1, maximum=10 ** 12),
+    ParameterSpec(
+        'tree_update', 'heuristic',
+        "How spheres follow the coarse mesh: 'heuristic' (the paper's, Sec. 4.4) or "
+        "'conservative' (always covers the deformed surface)", choices=TREE_UPDATES,
+        read_only=True),
+    ParameterSpec(
+        'frame_id', 'world',
+        'Frame of the published forces and markers; incoming states must be in it',
+        constraints='letters, digits, _ . / -; not empty'),
+    ParameterSpec(
+        'diagnostics_period', 0.5, 'Wall-clock time between two /diagnostics messages',
+        unit='s', minimum=0.01, maximum=3600.0),
+)
+
+COLLISION_PARAMETERS = STARTUP_PARAMETERS + QUERY_PARAMETERS
+
+
+def query_parameters(scene) -> Tuple[ParameterSpec, ...]:
+    """Return :data:`QUERY_PARAMETERS` with the defaults of ``scene``'s collision section."""
+    c = scene.collision
+    defaults = {'deadline': c.deadline, 'budget_mode': c.budget_mode,
+                'test_budget': int(c.test_budget), 'tree_update': c.tree_update}
+    return tuple(replace(spec, default=defaults[spec.name]) if spec.name in defaults else spec
+                 for spec in QUERY_PARAMETERS)
+
+
+class _TreeObject:
+    """Endpoints, latest state and counters of one object that has a sphere tree."""
+
+    def __init__(self, index: int, name: str, vertex_count: int, sphere_count: int):
+        self.index = index
+        self.name = name
+        self.vertex_count = vertex_count
+        self.sphere_count = sphere_count
+        self.state_sub = None
+        self.force_pub = None
+        self.wrench_pub = None
+        self.marker_pub = None
+        self.stamp_ns: Optional[int] = None
+        self.positions: Optional[np.ndarray] = None
+        self.velocities: Optional[np.ndarray] = None
+        self.peak_force_n = 0.0
+        self.counts = {'states_received': 0, 'markers_published': 0, 'answers_published': 0}
+
+
+class CollisionNode(Node):
+    """The collision half of the loop as a ROS 2 node (see the module docstring).
+
+    Keyword arguments go to :class:`rclpy.node.Node`. Construction loads the scene, prepares
+    the sphere trees (from the cache when possible), warms the query kernels up and logs
+    ``ready``; only then does it subscribe to the states, so a lockstep physics node waits for
+    a collision node that can answer.
+    """
+
+    def __init__(self, node_name: str = 'collision_node', **kwargs):
+        super().__init__(node_name, **kwargs)
+        try:
+            self._start()
+        except BaseException:
+            self.destroy_node()  # no half-made node may stay in the graph
+            raise
+
+    def _start(self) -> None:
+        started = time.perf_counter()
+        log = self.get_logger()
+        self.guard = InputGuard(log)
+        startup = declare_parameters(self, STARTUP_PARAMETERS)
+        self.scene = load_node_scene(startup['scene'])
+        self.params = declare_parameters(self, query_parameters(self.scene), (check_frame_id,),
+                                         self._on_parameters)
+        self.plan = plan_scene(self.scene)
+        log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
+                 f'objects')
+        for line in self.plan.describe():
+            log.info(f'plan: {line}')
+        self.prepared = prepare_scene(self.scene, make_cache(startup['cache_dir']), self.plan)
+        loaded = time.perf_counter()
+        self.world = CollisionWorld(self.scene, self.prepared, self.plan,
+                                    tree_update=self.params['tree_update'])
+        self.world.warm_up()
+        warmed = time.perf_counter()
+        self.objects: List[_TreeObject] = []
+        for p in self.plan.objects:
+            if p.sphere_tree:
+                prep = self.prepared[p.index]
+                self.objects.append(_TreeObject(p.index, p.name, prep.coarse.vertices.shape[0],
+                                                prep.tree.sphere_count))
+        self._rest = [p.coarse.vertices for p in self.prepared]
+        self._zero = [np.zeros_like(x) for x in self._rest]
+        self._pair_names = [f'{self.scene.objects[a].name}-{self.scene.objects[b].name}'
+                            for a, b in self.plan.pairs]
+        self._pair_index = {pair: k for k, pair in enumerate(self.plan.pairs)}
+        self._pair_counts = [{'traversed': 0, 'ruled_out': 0, 'level_reached': -1}
+                             for _ in self.plan.pairs]
+        self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0}
+        self.answer_latency = Timings()
+        self.query_time = Timings()
+        self.last_answer: Optional[CollisionAnswer] = None
+        self._last_stamp_ns = -1
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                     qos.diagnostics_qos())
+        for o in self.objects:
+            o.force_pub = self.create_publisher(
+                PointCloud2, topics.object_topic(o.name, topics.CONTACT_FORCES),
+                qos.state_qos())
+            o.wrench_pub = self.create_publisher(
+                WrenchStamped, topics.object_topic(o.name, topics.WRENCH), qos.state_qos())
+            o.marker_pub = self.create_publisher(
+                MarkerArray, topics.object_topic(o.name, topics.SPHERES), qos.markers_qos())
+        for o in self.objects:  # subscribe last: from here on the node answers
+            o.state_sub = self.create_subscription(
+                PointCloud2, topics.object_topic(o.name, topics.COARSE_STATE),
+                lambda message, o=o: self._guarded(self._on_state, message, o),
+                qos.state_qos())
+        self._diagnostics_timer = None
+        self._restart_diagnostics()
+        for o in self.objects:
+            log.info(f'loaded {o.name}: sphere tree of {o.sphere_count} spheres over '
+                     f'{o.vertex_count} coarse vertices')
+        no_tree = [p.name for p in self.plan.objects if not p.sphere_tree]
+        if no_tree:
+            log.info('no sphere tree (in no collision pair): ' + ', '.join(no_tree))
+        log.info(f'ready: {self._budget_text()}, tree update {self.world.tree_update}; '
+                 f'preparation {loaded - started:.2f} s, warm-up {warmed - loaded:.2f} s, '
+                 f'total {time.perf_counter() - started:.2f} s')
+
+    # --- parameters -----------------------------------------------------------------------
+
+    def _budget_text(self) -> str:
+        if self.params['budget_mode'] == 'tests':
+            return f'budget {self.params["test_budget"]} sphere tests per query'
+        return f'deadline {self.params["deadline"]:g} s per query'
+
+    def _on_parameters(self, changed, values) -> None:
+        if 'diagnostics_period' in changed:
+            self._restart_diagnostics()
+        if {'deadline', 'budget_mode', 'test_budget'} & set(changed):
+            self.get_logger().info(f'now {self._budget_text()}')
+
+    def _restart_diagnostics(self) -> None:
+        if self._diagnostics_timer is not None:
+            self.destroy_timer(self._diagnostics_timer)
+        self._diagnostics_timer = self.create_timer(
+            self.params['diagnostics_period'], lambda: self._guarded(self.publish_diagnostics))
+
+    # --- states in, answers out -----------------------------------------------------------
+
+    def _guarded(self, callback, *args) -> None:
+        """Run a callback; an unexpected error is logged and counted, never fatal."""
+        try:
+            callback(*args)
+        except Exception as error:  # noqa: B902 -- a node must survive its own bugs too
+            self.guard.internal_error(getattr(callback, '__name__', 'callback'), error)
+
+    def _on_state(self, message: PointCloud2, o: _TreeObject) -> None:
+        received = time.monotonic()
+        topic = o.state_sub.topic_name
+        try:
+            if message.header.frame_id != self.params['frame_id']:
+                raise conv.MessageError(topic, 'header.frame_id', 'state is in another frame',
+                                        message.header.frame_id,
+                                        repr(self.params['frame_id']))
+            stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
+            positions, velocities = conv.cloud_to_state(message, topic,
+                                                        expected_count=o.vertex_count)
+        except conv.MessageError as error:
+            self.guard.drop(topic, str(error))
+            return
+        if o.stamp_ns is not None and stamp < o.stamp_ns:
+            # Time went backwards (a restarted physics node, a replayed bag): start over.
+            self.counters['time_jumps'] += 1
+            self.get_logger().warning(
+                f'{topic}: time went back from {o.stamp_ns * 1e-9:.6f} s to '
+                f'{stamp * 1e-9:.6f} s; forgetting every held state')
+            for other in self.objects:
+                other.stamp_ns = other.positions = other.velocities = None
+            self._last_stamp_ns = -1
+        o.stamp_ns = stamp
+        o.positions = positions
+        o.velocities = velocities
+        o.counts['states_received'] += 1
+        if stamp > self._last_stamp_ns and all(other.stamp_ns == stamp
+                                               for other in self.objects):
+            self._answer(stamp, received)
+
+    def _answer(self, stamp: int, received: float) -> None:
+        """Run one query on the states of time ``stamp`` and publish the answers."""
+        self._last_stamp_ns = stamp
+        positions = list(self._rest)
+        velocities = list(self._zero)
+        for o in self.objects:
+            positions[o.index] = o.positions
+            velocities[o.index] = o.velocities
+        params = self.params
+        budget = self.world.budget(deadline=params['deadline'],
+                                   test_budget=params['test_budget'],
+                                   mode=params['budget_mode'])
+        answer = self.world.answer(positions, velocities, budget)
+        self.last_answer = answer
+        self.counters['queries'] += 1
+        if answer.deadline_s is None or answer.total_s <= answer.deadline_s:
+            self.counters['deadline_met'] += 1
+        self.query_time.add(answer.total_s)
+        self._count_pairs(answer)
+        header = conv.make_header(params['frame_id'], stamp)
+        try:
+            for o in self.objects:
+                self._publish_object(o, answer, header, positions[o.index])
+        except conv.MessageError as error:  # never publish a non-finite force
+            self.counters['publish_errors'] += 1
+            self.get_logger().error(f'answer not published: {error}',
+                                    throttle_duration_sec=1.0)
+            return
+        self.answer_latency.add(time.monotonic() - received)
+
+    def _count_pairs(self, answer: CollisionAnswer) -> None:
+        traversed = {}
+        for row, (a, b) in enumerate(answer.candidate_pairs.tolist()):
+            traversed[self._pair_index[(min(a, b), max(a, b))]] = int(answer.level_reached[row])
+        for k, counts in enumerate(self._pair_counts):
+            if k in traversed:
+                counts['traversed'] += 1
+                counts['level_reached'] = traversed[k]
+            else:
+                counts['ruled_out'] += 1
+                counts['level_reached'] = -1
+
+    def _publish_object(self, o: _TreeObject, answer: CollisionAnswer, header,
+                        positions: np.ndarray) -> None:
+        contact = answer.objects[o.index]
+        o.force_pub.publish(conv.forces_to_cloud(positions, contact.forces, header,
+                                                 dtype=np.float64,
+                                                 topic=o.force_pub.topic_name))
+        o.wrench_pub.publish(conv.wrench_stamped(header, contact.net_force, contact.net_torque,
+                                                 topic=o.wrench_pub.topic_name))
+        o.counts['answers_published'] += 1
+        o.peak_force_n = max(o.peak_force_n, float(np.linalg.norm(contact.net_force)))
+        if o.marker_pub.get_subscription_count() > 0:
+            radii = contact.sphere_radii
+            o.marker_pub.publish(conv.sphere_markers(
+                header, o.name, contact.sphere_centers, radii,
+                colliding=np.ones(radii.shape[0], dtype=bool), show_free=False,
+                topic=o.marker_pub.topic_name))
+            o.counts['markers_published'] += 1
+
+    # --- diagnostics ------------------------------------------------------------------------
+
+    def statistics(self) -> Dict[str, object]:
+        """Return the node-wide statistics published on ``/diagnostics``."""
+        c = self.world.counters
+        queries = self.counters['queries']
+        values: Dict[str, object] = {
+            'budget_mode': self.params['budget_mode'], 'deadline_s': self.params['deadline'],
+            'test_budget': self.params['test_budget'], 'tree_update': self.world.tree_update,
+            'queries': queries,
+            'deadline_met_percent': 100.0 * self.counters['deadline_met'] / queries
+            if queries else 100.0,
+            'interrupted': c.interrupted, 'deadline_missed': c.deadline_missed,
+            'pairs_considered': c.pairs_considered, 'pairs_ruled_out': c.pairs_ruled_out,
+            'pairs_traversed': c.pairs_traversed,
+            'tree_objects': len(self.objects),
+            'objects_without_tree': len(self.scene.objects) - len(self.objects),
+            'time_jumps': self.counters['time_jumps'],
+            'publish_errors': self.counters['publish_errors'],
+            'dropped_messages': self.guard.total,
+            'internal_errors': self.guard.internal_errors}
+        if self.last_answer is not None:
+            last = self.last_answer.statistics()
+            values.update({f'last_{key}': value for key, value in last.items()
+                           if value is not None})
+        values.update(self.query_time.summary('query'))
+        values.update(self.answer_latency.summary('state_to_answer'))
+        return values
+
+    def publish_diagnostics(self) -> None:
+        """Publish one DiagnosticArray: the node, each pair, each object."""
+        stamp = max(self._last_stamp_ns, 0)
+        header = conv.make_header(self.params['frame_id'], stamp)
+        values = self.statistics()
+        missed = self.world.counters.deadline_missed
+        statuses = [conv.diagnostic_status(
+            'dftc collision', values, level=1 if missed or self.guard.total else 0,
+            message=self._budget_text(), hardware_id=self.get_fully_qualified_name())]
+        for name, counts in zip(self._pair_names, self._pair_counts):
+            statuses.append(conv.diagnostic_status(f'dftc collision: {name}', counts,
+                                                   message='pair', hardware_id=name))
+        tree_updates = self.world.counters.tree_updates
+        by_index = {o.index: o for o in self.objects}
+        for p in self.plan.objects:
+            o = by_index.get(p.index)
+            values = {'sphere_tree': o is not None, 'tree_updates': tree_updates[p.index]}
+            if o is not None:
+                values.update({'spheres': o.sphere_count, 'peak_force_n': o.peak_force_n,
+                               'dropped_messages': self.guard.dropped.get(
+                                   o.state_sub.topic_name, 0)})
+                values.update(o.counts)
+            statuses.append(conv.diagnostic_status(
+                f'dftc collision: {p.name}', values,
+                message=f'sphere tree ({p.tree_update} update)' if o else 'no sphere tree',
+                hardware_id=p.name))
+        self.diagnostics_pub.publish(conv.diagnostic_array(header, statuses))
+
+
+def main(args=None) -> int:
+    """Run the collision node until Ctrl-C or shutdown (``collision_node`` executable)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CollisionNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except DftcError as error:
+        print(f'collision_node: error: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
