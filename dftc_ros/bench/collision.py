@@ -326,28 +326,40 @@ def overshoot(bodies, deadlines, repeats: int, report: dict) -> None:
     print(f'\n2. deadline overshoot: crowd of {count} objects, {pairs.shape[0]} pairs '
           f'({touching} in contact), complete answer {complete_s * 1e3:.2f} ms, '
           f'{full.tests} tests, peak PAIRLIST {full.peak_queue}')
-    print(f'{"deadline us":>11s} {"elapsed p50":>11s} {"overshoot p50":>13s} {"p99":>7s} '
-          f'{"max":>7s} {"interrupted":>11s} {"tests p50":>9s} {"chunks":>6s}')
+    print('   wall = perf_counter (what a caller gets here, preemption by other processes '
+          "included); cpu = this thread's CPU time injected as the clock (the driver alone)")
+    print(f'{"clock":>5s} {"deadline us":>11s} {"elapsed p50":>11s} {"overshoot p50":>13s} '
+          f'{"p99":>7s} {"max":>7s} {"interrupted":>11s} {"tests p50":>9s} {"chunks":>6s}')
     rows = []
-    for deadline in deadlines:
-        budget = Budget.seconds(deadline)
-        for _ in range(20):   # let the rate estimate settle
-            traverser.run(pairs, budget)
-        results = [traverser.run(pairs, budget) for _ in range(repeats)]
-        over = np.array([r.overshoot_s for r in results])
-        elapsed = np.array([r.elapsed_s for r in results])
-        row = {'deadline_s': deadline, 'elapsed_p50_s': float(np.median(elapsed)),
-               'overshoot_p50_s': float(np.percentile(over, 50)),
-               'overshoot_p99_s': float(np.percentile(over, 99)),
-               'overshoot_max_s': float(over.max()),
-               'interrupted_fraction': float(np.mean([r.interrupted for r in results])),
-               'tests_p50': float(np.median([r.tests for r in results])),
-               'chunks_p50': float(np.median([r.chunks for r in results]))}
-        rows.append(row)
-        print(f'{deadline * 1e6:11.0f} {row["elapsed_p50_s"] * 1e6:11.1f} '
-              f'{row["overshoot_p50_s"] * 1e6:13.2f} {row["overshoot_p99_s"] * 1e6:7.2f} '
-              f'{row["overshoot_max_s"] * 1e6:7.1f} {row["interrupted_fraction"]:11.2f} '
-              f'{row["tests_p50"]:9.0f} {row["chunks_p50"]:6.0f}')
+    for clock_name, clock in (('wall', None), ('cpu', time.thread_time)):
+        for deadline in deadlines:
+            budget = Budget.seconds(deadline, clock)
+            for _ in range(20):   # let the rate estimate settle
+                traverser.run(pairs, budget)
+            over = np.empty(repeats)
+            elapsed = np.empty(repeats)
+            interrupted = np.empty(repeats)
+            tests = np.empty(repeats)
+            chunks = np.empty(repeats)
+            for i in range(repeats):
+                result = traverser.run(pairs, budget)
+                over[i] = result.overshoot_s
+                elapsed[i] = result.elapsed_s
+                interrupted[i] = result.interrupted
+                tests[i] = result.tests
+                chunks[i] = result.chunks
+            row = {'clock': clock_name, 'deadline_s': deadline,
+                   'elapsed_p50_s': float(np.median(elapsed)),
+                   'overshoot_p50_s': float(np.percentile(over, 50)),
+                   'overshoot_p99_s': float(np.percentile(over, 99)),
+                   'overshoot_max_s': float(over.max()),
+                   'interrupted_fraction': float(interrupted.mean()),
+                   'tests_p50': float(np.median(tests)), 'chunks_p50': float(np.median(chunks))}
+            rows.append(row)
+            print(f'{clock_name:>5s} {deadline * 1e6:11.0f} {row["elapsed_p50_s"] * 1e6:11.1f} '
+                  f'{row["overshoot_p50_s"] * 1e6:13.2f} {row["overshoot_p99_s"] * 1e6:7.2f} '
+                  f'{row["overshoot_max_s"] * 1e6:7.1f} {row["interrupted_fraction"]:11.2f} '
+                  f'{row["tests_p50"]:9.0f} {row["chunks_p50"]:6.0f}')
     report['overshoot'] = {'objects': count, 'pairs': int(pairs.shape[0]),
                            'complete_s': complete_s, 'complete_tests': full.tests,
                            'rows': rows}

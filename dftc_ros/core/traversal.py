@@ -531,7 +531,7 @@ class Traverser:
 
     def __init__(self, trees: TreeSet, order: str = 'breadth_first',
                  initial_capacity: int = 4096, max_queue: int = 1 << 22,
-                 min_chunk_tests: int = 64, max_chunk_tests: int = 1 << 16,
+                 min_chunk_tests: int = 64, max_chunk_tests: int = 8192,
                  chunk_fraction: float = 0.6, test_rate: float = 2.0e7):
         if order not in ORDERS:
             raise DftcError(f'traversal order {order!r} unknown; expected one of {ORDERS}')
@@ -554,6 +554,7 @@ class Traverser:
         self.test_rate = float(test_rate)
         # seconds to package an answer, per unit of (1 + queued rows / FINISH_ROWS)
         self.finish_unit_s = 5e-6
+        self._finish_outliers = 0
         self._kernel = depth_first_chunk if order == 'depth_first' else breadth_first_chunk
         self._max_children = max(1, int(trees.packed.child_count.max()))
         capacity = int(initial_capacity)
@@ -712,11 +713,16 @@ class Traverser:
         return self.finish_unit_s * (1.0 + queued_rows / FINISH_ROWS)
 
     def _learn_finish(self, seconds: float, queued_rows: int) -> None:
-        # a preempted run must not inflate the reserve: one sample moves it at most 4x up
+        # samples over twice the estimate are taken for preemption and skipped, unless they
+        # keep coming (8 in a row): then the packaging really got slower
         sample = seconds / (1.0 + queued_rows / FINISH_ROWS)
-        if sample >= 0.0:
-            self.finish_unit_s = 0.9 * self.finish_unit_s + 0.1 * min(sample,
-                                                                      4.0 * self.finish_unit_s)
+        if sample < 0.0:
+            return
+        if sample > 2.0 * self.finish_unit_s and self._finish_outliers < 8:
+            self._finish_outliers += 1
+            return
+        self._finish_outliers = 0
+        self.finish_unit_s = 0.9 * self.finish_unit_s + 0.1 * sample
 
     def _run_timed(self, start: float, deadline: float, clock):
         counters = self._counters
