@@ -218,6 +218,21 @@ def deform(rest: np.ndarray, center: np.ndarray, extent: float, phase: float) ->
 # --------------------------------------------------------------------------------------------
 # Timing helpers.
 
+@njit(cache=True, nogil=True)
+def flat_leaf_pairs(centers_a, radii_a, centers_b, radii_b):
+    """Count overlapping pairs among all (a, b) sphere pairs by brute force (the test limit)."""
+    found = 0
+    for i in range(radii_a.shape[0]):
+        for j in range(radii_b.shape[0]):
+            dx = centers_a[i, 0] - centers_b[j, 0]
+            dy = centers_a[i, 1] - centers_b[j, 1]
+            dz = centers_a[i, 2] - centers_b[j, 2]
+            reach = radii_a[i] + radii_b[j]
+            if dx * dx + dy * dy + dz * dz <= reach * reach:
+                found += 1
+    return found
+
+
 def median_seconds(action, repeats: int) -> float:
     samples = np.empty(repeats)
     for i in range(repeats):
@@ -289,6 +304,18 @@ def complete_answers(bodies, repeats: int, report: dict) -> None:
                   f'{tests:6d} {row["collisionlist"]:5d} {result.peak_queue:5d} '
                   f'{run_s * 1e6:7.1f} {kernel_s * 1e6:9.1f} {tests / kernel_s / 1e6:9.1f} '
                   f'{response_s * 1e6:11.1f}')
+    leaves = []
+    for body in (first, moved):
+        tree = body.tree
+        mask = tree.child_count == 0
+        leaves.append((np.ascontiguousarray(tree.rest_centers[mask]), tree.rest_radii[mask]))
+    flat_leaf_pairs(*leaves[0], *leaves[1])
+    flat_s = median_seconds(lambda: flat_leaf_pairs(*leaves[0], *leaves[1]), repeats)
+    flat_tests = leaves[0][1].shape[0] * leaves[1][1].shape[0]
+    print(f'flat brute force over all leaf pairs of the last scene: {flat_tests} tests in '
+          f'{flat_s * 1e6:.1f} us = {flat_tests / flat_s / 1e9:.2f} G tests/s (the per-test '
+          f'limit; the traversal above needs {rows[-1]["tests"]} tests)')
+    report['flat_leaf_pairs'] = {'tests': flat_tests, 'seconds': flat_s}
     rates = [r['tests_per_s'] for r in rows]
     runs = [r['run_s'] for r in rows]
     print(f'kernel sphere tests/s: median {np.median(rates) / 1e6:.1f} M, best '
