@@ -49,6 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     prepare_cli.add_arguments(prep)
     prep.set_defaults(handler=prepare_cli.run)
 
+    from dftc_ros import demo
+    demo_parser = subparsers.add_parser('demo', help=demo.DESCRIPTION,
+                                        description=demo.DESCRIPTION)
+    demo.add_arguments(demo_parser)
+    demo_parser.set_defaults(handler=demo.run)
+
     _add_plugin_group(subparsers, 'report', 'dftc_ros.reports',
                       'Write a study (CSV, markdown, plots) into an output folder.')
     _add_plugin_group(subparsers, 'bench', 'dftc_ros.bench',

@@ -225,8 +225,9 @@ def _is_type(value: Any, kind: type) -> bool:
 #: The collision query's time budget (issue 6): positive, finite, at most 10 s.
 DEADLINE = ParameterSpec(
     name='deadline', default=0.005,
-    description='Time budget of one collision query (sphere-tree traversal and penalty '
-                'response); when it runs out, untested sphere pairs count as colliding',
+    description='Time budget of one whole collision query (sphere update, broad phase, '
+                'traversal and penalty response); when it runs out, untested sphere pairs '
+                'count as colliding',
     unit='s', minimum=1e-6, maximum=10.0)
 
 
