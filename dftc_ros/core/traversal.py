@@ -63,7 +63,7 @@ COUNTER_LENGTH = 5
 ORDERS = ('breadth_first', 'depth_first')
 REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
 _UNLIMITED = np.iinfo(np.int64).max
-FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + queued rows / FINISH_ROWS)
+FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + rows copied / FINISH_ROWS)
 
 
 @njit(cache=True, nogil=True, inline='always')
@@ -695,7 +695,7 @@ class Traverser:
         if tail == head:
             reason = 'complete'
         end = clock()
-        self._learn_finish(end - finish_start, tail - head)
+        self._learn_finish(end - finish_start, tail - head + found)
         elapsed = end - start
         deadline = budget.value if kind == 'seconds' else None
         return TraversalResult(
@@ -708,14 +708,14 @@ class Traverser:
             overshoot_s=float(max(0.0, elapsed - deadline)) if deadline is not None else 0.0,
             chunks=chunks)
 
-    def finish_estimate(self, queued_rows: int) -> float:
-        """Estimate the seconds to package an answer with ``queued_rows`` pairs in PAIRLIST."""
-        return self.finish_unit_s * (1.0 + queued_rows / FINISH_ROWS)
+    def finish_estimate(self, rows: int) -> float:
+        """Estimate the seconds to package an answer of ``rows`` PAIRLIST + COLLISIONLIST rows."""
+        return self.finish_unit_s * (1.0 + rows / FINISH_ROWS)
 
-    def _learn_finish(self, seconds: float, queued_rows: int) -> None:
+    def _learn_finish(self, seconds: float, rows: int) -> None:
         # samples over twice the estimate are taken for preemption and skipped, unless they
         # keep coming (8 in a row): then the packaging really got slower
-        sample = seconds / (1.0 + queued_rows / FINISH_ROWS)
+        sample = seconds / (1.0 + rows / FINISH_ROWS)
         if sample < 0.0:
             return
         if sample > 2.0 * self.finish_unit_s and self._finish_outliers < 8:
@@ -731,7 +731,8 @@ class Traverser:
         now = clock()
         while True:
             queued = int(counters[COUNTER_TAIL] - counters[COUNTER_HEAD])
-            remaining = end_time - now - self.finish_estimate(2 * queued)
+            found = int(counters[COUNTER_COLLISIONS])
+            remaining = end_time - now - self.finish_estimate(2 * (queued + found))
             if remaining <= 0.0:
                 return 'deadline', chunks
             # at least a minimal chunk while time is left, so a low rate estimate can recover
