@@ -21,3 +21,5 @@ collision_node:
     frame_id: world
     # Wall-clock time between two /diagnostics messages [s]; 0.01 .. 3600 s
     diagnostics_period: 0.5
+    # Query-time and latency percentiles in /diagnostics cover this many recent queries; 10 .. 1e+06 (read-only)
+    statistics_window: 1000

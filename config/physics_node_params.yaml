@@ -21,3 +21,5 @@ physics_node:
     cache_dir: ''
     # Wall-clock time between two /diagnostics messages [s]; 0.01 .. 3600 s
     diagnostics_period: 0.5
+    # Latency and step-time percentiles in /diagnostics cover this many recent cycles; 10 .. 1e+06 (read-only)
+    statistics_window: 1000

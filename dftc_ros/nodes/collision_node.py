@@ -72,6 +72,10 @@ QUERY_PARAMETERS = (
     ParameterSpec(
         'diagnostics_period', 0.5, 'Wall-clock time between two /diagnostics messages',
         unit='s', minimum=0.01, maximum=3600.0),
+    ParameterSpec(
+        'statistics_window', 1000,
+        'Query-time and latency percentiles in /diagnostics cover this many recent queries',
+        minimum=10, maximum=1000000, read_only=True),
 )
 
 COLLISION_PARAMETERS = STARTUP_PARAMETERS + QUERY_PARAMETERS
@@ -170,8 +174,8 @@ class CollisionNode(Node):
         self._pair_counts = [{'traversed': 0, 'ruled_out': 0, 'level_reached': -1}
                              for _ in self.plan.pairs]
         self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0}
-        self.answer_latency = Timings()
-        self.query_time = Timings()
+        self.answer_latency = Timings(self.params['statistics_window'])
+        self.query_time = Timings(self.params['statistics_window'])
         self.last_answer: Optional[CollisionAnswer] = None
         self._last_stamp_ns = -1
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,

@@ -88,6 +88,10 @@ PHYSICS_PARAMETERS = (
     ParameterSpec(
         'diagnostics_period', 0.5, 'Wall-clock time between two /diagnostics messages',
         unit='s', minimum=0.01, maximum=3600.0),
+    ParameterSpec(
+        'statistics_window', 1000,
+        'Latency and step-time percentiles in /diagnostics cover this many recent cycles',
+        minimum=10, maximum=1000000, read_only=True),
 )
 
 
@@ -156,8 +160,8 @@ class PhysicsNode(Node):
         self._awaited = [o for o in self.objects if o.applies_forces]
         self.counters = {'steps': 0, 'lockstep_timeouts': 0,
                          'behind_real_time': 0, 'publish_errors': 0}
-        self.latency = Timings()
-        self.step_wall = Timings()
+        self.latency = Timings(self.params['statistics_window'])
+        self.step_wall = Timings(self.params['statistics_window'])
         self._published_at: 'OrderedDict[int, float]' = OrderedDict()
         self._answers: Dict[int, int] = {}
         self._awaiting_since: Optional[float] = None
