@@ -15,8 +15,9 @@ surfaces interpenetrate by a given depth. Measured in one run:
    BVHs of the same deforming dense meshes every frame and colliding them with all contacts,
    and against our own exact dense contact (BVH refit + triangle pairs + penetration depths).
 
-The sphere update here is the paper's heuristic (centre += mean displacement of V_i, radius *=
-largest distance ratio), with V_i the 4 closest simplified-surface vertices of each sphere.
+The trees are read with :mod:`dftc_ros.core.spheretree.sph_format`. The sphere update here is
+the paper's heuristic (centre += mean displacement of V_i, radius *= largest distance ratio),
+with V_i the 4 closest simplified-surface vertices of each sphere.
 """
 
 import json
@@ -29,7 +30,8 @@ from dftc_ros.core.errors import DftcError
 from dftc_ros.core.exact_contact import ClosedSurface, dense_contact, intersecting_triangles
 from dftc_ros.core.mesh_io import load_mesh
 from dftc_ros.core.response import penalty_response
-from dftc_ros.core.spheretree.layout import tree_from_levels
+from dftc_ros.core.spheretree.layout import with_associations
+from dftc_ros.core.spheretree.sph_format import read_sph, sph_to_tree
 from dftc_ros.core.traversal import Budget, Traverser, TreeSet
 from numba import njit
 import numpy as np
@@ -78,43 +80,6 @@ def mesh_folder(explicit=None) -> Path:
 # --------------------------------------------------------------------------------------------
 # Models.
 
-def read_toolkit_levels(path: Path, scale: float):
-    """Per-level centres, radii and parent indices of a toolkit ``.sph`` (empty slots dropped).
-
-    Stand-in until the sphere-tree package's reader is committed; same file rules: first line
-    ``levels branch``, then breadth-first rows, children of slot i at i * branch + 1...
-    """
-    lines = path.read_text().splitlines()
-    levels, branch = (int(v) for v in lines[0].split()[:2])
-    slots = sum(branch ** k for k in range(levels))
-    try:
-        rows = np.array([[float(v) for v in line.split()[:4]]
-                         for line in lines[1:slots + 1]])
-    except ValueError:
-        raise DftcError(f'{path}: malformed sphere row') from None
-    if rows.shape != (slots, 4):
-        raise DftcError(f'{path}: expected {slots} rows of x y z r')
-    centers, radii, parents = [], [], [np.full(1, -1)]
-    current = [0]
-    for level in range(levels):
-        centers.append(rows[current, :3] * scale)
-        radii.append(rows[current, 3] * scale)
-        if level + 1 == levels:
-            break
-        below, parent = [], []
-        for position, slot in enumerate(current):
-            for k in range(branch):
-                child = slot * branch + 1 + k
-                if rows[child, 3] >= 0.0:
-                    below.append(child)
-                    parent.append(position)
-        if not below:
-            break
-        parents.append(np.array(parent))
-        current = below
-    return centers, radii, parents
-
-
 class Body:
     """One model in world coordinates: dense surface, coarse vertices, sphere tree (rest)."""
 
@@ -122,16 +87,18 @@ class Body:
         scale = MODELS[model]
         dense = load_mesh(folder / f'{model}-{size}.obj', scale)
         coarse, _, _ = simplify_surface(dense, CoarseParams())
-        centers, radii, parents = read_toolkit_levels(folder / f'{model}-{size}.sph', scale)
+        toolkit = sph_to_tree(read_sph(folder / f'{model}-{size}.sph'))
         rotation = np.diag([-1.0, -1.0, 1.0]) if turn else np.eye(3)
         self.name = model
         self.faces = np.ascontiguousarray(dense.faces, dtype=np.int32)
         self.dense = dense.vertices @ rotation.T + shift
         self.coarse = coarse @ rotation.T + shift
-        centers = [c @ rotation.T + shift for c in centers]
-        assoc = [[np.argsort(np.linalg.norm(self.coarse - c, axis=1))[:VERTICES_PER_SPHERE]
-                  for c in level] for level in centers]
-        self.tree = tree_from_levels(centers, radii, parents, assoc, self.coarse)
+        centers = (toolkit.rest_centers * scale) @ rotation.T + shift
+        assoc = [np.argsort(np.linalg.norm(self.coarse - c, axis=1))[:VERTICES_PER_SPHERE]
+                 for c in centers]
+        self.tree = with_associations(
+            toolkit._replace(rest_centers=np.ascontiguousarray(centers),
+                             rest_radii=toolkit.rest_radii * scale), assoc, self.coarse)
         self.extent = float(np.ptp(self.dense, axis=0).max())
 
     def moved(self, offset: np.ndarray) -> 'Body':
