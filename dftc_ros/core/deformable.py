@@ -4,7 +4,8 @@
 
 1. predicts the stable substep of the configured explicit integrator from the current
    deformation (fem.element_health: a bound on the highest element frequency and damping
-   rate) plus the ground springs, and splits ``dt`` into enough substeps;
+   rate; the ground is applied implicitly per vertex and does not limit it, see
+   integrators), and splits ``dt`` into enough substeps;
    if that needs more than ``max_substeps``, the step is *adapted*: it runs with the fallback
    integrator (implicit by default) or is *refused* when there is none;
 2. runs the integrator; every substep checks that the state is finite, no vertex is faster
@@ -279,9 +280,11 @@ class DeformableBody:
                          integrator: Optional[str] = None) -> float:
         """Return the predicted stable step (s) of an explicit integrator at the current state.
 
-        extra_stiffness: N/m, stiffest penalty spring acting on one vertex besides the ground
-        (e.g. the contact stiffness in use). extra_damping: N s/m of that contact.
-        integrator: default the configured one; 'implicit' returns inf. Includes ``safety``.
+        extra_stiffness: N/m, stiffest explicit penalty spring acting on one vertex (e.g. the
+        inter-object contact stiffness: those forces come in constant over a step, so the
+        caller's cycle must respect this limit). extra_damping: N s/m of that contact. The
+        ground is implicit and not counted. integrator: default the configured one;
+        'implicit' returns inf. Includes ``safety``.
         """
         name = integrator or self.integrator_name
         if name == 'implicit':
@@ -289,17 +292,13 @@ class DeformableBody:
         health = self.health()
         return self.safety * self._limit(name, health, extra_stiffness, extra_damping)
 
-    def _limit(self, name, health, extra_stiffness=0.0, extra_damping=0.0,
-               with_ground=True) -> float:
+    def _limit(self, name, health, extra_stiffness=0.0, extra_damping=0.0) -> float:
         free = ~self._driven
         if not free.any():
             return math.inf
         m_min = float(self.masses[free].min())
         stiffness = float(extra_stiffness)
         damping = float(extra_damping)
-        if self.ground is not None and with_ground:
-            stiffness += self.ground.stiffness
-            damping += self.ground.damping
         # Exact rest spectrum scaled by the worst element's stiffening, capped by the
         # rigorous (looser) element bound.
         omega_sq = min(health.omega_squared_bound,
@@ -352,8 +351,8 @@ class DeformableBody:
         """Return (ground reachable this step, largest approach speed m/s) of free vertices.
 
         A vertex can reach the plane if its distance is below what its approach speed and
-        gravity cover in ``dt`` (plus a small margin); only then does the ground stiffness
-        limit the explicit step.
+        gravity cover in ``dt`` (plus a small margin). The implicit integrator splits its step
+        by the approach speed.
         """
         if self.ground is None:
             return False, 0.0
@@ -384,11 +383,11 @@ class DeformableBody:
         """Return (integrator, substeps, stable_dt, events) for the first attempt."""
         name = self.integrator_name
         events = []
-        ground_near, approach = self._ground_approach(dt)
+        _, approach = self._ground_approach(dt)
         self._approach_speed = approach
         if name == 'implicit':
             return name, self._implicit_substeps(dt, approach), math.inf, events
-        stable = self.safety * self._limit(name, health, with_ground=ground_near)
+        stable = self.safety * self._limit(name, health)
         substeps = max(1, math.ceil(dt / stable - 1e-9)) if math.isfinite(stable) else 1
         if substeps > self.max_substeps:
             events.append(f'{name} needs {substeps} substeps of {stable:.3g} s for '

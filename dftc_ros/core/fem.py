@@ -183,154 +183,180 @@ def lumped_masses(geometry: TetGeometry, density: float, vertex_count: int) -> n
     return masses
 
 
-@njit(cache=True, nogil=True, fastmath=FASTMATH, inline='always')
+def _make_force_kernel(damped: bool):
+    """Return the range kernel with the viscous terms compiled in or out (a constant)."""
+
+    @njit(cache=True, nogil=True, fastmath=FASTMATH)
+    def kernel(first, last, positions, velocities, tets, inv_rest_edges, rest_volumes, lam,
+               mu, phi, psi, kappa, j_threshold, forces):
+        for t in range(first, last):
+            i0 = tets[t, 0]
+            i1 = tets[t, 1]
+            i2 = tets[t, 2]
+            i3 = tets[t, 3]
+            ax = positions[i1, 0] - positions[i0, 0]
+            ay = positions[i1, 1] - positions[i0, 1]
+            az = positions[i1, 2] - positions[i0, 2]
+            bx = positions[i2, 0] - positions[i0, 0]
+            by = positions[i2, 1] - positions[i0, 1]
+            bz = positions[i2, 2] - positions[i0, 2]
+            cx = positions[i3, 0] - positions[i0, 0]
+            cy = positions[i3, 1] - positions[i0, 1]
+            cz = positions[i3, 2] - positions[i0, 2]
+            b00 = inv_rest_edges[t, 0, 0]
+            b01 = inv_rest_edges[t, 0, 1]
+            b02 = inv_rest_edges[t, 0, 2]
+            b10 = inv_rest_edges[t, 1, 0]
+            b11 = inv_rest_edges[t, 1, 1]
+            b12 = inv_rest_edges[t, 1, 2]
+            b20 = inv_rest_edges[t, 2, 0]
+            b21 = inv_rest_edges[t, 2, 1]
+            b22 = inv_rest_edges[t, 2, 2]
+            # F = Ds Dm^-1, Ds = [a b c] as columns.
+            f00 = ax * b00 + bx * b10 + cx * b20
+            f01 = ax * b01 + bx * b11 + cx * b21
+            f02 = ax * b02 + bx * b12 + cx * b22
+            f10 = ay * b00 + by * b10 + cy * b20
+            f11 = ay * b01 + by * b11 + cy * b21
+            f12 = ay * b02 + by * b12 + cy * b22
+            f20 = az * b00 + bz * b10 + cz * b20
+            f21 = az * b01 + bz * b11 + cz * b21
+            f22 = az * b02 + bz * b12 + cz * b22
+            # Green strain E = (F^T F - I) / 2 (symmetric).
+            e00 = 0.5 * (f00 * f00 + f10 * f10 + f20 * f20 - 1.0)
+            e11 = 0.5 * (f01 * f01 + f11 * f11 + f21 * f21 - 1.0)
+            e22 = 0.5 * (f02 * f02 + f12 * f12 + f22 * f22 - 1.0)
+            e01 = 0.5 * (f00 * f01 + f10 * f11 + f20 * f21)
+            e02 = 0.5 * (f00 * f02 + f10 * f12 + f20 * f22)
+            e12 = 0.5 * (f01 * f02 + f11 * f12 + f21 * f22)
+            trace = lam * (e00 + e11 + e22)
+            s00 = 2.0 * mu * e00
+            s11 = 2.0 * mu * e11
+            s22 = 2.0 * mu * e22
+            s01 = 2.0 * mu * e01
+            s02 = 2.0 * mu * e02
+            s12 = 2.0 * mu * e12
+            if damped:
+                uax = velocities[i1, 0] - velocities[i0, 0]
+                uay = velocities[i1, 1] - velocities[i0, 1]
+                uaz = velocities[i1, 2] - velocities[i0, 2]
+                ubx = velocities[i2, 0] - velocities[i0, 0]
+                uby = velocities[i2, 1] - velocities[i0, 1]
+                ubz = velocities[i2, 2] - velocities[i0, 2]
+                ucx = velocities[i3, 0] - velocities[i0, 0]
+                ucy = velocities[i3, 1] - velocities[i0, 1]
+                ucz = velocities[i3, 2] - velocities[i0, 2]
+                d00 = uax * b00 + ubx * b10 + ucx * b20
+                d01 = uax * b01 + ubx * b11 + ucx * b21
+                d02 = uax * b02 + ubx * b12 + ucx * b22
+                d10 = uay * b00 + uby * b10 + ucy * b20
+                d11 = uay * b01 + uby * b11 + ucy * b21
+                d12 = uay * b02 + uby * b12 + ucy * b22
+                d20 = uaz * b00 + ubz * b10 + ucz * b20
+                d21 = uaz * b01 + ubz * b11 + ucz * b21
+                d22 = uaz * b02 + ubz * b12 + ucz * b22
+                # Edot = sym(F^T Fdot).
+                g00 = f00 * d00 + f10 * d10 + f20 * d20
+                g11 = f01 * d01 + f11 * d11 + f21 * d21
+                g22 = f02 * d02 + f12 * d12 + f22 * d22
+                g01 = 0.5 * (f00 * d01 + f10 * d11 + f20 * d21 + f01 * d00 + f11 * d10 + f21 * d20)
+                g02 = 0.5 * (f00 * d02 + f10 * d12 + f20 * d22 + f02 * d00 + f12 * d10 + f22 * d20)
+                g12 = 0.5 * (f01 * d02 + f11 * d12 + f21 * d22 + f02 * d01 + f12 * d11 + f22 * d21)
+                trace += phi * (g00 + g11 + g22)
+                s00 += 2.0 * psi * g00
+                s11 += 2.0 * psi * g11
+                s22 += 2.0 * psi * g22
+                s01 += 2.0 * psi * g01
+                s02 += 2.0 * psi * g02
+                s12 += 2.0 * psi * g12
+            s00 += trace
+            s11 += trace
+            s22 += trace
+            # First Piola-Kirchhoff stress P = F S.
+            p00 = f00 * s00 + f01 * s01 + f02 * s02
+            p01 = f00 * s01 + f01 * s11 + f02 * s12
+            p02 = f00 * s02 + f01 * s12 + f02 * s22
+            p10 = f10 * s00 + f11 * s01 + f12 * s02
+            p11 = f10 * s01 + f11 * s11 + f12 * s12
+            p12 = f10 * s02 + f11 * s12 + f12 * s22
+            p20 = f20 * s00 + f21 * s01 + f22 * s02
+            p21 = f20 * s01 + f21 * s11 + f22 * s12
+            p22 = f20 * s02 + f21 * s12 + f22 * s22
+            c00 = f11 * f22 - f12 * f21
+            c01 = f12 * f20 - f10 * f22
+            c02 = f10 * f21 - f11 * f20
+            det = f00 * c00 + f01 * c01 + f02 * c02
+            if det < j_threshold and kappa > 0.0:
+                scale = kappa * (j_threshold - det)
+                p00 -= scale * c00
+                p01 -= scale * c01
+                p02 -= scale * c02
+                p10 -= scale * (f02 * f21 - f01 * f22)
+                p11 -= scale * (f00 * f22 - f02 * f20)
+                p12 -= scale * (f01 * f20 - f00 * f21)
+                p20 -= scale * (f01 * f12 - f02 * f11)
+                p21 -= scale * (f02 * f10 - f00 * f12)
+                p22 -= scale * (f00 * f11 - f01 * f10)
+            # f_i = -vol P g_i, g_i = row i-1 of Dm^-1 for i = 1..3; f_0 = -(f_1 + f_2 + f_3).
+            w = -rest_volumes[t]
+            h0x = w * (p00 * b00 + p01 * b01 + p02 * b02)
+            h0y = w * (p10 * b00 + p11 * b01 + p12 * b02)
+            h0z = w * (p20 * b00 + p21 * b01 + p22 * b02)
+            h1x = w * (p00 * b10 + p01 * b11 + p02 * b12)
+            h1y = w * (p10 * b10 + p11 * b11 + p12 * b12)
+            h1z = w * (p20 * b10 + p21 * b11 + p22 * b12)
+            h2x = w * (p00 * b20 + p01 * b21 + p02 * b22)
+            h2y = w * (p10 * b20 + p11 * b21 + p12 * b22)
+            h2z = w * (p20 * b20 + p21 * b21 + p22 * b22)
+            forces[i1, 0] += h0x
+            forces[i1, 1] += h0y
+            forces[i1, 2] += h0z
+            forces[i2, 0] += h1x
+            forces[i2, 1] += h1y
+            forces[i2, 2] += h1z
+            forces[i3, 0] += h2x
+            forces[i3, 1] += h2y
+            forces[i3, 2] += h2z
+            forces[i0, 0] -= h0x + h1x + h2x
+            forces[i0, 1] -= h0y + h1y + h2y
+            forces[i0, 2] -= h0z + h1z + h2z
+
+    return kernel
+
+
+_forces_damped = _make_force_kernel(True)
+_forces_undamped = _make_force_kernel(False)
+
+
+@njit(cache=True, nogil=True)
 def tet_force_kernel(t, positions, velocities, tets, inv_rest_edges, rest_volumes, lam, mu,
                      phi, psi, kappa, j_threshold, damped, forces):
     """Add the elastic, viscous and inversion forces of tet ``t`` to ``forces`` (N).
 
-    positions: (M, 3) float64 m; velocities: (M, 3) float64 m/s (read only if ``damped``);
-    tets: (T, 4) int32; inv_rest_edges: (T, 3, 3) float64; rest_volumes: (T,) float64 m^3;
-    lam, mu: Pa; phi, psi: Pa s; kappa: Pa; j_threshold: J_c; forces: (M, 3) float64.
+    The per-element kernel. positions: (M, 3) float64 m; velocities: (M, 3) float64 m/s (read
+    only if ``damped``); tets: (T, 4) int32; inv_rest_edges: (T, 3, 3) float64;
+    rest_volumes: (T,) float64 m^3; lam, mu: Pa; phi, psi: Pa s; kappa: Pa; j_threshold: J_c;
+    forces: (M, 3) float64. The viscous terms are compiled out when ``damped`` is false.
     """
-    i0 = tets[t, 0]
-    i1 = tets[t, 1]
-    i2 = tets[t, 2]
-    i3 = tets[t, 3]
-    ax = positions[i1, 0] - positions[i0, 0]
-    ay = positions[i1, 1] - positions[i0, 1]
-    az = positions[i1, 2] - positions[i0, 2]
-    bx = positions[i2, 0] - positions[i0, 0]
-    by = positions[i2, 1] - positions[i0, 1]
-    bz = positions[i2, 2] - positions[i0, 2]
-    cx = positions[i3, 0] - positions[i0, 0]
-    cy = positions[i3, 1] - positions[i0, 1]
-    cz = positions[i3, 2] - positions[i0, 2]
-    b00 = inv_rest_edges[t, 0, 0]
-    b01 = inv_rest_edges[t, 0, 1]
-    b02 = inv_rest_edges[t, 0, 2]
-    b10 = inv_rest_edges[t, 1, 0]
-    b11 = inv_rest_edges[t, 1, 1]
-    b12 = inv_rest_edges[t, 1, 2]
-    b20 = inv_rest_edges[t, 2, 0]
-    b21 = inv_rest_edges[t, 2, 1]
-    b22 = inv_rest_edges[t, 2, 2]
-    # F = Ds Dm^-1, Ds = [a b c] as columns.
-    f00 = ax * b00 + bx * b10 + cx * b20
-    f01 = ax * b01 + bx * b11 + cx * b21
-    f02 = ax * b02 + bx * b12 + cx * b22
-    f10 = ay * b00 + by * b10 + cy * b20
-    f11 = ay * b01 + by * b11 + cy * b21
-    f12 = ay * b02 + by * b12 + cy * b22
-    f20 = az * b00 + bz * b10 + cz * b20
-    f21 = az * b01 + bz * b11 + cz * b21
-    f22 = az * b02 + bz * b12 + cz * b22
-    # Green strain E = (F^T F - I) / 2 (symmetric).
-    e00 = 0.5 * (f00 * f00 + f10 * f10 + f20 * f20 - 1.0)
-    e11 = 0.5 * (f01 * f01 + f11 * f11 + f21 * f21 - 1.0)
-    e22 = 0.5 * (f02 * f02 + f12 * f12 + f22 * f22 - 1.0)
-    e01 = 0.5 * (f00 * f01 + f10 * f11 + f20 * f21)
-    e02 = 0.5 * (f00 * f02 + f10 * f12 + f20 * f22)
-    e12 = 0.5 * (f01 * f02 + f11 * f12 + f21 * f22)
-    trace = lam * (e00 + e11 + e22)
-    s00 = 2.0 * mu * e00
-    s11 = 2.0 * mu * e11
-    s22 = 2.0 * mu * e22
-    s01 = 2.0 * mu * e01
-    s02 = 2.0 * mu * e02
-    s12 = 2.0 * mu * e12
     if damped:
-        uax = velocities[i1, 0] - velocities[i0, 0]
-        uay = velocities[i1, 1] - velocities[i0, 1]
-        uaz = velocities[i1, 2] - velocities[i0, 2]
-        ubx = velocities[i2, 0] - velocities[i0, 0]
-        uby = velocities[i2, 1] - velocities[i0, 1]
-        ubz = velocities[i2, 2] - velocities[i0, 2]
-        ucx = velocities[i3, 0] - velocities[i0, 0]
-        ucy = velocities[i3, 1] - velocities[i0, 1]
-        ucz = velocities[i3, 2] - velocities[i0, 2]
-        d00 = uax * b00 + ubx * b10 + ucx * b20
-        d01 = uax * b01 + ubx * b11 + ucx * b21
-        d02 = uax * b02 + ubx * b12 + ucx * b22
-        d10 = uay * b00 + uby * b10 + ucy * b20
-        d11 = uay * b01 + uby * b11 + ucy * b21
-        d12 = uay * b02 + uby * b12 + ucy * b22
-        d20 = uaz * b00 + ubz * b10 + ucz * b20
-        d21 = uaz * b01 + ubz * b11 + ucz * b21
-        d22 = uaz * b02 + ubz * b12 + ucz * b22
-        # Edot = sym(F^T Fdot).
-        g00 = f00 * d00 + f10 * d10 + f20 * d20
-        g11 = f01 * d01 + f11 * d11 + f21 * d21
-        g22 = f02 * d02 + f12 * d12 + f22 * d22
-        g01 = 0.5 * (f00 * d01 + f10 * d11 + f20 * d21 + f01 * d00 + f11 * d10 + f21 * d20)
-        g02 = 0.5 * (f00 * d02 + f10 * d12 + f20 * d22 + f02 * d00 + f12 * d10 + f22 * d20)
-        g12 = 0.5 * (f01 * d02 + f11 * d12 + f21 * d22 + f02 * d01 + f12 * d11 + f22 * d21)
-        trace += phi * (g00 + g11 + g22)
-        s00 += 2.0 * psi * g00
-        s11 += 2.0 * psi * g11
-        s22 += 2.0 * psi * g22
-        s01 += 2.0 * psi * g01
-        s02 += 2.0 * psi * g02
-        s12 += 2.0 * psi * g12
-    s00 += trace
-    s11 += trace
-    s22 += trace
-    # First Piola-Kirchhoff stress P = F S.
-    p00 = f00 * s00 + f01 * s01 + f02 * s02
-    p01 = f00 * s01 + f01 * s11 + f02 * s12
-    p02 = f00 * s02 + f01 * s12 + f02 * s22
-    p10 = f10 * s00 + f11 * s01 + f12 * s02
-    p11 = f10 * s01 + f11 * s11 + f12 * s12
-    p12 = f10 * s02 + f11 * s12 + f12 * s22
-    p20 = f20 * s00 + f21 * s01 + f22 * s02
-    p21 = f20 * s01 + f21 * s11 + f22 * s12
-    p22 = f20 * s02 + f21 * s12 + f22 * s22
-    c00 = f11 * f22 - f12 * f21
-    c01 = f12 * f20 - f10 * f22
-    c02 = f10 * f21 - f11 * f20
-    det = f00 * c00 + f01 * c01 + f02 * c02
-    if det < j_threshold and kappa > 0.0:
-        scale = kappa * (j_threshold - det)
-        p00 -= scale * c00
-        p01 -= scale * c01
-        p02 -= scale * c02
-        p10 -= scale * (f02 * f21 - f01 * f22)
-        p11 -= scale * (f00 * f22 - f02 * f20)
-        p12 -= scale * (f01 * f20 - f00 * f21)
-        p20 -= scale * (f01 * f12 - f02 * f11)
-        p21 -= scale * (f02 * f10 - f00 * f12)
-        p22 -= scale * (f00 * f11 - f01 * f10)
-    # f_i = -vol P g_i, g_i = row i-1 of Dm^-1 for i = 1..3; f_0 = -(f_1 + f_2 + f_3).
-    w = -rest_volumes[t]
-    h0x = w * (p00 * b00 + p01 * b01 + p02 * b02)
-    h0y = w * (p10 * b00 + p11 * b01 + p12 * b02)
-    h0z = w * (p20 * b00 + p21 * b01 + p22 * b02)
-    h1x = w * (p00 * b10 + p01 * b11 + p02 * b12)
-    h1y = w * (p10 * b10 + p11 * b11 + p12 * b12)
-    h1z = w * (p20 * b10 + p21 * b11 + p22 * b12)
-    h2x = w * (p00 * b20 + p01 * b21 + p02 * b22)
-    h2y = w * (p10 * b20 + p11 * b21 + p12 * b22)
-    h2z = w * (p20 * b20 + p21 * b21 + p22 * b22)
-    forces[i1, 0] += h0x
-    forces[i1, 1] += h0y
-    forces[i1, 2] += h0z
-    forces[i2, 0] += h1x
-    forces[i2, 1] += h1y
-    forces[i2, 2] += h1z
-    forces[i3, 0] += h2x
-    forces[i3, 1] += h2y
-    forces[i3, 2] += h2z
-    forces[i0, 0] -= h0x + h1x + h2x
-    forces[i0, 1] -= h0y + h1y + h2y
-    forces[i0, 2] -= h0z + h1z + h2z
+        _forces_damped(t, t + 1, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                       lam, mu, phi, psi, kappa, j_threshold, forces)
+    else:
+        _forces_undamped(t, t + 1, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                         lam, mu, phi, psi, kappa, j_threshold, forces)
 
 
-@njit(cache=True, nogil=True, fastmath=FASTMATH)
+@njit(cache=True, nogil=True)
 def accumulate_tet_forces(positions, velocities, tets, inv_rest_edges, rest_volumes, lam, mu,
                           phi, psi, kappa, j_threshold, damped, forces):
     """Add the forces of every tet to ``forces`` ((M, 3) float64, N); see tet_force_kernel."""
-    for t in range(tets.shape[0]):
-        tet_force_kernel(t, positions, velocities, tets, inv_rest_edges, rest_volumes, lam,
-                         mu, phi, psi, kappa, j_threshold, damped, forces)
+    count = tets.shape[0]
+    if damped:
+        _forces_damped(0, count, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                       lam, mu, phi, psi, kappa, j_threshold, forces)
+    else:
+        _forces_undamped(0, count, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                         lam, mu, phi, psi, kappa, j_threshold, forces)
 
 
 def tet_forces(positions: np.ndarray, velocities: np.ndarray, geometry: TetGeometry,
@@ -604,6 +630,80 @@ def _symmetric_psd(m):
 
 
 @njit(cache=True, nogil=True)
+def _clamp_negative_eigenvalues(m, out):
+    """Write the positive part of the symmetric 3x3 ``m`` (negative eigenvalues set to 0).
+
+    Eigenvalues by the closed-form trigonometric method; the eigenvector of a simple negative
+    eigenvalue from the largest cross product of two rows of ``m - lambda I``; LAPACK only
+    when that is ill-conditioned (repeated eigenvalues).
+    """
+    p1 = m[0, 1] * m[0, 1] + m[0, 2] * m[0, 2] + m[1, 2] * m[1, 2]
+    q = (m[0, 0] + m[1, 1] + m[2, 2]) / 3.0
+    p2 = (m[0, 0] - q) ** 2 + (m[1, 1] - q) ** 2 + (m[2, 2] - q) ** 2 + 2.0 * p1
+    out[:, :] = m
+    if p2 <= 1e-30 * (q * q + 1e-300):
+        if q < 0.0:
+            out[:, :] = 0.0
+        return
+    p = np.sqrt(p2 / 6.0)
+    b = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            b[r, c] = (m[r, c] - (q if r == c else 0.0)) / p
+    half_det = 0.5 * _det3(b)
+    half_det = min(1.0, max(-1.0, half_det))
+    phi = np.arccos(half_det) / 3.0
+    largest = q + 2.0 * p * np.cos(phi)
+    smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    values = (largest, 3.0 * q - largest - smallest, smallest)
+    if smallest >= 0.0:
+        return
+    if largest < 0.0:
+        out[:, :] = 0.0
+        return
+    shifted = np.empty((3, 3))
+    scale = abs(largest) + abs(smallest)
+    for k in range(1, 3):
+        value = values[k]
+        if value >= 0.0:
+            continue
+        if min(abs(value - values[k - 1]), abs(value - values[(k + 1) % 3])) < 1e-6 * scale:
+            full_values, vectors = np.linalg.eigh(m)
+            out[:, :] = 0.0
+            for j in range(3):
+                if full_values[j] > 0.0:
+                    for r in range(3):
+                        for c in range(3):
+                            out[r, c] += full_values[j] * vectors[r, j] * vectors[c, j]
+            return
+        for r in range(3):
+            for c in range(3):
+                shifted[r, c] = m[r, c] - (value if r == c else 0.0)
+        best = -1.0
+        vx = 0.0
+        vy = 0.0
+        vz = 0.0
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            cx = shifted[i, 1] * shifted[j, 2] - shifted[i, 2] * shifted[j, 1]
+            cy = shifted[i, 2] * shifted[j, 0] - shifted[i, 0] * shifted[j, 2]
+            cz = shifted[i, 0] * shifted[j, 1] - shifted[i, 1] * shifted[j, 0]
+            norm = cx * cx + cy * cy + cz * cz
+            if norm > best:
+                best = norm
+                vx = cx
+                vy = cy
+                vz = cz
+        inv = 1.0 / np.sqrt(best)
+        vx *= inv
+        vy *= inv
+        vz *= inv
+        vec = (vx, vy, vz)
+        for r in range(3):
+            for c in range(3):
+                out[r, c] -= value * vec[r] * vec[c]
+
+
+@njit(cache=True, nogil=True)
 def tet_tangent_blocks(positions, velocities, tets, inv_rest_edges, rest_volumes, lam, mu,
                        phi, psi, kappa, j_threshold, project, stiffness_out, damping_out):
     """Write each tet's force Jacobians, (T, 12, 12) float64 each; return the filtered count.
@@ -638,11 +738,7 @@ def tet_tangent_blocks(positions, velocities, tets, inv_rest_edges, rest_volumes
             _cofactor3(f, cof)
         s_geo[:, :] = s
         if project and not _symmetric_psd(s):
-            values, vectors = np.linalg.eigh(s)
-            for k in range(3):
-                if values[k] < 0.0:
-                    values[k] = 0.0
-            s_geo[:, :] = (vectors * values) @ vectors.T
+            _clamp_negative_eigenvalues(s, s_geo)
             filtered += 1
         elif project and active:
             filtered += 1

@@ -128,6 +128,49 @@ def ground_tangent_coefficients(positions, velocities, normal, height, stiffness
                 dashpot_out[i] = damping
 
 
+@njit(cache=True, nogil=True)
+def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, height,
+                               stiffness, damping):
+    """Apply the ground over one step of ``dt`` seconds implicitly, vertex by vertex.
+
+    Called after an explicit step that left the ground out. For each free vertex (inverse mass
+    > 0) it finds the normal velocity change ``dv`` of backward Euler for the vertex's own
+    spring and dashpot with the end position moved by ``dt dv``:
+    ``dv (1 + dt c / m + dt^2 k / m) = dt / m (k d - c v_n)``, ``d = height - n . x``; it is
+    kept only if the vertex still penetrates and the ground still pushes at the end. Then
+    ``v += dv n`` and ``x += dt dv n``. Combined with symplectic Euler this is exactly
+    backward Euler for the ground springs, so they never limit the step.
+    positions, velocities: (M, 3) float64 m, m/s, updated. inv_masses: (M,) float64 1/kg.
+    Returns the number of vertices in contact.
+    """
+    n0 = normal[0]
+    n1 = normal[1]
+    n2 = normal[2]
+    active = 0
+    for i in range(positions.shape[0]):
+        inv_m = inv_masses[i]
+        if inv_m <= 0.0:
+            continue
+        depth = height - (n0 * positions[i, 0] + n1 * positions[i, 1] + n2 * positions[i, 2])
+        normal_speed = n0 * velocities[i, 0] + n1 * velocities[i, 1] + n2 * velocities[i, 2]
+        if depth <= 0.0 and depth + dt * max(-normal_speed, 0.0) <= 0.0:
+            continue
+        change = dt * inv_m * (stiffness * depth - damping * normal_speed) / (
+            1.0 + dt * damping * inv_m + dt * dt * stiffness * inv_m)
+        end_depth = depth - dt * change
+        push = stiffness * end_depth - damping * (normal_speed + change)
+        if end_depth <= 0.0 or push <= 0.0:
+            continue
+        velocities[i, 0] += change * n0
+        velocities[i, 1] += change * n1
+        velocities[i, 2] += change * n2
+        positions[i, 0] += dt * change * n0
+        positions[i, 1] += dt * change * n1
+        positions[i, 2] += dt * change * n2
+        active += 1
+    return active
+
+
 def ground_forces(positions: np.ndarray, velocities: np.ndarray, plane: GroundPlane):
     """Return ``(forces (M, 3) float64 N, penetrating vertex count)`` of ``plane``.
 

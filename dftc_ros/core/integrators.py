@@ -10,6 +10,12 @@ plus external loads, N) and an optional penalty ground plane:
   ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``, solved with scipy.sparse; ``K`` and ``D`` are
   the force Jacobians of fem.TangentAssembler plus the ground springs and dashpots.
 
+The explicit integrators leave the ground out of their stages and apply it after each
+substep with ground.implicit_ground_correction (backward Euler per vertex, the end position
+moved with the velocity change). With symplectic Euler that is exactly backward Euler for the
+ground springs; after RK4 it is a first-order split during contact. Either way the ground's
+stiffness and damping (large against the lightest surface vertices) never limit the step.
+
 Driven vertices (fixed or prescribed) have zero inverse mass: they keep their velocity and move
 ``x += dt v`` exactly. Each run stops at the first substep whose state is not finite, exceeds
 the speed limit or leaves the allowed ball (see :class:`Bounds`) and reports a status code, so
@@ -27,7 +33,8 @@ from typing import NamedTuple
 import warnings
 
 from dftc_ros.core.fem import accumulate_tet_forces, TangentAssembler
-from dftc_ros.core.ground import accumulate_ground_forces, ground_tangent_coefficients
+from dftc_ros.core.ground import (accumulate_ground_forces, ground_tangent_coefficients,
+                                  implicit_ground_correction)
 from numba import njit
 import numpy as np
 import scipy.sparse.linalg
@@ -108,15 +115,26 @@ class RunResult(NamedTuple):
 
 
 @njit(cache=True, nogil=True)
-def compute_forces(x, v, model, forces):
-    """Write the total force (N) on every vertex into ``forces`` ((M, 3) float64)."""
+def compute_forces(x, v, model, forces, with_ground):
+    """Write the total force (N) on every vertex into ``forces`` ((M, 3) float64).
+
+    The ground springs are included only if ``with_ground`` (the implicit integrator).
+    """
     forces[:] = model.constant_forces
     accumulate_tet_forces(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
                           model.lam, model.mu, model.phi, model.psi, model.kappa,
                           model.j_threshold, model.damped, forces)
-    if model.has_ground:
+    if with_ground and model.has_ground:
         accumulate_ground_forces(x, v, model.ground_normal, model.ground_height,
                                  model.ground_stiffness, model.ground_damping, forces)
+
+
+@njit(cache=True, nogil=True)
+def _ground_step(x, v, dt, model):
+    if model.has_ground:
+        implicit_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
+                                   model.ground_height, model.ground_stiffness,
+                                   model.ground_damping)
 
 
 @njit(cache=True, nogil=True)
@@ -159,12 +177,13 @@ def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces):
     work = 0.0
     inv_m = model.inv_masses
     for step in range(substeps):
-        compute_forces(x, v, model, forces)
+        compute_forces(x, v, model, forces, False)
         work += dt * _driven_power(forces, v, model.driven_ids)
         for i in range(x.shape[0]):
             for d in range(3):
                 v[i, d] += dt * inv_m[i] * forces[i, d]
                 x[i, d] += dt * v[i, d]
+        _ground_step(x, v, dt, model)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
             return status, step + 1, work
@@ -188,7 +207,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
     half = 0.5 * dt
     for step in range(substeps):
         # Stage 1 at (x, v).
-        compute_forces(x, v, model, forces)
+        compute_forces(x, v, model, forces, False)
         work += dt / 6.0 * _driven_power(forces, v, model.driven_ids)
         for i in range(count):
             for d in range(3):
@@ -199,7 +218,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
                 stage_v[i, d] = v[i, d] + half * a
         # Stages 2 and 3 at the half step.
         for stage in range(2):
-            compute_forces(stage_x, stage_v, model, forces)
+            compute_forces(stage_x, stage_v, model, forces, False)
             work += dt / 3.0 * _driven_power(forces, stage_v, model.driven_ids)
             step_size = half if stage == 0 else dt
             for i in range(count):
@@ -211,12 +230,13 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
                     stage_x[i, d] = x[i, d] + step_size * kx
                     stage_v[i, d] = v[i, d] + step_size * a
         # Stage 4 at the full step.
-        compute_forces(stage_x, stage_v, model, forces)
+        compute_forces(stage_x, stage_v, model, forces, False)
         work += dt / 6.0 * _driven_power(forces, stage_v, model.driven_ids)
         for i in range(count):
             for d in range(3):
                 x[i, d] += dt / 6.0 * (sum_x[i, d] + stage_v[i, d])
                 v[i, d] += dt / 6.0 * (sum_v[i, d] + inv_m[i] * forces[i, d])
+        _ground_step(x, v, dt, model)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
             return status, step + 1, work
@@ -297,7 +317,7 @@ class BackwardEuler:
         normal = model.ground_normal
         outer = np.outer(normal, normal)
         for step in range(int(substeps)):
-            compute_forces(x, v, model, self._forces)
+            compute_forces(x, v, model, self._forces, True)
             work += dt * _driven_power(self._forces, v, model.driven_ids)
             stiffness, damping, filtered = assembler.assemble(x, v, params, self.project)
             filtered_total += filtered
@@ -321,7 +341,8 @@ class BackwardEuler:
             with warnings.catch_warnings():
                 warnings.simplefilter('ignore')
                 try:
-                    dv = scipy.sparse.linalg.spsolve(assembler.matrix(system).tocsc(), rhs)
+                    dv = scipy.sparse.linalg.spsolve(assembler.matrix(system).tocsc(), rhs,
+                                                     permc_spec='MMD_AT_PLUS_A')
                 except (RuntimeError, ValueError):
                     return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
             if not np.all(np.isfinite(dv)):

@@ -82,14 +82,13 @@ def test_steps_past_the_limit_are_substepped(integrator, multiple):
 
 def test_stable_time_step_accounts_for_stiffness_and_integrator():
     rest, tets = box()
-    ground = GroundPlane(-1.0, 1e4, 0.0)
-    body = DeformableBody(rest, tets, SOFT, ground=ground)
+    body = DeformableBody(rest, tets, SOFT, ground=GroundPlane(-1.0, 1e7, 1e3))
     rk4 = body.stable_time_step()
     assert body.stable_time_step(integrator='symplectic') < rk4
-    assert body.stable_time_step(extra_stiffness=1e7) < 0.5 * rk4
+    assert body.stable_time_step(extra_stiffness=1e7) < 0.5 * rk4  # explicit contact springs
     assert body.stable_time_step(integrator='implicit') == np.inf
     free = DeformableBody(rest, tets, SOFT)
-    assert free.stable_time_step() > rk4  # the ground springs stiffen the vertices
+    assert free.stable_time_step() == pytest.approx(rk4)  # the ground is implicit
     stretched = DeformableBody(rest, tets, SOFT, positions=rest * 2.0)
     # St. Venant-Kirchhoff stiffens under stretch: |S| + (3 lam + 2 mu) s^2 grows ~6.6x
     assert stretched.stable_time_step() < 0.5 * free.stable_time_step()

@@ -278,3 +278,19 @@ def test_bad_meshes_are_refused_with_the_defect(problem, match):
         tets = tets[:, :3]
     with pytest.raises(MeshError, match=match):
         fem.prepare_tets(rest, tets, 'test mesh')
+
+
+def test_positive_part_of_the_stress_matches_an_eigendecomposition():
+    rng = np.random.default_rng(8)
+    out = np.empty((3, 3))
+    for k in range(300):
+        if k % 3 == 0:  # repeated eigenvalues take the other path
+            q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+            m = q @ np.diag(rng.choice([-1.0, -1.0, 2.0], 3)) @ q.T
+        else:
+            a = rng.standard_normal((3, 3))
+            m = a + a.T
+        fem._clamp_negative_eigenvalues(m, out)
+        values, vectors = np.linalg.eigh(m)
+        expected = (vectors * np.maximum(values, 0.0)) @ vectors.T
+        assert np.max(np.abs(out - expected)) < 1e-12 * max(1.0, np.abs(m).max())

@@ -2,6 +2,7 @@
 
 from dftc_ros.core import fem
 from dftc_ros.core import integrators as it
+from dftc_ros.core.ground import implicit_ground_correction
 from dftc_ros.core.material import Material
 from dftc_ros.core.tet_grid import box_tet_mesh
 import numpy as np
@@ -101,14 +102,16 @@ def test_explicit_kernels_match_the_reference_step(name, step):
     def accel(xx, vv):
         forces = constant + naive_fem.mesh_forces(
             setup.rest, setup.geometry.tets, xx, vv, p.lame_lambda, p.lame_mu, p.damping_phi,
-            p.damping_psi, p.inversion_stiffness, p.inversion_threshold) \
-            + naive_fem.ground_forces(xx, vv, [0, 0, 1], *ground)
+            p.damping_psi, p.inversion_stiffness, p.inversion_threshold)
         return inv[:, None] * forces
 
     dt = 0.3 * setup.limit(name)
     ref_x, ref_v = x.copy(), v.copy()
     for _ in range(4):
+        # explicit step without the ground, then the ground implicitly per vertex
         ref_x, ref_v = step(ref_x, ref_v, dt, accel)
+        ref_x, ref_v = naive_fem.implicit_ground_correction(ref_x, ref_v, inv, dt, [0, 0, 1],
+                                                            *ground)
     ours_x, ours_v = x.copy(), v.copy()
     result = integrator(name, setup).run(ours_x, ours_v, dt, 4,
                                          setup.model(constant, ground, driven), NO_BOUNDS)
@@ -116,6 +119,26 @@ def test_explicit_kernels_match_the_reference_step(name, step):
     assert np.max(np.abs(ours_x - ref_x)) < 1e-13
     assert np.max(np.abs(ours_v - ref_v)) < 1e-10 * np.max(np.abs(ref_v))
     assert np.allclose(ours_x[3], x[3] + 4 * dt * v[3], rtol=0, atol=1e-15)
+    assert np.any(ours_x[:, 2] < ground[0])  # the ground took part
+
+
+def test_ground_correction_is_backward_euler_and_unconditionally_stable():
+    # One vertex on a very stiff ground spring: explicit would need dt < 2 sqrt(m / k).
+    x = np.array([[0.0, 0.0, -0.01]])
+    v = np.array([[0.0, 0.0, -1.0]])
+    inv_m = np.array([1.0 / 1e-5])
+    k, c = 1e7, 50.0
+    for dt in (1e-6, 1e-3, 1e-1):
+        ours_x, ours_v = x.copy(), v.copy()
+        ref_x, ref_v = naive_fem.implicit_ground_correction(x, v, inv_m, dt, [0, 0, 1], 0.0,
+                                                            k, c)
+        implicit_ground_correction(ours_x, ours_v, inv_m, dt, np.array([0.0, 0.0, 1.0]), 0.0,
+                                   k, c)
+        assert np.allclose(ours_v, ref_v, rtol=1e-9, atol=1e-12)
+        assert np.allclose(ours_x, ref_x, rtol=1e-9, atol=1e-15)
+        energy = 0.5 * ours_v[0, 2] ** 2 / inv_m[0] + 0.5 * k * max(-ours_x[0, 2], 0) ** 2
+        start = 0.5 * v[0, 2] ** 2 / inv_m[0] + 0.5 * k * 0.01 ** 2
+        assert energy <= start  # backward Euler: dissipative, never gains energy
 
 
 def convergence_order(name, counts, reference_count, span_steps):

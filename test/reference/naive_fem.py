@@ -121,3 +121,38 @@ def ground_forces(positions, velocities, normal, height, stiffness, damping):
         if depth > 0:
             forces[i] = max(0.0, stiffness * depth - damping * (normal @ v)) * normal
     return forces
+
+
+def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, height,
+                               stiffness, damping):
+    """Backward Euler of each vertex's ground spring after an explicit step, by root finding.
+
+    Solves m (v' - v) = dt f(x + dt (v' - v), v') along the normal for the spring-dashpot
+    f = k d - c v_n (d the penetration), keeping the change only if the vertex still
+    penetrates and is pushed at the end. Returns corrected copies (positions, velocities).
+    """
+    from scipy.optimize import brentq
+
+    normal = np.asarray(normal, dtype=float)
+    x = np.array(positions, dtype=float)
+    v = np.array(velocities, dtype=float)
+    for i in range(len(x)):
+        if inv_masses[i] <= 0:
+            continue
+        depth = height - normal @ x[i]
+        speed = normal @ v[i]
+        if depth <= 0 and depth + dt * max(-speed, 0.0) <= 0:
+            continue
+
+        def residual(change):
+            end_depth = depth - dt * change
+            return change - dt * inv_masses[i] * (stiffness * end_depth
+                                                  - damping * (speed + change))
+
+        bound = 10.0 * (abs(depth) / dt + abs(speed)) + 1.0
+        change = brentq(residual, -bound, bound, xtol=1e-15, rtol=1e-14)
+        end_depth = depth - dt * change
+        if end_depth > 0 and stiffness * end_depth - damping * (speed + change) > 0:
+            v[i] += change * normal
+            x[i] += dt * change * normal
+    return x, v
