@@ -88,11 +88,25 @@ class InputGuard:
         self._last_log[topic] = now
 
     def internal_error(self, where: str, error: BaseException) -> None:
-        """Log an unexpected exception of a callback with its traceback; the node goes on."""
+        """Log an unexpected exception of a callback; the node goes on.
+
+        The first failure of each ``where`` is logged with its traceback, later ones at most
+        once per ``throttle_s`` with the count since the last report.
+        """
         self.internal_errors += 1
-        details = ''.join(traceback.format_exception(type(error), error, error.__traceback__))
-        self._logger.error(f'{where} failed ({type(error).__name__}: {error}); the node keeps '
-                           f'running\n{details}')
+        key = f'internal:{where}'
+        now = self._clock()
+        last = self._last_log.get(key)
+        if last is not None and now - last < self._throttle_s:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        skipped = self._suppressed.pop(key, 0)
+        more = f' ({skipped} more since the last report)' if skipped else ''
+        details = '' if last is not None else '\n' + ''.join(
+            traceback.format_exception(type(error), error, error.__traceback__))
+        self._logger.error(f'{where} failed ({type(error).__name__}: {error}){more}; the node '
+                           f'keeps running{details}')
+        self._last_log[key] = now
 
 
 class Timings:

@@ -1,0 +1,94 @@
+"""The small helpers of both nodes: drop accounting, percentiles, frame ids, caches."""
+
+from pathlib import Path
+
+from dftc_ros.nodes.node_support import check_frame_id, InputGuard, make_cache
+from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
+import numpy as np
+import pytest
+
+
+class FakeLogger:
+    """Keeps what would have been logged."""
+
+    def __init__(self):
+        self.lines = []
+
+    def warning(self, text):
+        self.lines.append(('warning', text))
+
+    def error(self, text):
+        self.lines.append(('error', text))
+
+
+class FakeClock:
+    """A clock that moves only when told."""
+
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_drops_are_all_counted_but_logged_at_most_once_per_period_per_topic():
+    logger, clock = FakeLogger(), FakeClock()
+    guard = InputGuard(logger, throttle_s=2.0, clock=clock)
+    for index in range(5):
+        guard.drop('/a', f'bad {index}')
+    guard.drop('/b', 'other')
+    assert guard.dropped == {'/a': 5, '/b': 1} and guard.total == 6
+    assert guard.last_reason['/a'] == 'bad 4'
+    assert [text for _, text in logger.lines] == ['dropped a message on /a: bad 0',
+                                                  'dropped a message on /b: other']
+    clock.now += 2.5
+    guard.drop('/a', 'late')
+    assert logger.lines[-1][1] == ('dropped a message on /a: late (4 more dropped since the '
+                                   'last report)')
+
+
+def test_internal_errors_log_the_traceback_once_then_throttle():
+    logger, clock = FakeLogger(), FakeClock()
+    guard = InputGuard(logger, throttle_s=1.0, clock=clock)
+    for _ in range(3):
+        try:
+            raise ValueError('boom')
+        except ValueError as error:
+            guard.internal_error('_step', error)
+    assert guard.internal_errors == 3
+    assert len(logger.lines) == 1 and 'Traceback' in logger.lines[0][1]
+    clock.now += 1.5
+    guard.internal_error('_step', ValueError('boom'))
+    assert '2 more since the last report' in logger.lines[-1][1]
+    assert 'Traceback' not in logger.lines[-1][1]
+
+
+def test_timings_window_percentiles_match_numpy():
+    timings = Timings(size=4)
+    assert timings.percentile(50) is None and timings.summary('x') == {}
+    for value in (5.0, 1.0, 2.0, 3.0, 4.0):
+        timings.add(value)
+    assert len(timings) == 4 and timings.count == 5  # the oldest sample left the window
+    window = [1.0, 2.0, 3.0, 4.0]
+    assert timings.percentile(50) == pytest.approx(np.percentile(window, 50))
+    summary = timings.summary('q')
+    assert summary['q_p99_s'] == pytest.approx(np.percentile(window, 99))
+    assert summary['q_max_s'] == 4.0
+
+
+@pytest.mark.parametrize('frame', ['world', 'map', 'robot_1/base_link', 'a.b-c'])
+def test_valid_frame_ids_pass(frame):
+    assert check_frame_id({'frame_id': frame}) is None
+
+
+@pytest.mark.parametrize('frame', ['', '/world', ' world', 'two words', '-x', '.x'])
+def test_invalid_frame_ids_are_refused_with_the_value(frame):
+    reason = check_frame_id({'frame_id': frame})
+    assert reason and repr(frame) in reason
+
+
+def test_cache_folder_and_nanoseconds(tmp_path):
+    assert make_cache(str(tmp_path)).root == Path(tmp_path) / 'prepared'
+    assert make_cache('').root.name == 'prepared'
+    assert seconds_to_nanoseconds(0.001) == 1_000_000
+    assert seconds_to_nanoseconds(1.5e-9) == 2
