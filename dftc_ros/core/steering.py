@@ -39,6 +39,7 @@ import scipy.spatial
 
 INDEX_DTYPE = np.int32
 REAL_DTYPE = np.float64
+_CHUNK = 20000  # dense vertices per binding batch (bounds the temporary arrays)
 
 
 class RigidLinks(NamedTuple):
@@ -129,23 +130,35 @@ def bind_rigid_links(dense_rest: np.ndarray, coarse_rest: np.ndarray,
                                f'distinct ids in [0, {coarse.shape[0]})')
     k = int(min(max(3, candidates), surface.size))
     tree = scipy.spatial.cKDTree(coarse[surface])
-    _, nearest = tree.query(dense, k=k)
-    nearest = surface[np.asarray(nearest).reshape(dense.shape[0], k)]
     order = np.array(_candidate_order(k))
-    ids = nearest[:, order]  # (N, C, 3)
-    pts = coarse[ids]
-    quality = triangle_quality(pts[..., 0, :], pts[..., 1, :], pts[..., 2, :])
-    good = quality >= min_quality
-    first_good = np.argmax(good, axis=1)
-    best = np.argmax(quality, axis=1)
-    choice = np.where(good.any(axis=1), first_good, best)
-    rows = np.arange(dense.shape[0])
-    chosen_quality = quality[rows, choice]
-    if np.any(chosen_quality < 1e-9):
-        bad = int(np.flatnonzero(chosen_quality < 1e-9)[0])
-        raise PreparationError(source, 'bind', f'dense vertex {bad}: its {k} nearest coarse '
-                               'surface vertices are all collinear or coincident')
-    chosen = ids[rows, choice]  # (N, 3)
+    chosen = np.empty((dense.shape[0], 3), dtype=np.int64)
+    choice = np.empty(dense.shape[0], dtype=np.int64)
+    for start in range(0, dense.shape[0], _CHUNK):
+        block = dense[start:start + _CHUNK]
+        _, nearest = tree.query(block, k=k)
+        nearest = surface[np.asarray(nearest).reshape(block.shape[0], k)]
+        first = coarse[nearest[:, :3]]
+        pick = np.zeros(block.shape[0], dtype=np.int64)
+        triple = nearest[:, :3].copy()
+        poor = np.flatnonzero(triangle_quality(first[:, 0], first[:, 1], first[:, 2])
+                              < min_quality)
+        if poor.size:  # search the other candidate triples, closest first
+            ids = nearest[poor][:, order]  # (p, C, 3)
+            pts = coarse[ids]
+            quality = triangle_quality(pts[..., 0, :], pts[..., 1, :], pts[..., 2, :])
+            good = quality >= min_quality
+            best = np.where(good.any(axis=1), np.argmax(good, axis=1),
+                            np.argmax(quality, axis=1))
+            rows = np.arange(poor.size)
+            if np.any(quality[rows, best] < 1e-9):
+                bad = start + int(poor[np.flatnonzero(quality[rows, best] < 1e-9)[0]])
+                raise PreparationError(source, 'bind', f'dense vertex {bad}: its {k} nearest '
+                                       'coarse surface vertices are all collinear or '
+                                       'coincident')
+            pick[poor] = best
+            triple[poor] = ids[rows, best]
+        chosen[start:start + block.shape[0]] = triple
+        choice[start:start + block.shape[0]] = pick
     triples, vertex_triple = np.unique(chosen, axis=0, return_inverse=True)
     q = coarse[chosen]
     d = np.linalg.norm(q - dense[:, None, :], axis=2)
@@ -256,7 +269,7 @@ def bind_barycentric(dense_rest: np.ndarray, coarse_rest: np.ndarray, tets: np.n
 
     dense_rest: (N, 3) float64 m; coarse_rest: (M, 3) float64 m; tets: (T, 4) indices.
     candidates: tets (nearest by centroid) examined per vertex; vertices not inside any of
-    them are searched again among 4x as many.
+    them are searched once more among 4x as many, then keep the least-outside tet found.
     """
     dense = _points(dense_rest, 'dense rest positions', source)
     coarse = _points(coarse_rest, 'coarse rest positions', source)
@@ -275,21 +288,23 @@ def bind_barycentric(dense_rest: np.ndarray, coarse_rest: np.ndarray, tets: np.n
     pending = np.arange(dense.shape[0])
     k = min(candidates, tets.shape[0])
     while pending.size:
-        _, near = tree.query(dense[pending], k=k)
-        near = np.asarray(near).reshape(pending.size, k)
-        local = np.einsum('nkij,nkj->nki', inverse[near],
-                          dense[pending, None, :] - corners[near, 0])
-        bary = np.concatenate([1.0 - local.sum(axis=2, keepdims=True), local], axis=2)
-        smallest = bary.min(axis=2)
-        pick = np.argmax(smallest, axis=1)
-        rows = np.arange(pending.size)
-        better = smallest[rows, pick] > score[pending]
-        update = pending[better]
-        tet_ids[update] = near[rows, pick][better]
-        weights[update] = bary[rows, pick][better]
-        score[update] = smallest[rows, pick][better]
-        if k >= tets.shape[0]:
-            break
+        for start in range(0, pending.size, max(1, _CHUNK * 16 // k)):
+            ids = pending[start:start + max(1, _CHUNK * 16 // k)]
+            _, near = tree.query(dense[ids], k=k)
+            near = np.asarray(near).reshape(ids.size, k)
+            local = np.einsum('nkij,nkj->nki', inverse[near],
+                              dense[ids, None, :] - corners[near, 0])
+            bary = np.concatenate([1.0 - local.sum(axis=2, keepdims=True), local], axis=2)
+            smallest = bary.min(axis=2)
+            pick = np.argmax(smallest, axis=1)
+            rows = np.arange(ids.size)
+            better = smallest[rows, pick] > score[ids]
+            update = ids[better]
+            tet_ids[update] = near[rows, pick][better]
+            weights[update] = bary[rows, pick][better]
+            score[update] = smallest[rows, pick][better]
+        if k >= min(tets.shape[0], 4 * candidates):
+            break  # outside the coarse mesh: keep the least-outside tet found
         pending = pending[score[pending] < -1e-12]
         k = min(4 * k, tets.shape[0])
     return BarycentricEmbedding(tet_ids, weights, score >= -1e-12, tets)
