@@ -26,7 +26,8 @@ from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, pre
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.node_support import check_frame_id, InputGuard, load_node_scene
+from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
+from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, Timings
 from dftc_ros.nodes.parameters import DEADLINE, declare_parameters, ParameterSpec
 from diagnostic_msgs.msg import DiagnosticArray
@@ -362,7 +363,7 @@ class CollisionNode(Node):
         """Publish one DiagnosticArray: the node, each pair, each object."""
         stamp = max(self._last_stamp_ns, 0)
         header = conv.make_header(self.params['frame_id'], stamp)
-        values = self.statistics()
+        values = finite_statistics(self.statistics())
         missed = self.world.counters.deadline_missed
         statuses = [conv.diagnostic_status(
             'dftc collision', values, level=1 if missed or self.guard.total else 0,
@@ -381,7 +382,7 @@ class CollisionNode(Node):
                                    o.state_sub.topic_name, 0)})
                 values.update(o.counts)
             statuses.append(conv.diagnostic_status(
-                f'dftc collision: {p.name}', values,
+                f'dftc collision: {p.name}', finite_statistics(values),
                 message=f'sphere tree ({p.tree_update} update)' if o else 'no sphere tree',
                 hardware_id=p.name))
         self.diagnostics_pub.publish(conv.diagnostic_array(header, statuses))

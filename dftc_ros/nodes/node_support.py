@@ -6,11 +6,13 @@
 * :func:`load_node_scene` and :func:`make_cache` turn the ``scene`` and ``cache_dir``
   parameters into a validated scene and a prepared-object cache.
 * :class:`Timings` keeps a bounded window of durations and reports percentiles.
+* :func:`finite_statistics` drops what a diagnostic value cannot hold (None, NaN, inf).
 * :func:`check_frame_id` is the ``frame_id`` validator of both nodes' parameter tables.
 * :func:`seconds_to_nanoseconds` rounds a duration to integer nanoseconds (stamps are ints).
 """
 
 from collections import deque
+import math
 from pathlib import Path
 import re
 import time
@@ -32,6 +34,18 @@ def check_frame_id(values) -> Optional[str]:
         return (f"parameter 'frame_id': {frame!r} is not a valid frame id (letters, digits, "
                 '_ . / -; not empty; not starting with / . or -)')
     return None
+
+
+def finite_statistics(values: Dict[str, object]) -> Dict[str, object]:
+    """Return ``values`` without None and non-finite floats (diagnostics carry finite numbers)."""
+    kept = {}
+    for key, value in values.items():
+        if value is None:
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            continue
+        kept[key] = value
+    return kept
 
 
 def seconds_to_nanoseconds(seconds: float) -> int:

@@ -33,7 +33,8 @@ from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.node_support import check_frame_id, InputGuard, load_node_scene
+from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
+from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
 from dftc_ros.nodes.parameters import declare_parameters, ParameterSpec
@@ -478,13 +479,13 @@ class PhysicsNode(Node):
         """Publish one DiagnosticArray: the node, then one status per object."""
         header = conv.make_header(self.params['frame_id'], self._stamp_ns)
         statuses = [conv.diagnostic_status(
-            'dftc physics', self.statistics(),
+            'dftc physics', finite_statistics(self.statistics()),
             level=1 if self.counters['lockstep_timeouts'] or self.guard.total else 0,
             message=f'{self.params["mode"]} at sim time {self.world.time:.3f} s',
             hardware_id=self.get_fully_qualified_name())]
         for o in self.objects:
             statuses.append(conv.diagnostic_status(
-                f'dftc physics: {o.name}', self.object_statistics(o),
+                f'dftc physics: {o.name}', finite_statistics(self.object_statistics(o)),
                 message=o.dynamics, hardware_id=o.name))
         self.diagnostics_pub.publish(conv.diagnostic_array(header, statuses))
 
