@@ -28,7 +28,7 @@ from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
 from dftc_ros.nodes.node_support import load_node_scene
-from dftc_ros.nodes.node_support import make_cache, Timings
+from dftc_ros.nodes.node_support import make_cache, take_pending, Timings
 from dftc_ros.nodes.parameters import DEADLINE, declare_parameters, ParameterSpec
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
@@ -241,6 +241,21 @@ class CollisionNode(Node):
 
     def _on_state(self, message: PointCloud2, o: _TreeObject) -> None:
         received = time.monotonic()
+        stamp = self._store_state(message, o)
+        if stamp is None:
+            return
+        # The other objects' states of this step were sent together: take them now.
+        for other in self.objects:
+            while other.stamp_ns != stamp:
+                pending = take_pending(other.state_sub)
+                if pending is None or self._store_state(pending, other) is None:
+                    break
+        if stamp > self._last_stamp_ns and all(other.stamp_ns == stamp
+                                               for other in self.objects):
+            self._answer(stamp, received)
+
+    def _store_state(self, message: PointCloud2, o: _TreeObject) -> Optional[int]:
+        """Check and keep one state; return its stamp (ns), or None when it was dropped."""
         topic = o.state_sub.topic_name
         try:
             if message.header.frame_id != self.params['frame_id']:
@@ -252,7 +267,7 @@ class CollisionNode(Node):
                                                         expected_count=o.vertex_count)
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
-            return
+            return None
         if o.stamp_ns is not None and stamp < o.stamp_ns:
             # Time went backwards (a restarted physics node, a replayed bag): start over.
             self.counters['time_jumps'] += 1
@@ -266,9 +281,7 @@ class CollisionNode(Node):
         o.positions = positions
         o.velocities = velocities
         o.counts['states_received'] += 1
-        if stamp > self._last_stamp_ns and all(other.stamp_ns == stamp
-                                               for other in self.objects):
-            self._answer(stamp, received)
+        return stamp
 
     def _answer(self, stamp: int, received: float) -> None:
         """Run one query on the states of time ``stamp`` and publish the answers."""
@@ -291,14 +304,23 @@ class CollisionNode(Node):
         self._count_pairs(answer)
         header = conv.make_header(params['frame_id'], stamp)
         try:
+            # Forces first, for every object: they close the loop (the physics node waits for
+            # them in lockstep); wrenches and markers follow.
+            clouds = [conv.forces_to_cloud(positions[o.index], answer.objects[o.index].forces,
+                                           header, dtype=np.float64,
+                                           topic=o.force_pub.topic_name)
+                      for o in self.objects]
+            for o, cloud in zip(self.objects, clouds):
+                o.force_pub.publish(cloud)
+            answered = time.monotonic()
             for o in self.objects:
-                self._publish_object(o, answer, header, positions[o.index])
+                self._publish_extras(o, answer, header)
         except conv.MessageError as error:  # never publish a non-finite force
             self.counters['publish_errors'] += 1
             self.get_logger().error(f'answer not published: {error}',
                                     throttle_duration_sec=1.0)
             return
-        self.answer_latency.add(time.monotonic() - received)
+        self.answer_latency.add(answered - received)
 
     def _count_pairs(self, answer: CollisionAnswer) -> None:
         traversed = {}
@@ -312,12 +334,9 @@ class CollisionNode(Node):
                 counts['ruled_out'] += 1
                 counts['level_reached'] = -1
 
-    def _publish_object(self, o: _TreeObject, answer: CollisionAnswer, header,
-                        positions: np.ndarray) -> None:
+    def _publish_extras(self, o: _TreeObject, answer: CollisionAnswer, header) -> None:
+        """Publish the wrench and (while someone listens) the contact spheres of ``o``."""
         contact = answer.objects[o.index]
-        o.force_pub.publish(conv.forces_to_cloud(positions, contact.forces, header,
-                                                 dtype=np.float64,
-                                                 topic=o.force_pub.topic_name))
         o.wrench_pub.publish(conv.wrench_stamped(header, contact.net_force, contact.net_torque,
                                                  topic=o.wrench_pub.topic_name))
         o.counts['answers_published'] += 1

@@ -8,6 +8,8 @@
 * :class:`Timings` keeps a bounded window of durations and reports percentiles.
 * :func:`finite_statistics` drops what a diagnostic value cannot hold (None, NaN, inf).
 * :func:`check_frame_id` is the ``frame_id`` validator of both nodes' parameter tables.
+* :func:`take_pending` takes a message that already arrived without a trip through the
+  executor.
 * :func:`seconds_to_nanoseconds` rounds a duration to integer nanoseconds (stamps are ints).
 """
 
@@ -46,6 +48,19 @@ def finite_statistics(values: Dict[str, object]) -> Dict[str, object]:
             continue
         kept[key] = value
     return kept
+
+
+def take_pending(subscription):
+    """Take one message already waiting in ``subscription``, outside the executor (or None).
+
+    A callback that needs a set of messages sent together (the states of every object, the
+    answers for every object) gathers the rest at once instead of waiting for the executor's
+    next round (a wait-set rebuild, ~0.1-0.2 ms each in rclpy). The executor copes: a
+    subscription it saw ready but found empty is skipped.
+    """
+    with subscription.handle:
+        taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+    return None if taken is None else taken[0]
 
 
 def seconds_to_nanoseconds(seconds: float) -> int:

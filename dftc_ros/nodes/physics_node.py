@@ -35,7 +35,7 @@ from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
 from dftc_ros.nodes.node_support import load_node_scene
-from dftc_ros.nodes.node_support import make_cache
+from dftc_ros.nodes.node_support import make_cache, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
 from dftc_ros.nodes.parameters import declare_parameters, ParameterSpec
 from diagnostic_msgs.msg import DiagnosticArray
@@ -283,36 +283,49 @@ class PhysicsNode(Node):
             self.guard.internal_error(getattr(callback, '__name__', 'callback'), error)
 
     def _on_forces(self, message: PointCloud2, o: _ObjectIO) -> None:
+        stamp = self._store_forces(message, o)
+        if stamp is None:
+            return
+        # The answers for the other objects were sent together: take them now.
+        for other in self._awaited:
+            while other.force_stamp_ns != stamp:
+                pending = take_pending(other.force_sub)
+                if pending is None or self._store_forces(pending, other) is None:
+                    break
+        if self._answered(stamp) and self.params['mode'] == 'lockstep' and (
+                stamp == self._stamp_ns):
+            self._advance()
+
+    def _store_forces(self, message: PointCloud2, o: _ObjectIO) -> Optional[int]:
+        """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
         topic = o.force_sub.topic_name
         try:
             stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
             _, forces = conv.cloud_to_forces(message, topic, expected_count=o.vertex_count)
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
-            return
+            return None
         if stamp > self._stamp_ns:
             self.guard.drop(topic, f'answers a state at {stamp * 1e-9:.6f} s, later than the '
                             f'current sim time {self._stamp_ns * 1e-9:.6f} s')
-            return
+            return None
         if o.force_stamp_ns is not None and stamp < o.force_stamp_ns:
             self.guard.drop(topic, f'older ({stamp * 1e-9:.6f} s) than the forces already held '
                             f'({o.force_stamp_ns * 1e-9:.6f} s)')
-            return
+            return None
         o.counts['forces_received'] += 1
         repeated = stamp == o.force_stamp_ns
         o.force_stamp_ns = stamp
         o.forces = forces
-        if repeated:
-            return
-        answered = self._answers.get(stamp, 0) + 1
-        self._answers[stamp] = answered
-        if answered == len(self._awaited):
-            published = self._published_at.get(stamp)
-            if published is not None:
-                self.latency.add(time.monotonic() - published)
-            self._answers = {s: n for s, n in self._answers.items() if s > stamp}
-            if self.params['mode'] == 'lockstep' and stamp == self._stamp_ns:
-                self._advance()
+        if not repeated:
+            answered = self._answers.get(stamp, 0) + 1
+            self._answers[stamp] = answered
+            if answered == len(self._awaited):
+                published = self._published_at.get(stamp)
+                if published is not None:
+                    self.latency.add(time.monotonic() - published)
+                self._answers = {s: n for s, n in self._answers.items() if s > stamp}
+        return stamp
 
     def _on_command(self, message: PoseStamped, o: _ObjectIO) -> None:
         topic = o.command_sub.topic_name
