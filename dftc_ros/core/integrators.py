@@ -7,8 +7,10 @@ plus external loads, N) and an optional penalty ground plane:
 * ``'rk4'`` -- classical fourth-order Runge-Kutta on (x, v), the paper's choice.
 * ``'symplectic'`` -- symplectic (semi-implicit) Euler: ``v += dt a(x, v); x += dt v``.
 * ``'implicit'`` -- backward Euler linearized once per substep (Baraff & Witkin):
-  ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``, solved with scipy.sparse; ``K`` and ``D`` are
-  the force Jacobians of fem.TangentAssembler plus the ground springs and dashpots.
+  ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``; ``K`` and ``D`` are the force Jacobians of
+  fem.TangentAssembler (filtered to be definite) plus the ground springs and dashpots, so the
+  system is symmetric positive definite: Jacobi-preconditioned conjugate gradients (numba,
+  relative residual 1e-13), scipy's sparse LU when CG does not converge in 400 iterations.
 
 The explicit integrators leave the ground out of their stages and apply it after each
 substep with ground.implicit_ground_correction (backward Euler per vertex, the end position
@@ -243,6 +245,71 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
     return STATUS_OK, substeps, work
 
 
+@njit(cache=True, nogil=True)
+def _csr_matvec(indptr, indices, data, x, out):
+    for row in range(indptr.shape[0] - 1):
+        total = 0.0
+        for k in range(indptr[row], indptr[row + 1]):
+            total += data[k] * x[indices[k]]
+        out[row] = total
+
+
+@njit(cache=True, nogil=True)
+def conjugate_gradient(indptr, indices, data, diagonal, rhs, x, tolerance, max_iterations):
+    """Solve the SPD CSR system A x = rhs by Jacobi-preconditioned conjugate gradients.
+
+    indptr, indices, data: CSR of A (n x n); diagonal: (n,) diagonal of A (> 0); rhs: (n,);
+    x: (n,) start value, overwritten with the solution. Stops when |r| <= tolerance |rhs|.
+    Returns (iterations, |r| / |rhs|); iterations == max_iterations means not converged.
+    """
+    n = rhs.shape[0]
+    r = np.empty(n)
+    z = np.empty(n)
+    p = np.empty(n)
+    q = np.empty(n)
+    _csr_matvec(indptr, indices, data, x, q)
+    norm_b = 0.0
+    rz = 0.0
+    for i in range(n):
+        r[i] = rhs[i] - q[i]
+        z[i] = r[i] / diagonal[i]
+        p[i] = z[i]
+        rz += r[i] * z[i]
+        norm_b += rhs[i] * rhs[i]
+    norm_b = np.sqrt(norm_b)
+    if norm_b == 0.0:
+        x[:] = 0.0
+        return 0, 0.0
+    for iteration in range(max_iterations):
+        norm_r = 0.0
+        for i in range(n):
+            norm_r += r[i] * r[i]
+        norm_r = np.sqrt(norm_r)
+        if norm_r <= tolerance * norm_b:
+            return iteration, norm_r / norm_b
+        _csr_matvec(indptr, indices, data, p, q)
+        pq = 0.0
+        for i in range(n):
+            pq += p[i] * q[i]
+        if not (pq > 0.0):
+            return max_iterations, norm_r / norm_b  # not positive definite here: give up
+        alpha = rz / pq
+        rz_new = 0.0
+        for i in range(n):
+            x[i] += alpha * p[i]
+            r[i] -= alpha * q[i]
+            z[i] = r[i] / diagonal[i]
+            rz_new += r[i] * z[i]
+        beta = rz_new / rz
+        rz = rz_new
+        for i in range(n):
+            p[i] = z[i] + beta * p[i]
+    norm_r = 0.0
+    for i in range(n):
+        norm_r += r[i] * r[i]
+    return max_iterations, np.sqrt(norm_r) / norm_b
+
+
 class SymplecticEuler:
     """Symplectic Euler; explicit, stable below :func:`explicit_step_limit`."""
 
@@ -284,9 +351,13 @@ class BackwardEuler:
     name = 'implicit'
     explicit = False
 
-    def __init__(self, geometry, masses: np.ndarray, project: bool = True):
+    def __init__(self, geometry, masses: np.ndarray, project: bool = True,
+                 cg_tolerance: float = 1e-13, cg_max_iterations: int = 400):
         self.assembler = TangentAssembler(geometry, masses.shape[0])
         self.project = project
+        self.cg_tolerance = cg_tolerance
+        self.cg_max_iterations = cg_max_iterations
+        self.cg_iterations = 0
         self._dof_masses = np.repeat(np.asarray(masses, dtype=np.float64), 3)
         self._forces = np.zeros((masses.shape[0], 3))
         self._spring = np.zeros(masses.shape[0])
@@ -338,14 +409,8 @@ class BackwardEuler:
                 system[mask] = 0.0
                 system[assembler.diagonal_slots[driven_dofs]] = 1.0
                 rhs[driven_dofs] = 0.0
-            with warnings.catch_warnings():
-                warnings.simplefilter('ignore')
-                try:
-                    dv = scipy.sparse.linalg.spsolve(assembler.matrix(system).tocsc(), rhs,
-                                                     permc_spec='MMD_AT_PLUS_A')
-                except (RuntimeError, ValueError):
-                    return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
-            if not np.all(np.isfinite(dv)):
+            dv = self._solve(system, rhs)
+            if dv is None or not np.all(np.isfinite(dv)):
                 return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
             v += dv.reshape(-1, 3)
             x += dt * v
@@ -353,6 +418,26 @@ class BackwardEuler:
             if status != STATUS_OK:
                 return RunResult(int(status), step + 1, work, filtered_total)
         return RunResult(STATUS_OK, int(substeps), work, filtered_total)
+
+    def _solve(self, system, rhs):
+        """Solve the step's SPD system: Jacobi-CG first, sparse LU if CG does not converge."""
+        assembler = self.assembler
+        dv = np.zeros_like(rhs)
+        diagonal = system[assembler.diagonal_slots]
+        if np.all(diagonal > 0.0) and self.project:
+            iterations, _ = conjugate_gradient(assembler.indptr, assembler.indices, system,
+                                               diagonal, rhs, dv, self.cg_tolerance,
+                                               self.cg_max_iterations)
+            self.cg_iterations = int(iterations)
+            if iterations < self.cg_max_iterations:
+                return dv
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            try:
+                return scipy.sparse.linalg.spsolve(assembler.matrix(system).tocsc(), rhs,
+                                                   permc_spec='MMD_AT_PLUS_A')
+            except (RuntimeError, ValueError):
+                return None
 
 
 def make_integrator(name: str, geometry, masses: np.ndarray):
