@@ -9,9 +9,10 @@ Sections (``--sections``, all by default), each measured side by side in one run
   reception as the physics node measures it (p50 / p99 over the timed cycles) against the
   target: within the deadline + 1 ms at p99.
 * ``dense``: the dense-mesh publication rate of a physics node process (free-running, as fast
-  as it can) for meshes of 5k / 50k / 100k / 500k vertices, with a subscriber in this process,
+  as it can) for meshes of 5k / 50k / 100k / 500k vertices, with a subscriber in this process
+  (taking the serialized bytes, so its own deserialization does not compete for the CPU),
   next to its step rate without any subscriber (no steering, no publication). Target: 100k
-  vertices at >= 100 Hz.
+  vertices at >= 100 Hz. The physics step itself (a small FEM) is part of each cycle.
 * ``leave-out``: the one-process cycle of a base scene (``--base-scene``) and of variants
   where a leave-out rule applies or stops applying: dense subscribers on every object,
   marker subscribers, the second object static (no FEM), the objects far apart (the broad
@@ -388,10 +389,10 @@ def dense_section(ros: _Rclpy, args, folder: Path) -> List[str]:
 
             (a, ta), (b, tb) = sample()
             quiet_rate = (int(b['fem_steps']) - int(a['fem_steps'])) / (tb - ta)
-            received = []
+            received = []  # raw (serialized) messages: the reader's Python cost stays small
             node.create_subscription(PointCloud2, 'ring/dense_points',
                                      lambda message: received.append(time.monotonic()),
-                                     qos.dense_cloud_qos())
+                                     qos.dense_cloud_qos(), raw=True)
             (a, ta), (b, tb) = sample()
             steps_rate = (int(b['fem_steps']) - int(a['fem_steps'])) / (tb - ta)
             published = (int(b['dense_published']) - int(a['dense_published'])) / (tb - ta)
