@@ -196,7 +196,13 @@ class _Process:
             arguments += ['-p', f'{name}:={text}']
         self.log_path = log_dir / f'{module.rsplit(".", 1)[-1]}.log'
         self._log = open(self.log_path, 'wb')
-        env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0')
+        import dftc_ros
+
+        # The child runs the same dftc_ros as this process (a source tree or an install).
+        root = str(Path(dftc_ros.__file__).resolve().parents[1])
+        path = [root] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]
+        env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0',
+                   PYTHONPATH=os.pathsep.join(path))
         self.process = subprocess.Popen([sys.executable, '-m', module] + arguments,
                                         stdin=subprocess.DEVNULL, stdout=self._log,
                                         stderr=subprocess.STDOUT, env=env,
