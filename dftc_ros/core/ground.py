@@ -136,10 +136,11 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
     Called after an explicit step that left the ground out. For each free vertex (inverse mass
     > 0) it finds the normal velocity change ``dv`` of backward Euler for the vertex's own
     spring and dashpot with the end position moved by ``dt dv``:
-    ``dv (1 + dt c / m + dt^2 k / m) = dt / m (k d - c v_n)``, ``d = height - n . x``; it is
-    kept only if the vertex still penetrates and the ground still pushes at the end. Then
-    ``v += dv n`` and ``x += dt dv n``. Combined with symplectic Euler this is exactly
-    backward Euler for the ground springs, so they never limit the step.
+    ``dv (1 + dt c / m + dt^2 k / m) = dt / m (k d - c v_n)``, ``d = height - n . x > 0``.
+    A negative ``dv`` (the vertex leaves on its own) is dropped; a ``dv`` that would carry
+    the vertex past the plane (where the spring lets go) is cut to ``d / dt``, ending the step
+    on the plane. Then ``v += dv n`` and ``x += dt dv n``. Combined with symplectic Euler this
+    is backward Euler for the one-sided ground springs, so they never limit the step.
     positions, velocities: (M, 3) float64 m, m/s, updated. inv_masses: (M,) float64 1/kg.
     Returns the number of vertices in contact.
     """
@@ -152,15 +153,17 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
         if inv_m <= 0.0:
             continue
         depth = height - (n0 * positions[i, 0] + n1 * positions[i, 1] + n2 * positions[i, 2])
-        normal_speed = n0 * velocities[i, 0] + n1 * velocities[i, 1] + n2 * velocities[i, 2]
-        if depth <= 0.0 and depth + dt * max(-normal_speed, 0.0) <= 0.0:
+        if depth <= 0.0:
             continue
+        normal_speed = n0 * velocities[i, 0] + n1 * velocities[i, 1] + n2 * velocities[i, 2]
         change = dt * inv_m * (stiffness * depth - damping * normal_speed) / (
             1.0 + dt * damping * inv_m + dt * dt * stiffness * inv_m)
-        end_depth = depth - dt * change
-        push = stiffness * end_depth - damping * (normal_speed + change)
-        if end_depth <= 0.0 or push <= 0.0:
-            continue
+        if change <= 0.0:
+            continue  # the vertex leaves fast enough on its own: no push
+        if depth - dt * change < 0.0:
+            # Backward Euler would overshoot the plane, where the spring lets go: the
+            # solution is the impulse that ends the step exactly on the plane.
+            change = depth / dt
         velocities[i, 0] += change * n0
         velocities[i, 1] += change * n1
         velocities[i, 2] += change * n2

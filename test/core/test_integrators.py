@@ -128,7 +128,7 @@ def test_ground_correction_is_backward_euler_and_unconditionally_stable():
     v = np.array([[0.0, 0.0, -1.0]])
     inv_m = np.array([1.0 / 1e-5])
     k, c = 1e7, 50.0
-    for dt in (1e-6, 1e-3, 1e-1):
+    for dt in (1e-6, 1e-4, 1e-3, 1e-1):
         ours_x, ours_v = x.copy(), v.copy()
         ref_x, ref_v = naive_fem.implicit_ground_correction(x, v, inv_m, dt, [0, 0, 1], 0.0,
                                                             k, c)
@@ -136,6 +136,7 @@ def test_ground_correction_is_backward_euler_and_unconditionally_stable():
                                    k, c)
         assert np.allclose(ours_v, ref_v, rtol=1e-9, atol=1e-12)
         assert np.allclose(ours_x, ref_x, rtol=1e-9, atol=1e-15)
+        assert ours_x[0, 2] <= 1e-15  # never pushed past the plane
         energy = 0.5 * ours_v[0, 2] ** 2 / inv_m[0] + 0.5 * k * max(-ours_x[0, 2], 0) ** 2
         start = 0.5 * v[0, 2] ** 2 / inv_m[0] + 0.5 * k * 0.01 ** 2
         assert energy <= start  # backward Euler: dissipative, never gains energy

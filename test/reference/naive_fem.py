@@ -125,34 +125,40 @@ def ground_forces(positions, velocities, normal, height, stiffness, damping):
 
 def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, height,
                                stiffness, damping):
-    """Backward Euler of each vertex's ground spring after an explicit step, by root finding.
+    """Backward Euler of each vertex's one-sided ground spring after an explicit step.
 
-    Solves m (v' - v) = dt f(x + dt (v' - v), v') along the normal for the spring-dashpot
-    f = k d - c v_n (d the penetration), keeping the change only if the vertex still
-    penetrates and is pushed at the end. Returns corrected copies (positions, velocities).
+    For a penetrating vertex, finds the normal velocity change dv with
+    m dv = dt F(dv), F = max(0, k d' - c (v_n + dv)) while the end penetration
+    d' = d - dt dv is positive and F = 0 once the vertex is out; m dv - dt F(dv) increases with
+    dv, so bisection finds its root (possibly at the jump where the vertex ends on the plane).
+    Returns corrected copies (positions, velocities).
     """
-    from scipy.optimize import brentq
-
     normal = np.asarray(normal, dtype=float)
     x = np.array(positions, dtype=float)
     v = np.array(velocities, dtype=float)
     for i in range(len(x)):
-        if inv_masses[i] <= 0:
-            continue
         depth = height - normal @ x[i]
-        speed = normal @ v[i]
-        if depth <= 0 and depth + dt * max(-speed, 0.0) <= 0:
+        if inv_masses[i] <= 0 or depth <= 0:
             continue
+        mass = 1.0 / inv_masses[i]
+        speed = normal @ v[i]
 
         def residual(change):
             end_depth = depth - dt * change
-            return change - dt * inv_masses[i] * (stiffness * end_depth
-                                                  - damping * (speed + change))
+            force = max(0.0, stiffness * end_depth - damping * (speed + change)) \
+                if end_depth > 0 else 0.0
+            return mass * change - dt * force
 
-        bound = 10.0 * (abs(depth) / dt + abs(speed)) + 1.0
-        change = brentq(residual, -bound, bound, xtol=1e-15, rtol=1e-14)
-        end_depth = depth - dt * change
-        if end_depth > 0 and stiffness * end_depth - damping * (speed + change) > 0:
-            v[i] += change * normal
-            x[i] += dt * change * normal
+        low, high = 0.0, 10.0 * (depth / dt + abs(speed)) + 1.0
+        if residual(low) >= 0:
+            continue
+        for _ in range(200):
+            middle = 0.5 * (low + high)
+            if residual(middle) < 0:
+                low = middle
+            else:
+                high = middle
+        change = high
+        v[i] += change * normal
+        x[i] += dt * change * normal
     return x, v
