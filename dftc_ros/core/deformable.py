@@ -168,10 +168,6 @@ class DeformableBody:
         self.energy_tolerance = float(energy_tolerance)
         self.max_stretch = float(max_stretch)
         self._integrators = {}
-        corners = self.rest_positions[self.geometry.tets]
-        self.min_edge = float(min(np.linalg.norm(corners[:, i] - corners[:, j], axis=1).min()
-                                  for i in range(4) for j in range(i + 1, 4)))
-        self._approach_speed = 0.0
         centre = self.rest_positions.mean(axis=0)
         self.rest_radius = float(np.max(np.linalg.norm(self.rest_positions - centre, axis=1)))
         self._energy_floor = 0.5 * material.youngs_modulus * float(
@@ -347,46 +343,18 @@ class DeformableBody:
             + 2.0 * (speed * dt + 0.5 * g * dt * dt + force / m_min * dt * dt)
         return Bounds(speed_limit, centre, radius_limit)
 
-    def _ground_approach(self, dt):
-        """Return (ground reachable this step, largest approach speed m/s) of free vertices.
-
-        A vertex can reach the plane if its distance is below what its approach speed and
-        gravity cover in ``dt`` (plus a small margin). The implicit integrator splits its step
-        by the approach speed.
-        """
-        if self.ground is None:
-            return False, 0.0
-        free = ~self._driven
-        normal = self.ground.normal_array()
-        distance = self._x[free] @ normal - self.ground.height
-        approach = np.maximum(-(self._v[free] @ normal), 0.0)
-        fall = 0.5 * max(-float(self.gravity @ normal), 0.0) * dt * dt
-        reach = approach * dt + fall + 1e-3 * self.rest_radius
-        touching = distance < reach
-        if not touching.any():
-            return False, 0.0
-        return True, float(approach[touching].max())
-
-    def _implicit_substeps(self, dt, approach_speed):
-        """Return the substeps of the implicit integrator.
-
-        They follow implicit_max_dt, and, since the linearization holds only over small
-        motions into the ground, at most half the smallest rest edge of approach per substep.
-        """
-        substeps = 1 if self.implicit_max_dt is None else \
-            max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
-        if approach_speed > 0.0:
-            substeps = max(substeps, math.ceil(approach_speed * dt / (0.5 * self.min_edge)))
-        return substeps
+    def _implicit_substeps(self, dt):
+        """Return the substeps of the implicit integrator (from implicit_max_dt)."""
+        if self.implicit_max_dt is None:
+            return 1
+        return max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
 
     def _plan(self, dt, health):
         """Return (integrator, substeps, stable_dt, events) for the first attempt."""
         name = self.integrator_name
         events = []
-        _, approach = self._ground_approach(dt)
-        self._approach_speed = approach
         if name == 'implicit':
-            return name, self._implicit_substeps(dt, approach), math.inf, events
+            return name, self._implicit_substeps(dt), math.inf, events
         stable = self.safety * self._limit(name, health)
         substeps = max(1, math.ceil(dt / stable - 1e-9)) if math.isfinite(stable) else 1
         if substeps > self.max_substeps:
@@ -400,7 +368,7 @@ class DeformableBody:
 
     def _fallback_substeps(self, dt, health):
         if self.fallback == 'implicit':
-            return self._implicit_substeps(dt, self._approach_speed)
+            return self._implicit_substeps(dt)
         stable = self.safety * self._limit(self.fallback, health)
         return max(1, math.ceil(dt / stable - 1e-9))
 

@@ -106,29 +106,6 @@ def ground_energy(positions, normal, height, stiffness):
 
 
 @njit(cache=True, nogil=True)
-def ground_tangent_coefficients(positions, velocities, normal, height, stiffness, damping,
-                                spring_out, dashpot_out):
-    """Write each vertex's linearized ground stiffness (N/m) and damping (N s/m).
-
-    The force derivative of vertex i is ``-spring_out[i] * n n^T`` with respect to its
-    position and ``-dashpot_out[i] * n n^T`` with respect to its velocity; both are zero where
-    the vertex does not touch or where the clamp holds the force at zero.
-    spring_out, dashpot_out: (M,) float64, written.
-    """
-    for i in range(positions.shape[0]):
-        depth = height - (normal[0] * positions[i, 0] + normal[1] * positions[i, 1]
-                          + normal[2] * positions[i, 2])
-        spring_out[i] = 0.0
-        dashpot_out[i] = 0.0
-        if depth > 0.0:
-            normal_speed = normal[0] * velocities[i, 0] + normal[1] * velocities[i, 1] \
-                + normal[2] * velocities[i, 2]
-            if stiffness * depth - damping * normal_speed > 0.0:
-                spring_out[i] = stiffness
-                dashpot_out[i] = damping
-
-
-@njit(cache=True, nogil=True)
 def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, height,
                                stiffness, damping):
     """Apply the ground over one step of ``dt`` seconds implicitly, vertex by vertex.

@@ -8,15 +8,20 @@ plus external loads, N) and an optional penalty ground plane:
 * ``'symplectic'`` -- symplectic (semi-implicit) Euler: ``v += dt a(x, v); x += dt v``.
 * ``'implicit'`` -- backward Euler linearized once per substep (Baraff & Witkin):
   ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``; ``K`` and ``D`` are the force Jacobians of
-  fem.TangentAssembler (filtered to be definite) plus the ground springs and dashpots, so the
-  system is symmetric positive definite: Jacobi-preconditioned conjugate gradients (numba,
-  relative residual 1e-13), scipy's sparse LU when CG does not converge in 400 iterations.
+  fem.TangentAssembler (filtered to be definite) plus the springs and dashpots of the
+  ground contacts (an active set, see BackwardEuler.run), so the system is symmetric
+  positive definite: Jacobi-preconditioned conjugate gradients (numba, relative residual
+  1e-13), scipy's sparse LU when CG does not converge in 400 iterations.
 
-The explicit integrators leave the ground out of their stages and apply it after each
-substep with ground.implicit_ground_correction (backward Euler per vertex, the end position
-moved with the velocity change). With symplectic Euler that is exactly backward Euler for the
-ground springs; after RK4 it is a first-order split during contact. Either way the ground's
-stiffness and damping (large against the lightest surface vertices) never limit the step.
+Ground. The explicit integrators leave the ground out of their forces and apply it after
+each substep with ground.implicit_ground_correction (backward Euler per vertex for the
+one-sided spring and dashpot, the end position moved with the velocity change). With
+symplectic Euler that is exactly backward Euler for the ground springs; after RK4 it is a
+first-order split during contact. The implicit integrator puts the springs of the vertices
+in contact during the substep into its linear system (coupled with the elasticity: needed
+for stiff bodies; active set) and gives the per-vertex correction to any vertex that still
+ends penetrating outside that set. Either way the ground's stiffness and damping (large
+against the lightest surface vertices) never limit the step and a vertex never tunnels.
 
 Driven vertices (fixed or prescribed) have zero inverse mass: they keep their velocity and move
 ``x += dt v`` exactly. Each run stops at the first substep whose state is not finite, exceeds
@@ -35,8 +40,7 @@ from typing import NamedTuple
 import warnings
 
 from dftc_ros.core.fem import accumulate_tet_forces, TangentAssembler
-from dftc_ros.core.ground import (accumulate_ground_forces, ground_tangent_coefficients,
-                                  implicit_ground_correction)
+from dftc_ros.core.ground import accumulate_ground_forces, implicit_ground_correction
 from numba import njit
 import numpy as np
 import scipy.sparse.linalg
@@ -350,6 +354,7 @@ class BackwardEuler:
 
     name = 'implicit'
     explicit = False
+    ACTIVE_SET_ROUNDS = 3
 
     def __init__(self, geometry, masses: np.ndarray, project: bool = True,
                  cg_tolerance: float = 1e-13, cg_max_iterations: int = 400):
@@ -360,8 +365,6 @@ class BackwardEuler:
         self.cg_iterations = 0
         self._dof_masses = np.repeat(np.asarray(masses, dtype=np.float64), 3)
         self._forces = np.zeros((masses.shape[0], 3))
-        self._spring = np.zeros(masses.shape[0])
-        self._dashpot = np.zeros(masses.shape[0])
         counts = np.diff(self.assembler.indptr)
         self._slot_rows = np.repeat(np.arange(counts.size), counts)
         self._driven_key = None
@@ -380,40 +383,73 @@ class BackwardEuler:
         return self._driven_mask, self._driven_dofs
 
     def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params):
-        """Advance (x, v) in place; return a RunResult. ``params``: fem.ElasticParameters."""
+        """Advance (x, v) in place; return a RunResult. ``params``: fem.ElasticParameters.
+
+        Ground contact uses an active set per substep: the springs of the vertices touching
+        or able to touch within the substep enter the linear system as linear springs
+        ``k (d - dt v'_n) - c v'_n`` (d the penetration at the start, possibly negative);
+        vertices whose solution ends off the plane or pulled are dropped and the system is
+        solved again (at most ACTIVE_SET_ROUNDS times); vertices that still end penetrating
+        without being in the set get the per-vertex correction.
+        """
         assembler = self.assembler
         work = 0.0
         filtered_total = 0
         mask, driven_dofs = self._driven_slots(model.driven_ids)
         normal = model.ground_normal
-        outer = np.outer(normal, normal)
+        outer = np.outer(normal, normal).ravel()
+        blocks = assembler.vertex_block_slots.ravel()
+        free = model.inv_masses > 0.0
         for step in range(int(substeps)):
-            compute_forces(x, v, model, self._forces, True)
-            work += dt * _driven_power(self._forces, v, model.driven_ids)
+            compute_forces(x, v, model, self._forces, False)
             stiffness, damping, filtered = assembler.assemble(x, v, params, self.project)
             filtered_total += filtered
+            active = np.zeros(x.shape[0], dtype=bool)
             if model.has_ground:
-                ground_tangent_coefficients(x, v, normal, model.ground_height,
-                                            model.ground_stiffness, model.ground_damping,
-                                            self._spring, self._dashpot)
-                blocks = assembler.vertex_block_slots
-                np.add.at(stiffness, blocks.ravel(),
-                          (-self._spring[:, None, None] * outer).ravel())
-                np.add.at(damping, blocks.ravel(),
-                          (-self._dashpot[:, None, None] * outer).ravel())
-            k_matrix = assembler.matrix(stiffness)
-            rhs = dt * (self._forces.ravel() + dt * (k_matrix @ v.ravel()))
-            system = -dt * damping - dt * dt * stiffness
-            system[assembler.diagonal_slots] += self._dof_masses
-            if driven_dofs.size:
-                system[mask] = 0.0
-                system[assembler.diagonal_slots[driven_dofs]] = 1.0
-                rhs[driven_dofs] = 0.0
-            dv = self._solve(system, rhs)
-            if dv is None or not np.all(np.isfinite(dv)):
-                return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
-            v += dv.reshape(-1, 3)
-            x += dt * v
+                depth = model.ground_height - x @ normal
+                speed = v @ normal
+                active = free & (depth + dt * np.maximum(-speed, 0.0) > 0.0)
+            x0 = x.copy()
+            v0 = v.copy()
+            for _ in range(self.ACTIVE_SET_ROUNDS):
+                forces = self._forces
+                k_data, d_data = stiffness, damping
+                if active.any():
+                    forces = self._forces.copy()
+                    forces[active] += ((model.ground_stiffness * depth[active]
+                                        - model.ground_damping * speed[active])[:, None]
+                                       * normal)
+                    spring = np.where(active, model.ground_stiffness, 0.0)
+                    dashpot = np.where(active, model.ground_damping, 0.0)
+                    k_data = stiffness.copy()
+                    d_data = damping.copy()
+                    np.add.at(k_data, blocks, (-spring[:, None] * outer).ravel())
+                    np.add.at(d_data, blocks, (-dashpot[:, None] * outer).ravel())
+                rhs = dt * (forces.ravel() + dt * (assembler.matrix(k_data) @ v0.ravel()))
+                system = -dt * d_data - dt * dt * k_data
+                system[assembler.diagonal_slots] += self._dof_masses
+                if driven_dofs.size:
+                    system[mask] = 0.0
+                    system[assembler.diagonal_slots[driven_dofs]] = 1.0
+                    rhs[driven_dofs] = 0.0
+                dv = self._solve(system, rhs)
+                if dv is None or not np.all(np.isfinite(dv)):
+                    return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
+                v[:] = v0 + dv.reshape(-1, 3)
+                x[:] = x0 + dt * v
+                if not active.any():
+                    break
+                end_depth = model.ground_height - x @ normal
+                push = model.ground_stiffness * end_depth - model.ground_damping * (v @ normal)
+                released = active & ((end_depth <= 0.0) | (push <= 0.0))
+                if not released.any():
+                    break
+                active &= ~released
+            work += dt * _driven_power(forces, v0, model.driven_ids)
+            if model.has_ground:
+                implicit_ground_correction(x, v, np.where(active, 0.0, model.inv_masses), dt,
+                                           normal, model.ground_height,
+                                           model.ground_stiffness, model.ground_damping)
             status = check_state(x, v, bounds)
             if status != STATUS_OK:
                 return RunResult(int(status), step + 1, work, filtered_total)
