@@ -67,7 +67,7 @@ class ElasticParameters(NamedTuple):
 
     @property
     def damped(self) -> bool:
-        """True if either viscosity is non-zero."""
+        """Return whether either viscosity is non-zero."""
         return self.damping_phi > 0.0 or self.damping_psi > 0.0
 
 

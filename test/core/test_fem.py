@@ -111,8 +111,11 @@ def test_internal_forces_conserve_momentum_and_angular_momentum():
 
 
 def analytic_uniaxial(material, stretch, p):
-    """Lateral stretch t and axial first Piola-Kirchhoff stress of F = diag(s, t, t) with
-    traction-free sides, for St. Venant-Kirchhoff plus the one-sided volume term."""
+    """Return (t, axial P, J) of the uniaxial state F = diag(s, t, t).
+
+    t makes the sides traction-free; P is the axial first Piola-Kirchhoff stress of St.
+    Venant-Kirchhoff plus the one-sided volume term.
+    """
     lam, mu, kappa, jc = p.lame_lambda, p.lame_mu, p.inversion_stiffness, \
         p.inversion_threshold
 

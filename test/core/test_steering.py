@@ -15,7 +15,7 @@ def coarse_box():
 
 
 def dense_points(count=400, seed=0, scale=1.0):
-    """Points on and around a bumpy surface near the box boundary."""
+    """Return points on and around a bumpy surface near the box boundary."""
     rng = np.random.default_rng(seed)
     directions = rng.standard_normal((count, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
@@ -25,7 +25,7 @@ def dense_points(count=400, seed=0, scale=1.0):
 
 
 def smooth_deformation(points):
-    """A bend and a twist: smooth, not affine."""
+    """Return the points bent and twisted: a smooth map that is not affine."""
     x, y, z = points.T
     angle = 3.0 * z
     return np.column_stack([x * np.cos(angle) - y * np.sin(angle) + 2.0 * z * z,
