@@ -22,10 +22,15 @@ an inverted element) and softens under strong compression, so an element can loc
 This model adds a one-sided volume term with energy density
 ``kappa / 2 * (J_c - J)^2`` for ``J = det F < J_c`` (zero otherwise; C1 at ``J_c``), which adds
 ``-kappa (J_c - J) cof(F)`` to the first Piola-Kirchhoff stress and so always pushes a flat or
-inverted element back towards positive volume. Defaults: ``J_c = 0.6`` (below the uniaxial
-compression at which St. Venant-Kirchhoff starts softening, ``1/sqrt(3)``... close to it) and
-``kappa = lambda + 2 mu``. It is conservative, so energy checks include it. With
-``inversion_stiffness=0`` the plain O'Brien & Hodgins model is used.
+inverted element back towards positive volume. Defaults: ``J_c = 0.6`` (just above the
+uniaxial compression ``1/sqrt(3) = 0.577`` at which the St. Venant-Kirchhoff force starts to
+decrease, so the term takes over where the material gives way) and ``kappa = lambda + 2 mu``.
+It is conservative, so the energies include it. With ``inversion_stiffness=0`` the plain
+O'Brien & Hodgins model is used. Elements above ``J_c`` are plain O'Brien & Hodgins.
+
+Kernels: the force kernel is compiled twice (viscous terms in or out, a compile-time
+constant); ``tet_force_kernel`` is the per-element entry and ``accumulate_tet_forces`` the
+batch. Each has a plain numpy reference in ``test/reference/naive_fem.py``.
 
 Units: metres, seconds, kilograms, newtons, pascals, joules. Index arrays are int32.
 """
