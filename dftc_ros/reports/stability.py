@@ -309,7 +309,7 @@ def write_plot(rows: List[Dict], path: Path) -> None:
     axes[0].axhline(1.0, color='k', linewidth=0.5)
     axes[0].legend(ncol=7, fontsize=8)
     axes[1].set_yscale('log')
-    axes[1].set_ylabel('max relative energy growth')
+    axes[1].set_ylabel('max relative energy growth\n(<= 1e-9 drawn at 1e-9)')
     axes[1].set_xticks(range(len(names)))
     axes[1].set_xticklabels(names, rotation=30, ha='right')
     figure.tight_layout()
