@@ -39,6 +39,7 @@ KINDS = ('deformable', 'rigid', 'kinematic', 'static')
 INTEGRATORS = ('rk4', 'symplectic', 'implicit')
 TREE_UPDATES = ('heuristic', 'conservative')
 BUDGET_MODES = ('wall', 'tests')
+STEERINGS = ('rigid_links', 'barycentric')
 _NAME = re.compile(r'^[A-Za-z][A-Za-z0-9_]{0,62}$')
 _ENV = re.compile(r'\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}')
 
@@ -101,7 +102,12 @@ _MATERIAL_DEFAULTS = {'youngs_modulus': 5.0e4, 'poisson_ratio': 0.3, 'density': 
 
 @dataclass(frozen=True)
 class ObjectSpec:
-    """One scene object. Exactly one of ``mesh`` (absolute path) and ``shape`` is set."""
+    """One scene object. Exactly one of ``mesh`` (absolute path) and ``shape`` is set.
+
+    steering: how a deformable object's dense mesh follows its coarse mesh: 'rigid_links'
+    (the paper's Sec. 3.1-3.2) or 'barycentric' (embedding in the containing tet: smoother
+    under large deformation, see ``dftc report steering``).
+    """
 
     name: str
     kind: str
@@ -112,6 +118,7 @@ class ObjectSpec:
     velocity: Twist = field(default_factory=Twist)
     material: Material = field(default_factory=lambda: Material(**_MATERIAL_DEFAULTS))
     integrator: str = 'rk4'
+    steering: str = 'rigid_links'
     coarse: CoarseParams = field(default_factory=CoarseParams)
     sphere_tree: Dict[str, Any] = field(default_factory=dict)
     fixed_below: Optional[float] = None
@@ -300,7 +307,7 @@ def _resolve_mesh_path(c: _Checker, raw, where: str, base: Path) -> str:
 
 def _object(c: _Checker, raw, where: str, base: Path, default_integrator: str) -> ObjectSpec:
     allowed = ('name', 'mesh', 'shape', 'scale', 'kind', 'pose', 'velocity', 'material',
-               'integrator', 'coarse', 'sphere_tree', 'fixed_below', 'motion')
+               'integrator', 'steering', 'coarse', 'sphere_tree', 'fixed_below', 'motion')
     raw = c.mapping(raw, where, allowed)
     name = c.text(raw.get('name'), f'{where}.name')
     if not _NAME.match(name):
@@ -339,6 +346,7 @@ def _object(c: _Checker, raw, where: str, base: Path, default_integrator: str) -
         material=_material(c, raw.get('material'), f'{where}.material'),
         integrator=c.choice(raw.get('integrator', default_integrator), f'{where}.integrator',
                             INTEGRATORS),
+        steering=c.choice(raw.get('steering', 'rigid_links'), f'{where}.steering', STEERINGS),
         coarse=_dataclass_section(c, raw.get('coarse'), f'{where}.coarse', CoarseParams),
         sphere_tree=_tree_section(c, raw.get('sphere_tree'), f'{where}.sphere_tree'),
         fixed_below=fixed_below, motion=motion)

@@ -33,7 +33,8 @@ from dftc_ros.core.response import ContactResponse, penalty_response
 from dftc_ros.core.rigid import quaternion_multiply, quaternion_to_matrix, RigidBody
 from dftc_ros.core.rigid import rotation_quaternion
 from dftc_ros.core.scene import Motion, Scene
-from dftc_ros.core.steering import bind_rigid_links, steer_rigid_links
+from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
+                                    steer_rigid_links)
 from dftc_ros.core.traversal import Budget, TraversalResult, Traverser, TreeSet
 import numpy as np
 
@@ -268,6 +269,20 @@ class PhysicsWorld:
         self._links: Dict[int, object] = {}
         for i, (spec, prep) in enumerate(zip(scene.objects, self.prepared)):
             self.bodies.append(self._make_body(i, spec, prep))
+        self.warnings: List[str] = []
+        contact = scene.contact.stiffness
+        for i, body in enumerate(self.bodies):
+            if isinstance(body, DeformableBody) and self.plan.objects[i].sphere_tree:
+                # contact forces are held constant over a cycle (explicit coupling), so the
+                # cycle itself must be short enough for the penalty spring on the lightest
+                # vertex: dt < 2 / omega = 2 sqrt(m / k)
+                limit = 2.0 * float(np.sqrt(body.masses.min() / contact))
+                if scene.time_step > limit:
+                    self.warnings.append(
+                        f'{self.names[i]}: time_step {scene.time_step:g} s exceeds the stable '
+                        f'step {limit:.3g} s of contact stiffness {contact:g} N/m on its '
+                        'lightest vertex; contacts may ring: lower contact.stiffness or '
+                        'time_step')
         self.time = 0.0
         self.step_index = 0
 
@@ -332,18 +347,26 @@ class PhysicsWorld:
     def dense_vertices(self, index: int, out: Optional[np.ndarray] = None) -> np.ndarray:
         """(N, 3) float64 world dense vertex positions of object ``index``, metres.
 
-        Deformable bodies are steered through rigid links (bound on first use, Sec. 3.2);
-        the others are their rest mesh moved by their pose. Counts in dense_updates.
+        Deformable bodies are steered through rigid links (Sec. 3.2) or their barycentric
+        embedding (the object's ``steering``), bound on first use; the others are their rest
+        mesh moved by their pose. Counts in dense_updates.
         """
         self.counters.dense_updates[index] += 1
         prep = self.prepared[index]
         body = self.bodies[index]
         if isinstance(body, DeformableBody):
+            barycentric = self.scene.objects[index].steering == 'barycentric'
             links = self._links.get(index)
             if links is None:
-                links = bind_rigid_links(prep.dense.vertices, prep.coarse.vertices,
-                                         prep.coarse.surface_vertices, source=prep.name)
+                if barycentric:
+                    links = bind_barycentric(prep.dense.vertices, prep.coarse.vertices,
+                                             prep.coarse.tets)
+                else:
+                    links = bind_rigid_links(prep.dense.vertices, prep.coarse.vertices,
+                                             prep.coarse.surface_vertices, source=prep.name)
                 self._links[index] = links
+            if barycentric:
+                return steer_embedded(links, body.positions, out)
             result, _ = steer_rigid_links(links, body.positions, out)
             return result
         position, orientation = self.object_pose(index)
