@@ -154,6 +154,8 @@ class PhysicsNode(Node):
         loaded = time.perf_counter()
         self.world = PhysicsWorld(self.scene, prepared, self.plan)
         built = time.perf_counter()
+        for warning in getattr(self.world, 'warnings', ()):
+            log.warning(warning)
         self._dt_ns = seconds_to_nanoseconds(self.scene.time_step)
         self.objects: List[_ObjectIO] = []
         for p in self.plan.objects:
@@ -195,18 +197,33 @@ class PhysicsNode(Node):
     # --- set-up ---------------------------------------------------------------------------
 
     def _warm_up(self, prepared) -> None:
-        """Compile the stepping and steering kernels on a throwaway copy of the world."""
+        """Compile the stepping and steering kernels on a throwaway copy of the world.
+
+        The steering kernels are compiled on a few dense vertices: binding a whole dense mesh
+        waits until someone subscribes to it.
+        """
+        from dftc_ros.core import steering
+
         scratch = copy.deepcopy(self.world)
         scratch.step()
+        done = set()
         for o in self.objects:
-            if o.dynamics == 'fem':
-                from dftc_ros.core.steering import bind_rigid_links, steer_rigid_links
-                prep = prepared[o.index]
-                sample = prep.dense.vertices[:min(8, prep.dense.vertices.shape[0])]
-                links = bind_rigid_links(sample, prep.coarse.vertices,
-                                         prep.coarse.surface_vertices, source=prep.name)
-                steer_rigid_links(links, scratch.coarse_positions(o.index))
-                break
+            method = getattr(self.scene.objects[o.index], 'steering', 'rigid_links')
+            if o.dynamics != 'fem' or method in done:
+                continue
+            done.add(method)
+            prep = prepared[o.index]
+            sample = prep.dense.vertices[:min(8, prep.dense.vertices.shape[0])]
+            positions = scratch.coarse_positions(o.index)
+            if method == 'barycentric':
+                embedding = steering.bind_barycentric(sample, prep.coarse.vertices,
+                                                      prep.coarse.tets)
+                steering.steer_embedded(embedding, positions)
+            else:
+                links = steering.bind_rigid_links(sample, prep.coarse.vertices,
+                                                  prep.coarse.surface_vertices,
+                                                  source=prep.name)
+                steering.steer_rigid_links(links, positions)
 
     def _create_endpoints(self, prepared) -> None:
         for o in self.objects:
