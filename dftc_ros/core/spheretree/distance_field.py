@@ -30,7 +30,7 @@ class DistanceGrid(NamedTuple):
 
 
 def make_distance_grid(vertices: np.ndarray, cells: int = 128, padding: float = 0.15,
-                       coarse_cells: int = 48, coarse_padding: float = 1.0,
+                       coarse_cells: int = 32, coarse_padding: float = 1.0,
                        far_cells: float = 2.0) -> DistanceGrid:
     """Make empty fine and coarse grids around a surface.
 
