@@ -154,8 +154,13 @@ def with_associations(tree: SphereTree, assoc_per_sphere,
                          assoc_rest_distance=dist.astype(REAL_DTYPE))
 
 
-def validate_tree(tree: SphereTree, coarse_vertex_count: Optional[int] = None) -> None:
-    """Raise ValueError naming the first broken invariant of the flat layout."""
+def validate_tree(tree: SphereTree, coarse_vertex_count: Optional[int] = None,
+                  require_associations: bool = True) -> None:
+    """Raise ValueError naming the first broken invariant of the flat layout.
+
+    require_associations=False accepts a tree whose V_i are not filled in yet (e.g. one read
+    from a ``.sph`` file); everything else is checked the same.
+    """
     s = tree.sphere_count
     if tree.rest_centers.shape != (s, 3) or tree.rest_centers.dtype != REAL_DTYPE:
         raise ValueError('rest_centers must be (S, 3) float64')
@@ -179,6 +184,8 @@ def validate_tree(tree: SphereTree, coarse_vertex_count: Optional[int] = None) -
         kids = np.arange(f, f + n)
         if np.any(tree.parent[kids] != i) or np.any(tree.level[kids] != tree.level[i] + 1):
             raise ValueError(f'children of sphere {i} are not its contiguous next-level range')
+    if not require_associations and tree.assoc_vertices.shape[0] == 0:
+        return
     if tree.assoc_start.shape != (s + 1,) or tree.assoc_start[-1] != tree.assoc_vertices.shape[0]:
         raise ValueError('assoc_start must be (S + 1,) CSR offsets into assoc_vertices')
     if np.any(np.diff(tree.assoc_start) <= 0):
