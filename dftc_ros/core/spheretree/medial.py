@@ -653,21 +653,61 @@ def refit_level(ctx: Context, point_ids: np.ndarray, centers: np.ndarray, radii:
     return c[keep], r[keep], owned, err[keep]
 
 
-def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limit: int):
+def _halve(ctx: Context, members: np.ndarray):
+    """Split a sphere's points in two by k-means and fit a sphere to each half."""
+    from dftc_ros.core.spheretree.baselines import kmeans_split
+
+    o = ctx.options
+    label = kmeans_split(ctx.points[members], 2, seed=int(members[0]))
+    centers, radii, owned, err = [], [], [], []
+    for k in (0, 1):
+        part = members[label == k]
+        if part.shape[0] == 0:
+            continue
+        c0, _ = enclosing_sphere(ctx.points, part, ctx.key)
+        c, r, e = optimise_center(ctx.q, ctx.g, ctx.fine_dirs, ctx.points, part, c0,
+                                  o.refit_evals, o.tie)
+        centers.append(c)
+        radii.append(r)
+        owned.append(part)
+        err.append(e)
+    return centers, radii, owned, err
+
+
+def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limit: int,
+                force: bool = False):
     """Spend unused budget: split the worst spheres in two while both halves are better.
 
-    At most ``2 * (limit - count)`` spheres are tried, worst first.
+    At most ``2 * (limit - count)`` spheres are tried, worst first. With ``force`` every
+    sphere may be tried (the biggest first) and a split is kept even if it is worse: the
+    level must reach ``limit`` spheres to hold the level below.
     """
     centers, radii, owned, err = list(centers), list(radii), list(owned), list(err)
     free = limit - len(centers)
     if free <= 0:
         return np.asarray(centers), np.asarray(radii), owned, np.asarray(err)
     cand_tree = cKDTree(cand.centers)
-    for s in [int(v) for v in np.argsort(-np.asarray(err))[:2 * free]]:
+    if force:
+        order = [int(v) for v in np.argsort([-len(v) for v in owned])]
+    else:
+        order = [int(v) for v in np.argsort(-np.asarray(err))[:2 * free]]
+    while order:
+        s = order.pop(0)
         if len(centers) >= limit:
             break
         members = owned[s]
         if members.shape[0] < 4:
+            continue
+        if force:  # any split will do: halve the points by k-means, fit each half
+            c2, r2, o2, e2 = _halve(ctx, members)
+            if len(r2) < 2:
+                continue
+            centers[s], radii[s], owned[s], err[s] = c2[0], r2[0], o2[0], e2[0]
+            centers.append(c2[1])
+            radii.append(r2[1])
+            owned.append(o2[1])
+            err.append(e2[1])
+            order = [int(v) for v in np.argsort([-len(v) for v in owned])]
             continue
         near = cand_tree.query_ball_point(centers[s], 1.5 * radii[s])
         if len(near) < 2:
@@ -953,7 +993,7 @@ def medial_levels(ctx: Context, branching: int, depth: int, budgets=None,
         pc, pr, powned, perr, budget = solved[level - 2]
         need = -(-child_c.shape[0] // branching)
         if pc.shape[0] < need:  # the level above came out smaller: make room
-            pc, pr, powned, perr = split_worst(ctx, cand, pc, pr, powned, perr, need)
+            pc, pr, powned, perr = split_worst(ctx, cand, pc, pr, powned, perr, need, True)
             if pc.shape[0] < need:
                 raise RuntimeError(f'{child_c.shape[0]} spheres on level {level} need '
                                    f'{need} parents, level {level - 1} has {pc.shape[0]}')
