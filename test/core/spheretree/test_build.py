@@ -84,3 +84,15 @@ def test_unusable_input_names_the_source():
     with pytest.raises(ValueError, match='method'):
         build.build_levels(vertices, np.zeros((4, 3), dtype=int), build.TreeParams(),
                            method='bsp')
+
+
+@pytest.mark.parametrize('reduction', ['merge', 'burst', 'best'])
+def test_merge_burst_and_best_reductions_build_covering_trees(reduction, objects):
+    dense, coarse = objects('capsule')
+    params = build.TreeParams(depth=2, surface_samples=2000, medial_samples=500,
+                              adaptive_rounds=1, distance_grid_cells=48, sphere_samples=1,
+                              reduction=reduction)
+    tree = build.build_sphere_tree(dense.vertices, dense.faces, coarse.vertices, params)
+    validate_tree(tree, coarse.vertices.shape[0])
+    assert np.diff(tree.level_offsets)[2] <= 64
+    _assert_every_level_covers(tree, dense.vertices, dense.faces)
