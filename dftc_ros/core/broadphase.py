@@ -166,3 +166,41 @@ def object_boxes(trees: TreeSet, out: Optional[tuple] = None):
         out = (np.empty((trees.object_count, 3)), np.empty((trees.object_count, 3)))
     tree_boxes(trees.centers, trees.radii, trees.packed.sphere_offsets, out[0], out[1])
     return out
+
+
+class BroadPhase:
+    """Candidate pairs of one TreeSet, cycle after cycle, without per-call set-up.
+
+    The allowed-pair matrix and the output buffers are built once; :meth:`pairs` then costs
+    one box kernel and one sweep. Results equal :func:`candidate_pairs` with ``'aabb'``.
+    trees: the TreeSet; allowed_pairs: (P, 2) int or None (every pair); margin: metres.
+    """
+
+    def __init__(self, trees: TreeSet, allowed_pairs=None, margin: float = 0.0):
+        if not np.isfinite(margin) or margin < 0.0:
+            raise DftcError(f'broad-phase margin must be finite and >= 0, got {margin!r}')
+        self.trees = trees
+        self.margin = float(margin)
+        count = trees.object_count
+        self.allowed = allowed_matrix(count, allowed_pairs)
+        self._lower = np.empty((count, 3))
+        self._upper = np.empty((count, 3))
+        self._out = np.zeros((max(4 * count, 16), 2), dtype=np.int32)
+
+    def pairs(self) -> np.ndarray:
+        """Return the candidate pairs (Q, 2) int32 (i < j, sorted) of the current spheres."""
+        t = self.trees
+        tree_boxes(t.centers, t.radii, t.packed.sphere_offsets, self._lower, self._upper)
+        if not (np.isfinite(self._lower).all() and np.isfinite(self._upper).all()):
+            raise DftcError('sphere boxes are not finite: check the sphere update')
+        lower = self._lower - self.margin if self.margin else self._lower
+        upper = self._upper + self.margin if self.margin else self._upper
+        order = np.argsort(lower[:, 0], kind='stable')
+        found = sweep_and_prune(lower, upper, order, self.allowed, self._out)
+        if found > self._out.shape[0]:
+            self._out = np.zeros((found, 2), dtype=np.int32)
+            sweep_and_prune(lower, upper, order, self.allowed, self._out)
+        out = self._out[:found].copy()
+        if found > 1:
+            out = out[np.lexsort((out[:, 1], out[:, 0]))]
+        return out

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
-from dftc_ros.core.broadphase import candidate_pairs
+from dftc_ros.core.broadphase import BroadPhase
 from dftc_ros.core.deformable import DeformableBody
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.prepare import prepare_object, PreparedCache, PreparedObject
@@ -33,6 +33,9 @@ from dftc_ros.core.response import ContactResponse, penalty_response
 from dftc_ros.core.rigid import quaternion_multiply, quaternion_to_matrix, RigidBody
 from dftc_ros.core.rigid import rotation_quaternion
 from dftc_ros.core.scene import Motion, Scene
+from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
+                                             update_conservative_kernel,
+                                             update_heuristic_kernel)
 from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
                                     steer_rigid_links)
 from dftc_ros.core.traversal import Budget, TraversalResult, Traverser, TreeSet
@@ -577,17 +580,29 @@ class CollisionWorld:
                                  [self._vertex_counts[o] for o in self.tree_objects],
                                  [self.names[o] for o in self.tree_objects])
             self.traverser = Traverser(self.trees, order=order)
-            from dftc_ros.core.spheretree.update import SphereUpdater
+            self.broad_phase = BroadPhase(self.trees, self._allowed)
             for obj in self.tree_objects:
                 if self.plan.objects[obj].dynamics == 'fem':
-                    prep = self.prepared[obj]
-                    self._updaters[obj] = SphereUpdater(prep.tree, prep.coarse.vertices,
-                                                        mode=mode, dense=prep.dense,
-                                                        coarse=prep.coarse)
+                    self._updaters[obj] = self._bind_update(obj, mode)
         self.tree_update = mode
         self._stiffness = scene.contact.stiffness
         self._damping = scene.contact.damping
         self._response_reserve_s = 2e-5  # learned: seconds the response needs
+
+    def _bind_update(self, obj: int, mode: str):
+        """Bind the sphere update of deformable object ``obj`` ('heuristic'/'conservative')."""
+        prep = self.prepared[obj]
+        if mode == 'heuristic':
+            return 'heuristic', bind_heuristic(prep.tree, prep.coarse.vertices)
+        if self.scene.objects[obj].steering == 'barycentric':
+            steering = bind_barycentric(prep.dense.vertices, prep.coarse.vertices,
+                                        prep.coarse.tets)
+        else:
+            steering = bind_rigid_links(prep.dense.vertices, prep.coarse.vertices,
+                                        prep.coarse.surface_vertices, source=prep.name)
+        return 'conservative', bind_conservative(
+            prep.tree, prep.dense.vertices, prep.dense.faces, prep.coarse.vertices,
+            prep.coarse.surface_vertices, steering)
 
     def budget(self, deadline: Optional[float] = None, test_budget: Optional[int] = None,
                mode: Optional[str] = None) -> Budget:
@@ -616,8 +631,11 @@ class CollisionWorld:
             slot = self.slot_of[obj]
             updater = self._updaters.get(obj)
             if updater is not None:
-                updater.update(positions[obj], self.trees.centers_of(slot),
-                               self.trees.radii_of(slot))
+                kind, binding = updater
+                kernel = (update_heuristic_kernel if kind == 'heuristic'
+                          else update_conservative_kernel)
+                kernel(binding, positions[obj], self.trees.centers_of(slot),
+                       self.trees.radii_of(slot))
             else:
                 if self.plan.objects[obj].dynamics == 'static' and obj in self._static_done:
                     continue
@@ -639,6 +657,8 @@ class CollisionWorld:
         """
         clock = self.clock
         start = clock()
+        positions = self._checked_states(positions, 'positions')
+        velocities = self._checked_states(velocities, 'velocities')
         budget = budget or self.budget()
         deadline = budget.value if budget.kind == 'seconds' else None
         n = len(self.names)
@@ -647,7 +667,7 @@ class CollisionWorld:
             return self._empty_answer(positions, start, start, start, deadline)
         self._update_spheres(positions)
         updated = clock()
-        pairs = candidate_pairs(self.trees, self._allowed) if self._allowed.size else \
+        pairs = self.broad_phase.pairs() if self._allowed.size else \
             np.zeros((0, 2), dtype=np.int32)
         screened = clock()
         self.counters.pairs_considered += int(self._allowed.shape[0])
@@ -677,26 +697,44 @@ class CollisionWorld:
         if deadline is not None and done - start > deadline:
             self.counters.deadline_missed += 1
         objects = []
+        used_global = np.unique(response.contacts[:, :2])
+        used_owner = self.trees.packed.owner[used_global]
+        offsets = self.trees.packed.sphere_offsets
         for obj in range(n):
             slot = self.slot_of.get(obj)
             if slot is None:
                 objects.append(self._no_contact(obj, positions[obj]))
                 continue
-            used = response.spheres_used(slot)
-            centers = self.trees.centers_of(slot)[used]
-            radii = self.trees.radii_of(slot)[used]
+            mine = used_global[used_owner == slot]
             objects.append(ObjectContact(
                 forces=np.array(response.forces_of(slot)),
                 net_force=response.net_force[slot].copy(),
                 net_torque=response.net_torque[slot].copy(),
                 center_of_mass=response.centers_of_mass[slot].copy(),
-                spheres_used=used, sphere_centers=centers.copy(), sphere_radii=radii.copy(),
+                spheres_used=(mine - offsets[slot]).astype(np.int32),
+                sphere_centers=self.trees.centers[mine], sphere_radii=self.trees.radii[mine],
                 contact_vertices=response.contact_vertices(slot)))
         scene_pairs = np.array([[slots[a], slots[b]] for a, b in traversal.pairs],
                                dtype=np.int32).reshape(-1, 2)
         return CollisionAnswer(objects, traversal, response, scene_pairs,
                                traversal.pair_level.copy(), updated - start, screened - updated,
                                traversed - screened, response_s, done - start, deadline)
+
+    def _checked_states(self, arrays, what: str) -> List[np.ndarray]:
+        """Return per-object C-contiguous float64 (M, 3) arrays; refuse wrong or non-finite."""
+        if len(arrays) != len(self.names):
+            raise DftcError(f'collision query: {len(arrays)} {what} arrays for '
+                            f'{len(self.names)} objects')
+        out = []
+        for obj, array in enumerate(arrays):
+            array = np.ascontiguousarray(array, dtype=np.float64)
+            if array.shape != (self._vertex_counts[obj], 3):
+                raise DftcError(f'{self.names[obj]}: coarse {what} must be '
+                                f'({self._vertex_counts[obj]}, 3), got {array.shape}')
+            if not np.isfinite(array).all():
+                raise DftcError(f'{self.names[obj]}: coarse {what} are not finite')
+            out.append(array)
+        return out
 
     def _no_contact(self, obj: int, positions: np.ndarray) -> ObjectContact:
         m = self._vertex_counts[obj]

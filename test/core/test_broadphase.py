@@ -1,6 +1,6 @@
 """Tests of the broad phase against brute force and against the traversal's own answer."""
 
-from dftc_ros.core.broadphase import box_pairs, candidate_pairs, sphere_pairs
+from dftc_ros.core.broadphase import box_pairs, BroadPhase, candidate_pairs, sphere_pairs
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.traversal import Traverser, TreeSet
 import numpy as np
@@ -70,3 +70,15 @@ def test_bad_input_is_refused():
     tree, coarse = blob_tree(1)
     with pytest.raises(DftcError, match='method'):
         candidate_pairs(TreeSet([tree, tree], [coarse.shape[0]] * 2), method='octree')
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_reusable_broad_phase_equals_candidate_pairs(seed):
+    rng = np.random.default_rng(seed)
+    built = [blob_tree(seed * 10 + k, offset=rng.normal(size=3) * 0.6) for k in range(6)]
+    trees = TreeSet([t for t, _ in built], [c.shape[0] for _, c in built])
+    allowed = [(0, 1), (2, 3), (1, 4), (5, 0), (3, 5)]
+    phase = BroadPhase(trees, allowed)
+    for _ in range(3):
+        np.testing.assert_array_equal(phase.pairs(), candidate_pairs(trees, allowed))
+        trees.centers[trees.sphere_range(int(rng.integers(6)))] += rng.normal(size=3) * 0.3
