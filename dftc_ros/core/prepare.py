@@ -172,13 +172,15 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
     from dftc_ros.core.spheretree import build as tree_build
     from dftc_ros.core.spheretree.layout import SphereTree
 
-    params = tree_build.TreeParams(**spec.sphere_tree)
-    key = _digest('tree', tree_build.BUILDER_VERSION, dense.vertices, dense.faces,
+    options = dict(spec.sphere_tree)
+    method = options.pop('method', 'medial')
+    params = tree_build.TreeParams(**options)
+    key = _digest('tree', tree_build.BUILDER_VERSION, method, dense.vertices, dense.faces,
                   coarse.vertices, params.cache_key())
 
     def build():
         tree = tree_build.build_sphere_tree(dense.vertices, dense.faces, coarse.vertices,
-                                            params)
+                                            params, method=method)
         return dict(tree._asdict())
 
     a = _cached(cache, 'tree', key, build, stages)

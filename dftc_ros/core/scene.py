@@ -278,14 +278,17 @@ def _dataclass_section(c: _Checker, raw, where: str, cls):
 
 
 def _tree_section(c: _Checker, raw, where: str) -> Dict[str, Any]:
-    """Check sphere-tree keys against the builder's own parameter class."""
-    try:
-        from dftc_ros.core.spheretree.build import TreeParams
-    except ImportError:  # the builder is not installed in this tree yet: keep keys as given
-        return dict(c.mapping(raw, where, list(raw or {})))
+    """Check sphere-tree keys: ``method`` plus the builder's own TreeParams fields."""
+    from dftc_ros.core.spheretree.build import METHODS, TreeParams
+
+    raw = dict(raw or {})
+    method = c.choice(raw.pop('method', 'medial'), f'{where}.method', METHODS)
+    names = [f.name for f in fields(TreeParams)]
+    c.mapping(raw, where, ['method'] + names)
     params = _dataclass_section(c, raw, where, TreeParams)
-    return {f.name: getattr(params, f.name) for f in fields(TreeParams)
-            if f.name in (raw or {})}
+    section = {name: getattr(params, name) for name in names if name in raw}
+    section['method'] = method
+    return section
 
 
 def _resolve_mesh_path(c: _Checker, raw, where: str, base: Path) -> str:
