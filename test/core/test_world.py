@@ -1,0 +1,148 @@
+"""The ROS-free loop: what the plan leaves out, pose handling, and a closed-loop collision."""
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.prepare import PreparedCache
+from dftc_ros.core.rigid import quaternion_to_matrix
+from dftc_ros.core.scene import scene_from_mapping
+from dftc_ros.core.traversal import Budget
+from dftc_ros.core.world import (fit_rigid_pose, plan_scene, PosedBody, prepare_scene,
+                                 Simulation)
+import numpy as np
+import pytest
+
+
+def blob(name, x, vx, seed, kind='deformable', **extra):
+    spec = {'name': name, 'kind': kind,
+            'shape': {'type': 'blob', 'radius': 0.05, 'noise': 0.2, 'seed': seed,
+                      'subdivisions': 3},
+            'pose': {'position': [x, 0.002 * seed, 0.0]},
+            'material': {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
+                         'damping_psi': 2.0},
+            'coarse': {'target_faces': 120},
+            'sphere_tree': {'method': 'kmeans', 'depth': 2}}
+    if kind != 'static':
+        spec['velocity'] = {'linear': [vx, 0.0, 0.0]}
+    spec.update(extra)
+    return spec
+
+
+def two_blobs(**collision):
+    return scene_from_mapping({
+        'name': 'two_blobs', 'time_step': 1e-3, 'gravity': [0, 0, 0],
+        'contact': {'stiffness': 400.0, 'damping': 0.5},
+        'collision': dict({'budget_mode': 'tests', 'test_budget': 100000}, **collision),
+        'objects': [blob('left', -0.058, 0.4, 1), blob('right', 0.058, -0.4, 2)]})
+
+
+@pytest.fixture(scope='module')
+def prepared_two_blobs(tmp_path_factory):
+    scene = two_blobs()
+    return prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('cache')))
+
+
+def test_plan_leaves_out_fem_and_trees_that_cannot_matter():
+    scene = scene_from_mapping({'objects': [
+        blob('soft', 0.0, 0.0, 1), blob('wall', 0.3, 0.0, 2, kind='static'),
+        blob('tool', 0.6, 0.0, 3, kind='kinematic'), blob('far', 0.9, 0.0, 4, kind='rigid')],
+        'collision': {'pairs': [['soft', 'wall'], ['soft', 'tool']]}})
+    plan = plan_scene(scene)
+    dynamics = {p.name: p.dynamics for p in plan.objects}
+    assert dynamics == {'soft': 'fem', 'wall': 'static', 'tool': 'kinematic', 'far': 'rigid'}
+    trees = {p.name: p.tree_update for p in plan.objects if p.sphere_tree}
+    assert trees == {'soft': 'heuristic', 'wall': 'once', 'tool': 'rigid'}
+    text = '\n'.join(plan.describe())
+    assert 'far: rigid dynamics, no sphere tree' in text and 'in no collision pair' in text
+
+
+def test_rigid_pose_fit_recovers_a_rotation_and_translation():
+    rng = np.random.default_rng(0)
+    rest = rng.normal(size=(50, 3))
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    rotation = quaternion_to_matrix(q)
+    moved = rest @ rotation.T + [0.3, -0.2, 1.0]
+    fitted, origin = fit_rigid_pose(rest, moved)
+    np.testing.assert_allclose(fitted, rotation, atol=1e-12)
+    np.testing.assert_allclose(origin, [0.3, -0.2, 1.0], atol=1e-12)
+
+
+def test_posed_body_twist_comes_from_stamped_commands():
+    rest = np.array([[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1], [0.0, 0.0, 0.0]])
+    body = PosedBody(rest, (0, 0, 0), (0, 0, 0, 1))
+    body.command((0.0, 0.0, 0.0), (0, 0, 0, 1), stamp=1.0)
+    half_turn_z = (0.0, 0.0, np.sin(0.05), np.cos(0.05))  # 0.1 rad about z
+    body.command((0.02, 0.0, 0.0), half_turn_z, stamp=1.1)
+    np.testing.assert_allclose(body.linear, [0.2, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(body.angular, [0.0, 0.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(body.positions[3], [0.02, 0.0, 0.0], atol=1e-12)
+    static = PosedBody(rest, (0, 0, 0), (0, 0, 0, 1), static=True)
+    with pytest.raises(DftcError, match='static'):
+        static.command((1, 0, 0), (0, 0, 0, 1))
+
+
+def run(scene, prepared, cycles, budget=None):
+    sim = Simulation(scene, prepared)
+    history = []
+    for _ in range(cycles):
+        report = sim.cycle(budget)
+        history.append(report.answer)
+    return sim, history
+
+
+def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs):
+    scene = two_blobs()
+    sim, history = run(scene, prepared_two_blobs, 400)
+    touching = [a for a in history if a.contact_count]
+    assert len(touching) > 10, 'the blobs never touched'
+    for answer in touching:
+        left, right = answer.objects
+        np.testing.assert_allclose(left.net_force, -right.net_force, atol=1e-9)
+        assert left.net_force[0] < 0 < right.net_force[0]  # pushed apart along x
+    vx_left = sim.physics.coarse_velocities(0)[:, 0].mean()
+    vx_right = sim.physics.coarse_velocities(1)[:, 0].mean()
+    assert vx_left < 0 < vx_right, 'the blobs did not bounce apart'
+    assert max(abs(vx_left), abs(vx_right)) <= 0.4 * 1.05, 'the contact created energy'
+    for i in range(2):
+        assert np.isfinite(sim.physics.coarse_positions(i)).all()
+    assert not any(sim.physics.counters.refused_steps)
+    counters = sim.collision.counters
+    assert counters.pairs_ruled_out > 0  # apart at the start: the broad phase skipped them
+    assert counters.pairs_traversed >= len(touching)
+    assert counters.pairs_traversed + counters.pairs_ruled_out == counters.pairs_considered
+
+
+def test_deterministic_budget_gives_identical_runs(prepared_two_blobs):
+    scene = two_blobs(test_budget=300)
+    first, a = run(scene, prepared_two_blobs, 120)
+    second, b = run(scene, prepared_two_blobs, 120)
+    assert any(x.interrupted for x in a)
+    for x, y in zip(a, b):
+        assert x.statistics()['sphere_tests'] == y.statistics()['sphere_tests']
+        np.testing.assert_array_equal(x.objects[0].forces, y.objects[0].forces)
+    np.testing.assert_array_equal(first.physics.coarse_positions(1),
+                                  second.physics.coarse_positions(1))
+
+
+def test_query_refuses_bad_states(prepared_two_blobs):
+    sim = Simulation(two_blobs(), prepared_two_blobs)
+    positions, velocities = sim.physics.coarse_states()
+    positions[1][3, 0] = np.nan
+    with pytest.raises(DftcError, match='right: coarse positions are not finite'):
+        sim.collision.answer(positions, velocities, Budget.exhaustive())
+    with pytest.raises(DftcError, match='must be'):
+        sim.collision.answer([positions[0], positions[1][:5]], velocities)
+
+
+def test_a_short_wall_clock_deadline_interrupts_and_still_answers(prepared_two_blobs):
+    scene = two_blobs()
+    sim = Simulation(scene, prepared_two_blobs)
+    sim.warm_up()
+    for _ in range(60):  # bring them into contact
+        sim.cycle()
+    positions, velocities = sim.physics.coarse_states()
+    full = sim.collision.answer(positions, velocities, Budget.exhaustive())
+    assert full.contact_count > 0 and not full.interrupted
+    quick = sim.collision.answer(positions, velocities, Budget.tests(2))
+    assert quick.interrupted and quick.traversal.pending.shape[0] > 0
+    # the interrupted answer works from inner spheres: it still pushes the right way
+    assert quick.objects[0].net_force[0] < 0 < quick.objects[1].net_force[0]
