@@ -8,7 +8,7 @@ duration: 1.5             # s simulated by `dftc demo`
 gravity: [0.0, 0.0, 0.0]  # m/s^2: free space, so the contact is the only interaction
 contact:
   stiffness: 400.0        # N/m per contact sphere pair (Eq. 11 penalty)
-  damping: 0.5            # N s/m along the contact normal
+  damping: 1.0            # N s/m along the contact normal (>= 2 x stiffness x time_step)
 collision:
   deadline: 0.001         # s per collision query (time-critical traversal budget)
   budget_mode: wall       # wall: seconds; tests: deterministic sphere-test count

@@ -7,7 +7,7 @@ description: dragon-5000 and dragon-5000 pushed into each other, as in the paper
 time_step: 0.001
 duration: 1.0
 gravity: [0.0, 0.0, 0.0]
-contact: {stiffness: 400.0, damping: 0.5}
+contact: {stiffness: 400.0, damping: 1.0}
 collision: {deadline: 0.001, budget_mode: wall, tree_update: heuristic, pairs: all}
 objects:
   - name: first

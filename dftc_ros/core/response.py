@@ -360,10 +360,15 @@ def _not_finite(trees: TreeSet, row: int, name: str) -> DftcError:
 def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_positions,
                      stiffness, damping=0.0, coarse_velocities=None,
                      centers_of_mass: Optional[np.ndarray] = None,
-                     include_pending: bool = True, averaging: bool = True) -> ContactResponse:
+                     include_pending: bool = True, averaging: bool = True,
+                     sphere_centers: Optional[np.ndarray] = None,
+                     sphere_radii: Optional[np.ndarray] = None) -> ContactResponse:
     """Turn a traversal answer into per-coarse-vertex penalty forces (Eq. 11).
 
-    trees: the TreeSet the traversal ran on (its current spheres are used).
+    trees: the TreeSet the traversal ran on (its current spheres are used unless
+        ``sphere_centers`` / ``sphere_radii`` (S, 3) / (S,) float64 metres, in the TreeSet's
+        global numbering, give other spheres for the penetration: the conservative update
+        detects with bounding spheres but measures depth on the heuristic ones).
     traversal: COLLISIONLIST (and PAIRLIST when interrupted) of the same cycle.
     coarse_positions: current coarse vertices, metres: one (M_o, 3) array per object or one
         (M, 3) array in the global numbering.
@@ -375,6 +380,12 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     averaging: see the module docstring; False sums the contacts.
     """
     started = time.perf_counter()
+    centers = trees.centers if sphere_centers is None else sphere_centers
+    radii = trees.radii if sphere_radii is None else sphere_radii
+    if centers.shape != trees.centers.shape or radii.shape != trees.radii.shape \
+            or centers.dtype != np.float64 or radii.dtype != np.float64:
+        raise DftcError('sphere_centers / sphere_radii must be float64 arrays shaped like '
+                        'the TreeSet spheres: (S, 3) and (S,)')
     pairs = traversal.pairs
     pair_count = pairs.shape[0]
     stiffness = _per_pair(stiffness, pairs, pair_count, 'stiffness')
@@ -414,7 +425,7 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     pair_force = np.empty((pair_count, 3))
     pair_max_depth = np.empty(pair_count)
     code, kept = response_kernel(
-        rows, trees.centers, trees.radii, packed.owner, packed.assoc_start,
+        rows, centers, radii, packed.owner, packed.assoc_start,
         packed.assoc_vertices, packed.vertex_offsets, packed.vertex_owner, positions,
         velocities, use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
         collisions.shape[0], depth, normal, magnitude, active, uses, forces, net_force,

@@ -286,6 +286,13 @@ class PhysicsWorld:
                         f'step {limit:.3g} s of contact stiffness {contact:g} N/m on its '
                         'lightest vertex; contacts may ring: lower contact.stiffness or '
                         'time_step')
+        damping = scene.contact.damping
+        if self.plan.pairs and damping < 2.0 * contact * scene.time_step:
+            # the penalty force is held over the cycle: without damping of about
+            # 2 k dt the contact gains energy (measured on two blobs: +12 % at 1.25 k dt)
+            self.warnings.append(
+                f'contact.damping {damping:g} N s/m is below 2 x stiffness x time_step = '
+                f'{2.0 * contact * scene.time_step:.3g} N s/m: contacts may gain energy')
         self.time = 0.0
         self.step_index = 0
 
@@ -569,6 +576,9 @@ class CollisionWorld:
         self._allowed = np.array([[self.slot_of[a], self.slot_of[b]] for a, b in self.plan.pairs],
                                  dtype=np.int32).reshape(-1, 2)
         self._updaters: Dict[int, object] = {}
+        self._force_updaters: Dict[int, object] = {}
+        self._force_centers: Optional[np.ndarray] = None
+        self._force_radii: Optional[np.ndarray] = None
         self._static_done = set()
         mode = tree_update or scene.collision.tree_update
         if self.tree_objects:
@@ -584,6 +594,15 @@ class CollisionWorld:
             for obj in self.tree_objects:
                 if self.plan.objects[obj].dynamics == 'fem':
                     self._updaters[obj] = self._bind_update(obj, mode)
+                    if mode == 'conservative':
+                        self._force_updaters[obj] = self._bind_update(obj, 'heuristic')
+            if self._force_updaters:
+                # conservative bounds grow with the deformation (3x and more in contact):
+                # fine for never missing a contact, but a penalty on them would push harder
+                # the more the bodies deform and pump energy in. Depth is measured on the
+                # heuristic spheres of the same tree instead.
+                self._force_centers = self.trees.centers.copy()
+                self._force_radii = self.trees.radii.copy()
         self.tree_update = mode
         self._stiffness = scene.contact.stiffness
         self._damping = scene.contact.damping
@@ -636,6 +655,12 @@ class CollisionWorld:
                           else update_conservative_kernel)
                 kernel(binding, positions[obj], self.trees.centers_of(slot),
                        self.trees.radii_of(slot))
+                force_update = self._force_updaters.get(obj)
+                if force_update is not None:
+                    rows = self.trees.sphere_range(slot)
+                    update_heuristic_kernel(force_update[1], positions[obj],
+                                            self._force_centers[rows],
+                                            self._force_radii[rows])
             else:
                 if self.plan.objects[obj].dynamics == 'static' and obj in self._static_done:
                     continue
@@ -644,6 +669,10 @@ class CollisionWorld:
                                                   positions[obj])
                 self.trees.centers_of(slot)[...] = tree.rest_centers @ rotation.T + origin
                 self.trees.radii_of(slot)[...] = tree.rest_radii
+                if self._force_centers is not None:
+                    rows = self.trees.sphere_range(slot)
+                    self._force_centers[rows] = self.trees.centers[rows]
+                    self._force_radii[rows] = tree.rest_radii
                 self._static_done.add(obj)
             self.counters.tree_updates[obj] += 1
 
@@ -686,7 +715,9 @@ class CollisionWorld:
         tree_positions = [positions[o] for o in slots]
         tree_velocities = [velocities[o] for o in slots]
         response = penalty_response(self.trees, traversal, tree_positions,
-                                    self._stiffness, self._damping, tree_velocities)
+                                    self._stiffness, self._damping, tree_velocities,
+                                    sphere_centers=self._force_centers,
+                                    sphere_radii=self._force_radii)
         done = clock()
         response_s = done - traversed
         # reserve for the next query's response: a smoothed 1.5x of what it took, plus slack
@@ -700,6 +731,9 @@ class CollisionWorld:
         used_global = np.unique(response.contacts[:, :2])
         used_owner = self.trees.packed.owner[used_global]
         offsets = self.trees.packed.sphere_offsets
+        shown_centers = self.trees.centers if self._force_centers is None else \
+            self._force_centers
+        shown_radii = self.trees.radii if self._force_radii is None else self._force_radii
         for obj in range(n):
             slot = self.slot_of.get(obj)
             if slot is None:
@@ -712,7 +746,7 @@ class CollisionWorld:
                 net_torque=response.net_torque[slot].copy(),
                 center_of_mass=response.centers_of_mass[slot].copy(),
                 spheres_used=(mine - offsets[slot]).astype(np.int32),
-                sphere_centers=self.trees.centers[mine], sphere_radii=self.trees.radii[mine],
+                sphere_centers=shown_centers[mine], sphere_radii=shown_radii[mine],
                 contact_vertices=response.contact_vertices(slot)))
         scene_pairs = np.array([[slots[a], slots[b]] for a, b in traversal.pairs],
                                dtype=np.int32).reshape(-1, 2)

@@ -29,7 +29,7 @@ def blob(name, x, vx, seed, kind='deformable', **extra):
 def two_blobs(**collision):
     return scene_from_mapping({
         'name': 'two_blobs', 'time_step': 1e-3, 'gravity': [0, 0, 0],
-        'contact': {'stiffness': 400.0, 'damping': 0.5},
+        'contact': {'stiffness': 400.0, 'damping': 1.0},
         'collision': dict({'budget_mode': 'tests', 'test_budget': 100000}, **collision),
         'objects': [blob('left', -0.058, 0.4, 1), blob('right', 0.058, -0.4, 2)]})
 
@@ -91,7 +91,14 @@ def run(scene, prepared, cycles, budget=None):
 
 def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs):
     scene = two_blobs()
-    sim, history = run(scene, prepared_two_blobs, 400)
+    sim = Simulation(scene, prepared_two_blobs)
+    assert sim.physics.warnings == []
+
+    def energy():
+        return sum(b.energy().kinetic + b.energy().elastic for b in sim.physics.bodies)
+
+    before = energy()
+    history = [sim.cycle().answer for _ in range(400)]
     touching = [a for a in history if a.contact_count]
     assert len(touching) > 10, 'the blobs never touched'
     for answer in touching:
@@ -101,7 +108,7 @@ def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs)
     vx_left = sim.physics.coarse_velocities(0)[:, 0].mean()
     vx_right = sim.physics.coarse_velocities(1)[:, 0].mean()
     assert vx_left < 0 < vx_right, 'the blobs did not bounce apart'
-    assert max(abs(vx_left), abs(vx_right)) <= 0.4 * 1.05, 'the contact created energy'
+    assert energy() <= before, 'the contact created energy'
     for i in range(2):
         assert np.isfinite(sim.physics.coarse_positions(i)).all()
     assert not any(sim.physics.counters.refused_steps)
@@ -109,6 +116,20 @@ def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs)
     assert counters.pairs_ruled_out > 0  # apart at the start: the broad phase skipped them
     assert counters.pairs_traversed >= len(touching)
     assert counters.pairs_traversed + counters.pairs_ruled_out == counters.pairs_considered
+
+
+@pytest.mark.parametrize('mode', ['heuristic', 'conservative'])
+def test_contact_does_not_create_energy(prepared_two_blobs, mode):
+    sim = Simulation(two_blobs(), prepared_two_blobs, tree_update=mode)
+    energies = []
+    for _ in range(400):
+        sim.cycle(Budget.exhaustive())
+        energies.append(sum(b.energy().kinetic + b.energy().elastic
+                            for b in sim.physics.bodies))
+    # the conservative bounds only find contacts: depth comes from the heuristic spheres,
+    # so the bounds' growth under deformation pumps no energy in (it did: x6 before)
+    assert max(energies) <= energies[0] * 1.15
+    assert energies[-1] < energies[0] * 1.15
 
 
 def test_deterministic_budget_gives_identical_runs(prepared_two_blobs):
