@@ -644,6 +644,9 @@ class CollisionWorld:
         self.answer(positions, velocities, Budget.tests(64))
         self.counters = CollisionCounters([0] * len(self.names))
         self._static_done.clear()
+        # That first answer loaded or compiled the response kernels: its time is no guide
+        # to what later responses need, so do not reserve it from later deadlines.
+        self._response_reserve_s = 2e-5
 
     def _update_spheres(self, positions: Sequence[np.ndarray]) -> None:
         for obj in self.tree_objects:
