@@ -10,6 +10,11 @@ import time
 
 import yaml
 
+#: Sphere-tree parameters that build a small tree in a few seconds (the defaults aim at
+#: quality and take minutes per object); depth 3 like the toolkit's trees.
+FAST_TREE = {'branching': 8, 'depth': 3, 'surface_samples': 1000, 'medial_samples': 300,
+             'adaptive_rounds': 0, 'distance_grid_cells': 32, 'sphere_samples': 1}
+
 BLOB_MATERIAL = {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
                  'damping_psi': 2.0}
 
@@ -21,26 +26,27 @@ def blob(name, position, velocity=(0.0, 0.0, 0.0), seed=1, radius=0.03, kind='de
                       'subdivisions': 3},
             'pose': {'position': list(position)}, 'velocity': {'linear': list(velocity)},
             'material': dict(BLOB_MATERIAL), 'coarse': {'target_faces': 120},
-            'sphere_tree': {'branching': 8, 'depth': 3}}
+            'sphere_tree': dict(FAST_TREE)}
 
 
-def two_blobs_scene(budget_mode='tests', test_budget=200000, speed=0.5):
-    """Return a scene: two soft blobs 4 mm apart flying at each other (contact after ~4 ms)."""
+def two_blobs_scene(budget_mode='tests', test_budget=200000, speed=0.5, gap=0.004):
+    """Return a scene: two soft 3 cm blobs ``gap`` metres apart flying at each other."""
+    x = 0.03 + gap / 2.0
     return {
         'name': 'test_two_blobs', 'time_step': 0.001, 'duration': 0.2,
         'gravity': [0.0, 0.0, 0.0],
-        'contact': {'stiffness': 400.0, 'damping': 0.5},
+        'contact': {'stiffness': 400.0, 'damping': 1.0},
         'collision': {'deadline': 0.002, 'budget_mode': budget_mode,
                       'test_budget': test_budget, 'pairs': 'all'},
-        'objects': [blob('left', (-0.032, 0.0, 0.0), (speed, 0.0, 0.0), seed=1),
-                    blob('right', (0.032, 0.0, 0.0), (-speed, 0.0, 0.0), seed=2)]}
+        'objects': [blob('left', (-x, 0.0, 0.0), (speed, 0.0, 0.0), seed=1),
+                    blob('right', (x, 0.0, 0.0), (-speed, 0.0, 0.0), seed=2)]}
 
 
 def tool_scene(tool_z=0.06):
     """Return a scene: a kinematic capsule tool above a soft block held at its base."""
     return {
         'name': 'test_tool', 'time_step': 0.001, 'duration': 1.0, 'gravity': [0.0, 0.0, 0.0],
-        'contact': {'stiffness': 800.0, 'damping': 1.0},
+        'contact': {'stiffness': 800.0, 'damping': 2.0},
         'collision': {'budget_mode': 'tests', 'test_budget': 200000,
                       'pairs': [['tool', 'block']]},
         'objects': [
@@ -50,11 +56,11 @@ def tool_scene(tool_z=0.06):
              'material': {'youngs_modulus': 2.0e4, 'poisson_ratio': 0.35, 'density': 800.0,
                           'damping_psi': 2.0},
              'coarse': {'target_faces': 200}, 'fixed_below': 0.002,
-             'sphere_tree': {'branching': 8, 'depth': 3}},
+             'sphere_tree': dict(FAST_TREE)},
             {'name': 'tool', 'kind': 'kinematic',
              'shape': {'type': 'capsule', 'radius': 0.006, 'length': 0.02, 'sections': 8},
              'pose': {'position': [0.0, 0.0, tool_z]}, 'coarse': {'target_faces': 60},
-             'sphere_tree': {'branching': 8, 'depth': 3}}]}
+             'sphere_tree': dict(FAST_TREE)}]}
 
 
 def leave_out_scene():
@@ -71,7 +77,7 @@ def leave_out_scene():
             {'name': 'wall', 'kind': 'static',
              'shape': {'type': 'box', 'extents': [0.02, 0.2, 0.2], 'resolution': 0.04},
              'pose': {'position': [1.0, 0.0, 0.0]}, 'coarse': {'target_faces': 60},
-             'sphere_tree': {'branching': 8, 'depth': 2}},
+             'sphere_tree': {**FAST_TREE, 'depth': 2}},
             ball]}
 
 

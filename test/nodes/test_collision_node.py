@@ -1,0 +1,232 @@
+"""The collision node in-process, alone (a test node plays physics) and in the closed loop."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dftc_ros.core.prepare import PreparedCache  # noqa: E402, I100
+from dftc_ros.core.scene import load_scene  # noqa: E402
+from dftc_ros.core.traversal import Budget  # noqa: E402
+from dftc_ros.core.world import Simulation  # noqa: E402
+from dftc_ros.nodes import conversions as conv  # noqa: E402
+from dftc_ros.nodes import qos  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from node_scenes import diagnostics_values, leave_out_scene, Recorder  # noqa: E402
+from node_scenes import set_remote_parameters, start_collision, start_physics  # noqa: E402
+from node_scenes import tool_scene, two_blobs_scene, write_scene  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import PointCloud2  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+class FakePhysics:
+    """Publishes coarse states of chosen objects, at chosen offsets from their rest shape."""
+
+    def __init__(self, ros, collision, offsets):
+        self.ros = ros
+        self.collision = collision
+        self.node = ros.node('fake_physics')
+        self.offsets = {name: np.asarray(offset, dtype=float) for name, offset in offsets.items()}
+        self.publishers = {name: self.node.create_publisher(
+            PointCloud2, f'{name}/coarse_state', qos.state_qos()) for name in offsets}
+        for publisher in self.publishers.values():
+            assert ros.wait_for_subscribers(publisher)
+        self.stamp = 0
+
+    def rest(self, name):
+        index = [spec.name for spec in self.collision.scene.objects].index(name)
+        return self.collision.prepared[index].coarse.vertices
+
+    def publish(self, frame='world'):
+        """Publish one state of every object (same stamp) and wait for its answer."""
+        self.stamp += 1_000_000
+        queries = self.collision.counters['queries']
+        for name, publisher in self.publishers.items():
+            positions = self.rest(name) + self.offsets[name]
+            publisher.publish(conv.state_to_cloud(positions, np.zeros_like(positions),
+                                                  conv.make_header(frame, self.stamp)))
+        return self.ros.spin_until(lambda: self.collision.counters['queries'] > queries, 10.0)
+
+
+def test_deadline_changed_at_run_time_changes_the_depth_reached(ros, tmp_path, node_cache):
+    path = write_scene(tmp_path, two_blobs_scene(budget_mode='wall'))
+    collision = start_collision(ros, path, node_cache, deadline=0.5, diagnostics_period=0.02)
+    physics = FakePhysics(ros, collision, {'left': (-0.025, 0.0, 0.0),
+                                           'right': (0.025, 0.0, 0.0)})  # 1 cm overlap
+    listener = ros.node('diagnostics_listener')
+    diagnostics = Recorder()
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
+                                 qos.diagnostics_qos())
+    client = ros.node('deadline_client')
+
+    def level_after_queries():
+        for _ in range(3):
+            assert physics.publish()
+        count = len(diagnostics)
+        assert ros.spin_until(lambda: len(diagnostics) > count + 1, timeout_sec=10.0)
+        values = diagnostics_values(diagnostics.last, 'dftc collision: left-right')
+        node = diagnostics_values(diagnostics.last, 'dftc collision')
+        return int(values['level_reached']), node
+
+    deep, node = level_after_queries()
+    assert node['last_interrupted'] == 'false' and float(node['deadline_s']) == 0.5
+    assert deep == 3  # the full depth of both trees
+    result, = set_remote_parameters(ros, client, 'collision_node',
+                                    [Parameter('deadline', value=1e-6)])
+    assert result.successful, result.reason
+    shallow, node = level_after_queries()
+    assert node['last_interrupted'] == 'true' and float(node['deadline_s']) == 1e-6
+    assert shallow < deep
+    result, = set_remote_parameters(ros, client, 'collision_node',
+                                    [Parameter('deadline', value=0.5)])
+    assert result.successful
+    assert level_after_queries()[0] == deep
+
+
+def test_invalid_collision_parameters_are_refused(ros, tmp_path, node_cache):
+    collision = start_collision(ros, write_scene(tmp_path, two_blobs_scene()), node_cache)
+    client = ros.node('parameter_client')
+    refused = [
+        (Parameter('deadline', value=0.0), 'out of range'),
+        (Parameter('deadline', value=-0.001), 'out of range'),
+        (Parameter('deadline', value=float('inf')), 'out of range'),
+        (Parameter('deadline', value=60.0), 'out of range'),
+        (Parameter('budget_mode', value='unlimited'), "one of 'wall', 'tests'"),
+        (Parameter('test_budget', value=0), 'out of range'),
+        (Parameter('tree_update', value='conservative'), 'read-only'),
+    ]
+    results = set_remote_parameters(ros, client, 'collision_node', [p for p, _ in refused])
+    for (parameter, reason), result in zip(refused, results):
+        assert not result.successful, parameter.name
+        assert reason in result.reason, (parameter.name, result.reason)
+    assert collision.params['deadline'] == 0.002  # the scene's value is kept
+    physics = FakePhysics(ros, collision, {'left': (-0.1, 0.0, 0.0), 'right': (0.1, 0, 0)})
+    assert physics.publish()  # still answering
+
+
+def test_bad_states_are_dropped_and_answers_go_on(ros, tmp_path, node_cache, capfd):
+    collision = start_collision(ros, write_scene(tmp_path, two_blobs_scene()), node_cache)
+    physics = FakePhysics(ros, collision, {'left': (-0.1, 0.0, 0.0), 'right': (0.1, 0, 0)})
+    assert physics.publish()
+    publisher = physics.publishers['left']
+    topic = collision.objects[0].state_sub.topic_name
+    count = collision.objects[0].vertex_count
+    header = conv.make_header('world', 5_000_000)
+    nan_state = conv.state_to_cloud(np.zeros((count, 3)), np.zeros((count, 3)), header)
+    data = np.frombuffer(nan_state.data, dtype=np.float64).copy()
+    data[7] = np.inf
+    nan_state.data = data.tobytes()
+    bad = [
+        (nan_state, 'not finite'),
+        (conv.state_to_cloud(np.zeros((3, 3)), np.zeros((3, 3)), header),
+         'wrong number of points'),
+        (conv.points_to_cloud(np.zeros((count, 3)), header), 'missing field'),
+        (conv.state_to_cloud(np.zeros((count, 3)), np.zeros((count, 3)),
+                             conv.make_header('map', 5_000_000)), 'another frame'),
+    ]
+    for message, reason in bad:
+        before = collision.guard.dropped.get(topic, 0)
+        publisher.publish(message)
+        assert ros.spin_until(lambda: collision.guard.dropped.get(topic, 0) > before, 10.0)
+        assert reason in collision.guard.last_reason[topic]
+    assert physics.publish()
+    assert collision.guard.internal_errors == 0
+    assert 'dropped a message on /left/coarse_state' in capfd.readouterr().err
+    physics.stamp = 0  # a restarted physics node: time goes back, the node starts over
+    assert physics.publish()
+    assert collision.counters['time_jumps'] == 1
+
+
+def _run_lockstep(ros, path, cache, steps, **physics_parameters):
+    collision = start_collision(ros, path, cache, diagnostics_period=0.05)
+    physics = start_physics(ros, path, cache, mode='lockstep', real_time_factor=0.0,
+                            **physics_parameters)
+    assert ros.spin_until(lambda: physics.world.step_index >= steps, timeout_sec=60.0)
+    return physics, collision
+
+
+def test_lockstep_over_ros_equals_the_rosfree_loop(ros, tmp_path, node_cache):
+    path = write_scene(tmp_path, two_blobs_scene())
+    steps = 40
+    physics, collision = _run_lockstep(ros, path, node_cache, steps)
+    assert physics.world.step_index == steps
+    assert physics.counters['lockstep_timeouts'] == 0
+    scene = load_scene(path)
+    reference = Simulation(scene, cache=PreparedCache(f'{node_cache}/prepared'))
+    reference.warm_up()
+    budget = Budget.tests(scene.collision.test_budget)
+    contacts = 0
+    for _ in range(steps):
+        contacts += reference.cycle(budget).answer.contact_count > 0
+    assert contacts > 5  # the blobs did touch within these steps
+    for index in range(2):
+        np.testing.assert_allclose(physics.world.coarse_positions(index),
+                                   reference.physics.coarse_positions(index),
+                                   rtol=0.0, atol=1e-12)
+
+
+def test_leave_out_counters_prove_what_did_not_run(ros, tmp_path, node_cache):
+    path = write_scene(tmp_path, leave_out_scene())
+    physics, collision = _run_lockstep(ros, path, node_cache, 30)
+    soft, wall, ball = physics.objects
+    assert collision.prepared[2].tree is None  # the ball is in no pair: no tree built
+    assert [o.name for o in collision.objects] == ['soft', 'wall']
+    assert collision.count_subscribers('ball/coarse_state') == 0
+    assert ball.counts['states_published'] == 0
+    listener = ros.node('leave_out_listener')
+    diagnostics = Recorder()
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
+                                 qos.diagnostics_qos())
+    assert ros.spin_until(lambda: diagnostics_values(diagnostics.last or DiagnosticArray(),
+                                                     'dftc collision') is not None, 10.0)
+    node = diagnostics_values(diagnostics.last, 'dftc collision')
+    queries = int(node['queries'])
+    assert queries >= 30
+    assert int(node['pairs_ruled_out']) == queries and int(node['pairs_traversed']) == 0
+    pair = diagnostics_values(diagnostics.last, 'dftc collision: soft-wall')
+    assert int(pair['traversed']) == 0 and int(pair['ruled_out']) == queries
+    objects = {name: diagnostics_values(diagnostics.last, f'dftc collision: {name}')
+               for name in ('soft', 'wall', 'ball')}
+    assert objects['ball']['sphere_tree'] == 'false' and objects['ball']['tree_updates'] == '0'
+    assert int(objects['soft']['tree_updates']) == queries
+    assert int(objects['wall']['tree_updates']) == 1  # static: placed once
+    assert objects['soft']['markers_published'] == '0'
+    assert physics.world.counters.fem_steps == [physics.world.step_index, 0, 0]
+    assert soft.counts['forces_applied'] == physics.world.step_index
+    # Markers only while someone listens.
+    markers = Recorder()
+    listener.create_subscription(MarkerArray, 'soft/spheres', markers, qos.markers_qos())
+    assert ros.spin_until(lambda: len(markers) >= 3, timeout_sec=10.0)
+    assert collision.objects[0].counts['markers_published'] >= 3
+    assert collision.objects[1].counts['markers_published'] == 0
+
+
+def test_a_driven_tool_feels_a_wrench_that_grows_with_depth(ros, tmp_path, node_cache):
+    path = write_scene(tmp_path, tool_scene())
+    physics, collision = _run_lockstep(ros, path, node_cache, 1)
+    driver = ros.node('tool_driver')
+    commands = driver.create_publisher(PoseStamped, 'tool/pose_command', qos.command_qos())
+    wrenches = Recorder()
+    driver.create_subscription(WrenchStamped, 'tool/wrench', wrenches, qos.state_qos())
+    assert ros.wait_for_subscribers(commands)
+    block_top, tool_reach = 0.03, 0.016  # capsule: half length + radius below its centre
+    forces = []
+    for depth in (-0.002, 0.001, 0.002, 0.003):
+        command = PoseStamped(header=conv.make_header('world', 0))
+        command.pose.position.z = block_top + tool_reach - depth
+        command.pose.orientation.w = 1.0
+        received = physics.objects[1].counts['commands_received']
+        commands.publish(command)
+        assert ros.spin_until(
+            lambda: physics.objects[1].counts['commands_received'] > received, 10.0)
+        steps = physics.world.step_index
+        assert ros.spin_until(lambda: physics.world.step_index >= steps + 150, 60.0)
+        recent = [conv.wrench_to_arrays(m)[0] for m in wrenches.messages[-20:]]
+        forces.append(np.mean([f[2] for f in recent]))
+    assert forces[0] == 0.0  # above the block: no contact
+    assert 0.0 < forces[1] < forces[2] < forces[3]  # pushed up harder the deeper it goes

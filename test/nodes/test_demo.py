@@ -1,0 +1,37 @@
+"""``dftc demo`` end to end on a small scene: summary, picture and per-query table."""
+
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dftc_ros import cli  # noqa: E402, I100
+from node_scenes import two_blobs_scene, write_scene  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+def test_demo_runs_the_nodes_and_writes_summary_picture_and_table(tmp_path, node_cache,
+                                                                  capsys):
+    scene = write_scene(tmp_path, two_blobs_scene())
+    out = tmp_path / 'demo'
+    code = cli.main(['demo', '--scene', str(scene), '--duration', '0.03', '--out', str(out),
+                     '--cache-dir', node_cache])
+    assert code == 0
+    printed = capsys.readouterr()
+    assert 'scene test_two_blobs: 30 steps (0.030 s simulated)' in printed.out
+    assert 'sphere tests per query' in printed.out  # the scene's deterministic budget
+    assert 'contacts: in' in printed.out and 'peak net force' in printed.out
+    assert '100.0%' in printed.err  # the progress bar reached the end
+    png = (out / 'demo.png').read_bytes()
+    assert png.startswith(b'\x89PNG') and len(png) > 10_000
+    rows = (out / 'cycles.csv').read_text().splitlines()
+    assert rows[0].startswith('sim_time_s,total_s,interrupted,contacts')
+    assert len(rows) == 1 + 30  # one query per step in lockstep
+    assert (out / 'summary.txt').read_text().startswith('scene test_two_blobs')
+
+
+def test_demo_refuses_bad_options_with_the_reason(tmp_path, capsys):
+    assert cli.main(['demo', '--duration', '-1', '--out', str(tmp_path)]) == 2
+    assert '--duration' in capsys.readouterr().err
+    assert cli.main(['demo', '--deadline', '0', '--out', str(tmp_path)]) == 2
+    assert 'out of range' in capsys.readouterr().err

@@ -1,0 +1,123 @@
+"""The real executables as subprocesses: two processes talking over DDS, and ``simulation``.
+
+The test process only listens (and checks); the nodes get their parameters from the shipped
+``config/*_params.yaml`` files plus ``-p`` overrides, as a user would start them.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dftc_ros.nodes import collision_node, physics_node  # noqa: E402, I100
+from dftc_ros.nodes import conversions as conv  # noqa: E402
+from dftc_ros.nodes import qos  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from node_scenes import diagnostics_values, Recorder, two_blobs_scene  # noqa: E402
+from node_scenes import write_scene  # noqa: E402
+from sensor_msgs.msg import PointCloud2  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.integration]
+
+CONFIG = Path(__file__).resolve().parents[2] / 'config'
+PHYSICS_PARAMS = CONFIG / 'physics_node_params.yaml'
+COLLISION_PARAMS = CONFIG / 'collision_node_params.yaml'
+START_TIMEOUT_S = 180.0  # first start in a session builds the sphere trees
+
+
+def test_parameter_files_match_the_parameter_tables():
+    assert PHYSICS_PARAMS.read_text() == physics_node.parameters_file(), (
+        'config/physics_node_params.yaml is out of date: write physics_node.parameters_file()')
+    assert COLLISION_PARAMS.read_text() == collision_node.parameters_file(), (
+        'config/collision_node_params.yaml is out of date: write '
+        'collision_node.parameters_file()')
+
+
+def _by_stamp(messages):
+    return {conv.time_to_nanoseconds(m.header.stamp): m for m in messages}
+
+
+def test_two_processes_close_the_loop_over_dds_and_the_blobs_bounce(
+        ros, ros_process, tmp_path, node_cache):
+    scene = write_scene(tmp_path, two_blobs_scene(gap=0.03))
+    common = {'scene': str(scene), 'cache_dir': node_cache}
+    listener = ros.node('loop_listener')
+    wrenches = {name: Recorder() for name in ('left', 'right')}
+    states = {name: Recorder() for name in ('left', 'right')}
+    subscriptions = []
+    for name in wrenches:
+        subscriptions.append(listener.create_subscription(
+            WrenchStamped, f'{name}/wrench', wrenches[name], qos.state_qos()))
+        listener.create_subscription(PointCloud2, f'{name}/coarse_state', states[name],
+                                     qos.state_qos())
+    collision = ros_process.start('collision_node', params_files=[COLLISION_PARAMS],
+                                  parameters={**common, 'diagnostics_period': 0.1})
+    assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
+    # Hear every answer from the first one on: the physics node starts when we do.
+    assert ros.spin_until(lambda: all(s.get_publisher_count() for s in subscriptions), 30.0)
+    physics = ros_process.start('physics_node', params_files=[PHYSICS_PARAMS],
+                                parameters={**common, 'mode': 'lockstep',
+                                            'real_time_factor': 0.0})
+    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
+    end_ns = 150_000_000  # 0.15 s of simulated time
+
+    def simulated_until():
+        stamps = [conv.time_to_nanoseconds(m.header.stamp) for m in wrenches['left'].messages]
+        return max(stamps, default=0)
+
+    assert ros.spin_until(lambda: simulated_until() >= end_ns, timeout_sec=120.0), (
+        physics.log())
+    left, right = _by_stamp(wrenches['left'].messages), _by_stamp(wrenches['right'].messages)
+    touching = []
+    for stamp in sorted(set(left) & set(right)):
+        f_left = conv.wrench_to_arrays(left[stamp])[0]
+        f_right = conv.wrench_to_arrays(right[stamp])[0]
+        if np.linalg.norm(f_left) > 0.0:
+            touching.append(stamp)
+            np.testing.assert_allclose(f_left, -f_right, atol=1e-9 * np.linalg.norm(f_left))
+            assert f_left[0] < 0.0 < f_right[0]  # pushed apart along x
+    assert len(touching) >= 5, 'the blobs never touched'
+    assert max(touching) < end_ns - 20_000_000, 'still touching at the end'
+    left_state, right_state = (conv.cloud_to_state(states[n].last) for n in ('left', 'right'))
+    assert left_state[1][:, 0].mean() < 0.0 < right_state[1][:, 0].mean()  # they bounced
+    gap = right_state[0][:, 0].mean() - left_state[0][:, 0].mean()
+    assert gap > 0.06  # further apart than their 0.06 m of diameter: separated
+    assert physics.running() and collision.running()
+    assert 'lockstep: no collision answer' not in physics.log()
+    assert physics.stop() == 0 and collision.stop() == 0
+
+
+def test_simulation_executable_runs_both_nodes_in_one_process(
+        ros, ros_process, tmp_path, node_cache):
+    scene = write_scene(tmp_path, two_blobs_scene())
+    simulation = ros_process.start(
+        'simulation', params_files=[PHYSICS_PARAMS, COLLISION_PARAMS],
+        parameters={'scene': str(scene), 'cache_dir': node_cache, 'mode': 'lockstep',
+                    'real_time_factor': 0.0, 'diagnostics_period': 0.1})
+    listener = ros.node('simulation_listener')
+    diagnostics = Recorder()
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
+                                 qos.diagnostics_qos())
+
+    def seen(name):
+        return any(diagnostics_values(m, name) for m in diagnostics.messages)
+
+    assert simulation.wait_for_log(r'\[physics_node\]: ready', START_TIMEOUT_S), (
+        simulation.log())
+    assert ros.spin_until(lambda: seen('dftc physics') and seen('dftc collision'), 60.0), (
+        simulation.log())
+    physics = next(diagnostics_values(m, 'dftc physics') for m in reversed(diagnostics.messages)
+                   if diagnostics_values(m, 'dftc physics'))
+    assert physics['mode'] == 'lockstep' and int(physics['steps']) > 0
+    assert '[collision_node]: ready' in simulation.log()
+    assert simulation.stop() == 0
+
+
+def test_an_invalid_start_parameter_stops_the_executable_with_its_reason(ros_process):
+    physics = ros_process.start('physics_node', parameters={'mode': 'sideways'})
+    assert physics.process.wait(timeout=120.0) == 2
+    log = physics.log()
+    assert "parameter 'mode'" in log and 'sideways' in log and "'lockstep'" in log
