@@ -4,7 +4,8 @@ For every model (default: bunny-1500/5000 and dragon-1500/5000 from the shared f
 procedural shapes when it is absent) and every method -- our adaptive medial-axis builder
 (``medial``), the two baselines (``octree``, ``kmeans``), the toolkit's own tree from
 ``NAME.sph`` (``toolkit``) and that tree made to cover the whole surface by our certification
-(``toolkit-certified``) -- and every level: sphere count, worst / mean / best fit error in the
+(``toolkit-certified``), and ours once more with the toolkit's sphere count on every level
+(``medial@toolkit-counts``) -- and every level: sphere count, worst / mean / best fit error in the
 toolkit's units (model scaled so its largest extent is 2000) with the toolkit's 42 sphere
 samples and with 642 (``*_642``: the peak between sparse samples is often missed), the volume
 of the level's union outside the object, the fraction of the dense surface left uncovered at
@@ -244,7 +245,8 @@ def _markdown(rows, coverage_rows, notes):
               '| model | method | spheres | worst 42 | mean 42 | worst 642 | mean 642 | '
               'uncovered | build s |', '|---|---|---|---|---|---|---|---|---|']
     for model in models:
-        for method in ('toolkit', 'toolkit-certified', 'medial', 'octree', 'kmeans'):
+        for method in ('toolkit', 'toolkit-certified', 'medial@toolkit-counts', 'medial',
+                       'octree', 'kmeans'):
             row = leaf.get((model, method))
             if row is None:
                 continue
@@ -324,6 +326,21 @@ def run(args) -> int:
         if sph_path is not None and sph_path.is_file():
             sph = sph_format.read_sph(sph_path)
             tree = sph_format.sph_to_tree(sph)
+            counts = tuple(int(v) for v in np.diff(tree.level_offsets)[1:])
+            if 'medial' in methods and tree.depth == params.depth:
+                # ours again with the toolkit's sphere count on every level
+                same = TreeParams(**{**params.cache_key(), 'level_spheres': counts})
+                ours, info = build_sphere_tree_with_info(dense.vertices, dense.faces,
+                                                         coarse_model.vertices, same, 'medial',
+                                                         dense.source)
+                new = _rows(name, 'medial@toolkit-counts', ours, dense, q, points,
+                            info['build_s'])
+                rows += new
+                sph_format.write_sph(out / f'{name}-medial-toolkit-counts.sph',
+                                     sph_format.tree_to_sph(ours, params.branching,
+                                                            _evaluation_text(new)))
+                print(f'{name} medial at the toolkit counts {counts}: {info["build_s"]:.1f} s',
+                      flush=True)
             rows += _rows(name, 'toolkit', tree, dense, q, points, float('nan'))
             extent = float(np.ptp(dense.vertices, axis=0).max())
             certified = tree.rest_radii.copy()

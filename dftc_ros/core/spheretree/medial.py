@@ -510,7 +510,11 @@ def _cover_radius(points, idx, cx, cy, cz):
 
 @njit(cache=True)
 def assign_points(points, idx, centers, radii, owner):
-    """owner[t] = the sphere point idx[t] sits deepest in (argmin |p - c| - r)."""
+    """owner[t] = the sphere point idx[t] sits deepest in (argmin |p - c| - r; r < 0: unused).
+
+    (Assigning by the centres' depth below the surface instead of r was tried: it raised
+    the certified leaf errors of dragon-1500 from 40.1 / 17.5 to 43.0 / 19.4.)
+    """
     for t in range(idx.shape[0]):
         p = idx[t]
         best = np.inf

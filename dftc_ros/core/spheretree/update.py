@@ -36,6 +36,7 @@ barycentric embedding, ``l = 0``). Rigid motions give Delta = 0: spheres move ri
 from typing import NamedTuple
 
 from dftc_ros.core.spheretree.layout import SphereTree
+from dftc_ros.core.spheretree.mesh_query import closest_on_triangle
 from dftc_ros.core.steering import BarycentricEmbedding, bind_rigid_links, RigidLinks
 from numba import njit
 import numpy as np
@@ -49,7 +50,8 @@ class HeuristicBinding(NamedTuple):
 
     rest_centers: (S, 3) float64 m; rest_radii: (S,) float64 m; assoc_start: (S + 1,) int64;
     assoc_vertices: (K,) int32; assoc_weight: (K,) float64 (sum 1 per sphere);
-    assoc_rest_distance: (K,) float64 m; rest_coarse: (M, 3) float64 m.
+    assoc_inverse_sq: (K,) float64 1/m^2, 1 / rest distance^2 (0 for an association at the
+    centre, which cannot scale the radius); rest_coarse: (M, 3) float64 m.
     """
 
     rest_centers: np.ndarray
@@ -57,7 +59,7 @@ class HeuristicBinding(NamedTuple):
     assoc_start: np.ndarray
     assoc_vertices: np.ndarray
     assoc_weight: np.ndarray
-    assoc_rest_distance: np.ndarray
+    assoc_inverse_sq: np.ndarray
     rest_coarse: np.ndarray
 
 
@@ -88,11 +90,14 @@ def bind_heuristic(tree: SphereTree, coarse_rest: np.ndarray,
             w[start[s]:start[s + 1]] = 1.0 / ids.shape[0]
         else:
             w[start[s]:start[s + 1]] = affine_weights(coarse[ids], tree.rest_centers[s])
+    rest = tree.assoc_rest_distance
+    inverse_sq = np.where(rest > _MIN_REST_DISTANCE,
+                          1.0 / np.maximum(rest, _MIN_REST_DISTANCE) ** 2, 0.0)
     return HeuristicBinding(np.ascontiguousarray(tree.rest_centers),
                             np.ascontiguousarray(tree.rest_radii),
                             np.ascontiguousarray(start), np.ascontiguousarray(
                                 tree.assoc_vertices),
-                            w, np.ascontiguousarray(tree.assoc_rest_distance), coarse)
+                            w, np.ascontiguousarray(inverse_sq), coarse)
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -108,7 +113,7 @@ def update_heuristic_kernel(b, coarse, out_centers, out_radii):
     start = b.assoc_start
     vertices = b.assoc_vertices
     weight = b.assoc_weight
-    rest_distance = b.assoc_rest_distance
+    inverse_sq = b.assoc_inverse_sq
     rest_coarse = b.rest_coarse
     for s in range(rest_centers.shape[0]):
         cx = rest_centers[s, 0]
@@ -122,13 +127,10 @@ def update_heuristic_kernel(b, coarse, out_centers, out_radii):
             cz += w * (coarse[j, 2] - rest_coarse[j, 2])
         ratio_sq = 0.0
         for k in range(start[s], start[s + 1]):
-            rest = rest_distance[k]
-            if rest <= _MIN_REST_DISTANCE:
-                continue
             j = vertices[k]
             d_sq = ((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2
                     + (coarse[j, 2] - cz) ** 2)
-            ratio_sq = max(ratio_sq, d_sq / (rest * rest))
+            ratio_sq = max(ratio_sq, d_sq * inverse_sq[k])
         ratio = np.sqrt(ratio_sq) if ratio_sq > 0.0 else 1.0
         out_centers[s, 0] = cx
         out_centers[s, 1] = cy
@@ -159,11 +161,24 @@ class ConservativeBinding(NamedTuple):
     constants: np.ndarray
 
 
+@njit(cache=True)
+def _touching_kernel(corners, candidates, cx, cy, cz, radius, out):
+    """out[k] = candidates[k] touches the sphere: closest point within the radius."""
+    r2 = radius * radius * (1.0 + 1e-9)
+    for k in range(candidates.shape[0]):
+        x, y, z, _ = closest_on_triangle(cx, cy, cz, corners, candidates[k])
+        out[k] = (x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2 <= r2
+
+
 def _faces_touching(corners: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray:
-    """Faces (indices) whose bounding sphere meets the sphere (a superset of those touching)."""
+    """Faces (indices) that have a point inside or on the sphere (exact test)."""
     mid = corners.mean(axis=1)
     reach = np.max(np.linalg.norm(corners - mid[:, None, :], axis=2), axis=1)
-    return np.flatnonzero(np.linalg.norm(mid - center, axis=1) <= radius + reach)
+    near = np.flatnonzero(np.linalg.norm(mid - center, axis=1) <= radius + reach)
+    hit = np.empty(near.shape[0], dtype=np.bool_)
+    _touching_kernel(corners, near.astype(np.int64), float(center[0]), float(center[1]),
+                     float(center[2]), float(radius), hit)
+    return near[hit]
 
 
 def _dense_steering(steering, coarse: np.ndarray):
@@ -214,7 +229,7 @@ def bind_conservative(tree: SphereTree, dense_rest: np.ndarray, dense_faces: np.
     frames = links.rest_frames[links.vertex_triple]          # (S, 3, 3) rows
     origin = np.einsum('si,sij->sj', links.weights, coarse[triple])
     ids, wsum, length, k_a, k_m, k_q = _dense_steering(steering, coarse)
-    corners = dense[faces]
+    corners = np.ascontiguousarray(dense[faces])
     s_count = tree.sphere_count
     starts = np.zeros(s_count + 1, dtype=np.int64)
     support, local = [], []
