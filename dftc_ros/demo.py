@@ -78,19 +78,29 @@ class _Recorder:
         if forces[strongest] > self.peak_force:
             self.peak_force = forces[strongest]
             self.peak_object = self.names[strongest]
-            self.peak = snapshot(self.physics, answer, row['sim_time_s'])
+            self.peak = snapshot(self.physics, self.collision, answer, row['sim_time_s'])
 
 
-def snapshot(physics, answer, sim_time: float) -> Dict[str, object]:
-    """Copy the dense meshes and the contact spheres of this moment (for the picture)."""
+def snapshot(physics, collision, answer, sim_time: float) -> Dict[str, object]:
+    """Copy the dense meshes and the deepest contact spheres of this moment (for the picture).
+
+    Of the spheres in an active contact only the deepest level of each object's tree is kept
+    (an interrupted answer also holds inner spheres, which would hide the surface).
+    """
     world = physics.world
     meshes = []
     for index, prep in enumerate(world.prepared):
         meshes.append((np.array(world.dense_vertices(index)), prep.dense.faces))
     spheres = []
     if answer is not None:
-        for contact in answer.objects:
-            spheres.append((contact.sphere_centers.copy(), contact.sphere_radii.copy()))
+        for index, contact in enumerate(answer.objects):
+            tree = collision.prepared[index].tree
+            keep = np.ones(contact.spheres_used.shape[0], dtype=bool)
+            if tree is not None and contact.spheres_used.size:
+                levels = tree.level[contact.spheres_used]
+                keep = levels == levels.max()
+            spheres.append((contact.sphere_centers[keep].copy(),
+                            contact.sphere_radii[keep].copy()))
     return {'time': sim_time, 'meshes': meshes, 'spheres': spheres}
 
 
@@ -112,7 +122,7 @@ class _Progress:
             start, end = '\r', '\n' if final else ''
         else:
             tenth = int(fraction * 10)
-            if not final and tenth == self._last_tenth:
+            if not final and (tenth == self._last_tenth or tenth == 10):
                 return
             self._last_tenth = tenth
             start, end = '', '\n'
@@ -147,7 +157,7 @@ def draw(path: Path, panels, names: List[str]) -> None:
         for centres, radii in shot['spheres']:
             for centre, radius in zip(centres, radii):
                 x, y, z = (unit * radius) + centre[:, None, None]
-                axes.plot_surface(x, y, z, color='red', alpha=0.45, linewidth=0.0)
+                axes.plot_surface(x, y, z, color='red', alpha=0.3, linewidth=0.0)
                 shown += 1
         span = float((high - low).max()) or 1.0
         middle = (high + low) / 2.0
@@ -157,7 +167,8 @@ def draw(path: Path, panels, names: List[str]) -> None:
         axes.set_xlabel('x (m)')
         axes.set_ylabel('y (m)')
         axes.set_zlabel('z (m)')
-        axes.set_title(f'{title}: t = {shot["time"]:.3f} s, {shown} contact spheres')
+        axes.set_title(f'{title}: t = {shot["time"]:.3f} s, {shown} contact spheres '
+                       '(deepest level)')
     figure.suptitle(', '.join(names), fontsize=9)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
@@ -243,7 +254,7 @@ def run(args) -> int:
         wall = time.monotonic() - started
         progress.show(1.0, f'{physics.world.time:.3f} / {duration:g} s simulated in '
                       f'{wall:.1f} s', final=True)
-        final = snapshot(physics, collision.last_answer, physics.world.time)
+        final = snapshot(physics, collision, collision.last_answer, physics.world.time)
         summary = summarize(scene, physics, collision, recorder, wall)
         print(summary)
         panels = [('final state', final)]
