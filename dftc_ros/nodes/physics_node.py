@@ -51,8 +51,9 @@ from shape_msgs.msg import Mesh
 MODES = ('free_running', 'lockstep')
 DENSE_POLICIES = ('auto', 'always', 'never')
 
-#: Period of the tick timer when it only watches for lockstep timeouts (seconds, wall).
-LOCKSTEP_WATCH_PERIOD_S = 0.002
+#: Bounds of the tick timer's period when it only watches for lockstep timeouts (seconds,
+#: wall): lockstep_timeout / 20 within them. The steps themselves start from the answers.
+LOCKSTEP_WATCH_PERIOD_S = (0.002, 0.05)
 
 PHYSICS_PARAMETERS = (
     ParameterSpec(
@@ -263,7 +264,7 @@ class PhysicsNode(Node):
     # --- parameters -----------------------------------------------------------------------
 
     def _on_parameters(self, changed, values) -> None:
-        if {'mode', 'real_time_factor', 'diagnostics_period'} & set(changed):
+        if {'mode', 'real_time_factor', 'diagnostics_period', 'lockstep_timeout'} & set(changed):
             self._reset_pacing()
             self._restart_timers()
             self.get_logger().info(
@@ -279,7 +280,8 @@ class PhysicsNode(Node):
         if rate > 0.0:
             period = max(self.scene.time_step / rate, 1e-5)
         elif self.params['mode'] == 'lockstep':
-            period = LOCKSTEP_WATCH_PERIOD_S  # steps start from the answer callbacks
+            low, high = LOCKSTEP_WATCH_PERIOD_S  # steps start from the answer callbacks
+            period = min(max(self.params['lockstep_timeout'] / 20.0, low), high)
         else:
             period = 0.0  # as fast as possible: a timer that is always ready
         self._tick_timer = self.create_timer(period, lambda: self._guarded(self._advance))
