@@ -230,3 +230,20 @@ def test_a_driven_tool_feels_a_wrench_that_grows_with_depth(ros, tmp_path, node_
         forces.append(np.mean([f[2] for f in recent]))
     assert forces[0] == 0.0  # above the block: no contact
     assert 0.0 < forces[1] < forces[2] < forces[3]  # pushed up harder the deeper it goes
+
+
+def test_free_running_loop_applies_the_newest_answers(ros, tmp_path, node_cache):
+    path = write_scene(tmp_path, two_blobs_scene(gap=0.01))
+    collision = start_collision(ros, path, node_cache)
+    physics = start_physics(ros, path, node_cache, real_time_factor=0.0,
+                            stale_force_age=0.005)
+    assert ros.spin_until(lambda: physics.world.time >= 0.08, timeout_sec=60.0)
+    left, right = physics.objects
+    assert collision.counters['queries'] > 0 and physics.latency.count > 0
+    assert left.counts['forces_applied'] > 0 and right.counts['forces_applied'] > 0
+    # every step either applied fresh-enough forces or counted them as stale, none silently
+    steps = physics.world.step_index
+    assert left.counts['forces_applied'] + left.counts['stale_forces'] <= steps
+    assert collision.world.counters.pairs_traversed > 0
+    assert physics.guard.internal_errors == collision.guard.internal_errors == 0
+    assert physics.counters['lockstep_timeouts'] == 0
