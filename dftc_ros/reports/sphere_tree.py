@@ -304,6 +304,7 @@ def run(args) -> int:
              'closed by growing the sphere that needs least), so their "uncovered" is 0; '
              'the toolkit fitted its spheres to sample points only, and '
              '"toolkit-certified" is its tree after the same certification.']
+    _warm_up(methods)
     for name, dense, sph_path in _load_models(args):
         coarse_model = build_coarse_model(dense, CoarseParams())
         q = build_mesh_query(dense.vertices, dense.faces, dense.source)
@@ -368,6 +369,15 @@ def run(args) -> int:
     (out / 'sphere_tree.md').write_text(text)
     print(text)
     return 0
+
+
+def _warm_up(methods):
+    """Compile every kernel on a tiny shape first, so no build time includes compilation."""
+    small = load_shape('sphere', subdivisions=2)
+    quick = TreeParams(depth=2, surface_samples=600, medial_samples=200, adaptive_rounds=1,
+                       distance_grid_cells=32, sphere_samples=1)
+    for method in methods:
+        build_sphere_tree_with_info(small.vertices, small.faces, small.vertices, quick, method)
 
 
 def _dense_points(dense):
