@@ -188,7 +188,7 @@ class BroadPhase:
         self._out = np.zeros((max(4 * count, 16), 2), dtype=np.int32)
 
     def pairs(self) -> np.ndarray:
-        """Return the candidate pairs (Q, 2) int32 (i < j, sorted) of the current spheres."""
+        """Find the candidate object pairs of the current spheres: (Q, 2) int32, i < j, sorted."""
         t = self.trees
         tree_boxes(t.centers, t.radii, t.packed.sphere_offsets, self._lower, self._upper)
         if not (np.isfinite(self._lower).all() and np.isfinite(self._upper).all()):

@@ -65,7 +65,7 @@ def test_wrapped_tree_can_prune_overlapping_leaves():
 
 
 def generation(trees, rows):
-    """Number of descents of each queued pair: sum of the two sphere levels."""
+    """Count the descents of each queued pair: the sum of the two sphere levels."""
     level = trees.packed.level
     return level[rows[:, 0]] + level[rows[:, 1]]
 

@@ -56,7 +56,7 @@ class SphereTree(NamedTuple):
 
     @property
     def depth(self) -> int:
-        """Number of levels below the root (a root-only tree has depth 0)."""
+        """Count the levels below the root (a root-only tree has depth 0)."""
         return int(self.level_offsets.shape[0]) - 2
 
     def is_leaf(self) -> np.ndarray:
