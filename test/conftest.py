@@ -317,7 +317,8 @@ class RosProcess:
 
     def log(self) -> str:
         """Everything the process printed so far (stdout and stderr)."""
-        self._log.flush()
+        if not self._log.closed:  # stop() closes it; the file stays readable
+            self._log.flush()
         return self.log_path.read_text(errors='replace')
 
     def wait_for_log(self, pattern: str, timeout_sec: float = 10.0) -> Optional['re.Match']:

@@ -299,6 +299,8 @@ class PhysicsNode(Node):
         try:
             callback(*args)
         except Exception as error:  # noqa: B902 -- a node must survive its own bugs too
+            if not self.context.ok():
+                return  # shutting down (Ctrl-C) in the middle of a callback: nothing to report
             self.guard.internal_error(getattr(callback, '__name__', 'callback'), error)
 
     def _on_forces(self, message: PointCloud2, o: _ObjectIO) -> None:
@@ -551,6 +553,10 @@ def main(args=None) -> int:
     except DftcError as error:
         print(f'physics_node: error: {error}', file=sys.stderr)
         return 2
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C while starting up: the context was shut down under the constructor
     finally:
         if node is not None:
             node.destroy_node()

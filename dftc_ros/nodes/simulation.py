@@ -74,6 +74,10 @@ def main(args=None) -> int:
     except DftcError as error:
         print(f'simulation: error: {error}', file=sys.stderr)
         return 2
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C while starting up: the context was shut down under the constructors
     finally:
         if simulation is not None:
             simulation.close()

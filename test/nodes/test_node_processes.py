@@ -81,6 +81,9 @@ def test_two_processes_close_the_loop_over_dds_and_the_blobs_bounce(
             assert f_left[0] < 0.0 < f_right[0]  # pushed apart along x
     assert len(touching) >= 5, 'the blobs never touched'
     assert max(touching) < end_ns - 20_000_000, 'still touching at the end'
+    # our state subscriptions may have matched the physics node after its first steps: the
+    # run goes on, so wait for a state (a later one is as good for what follows)
+    assert ros.spin_until(lambda: states['left'].last and states['right'].last, 30.0)
     left_state, right_state = (conv.cloud_to_state(states[n].last) for n in ('left', 'right'))
     assert left_state[1][:, 0].mean() < 0.0 < right_state[1][:, 0].mean()  # they bounced
     gap = right_state[0][:, 0].mean() - left_state[0][:, 0].mean()
