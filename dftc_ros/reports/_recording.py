@@ -34,6 +34,9 @@ import numpy as np
 import scipy.spatial
 
 ALL_SCENES = ('default', 'bunny_bunny', 'dragon_dragon', 'bunny_dragon')
+# Clocks of the deadlines: 'wall' is what a caller gets (preemption by other processes
+# included); 'cpu' is this thread's CPU time (what a quiet machine would give).
+CLOCKS = {'wall': time.perf_counter, 'cpu': time.thread_time}
 
 
 # ------------------------------------------------------------------------------- scenes

@@ -7,11 +7,14 @@ the bunny/dragon scenes are skipped, and said so, when the shared models are abs
    keep ``--states`` of them from shallow to deep (:func:`dftc_ros.reports._recording.record_run`);
 2. compute, once per state, the exhaustive (complete) answer and the exact contact of the
    dense meshes (:mod:`dftc_ros.core.exact_contact`);
-3. replay every state under every wall-clock deadline (log spaced, 1e-6 .. 1 s), with the
-   breadth-first traversal (the paper's) and the depth-first one (the counter-example), a
-   settling pass then ``--repeats`` measured passes, and score each answer: force error
-   against the exhaustive answer, contact recall / precision of the coarse vertices and
-   penetration error against the dense truth, the whole query's elapsed time and overshoot;
+3. replay every state under every deadline (log spaced, 1e-6 .. 1 s, plus ``--refine``
+   deadlines between the query's floor and its complete time, where the clock cuts the
+   traversal), with the breadth-first traversal (the paper's) and the depth-first one (the
+   counter-example), a settling pass then ``--repeats`` measured passes, and score each
+   answer: force error against the exhaustive answer, contact recall / precision of the
+   coarse and dense vertices and penetration error against the dense truth, the whole
+   query's elapsed time and overshoot (``--clock wall``, the default, or ``cpu``: this
+   thread's CPU time, without preemption by other processes);
 4. the same with deterministic budgets counted in sphere tests (machine-independent: the
    answers and errors are identical on every run and machine; only the elapsed times vary).
 
@@ -31,7 +34,7 @@ from typing import Dict, List, Sequence
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.world import CollisionWorld
-from dftc_ros.reports._recording import (aggregate, ALL_SCENES, compare, machine_load,
+from dftc_ros.reports._recording import (aggregate, ALL_SCENES, CLOCKS, compare, machine_load,
                                          markdown_table, record_run, reference_answer,
                                          resolve_scenes, split_list, write_csv)
 import numpy as np
@@ -40,6 +43,10 @@ DESCRIPTION = ('Error of the time-critical answer (vs exhaustive and exact dense
                'against its run time, BFS and DFS: CSV, markdown, plots.')
 
 ORDERS = ('breadth_first', 'depth_first')
+CLOCK_TEXT = {'wall': 'wall (perf_counter): deadlines and times are what a caller gets, '
+                      'preemption by other processes included',
+              'cpu': "cpu (this thread's CPU time): deadlines and times leave out the time "
+                     'other processes held the core (what a quiet machine would give)'}
 METRICS = ['elapsed_p50_s', 'elapsed_p99_s', 'overshoot_p50_s', 'overshoot_p99_s',
            'missed_fraction', 'sphere_tests', 'pairlist',
            'collisionlist', 'level_reached', 'interrupted_fraction', 'no_test_fraction',
@@ -48,8 +55,8 @@ METRICS = ['elapsed_p50_s', 'elapsed_p99_s', 'overshoot_p50_s', 'overshoot_p99_s
            'contact_precision', 'dense_recall', 'dense_precision', 'max_penetration_error',
            'max_penetration_bias', 'update_p50_s', 'broadphase_p50_s', 'traversal_p50_s',
            'response_p50_s']
-COLUMNS = ['scene', 'order', 'deadline_s', 'states', 'queries'] + METRICS
-TEST_COLUMNS = ['scene', 'order', 'test_budget', 'states', 'queries'] + METRICS
+COLUMNS = ['scene', 'order', 'deadline_s', 'grid', 'clock', 'states', 'queries'] + METRICS
+TEST_COLUMNS = ['scene', 'order', 'test_budget', 'clock', 'states', 'queries'] + METRICS
 STATE_COLUMNS = ['scene', 'step', 'time_s', 'dense_depth_m', 'sphere_depth_m',
                  'triangle_pairs', 'truth_vertices', 'exhaustive_tests',
                  'exhaustive_force_n', 'exhaustive_elapsed_s']
@@ -68,6 +75,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--deadlines', default=None,
                         help='comma-separated deadlines in seconds (default 19 log-spaced '
                              'from 1e-6 to 1, quick 7)')
+    parser.add_argument('--refine', type=int, default=None,
+                        help='extra deadlines per scene between the query floor and the '
+                             'complete answer time, where the wall clock cuts the traversal '
+                             '(default 6, quick 3; 0: none)')
     parser.add_argument('--test-budgets', default=None,
                         help='comma-separated sphere-test budgets (default 13 log-spaced from '
                              '1 to the largest complete traversal of the scene, quick 7)')
@@ -77,6 +88,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--cycles', type=int, default=None,
                         help="cycles to record at most (default: the scene's duration; "
                              'quick 300)')
+    parser.add_argument('--clock', default='wall', choices=sorted(CLOCKS),
+                        help="what the deadlines and timings measure: 'wall' (perf_counter, "
+                             "what a caller gets) or 'cpu' (this thread's CPU time: the "
+                             'query without preemption by other processes)')
     parser.add_argument('--cache', default=None,
                         help='prepared-object cache folder (default: the user cache)')
     parser.add_argument('--quick', action='store_true',
@@ -100,8 +115,12 @@ def _settings(args) -> Dict:
     if budgets is not None and min(budgets) < 0:
         raise DftcError(f'test budgets must be >= 0, got {budgets}')
     cycles = args.cycles if args.cycles is not None else (300 if quick else None)
+    refine = args.refine if args.refine is not None else (3 if quick else 6)
+    if refine < 0:
+        raise DftcError(f'--refine must be >= 0, got {refine}')
     return {'states': states, 'repeats': repeats, 'deadlines': deadlines,
-            'budgets': budgets, 'budget_count': 7 if quick else 13, 'cycles': cycles}
+            'budgets': budgets, 'budget_count': 7 if quick else 13, 'cycles': cycles,
+            'refine': refine, 'clock': args.clock}
 
 
 def default_test_budgets(largest: int, count: int) -> List[int]:
@@ -124,6 +143,20 @@ def leaf_surface_share(prepared) -> float:
     chosen = np.concatenate([tree.assoc_vertices[tree.assoc_start[s]:tree.assoc_start[s + 1]]
                              for s in leaves])
     return float(surface[chosen].mean()) if chosen.size else 0.0
+
+
+def refined_deadlines(floor_s: float, complete_s: float, count: int,
+                      grid: Sequence[float]) -> List[float]:
+    """``count`` deadlines between the query's floor and its complete time (log spaced).
+
+    Between the two the wall clock interrupts the traversal after it has started; the log
+    grid often has no point there. Deadlines already in ``grid`` (within 1 %) are left out.
+    """
+    if count < 1 or not complete_s > floor_s > 0.0:
+        return []
+    values = np.geomspace(0.95 * floor_s, 1.3 * complete_s, count)
+    return [float(v) for v in values
+            if all(abs(v - g) > 0.01 * g for g in grid)]
 
 
 def _replay(world: CollisionWorld, states, references, budget, passes: int, warm: int):
@@ -152,7 +185,9 @@ def study_scene(scene, settings: Dict, cache, progress=print) -> Dict:
                            states=settings['states'], progress=progress)
     simulation = recording.simulation
     states = recording.states
-    worlds = {order: CollisionWorld(scene, simulation.prepared, simulation.plan, order=order)
+    clock = CLOCKS[settings['clock']]
+    worlds = {order: CollisionWorld(scene, simulation.prepared, simulation.plan, order=order,
+                                    clock=clock)
               for order in ORDERS}
     for world in worlds.values():
         world.warm_up()
@@ -172,17 +207,26 @@ def study_scene(scene, settings: Dict, cache, progress=print) -> Dict:
                    'exhaustive_force_n': float(np.linalg.norm(r.forces)),
                    'exhaustive_elapsed_s': e}
                   for s, r, e in zip(states, references, exhaustive_s)]
-    common = {'scene': scene.name, 'states': len(states)}
+    common = {'scene': scene.name, 'clock': settings['clock'], 'states': len(states)}
     rows = []
     started = time.perf_counter()
-    for deadline in settings['deadlines']:
-        for order in ORDERS:
-            world = worlds[order]
-            outcomes = _replay(world, states, references,
-                               world.budget(deadline=deadline, mode='wall'),
-                               settings['repeats'], 1)
-            rows.append({**common, 'order': order, 'deadline_s': float(deadline),
-                         **aggregate(outcomes)})
+
+    def measure(deadlines, grid):
+        for deadline in deadlines:
+            for order in ORDERS:
+                world = worlds[order]
+                outcomes = _replay(world, states, references,
+                                   world.budget(deadline=deadline, mode='wall'),
+                                   settings['repeats'], 1)
+                rows.append({**common, 'order': order, 'deadline_s': float(deadline),
+                             'grid': grid, **aggregate(outcomes)})
+
+    measure(settings['deadlines'], 'log')
+    floor = min(r['elapsed_p50_s'] for r in rows)
+    extra = refined_deadlines(floor, float(np.median(exhaustive_s)), settings['refine'],
+                              settings['deadlines'])
+    measure(extra, 'refined')
+    rows.sort(key=lambda r: (r['deadline_s'], ORDERS.index(r['order'])))
     wall_s = time.perf_counter() - started
     largest = max(r.tests for r in references)
     budgets = settings['budgets'] or default_test_budgets(largest, settings['budget_count'])
@@ -380,7 +424,11 @@ def _scene_findings(facts: Dict, rows: List[Dict], test_rows: List[Dict]) -> Lis
         f'{low["contact_precision"]:.3f}, dense recall {low["dense_recall"]:.3f} / precision '
         f'{low["dense_precision"]:.3f} and depth error '
         f'{low["max_penetration_error"] * 1e3:.2f} mm.')
-    complete = [r for r in bfs if r['interrupted_fraction'] == 0.0]
+    complete = []
+    for row in reversed(bfs):   # the deadlines from which on no BFS query was cut
+        if row['interrupted_fraction'] > 0.0:
+            break
+        complete.insert(0, row)
     if complete:
         first = complete[0]
         share = ', '.join(f'{100.0 * v:.0f} %' for v in facts['leaf_surface_share'])
@@ -423,16 +471,29 @@ def _scene_findings(facts: Dict, rows: List[Dict], test_rows: List[Dict]) -> Lis
     timed = [r for r in bfs + dfs if r['deadline_s'] >= 1e-4 - 1e-12]
     if timed:
         worst = max(timed, key=lambda r: r['overshoot_p99_s'])
+        text = (f'- Overshoot of the whole query for deadlines >= 100 us: p99 at most '
+                f'{_us(worst["overshoot_p99_s"])} (at {worst["deadline_s"]:.3g} s, '
+                f'{worst["order"]})')
         reachable = [r for r in timed if r['deadline_s'] >= 2.0 * low['elapsed_p50_s']]
-        tail = ''
         if reachable:
             worst_ok = max(reachable, key=lambda r: r['overshoot_p99_s'])
-            tail = (f'; for deadlines of at least twice the floor p99 at most '
-                    f'{_us(worst_ok["overshoot_p99_s"])}')
+            missed = max(r['missed_fraction'] for r in reachable)
+            p50 = max(r['overshoot_p50_s'] for r in reachable)
+            text += (f'; for deadlines of at least twice the floor, p99 at most '
+                     f'{_us(worst_ok["overshoot_p99_s"])}, p50 at most {_us(p50)}, and at most '
+                     f'{100.0 * missed:.1f} % of the queries missed their deadline (on a loaded '
+                     'machine the p99 is that of preemption)')
+        lines.append(text + '.')
+    starved = [r for r in bfs + dfs
+               if r['deadline_s'] >= 2.0 * low['elapsed_p50_s'] and r['no_test_fraction'] > 0]
+    if starved:
+        worst = max(starved, key=lambda r: r['no_test_fraction'])
         lines.append(
-            f'- Overshoot of the whole query for deadlines >= 100 us: p99 at most '
-            f'{_us(worst["overshoot_p99_s"])} (at {worst["deadline_s"]:.3g} s, '
-            f'{worst["order"]}){tail}.')
+            f'- Starved queries: at {len(starved)} (deadline, order) rows of at least twice the '
+            f'floor some queries tested nothing (at most {100.0 * worst["no_test_fraction"]:.1f} '
+            f'%, at {worst["deadline_s"]:.3g} s, {worst["order"]}): the query reserves time for '
+            'the response learned from the previous responses, and one slow (preempted) '
+            'response can raise that reserve above the time left for a few queries.')
     tbfs = [r for r in test_rows if r['order'] == 'breadth_first']
     tdfs = [r for r in test_rows if r['order'] == 'depth_first']
     largest = facts['exhaustive_tests_max']
@@ -460,6 +521,7 @@ def write_markdown(path: Path, results: List[Dict], skipped: List[str], settings
              f'Command: `{command}`', '',
              f'Machine: {load_before} before, {load_after} after (two cores shared with other '
              'work: the wall-clock rows depend on the load; the test-budget rows do not).', '',
+             f'Clock: {CLOCK_TEXT[settings["clock"]]}.', '',
              'Every scene was run closed loop with the exhaustive (complete) answer and its '
              'contact states recorded; the states kept (shallow to deep, evenly spaced ranks of '
              'the dense penetration) were then replayed under every deadline. Replaying '
@@ -498,8 +560,10 @@ def write_markdown(path: Path, results: List[Dict], skipped: List[str], settings
     lines += ['## Wall-clock deadlines', '',
               'BFS = breadth-first (the paper), DFS = depth-first with the same interrupt. '
               'elapsed / overshoot in microseconds; force = force_error_rel; recall / prec. = '
-              'contact_recall / contact_precision; depth = max_penetration_error in mm; '
-              'interr. = interrupted_fraction.', '']
+              'contact_recall / contact_precision (coarse vertices); dense rec. / prec. = '
+              'dense_recall / dense_precision; depth = max_penetration_error in mm; interr. = '
+              'interrupted_fraction. Deadlines marked * are the refined ones, placed between '
+              'the query floor and the complete answer time of the scene.', '']
     header = ['deadline s', 'BFS p50 us', 'BFS p99 over us', 'BFS tests', 'BFS level',
               'BFS interr.', 'BFS force', 'BFS recall', 'BFS prec.', 'BFS dense rec.',
               'BFS dense prec.', 'BFS depth mm', 'DFS tests', 'DFS interr.', 'DFS force',
@@ -508,7 +572,8 @@ def write_markdown(path: Path, results: List[Dict], skipped: List[str], settings
         rows = result['rows']
         bfs = [r for r in rows if r['order'] == 'breadth_first']
         dfs = [r for r in rows if r['order'] == 'depth_first']
-        table = [[b['deadline_s'], b['elapsed_p50_s'] * 1e6, b['overshoot_p99_s'] * 1e6,
+        table = [[f'{b["deadline_s"]:.3g}' + ('*' if b['grid'] == 'refined' else ''),
+                  b['elapsed_p50_s'] * 1e6, b['overshoot_p99_s'] * 1e6,
                   b['sphere_tests'], b['level_reached'], b['interrupted_fraction'],
                   b['force_error_rel'], b['contact_recall'], b['contact_precision'],
                   b['dense_recall'], b['dense_precision'], b['max_penetration_error'] * 1e3,
@@ -576,7 +641,8 @@ def run(args) -> int:
     plot_error_vs_time(out / 'error_vs_time.png', rows, scene_names)
     plot_overshoot(out / 'overshoot.png', rows, scene_names)
     plot_error_vs_tests(out / 'error_vs_tests.png', test_rows, scene_names)
-    command = 'dftc report error-vs-time --out DIR' + (' --quick' if args.quick else '')
+    command = ('dftc report error-vs-time --out DIR' + (' --quick' if args.quick else '')
+               + (f' --clock {args.clock}' if args.clock != 'wall' else ''))
     write_markdown(out / 'error_vs_time.md', results, skipped, settings, load_before,
                    load_after, command)
     print(f'wrote {out}/error_vs_time.csv, error_vs_tests.csv, states.csv, error_vs_time.md '

@@ -36,8 +36,8 @@ from dftc_ros.core.errors import DftcError
 from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.traversal import Budget
 from dftc_ros.core.world import CollisionWorld, prepare_scene, Simulation
-from dftc_ros.reports._recording import (DenseFollower, machine_load, markdown_table,
-                                         resolve_scenes, split_list, write_csv)
+from dftc_ros.reports._recording import (CLOCKS, DenseFollower, machine_load,
+                                         markdown_table, resolve_scenes, split_list, write_csv)
 import numpy as np
 
 DESCRIPTION = ("The paper's Table 1 (pairList, collisionList, FPS per critical time) and "
@@ -56,11 +56,11 @@ PAPER = {
 }
 PAPER_NAMES = {'dragon_dragon': 'Dragon-Dragon', 'bunny_bunny': 'Bunny-Bunny',
                'bunny_dragon': 'Bunny-Dragon'}
-COLUMNS = ['scene', 'critical_time_s', 'cycles', 'contact_cycles', 'deepest_step', 'touched',
-           'deepest_overlap_m', 'pairlist', 'collisionlist', 'peak_pairlist', 'pairs_queued',
-           'sphere_tests', 'level_reached', 'interrupted', 'spheres_used', 'pairlist_mean',
-           'collisionlist_mean', 'interrupted_fraction', 'no_test_fraction', 'fps',
-           'fps_contact', 'cycle_p50_s', 'collision_p50_s', 'collision_p99_s',
+COLUMNS = ['scene', 'critical_time_s', 'clock', 'cycles', 'contact_cycles', 'deepest_step',
+           'touched', 'deepest_overlap_m', 'pairlist', 'collisionlist', 'peak_pairlist',
+           'pairs_queued', 'sphere_tests', 'level_reached', 'interrupted', 'spheres_used',
+           'pairlist_mean', 'collisionlist_mean', 'interrupted_fraction', 'no_test_fraction',
+           'fps', 'fps_contact', 'cycle_p50_s', 'collision_p50_s', 'collision_p99_s',
            'overshoot_p99_s', 'physics_p50_s', 'paper_pairlist', 'paper_collisionlist',
            'paper_fps']
 
@@ -80,6 +80,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--settle', type=int, default=None,
                         help='stop this many cycles after the last contact (default 100, '
                              'quick 30)')
+    parser.add_argument('--clock', default='wall', choices=sorted(CLOCKS),
+                        help="what the critical time and the FPS measure: 'wall' "
+                             "(perf_counter) or 'cpu' (this thread's CPU time: no preemption "
+                             'by other processes)')
     parser.add_argument('--cache', default=None,
                         help='prepared-object cache folder (default: the user cache)')
     parser.add_argument('--quick', action='store_true',
@@ -96,9 +100,14 @@ def paper_value(scene: str, critical_time: float, index: int) -> Optional[int]:
 
 # ------------------------------------------------------------------------------------ runs
 
-def run_once(scene, prepared, critical_time: float, cycles: int, settle: int) -> Dict:
-    """One closed-loop run under ``critical_time``; returns its row and the deepest moment."""
-    simulation = Simulation(scene, prepared)
+def run_once(scene, prepared, critical_time: float, cycles: int, settle: int,
+             clock: str = 'wall') -> Dict:
+    """One closed-loop run under ``critical_time``; returns its row and the deepest moment.
+
+    clock: 'wall' or 'cpu' (see :data:`dftc_ros.reports._recording.CLOCKS`): what the
+    deadline, the cycle times and hence the FPS measure.
+    """
+    simulation = Simulation(scene, prepared, clock=CLOCKS[clock])
     simulation.warm_up()
     side = CollisionWorld(scene, simulation.prepared, simulation.plan)
     side.warm_up()
@@ -152,7 +161,8 @@ def run_once(scene, prepared, critical_time: float, cycles: int, settle: int) ->
     stats = deepest['stats']
     physics = np.array(wall) - np.array(collision)
     row = {
-        'scene': scene.name, 'critical_time_s': float(critical_time), 'cycles': len(wall),
+        'scene': scene.name, 'critical_time_s': float(critical_time), 'clock': clock,
+        'cycles': len(wall),
         'contact_cycles': len(contact_wall), 'deepest_step': deepest['step'],
         'touched': bool(deepest['key'][0]), 'deepest_overlap_m': deepest['key'][1],
         'pairlist': int(stats['pairlist']),
@@ -371,6 +381,8 @@ def write_markdown(path: Path, rows: List[Dict], critical_times, skipped, facts,
     """Write DIR/table1.md: the table beside the paper's, details, reasons, pictures."""
     lines = ['# Table 1 of the paper on our system', '', f'Command: `{command}`', '',
              f'Machine: {facts["load"]} at the start, {facts["load_after"]} at the end.', '',
+             f'Clock: {facts["clock"]} (critical times, cycle times and FPS; cpu = this '
+             "thread's CPU time, leaving out preemption by other processes).", '',
              'Each scene ran closed loop from its initial state once per critical time: every '
              'collision query had a wall-clock deadline equal to the critical time (the '
              'deadline covers the whole query), and the physics stepped with its forces. '
@@ -466,7 +478,7 @@ def run(args) -> int:
         cycles = cycles_limit or int(round(scene.duration / scene.time_step))
         for ct in critical_times:
             begun = time.perf_counter()
-            result = run_once(scene, prepared, ct, cycles, settle)
+            result = run_once(scene, prepared, ct, cycles, settle, args.clock)
             runs[ct].append(result)
             row = result['row']
             print(f'{scene.name} critical time {ct:g} s: {row["cycles"]} cycles in '
@@ -477,9 +489,10 @@ def run(args) -> int:
     write_csv(out / 'table1.csv', COLUMNS, rows)
     for ct in critical_times:
         figure9(out / figure_name(ct), ct, runs[ct])
-    facts = {'load': load, 'load_after': machine_load(), 'settle': settle,
+    facts = {'load': load, 'load_after': machine_load(), 'settle': settle, 'clock': args.clock,
              'trees': '; '.join(trees), 'coarse': '; '.join(coarse)}
-    command = 'dftc report table1 --out DIR' + (' --quick' if args.quick else '')
+    command = ('dftc report table1 --out DIR' + (' --quick' if args.quick else '')
+               + (f' --clock {args.clock}' if args.clock != 'wall' else ''))
     write_markdown(out / 'table1.md', rows, critical_times, skipped, facts, command)
     print(f'wrote {out}/table1.csv, table1.md and {len(critical_times)} pictures in '
           f'{time.perf_counter() - started:.1f} s')

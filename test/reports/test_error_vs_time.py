@@ -46,7 +46,7 @@ def read_rows(path):
         return list(csv.DictReader(handle))
 
 
-def numbers(row, skip=('scene', 'order')):
+def numbers(row, skip=('scene', 'order', 'grid', 'clock')):
     return {k: float(v) for k, v in row.items() if k not in skip}
 
 
@@ -59,7 +59,7 @@ def report(tmp_path_factory):
     args = parser.parse_args([
         '--out', str(folder / 'out'), '--scenes', str(scene), '--states', '5',
         '--deadlines', '1e-6,5e-4,1', '--test-budgets', '0,1,3,10,30,100000',
-        '--repeats', '1', '--cycles', '80', '--cache', str(folder / 'cache')])
+        '--repeats', '1', '--refine', '2', '--cycles', '80', '--cache', str(folder / 'cache')])
     assert error_vs_time.run(args) == 0
     out = folder / 'out'
     return {'out': out, 'rows': read_rows(out / 'error_vs_time.csv'),
@@ -68,14 +68,24 @@ def report(tmp_path_factory):
 
 
 def by_order(rows, order, key):
-    return sorted((r for r in rows if r['order'] == order), key=lambda r: float(r[key]))
+    return sorted((r for r in rows if r['order'] == order and r.get('grid', 'log') == 'log'),
+                  key=lambda r: float(r[key]))
 
 
 def test_files_columns_and_no_nan(report):
     rows = report['rows']
     assert set(REQUIRED) <= set(rows[0])
     assert {r['order'] for r in rows} == {'breadth_first', 'depth_first'}
-    assert sorted({float(r['deadline_s']) for r in rows}) == [1e-6, 5e-4, 1.0]
+    grid = sorted({float(r['deadline_s']) for r in rows if r['grid'] == 'log'})
+    assert grid == [1e-6, 5e-4, 1.0]
+    refined = [r for r in rows if r['grid'] == 'refined']
+    assert len(refined) <= 4 and len(refined) % 2 == 0   # both orders, up to 2 deadlines
+    floor = min(float(r['elapsed_p50_s']) for r in rows)
+    complete = np.median([float(s['exhaustive_elapsed_s']) for s in report['states']])
+    for row in refined:
+        assert 0.9 * floor <= float(row['deadline_s']) <= 1.35 * complete
+    deadlines = [float(r['deadline_s']) for r in rows]
+    assert deadlines == sorted(deadlines)
     for row in rows + report['tests']:
         for name, value in numbers(row).items():
             assert math.isfinite(value), (name, row)
@@ -137,7 +147,7 @@ def test_test_budget_rows_are_exact(report, order):
 
 
 def outcome(**values):
-    base = {name: 0 for name in _recording.Outcome._fields}
+    base = dict.fromkeys(_recording.Outcome._fields, 0)
     base.update(values)
     return _recording.Outcome(**base)
 

@@ -33,7 +33,7 @@ def report(tmp_path_factory):
     table1.add_arguments(parser)
     args = parser.parse_args(['--out', str(folder / 'out'), '--scenes', str(scene),
                               '--critical-times', '1e-6,1', '--cycles', '90', '--settle', '10',
-                              '--cache', str(folder / 'cache')])
+                              '--clock', 'cpu', '--cache', str(folder / 'cache')])
     assert table1.run(args) == 0
     with open(folder / 'out' / 'table1.csv') as handle:
         rows = list(csv.DictReader(handle))
@@ -45,8 +45,9 @@ def test_columns_and_no_nan(report):
     assert sorted(rows) == [1e-6, 1.0]
     for row in rows.values():
         assert list(row) == table1.COLUMNS
+        assert row['clock'] == 'cpu'   # deadlines on this thread's CPU time
         for name, value in row.items():
-            if name in ('scene', 'touched', 'interrupted') or name.startswith('paper_'):
+            if name in ('scene', 'clock', 'touched', 'interrupted') or name.startswith('paper_'):
                 continue
             assert math.isfinite(float(value)), (name, value)
         assert row['paper_pairlist'] == ''            # not one of the paper's scenes
