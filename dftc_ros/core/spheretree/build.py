@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields
 import time
 from typing import Dict, Tuple
 
-from dftc_ros.core.errors import MeshError, PreparationError
+from dftc_ros.core.errors import MeshError, ParameterRangeError, PreparationError
 from dftc_ros.core.spheretree import baselines, medial
 from dftc_ros.core.spheretree.associate import associate
 from dftc_ros.core.spheretree.cover import certify_cover
@@ -80,27 +80,25 @@ class TreeParams:
         )
         for name, low, high in ranges:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f'sphere_tree.{name} = {value!r} must be a number in '
-                                 f'[{low}, {high}]')
-            if isinstance(low, int) and not isinstance(value, int):
-                raise ValueError(f'sphere_tree.{name} = {value!r} must be an integer in '
-                                 f'[{low}, {high}]')
-            if not low <= value <= high:
-                raise ValueError(f'sphere_tree.{name} = {value!r} outside [{low}, {high}]')
+            kind = 'an integer' if isinstance(low, int) else 'a number'
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or (isinstance(low, int) and not isinstance(value, int)) \
+                    or not low <= value <= high:
+                raise ParameterRangeError(name, value, f'{kind} in [{low}, {high}]')
         if self.reduction not in medial.REDUCTIONS:
-            raise ValueError(f'sphere_tree.reduction = {self.reduction!r}, expected one of '
-                             + ', '.join(medial.REDUCTIONS))
+            raise ParameterRangeError('reduction', self.reduction,
+                                      'one of ' + ', '.join(medial.REDUCTIONS))
         if self.level_spheres:
             if len(self.level_spheres) != self.depth:
-                raise ValueError(f'sphere_tree.level_spheres has {len(self.level_spheres)} '
-                                 f'entries, expected depth = {self.depth}')
+                raise ParameterRangeError('level_spheres', list(self.level_spheres),
+                                          f'{self.depth} counts (one per level below the '
+                                          'root, as depth says)')
             above = 1
             for level, count in enumerate(self.level_spheres, start=1):
                 if not 1 <= count <= above * self.branching:
-                    raise ValueError(f'sphere_tree.level_spheres[{level - 1}] = {count} '
-                                     f'outside [1, {above * self.branching}] (branching x '
-                                     f'the level above)')
+                    raise ParameterRangeError(f'level_spheres[{level - 1}]', count,
+                                              f'a count in [1, {above * self.branching}] '
+                                              '(branching x the level above)')
                 above = count
 
     def budgets(self) -> Tuple[int, ...]:
