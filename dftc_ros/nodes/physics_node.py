@@ -279,7 +279,7 @@ class PhysicsNode(Node):
         rate = self.params['real_time_factor']
         if rate > 0.0:
             period = max(self.scene.time_step / rate, 1e-5)
-        elif self.params['mode'] == 'lockstep':
+        elif self.params['mode'] == 'lockstep' and self._awaited:
             low, high = LOCKSTEP_WATCH_PERIOD_S  # steps start from the answer callbacks
             period = min(max(self.params['lockstep_timeout'] / 20.0, low), high)
         else:

@@ -300,3 +300,14 @@ def test_clock_drives_sim_time_listeners(ros, tmp_path, node_cache):
     now = listener.get_clock().now().nanoseconds
     assert now > 0 and now % 1_000_000 == 0  # a whole number of 1 ms steps
     assert now <= physics.world.step_index * 1_000_000
+
+
+def test_lockstep_with_nothing_to_wait_for_steps_freely(ros, tmp_path, node_cache):
+    scene = two_blobs_scene()
+    scene['collision']['pairs'] = []  # no pair: no collision answer to wait for
+    physics = start_physics(ros, write_scene(tmp_path, scene), node_cache, mode='lockstep',
+                            real_time_factor=0.0)
+    assert physics._tick_timer.timer_period_ns == 0  # as fast as possible, not a watch tick
+    assert ros.spin_until(lambda: physics.world.step_index >= 20, timeout_sec=20.0)
+    assert physics.counters['lockstep_timeouts'] == 0
+    assert [o.applies_forces for o in physics.objects] == [False, False]
