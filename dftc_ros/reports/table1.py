@@ -332,11 +332,12 @@ def _why(rows: List[Dict], critical_times: Sequence[float], facts: Dict) -> List
         lines.append(
             '- Starved queries: in some runs the traversal did not test even the root pair '
             'although the critical time was more than twice the p50 time of the query '
-            f'({text} of the contact cycles). The query keeps a reserve for the response '
-            'learned from the previous responses (`CollisionWorld`); one slow response (a '
-            'preemption on this shared machine) can raise it above the time left, and until '
-            'it decays the answer comes from the root pair, whose force can push the bodies '
-            'apart before they touch.')
+            f'({text} of the contact cycles). The query keeps a reserve for the response, '
+            'learned from the previous responses (`CollisionWorld`: 1.5 times plus slack); a '
+            'large response or one slow, preempted response (every few milliseconds on this '
+            'shared machine) raises it above the time left, and until it decays the answer '
+            'comes from the root pair, whose force can push the bodies apart before they '
+            'touch.')
     peaks = [r for r in rows if r['critical_time_s'] == max(critical_times)]
     peak_text = ', '.join(f'{r["scene"]} {r["peak_pairlist"]} / {r["pairs_queued"]}'
                           for r in peaks)
@@ -476,6 +477,10 @@ def run(args) -> int:
         coarse.append(f'{scene.name} ' + ' / '.join(str(p.coarse.vertices.shape[0])
                                                     for p in prepared))
         cycles = cycles_limit or int(round(scene.duration / scene.time_step))
+        warm = Simulation(scene, prepared)   # compile the physics kernels before timing
+        warm.warm_up()
+        for _ in range(2):
+            warm.cycle(Budget.exhaustive())
         for ct in critical_times:
             begun = time.perf_counter()
             result = run_once(scene, prepared, ct, cycles, settle, args.clock)
