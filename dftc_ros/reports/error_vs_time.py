@@ -21,7 +21,9 @@ the bunny/dragon scenes are skipped, and said so, when the shared models are abs
 Replaying recorded states, rather than re-simulating each deadline, isolates the collision
 error from diverging dynamics: every deadline answers exactly the same states.
 
-Writes ``DIR/error_vs_time.csv``, ``DIR/error_vs_tests.csv``, ``DIR/states.csv``,
+Writes ``DIR/error_vs_time.csv``, ``DIR/error_vs_time_binned.csv`` (every measured query
+binned by its own elapsed time: the data of the error-vs-time plot), ``DIR/error_vs_tests.csv``,
+``DIR/states.csv``,
 ``DIR/error_vs_time.md`` and the plots ``DIR/error_vs_time.png``, ``DIR/overshoot.png``,
 ``DIR/error_vs_tests.png``. Columns and plots are explained in ``doc/reports.md``.
 """
@@ -57,6 +59,11 @@ METRICS = ['elapsed_p50_s', 'elapsed_p99_s', 'overshoot_p50_s', 'overshoot_p99_s
            'response_p50_s']
 COLUMNS = ['scene', 'order', 'deadline_s', 'grid', 'clock', 'states', 'queries'] + METRICS
 TEST_COLUMNS = ['scene', 'order', 'test_budget', 'clock', 'states', 'queries'] + METRICS
+BINNED_COLUMNS = ['scene', 'order', 'clock', 'elapsed_low_s', 'elapsed_high_s',
+                  'elapsed_median_s', 'queries', 'sphere_tests', 'interrupted_fraction',
+                  'force_error_rel', 'net_force_error_rel', 'contact_recall',
+                  'contact_precision', 'dense_recall', 'dense_precision',
+                  'max_penetration_error']
 STATE_COLUMNS = ['scene', 'step', 'time_s', 'dense_depth_m', 'sphere_depth_m',
                  'triangle_pairs', 'truth_vertices', 'exhaustive_tests',
                  'exhaustive_force_n', 'exhaustive_elapsed_s']
@@ -159,6 +166,33 @@ def refined_deadlines(floor_s: float, complete_s: float, count: int,
             if all(abs(v - g) > 0.01 * g for g in grid)]
 
 
+def binned(outcomes, bins: int = 16, minimum: int = 4) -> List[Dict]:
+    """Aggregate queries by their own elapsed time: log-spaced bins from min to max.
+
+    Returns one row per bin holding at least ``minimum`` queries: elapsed_low_s /
+    elapsed_high_s (bin edges), elapsed_median_s and the :func:`aggregate` columns.
+    """
+    elapsed = np.array([o.elapsed_s for o in outcomes])
+    if elapsed.size == 0:
+        return []
+    low, high = float(elapsed.min()), float(elapsed.max())
+    if not high > low > 0.0:
+        edges = np.array([low, high])
+    else:
+        edges = np.geomspace(low, high, bins + 1)
+    which = np.clip(np.searchsorted(edges, elapsed, side='right') - 1, 0, len(edges) - 2)
+    rows = []
+    for b in range(len(edges) - 1):
+        members = np.flatnonzero(which == b)
+        if members.size < minimum:
+            continue
+        chosen = [outcomes[i] for i in members]
+        rows.append({'elapsed_low_s': float(edges[b]), 'elapsed_high_s': float(edges[b + 1]),
+                     'elapsed_median_s': float(np.median(elapsed[members])),
+                     **aggregate(chosen)})
+    return rows
+
+
 def _replay(world: CollisionWorld, states, references, budget, passes: int, warm: int):
     """Answer every state ``warm + passes`` times; score the last ``passes`` passes.
 
@@ -211,6 +245,8 @@ def study_scene(scene, settings: Dict, cache, progress=print) -> Dict:
     rows = []
     started = time.perf_counter()
 
+    every = {order: [] for order in ORDERS}   # all measured queries, for the binned curves
+
     def measure(deadlines, grid):
         for deadline in deadlines:
             for order in ORDERS:
@@ -218,6 +254,7 @@ def study_scene(scene, settings: Dict, cache, progress=print) -> Dict:
                 outcomes = _replay(world, states, references,
                                    world.budget(deadline=deadline, mode='wall'),
                                    settings['repeats'], 1)
+                every[order].extend(outcomes)
                 rows.append({**common, 'order': order, 'deadline_s': float(deadline),
                              'grid': grid, **aggregate(outcomes)})
 
@@ -258,7 +295,10 @@ def study_scene(scene, settings: Dict, cache, progress=print) -> Dict:
              'tree_update': simulation.collision.tree_update,
              'leaf_surface_share': surface_share,
              'record_s': recording.seconds}
-    return {'rows': rows, 'test_rows': test_rows, 'state_rows': state_rows, 'facts': facts}
+    binned_rows = [{**common, 'order': order, **row}
+                   for order in ORDERS for row in binned(every[order])]
+    return {'rows': rows, 'test_rows': test_rows, 'state_rows': state_rows, 'facts': facts,
+            'binned_rows': binned_rows}
 
 
 # ---------------------------------------------------------------------------------- plots
@@ -279,10 +319,12 @@ def _series(rows, scene, order, x, y):
     return np.array([r[x] for r in chosen]), np.array([r[y] for r in chosen])
 
 
-def plot_error_vs_time(path: Path, rows, scenes: Sequence[str]) -> None:
-    """Plot per scene: force, coarse / dense contact and depth errors vs the p50 query time.
+def plot_error_vs_time(path: Path, binned_rows, scenes: Sequence[str]) -> None:
+    """Plot per scene: force, coarse / dense contact and depth errors vs the actual query time.
 
-    One row of panels per scene; BFS and DFS as two curves.
+    binned_rows: :func:`binned` rows (every measured query, binned by its own elapsed time).
+    One row of panels per scene, BFS and DFS as two curves; the force error on a
+    symmetric-log axis.
     """
     plt = _pyplot()
     fig, axes = plt.subplots(len(scenes), 4, figsize=(17, 3.3 * len(scenes)), squeeze=False)
@@ -292,18 +334,23 @@ def plot_error_vs_time(path: Path, rows, scenes: Sequence[str]) -> None:
         ax_force, ax_coarse, ax_dense, ax_depth = axes[i]
         for order in ORDERS:
             style = STYLE[order]
-            x, force = _series(rows, scene, order, 'elapsed_p50_s', 'force_error_rel')
+            x, force = _series(binned_rows, scene, order, 'elapsed_median_s', 'force_error_rel')
+            x = x * 1e6
             ax_force.plot(x, force, **style)
             for ax, prefix in ((ax_coarse, 'contact'), (ax_dense, 'dense')):
-                _, recall = _series(rows, scene, order, 'elapsed_p50_s', f'{prefix}_recall')
-                _, precision = _series(rows, scene, order, 'elapsed_p50_s',
+                _, recall = _series(binned_rows, scene, order, 'elapsed_median_s',
+                                    f'{prefix}_recall')
+                _, precision = _series(binned_rows, scene, order, 'elapsed_median_s',
                                        f'{prefix}_precision')
                 ax.plot(x, recall, **dict(style, label=f'{style["label"]} recall'))
                 ax.plot(x, precision, **dict(style, linestyle=':', marker='x',
                                              label=f'{style["label"]} precision'))
                 ax.set_ylim(-0.03, 1.03)
-            _, depth = _series(rows, scene, order, 'elapsed_p50_s', 'max_penetration_error')
+            _, depth = _series(binned_rows, scene, order, 'elapsed_median_s',
+                               'max_penetration_error')
             ax_depth.plot(x, depth * 1e3, **style)
+        ax_force.set_yscale('symlog', linthresh=0.01)
+        ax_force.set_ylim(bottom=0.0)
         ax_force.set_ylabel(f'{scene}\nforce error (rel. L2)')
         ax_coarse.set_ylabel('recall / precision')
         ax_dense.set_ylabel('recall / precision')
@@ -318,7 +365,7 @@ def plot_error_vs_time(path: Path, rows, scenes: Sequence[str]) -> None:
             ax_coarse.legend(fontsize=7)
         if i == len(scenes) - 1:
             for ax in axes[i]:
-                ax.set_xlabel('actual query time, p50 (s)')
+                ax.set_xlabel('actual query time (us, bin median)')
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -402,7 +449,8 @@ def _us(seconds: float) -> str:
     return f'{seconds * 1e6:.0f} us' if seconds >= 1e-4 else f'{seconds * 1e6:.1f} us'
 
 
-def _scene_findings(facts: Dict, rows: List[Dict], test_rows: List[Dict]) -> List[str]:
+def _scene_findings(facts: Dict, rows: List[Dict], test_rows: List[Dict],
+                    clock: str = 'wall') -> List[str]:
     """Sentences with numbers on one scene's rows."""
     bfs = [r for r in rows if r['order'] == 'breadth_first']
     dfs = [r for r in rows if r['order'] == 'depth_first']
@@ -481,8 +529,9 @@ def _scene_findings(facts: Dict, rows: List[Dict], test_rows: List[Dict]) -> Lis
             p50 = max(r['overshoot_p50_s'] for r in reachable)
             text += (f'; for deadlines of at least twice the floor, p99 at most '
                      f'{_us(worst_ok["overshoot_p99_s"])}, p50 at most {_us(p50)}, and at most '
-                     f'{100.0 * missed:.1f} % of the queries missed their deadline (on a loaded '
-                     'machine the p99 is that of preemption)')
+                     f'{100.0 * missed:.1f} % of the queries missed their deadline')
+            if clock == 'wall':
+                text += ' (on a loaded machine the wall-clock p99 is that of preemption)'
         lines.append(text + '.')
     starved = [r for r in bfs + dfs
                if r['deadline_s'] >= 2.0 * low['elapsed_p50_s'] and r['no_test_fraction'] > 0]
@@ -557,7 +606,8 @@ def write_markdown(path: Path, results: List[Dict], skipped: List[str], settings
     lines += markdown_table(header, table) + ['']
     lines += ['## Findings', '']
     for result in results:
-        lines += _scene_findings(result['facts'], result['rows'], result['test_rows'])
+        lines += _scene_findings(result['facts'], result['rows'], result['test_rows'],
+                                 settings['clock'])
     lines += ['## Wall-clock deadlines', '',
               'BFS = breadth-first (the paper), DFS = depth-first with the same interrupt. '
               'elapsed / overshoot in microseconds; force = force_error_rel; recall / prec. = '
@@ -602,9 +652,11 @@ def write_markdown(path: Path, results: List[Dict], skipped: List[str], settings
     lines += ['## Plots', '',
               '- `error_vs_time.png`: one row per scene; force error against the exhaustive '
               'answer, recall and precision of the coarse and of the dense contact vertices '
-              'against the dense truth, and the depth error, each against the *actual* p50 '
-              'query time (not the deadline); BFS solid, DFS dashed. Points left of the '
-              'time of the complete answer are interrupted answers.',
+              'against the dense truth, and the depth error, each against the *actual* query '
+              'time: every measured query of every deadline is binned by its own elapsed time '
+              '(16 log-spaced bins, bins with at least 4 queries; `error_vs_time_binned.csv`); '
+              'BFS solid, DFS dashed. Deep states take longer than shallow ones, so the bins '
+              'do not hold the states in equal shares.',
               '- `overshoot.png`: whole-query p50 / p99 time against the deadline (the grey '
               'line is elapsed = deadline: points above it missed the deadline) and the p99 '
               'overshoot (symmetric-log axis, linear below 1 us).',
@@ -638,14 +690,16 @@ def run(args) -> int:
     write_csv(out / 'error_vs_time.csv', COLUMNS, rows)
     write_csv(out / 'error_vs_tests.csv', TEST_COLUMNS, test_rows)
     write_csv(out / 'states.csv', STATE_COLUMNS, state_rows)
+    binned_rows = [r for result in results for r in result['binned_rows']]
+    write_csv(out / 'error_vs_time_binned.csv', BINNED_COLUMNS, binned_rows)
     scene_names = [result['facts']['scene'] for result in results]
-    plot_error_vs_time(out / 'error_vs_time.png', rows, scene_names)
+    plot_error_vs_time(out / 'error_vs_time.png', binned_rows, scene_names)
     plot_overshoot(out / 'overshoot.png', rows, scene_names)
     plot_error_vs_tests(out / 'error_vs_tests.png', test_rows, scene_names)
     command = ('dftc report error-vs-time --out DIR' + (' --quick' if args.quick else '')
                + (f' --clock {args.clock}' if args.clock != 'wall' else ''))
     write_markdown(out / 'error_vs_time.md', results, skipped, settings, load_before,
                    load_after, command)
-    print(f'wrote {out}/error_vs_time.csv, error_vs_tests.csv, states.csv, error_vs_time.md '
-          f'and 3 plots in {time.perf_counter() - started:.1f} s')
+    print(f'wrote {out}/error_vs_time.csv, error_vs_time_binned.csv, error_vs_tests.csv, '
+          f'states.csv, error_vs_time.md and 3 plots in {time.perf_counter() - started:.1f} s')
     return 0

@@ -63,6 +63,7 @@ def report(tmp_path_factory):
     assert error_vs_time.run(args) == 0
     out = folder / 'out'
     return {'out': out, 'rows': read_rows(out / 'error_vs_time.csv'),
+            'binned': read_rows(out / 'error_vs_time_binned.csv'),
             'tests': read_rows(out / 'error_vs_tests.csv'),
             'states': read_rows(out / 'states.csv')}
 
@@ -98,6 +99,16 @@ def test_files_columns_and_no_nan(report):
     depths = [float(s['dense_depth_m']) for s in states]
     assert depths == sorted(depths)   # kept shallow to deep
     assert max(int(s['exhaustive_tests']) for s in states) > 1
+    for order in ('breadth_first', 'depth_first'):
+        bins = [r for r in report['binned'] if r['order'] == order]
+        measured = sum(int(r['queries']) for r in rows if r['order'] == order)
+        assert bins and sum(int(r['queries']) for r in bins) <= measured
+        for row in bins:
+            assert int(row['queries']) >= 4
+            low, mid, high = (float(row[k]) for k in ('elapsed_low_s', 'elapsed_median_s',
+                                                      'elapsed_high_s'))
+            assert low <= mid <= high
+            assert all(math.isfinite(v) for v in numbers(row).values())
     for name in ('error_vs_time.png', 'overshoot.png', 'error_vs_tests.png'):
         assert (report['out'] / name).stat().st_size > 1000
     text = (report['out'] / 'error_vs_time.md').read_text()
