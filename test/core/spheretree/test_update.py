@@ -10,7 +10,7 @@ from spheretree_support import QUICK
 
 @pytest.fixture(scope='module')
 def scene(objects):
-    """A blob with its coarse model, rigid links, barycentric embedding and tree."""
+    """Build a blob with its coarse model, rigid links, barycentric embedding and tree."""
     dense, coarse = objects('blob')
     tree = build.build_sphere_tree(dense.vertices, dense.faces, coarse.vertices, QUICK)
     links = steering.bind_rigid_links(dense.vertices, coarse.vertices, coarse.surface_vertices)
@@ -19,7 +19,7 @@ def scene(objects):
 
 
 def _smooth_field(points, rng, amplitude):
-    """A random smooth displacement field: a sum of a few long-wave sinusoids plus a bend."""
+    """Return a random smooth displacement field: a few long-wave sinusoids plus a bend."""
     out = np.zeros_like(points)
     size = np.ptp(points, axis=0).max()
     for _ in range(4):
