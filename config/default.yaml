@@ -14,6 +14,10 @@ collision:
   budget_mode: wall       # wall: seconds; tests: deterministic sphere-test count
   tree_update: heuristic  # the paper's sphere update; conservative always covers the surface
   pairs: all
+# The sphere trees use fewer samples than the builder's defaults (20000 / 4000 / 3 rounds):
+# on a smooth, nearly convex blob every medial sphere is large, and the default build takes
+# about two minutes per blob; these settings take about 20 s, with leaf fit errors of about
+# 0.4 mm on a 50 mm blob.
 objects:
   - name: blob_left
     kind: deformable
@@ -24,7 +28,8 @@ objects:
                damping_psi: 2.0}
     integrator: rk4
     coarse: {target_faces: 300}
-    sphere_tree: {branching: 8, depth: 3}
+    sphere_tree: {branching: 8, depth: 3, surface_samples: 6000, medial_samples: 1000,
+                  adaptive_rounds: 1}
   - name: blob_right
     kind: deformable
     shape: {type: blob, radius: 0.05, noise: 0.2, seed: 2, subdivisions: 4}
@@ -34,4 +39,5 @@ objects:
                damping_psi: 2.0}
     integrator: rk4
     coarse: {target_faces: 300}
-    sphere_tree: {branching: 8, depth: 3}
+    sphere_tree: {branching: 8, depth: 3, surface_samples: 6000, medial_samples: 1000,
+                  adaptive_rounds: 1}

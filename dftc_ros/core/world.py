@@ -607,6 +607,9 @@ class CollisionWorld:
         self._stiffness = scene.contact.stiffness
         self._damping = scene.contact.damping
         self._response_reserve_s = 2e-5  # learned: seconds the response needs
+        #: Median time (s) of a query whose traversal gets no time, measured by
+        #: :meth:`warm_up` (0 before): wall-clock deadlines below it cannot be met.
+        self.query_floor_s = 0.0
 
     def _bind_update(self, obj: int, mode: str):
         """Bind the sphere update of deformable object ``obj`` ('heuristic'/'conservative')."""
@@ -642,11 +645,28 @@ class CollisionWorld:
         positions = [p.coarse.vertices for p in self.prepared]
         velocities = [np.zeros_like(x) for x in positions]
         self.answer(positions, velocities, Budget.tests(64))
+        self.query_floor_s = self._measure_floor(positions, velocities)
         self.counters = CollisionCounters([0] * len(self.names))
         self._static_done.clear()
         # That first answer loaded or compiled the response kernels: its time is no guide
         # to what later responses need, so do not reserve it from later deadlines.
         self._response_reserve_s = 2e-5
+
+    def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
+        """Median time (s) of a query that gets no time for its traversal.
+
+        Every object at its rest shape around the origin, so every allowed pair overlaps:
+        the sphere update, the broad phase, the traversal call and the response on the
+        root pairs left in PAIRLIST still run. No wall-clock deadline below this can be met;
+        a query with many contacts takes longer still.
+        """
+        if self.trees is None:
+            return 0.0
+        times = []
+        for _ in range(repeats):
+            times.append(self.answer(positions, velocities,
+                                     Budget.seconds(1e-9, self.clock)).total_s)
+        return float(np.median(times))
 
     def _update_spheres(self, positions: Sequence[np.ndarray]) -> None:
         for obj in self.tree_objects:

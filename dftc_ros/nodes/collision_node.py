@@ -203,8 +203,10 @@ class CollisionNode(Node):
         if no_tree:
             log.info('no sphere tree (in no collision pair): ' + ', '.join(no_tree))
         log.info(f'ready: {self._budget_text()}, tree update {self.world.tree_update}; '
-                 f'preparation {loaded - started:.2f} s, warm-up {warmed - loaded:.2f} s, '
-                 f'total {time.perf_counter() - started:.2f} s')
+                 f'minimum query time {1e6 * self.world.query_floor_s:.0f} us (sphere update, '
+                 f'broad phase, response; no traversal); preparation {loaded - started:.2f} s, '
+                 f'warm-up {warmed - loaded:.2f} s, total {time.perf_counter() - started:.2f} s')
+        self._warn_if_below_floor()
 
     @property
     def last_answer_stamp_ns(self) -> int:
@@ -223,6 +225,22 @@ class CollisionNode(Node):
             self._restart_diagnostics()
         if {'deadline', 'budget_mode', 'test_budget'} & set(changed):
             self.get_logger().info(f'now {self._budget_text()}')
+            self._warn_if_below_floor()
+
+    def _deadline_below_floor(self) -> bool:
+        return (self.params['budget_mode'] == 'wall'
+                and self.params['deadline'] < self.world.query_floor_s)
+
+    def _warn_if_below_floor(self) -> None:
+        """Say so when the deadline is shorter than the shortest possible query."""
+        if self._deadline_below_floor():
+            floor = self.world.query_floor_s
+            self.get_logger().warning(
+                f'deadline {1e6 * self.params["deadline"]:.0f} us is below the minimum query '
+                f'time of this scene, {1e6 * floor:.0f} us (sphere update, broad phase and '
+                f'response, measured at start-up): queries will end about '
+                f'{1e6 * (floor - self.params["deadline"]):.0f} us late and answer from the '
+                f'root spheres; raise the deadline to at least {floor:.2g} s')
 
     def _restart_diagnostics(self) -> None:
         if self._diagnostics_timer is not None:
@@ -360,6 +378,8 @@ class CollisionNode(Node):
         values: Dict[str, object] = {
             'budget_mode': self.params['budget_mode'], 'deadline_s': self.params['deadline'],
             'test_budget': self.params['test_budget'], 'tree_update': self.world.tree_update,
+            'query_floor_s': self.world.query_floor_s,
+            'deadline_below_floor': self._deadline_below_floor(),
             'queries': queries,
             'deadline_met_percent': 100.0 * self.counters['deadline_met'] / queries
             if queries else 100.0,

@@ -5,8 +5,8 @@ from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.rigid import quaternion_to_matrix
 from dftc_ros.core.scene import scene_from_mapping
 from dftc_ros.core.traversal import Budget
-from dftc_ros.core.world import (fit_rigid_pose, plan_scene, PosedBody, prepare_scene,
-                                 Simulation)
+from dftc_ros.core.world import (CollisionWorld, fit_rigid_pose, plan_scene, PosedBody,
+                                 prepare_scene, Simulation)
 import numpy as np
 import pytest
 
@@ -167,3 +167,26 @@ def test_a_short_wall_clock_deadline_interrupts_and_still_answers(prepared_two_b
     assert quick.interrupted and quick.traversal.pending.shape[0] > 0
     # the interrupted answer works from inner spheres: it still pushes the right way
     assert quick.objects[0].net_force[0] < 0 < quick.objects[1].net_force[0]
+
+
+def test_warm_up_measures_the_query_floor_with_an_injected_clock(prepared_two_blobs):
+    """The floor is the time of a query whose traversal gets no time, on the world's clock."""
+    ticks = iter(range(10 ** 9))
+    tick_s = 1e-6
+
+    def clock():  # every reading advances one microsecond: the floor counts clock readings
+        return next(ticks) * tick_s
+
+    world = CollisionWorld(two_blobs(), prepared_two_blobs, clock=clock)
+    assert world.query_floor_s == 0.0
+    world.warm_up()
+    floor = world.query_floor_s
+    assert floor > 0.0 and np.isfinite(floor)
+    assert world.counters.queries == 0  # warm-up queries are not counted
+    positions = [p.coarse.vertices for p in prepared_two_blobs]
+    velocities = [np.zeros_like(x) for x in positions]
+    answer = world.answer(positions, velocities, Budget.seconds(1e-9, clock))
+    # a query below the floor tests nothing, answers from the root pair, and ends late
+    assert answer.traversal.tests == 0 and answer.interrupted
+    assert answer.total_s == pytest.approx(floor, abs=3 * tick_s)
+    assert world.counters.deadline_missed == 1

@@ -53,7 +53,8 @@ class FakePhysics:
         return self.ros.spin_until(lambda: self.collision.counters['queries'] > queries, 10.0)
 
 
-def test_deadline_changed_at_run_time_changes_the_depth_reached(ros, tmp_path, node_cache):
+def test_deadline_changed_at_run_time_changes_the_depth_reached(ros, tmp_path, node_cache,
+                                                                capfd):
     path = write_scene(tmp_path, two_blobs_scene(budget_mode='wall'))
     collision = start_collision(ros, path, node_cache, deadline=0.5, diagnostics_period=0.02)
     physics = FakePhysics(ros, collision, {'left': (-0.025, 0.0, 0.0),
@@ -76,12 +77,17 @@ def test_deadline_changed_at_run_time_changes_the_depth_reached(ros, tmp_path, n
     deep, node = level_after_queries()
     assert node['last_interrupted'] == 'false' and float(node['deadline_s']) == 0.5
     assert deep == 3  # the full depth of both trees
+    floor = float(node['query_floor_s'])
+    assert 0.0 < floor < 0.5 and node['deadline_below_floor'] == 'false'
     result, = set_remote_parameters(ros, client, 'collision_node',
                                     [Parameter('deadline', value=1e-6)])
     assert result.successful, result.reason
     shallow, node = level_after_queries()
     assert node['last_interrupted'] == 'true' and float(node['deadline_s']) == 1e-6
     assert shallow < deep
+    # 1 us is below any query's floor: accepted, but flagged and warned about
+    assert node['deadline_below_floor'] == 'true'
+    assert 'is below the minimum query time of this scene' in capfd.readouterr().err
     result, = set_remote_parameters(ros, client, 'collision_node',
                                     [Parameter('deadline', value=0.5)])
     assert result.successful

@@ -1,4 +1,4 @@
-"""doc/topics.md carries the generated topic, QoS and parameter tables of the code."""
+"""doc/topics.md and the README carry the generated topic, QoS and parameter tables."""
 
 from pathlib import Path
 
@@ -12,6 +12,7 @@ from dftc_ros.nodes.parameters import specs_to_markdown  # noqa: E402
 pytestmark = pytest.mark.ros
 
 DOC = Path(__file__).resolve().parents[2] / 'doc' / 'topics.md'
+README = Path(__file__).resolve().parents[2] / 'README.md'
 
 
 @pytest.mark.parametrize('table', [
@@ -21,6 +22,11 @@ DOC = Path(__file__).resolve().parents[2] / 'doc' / 'topics.md'
     ids=['topics', 'qos', 'physics_parameters', 'collision_parameters'])
 def test_doc_holds_the_generated_table(table):
     assert table() in DOC.read_text(), 'doc/topics.md is out of date: regenerate the table'
+
+
+def test_readme_holds_the_generated_topic_table():
+    assert topics.markdown_table() in README.read_text(), \
+        'README.md is out of date: paste the table of dftc_ros.nodes.topics.markdown_table()'
 
 
 def test_every_topic_leaf_of_the_code_is_in_the_table():
