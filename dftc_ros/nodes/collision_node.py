@@ -20,7 +20,6 @@ import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
-from dftc_ros.core.errors import DftcError
 from dftc_ros.core.scene import BUDGET_MODES, TREE_UPDATES
 from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import conversions as conv
@@ -28,13 +27,12 @@ from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
 from dftc_ros.nodes.node_support import load_node_scene
-from dftc_ros.nodes.node_support import make_cache, take_pending, Timings
+from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending, Timings
 from dftc_ros.nodes.parameters import DEADLINE, declare_parameters, ParameterSpec
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
@@ -431,25 +429,8 @@ class CollisionNode(Node):
 
 def main(args=None) -> int:
     """Run the collision node until Ctrl-C or shutdown (``collision_node`` executable)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CollisionNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except DftcError as error:
-        print(f'collision_node: error: {error}', file=sys.stderr)
-        return 2
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C while starting up: the context was shut down under the constructor
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_executable('collision_node', CollisionNode, rclpy.spin,
+                          lambda node: node.destroy_node(), args)
 
 
 if __name__ == '__main__':

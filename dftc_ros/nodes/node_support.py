@@ -11,19 +11,24 @@
 * :func:`take_pending` takes a message that already arrived without a trip through the
   executor.
 * :func:`seconds_to_nanoseconds` rounds a duration to integer nanoseconds (stamps are ints).
+* :func:`run_executable` is the ``main`` of every executable: init, spin, clean shutdown.
 """
 
 from collections import deque
 import math
 from pathlib import Path
 import re
+import sys
 import time
 import traceback
-from typing import Callable, Dict, Optional
+from typing import Callable, Dict, Optional, TypeVar
 
+from dftc_ros.core.errors import DftcError
 from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.scene import find_scene, load_scene, Scene
 import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
 
 
 _FRAME_ID = re.compile(r'^[A-Za-z0-9_][A-Za-z0-9_./-]*$')
@@ -173,3 +178,35 @@ class Timings:
         p50, p99 = np.percentile(values, [50.0, 99.0])
         return {f'{prefix}_p50_s': float(p50), f'{prefix}_p99_s': float(p99),
                 f'{prefix}_max_s': float(values.max())}
+
+
+Runnable = TypeVar('Runnable')
+
+
+def run_executable(program: str, make: Callable[[], Runnable],
+                   spin: Callable[[Runnable], None], close: Callable[[Runnable], None],
+                   args=None) -> int:
+    """Init rclpy, build with ``make()``, spin until Ctrl-C or shutdown, clean up.
+
+    Returns the exit status: 0, or 2 when the start-up was refused (a bad scene, parameter
+    or model: the reason is printed on stderr, prefixed with ``program``).
+    """
+    rclpy.init(args=args)
+    made = None
+    try:
+        made = make()
+        spin(made)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except DftcError as error:
+        print(f'{program}: error: {error}', file=sys.stderr)
+        return 2
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C while starting up: the context was shut down under the constructor
+    finally:
+        if made is not None:
+            close(made)
+        rclpy.try_shutdown()
+    return 0

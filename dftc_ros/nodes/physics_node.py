@@ -28,21 +28,19 @@ import sys
 import time
 from typing import Dict, List, Optional
 
-from dftc_ros.core.errors import DftcError
 from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
 from dftc_ros.nodes.node_support import load_node_scene
-from dftc_ros.nodes.node_support import make_cache, take_pending
+from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
 from dftc_ros.nodes.parameters import declare_parameters, ParameterSpec
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
@@ -543,25 +541,8 @@ def _without_trees(plan):
 
 def main(args=None) -> int:
     """Run the physics node until Ctrl-C or shutdown (``physics_node`` executable)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PhysicsNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except DftcError as error:
-        print(f'physics_node: error: {error}', file=sys.stderr)
-        return 2
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C while starting up: the context was shut down under the constructor
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_executable('physics_node', PhysicsNode, rclpy.spin,
+                          lambda node: node.destroy_node(), args)
 
 
 if __name__ == '__main__':

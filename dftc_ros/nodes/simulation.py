@@ -10,11 +10,10 @@ both (see ``config/physics_node_params.yaml`` and ``config/collision_node_params
 import sys
 from typing import Optional, Sequence
 
-from dftc_ros.core.errors import DftcError
 from dftc_ros.nodes.collision_node import CollisionNode
+from dftc_ros.nodes.node_support import run_executable
 from dftc_ros.nodes.physics_node import PhysicsNode
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 
@@ -64,25 +63,8 @@ class Simulation:
 
 def main(args=None) -> int:
     """Run both nodes in this process until Ctrl-C or shutdown (``simulation`` executable)."""
-    rclpy.init(args=args)
-    simulation = None
-    try:
-        simulation = Simulation()
-        simulation.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except DftcError as error:
-        print(f'simulation: error: {error}', file=sys.stderr)
-        return 2
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C while starting up: the context was shut down under the constructors
-    finally:
-        if simulation is not None:
-            simulation.close()
-        rclpy.try_shutdown()
-    return 0
+    return run_executable('simulation', Simulation, lambda simulation: simulation.spin(),
+                          lambda simulation: simulation.close(), args)
 
 
 if __name__ == '__main__':
