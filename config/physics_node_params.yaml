@@ -15,6 +15,8 @@ physics_node:
     stale_force_age: 0.02
     # auto: steer and publish <object>/dense_points only while it has subscribers; always; never; one of 'auto', 'always', 'never'
     publish_dense: auto
+    # Wall-clock time between two <object>/surface_marker messages (RViz view of the coarse surface), sent only while someone subscribes [s]; 0.001 .. 3600 s
+    marker_period: 0.05
     # Frame of every published cloud and pose; pose commands must be in it too
     frame_id: world
     # Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros) (read-only)

@@ -672,6 +672,44 @@ def sphere_markers(header: Header, namespace: str, centres, radii, colliding=Non
     return MarkerArray(markers=markers)
 
 
+#: Colours of the surface markers, by object index (cycled).
+SURFACE_COLOURS = ((0.55, 0.65, 0.85, 0.8), (0.85, 0.7, 0.5, 0.8), (0.6, 0.8, 0.6, 0.8),
+                   (0.8, 0.6, 0.8, 0.8))
+
+
+def surface_marker(header: Header, namespace: str, vertices, triangles,
+                   colour: Sequence[float] = SURFACE_COLOURS[0], topic: str = '') -> Marker:
+    """Draw a triangle surface as one TRIANGLE_LIST marker (id 0, ADD: it replaces itself).
+
+    Args:
+        header: stamp and frame of the vertex positions.
+        namespace: marker namespace, for example the object name.
+        vertices: (N, 3) float array-like, metres, finite.
+        triangles: (M, 3) integer array-like of vertex indices in ``0 .. N-1``.
+        colour: RGBA in [0, 1].
+        topic: named in errors.
+
+    Raises:
+        MessageError: on wrong shapes, non-finite vertices or out-of-range indices.
+
+    """
+    vertices = _finite_array(vertices, (3,), topic, 'vertices')
+    triangles = np.asarray(triangles)
+    if triangles.ndim != 2 or triangles.shape[1] != 3 or \
+            not np.issubdtype(triangles.dtype, np.integer):
+        raise MessageError(topic, 'triangles', 'wrong array', (triangles.shape,
+                           str(triangles.dtype)), '(M, 3) integer vertex indices')
+    if triangles.size and (triangles.min() < 0 or triangles.max() >= len(vertices)):
+        raise MessageError(topic, 'triangles', 'vertex index out of range',
+                           (int(triangles.min()), int(triangles.max())),
+                           f'0 .. {len(vertices) - 1}')
+    marker = Marker(header=header, ns=namespace, id=0, type=Marker.TRIANGLE_LIST,
+                    action=Marker.ADD, color=_colour(colour, 'colour'))
+    marker.pose.orientation.w = 1.0
+    marker.scale = Vector3(x=1.0, y=1.0, z=1.0)
+    marker.points = array_to_points(np.ascontiguousarray(vertices[triangles.reshape(-1)]))
+    return marker
+
 # ---------------------------------------------------------------------------------------------
 # Wrench and pose
 

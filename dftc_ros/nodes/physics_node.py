@@ -24,6 +24,7 @@ reason and counted, never fatal.
 
 from collections import OrderedDict
 import copy
+import math
 import sys
 import time
 from typing import Dict, List, Optional
@@ -45,6 +46,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 from shape_msgs.msg import Mesh
+from visualization_msgs.msg import Marker
 
 MODES = ('free_running', 'lockstep')
 DENSE_POLICIES = ('auto', 'always', 'never')
@@ -78,6 +80,11 @@ PHYSICS_PARAMETERS = (
         'auto: steer and publish <object>/dense_points only while it has subscribers; '
         'always; never', choices=DENSE_POLICIES),
     ParameterSpec(
+        'marker_period', 0.05,
+        'Wall-clock time between two <object>/surface_marker messages (RViz view of the '
+        'coarse surface), sent only while someone subscribes', unit='s', minimum=1e-3,
+        maximum=3600.0),
+    ParameterSpec(
         'frame_id', 'world',
         'Frame of every published cloud and pose; pose commands must be in it too',
         constraints='letters, digits, _ . / -; not empty'),
@@ -108,6 +115,9 @@ class _ObjectIO:
         self.dense_pub = None
         self.mesh_pub = None
         self.pose_pub = None
+        self.marker_pub = None
+        self.marker_sent_at = -math.inf
+        self.surface_faces: Optional[np.ndarray] = None
         self.force_sub = None
         self.command_sub = None
         self.dense_buffer: Optional[np.ndarray] = None
@@ -116,7 +126,7 @@ class _ObjectIO:
         self.forces: Optional[np.ndarray] = None
         self.counts = {'states_published': 0, 'dense_published': 0, 'poses_published': 0,
                        'forces_received': 0, 'forces_applied': 0, 'stale_forces': 0,
-                       'commands_received': 0}
+                       'commands_received': 0, 'markers_published': 0}
 
 
 class PhysicsNode(Node):
@@ -236,6 +246,9 @@ class PhysicsNode(Node):
                 Mesh, topics.object_topic(name, topics.MESH), qos.topology_qos())
             o.pose_pub = self.create_publisher(
                 PoseStamped, topics.object_topic(name, topics.POSE), qos.state_qos())
+            o.marker_pub = self.create_publisher(
+                Marker, topics.object_topic(name, topics.SURFACE_MARKER), qos.markers_qos())
+            o.surface_faces = np.ascontiguousarray(prepared[o.index].coarse.surface_faces)
             o.dense_buffer = np.empty_like(prepared[o.index].dense.vertices)
             o.vertex_count = int(prepared[o.index].coarse.vertices.shape[0])
             if o.applies_forces:
@@ -467,6 +480,15 @@ class PhysicsNode(Node):
             o.dense_pub.publish(conv.points_to_cloud(vertices, header,
                                                      topic=o.dense_pub.topic_name))
             o.counts['dense_published'] += 1
+        if o.marker_pub.get_subscription_count() > 0:
+            now = time.monotonic()
+            if now - o.marker_sent_at >= self.params['marker_period']:
+                o.marker_pub.publish(conv.surface_marker(
+                    header, o.name, world.coarse_positions(o.index), o.surface_faces,
+                    conv.SURFACE_COLOURS[o.index % len(conv.SURFACE_COLOURS)],
+                    topic=o.marker_pub.topic_name))
+                o.marker_sent_at = now
+                o.counts['markers_published'] += 1
         if o.pose_pub.get_subscription_count() > 0:
             position, orientation = world.object_pose(o.index)
             o.pose_pub.publish(conv.arrays_to_pose(position, orientation, header,

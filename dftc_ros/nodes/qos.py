@@ -118,11 +118,12 @@ def diagnostics_qos() -> QoSProfile:
 
 
 def markers_qos() -> QoSProfile:
-    """Return the QoS of sphere-tree markers for RViz (``visualization_msgs/MarkerArray``).
+    """Return the QoS of the RViz markers (sphere-tree MarkerArrays, surface Markers).
 
     RELIABLE, VOLATILE, KEEP_LAST 1. RViz's marker display subscribes RELIABLE by default. Each
     MarkerArray we send starts with a DELETEALL for its namespace and is complete on its own,
-    so dropping an older one in favour of the newest (depth 1) loses nothing.
+    and a surface Marker replaces the previous one (same namespace and id), so dropping an
+    older one in favour of the newest (depth 1) loses nothing.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -194,10 +195,11 @@ PROFILES: Dict[str, ProfileInfo] = {
         'every collision cycle (throttled by the node)',
         'the diagnostic_updater/aggregator convention (depth 10) absorbs bursts'),
     'markers': ProfileInfo(
-        markers_qos, 'spheres', 'visualization_msgs/MarkerArray',
-        'every collision cycle, only while subscribed',
-        'RViz subscribes RELIABLE; each array starts with DELETEALL and stands alone, so '
-        'depth 1 loses nothing'),
+        markers_qos, 'spheres, surface_marker',
+        'visualization_msgs/MarkerArray, visualization_msgs/Marker',
+        'every collision cycle / every marker_period, only while subscribed',
+        'RViz subscribes RELIABLE; each array starts with DELETEALL and stands alone, and the '
+        'surface marker replaces itself (same id), so depth 1 loses nothing'),
 }
 
 

@@ -15,6 +15,7 @@ MESH = 'mesh'
 CONTACT_FORCES = 'contact_forces'
 WRENCH = 'wrench'
 SPHERES = 'spheres'
+SURFACE_MARKER = 'surface_marker'
 POSE = 'pose'
 POSE_COMMAND = 'pose_command'
 
@@ -61,6 +62,9 @@ TOPICS: Tuple[TopicInfo, ...] = (
               'as the driver sends (kinematic objects only)', 'robot stacks', 'physics_node'),
     TopicInfo('<object>/spheres', 'visualization_msgs/MarkerArray', 'markers',
               'every collision query, only while subscribed', 'collision_node', 'RViz'),
+    TopicInfo('<object>/surface_marker', 'visualization_msgs/Marker (TRIANGLE_LIST)',
+              'markers', 'at most every `marker_period` (wall clock), only while subscribed; '
+              'the coarse surface as the FEM moves it', 'physics_node', 'RViz'),
     TopicInfo('/clock', 'rosgraph_msgs/Clock', 'clock', 'every physics step', 'physics_node',
               'nodes with use_sim_time'),
     TopicInfo('/diagnostics', 'diagnostic_msgs/DiagnosticArray', 'diagnostics',

@@ -358,6 +358,28 @@ def test_sphere_markers_refuse_bad_radii(radii, field):
     assert error.value.field == field
 
 
+def test_surface_marker_lists_every_triangle_corner_in_order():
+    vertices = random_points(6)
+    triangles = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 0]])
+    marker = conv.surface_marker(header(), 'block', vertices, triangles, (0.1, 0.2, 0.3, 0.8))
+    assert marker.type == Marker.TRIANGLE_LIST and marker.action == Marker.ADD
+    assert marker.ns == 'block' and marker.id == 0 and marker.pose.orientation.w == 1.0
+    corners = np.array([[p.x, p.y, p.z] for p in marker.points])
+    np.testing.assert_array_equal(corners, vertices[triangles.reshape(-1)])
+    assert marker.color.a == pytest.approx(0.8) and marker.scale.x == 1.0
+
+
+@pytest.mark.parametrize('vertices, triangles, field', [
+    (np.array([[0.0, 0.0, np.nan], [1, 0, 0], [0, 1, 0]]), [[0, 1, 2]], 'vertices[0][2]'),
+    (np.eye(3), [[0, 1, 3]], 'triangles'),
+    (np.eye(3), [[0, 1]], 'triangles'),
+    (np.eye(3), [[0.0, 1.0, 2.0]], 'triangles'),
+])
+def test_surface_marker_refuses_bad_geometry(vertices, triangles, field):
+    with pytest.raises(conv.MessageError) as error:
+        conv.surface_marker(header(), 'block', vertices, np.asarray(triangles))
+    assert error.value.field == field
+
 # ---------------------------------------------------------------------------------------------
 # Wrench, pose, diagnostics
 

@@ -32,7 +32,8 @@ def test_readme_holds_the_generated_topic_table():
 def test_every_topic_leaf_of_the_code_is_in_the_table():
     names = {row.name for row in topics.TOPICS}
     for leaf in (topics.COARSE_STATE, topics.DENSE_POINTS, topics.MESH, topics.CONTACT_FORCES,
-                 topics.WRENCH, topics.SPHERES, topics.POSE, topics.POSE_COMMAND):
+                 topics.WRENCH, topics.SPHERES, topics.POSE, topics.POSE_COMMAND,
+                 topics.SURFACE_MARKER):
         assert topics.object_topic('<object>', leaf) in names
     assert {topics.CLOCK, topics.DIAGNOSTICS} <= names
     assert all(row.profile in qos.PROFILES for row in topics.TOPICS)

@@ -23,6 +23,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from shape_msgs.msg import Mesh  # noqa: E402
+from visualization_msgs.msg import Marker  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -70,6 +71,35 @@ def test_dense_points_flow_only_while_subscribed(ros, tmp_path, node_cache):
     steps = physics.world.step_index
     assert ros.spin_until(lambda: physics.world.step_index >= steps + 20, timeout_sec=20.0)
     assert left.counts['dense_published'] == published == counters.dense_updates[0]
+
+
+def test_surface_markers_flow_only_while_subscribed_at_most_every_marker_period(
+        ros, tmp_path, node_cache):
+    physics = start_physics(ros, write_scene(tmp_path, two_blobs_scene()), node_cache,
+                            real_time_factor=0.0, marker_period=0.1)
+    assert ros.spin_until(lambda: physics.world.step_index >= 20, timeout_sec=20.0)
+    left, right = physics.objects
+    assert left.counts['markers_published'] == right.counts['markers_published'] == 0
+    viewer = ros.node('rviz_standin')
+    markers = Recorder()
+    viewer.create_subscription(Marker, 'right/surface_marker', markers, qos.markers_qos())
+    assert ros.spin_until(lambda: len(markers) >= 3, timeout_sec=10.0)
+    started = time.monotonic()
+    assert ros.spin_until(lambda: len(markers) >= 6, timeout_sec=10.0)
+    elapsed = time.monotonic() - started
+    marker = markers.last
+    assert marker.type == Marker.TRIANGLE_LIST and marker.ns == 'right'
+    faces = physics.world.prepared[1].coarse.surface_faces
+    assert len(marker.points) == 3 * faces.shape[0]
+    corners = np.array([[p.x, p.y, p.z] for p in marker.points])
+    assert np.isfinite(corners).all()
+    coarse = physics.world.coarse_positions(1)
+    assert np.all(corners.min(axis=0) >= coarse.min(axis=0) - 1e-9)
+    # throttled: three more markers took at least about two marker periods, while the
+    # physics ran hundreds of steps
+    assert elapsed > 0.15
+    assert right.counts['markers_published'] < physics.world.step_index / 10
+    assert left.counts['markers_published'] == 0  # nobody listens to the left blob
 
 
 def test_publish_dense_always_and_never_override_the_subscription_rule(ros, tmp_path,
