@@ -410,6 +410,11 @@ class PhysicsNode(Node):
                 return
             if ahead < -0.1 * rate:  # more than 0.1 s (wall) behind: stop trying to catch up
                 self.counters['behind_real_time'] += 1
+                self.get_logger().warning(
+                    f'simulation is slower than real_time_factor {rate:g}: each step takes '
+                    f'longer than {self.scene.time_step * 1e3 / rate:.3g} ms of wall time; '
+                    'it goes on as fast as it can (the measured factor is in /diagnostics)',
+                    throttle_duration_sec=10.0)
                 self._reset_pacing()
         self._step()
 
