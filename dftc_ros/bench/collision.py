@@ -28,7 +28,7 @@ import time
 from dftc_ros.core.coarse import CoarseParams, simplify_surface
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.exact_contact import ClosedSurface, dense_contact, intersecting_triangles
-from dftc_ros.core.mesh_io import load_mesh
+from dftc_ros.core.mesh_io import load_mesh, shared_mesh_folder
 from dftc_ros.core.response import penalty_response
 from dftc_ros.core.spheretree.layout import with_associations
 from dftc_ros.core.spheretree.sph_format import read_sph, sph_to_tree
@@ -60,21 +60,6 @@ def add_arguments(parser) -> None:
                         help='comma-separated wall-clock deadlines, seconds')
     parser.add_argument('--no-fcl', action='store_true', help='skip python-fcl')
     parser.add_argument('--json', default=None, help='also write every figure to this file')
-
-
-def mesh_folder(explicit=None) -> Path:
-    """Folder of the shared models: the argument, $DFTC_MESH_DIR or ../shared/meshes."""
-    if explicit:
-        folder = Path(explicit)
-    elif os.environ.get('DFTC_MESH_DIR'):
-        folder = Path(os.environ['DFTC_MESH_DIR'])
-    else:
-        folder = Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
-    if not folder.is_dir():
-        raise DftcError(f'{folder}: model folder not found; pass --meshes DIR or set '
-                        'DFTC_MESH_DIR to a folder holding bunny-5000.obj/.sph and '
-                        'dragon-5000.obj/.sph')
-    return folder
 
 
 # --------------------------------------------------------------------------------------------
@@ -450,7 +435,8 @@ def cycles(bodies, frames: int, use_fcl: bool, report: dict) -> None:
 
 
 def run(args) -> int:
-    folder = mesh_folder(args.meshes)
+    folder = shared_mesh_folder(args.meshes,
+                                holding='bunny-5000.obj/.sph and dragon-5000.obj/.sph')
     deadlines = [float(v) for v in args.deadlines.split(',') if v.strip()]
     if args.repeats < 5 or args.frames < 3:
         raise DftcError('need --repeats >= 5 and --frames >= 3')

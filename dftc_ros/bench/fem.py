@@ -25,13 +25,14 @@ from pathlib import Path
 import tempfile
 import time
 
+from dftc_ros.bench.timing import median_time
 from dftc_ros.core.coarse import build_coarse_model, CoarseParams
 from dftc_ros.core.deformable import DeformableBody
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.fem import accumulate_tet_forces, elastic_parameters, prepare_tets
 from dftc_ros.core.ground import GroundPlane
 from dftc_ros.core.material import Material
-from dftc_ros.core.mesh_io import load_mesh
+from dftc_ros.core.mesh_io import load_mesh, shared_mesh_folder
 from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_barycentric,
                                     steer_dense)
 from dftc_ros.core.tet_grid import box_tet_mesh
@@ -55,32 +56,6 @@ def add_arguments(parser) -> None:
     parser.add_argument('--seconds', type=float, default=0.3,
                         help='simulated seconds per integrator and peer run (default 0.3)')
     parser.add_argument('--no-peers', action='store_true', help='skip PyBullet and MuJoCo')
-
-
-def mesh_folder(explicit=None) -> Path:
-    """Folder of the shared models: the argument, $DFTC_MESH_DIR or ../shared/meshes."""
-    if explicit:
-        folder = Path(explicit)
-    elif os.environ.get('DFTC_MESH_DIR'):
-        folder = Path(os.environ['DFTC_MESH_DIR'])
-    else:
-        folder = Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
-    if not folder.is_dir():
-        raise DftcError(f'{folder}: model folder not found; pass --meshes DIR or set '
-                        'DFTC_MESH_DIR to a folder holding bunny-5000.obj and dragon-5000.obj')
-    return folder
-
-
-def median_time(function, repeats: int, inner: int = 1) -> float:
-    """Return the median wall time (s) of ``inner`` calls of ``function`` over ``repeats``."""
-    function()
-    times = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        for _ in range(inner):
-            function()
-        times.append((time.perf_counter() - began) / inner)
-    return float(np.median(times))
 
 
 def numpy_tet_forces(positions, velocities, geometry, params):
@@ -338,7 +313,7 @@ def peers(models, ours, seconds):
 
 
 def run(args) -> int:
-    folder = mesh_folder(args.meshes)
+    folder = shared_mesh_folder(args.meshes, holding='bunny-5000.obj and dragon-5000.obj')
     if args.repeats < 3:
         raise DftcError('need --repeats >= 3')
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else math.nan

@@ -9,11 +9,10 @@ our medial builder, or read with ``--tree FILE.sph``), else a procedural blob's.
 """
 
 import os
-from pathlib import Path
-import time
 
+from dftc_ros.bench.timing import median_time
 from dftc_ros.core.coarse import build_coarse_model, CoarseParams
-from dftc_ros.core.mesh_io import load_mesh, load_shape
+from dftc_ros.core.mesh_io import load_mesh, load_shape, shared_mesh_folder
 from dftc_ros.core.spheretree import sph_format
 from dftc_ros.core.spheretree.associate import associate
 from dftc_ros.core.spheretree.build import build_sphere_tree, TreeParams
@@ -35,9 +34,7 @@ def add_arguments(parser) -> None:
 
 
 def _default_mesh():
-    folder = Path(os.environ['DFTC_MESH_DIR']) if os.environ.get('DFTC_MESH_DIR') else \
-        Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
-    path = folder / 'bunny-5000.obj'
+    path = shared_mesh_folder() / 'bunny-5000.obj'
     return load_mesh(path) if path.is_file() else load_shape('blob', radius=0.08)
 
 
@@ -64,16 +61,6 @@ def refit_from_dense(start, vertex, dense, centers, radii):
         centers[s, 1] = cy
         centers[s, 2] = cz
         radii[s] = np.sqrt(r2)
-
-
-def _median_us(function, repeats):
-    function()
-    times = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - began)
-    return float(np.median(times)) * 1e6
 
 
 def run(args) -> int:
@@ -105,14 +92,14 @@ def run(args) -> int:
     centers, radii = np.empty((s, 3)), np.empty(s)
     steered = np.empty_like(dense.vertices)
     results = {
-        'heuristic update': _median_us(
+        'heuristic update': 1e6 * median_time(
             lambda: update_heuristic_kernel(heuristic, moved, centers, radii), args.repeats),
-        'conservative update': _median_us(
+        'conservative update': 1e6 * median_time(
             lambda: update_conservative_kernel(conservative, moved, centers, radii),
             args.repeats),
-        'dense steering (rigid links)': _median_us(
+        'dense steering (rigid links)': 1e6 * median_time(
             lambda: steer_dense(links, moved, steered), args.repeats),
-        'exact refit from dense': _median_us(
+        'exact refit from dense': 1e6 * median_time(
             lambda: refit_from_dense(start, vertex, steered, centers, radii), args.repeats),
     }
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')

@@ -14,10 +14,11 @@ stages never renumber vertices.
 """
 
 from dataclasses import dataclass, field
+import os
 from pathlib import Path
 from typing import List, Optional, Tuple
 
-from dftc_ros.core.errors import MeshError
+from dftc_ros.core.errors import DftcError, MeshError
 import numpy as np
 
 SUPPORTED_SUFFIXES = ('.obj', '.stl', '.ply', '.off')
@@ -349,3 +350,22 @@ def mesh_from_spec(mesh_path: Optional[str], shape: Optional[dict],
     params = dict(shape)
     kind = params.pop('type')
     return load_shape(kind, scale, **params)
+
+
+def shared_mesh_folder(explicit=None, holding: Optional[str] = None) -> Path:
+    """Folder of the shared test models (bunny, dragon) used by the reports and benchmarks.
+
+    ``explicit`` (a ``--meshes`` argument) when given, else ``$DFTC_MESH_DIR``, else
+    ``../shared/meshes`` beside the repository. With ``holding`` (what the caller needs
+    there, for the message), a missing folder raises :class:`DftcError`.
+    """
+    if explicit:
+        folder = Path(explicit)
+    elif os.environ.get('DFTC_MESH_DIR'):
+        folder = Path(os.environ['DFTC_MESH_DIR'])
+    else:
+        folder = Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
+    if holding is not None and not folder.is_dir():
+        raise DftcError(f'{folder}: model folder not found; pass --meshes DIR or set '
+                        f'DFTC_MESH_DIR to a folder holding {holding}')
+    return folder

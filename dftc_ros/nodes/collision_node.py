@@ -25,10 +25,12 @@ from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, pre
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
+from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
+from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending, Timings
-from dftc_ros.nodes.parameters import DEADLINE, declare_parameters, ParameterSpec
+from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
+from dftc_ros.nodes.parameters import DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
@@ -39,13 +41,8 @@ from visualization_msgs.msg import MarkerArray
 
 #: Parameters read before the scene is known (start-up only).
 STARTUP_PARAMETERS = (
-    ParameterSpec(
-        'scene', 'default',
-        'Scene file (.yaml path) or the name of a shipped scene in config/', read_only=True),
-    ParameterSpec(
-        'cache_dir', '',
-        "Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros)",
-        read_only=True),
+    SCENE,
+    CACHE_DIR,
 )
 
 #: Parameters whose defaults come from the scene's ``collision`` section (see
@@ -68,9 +65,7 @@ QUERY_PARAMETERS = (
         'frame_id', 'world',
         'Frame of the published forces and markers; incoming states must be in it',
         constraints='letters, digits, _ . / -; not empty'),
-    ParameterSpec(
-        'diagnostics_period', 0.5, 'Wall-clock time between two /diagnostics messages',
-        unit='s', minimum=0.01, maximum=3600.0),
+    DIAGNOSTICS_PERIOD,
     ParameterSpec(
         'statistics_window', 1000,
         'Query-time and latency percentiles in /diagnostics cover this many recent queries',
@@ -134,11 +129,7 @@ class CollisionNode(Node):
 
     def __init__(self, node_name: str = 'collision_node', **kwargs):
         super().__init__(node_name, **kwargs)
-        try:
-            self._start()
-        except BaseException:
-            self.destroy_node()  # no half-made node may stay in the graph
-            raise
+        start_or_destroy(self, self._start)
 
     def _start(self) -> None:
         started = time.perf_counter()
@@ -249,13 +240,7 @@ class CollisionNode(Node):
     # --- states in, answers out -----------------------------------------------------------
 
     def _guarded(self, callback, *args) -> None:
-        """Run a callback; an unexpected error is logged and counted, never fatal."""
-        try:
-            callback(*args)
-        except Exception as error:  # noqa: B902 -- a node must survive its own bugs too
-            if not self.context.ok():
-                return  # shutting down (Ctrl-C) in the middle of a callback: nothing to report
-            self.guard.internal_error(getattr(callback, '__name__', 'callback'), error)
+        call_guarded(self, self.guard, callback, *args)
 
     def _on_state(self, message: PointCloud2, o: _TreeObject) -> None:
         received = time.monotonic()

@@ -12,6 +12,8 @@
   executor.
 * :func:`seconds_to_nanoseconds` rounds a duration to integer nanoseconds (stamps are ints).
 * :func:`run_executable` is the ``main`` of every executable: init, spin, clean shutdown.
+* :func:`start_or_destroy` and :func:`call_guarded`: a node that fails to start leaves the
+  graph; a callback's unexpected error is logged and counted, never fatal.
 """
 
 from collections import deque
@@ -210,3 +212,22 @@ def run_executable(program: str, make: Callable[[], Runnable],
             close(made)
         rclpy.try_shutdown()
     return 0
+
+
+def start_or_destroy(node, start: Callable[[], None]) -> None:
+    """Run a node's start-up; on any failure destroy the node (no half-made node in the graph)."""
+    try:
+        start()
+    except BaseException:
+        node.destroy_node()
+        raise
+
+
+def call_guarded(node, guard: InputGuard, callback, *args) -> None:
+    """Run a callback of ``node``; an unexpected error is logged and counted, never fatal."""
+    try:
+        callback(*args)
+    except Exception as error:  # noqa: B902 -- a node must survive its own bugs too
+        if not node.context.ok():
+            return  # shutting down (Ctrl-C) in the middle of a callback: nothing to report
+        guard.internal_error(getattr(callback, '__name__', 'callback'), error)

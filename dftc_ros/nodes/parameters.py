@@ -231,6 +231,19 @@ DEADLINE = ParameterSpec(
     unit='s', minimum=1e-6, maximum=10.0)
 
 
+#: Parameters both nodes declare, with the same meaning.
+SCENE = ParameterSpec(
+    'scene', 'default',
+    'Scene file (.yaml path) or the name of a shipped scene in config/', read_only=True)
+CACHE_DIR = ParameterSpec(
+    'cache_dir', '',
+    "Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros)",
+    read_only=True)
+DIAGNOSTICS_PERIOD = ParameterSpec(
+    'diagnostics_period', 0.5, 'Wall-clock time between two /diagnostics messages',
+    unit='s', minimum=0.01, maximum=3600.0)
+
+
 def validate_specs(specs: Sequence[ParameterSpec], node_name: str = '<specs>') -> None:
     """Check a spec table itself: unique names, supported types, defaults allowed.
 

@@ -33,11 +33,13 @@ from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.node_support import check_frame_id, finite_statistics, InputGuard
+from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
+from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
-from dftc_ros.nodes.parameters import declare_parameters, ParameterSpec
+from dftc_ros.nodes.parameters import CACHE_DIR, declare_parameters, DIAGNOSTICS_PERIOD
+from dftc_ros.nodes.parameters import ParameterSpec, SCENE
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -56,9 +58,7 @@ DENSE_POLICIES = ('auto', 'always', 'never')
 LOCKSTEP_WATCH_PERIOD_S = (0.002, 0.05)
 
 PHYSICS_PARAMETERS = (
-    ParameterSpec(
-        'scene', 'default',
-        'Scene file (.yaml path) or the name of a shipped scene in config/', read_only=True),
+    SCENE,
     ParameterSpec(
         'mode', 'free_running',
         'free_running: step at real_time_factor, apply the newest forces; lockstep: wait for '
@@ -88,13 +88,8 @@ PHYSICS_PARAMETERS = (
         'frame_id', 'world',
         'Frame of every published cloud and pose; pose commands must be in it too',
         constraints='letters, digits, _ . / -; not empty'),
-    ParameterSpec(
-        'cache_dir', '',
-        "Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros)",
-        read_only=True),
-    ParameterSpec(
-        'diagnostics_period', 0.5, 'Wall-clock time between two /diagnostics messages',
-        unit='s', minimum=0.01, maximum=3600.0),
+    CACHE_DIR,
+    DIAGNOSTICS_PERIOD,
     ParameterSpec(
         'statistics_window', 1000,
         'Latency and step-time percentiles in /diagnostics cover this many recent cycles',
@@ -140,11 +135,7 @@ class PhysicsNode(Node):
 
     def __init__(self, node_name: str = 'physics_node', **kwargs):
         super().__init__(node_name, **kwargs)
-        try:
-            self._start()
-        except BaseException:
-            self.destroy_node()  # no half-made node may stay in the graph
-            raise
+        start_or_destroy(self, self._start)
 
     def _start(self) -> None:
         started = time.perf_counter()
@@ -306,13 +297,7 @@ class PhysicsNode(Node):
     # --- callbacks --------------------------------------------------------------------------
 
     def _guarded(self, callback, *args) -> None:
-        """Run a callback; an unexpected error is logged and counted, never fatal."""
-        try:
-            callback(*args)
-        except Exception as error:  # noqa: B902 -- a node must survive its own bugs too
-            if not self.context.ok():
-                return  # shutting down (Ctrl-C) in the middle of a callback: nothing to report
-            self.guard.internal_error(getattr(callback, '__name__', 'callback'), error)
+        call_guarded(self, self.guard, callback, *args)
 
     def _on_forces(self, message: PointCloud2, o: _ObjectIO) -> None:
         stamp = self._store_forces(message, o)

@@ -28,7 +28,7 @@ from pathlib import Path
 import time
 
 from dftc_ros.core.coarse import build_coarse_model, CoarseParams
-from dftc_ros.core.mesh_io import load_mesh, load_shape
+from dftc_ros.core.mesh_io import load_mesh, load_shape, shared_mesh_folder
 from dftc_ros.core.spheretree import sph_format
 from dftc_ros.core.spheretree.build import build_sphere_tree_with_info, TreeParams
 from dftc_ros.core.spheretree.cover import certify_cover
@@ -64,15 +64,6 @@ def add_arguments(parser) -> None:
                         help='comma-separated builders among medial, octree, kmeans')
     parser.add_argument('--quick', action='store_true',
                         help='small trees (depth 2, few samples): a smoke run in seconds')
-
-
-def mesh_folder(explicit=None) -> Path:
-    """Folder of the shared models: the argument, $DFTC_MESH_DIR or ../shared/meshes."""
-    if explicit:
-        return Path(explicit)
-    if os.environ.get('DFTC_MESH_DIR'):
-        return Path(os.environ['DFTC_MESH_DIR'])
-    return Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
 
 
 def _level_slices(tree):
@@ -202,7 +193,7 @@ def coverage_study(model, dense, coarse_model, tree, fem_frames=6):
 
 
 def _load_models(args):
-    folder = mesh_folder(args.meshes)
+    folder = shared_mesh_folder(args.meshes)
     if args.models:
         names = [n.strip() for n in args.models.split(',') if n.strip()]
     elif folder.is_dir():

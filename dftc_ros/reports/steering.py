@@ -18,15 +18,14 @@ a procedural blob, so the report runs without the shared folder.
 """
 
 import csv
-import os
 from pathlib import Path
-import time
 
+from dftc_ros.bench.timing import median_time
 from dftc_ros.core.coarse import build_coarse_model, CoarseParams
 from dftc_ros.core.deformable import DeformableBody
 from dftc_ros.core.ground import GroundPlane
 from dftc_ros.core.material import Material
-from dftc_ros.core.mesh_io import load_mesh, load_shape
+from dftc_ros.core.mesh_io import load_mesh, load_shape, shared_mesh_folder
 from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_barycentric,
                                     steer_dense)
 import numpy as np
@@ -45,9 +44,7 @@ def add_arguments(parser) -> None:
 
 
 def _default_mesh():
-    folder = Path(os.environ['DFTC_MESH_DIR']) if os.environ.get('DFTC_MESH_DIR') else \
-        Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
-    path = folder / 'bunny-5000.obj'
+    path = shared_mesh_folder() / 'bunny-5000.obj'
     if path.is_file():
         return load_mesh(path)
     return load_shape('blob', radius=0.08, subdivisions=5)
@@ -117,16 +114,6 @@ def fem_snapshot(coarse_vertices, tets):
     return rest, best_positions
 
 
-def _time(function, repeats=30):
-    function()
-    times = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - began)
-    return float(np.median(times))
-
-
 def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -156,7 +143,7 @@ def run(args) -> int:
             rows.append({'deformation': name, 'method': method, 'error_mean': error.mean(),
                          'error_p95': np.percentile(error, 95), 'error_max': error.max(),
                          'roughness_deg': np.degrees(np.mean(np.abs(angles - exact_angles))),
-                         'steer_ms': _time(lambda: steer(moved)) * 1e3})
+                         'steer_ms': median_time(lambda: steer(moved), 30) * 1e3})
     rest, snapshot = fem_snapshot(coarse, tets)
     shift = rest[0] - coarse[0]
     results = {}

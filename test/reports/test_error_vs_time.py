@@ -11,34 +11,13 @@ from dftc_ros.core.world import Simulation
 from dftc_ros.reports import _recording, error_vs_time
 import numpy as np
 import pytest
+from report_scenes import blob, write_tiny_blobs
 import yaml
 
 REQUIRED = ['scene', 'deadline_s', 'elapsed_p50_s', 'elapsed_p99_s', 'overshoot_p99_s',
             'sphere_tests', 'pairlist', 'collisionlist', 'level_reached',
             'interrupted_fraction', 'force_error_rel', 'net_force_error_rel', 'contact_recall',
             'contact_precision', 'max_penetration_error', 'order']
-
-
-def blob(name, x, vx, seed):
-    return {'name': name, 'kind': 'deformable',
-            'shape': {'type': 'blob', 'radius': 0.05, 'noise': 0.2, 'seed': seed,
-                      'subdivisions': 3},
-            'pose': {'position': [x, 0.002 * seed, 0.0]},
-            'velocity': {'linear': [vx, 0.0, 0.0]},
-            'material': {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
-                         'damping_psi': 2.0},
-            'coarse': {'target_faces': 120},
-            'sphere_tree': {'method': 'kmeans', 'depth': 2}}
-
-
-def write_scene(folder):
-    """Two small blobs that meet head-on within a few cycles (depth-2 trees)."""
-    path = folder / 'tiny_blobs.yaml'
-    path.write_text(yaml.safe_dump({
-        'name': 'tiny_blobs', 'time_step': 1e-3, 'duration': 0.2, 'gravity': [0, 0, 0],
-        'contact': {'stiffness': 400.0, 'damping': 1.0},
-        'objects': [blob('left', -0.058, 0.4, 1), blob('right', 0.058, -0.4, 2)]}))
-    return path
 
 
 def read_rows(path):
@@ -53,7 +32,7 @@ def numbers(row, skip=('scene', 'order', 'grid', 'clock')):
 @pytest.fixture(scope='module')
 def report(tmp_path_factory):
     folder = tmp_path_factory.mktemp('error_vs_time')
-    scene = write_scene(folder)
+    scene = write_tiny_blobs(folder)
     parser = argparse.ArgumentParser()
     error_vs_time.add_arguments(parser)
     args = parser.parse_args([
@@ -189,7 +168,7 @@ def test_aggregate_follows_its_definitions():
 
 
 def test_dense_follower_matches_the_physics(tmp_path):
-    scene = load_scene(write_scene(tmp_path))
+    scene = load_scene(write_tiny_blobs(tmp_path))
     sim = Simulation(scene, cache=PreparedCache(tmp_path / 'cache'))
     for _ in range(5):
         sim.physics.step()
@@ -207,7 +186,7 @@ def test_scenes_without_their_models_are_skipped(tmp_path):
     del spec['shape']
     spec['mesh'] = str(tmp_path / 'nowhere' / 'bunny-5000.obj')
     missing.write_text(yaml.safe_dump({'name': 'missing', 'objects': [spec]}))
-    scenes, skipped = _recording.resolve_scenes([str(write_scene(tmp_path)), str(missing)])
+    scenes, skipped = _recording.resolve_scenes([str(write_tiny_blobs(tmp_path)), str(missing)])
     assert [s.name for s in scenes] == ['tiny_blobs']
     assert len(skipped) == 1 and 'bunny-5000.obj not found' in skipped[0]
     parser = argparse.ArgumentParser()

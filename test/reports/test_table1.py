@@ -6,29 +6,13 @@ import math
 
 from dftc_ros.reports import table1
 import pytest
-import yaml
-
-
-def blob(name, x, vx, seed):
-    return {'name': name, 'kind': 'deformable',
-            'shape': {'type': 'blob', 'radius': 0.05, 'noise': 0.2, 'seed': seed,
-                      'subdivisions': 3},
-            'pose': {'position': [x, 0.002 * seed, 0.0]},
-            'velocity': {'linear': [vx, 0.0, 0.0]},
-            'material': {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
-                         'damping_psi': 2.0},
-            'coarse': {'target_faces': 120},
-            'sphere_tree': {'method': 'kmeans', 'depth': 2}}
+from report_scenes import write_tiny_blobs
 
 
 @pytest.fixture(scope='module')
 def report(tmp_path_factory):
     folder = tmp_path_factory.mktemp('table1')
-    scene = folder / 'tiny_blobs.yaml'
-    scene.write_text(yaml.safe_dump({
-        'name': 'tiny_blobs', 'time_step': 1e-3, 'duration': 0.2, 'gravity': [0, 0, 0],
-        'contact': {'stiffness': 400.0, 'damping': 1.0},
-        'objects': [blob('left', -0.058, 0.4, 1), blob('right', 0.058, -0.4, 2)]}))
+    scene = write_tiny_blobs(folder)
     parser = argparse.ArgumentParser()
     table1.add_arguments(parser)
     args = parser.parse_args(['--out', str(folder / 'out'), '--scenes', str(scene),

@@ -171,32 +171,8 @@ def grid_signed_distance(q, g, x, y, z):
 
 
 @njit(cache=True)
-def grid_sphere_error(q, g, directions, cx, cy, cz, r):
-    """Largest outside distance of the sampled sphere (c, r), metres (0 if all inside)."""
-    fine = g.fine
-    coarse = g.coarse
-    frame = g.frame
-    dims = g.dims
-    worst = 0.0
-    for d in range(directions.shape[0]):
-        x = cx + r * directions[d, 0]
-        y = cy + r * directions[d, 1]
-        z = cz + r * directions[d, 2]
-        s, ok = _lookup(fine, coarse, frame, dims, x, y, z)
-        if not ok:
-            s = slow_signed_distance(q, g, x, y, z)
-        if s > worst:
-            worst = s
-    return worst
-
-
-@njit(cache=True)
-def grid_sphere_error_refined(q, g, directions, cx, cy, cz, r, step, rounds):
-    """:func:`grid_sphere_error`, then a local search around the worst sample direction.
-
-    Sparse samples miss the peak of a big sphere's protrusion; ``rounds`` hill-climbing
-    rounds on the sphere, starting at angular ``step`` (radians) and halving, find it.
-    """
+def _worst_sample(q, g, directions, cx, cy, cz, r):
+    """Largest signed distance over the sampled sphere (c, r) and its direction index."""
     fine = g.fine
     coarse = g.coarse
     frame = g.frame
@@ -213,6 +189,23 @@ def grid_sphere_error_refined(q, g, directions, cx, cy, cz, r, step, rounds):
         if s > worst:
             worst = s
             best = d
+    return worst, best
+
+
+@njit(cache=True)
+def grid_sphere_error(q, g, directions, cx, cy, cz, r):
+    """Largest outside distance of the sampled sphere (c, r), metres (0 if all inside)."""
+    return max(_worst_sample(q, g, directions, cx, cy, cz, r)[0], 0.0)
+
+
+@njit(cache=True)
+def grid_sphere_error_refined(q, g, directions, cx, cy, cz, r, step, rounds):
+    """:func:`grid_sphere_error`, then a local search around the worst sample direction.
+
+    Sparse samples miss the peak of a big sphere's protrusion; ``rounds`` hill-climbing
+    rounds on the sphere, starting at angular ``step`` (radians) and halving, find it.
+    """
+    worst, best = _worst_sample(q, g, directions, cx, cy, cz, r)
     if worst <= 0.0 or rounds == 0:
         return max(worst, 0.0)
     ux, uy, uz = directions[best, 0], directions[best, 1], directions[best, 2]
@@ -238,7 +231,7 @@ def grid_sphere_error_refined(q, g, directions, cx, cy, cz, r, step, rounds):
             x = cx + r * vx
             y = cy + r * vy
             z = cz + r * vz
-            s, ok = _lookup(fine, coarse, frame, dims, x, y, z)
+            s, ok = _lookup(g.fine, g.coarse, g.frame, g.dims, x, y, z)
             if not ok:
                 s = slow_signed_distance(q, g, x, y, z)
             if s > worst:

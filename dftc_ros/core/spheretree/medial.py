@@ -687,6 +687,14 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
     level must reach ``limit`` spheres to hold the level below.
     """
     centers, radii, owned, err = list(centers), list(radii), list(owned), list(err)
+
+    def split(s, c2, r2, o2, e2):  # sphere s becomes the first half, the second is appended
+        centers[s], radii[s], owned[s], err[s] = c2[0], r2[0], o2[0], e2[0]
+        centers.append(c2[1])
+        radii.append(r2[1])
+        owned.append(o2[1])
+        err.append(e2[1])
+
     free = limit - len(centers)
     if free <= 0:
         return np.asarray(centers), np.asarray(radii), owned, np.asarray(err)
@@ -706,11 +714,7 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
             c2, r2, o2, e2 = _halve(ctx, members)
             if len(r2) < 2:
                 continue
-            centers[s], radii[s], owned[s], err[s] = c2[0], r2[0], o2[0], e2[0]
-            centers.append(c2[1])
-            radii.append(r2[1])
-            owned.append(o2[1])
-            err.append(e2[1])
+            split(s, c2, r2, o2, e2)
             order = [int(v) for v in np.argsort([-len(v) for v in owned])]
             continue
         near = cand_tree.query_ball_point(centers[s], 1.5 * radii[s])
@@ -729,11 +733,7 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
         c2, r2, o2, e2 = refit_level(ctx, members, cover.centers, cover.radii, 1)
         if len(r2) < 2 or max(e2) >= err[s]:
             continue
-        centers[s], radii[s], owned[s], err[s] = c2[0], r2[0], o2[0], e2[0]
-        centers.append(c2[1])
-        radii.append(r2[1])
-        owned.append(o2[1])
-        err.append(e2[1])
+        split(s, c2, r2, o2, e2)
     return np.asarray(centers), np.asarray(radii), owned, np.asarray(err)
 
 
