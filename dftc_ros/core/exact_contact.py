@@ -20,6 +20,7 @@ bottom-up (same topology) or rebuilds it.
 from typing import NamedTuple, Optional
 
 from dftc_ros.core.errors import DftcError, MeshError
+from dftc_ros.core.spheretree.mesh_query import build_triangle_tree
 from numba import njit
 import numpy as np
 
@@ -212,68 +213,14 @@ class TriangleBvh(NamedTuple):
 
 
 @njit(cache=True)
-def _build_topology(centroids, leaf_size, order, left, right, start, count, node_depth):
-    faces = centroids.shape[0]
-    for i in range(faces):
-        order[i] = i
-    start[0] = 0
-    count[0] = faces
-    node_depth[0] = 0
-    nodes = 1
-    stack = np.empty(faces + 1, dtype=np.int64)
-    top = 0
-    stack[0] = 0
-    top = 1
-    while top > 0:
-        top -= 1
-        node = stack[top]
-        s = start[node]
-        n = count[node]
-        left[node] = -1
-        right[node] = -1
-        if n <= leaf_size:
-            continue
-        low0 = np.inf
-        low1 = np.inf
-        low2 = np.inf
-        high0 = -np.inf
-        high1 = -np.inf
-        high2 = -np.inf
-        for i in range(s, s + n):
-            t = order[i]
-            low0 = min(low0, centroids[t, 0])
-            low1 = min(low1, centroids[t, 1])
-            low2 = min(low2, centroids[t, 2])
-            high0 = max(high0, centroids[t, 0])
-            high1 = max(high1, centroids[t, 1])
-            high2 = max(high2, centroids[t, 2])
-        e0 = high0 - low0
-        e1 = high1 - low1
-        e2 = high2 - low2
-        axis = 0 if (e0 >= e1 and e0 >= e2) else (1 if e1 >= e2 else 2)
-        keys = np.empty(n)
-        for i in range(n):
-            keys[i] = centroids[order[s + i], axis]
-        ranked = np.argsort(keys, kind='mergesort')
-        chunk = order[s:s + n].copy()
-        for i in range(n):
-            order[s + i] = chunk[ranked[i]]
-        half = n // 2
-        a = nodes
-        b = nodes + 1
-        nodes += 2
-        start[a] = s
-        count[a] = half
-        start[b] = s + half
-        count[b] = n - half
-        node_depth[a] = node_depth[node] + 1
-        node_depth[b] = node_depth[node] + 1
-        left[node] = a
-        right[node] = b
-        stack[top] = b
-        stack[top + 1] = a
-        top += 2
-    return nodes
+def _tree_depth(left, right):
+    """Levels below the root of a tree whose children are numbered after their parent."""
+    depth = np.zeros(left.shape[0], dtype=np.int64)
+    for node in range(left.shape[0]):
+        if left[node] >= 0:
+            depth[left[node]] = depth[node] + 1
+            depth[right[node]] = depth[node] + 1
+    return depth.max()
 
 
 @njit(cache=True, nogil=True)
@@ -315,19 +262,15 @@ def build_bvh(vertices: np.ndarray, faces: np.ndarray, leaf_size: int = 4) -> Tr
     face_count = faces.shape[0]
     if face_count == 0:
         raise DftcError('cannot build a BVH over zero triangles')
-    centroids = vertices[faces].mean(axis=1)
-    room = 2 * face_count
-    order = np.empty(face_count, dtype=INDEX_DTYPE)
-    left = np.empty(room, dtype=INDEX_DTYPE)
-    right = np.empty(room, dtype=INDEX_DTYPE)
-    start = np.empty(room, dtype=INDEX_DTYPE)
-    count = np.empty(room, dtype=INDEX_DTYPE)
-    node_depth = np.empty(room, dtype=INDEX_DTYPE)
-    nodes = _build_topology(np.ascontiguousarray(centroids), int(leaf_size), order, left,
-                            right, start, count, node_depth)
-    bvh = TriangleBvh(np.empty((nodes, 3)), np.empty((nodes, 3)), left[:nodes].copy(),
-                      right[:nodes].copy(), start[:nodes].copy(), count[:nodes].copy(),
-                      order, int(node_depth[:nodes].max()))
+    corners = vertices[faces]
+    _, _, left, right, start, count, order = build_triangle_tree(
+        np.ascontiguousarray(corners.mean(axis=1)), np.ascontiguousarray(corners.min(axis=1)),
+        np.ascontiguousarray(corners.max(axis=1)), int(leaf_size))
+    nodes = left.shape[0]
+    bvh = TriangleBvh(np.empty((nodes, 3)), np.empty((nodes, 3)), left.astype(INDEX_DTYPE),
+                      right.astype(INDEX_DTYPE), start.astype(INDEX_DTYPE),
+                      count.astype(INDEX_DTYPE), order.astype(INDEX_DTYPE),
+                      int(_tree_depth(left, right)))
     refit_bvh(vertices, faces, bvh.left, bvh.right, bvh.start, bvh.count, bvh.order,
               bvh.lower, bvh.upper)
     return bvh

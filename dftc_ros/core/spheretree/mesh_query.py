@@ -54,8 +54,13 @@ class MeshQuery(NamedTuple):
 
 
 @njit(cache=True)
-def _build_tree(centroids, tri_min, tri_max, leaf_size):
-    """Median-split AABB tree over triangles; returns node arrays and triangle order."""
+def build_triangle_tree(centroids, tri_min, tri_max, leaf_size):
+    """Median-split AABB tree over triangles; returns node arrays and triangle order.
+
+    Returns box_min, box_max (K, 3); left, right (K,) (-1 at leaves); start, count (K,)
+    (the leaf's range in ``order``; count 0 at inner nodes); order (F,) triangle indices
+    grouped by leaf. Children are numbered after their parent.
+    """
     f = centroids.shape[0]
     max_nodes = 2 * f + 1
     box_min = np.empty((max_nodes, 3))
@@ -167,7 +172,8 @@ def build_mesh_query(vertices: np.ndarray, faces: np.ndarray,
     edge_sum = np.zeros((inverse.max() + 1, 3))
     np.add.at(edge_sum, inverse, np.repeat(face_normal, 3, axis=0))
     edge_normal = edge_sum[inverse].reshape(-1, 3, 3)
-    box = _build_tree(corners.mean(axis=1), corners.min(axis=1), corners.max(axis=1), LEAF_SIZE)
+    box = build_triangle_tree(corners.mean(axis=1), corners.min(axis=1), corners.max(axis=1),
+                              LEAF_SIZE)
     box_min, box_max, left, right, start, count, order = box
     return MeshQuery(np.ascontiguousarray(corners[order]), order,
                      np.ascontiguousarray(face_normal[order]),
