@@ -25,14 +25,15 @@ import os
 from pathlib import Path
 import time
 
-from dftc_ros.core.coarse import CoarseParams, simplify_surface
+from dftc_ros.core.coarse.coarse import CoarseParams, simplify_surface
+from dftc_ros.core.collision.exact_contact import (ClosedSurface, dense_contact,
+                                                   intersecting_triangles)
+from dftc_ros.core.collision.response import penalty_response
+from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.exact_contact import ClosedSurface, dense_contact, intersecting_triangles
-from dftc_ros.core.mesh_io import load_mesh, shared_mesh_folder
-from dftc_ros.core.response import penalty_response
+from dftc_ros.core.mesh.mesh_io import load_mesh, shared_mesh_folder
 from dftc_ros.core.spheretree.layout import with_associations
 from dftc_ros.core.spheretree.sph_format import read_sph, sph_to_tree
-from dftc_ros.core.traversal import Budget, Traverser, TreeSet
 from numba import njit
 import numpy as np
 

@@ -26,16 +26,16 @@ import tempfile
 import time
 
 from dftc_ros.bench.timing import median_time
-from dftc_ros.core.coarse import build_coarse_model, CoarseParams
-from dftc_ros.core.deformable import DeformableBody
+from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseParams
+from dftc_ros.core.coarse.steering import (bind_barycentric, bind_rigid_links, steer_barycentric,
+                                           steer_dense)
+from dftc_ros.core.coarse.tet_grid import box_tet_mesh
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.fem import accumulate_tet_forces, elastic_parameters, prepare_tets
-from dftc_ros.core.ground import GroundPlane
-from dftc_ros.core.material import Material
-from dftc_ros.core.mesh_io import load_mesh, shared_mesh_folder
-from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_barycentric,
-                                    steer_dense)
-from dftc_ros.core.tet_grid import box_tet_mesh
+from dftc_ros.core.mesh.mesh_io import load_mesh, shared_mesh_folder
+from dftc_ros.core.physics.deformable import DeformableBody
+from dftc_ros.core.physics.fem import accumulate_tet_forces, elastic_parameters, prepare_tets
+from dftc_ros.core.physics.ground import GroundPlane
+from dftc_ros.core.physics.material import Material
 import numpy as np
 
 DESCRIPTION = ('Coarse FEM: tet force evaluations/s, simulated s per wall s per integrator, '

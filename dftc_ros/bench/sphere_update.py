@@ -11,14 +11,14 @@ our medial builder, or read with ``--tree FILE.sph``), else a procedural blob's.
 import os
 
 from dftc_ros.bench.timing import median_time
-from dftc_ros.core.coarse import build_coarse_model, CoarseParams
-from dftc_ros.core.mesh_io import load_mesh, load_shape, shared_mesh_folder
+from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseParams
+from dftc_ros.core.coarse.steering import bind_rigid_links, steer_dense
+from dftc_ros.core.mesh.mesh_io import load_mesh, load_shape, shared_mesh_folder
 from dftc_ros.core.spheretree import sph_format
 from dftc_ros.core.spheretree.associate import associate
 from dftc_ros.core.spheretree.build import build_sphere_tree, TreeParams
-from dftc_ros.core.spheretree.update import bind_conservative, bind_heuristic, \
-    update_conservative_kernel, update_heuristic_kernel
-from dftc_ros.core.steering import bind_rigid_links, steer_dense
+from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
+                                             update_conservative_kernel, update_heuristic_kernel)
 from numba import njit
 import numpy as np
 

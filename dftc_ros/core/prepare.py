@@ -1,12 +1,12 @@
 """Offline preparation of scene objects (dense mesh, coarse model, sphere tree), cached on disk.
 
 Each stage is cached separately under ``<cache root>/prepared/`` (see
-:func:`dftc_ros.core.cache_dir.default_cache_dir`), keyed by a SHA-256 of everything it depends
-on: the dense stage by the mesh file's bytes (or the shape parameters) and scale, the coarse
-stage by the dense mesh's arrays and :class:`~dftc_ros.core.coarse.CoarseParams`, the tree stage
-by the dense and coarse arrays and the tree parameters. A stage version constant is part of each
-key, so changing an algorithm invalidates exactly its own entries. Entries are ``.npz`` files
-written atomically (temporary file, then rename), so concurrent preparers never see half a file.
+:func:`dftc_ros.core.cache_dir.default_cache_dir`), keyed by a SHA-256 of everything it depends on:
+the dense stage by the mesh file's bytes (or the shape parameters) and scale, the coarse stage by
+the dense mesh's arrays and :class:`~dftc_ros.core.coarse.coarse.CoarseParams`, the tree stage by
+the dense and coarse arrays and the tree parameters. A stage version constant is part of each key,
+so changing an algorithm invalidates exactly its own entries. Entries are ``.npz`` files written
+atomically (temporary file, then rename), so concurrent preparers never see half a file.
 """
 
 from dataclasses import dataclass, field
@@ -19,8 +19,8 @@ import time
 from typing import Callable, Dict, Optional, Tuple
 
 from dftc_ros.core.cache_dir import default_cache_dir
-from dftc_ros.core.coarse import build_coarse_model, CoarseModel
-from dftc_ros.core.mesh_io import DenseMesh, mesh_from_spec
+from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseModel
+from dftc_ros.core.mesh.mesh_io import DenseMesh, mesh_from_spec
 from dftc_ros.core.scene import ObjectSpec
 import numpy as np
 

@@ -30,10 +30,10 @@ from pathlib import Path
 import re
 from typing import Any, Dict, List, Optional, Tuple
 
-from dftc_ros.core.coarse import CoarseParams
+from dftc_ros.core.coarse.coarse import CoarseParams
 from dftc_ros.core.errors import ParameterRangeError, SceneError
-from dftc_ros.core.ground import GroundPlane
-from dftc_ros.core.material import Material
+from dftc_ros.core.physics.ground import GroundPlane
+from dftc_ros.core.physics.material import Material
 
 KINDS = ('deformable', 'rigid', 'kinematic', 'static')
 INTEGRATORS = ('rk4', 'symplectic', 'implicit')
@@ -322,7 +322,7 @@ def _object(c: _Checker, raw, where: str, base: Path, default_integrator: str) -
     if 'mesh' in raw:
         mesh = _resolve_mesh_path(c, raw['mesh'], f'{where}.mesh', base)
     else:
-        from dftc_ros.core.shapes import SHAPES
+        from dftc_ros.core.mesh.shapes import SHAPES
         shape = dict(c.mapping(raw['shape'], f'{where}.shape', list(raw['shape'] or {})))
         c.choice(shape.get('type'), f'{where}.shape.type', sorted(SHAPES))
     kind = c.choice(raw.get('kind', 'deformable'), f'{where}.kind', KINDS)

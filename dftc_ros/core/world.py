@@ -25,20 +25,19 @@ from dataclasses import dataclass, field
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
-from dftc_ros.core.broadphase import BroadPhase
-from dftc_ros.core.deformable import DeformableBody
+from dftc_ros.core.coarse.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
+                                           steer_rigid_links)
+from dftc_ros.core.collision.broadphase import BroadPhase
+from dftc_ros.core.collision.response import ContactResponse, penalty_response
+from dftc_ros.core.collision.traversal import Budget, TraversalResult, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
+from dftc_ros.core.physics.deformable import DeformableBody
+from dftc_ros.core.physics.rigid import quaternion_multiply, quaternion_to_matrix, RigidBody
+from dftc_ros.core.physics.rigid import rotation_quaternion
 from dftc_ros.core.prepare import prepare_object, PreparedCache, PreparedObject
-from dftc_ros.core.response import ContactResponse, penalty_response
-from dftc_ros.core.rigid import quaternion_multiply, quaternion_to_matrix, RigidBody
-from dftc_ros.core.rigid import rotation_quaternion
 from dftc_ros.core.scene import Motion, Scene
 from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
-                                             update_conservative_kernel,
-                                             update_heuristic_kernel)
-from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
-                                    steer_rigid_links)
-from dftc_ros.core.traversal import Budget, TraversalResult, Traverser, TreeSet
+                                             update_conservative_kernel, update_heuristic_kernel)
 import numpy as np
 
 DYNAMICS = ('fem', 'rigid', 'kinematic', 'static')

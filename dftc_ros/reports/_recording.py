@@ -6,7 +6,7 @@
   way the physics steers them (rigid links or barycentric for deformable bodies, the fitted
   pose for the others), and the coarse vertices each dense vertex follows.
 * :class:`GroundTruth`: exact contact of the dense meshes of every collision pair in a
-  state (:mod:`dftc_ros.core.exact_contact`), mapped onto coarse vertices.
+  state (:mod:`dftc_ros.core.collision.exact_contact`), mapped onto coarse vertices.
 * :func:`record_run`: run a scene closed loop with the *exhaustive* collision answer (so the
   trajectory does not depend on the machine), keep every contact state (the exhaustive sphere
   answer has an active contact or the dense meshes touch) and select a given number of them
@@ -22,13 +22,13 @@ from pathlib import Path
 import time
 from typing import Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple
 
+from dftc_ros.core.coarse.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
+                                           steer_rigid_links)
+from dftc_ros.core.collision.exact_contact import ClosedSurface, coarse_contact_mask, dense_contact
+from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.exact_contact import ClosedSurface, coarse_contact_mask, dense_contact
 from dftc_ros.core.prepare import PreparedCache, PreparedObject
 from dftc_ros.core.scene import find_scene, load_scene, Scene
-from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
-                                    steer_rigid_links)
-from dftc_ros.core.traversal import Budget
 from dftc_ros.core.world import CollisionAnswer, CollisionWorld, fit_rigid_pose, Simulation
 import numpy as np
 import scipy.spatial

@@ -6,7 +6,7 @@ the bunny/dragon scenes are skipped, and said so, when the shared models are abs
 1. run the scene closed loop with the exhaustive answer and record its contact states, then
    keep ``--states`` of them from shallow to deep (:func:`dftc_ros.reports._recording.record_run`);
 2. compute, once per state, the exhaustive (complete) answer and the exact contact of the
-   dense meshes (:mod:`dftc_ros.core.exact_contact`);
+   dense meshes (:mod:`dftc_ros.core.collision.exact_contact`);
 3. replay every state under every deadline (log spaced, 1e-6 .. 1 s, plus ``--refine``
    deadlines between the query's floor and its complete time, where the clock cuts the
    traversal), with the breadth-first traversal (the paper's) and the depth-first one (the

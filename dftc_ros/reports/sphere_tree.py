@@ -27,17 +27,17 @@ import os
 from pathlib import Path
 import time
 
-from dftc_ros.core.coarse import build_coarse_model, CoarseParams
-from dftc_ros.core.mesh_io import load_mesh, load_shape, shared_mesh_folder
+from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseParams
+from dftc_ros.core.coarse.steering import bind_rigid_links, steer_rigid_links
+from dftc_ros.core.mesh.mesh_io import load_mesh, load_shape, shared_mesh_folder
 from dftc_ros.core.spheretree import sph_format
 from dftc_ros.core.spheretree.build import build_sphere_tree_with_info, TreeParams
 from dftc_ros.core.spheretree.cover import certify_cover
 from dftc_ros.core.spheretree.coverage import coverage, sample_positions, surface_samples
 from dftc_ros.core.spheretree.fit_error import evaluate_levels, toolkit_scale
 from dftc_ros.core.spheretree.mesh_query import build_mesh_query
-from dftc_ros.core.spheretree.update import bind_conservative, bind_heuristic, \
-    update_conservative, update_heuristic
-from dftc_ros.core.steering import bind_rigid_links, steer_rigid_links
+from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
+                                             update_conservative, update_heuristic)
 import numpy as np
 
 DESCRIPTION = 'Sphere trees: fit error per level against the toolkit, coverage after updates.'
@@ -144,9 +144,9 @@ def deformations(coarse: np.ndarray, tets: np.ndarray, fem_frames: int):
             yield f'{name} {amount:g}', np.ascontiguousarray(coarse + amount * (target - coarse))
     if fem_frames <= 0:
         return
-    from dftc_ros.core.deformable import DeformableBody
-    from dftc_ros.core.ground import GroundPlane
-    from dftc_ros.core.material import Material
+    from dftc_ros.core.physics.deformable import DeformableBody
+    from dftc_ros.core.physics.ground import GroundPlane
+    from dftc_ros.core.physics.material import Material
 
     lift = np.array([0.0, 0.0, coarse[:, 2].min() - 0.002])
     body = DeformableBody(coarse - lift, tets, Material(5e4, 0.3, 1000.0, damping_psi=2.0),

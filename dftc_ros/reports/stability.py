@@ -2,7 +2,7 @@
 
 A fixed matrix of cases x integrators (rk4, symplectic, implicit). Every case is a 10 cm cube
 of 4 x 4 x 4 Kuhn cells (384 tets, 125 vertices) unless it says otherwise, run through
-:class:`dftc_ros.core.deformable.DeformableBody` at a fixed requested step for a fixed
+:class:`dftc_ros.core.physics.deformable.DeformableBody` at a fixed requested step for a fixed
 simulated time, exactly as the physics node would. Per run the study records the requested
 and predicted stable steps, the substeps, the energy balance, the element health, whether a
 NaN/inf was ever seen (the body must never produce one), the outcome of the steps (ok,
@@ -18,12 +18,12 @@ from pathlib import Path
 import time
 from typing import Callable, Dict, List, NamedTuple, Optional
 
-from dftc_ros.core.deformable import DeformableBody
-from dftc_ros.core.fem import prepare_tets, volume_ratios
-from dftc_ros.core.ground import GroundPlane
-from dftc_ros.core.integrators import INTEGRATORS
-from dftc_ros.core.material import Material
-from dftc_ros.core.tet_grid import box_tet_mesh
+from dftc_ros.core.coarse.tet_grid import box_tet_mesh
+from dftc_ros.core.physics.deformable import DeformableBody
+from dftc_ros.core.physics.fem import prepare_tets, volume_ratios
+from dftc_ros.core.physics.ground import GroundPlane
+from dftc_ros.core.physics.integrators import INTEGRATORS
+from dftc_ros.core.physics.material import Material
 import numpy as np
 
 DESCRIPTION = ('Stability of the coarse FEM on stiff and extreme cases x integrators: '

@@ -21,13 +21,13 @@ import csv
 from pathlib import Path
 
 from dftc_ros.bench.timing import median_time
-from dftc_ros.core.coarse import build_coarse_model, CoarseParams
-from dftc_ros.core.deformable import DeformableBody
-from dftc_ros.core.ground import GroundPlane
-from dftc_ros.core.material import Material
-from dftc_ros.core.mesh_io import load_mesh, load_shape, shared_mesh_folder
-from dftc_ros.core.steering import (bind_barycentric, bind_rigid_links, steer_barycentric,
-                                    steer_dense)
+from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseParams
+from dftc_ros.core.coarse.steering import (bind_barycentric, bind_rigid_links, steer_barycentric,
+                                           steer_dense)
+from dftc_ros.core.mesh.mesh_io import load_mesh, load_shape, shared_mesh_folder
+from dftc_ros.core.physics.deformable import DeformableBody
+from dftc_ros.core.physics.ground import GroundPlane
+from dftc_ros.core.physics.material import Material
 import numpy as np
 
 DESCRIPTION = 'Dense steering: rigid links against barycentric embedding (error, smoothness).'

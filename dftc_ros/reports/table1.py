@@ -32,12 +32,12 @@ from pathlib import Path
 import time
 from typing import Dict, List, Optional, Sequence
 
+from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.prepare import PreparedCache
-from dftc_ros.core.traversal import Budget
 from dftc_ros.core.world import CollisionWorld, prepare_scene, Simulation
-from dftc_ros.reports._recording import (CLOCKS, DenseFollower, machine_load,
-                                         markdown_table, resolve_scenes, split_list, write_csv)
+from dftc_ros.reports._recording import (CLOCKS, DenseFollower, machine_load, markdown_table,
+                                         resolve_scenes, split_list, write_csv)
 import numpy as np
 
 DESCRIPTION = ("The paper's Table 1 (pairList, collisionList, FPS per critical time) and "

@@ -7,8 +7,8 @@ import pytest
 pytest.importorskip('rclpy')
 
 from dftc_ros.bench import loop  # noqa: E402, I100
+from dftc_ros.core.mesh.shapes import make_shape  # noqa: E402
 from dftc_ros.core.scene import scene_from_mapping  # noqa: E402
-from dftc_ros.core.shapes import make_shape  # noqa: E402
 from nodes.node_scenes import two_blobs_scene, write_scene  # noqa: E402 (test/ is on sys.path)
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]

@@ -1,8 +1,8 @@
 """Checks of the pieces of ``dftc bench fem`` that do not need the shared meshes."""
 
 from dftc_ros.bench import fem as bench
-from dftc_ros.core import fem
-from dftc_ros.core.tet_grid import box_tet_mesh
+from dftc_ros.core.coarse.tet_grid import box_tet_mesh
+from dftc_ros.core.physics import fem
 import numpy as np
 
 

@@ -31,7 +31,7 @@ def test_changed_inputs_miss_the_cache(tmp_path):
 
 
 def test_mesh_file_key_follows_content_not_name(tmp_path):
-    from dftc_ros.core.mesh_io import load_shape
+    from dftc_ros.core.mesh.mesh_io import load_shape
     import trimesh
 
     mesh = load_shape('sphere', subdivisions=2)

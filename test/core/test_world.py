@@ -1,10 +1,10 @@
 """The ROS-free loop: what the plan leaves out, pose handling, and a closed-loop collision."""
 
+from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
+from dftc_ros.core.physics.rigid import quaternion_to_matrix
 from dftc_ros.core.prepare import PreparedCache
-from dftc_ros.core.rigid import quaternion_to_matrix
 from dftc_ros.core.scene import scene_from_mapping
-from dftc_ros.core.traversal import Budget
 from dftc_ros.core.world import (CollisionWorld, fit_rigid_pose, plan_scene, PosedBody,
                                  prepare_scene, Simulation)
 import numpy as np

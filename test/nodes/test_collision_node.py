@@ -5,9 +5,9 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from dftc_ros.core.prepare import PreparedCache  # noqa: E402, I100
+from dftc_ros.core.collision.traversal import Budget  # noqa: E402, I100
+from dftc_ros.core.prepare import PreparedCache  # noqa: E402
 from dftc_ros.core.scene import load_scene  # noqa: E402
-from dftc_ros.core.traversal import Budget  # noqa: E402
 from dftc_ros.core.world import Simulation  # noqa: E402
 from dftc_ros.nodes import conversions as conv  # noqa: E402
 from dftc_ros.nodes import qos  # noqa: E402

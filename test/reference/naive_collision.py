@@ -1,7 +1,7 @@
 """Slow, obviously-correct references for traversal, response and exact contact.
 
 Nothing here is fast or clever: plain loops and whole-array numpy, written to be read. The
-tests compare the numba kernels of ``dftc_ros.core.traversal``, ``response`` and
+tests compare the numba kernels of ``dftc_ros.core.collision.traversal``, ``response`` and
 ``exact_contact`` against these functions.
 """
 
@@ -164,7 +164,7 @@ def traversal_leaf_pairs(tree_a, centers_a, radii_a, tree_b, centers_b, radii_b)
 
 
 # --------------------------------------------------------------------------------------------
-# Penalty response reference (Eq. 11 with the averaging of dftc_ros.core.response).
+# Penalty response reference (Eq. 11 with the averaging of dftc_ros.core.collision.response).
 
 def penalty_forces(contacts, centers, radii, owner, assoc, vertex_owner, positions,
                    stiffness, damping=0.0, velocities=None, centers_of_mass=None,

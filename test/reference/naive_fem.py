@@ -2,7 +2,7 @@
 
 Per tet: beta = [m_0 .. m_3; 1 1 1 1]^-1, F = P beta_3, eps = F^T F - I,
 nu = F^T Fdot + Fdot^T F, sigma = lambda tr(eps) I + 2 mu eps + phi tr(nu) I + 2 psi nu,
-f = -(vol / 2) F sigma beta_3^T; plus the one-sided volume term of dftc_ros.core.fem
+f = -(vol / 2) F sigma beta_3^T; plus the one-sided volume term of dftc_ros.core.physics.fem
 (first Piola-Kirchhoff stress -kappa (J_c - J) det(F) F^-T for J < J_c). Plain numpy, one tet at
 a time, no shortcuts shared with the kernels.
 """

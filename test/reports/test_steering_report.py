@@ -3,7 +3,7 @@
 import argparse
 import csv
 
-from dftc_ros.core import shapes
+from dftc_ros.core.mesh import shapes
 from dftc_ros.reports import steering
 import numpy as np
 import trimesh

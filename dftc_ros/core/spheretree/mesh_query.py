@@ -8,7 +8,7 @@ first, pruning boxes farther than the best distance found so far.
 The sign comes from angle-weighted pseudo-normals (Baerentzen and Aanaes 2005): a point is
 outside when ``(point - closest) . pseudo_normal > 0``, where the pseudo-normal is that of the
 closest feature (face, edge or vertex). That is exact for a closed, consistently oriented
-(outward) surface without self-intersections, which is what :mod:`dftc_ros.core.mesh_io`
+(outward) surface without self-intersections, which is what :mod:`dftc_ros.core.mesh.mesh_io`
 delivers.
 """
 

@@ -13,7 +13,7 @@ combination of V_i, which makes every rigid motion exact and equals the paper's 
 centre is the centroid.
 
 Conservative: the centre is bound to three coarse surface vertices by a rigid link, exactly
-like a dense vertex (:func:`dftc_ros.core.steering.bind_rigid_links`); that link's frame
+like a dense vertex (:func:`dftc_ros.core.coarse.steering.bind_rigid_links`); that link's frame
 gives a rotation R and origin O'. Every coarse vertex j that steers the dense surface inside
 the sphere (the triples of the vertices of every triangle touching it) has a non-rigid
 residual delta_j = q'_j - O' - R (q_j - O); with Delta their largest norm, a dense vertex p
@@ -35,9 +35,9 @@ barycentric embedding, ``l = 0``). Rigid motions give Delta = 0: spheres move ri
 
 from typing import NamedTuple
 
+from dftc_ros.core.coarse.steering import BarycentricEmbedding, bind_rigid_links, RigidLinks
 from dftc_ros.core.spheretree.layout import SphereTree
 from dftc_ros.core.spheretree.mesh_query import closest_on_triangle
-from dftc_ros.core.steering import BarycentricEmbedding, bind_rigid_links, RigidLinks
 from numba import njit
 import numpy as np
 

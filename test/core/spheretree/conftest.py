@@ -1,7 +1,7 @@
 """Fixtures of the sphere-tree tests: procedural and shared objects with coarse models."""
 
-from dftc_ros.core.coarse import build_coarse_model, CoarseParams
-from dftc_ros.core.mesh_io import load_mesh, load_shape
+from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseParams
+from dftc_ros.core.mesh.mesh_io import load_mesh, load_shape
 import pytest
 from spheretree_support import SHAPES, SHARED
 

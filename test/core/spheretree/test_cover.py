@@ -1,4 +1,4 @@
-from dftc_ros.core.shapes import make_shape
+from dftc_ros.core.mesh.shapes import make_shape
 from dftc_ros.core.spheretree import cover
 from dftc_ros.core.spheretree.coverage import coverage
 from dftc_ros.core.spheretree.sampling import sample_surface

@@ -1,4 +1,4 @@
-from dftc_ros.core.shapes import make_shape
+from dftc_ros.core.mesh.shapes import make_shape
 from dftc_ros.core.spheretree import coverage
 import numpy as np
 from reference import naive_spheretree

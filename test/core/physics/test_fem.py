@@ -1,9 +1,9 @@
-"""Tests of dftc_ros.core.fem against the literal O'Brien & Hodgins reference and physics."""
+"""Tests of dftc_ros.core.physics.fem against the O'Brien & Hodgins reference and physics."""
 
-from dftc_ros.core import fem
+from dftc_ros.core.coarse.tet_grid import box_tet_mesh
 from dftc_ros.core.errors import MeshError
-from dftc_ros.core.material import Material
-from dftc_ros.core.tet_grid import box_tet_mesh
+from dftc_ros.core.physics import fem
+from dftc_ros.core.physics.material import Material
 import numpy as np
 import pytest
 from reference import naive_fem

@@ -38,7 +38,7 @@ Units: metres, seconds, kilograms, newtons, pascals, joules. Index arrays are in
 from typing import NamedTuple, Optional
 
 from dftc_ros.core.errors import MeshError, SceneError
-from dftc_ros.core.material import Material
+from dftc_ros.core.physics.material import Material
 from numba import njit
 import numpy as np
 import scipy.sparse

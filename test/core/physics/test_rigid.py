@@ -1,9 +1,9 @@
-"""Tests of dftc_ros.core.rigid: mass properties, free motion, ground contact."""
+"""Tests of dftc_ros.core.physics.rigid: mass properties, free motion, ground contact."""
 
+from dftc_ros.core.coarse.tet_grid import boundary_vertices, box_tet_mesh
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.ground import GroundPlane
-from dftc_ros.core.rigid import mass_properties, quaternion_to_matrix, RigidBody
-from dftc_ros.core.tet_grid import boundary_vertices, box_tet_mesh
+from dftc_ros.core.physics.ground import GroundPlane
+from dftc_ros.core.physics.rigid import mass_properties, quaternion_to_matrix, RigidBody
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation

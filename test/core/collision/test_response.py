@@ -1,8 +1,8 @@
 """Tests of the Eq. 11 penalty response against the reference and physical invariants."""
 
+from dftc_ros.core.collision.response import penalty_response
+from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.response import penalty_response
-from dftc_ros.core.traversal import Budget, Traverser, TreeSet
 import numpy as np
 import pytest
 from reference.naive_collision import blob_tree, penalty_forces

@@ -2,13 +2,13 @@
 
 from pathlib import Path
 
-from dftc_ros.core import shapes
 from dftc_ros.core.errors import MeshError
-from dftc_ros.core.mesh_io import load_mesh, load_shape, read_obj, signed_volume
+from dftc_ros.core.mesh import shapes
+from dftc_ros.core.mesh.mesh_io import load_mesh, load_shape, read_obj, signed_volume
 import numpy as np
 import pytest
 
-SHARED = Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
+SHARED = Path(__file__).resolve().parents[4] / 'shared' / 'meshes'
 
 
 def write_obj(path, vertices, faces, extra=''):

@@ -24,8 +24,8 @@ import math
 import time
 from typing import NamedTuple, Optional
 
+from dftc_ros.core.collision.traversal import TraversalResult, TreeSet
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.traversal import TraversalResult, TreeSet
 from numba import njit
 import numpy as np
 

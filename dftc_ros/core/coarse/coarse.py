@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Tuple
 
 from dftc_ros.core.errors import MeshError, ParameterRangeError, PreparationError
-from dftc_ros.core.mesh_io import DenseMesh, signed_volume, validate_surface
+from dftc_ros.core.mesh.mesh_io import DenseMesh, signed_volume, validate_surface
 import numpy as np
 
 #: Default size of the simplified surface (triangles): ~400 surface vertices, ~1500 tets.

@@ -2,15 +2,15 @@
 
 from pathlib import Path
 
-from dftc_ros.core import shapes
-from dftc_ros.core.coarse import (boundary_faces, build_coarse_model, CoarseParams,
-                                  tet_radius_ratio, tet_signed_volumes)
+from dftc_ros.core.coarse.coarse import (boundary_faces, build_coarse_model, CoarseParams,
+                                         tet_radius_ratio, tet_signed_volumes)
 from dftc_ros.core.errors import ParameterRangeError, PreparationError
-from dftc_ros.core.mesh_io import load_mesh, load_shape, signed_volume
+from dftc_ros.core.mesh import shapes
+from dftc_ros.core.mesh.mesh_io import load_mesh, load_shape, signed_volume
 import numpy as np
 import pytest
 
-SHARED = Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
+SHARED = Path(__file__).resolve().parents[4] / 'shared' / 'meshes'
 
 
 def check_model(model, dense, params):

@@ -1,8 +1,8 @@
-"""Tests of dftc_ros.core.steering: rigid links (Eq. 1-10) and barycentric embedding."""
+"""Tests of dftc_ros.core.coarse.steering: rigid links (Eq. 1-10) and barycentric embedding."""
 
-from dftc_ros.core import steering
+from dftc_ros.core.coarse.coarse import steering
+from dftc_ros.core.coarse.tet_grid import boundary_vertices, box_tet_mesh
 from dftc_ros.core.errors import PreparationError
-from dftc_ros.core.tet_grid import boundary_vertices, box_tet_mesh
 import numpy as np
 import pytest
 from reference import naive_steering

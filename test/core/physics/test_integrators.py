@@ -1,10 +1,10 @@
-"""Tests of dftc_ros.core.integrators: kernels against the naive reference, orders, limits."""
+"""Tests of dftc_ros.core.physics.integrators: kernels against the reference, orders, limits."""
 
-from dftc_ros.core import fem
-from dftc_ros.core import integrators as it
-from dftc_ros.core.ground import implicit_ground_correction
-from dftc_ros.core.material import Material
-from dftc_ros.core.tet_grid import box_tet_mesh
+from dftc_ros.core.coarse.tet_grid import box_tet_mesh
+from dftc_ros.core.physics import fem
+from dftc_ros.core.physics import integrators as it
+from dftc_ros.core.physics.ground import implicit_ground_correction
+from dftc_ros.core.physics.material import Material
 import numpy as np
 import pytest
 from reference import naive_fem

@@ -39,8 +39,8 @@ import math
 from typing import NamedTuple
 import warnings
 
-from dftc_ros.core.fem import accumulate_tet_forces, TangentAssembler
-from dftc_ros.core.ground import accumulate_ground_forces, implicit_ground_correction
+from dftc_ros.core.physics.fem import accumulate_tet_forces, TangentAssembler
+from dftc_ros.core.physics.ground import accumulate_ground_forces, implicit_ground_correction
 from numba import njit
 import numpy as np
 import scipy.sparse.linalg

@@ -1,9 +1,9 @@
-"""Tests of dftc_ros.core.material: Lame parameters, wave speeds, validation messages."""
+"""Tests of dftc_ros.core.physics.material: Lame parameters, wave speeds, validation messages."""
 
 import math
 
 from dftc_ros.core.errors import DftcError, SceneError
-from dftc_ros.core.material import lame_parameters, Material
+from dftc_ros.core.physics.material import lame_parameters, Material
 import pytest
 
 

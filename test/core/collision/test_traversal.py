@@ -1,7 +1,7 @@
 """Tests of the interruptible sphere-tree traversal against the references."""
 
+from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.traversal import Budget, Traverser, TreeSet
 import numpy as np
 import pytest
 from reference.naive_collision import (blob_tree, brute_force_leaf_pairs, descent_path,

@@ -23,8 +23,9 @@ left after a learned reserve for packaging the answer (which grows with the PAIR
 overshoot is thus bounded by one minimal chunk plus one kernel call. The clock is injectable.
 
 On an interrupt the pairs still queued are returned as ``pending`` (PAIRLIST: assumed colliding,
-see :mod:`dftc_ros.core.response`). ``order='depth_first'`` runs the same kernel with a LIFO
-stack instead of the FIFO: the counter-example the paper argues against (branches never tested).
+see :mod:`dftc_ros.core.collision.response`). ``order='depth_first'`` runs the same kernel
+with a LIFO stack instead of the FIFO: the counter-example the paper argues against (branches
+never tested).
 
 PAIRLIST is a preallocated linear array (rows head..tail-1 queued); near its end the kernel
 moves the queued rows to the front, and when they fill it the driver doubles it, up to

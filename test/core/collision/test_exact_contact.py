@@ -1,10 +1,10 @@
 """Tests of the exact dense contact against slow references, analytic cases and python-fcl."""
 
-from dftc_ros.core import shapes
+from dftc_ros.core.collision.exact_contact import (build_bvh, ClosedSurface, coarse_contact_mask,
+                                                   dense_contact, intersecting_triangles,
+                                                   recall_precision, triangles_intersect)
 from dftc_ros.core.errors import MeshError
-from dftc_ros.core.exact_contact import (build_bvh, ClosedSurface, coarse_contact_mask,
-                                         dense_contact, intersecting_triangles,
-                                         recall_precision, triangles_intersect)
+from dftc_ros.core.mesh import shapes
 import numpy as np
 import pytest
 from reference.naive_collision import (intersecting_triangle_pairs, penetration_depths,

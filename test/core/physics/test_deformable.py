@@ -1,10 +1,10 @@
-"""Tests of dftc_ros.core.deformable.DeformableBody: physics, substeps, blow-up handling."""
+"""Tests of dftc_ros.core.physics.deformable.DeformableBody: physics, substeps, blow-ups."""
 
-from dftc_ros.core.deformable import DeformableBody
+from dftc_ros.core.coarse.tet_grid import box_tet_mesh
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.ground import GroundPlane
-from dftc_ros.core.material import Material
-from dftc_ros.core.tet_grid import box_tet_mesh
+from dftc_ros.core.physics.deformable import DeformableBody
+from dftc_ros.core.physics.ground import GroundPlane
+from dftc_ros.core.physics.material import Material
 import numpy as np
 import pytest
 

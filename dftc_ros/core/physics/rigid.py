@@ -21,8 +21,8 @@ import math
 from typing import NamedTuple, Optional, Tuple
 
 from dftc_ros.core.errors import DftcError, MeshError
-from dftc_ros.core.fem import prepare_tets
-from dftc_ros.core.ground import accumulate_ground_forces, ground_energy, GroundPlane
+from dftc_ros.core.physics.fem import prepare_tets
+from dftc_ros.core.physics.ground import accumulate_ground_forces, ground_energy, GroundPlane
 import numpy as np
 
 

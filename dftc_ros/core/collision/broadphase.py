@@ -15,8 +15,8 @@ by the exact sphere test. The result is sorted (i < j, lexicographic) whatever t
 
 from typing import Optional
 
+from dftc_ros.core.collision.traversal import TreeSet
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.traversal import TreeSet
 from numba import njit
 import numpy as np
 

@@ -2,7 +2,7 @@
 
 Supported: OBJ (own parser: positions and faces only, so texture coordinates, normals, groups
 and materials neither need Pillow nor reorder anything), STL, PLY and OFF (through trimesh with
-``process=False``), and procedural shapes (:mod:`dftc_ros.core.shapes`).
+``process=False``), and procedural shapes (:mod:`dftc_ros.core.mesh.shapes`).
 
 The only repairs made are safe ones, each reported in :attr:`DenseMesh.repairs`: merging
 duplicate vertices (positions equal within 1e-9 of the mesh extent, first occurrence kept, order
@@ -332,8 +332,8 @@ def load_mesh(path, scale: float = 1.0, repair: bool = True) -> DenseMesh:
 
 
 def load_shape(kind: str, scale: float = 1.0, **params) -> DenseMesh:
-    """Build and validate a procedural shape (see :func:`dftc_ros.core.shapes.make_shape`)."""
-    from dftc_ros.core.shapes import make_shape
+    """Build and validate a procedural shape (see :func:`dftc_ros.core.mesh.shapes.make_shape`)."""
+    from dftc_ros.core.mesh.shapes import make_shape
 
     vertices, faces = make_shape(kind, **params)
     described = ', '.join(f'{k}={v}' for k, v in sorted(params.items()))

@@ -28,13 +28,14 @@ import math
 from typing import NamedTuple, Optional, Tuple
 
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.fem import (elastic_energy, elastic_parameters, element_health,
-                               gravity_energy, kinetic_energy, lumped_masses, prepare_tets,
-                               REAL_DTYPE, rest_spectrum)
-from dftc_ros.core.ground import ground_energy, GroundPlane
-from dftc_ros.core.integrators import (Bounds, explicit_step_limit, ForceModel,
-                                       INTEGRATORS, make_integrator, STATUS_OK, STATUS_TEXT)
-from dftc_ros.core.material import Material
+from dftc_ros.core.physics.fem import (elastic_energy, elastic_parameters, element_health,
+                                       gravity_energy, kinetic_energy, lumped_masses, prepare_tets,
+                                       REAL_DTYPE, rest_spectrum)
+from dftc_ros.core.physics.ground import ground_energy, GroundPlane
+from dftc_ros.core.physics.integrators import (Bounds, explicit_step_limit, ForceModel,
+                                               INTEGRATORS, make_integrator, STATUS_OK,
+                                               STATUS_TEXT)
+from dftc_ros.core.physics.material import Material
 import numpy as np
 
 #: Number of recent steps over which the cumulative energy balance is checked.

@@ -1,8 +1,8 @@
 """Tests of the broad phase against brute force and against the traversal's own answer."""
 
-from dftc_ros.core.broadphase import box_pairs, BroadPhase, candidate_pairs, sphere_pairs
+from dftc_ros.core.collision.broadphase import box_pairs, BroadPhase, candidate_pairs, sphere_pairs
+from dftc_ros.core.collision.traversal import Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.traversal import Traverser, TreeSet
 import numpy as np
 import pytest
 from reference.naive_collision import blob_tree, brute_force_box_pairs

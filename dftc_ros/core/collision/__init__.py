@@ -1,0 +1,1 @@
+"""Stage 5, collision: time-critical traversal, broad phase, penalty response, exact contact."""

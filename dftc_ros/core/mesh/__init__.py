@@ -1,0 +1,1 @@
+"""Stage 1, dense meshes: loading, validation, safe repairs, procedural shapes."""

@@ -1,0 +1,1 @@
+"""Stage 3, physics: materials, tetrahedral FEM, integrators, ground, deformable/rigid bodies."""
