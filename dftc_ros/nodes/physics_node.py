@@ -202,7 +202,7 @@ class PhysicsNode(Node):
         The steering kernels are compiled on a few dense vertices: binding a whole dense mesh
         waits until someone subscribes to it.
         """
-        from dftc_ros.core.coarse.coarse import steering
+        from dftc_ros.core.coarse import steering
 
         scratch = copy.deepcopy(self.world)
         scratch.step()

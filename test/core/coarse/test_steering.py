@@ -1,6 +1,6 @@
 """Tests of dftc_ros.core.coarse.steering: rigid links (Eq. 1-10) and barycentric embedding."""
 
-from dftc_ros.core.coarse.coarse import steering
+from dftc_ros.core.coarse import steering
 from dftc_ros.core.coarse.tet_grid import boundary_vertices, box_tet_mesh
 from dftc_ros.core.errors import PreparationError
 import numpy as np

@@ -1,4 +1,4 @@
-from dftc_ros.core.coarse.coarse import steering
+from dftc_ros.core.coarse import steering
 from dftc_ros.core.spheretree import build, update
 from dftc_ros.core.spheretree.coverage import coverage, sample_positions, surface_samples
 import numpy as np
