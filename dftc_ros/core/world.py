@@ -22,6 +22,7 @@ the response that is learned from the previous queries.
 """
 
 from dataclasses import dataclass, field
+import math
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -31,6 +32,7 @@ from dftc_ros.core.collision.broadphase import BroadPhase
 from dftc_ros.core.collision.response import ContactResponse, penalty_response
 from dftc_ros.core.collision.traversal import Budget, TraversalResult, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
+from dftc_ros.core.limits import command_twist, CommandLimits, CommandRefused
 from dftc_ros.core.physics.deformable import DeformableBody
 from dftc_ros.core.physics.rigid import quaternion_multiply, quaternion_to_matrix, RigidBody
 from dftc_ros.core.physics.rigid import rotation_quaternion
@@ -165,6 +167,10 @@ class PosedBody:
         self.angular = np.zeros(3) if static else np.asarray(angular, dtype=np.float64).copy()
         self.commanded = False
         self._command_time: Optional[float] = None
+        self._anchor: Optional[Tuple[float, np.ndarray, np.ndarray]] = None
+        self._twist_until = math.inf
+        #: Bounds on pose commands (speed, acceleration, stamps), see CommandLimits.
+        self.limits = CommandLimits()
         self.time = 0.0
 
     def rotation(self) -> np.ndarray:
@@ -182,28 +188,45 @@ class PosedBody:
         return self.linear + np.cross(self.angular, arm)
 
     def command(self, position, orientation, stamp: Optional[float] = None) -> None:
-        """Set the pose (position (3,) m, unit quaternion xyzw); twist from the last command.
+        """Set the pose (position (3,) m, unit quaternion xyzw); twist from the last commands.
 
-        stamp: time of the command, seconds (its sim time); with two stamped commands in a
-        row the twist is their finite difference, so contact damping sees the tool's speed.
+        stamp: time of the command, seconds (its sim time); stamped commands in a row give
+        the twist by finite difference over at least ``limits.min_interval`` (so contact
+        damping sees the tool's speed), within the bounds of ``limits``
+        (:class:`~dftc_ros.core.limits.CommandLimits`). An unstamped command sets the pose
+        with zero twist.
+
+        Raises:
+            CommandRefused: the command breaks a bound (nothing changes, except that a stamp
+                older than the held command also zeroes the twist: no stale velocity stays).
+
         """
         if self.static:
             raise DftcError(f'{self.name}: a static body takes no pose commands')
         position = np.asarray(position, dtype=np.float64)
         orientation = np.asarray(orientation, dtype=np.float64)
         orientation = orientation / np.linalg.norm(orientation)
-        if stamp is not None and self._command_time is not None and stamp > self._command_time:
-            dt = stamp - self._command_time
-            self.linear = (position - self.position) / dt
-            relative = quaternion_multiply(orientation, self.orientation * [-1, -1, -1, 1])
-            if relative[3] < 0:
-                relative = -relative
-            angle = 2.0 * np.arctan2(np.linalg.norm(relative[:3]), relative[3])
-            axis = relative[:3] / max(np.linalg.norm(relative[:3]), 1e-300)
-            self.angular = axis * angle / dt
-        elif stamp is None or self._command_time is None:
+        if stamp is None:
             self.linear = np.zeros(3)
             self.angular = np.zeros(3)
+            self._anchor = None
+        else:
+            try:
+                linear, angular, anchor = command_twist(
+                    self.limits, self.time, stamp, self._anchor, self._command_time,
+                    self.linear, position, orientation)
+            except CommandRefused:
+                if self._command_time is not None and stamp < self._command_time:
+                    self.linear = np.zeros(3)
+                    self.angular = np.zeros(3)
+                raise
+            if linear is not None:
+                self.linear, self.angular = linear, angular
+                self._twist_until = stamp + 2.0 * max(
+                    stamp - (self._anchor[0] if self._anchor else stamp),
+                    self.limits.min_interval)
+            if anchor:
+                self._anchor = (stamp, position, orientation)
         self.position = position
         self.orientation = orientation
         self._command_time = stamp
@@ -213,6 +236,11 @@ class PosedBody:
         """Follow the scripted motion over [time, time + dt] unless commands took over."""
         if self.static or self.commanded or self.motion is None:
             self.time += dt
+            if self.commanded and self.time > self._twist_until:
+                # no command for twice the last interval: the tool stopped, so does its twist
+                self.linear = np.zeros(3)
+                self.angular = np.zeros(3)
+                self._twist_until = math.inf
             return
         start = max(self.time, self.motion.start)
         stop = min(self.time + dt, self.motion.stop)
