@@ -23,3 +23,9 @@ collision_node:
     diagnostics_period: 0.5
     # Query-time and latency percentiles in /diagnostics cover this many recent queries; 10 .. 1e+06 (read-only)
     statistics_window: 1000
+    # Largest |coordinate| of an incoming position (states, forces, pose commands); beyond it the message is dropped [m]; 0.001 .. 1e+12 m
+    max_coordinate: 10000.0
+    # Largest |velocity component| of an incoming coarse state; beyond it the state is dropped [m/s]; 0.001 .. 1e+12 m/s
+    max_state_speed: 10000.0
+    # Longest header.frame_id accepted on any input topic (and for the frame_id parameter); 1 .. 4096
+    max_frame_id_length: 256

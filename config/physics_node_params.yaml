@@ -25,3 +25,19 @@ physics_node:
     diagnostics_period: 0.5
     # Latency and step-time percentiles in /diagnostics cover this many recent cycles; 10 .. 1e+06 (read-only)
     statistics_window: 1000
+    # Pose commands become a velocity only over at least this much simulated time [s]; 1e-06 .. 10 s
+    min_command_interval: 0.001
+    # Largest speed a pose command may imply (over min_command_interval at least); faster commands are dropped [m/s]; 1e-06 .. 10000 m/s
+    max_command_speed: 2.0
+    # Largest angular speed a pose command may imply; faster commands are dropped [rad/s]; 1e-06 .. 100000 rad/s
+    max_command_angular_speed: 50.0
+    # Largest change of the commanded velocity per second; beyond it commands are dropped [m/s^2]; 1e-06 .. 1e+07 m/s^2
+    max_command_acceleration: 1000.0
+    # Pose commands stamped further ahead of the simulated time than this are dropped [s]; 0 .. 1e+06 s
+    max_command_lead: 2.0
+    # Largest contact force on one coarse vertex; a force message with a larger one is dropped [N]; 1e-06 .. 1e+09 N
+    max_force_per_vertex: 100.0
+    # Largest |coordinate| of an incoming position (states, forces, pose commands); beyond it the message is dropped [m]; 0.001 .. 1e+12 m
+    max_coordinate: 10000.0
+    # Longest header.frame_id accepted on any input topic (and for the frame_id parameter); 1 .. 4096
+    max_frame_id_length: 256

@@ -23,8 +23,10 @@ from typing import Dict, List, Optional, Tuple
 from dftc_ros.core.scene import BUDGET_MODES, TREE_UPDATES
 from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import conversions as conv
+from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
+from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
 from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
@@ -70,7 +72,7 @@ QUERY_PARAMETERS = (
         'statistics_window', 1000,
         'Query-time and latency percentiles in /diagnostics cover this many recent queries',
         minimum=10, maximum=1000000, read_only=True),
-)
+) + limits.COLLISION_LIMITS
 
 COLLISION_PARAMETERS = STARTUP_PARAMETERS + QUERY_PARAMETERS
 
@@ -137,7 +139,8 @@ class CollisionNode(Node):
         self.guard = InputGuard(log)
         startup = declare_parameters(self, STARTUP_PARAMETERS)
         self.scene = load_node_scene(startup['scene'])
-        self.params = declare_parameters(self, query_parameters(self.scene), (check_frame_id,),
+        self.params = declare_parameters(self, query_parameters(self.scene),
+                                         (check_frame_id, limits.check_frame_id_length),
                                          self._on_parameters)
         self.plan = plan_scene(self.scene)
         log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
@@ -183,6 +186,9 @@ class CollisionNode(Node):
                 PointCloud2, topics.object_topic(o.name, topics.COARSE_STATE),
                 lambda message, o=o: self._guarded(self._on_state, message, o),
                 qos.state_qos())
+        self.publisher_watch = PublisherWatch(
+            self, [o.state_sub.topic_name for o in self.objects],
+            [p.topic_name for o in self.objects for p in (o.force_pub, o.wrench_pub)])
         self._diagnostics_timer = None
         self._restart_diagnostics()
         for o in self.objects:
@@ -261,13 +267,12 @@ class CollisionNode(Node):
         """Check and keep one state; return its stamp (ns), or None when it was dropped."""
         topic = o.state_sub.topic_name
         try:
-            if message.header.frame_id != self.params['frame_id']:
-                raise conv.MessageError(topic, 'header.frame_id', 'state is in another frame',
-                                        message.header.frame_id,
-                                        repr(self.params['frame_id']))
+            limits.check_frame(message.header.frame_id, self.params['frame_id'], self.params,
+                               topic, 'state')
             stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
             positions, velocities = conv.cloud_to_state(message, topic,
                                                         expected_count=o.vertex_count)
+            limits.check_state(positions, velocities, self.params, topic)
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None
@@ -374,7 +379,8 @@ class CollisionNode(Node):
             'time_jumps': self.counters['time_jumps'],
             'publish_errors': self.counters['publish_errors'],
             'dropped_messages': self.guard.total,
-            'internal_errors': self.guard.internal_errors}
+            'internal_errors': self.guard.internal_errors,
+            **self.publisher_watch.statistics()}
         if self.last_answer is not None:
             last = self.last_answer.statistics()
             values.update({f'last_{key}': value for key, value in last.items()
@@ -387,10 +393,11 @@ class CollisionNode(Node):
         """Publish one DiagnosticArray: the node, each pair, each object."""
         stamp = max(self._last_stamp_ns, 0)
         header = conv.make_header(self.params['frame_id'], stamp)
+        extra = self.publisher_watch.check()
         values = finite_statistics(self.statistics())
         missed = self.world.counters.deadline_missed
         statuses = [conv.diagnostic_status(
-            'dftc collision', values, level=1 if missed or self.guard.total else 0,
+            'dftc collision', values, level=1 if missed or self.guard.total or extra else 0,
             message=self._budget_text(), hardware_id=self.get_fully_qualified_name())]
         for name, counts in zip(self._pair_names, self._pair_counts):
             statuses.append(conv.diagnostic_status(f'dftc collision: {name}', counts,

@@ -323,8 +323,18 @@ class ParameterTable:
                                          ignore_override=overrides is not None)
         self._values = {name: spec.coerce(self._node.get_parameter(name).value)
                         for name, spec in self._specs.items()}
-        if hasattr(self._node, 'add_pre_set_parameters_callback'):
-            self._node.add_pre_set_parameters_callback(self._pre_set)
+        # rclpy concatenates what every pre-set callback returns: with two tables on one
+        # node (the collision node's start-up and query tables) each would hand back every
+        # parameter, unconverted by the other, and rclpy would then refuse the duplicate
+        # integer. So one callback per node converts for all of the node's tables.
+        tables = getattr(self._node, '_dftc_parameter_tables', None)
+        if tables is None:
+            tables = []
+            self._node._dftc_parameter_tables = tables
+            if hasattr(self._node, 'add_pre_set_parameters_callback'):
+                self._node.add_pre_set_parameters_callback(
+                    lambda parameters: [_convert(tables, p) for p in parameters])
+        tables.append(self)
         self._node.add_on_set_parameters_callback(self._on_set)
         self._node.add_post_set_parameters_callback(self._post_set)
 
@@ -337,15 +347,7 @@ class ParameterTable:
 
     def _pre_set(self, parameters: List[Parameter]) -> List[Parameter]:
         """Turn integers given for float parameters into floats (before rclpy's type check)."""
-        result = []
-        for parameter in parameters:
-            spec = self._specs.get(parameter.name)
-            if spec is not None and spec.scalar_type is float and parameter.type_ in (
-                    Parameter.Type.INTEGER, Parameter.Type.INTEGER_ARRAY):
-                coerced = spec.coerce(parameter.value)
-                parameter = Parameter(parameter.name, spec.parameter_type, coerced)
-            result.append(parameter)
-        return result
+        return [_convert([self], parameter) for parameter in parameters]
 
     def _on_set(self, parameters: List[Parameter]) -> SetParametersResult:
         """Refuse a change that breaks a spec or a cross-field rule; never raise."""
@@ -380,6 +382,16 @@ class ParameterTable:
         self._values.update(changed)
         if self._on_change is not None:
             self._on_change(dict(changed), dict(self._values))
+
+
+def _convert(tables: Sequence[ParameterTable], parameter: Parameter) -> Parameter:
+    """Return ``parameter`` with an integer turned into a float where a table wants a float."""
+    for table in tables:
+        spec = table._specs.get(parameter.name)
+        if spec is not None and spec.scalar_type is float and parameter.type_ in (
+                Parameter.Type.INTEGER, Parameter.Type.INTEGER_ARRAY):
+            return Parameter(parameter.name, spec.parameter_type, spec.coerce(parameter.value))
+    return parameter
 
 
 def declare_parameters(node: Node, specs: Sequence[ParameterSpec],

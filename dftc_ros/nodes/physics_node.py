@@ -29,10 +29,13 @@ import sys
 import time
 from typing import Dict, List, Optional
 
+from dftc_ros.core.limits import CommandRefused
 from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import conversions as conv
+from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
+from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
 from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
@@ -94,7 +97,7 @@ PHYSICS_PARAMETERS = (
         'statistics_window', 1000,
         'Latency and step-time percentiles in /diagnostics cover this many recent cycles',
         minimum=10, maximum=1000000, read_only=True),
-)
+) + limits.PHYSICS_LIMITS
 
 
 class _ObjectIO:
@@ -140,7 +143,8 @@ class PhysicsNode(Node):
     def _start(self) -> None:
         started = time.perf_counter()
         self.guard = InputGuard(self.get_logger())
-        self.params = declare_parameters(self, PHYSICS_PARAMETERS, (check_frame_id,),
+        self.params = declare_parameters(self, PHYSICS_PARAMETERS,
+                                         (check_frame_id, limits.check_frame_id_length),
                                          self._on_parameters)
         self.scene = load_node_scene(self.params['scene'])
         self.plan = plan_scene(self.scene)
@@ -153,6 +157,7 @@ class PhysicsNode(Node):
                                  _without_trees(self.plan))
         loaded = time.perf_counter()
         self.world = PhysicsWorld(self.scene, prepared, self.plan)
+        limits.apply_command_limits(self.world, self.params)
         built = time.perf_counter()
         for warning in getattr(self.world, 'warnings', ()):
             log.warning(warning)
@@ -177,6 +182,9 @@ class PhysicsNode(Node):
         self._warm_up(prepared)
         warmed = time.perf_counter()
         self._create_endpoints(prepared)
+        self.publisher_watch = PublisherWatch(
+            self, [s.topic_name for o in self.objects for s in (o.force_sub, o.command_sub)
+                   if s is not None], [o.state_pub.topic_name for o in self.objects])
         self._publish_topology(prepared)
         for p in prepared:
             stages = ', '.join(f'{stage} {result.seconds:.2f} s'
@@ -266,6 +274,7 @@ class PhysicsNode(Node):
     # --- parameters -----------------------------------------------------------------------
 
     def _on_parameters(self, changed, values) -> None:
+        limits.apply_command_limits(self.world, values)
         if {'mode', 'real_time_factor', 'diagnostics_period', 'lockstep_timeout'} & set(changed):
             self._reset_pacing()
             self._restart_timers()
@@ -317,8 +326,11 @@ class PhysicsNode(Node):
         """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
         topic = o.force_sub.topic_name
         try:
+            limits.check_frame(message.header.frame_id, self.params['frame_id'], self.params,
+                               topic, 'forces')
             stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
             _, forces = conv.cloud_to_forces(message, topic, expected_count=o.vertex_count)
+            limits.check_forces(forces, self.params, topic)
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None
@@ -347,17 +359,16 @@ class PhysicsNode(Node):
     def _on_command(self, message: PoseStamped, o: _ObjectIO) -> None:
         topic = o.command_sub.topic_name
         try:
-            position, orientation = conv.pose_to_arrays(
-                message, topic, expected_frame=self.params['frame_id'])
+            limits.check_frame(message.header.frame_id, self.params['frame_id'], self.params,
+                               topic, 'pose')
+            position, orientation = conv.pose_to_arrays(message, topic)
             stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
-            if np.abs(position).max() > 1e4:
-                raise conv.MessageError(topic, 'pose.position', 'outside the scene bounds',
-                                        position.tolist(), '|coordinate| <= 1e4 m')
-        except conv.MessageError as error:
+            limits.check_positions(position, self.params, topic, 'pose.position')
+            self.world.command_pose(o.index, position, orientation,
+                                    stamp * 1e-9 if stamp > 0 else None)
+        except (conv.MessageError, CommandRefused) as error:
             self.guard.drop(topic, str(error))
             return
-        self.world.command_pose(o.index, position, orientation,
-                                stamp * 1e-9 if stamp > 0 else None)
         o.counts['commands_received'] += 1
 
     # --- stepping -------------------------------------------------------------------------
@@ -499,6 +510,7 @@ class PhysicsNode(Node):
         values.update(self.counters)
         values['dropped_messages'] = self.guard.total
         values['internal_errors'] = self.guard.internal_errors
+        values.update(self.publisher_watch.statistics())
         values.update(self.latency.summary('state_to_forces'))
         values['state_to_forces_samples'] = self.latency.count
         values.update(self.step_wall.summary('step'))
@@ -522,9 +534,10 @@ class PhysicsNode(Node):
     def publish_diagnostics(self) -> None:
         """Publish one DiagnosticArray: the node, then one status per object."""
         header = conv.make_header(self.params['frame_id'], self._stamp_ns)
+        extra = self.publisher_watch.check()
         statuses = [conv.diagnostic_status(
             'dftc physics', finite_statistics(self.statistics()),
-            level=1 if self.counters['lockstep_timeouts'] or self.guard.total else 0,
+            level=1 if self.counters['lockstep_timeouts'] or self.guard.total or extra else 0,
             message=f'{self.params["mode"]} at sim time {self.world.time:.3f} s',
             hardware_id=self.get_fully_qualified_name())]
         for o in self.objects:
