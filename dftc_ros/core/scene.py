@@ -34,6 +34,7 @@ from dftc_ros.core.coarse.coarse import CoarseParams
 from dftc_ros.core.errors import ParameterRangeError, SceneError
 from dftc_ros.core.physics.ground import GroundPlane
 from dftc_ros.core.physics.material import Material
+from dftc_ros.core.resources import first_problem, LIMIT_RANGES, ResourceLimits
 
 KINDS = ('deformable', 'rigid', 'kinematic', 'static')
 INTEGRATORS = ('rk4', 'symplectic', 'implicit')
@@ -139,6 +140,7 @@ class Scene:
     collision: CollisionParams
     objects: Tuple[ObjectSpec, ...]
     description: str = ''
+    limits: ResourceLimits = field(default_factory=ResourceLimits)
 
     def object_named(self, name: str) -> ObjectSpec:
         for spec in self.objects:
@@ -174,7 +176,7 @@ class _Checker:
         self.path = path
 
     def fail(self, where: str, problem: str, value=None, expected: str = ''):
-        raise SceneError(self.path, where, problem, value, expected)
+        raise SceneError(self.path, where or '(top level)', problem, value, expected)
 
     def mapping(self, value, where: str, allowed) -> Dict[str, Any]:
         if value is None:
@@ -308,6 +310,48 @@ def _resolve_mesh_path(c: _Checker, raw, where: str, base: Path) -> str:
     return str(path.resolve())
 
 
+def _shape(c: _Checker, raw, where: str) -> Dict[str, Any]:
+    """Check a procedural shape: its type, and each parameter against its range."""
+    from dftc_ros.core.mesh.shapes import SHAPE_PARAMETERS
+
+    if not isinstance(raw, dict):
+        c.fail(where, 'must be a mapping', raw, "keys type and the shape's parameters")
+    kind = c.choice(raw.get('type'), f'{where}.type', sorted(SHAPE_PARAMETERS))
+    table = SHAPE_PARAMETERS[kind]
+    c.mapping(raw, where, ['type'] + list(table))
+    shape: Dict[str, Any] = {'type': kind}
+    for name, (low, high, integer, length) in table.items():
+        if name not in raw:
+            continue
+        field_path = f'{where}.{name}'
+        if length is None:
+            shape[name] = c.number(raw[name], field_path, low, high, integer=integer,
+                                   unit='' if integer else 'm')
+        else:
+            if not isinstance(raw[name], (list, tuple)) or len(raw[name]) != length:
+                c.fail(field_path, f'must be a list of {length} numbers', raw[name])
+            shape[name] = [c.number(v, f'{field_path}[{i}]', low, high, unit='m')
+                           for i, v in enumerate(raw[name])]
+    if kind == 'torus':
+        major = shape.get('major_radius', 0.1)
+        minor = shape.get('minor_radius', 0.035)
+        if minor >= major:
+            c.fail(f'{where}.minor_radius', 'must be below major_radius (the tube would '
+                   'self-intersect)', minor, f'< {major:g} m')
+    return shape
+
+
+def _limits(c: _Checker, raw) -> ResourceLimits:
+    """Read the ``limits`` section: the largest builds the scene may ask for."""
+    raw = c.mapping(raw, 'limits', list(LIMIT_RANGES))
+    defaults = ResourceLimits()
+    values = {}
+    for name, (low, high, integer) in LIMIT_RANGES.items():
+        values[name] = c.number(raw.get(name, getattr(defaults, name)), f'limits.{name}',
+                                low, high, integer=integer)
+    return ResourceLimits(**values)
+
+
 def _object(c: _Checker, raw, where: str, base: Path, default_integrator: str) -> ObjectSpec:
     allowed = ('name', 'mesh', 'shape', 'scale', 'kind', 'pose', 'velocity', 'material',
                'integrator', 'steering', 'coarse', 'sphere_tree', 'fixed_below', 'motion')
@@ -322,9 +366,7 @@ def _object(c: _Checker, raw, where: str, base: Path, default_integrator: str) -
     if 'mesh' in raw:
         mesh = _resolve_mesh_path(c, raw['mesh'], f'{where}.mesh', base)
     else:
-        from dftc_ros.core.mesh.shapes import SHAPES
-        shape = dict(c.mapping(raw['shape'], f'{where}.shape', list(raw['shape'] or {})))
-        c.choice(shape.get('type'), f'{where}.shape.type', sorted(SHAPES))
+        shape = _shape(c, raw['shape'], f'{where}.shape')
     kind = c.choice(raw.get('kind', 'deformable'), f'{where}.kind', KINDS)
     motion = None
     if 'motion' in raw:
@@ -359,7 +401,7 @@ def scene_from_mapping(raw, path: str = '<memory>') -> Scene:
     """Validate a parsed scene mapping; ``path`` names it in errors and anchors mesh paths."""
     c = _Checker(path)
     allowed = ('name', 'description', 'time_step', 'duration', 'gravity', 'ground', 'contact',
-               'collision', 'integrator', 'objects')
+               'collision', 'integrator', 'objects', 'limits')
     raw = c.mapping(raw, '', allowed)
     base = Path(path).parent if path != '<memory>' else Path.cwd()
     name = c.text(raw.get('name', Path(path).stem), 'name')
@@ -391,6 +433,11 @@ def scene_from_mapping(raw, path: str = '<memory>') -> Scene:
     for i, n in enumerate(names):
         if n in names[:i]:
             c.fail(f'objects[{i}].name', 'duplicate object name', n)
+    limits = _limits(c, raw.get('limits'))
+    problem = first_problem(objects, limits)  # sizes estimated before any work starts
+    if problem is not None:
+        index, where, text, expected = problem
+        c.fail(f'objects[{index}].{where}', text, None, expected)
     pairs = None
     raw_pairs = col.get('pairs', 'all')
     if raw_pairs != 'all':
@@ -425,7 +472,7 @@ def scene_from_mapping(raw, path: str = '<memory>') -> Scene:
         duration=c.number(raw.get('duration', 2.0), 'duration', 0.0, 1e6, low_open=True,
                           unit='s'),
         gravity=c.vector(raw.get('gravity', (0, 0, -9.81)), 'gravity', 3, 1e3, 'm/s^2'),
-        ground=ground, contact=contact, collision=collision, objects=objects)
+        ground=ground, contact=contact, collision=collision, objects=objects, limits=limits)
 
 
 def load_scene(path) -> Scene:

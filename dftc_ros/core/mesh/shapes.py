@@ -5,7 +5,8 @@ the origin; faces (F, 3) int64, counter-clockwise seen from outside (outward nor
 watertight body. :func:`make_shape` builds any of them from a scene's ``shape`` mapping.
 """
 
-from typing import Callable, Dict, Tuple
+import math
+from typing import Callable, Dict, Optional, Tuple
 
 from dftc_ros.core.errors import MeshError
 import numpy as np
@@ -120,6 +121,50 @@ SHAPES: Dict[str, Callable[..., Surface]] = {
     'torus': torus,
     'blob': blob,
 }
+
+
+#: Allowed parameters of each procedural shape: name -> (low, high, integer, length), where
+#: length is None for a number or the size of a list of numbers (each in the range).
+SHAPE_PARAMETERS: Dict[str, Dict[str, Tuple[float, float, bool, Optional[int]]]] = {
+    'sphere': {'radius': (1e-4, 1e3, False, None), 'subdivisions': (0, 7, True, None)},
+    'capsule': {'radius': (1e-4, 1e3, False, None), 'length': (0.0, 1e3, False, None),
+                'sections': (3, 512, True, None)},
+    'box': {'extents': (1e-4, 1e3, False, 3), 'resolution': (1e-4, 1e3, False, None)},
+    'torus': {'major_radius': (1e-4, 1e3, False, None), 'minor_radius': (1e-4, 1e3, False, None),
+              'major_sections': (3, 2048, True, None), 'minor_sections': (3, 2048, True, None)},
+    'blob': {'radius': (1e-4, 1e3, False, None), 'noise': (0.0, 0.599, False, None),
+             'seed': (0, 2 ** 31 - 1, True, None), 'subdivisions': (0, 7, True, None),
+             'lobes': (1, 64, True, None)},
+}
+
+
+def shape_defaults(kind: str) -> Dict[str, object]:
+    """Return the default parameters of procedural shape ``kind`` (its generator's)."""
+    import inspect
+
+    signature = inspect.signature(SHAPES[kind])
+    return {name: p.default for name, p in signature.parameters.items()}
+
+
+def surface_size(kind: str, params) -> Tuple[int, int]:
+    """Return (vertices, faces) the generator of ``kind`` makes with ``params`` (validated).
+
+    Exact for sphere, blob, box and torus; for the capsule within a few vertices. Cheap:
+    nothing is built, so a scene can be judged before any work starts.
+    """
+    p = {**shape_defaults(kind), **params}
+    if kind in ('sphere', 'blob'):
+        faces = 20 * 4 ** int(p['subdivisions'])
+        return faces // 2 + 2, faces
+    if kind == 'capsule':
+        n = int(p['sections'])
+        return n * n + 2, 2 * n * n
+    if kind == 'box':
+        counts = [max(1, math.ceil(e / p['resolution'])) for e in p['extents']]
+        cells = counts[0] * counts[1] + counts[1] * counts[2] + counts[2] * counts[0]
+        return 2 * cells + 2, 4 * cells
+    n = int(p['major_sections']) * int(p['minor_sections'])
+    return n, 2 * n
 
 
 def make_shape(kind: str, **params) -> Surface:
