@@ -30,6 +30,7 @@ lint = [
 test = [
     'pytest',
     'python-fcl',  # independent contact oracle, used only in tests and benchmarks
+    'hypothesis',  # property-based fuzzing of the message parsers and the scene loader
     'colcon-common-extensions',
     'colcon-ros',
 ] + lint
