@@ -13,6 +13,7 @@ import sys
 from typing import List, Optional
 
 from dftc_ros.core.errors import DftcError
+from dftc_ros.interrupts import Interrupts
 
 
 def _plugin_modules(package: str):
@@ -63,13 +64,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.handler(args) or 0)
-    except DftcError as error:
-        print(f'dftc {args.command}: error: {error}', file=sys.stderr)
-        return 2
+    """Run one ``dftc`` command; Ctrl-C (or SIGTERM) ends it quietly with status 130 (143)."""
+    command = 'dftc'
+    with Interrupts() as interrupts:
+        try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            command = f'dftc {args.command}'
+            return int(args.handler(args) or 0)
+        except KeyboardInterrupt:
+            pass
+        except DftcError as error:
+            if interrupts.status is None:
+                print(f'{command}: error: {error}', file=sys.stderr)
+                return 2
+    print(f'{command}: interrupted', file=sys.stderr)
+    return interrupts.status or 130
 
 
 if __name__ == '__main__':

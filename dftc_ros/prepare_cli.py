@@ -4,6 +4,7 @@ from pathlib import Path
 import time
 
 from dftc_ros.core.prepare import PreparedCache
+from dftc_ros.core.resources import estimate_object
 from dftc_ros.core.scene import find_scene, load_scene
 from dftc_ros.core.world import plan_scene, prepare_scene
 
@@ -49,6 +50,8 @@ def run(args) -> int:
     cache = PreparedCache(root, enabled=not args.no_cache)
     start = time.perf_counter()
     plan = plan_scene(scene)
+    for spec in scene.objects:  # what each build will take, judged before any work
+        print(f'  {spec.name}: estimate {estimate_object(spec).describe()}', flush=True)
     prepared = prepare_scene(scene, cache, plan)
     print(f'scene {scene.name} ({path}): {len(prepared)} objects, '
           f'cache {cache.root if cache.enabled else "disabled"}')

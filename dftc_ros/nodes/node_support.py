@@ -28,6 +28,7 @@ from typing import Callable, Dict, Optional, TypeVar
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.scene import find_scene, load_scene, Scene
+from dftc_ros.interrupts import Interrupts
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -93,6 +94,9 @@ class InputGuard:
     logger: an rclpy logger. clock: wall seconds (monotonic), for the log throttle.
     """
 
+    #: Longest reason kept and logged per dropped message.
+    MAX_REASON_CHARACTERS = 400
+
     def __init__(self, logger, throttle_s: float = 2.0,
                  clock: Callable[[], float] = time.monotonic):
         self._logger = logger
@@ -112,6 +116,8 @@ class InputGuard:
     def drop(self, topic: str, reason: str) -> None:
         """Count a dropped message on ``topic`` and log ``reason`` (throttled per topic)."""
         self.dropped[topic] = self.dropped.get(topic, 0) + 1
+        if len(reason) > self.MAX_REASON_CHARACTERS:  # a flood of huge values: short logs
+            reason = reason[:self.MAX_REASON_CHARACTERS] + f'... ({len(reason)} characters)'
         self.last_reason[topic] = reason
         now = self._clock()
         last = self._last_log.get(topic)
@@ -190,28 +196,35 @@ def run_executable(program: str, make: Callable[[], Runnable],
                    args=None) -> int:
     """Init rclpy, build with ``make()``, spin until Ctrl-C or shutdown, clean up.
 
-    Returns the exit status: 0, or 2 when the start-up was refused (a bad scene, parameter
-    or model: the reason is printed on stderr, prefixed with ``program``).
+    Returns the exit status: 0 after a shutdown from inside, 130 after Ctrl-C (SIGINT) and
+    143 after SIGTERM (quietly, no traceback, whenever it comes: start-up included), or 2 when
+    the start-up was refused (a bad scene, parameter or model: the reason is printed on
+    stderr, prefixed with ``program``).
     """
-    rclpy.init(args=args)
-    made = None
-    try:
-        made = make()
-        spin(made)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except DftcError as error:
-        print(f'{program}: error: {error}', file=sys.stderr)
-        return 2
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C while starting up: the context was shut down under the constructor
-    finally:
-        if made is not None:
-            close(made)
-        rclpy.try_shutdown()
-    return 0
+    with Interrupts() as interrupts:
+        rclpy.init(args=args)
+        made = None
+        try:
+            made = make()
+            spin(made)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except DftcError as error:
+            if interrupts.status is None:
+                print(f'{program}: error: {error}', file=sys.stderr)
+                return 2
+        except Exception:
+            if rclpy.ok() and interrupts.status is None:
+                raise
+            # Ctrl-C while starting up: the context was shut down under the constructor
+        finally:
+            try:
+                if made is not None:
+                    close(made)
+                rclpy.try_shutdown()
+            except KeyboardInterrupt:
+                pass
+    return interrupts.status or 0
 
 
 def start_or_destroy(node, start: Callable[[], None]) -> None:

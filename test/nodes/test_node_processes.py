@@ -90,7 +90,7 @@ def test_two_processes_close_the_loop_over_dds_and_the_blobs_bounce(
     assert gap > 0.06  # further apart than their 0.06 m of diameter: separated
     assert physics.running() and collision.running()
     assert 'lockstep: no collision answer' not in physics.log()
-    assert physics.stop() == 0 and collision.stop() == 0
+    assert physics.stop() == 130 and collision.stop() == 130  # Ctrl-C: 128 + SIGINT
 
 
 def test_simulation_executable_runs_both_nodes_in_one_process(
@@ -116,7 +116,7 @@ def test_simulation_executable_runs_both_nodes_in_one_process(
                    if diagnostics_values(m, 'dftc physics'))
     assert physics['mode'] == 'lockstep' and int(physics['steps']) > 0
     assert '[collision_node]: ready' in simulation.log()
-    assert simulation.stop() == 0
+    assert simulation.stop() == 130
 
 
 def test_an_invalid_start_parameter_stops_the_executable_with_its_reason(ros_process):
