@@ -126,14 +126,14 @@ SHAPES: Dict[str, Callable[..., Surface]] = {
 #: Allowed parameters of each procedural shape: name -> (low, high, integer, length), where
 #: length is None for a number or the size of a list of numbers (each in the range).
 SHAPE_PARAMETERS: Dict[str, Dict[str, Tuple[float, float, bool, Optional[int]]]] = {
-    'sphere': {'radius': (1e-4, 1e3, False, None), 'subdivisions': (0, 7, True, None)},
+    'sphere': {'radius': (1e-4, 1e3, False, None), 'subdivisions': (0, 8, True, None)},
     'capsule': {'radius': (1e-4, 1e3, False, None), 'length': (0.0, 1e3, False, None),
                 'sections': (3, 512, True, None)},
     'box': {'extents': (1e-4, 1e3, False, 3), 'resolution': (1e-4, 1e3, False, None)},
     'torus': {'major_radius': (1e-4, 1e3, False, None), 'minor_radius': (1e-4, 1e3, False, None),
               'major_sections': (3, 2048, True, None), 'minor_sections': (3, 2048, True, None)},
     'blob': {'radius': (1e-4, 1e3, False, None), 'noise': (0.0, 0.599, False, None),
-             'seed': (0, 2 ** 31 - 1, True, None), 'subdivisions': (0, 7, True, None),
+             'seed': (0, 2 ** 31 - 1, True, None), 'subdivisions': (0, 8, True, None),
              'lobes': (1, 64, True, None)},
 }
 
