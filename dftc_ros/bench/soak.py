@@ -1,0 +1,313 @@
+"""``dftc bench soak``: the shipped scenes run for N minutes with listeners and a pose driver.
+
+Per scene (``--scenes``, default ``tool_press`` and ``default``) a physics node and a collision
+node run as two processes in a ROS domain of their own, free-running at real time. This process
+listens to every object's ``wrench``, ``dense_points``, ``surface_marker`` and ``spheres`` (so
+dense steering and the markers run too) and to ``/diagnostics``, and drives every kinematic
+object through ``pose_command`` on sim time (a slow up-and-down press into the scene).
+
+After each minute it writes one row of ``soak.csv``:
+
+* ``minute``: 1, 2, ...
+* ``rss_mb``: resident memory of all node processes together, MiB, at the end of the minute;
+* ``rtf``: simulated seconds per wall second over the minute (the slowest scene);
+* ``deadline_met``: percent of the minute's collision queries that met their deadline
+  (all scenes pooled);
+* ``dropped``: input messages the nodes dropped during the minute;
+* ``internal_errors``: callback failures the nodes logged during the minute.
+
+Targets (issue 11): RSS growth below 5 % after the first minute, internal_errors 0. The
+machine's other load is not controlled: run it on a quiet machine and say if it was not.
+"""
+
+import argparse
+import csv
+import fcntl
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Dict, List, Optional
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.scene import find_scene, load_scene
+import yaml
+
+DESCRIPTION = ('Soak: shipped scenes for N minutes with listeners and a pose driver; '
+               'per-minute RSS, real-time factor, deadlines met, drops, internal errors.')
+
+COLUMNS = ('minute', 'rss_mb', 'rtf', 'deadline_met', 'dropped', 'internal_errors')
+START_TIMEOUT_S = 1200.0
+#: Pose driver: depth (m) and period (s) of the press, commands per simulated second.
+PRESS_DEPTH_M = 0.0125
+PRESS_PERIOD_S = 4.0
+COMMAND_RATE_HZ = 100.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this benchmark's options."""
+    parser.add_argument('--minutes', type=float, default=10.0,
+                        help='minutes to run after every node is ready (default: 10)')
+    parser.add_argument('--out', required=True, help='folder for soak.csv and the node logs')
+    parser.add_argument('--scenes', nargs='+', default=['tool_press', 'default'],
+                        help='scenes to run side by side (default: tool_press default)')
+    parser.add_argument('--cache-dir', default='',
+                        help='prepared-object cache (default: $DFTC_CACHE_DIR or ~/.cache)')
+
+
+def _claim_domains(count: int) -> List[object]:
+    """Lock ``count`` ROS domain ids no dftc_ros test session holds (same lock files)."""
+    handles = []
+    for domain in range(10, 101):
+        if len(handles) == count:
+            break
+        handle = open(Path(tempfile.gettempdir()) / f'dftc_ros_test_domain_{domain}.lock', 'a')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        handles.append((domain, handle))
+    if len(handles) < count:
+        raise DftcError('bench soak: no free ROS domain id in 10..100')
+    return handles
+
+
+class _Node:
+    """One node executable of one scene, in that scene's domain."""
+
+    def __init__(self, module: str, parameters: Dict, domain: int, log_path: Path):
+        arguments = ['--ros-args']
+        for name, value in parameters.items():
+            text = yaml.safe_dump(value, default_flow_style=True).strip()
+            arguments += ['-p', f'{name}:={text[:-3].strip() if text.endswith("...") else text}']
+        import dftc_ros
+
+        root = str(Path(dftc_ros.__file__).resolve().parents[1])
+        path = [root] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]
+        env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0',
+                   PYTHONPATH=os.pathsep.join(path), ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        self.log_path = log_path
+        self._log = open(log_path, 'wb')
+        self.process = subprocess.Popen([sys.executable, '-m', module] + arguments,
+                                        stdin=subprocess.DEVNULL, stdout=self._log,
+                                        stderr=subprocess.STDOUT, env=env,
+                                        start_new_session=True)
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors='replace')
+
+    def rss_mb(self) -> float:
+        """Return the process's resident memory, MiB (0 once it ended)."""
+        try:
+            text = Path(f'/proc/{self.process.pid}/status').read_text()
+        except OSError:
+            return 0.0
+        for line in text.splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+        return 0.0
+
+    def stop(self) -> Optional[int]:
+        for sig in (signal.SIGINT, signal.SIGKILL):
+            if self.process.poll() is not None:
+                break
+            try:
+                os.killpg(self.process.pid, sig)
+                self.process.wait(timeout=15.0)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
+                pass
+        self._log.close()
+        return self.process.poll()
+
+
+class _SceneRun:
+    """The nodes of one scene, and this process's listeners and pose driver in its domain."""
+
+    def __init__(self, scene_name: str, domain: int, out: Path, cache_dir: str):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.scene = load_scene(find_scene(scene_name))
+        self.name = self.scene.name
+        common = {'scene': str(find_scene(scene_name)), 'cache_dir': cache_dir,
+                  'diagnostics_period': 1.0}
+        self.nodes = [
+            _Node('dftc_ros.nodes.collision_node', common, domain,
+                  out / f'{self.name}_collision_node.log'),
+            _Node('dftc_ros.nodes.physics_node', {**common, 'mode': 'free_running',
+                                                  'real_time_factor': 1.0},
+                  domain, out / f'{self.name}_physics_node.log')]
+        self.context = Context()
+        rclpy.init(context=self.context, args=[], domain_id=domain)
+        self.node = rclpy.create_node(f'soak_{self.name}', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.latest: Dict[str, Dict[str, str]] = {}
+        self.received = 0
+        self.commands_sent = 0
+        self.sim_time_ns = 0
+        self._listen()
+
+    def _listen(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from dftc_ros.nodes import qos
+        from geometry_msgs.msg import PoseStamped, WrenchStamped
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import PointCloud2
+        from visualization_msgs.msg import Marker, MarkerArray
+
+        def count(_message):
+            self.received += 1
+
+        def keep(message):
+            for status in message.status:
+                self.latest[status.name] = {pair.key: pair.value for pair in status.values}
+
+        n = self.node
+        n.create_subscription(DiagnosticArray, '/diagnostics', keep, qos.diagnostics_qos())
+        self.commanders = []
+        for spec in self.scene.objects:
+            name = spec.name
+            n.create_subscription(WrenchStamped, f'{name}/wrench', count, qos.state_qos())
+            n.create_subscription(PointCloud2, f'{name}/dense_points', count,
+                                  qos.dense_cloud_qos())
+            n.create_subscription(Marker, f'{name}/surface_marker', count, qos.markers_qos())
+            n.create_subscription(MarkerArray, f'{name}/spheres', count, qos.markers_qos())
+            if spec.kind == 'kinematic':
+                self.commanders.append((spec, n.create_publisher(
+                    PoseStamped, f'{name}/pose_command', qos.command_qos())))
+        self._next_command_ns = 0
+        n.create_subscription(Clock, '/clock', self._on_clock, qos.clock_qos())
+
+    def _on_clock(self, message) -> None:
+        from dftc_ros.nodes import conversions as conv
+
+        now = conv.time_to_nanoseconds(message.clock)
+        self.sim_time_ns = now
+        if now < self._next_command_ns or not self.commanders:
+            return
+        self._next_command_ns = now + int(1e9 / COMMAND_RATE_HZ)
+        t = now * 1e-9
+        depth = PRESS_DEPTH_M * (1.0 - math.cos(2.0 * math.pi * t / PRESS_PERIOD_S))
+        for spec, publisher in self.commanders:
+            x, y, z = spec.pose.position
+            pose = conv.arrays_to_pose((x, y, z - depth), spec.pose.orientation,
+                                       conv.make_header('world', now))
+            publisher.publish(pose)
+            self.commands_sent += 1
+
+    def ready(self) -> bool:
+        for node in self.nodes:
+            if node.process.poll() is not None:
+                raise DftcError(f'bench soak: {node.log_path.name} ended early:\n{node.log()}')
+        return all('ready:' in node.log() for node in self.nodes)
+
+    def spin(self, seconds: float) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def sample(self) -> Dict[str, float]:
+        """Return the cumulative counters read from the newest diagnostics."""
+        physics = self.latest.get('dftc physics', {})
+        collision = self.latest.get('dftc collision', {})
+
+        def number(values, key):
+            try:
+                return float(values.get(key, 0.0))
+            except ValueError:
+                return 0.0
+
+        queries = number(collision, 'queries')
+        return {
+            'sim_time_s': number(physics, 'sim_time_s'),
+            'queries': queries,
+            'met': queries * number(collision, 'deadline_met_percent') / 100.0,
+            'dropped': number(physics, 'dropped_messages') + number(collision,
+                                                                    'dropped_messages'),
+            'internal_errors': number(physics, 'internal_errors') + number(
+                collision, 'internal_errors'),
+            'rss_mb': sum(node.rss_mb() for node in self.nodes)}
+
+    def close(self) -> List[Optional[int]]:
+        codes = [node.stop() for node in reversed(self.nodes)]
+        self.node.destroy_node()
+        self.executor.shutdown(timeout_sec=1.0)
+        self.context.try_shutdown()
+        return codes
+
+
+def _rows(before: Dict[str, Dict], after: Dict[str, Dict], wall_s: float, minute: int):
+    queries = sum(after[s]['queries'] - before[s]['queries'] for s in after)
+    met = sum(after[s]['met'] - before[s]['met'] for s in after)
+    rtf = min((after[s]['sim_time_s'] - before[s]['sim_time_s']) / wall_s for s in after)
+    return {'minute': minute, 'rss_mb': round(sum(a['rss_mb'] for a in after.values()), 1),
+            'rtf': round(rtf, 3),
+            'deadline_met': round(100.0 * met / queries, 2) if queries else 0.0,
+            'dropped': int(round(sum(after[s]['dropped'] - before[s]['dropped'] for s in after))),
+            'internal_errors': int(round(sum(after[s]['internal_errors']
+                                             - before[s]['internal_errors'] for s in after)))}
+
+
+def run(args) -> int:
+    """Run the soak and write ``soak.csv``; print each minute and the targets."""
+    if not 0.0 < args.minutes <= 24 * 60:
+        raise DftcError(f'bench soak: --minutes {args.minutes} outside (0, 1440]')
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    domains = _claim_domains(len(args.scenes))
+    runs: List[_SceneRun] = []
+    rows = []
+    try:
+        for scene, (domain, _) in zip(args.scenes, domains):
+            runs.append(_SceneRun(scene, domain, out, args.cache_dir))
+        started = time.monotonic()
+        while not all(r.ready() for r in runs):
+            if time.monotonic() - started > START_TIMEOUT_S:
+                raise DftcError('bench soak: the nodes did not become ready in time')
+            for r in runs:
+                r.spin(0.05)
+        print(f'soak: {", ".join(r.name for r in runs)} ready after '
+              f'{time.monotonic() - started:.0f} s; running {args.minutes:g} min', flush=True)
+        minutes = max(1, int(math.ceil(args.minutes)))
+        minute_s = 60.0 * args.minutes / minutes
+        for r in runs:  # first diagnostics before the first minute starts
+            deadline = time.monotonic() + 10.0
+            while 'dftc physics' not in r.latest and time.monotonic() < deadline:
+                r.spin(0.05)
+        before = {r.name: r.sample() for r in runs}
+        mark = time.monotonic()
+        for minute in range(1, minutes + 1):
+            end = mark + minute_s
+            while time.monotonic() < end:
+                for r in runs:
+                    r.spin(0.002)
+            after = {r.name: r.sample() for r in runs}
+            now = time.monotonic()
+            row = _rows(before, after, now - mark, minute)
+            rows.append(row)
+            print('soak: ' + ', '.join(f'{k} {row[k]}' for k in COLUMNS), flush=True)
+            before, mark = after, now
+    finally:
+        codes = [code for r in runs for code in r.close()]
+        for _, handle in domains:
+            handle.close()
+    with open(out / 'soak.csv', 'w', newline='') as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    first = rows[0]['rss_mb']
+    growth = 100.0 * (max(r['rss_mb'] for r in rows[1:]) - first) / first \
+        if len(rows) > 1 and first else 0.0
+    errors = sum(r['internal_errors'] for r in rows)
+    print(f'soak: wrote {out / "soak.csv"}; RSS growth after minute 1: {growth:+.1f} % '
+          f'(target < 5 %), internal errors {errors} (target 0), listener messages '
+          f'{sum(r.received for r in runs)}, pose commands sent '
+          f'{sum(r.commands_sent for r in runs)}, node exit codes {codes} (130 = Ctrl-C)')
+    return 0

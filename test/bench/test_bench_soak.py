@@ -1,0 +1,50 @@
+"""``dftc bench soak`` writes one row per minute with exactly the issue's columns."""
+
+import argparse
+import csv
+
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dftc_ros.bench import soak  # noqa: E402, I100
+from nodes.node_scenes import tool_scene, write_scene  # noqa: E402 (test/ is on sys.path)
+
+pytestmark = [pytest.mark.ros, pytest.mark.integration]
+
+
+def test_minute_rows_are_differences_of_the_counters():
+    before = {'a': {'sim_time_s': 1.0, 'queries': 100.0, 'met': 90.0, 'dropped': 2.0,
+                    'internal_errors': 0.0, 'rss_mb': 100.0},
+              'b': {'sim_time_s': 2.0, 'queries': 50.0, 'met': 50.0, 'dropped': 0.0,
+                    'internal_errors': 1.0, 'rss_mb': 50.0}}
+    after = {'a': {'sim_time_s': 31.0, 'queries': 200.0, 'met': 180.0, 'dropped': 5.0,
+                   'internal_errors': 0.0, 'rss_mb': 110.0},
+             'b': {'sim_time_s': 14.0, 'queries': 150.0, 'met': 140.0, 'dropped': 1.0,
+                   'internal_errors': 1.0, 'rss_mb': 55.0}}
+    row = soak._rows(before, after, 60.0, 3)
+    assert tuple(row) == soak.COLUMNS
+    assert row == {'minute': 3, 'rss_mb': 165.0, 'rtf': 0.2, 'deadline_met': 90.0,
+                   'dropped': 4, 'internal_errors': 0}
+
+
+def test_a_short_soak_writes_soak_csv(tmp_path, capsys):
+    scene = write_scene(tmp_path, tool_scene())
+    parser = argparse.ArgumentParser()
+    soak.add_arguments(parser)
+    out = tmp_path / 'soak'
+    args = parser.parse_args(['--minutes', '0.1', '--out', str(out), '--scenes', str(scene),
+                              '--cache-dir', str(tmp_path / 'cache')])
+    assert soak.run(args) == 0
+    with open(out / 'soak.csv') as handle:
+        rows = list(csv.DictReader(handle))
+    assert list(rows[0]) == list(soak.COLUMNS) and len(rows) == 1
+    row = rows[0]
+    assert float(row['rss_mb']) > 50.0 and float(row['rtf']) > 0.0
+    assert int(row['internal_errors']) == 0
+    text = capsys.readouterr().out
+    assert 'RSS growth after minute 1' in text and 'node exit codes [130, 130]' in text
+    sent = int(text.split('pose commands sent ')[1].split(',')[0])
+    assert sent > 0  # the pose driver drove the tool, and the physics node took it all
+    physics_log = (out / 'test_tool_physics_node.log').read_text()
+    assert 'Traceback' not in physics_log and 'dropped a message' not in physics_log
