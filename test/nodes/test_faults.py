@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
 
-START_TIMEOUT_S = 400.0  # an upper bound only: a first start builds trees; a loaded machine is slow
+START_TIMEOUT_S = 400.0  # an upper bound only: a first start builds the trees
 
 
 class Loop:
@@ -133,6 +133,10 @@ def test_free_running_physics_first_then_restarts_and_another_scene(
     _kill(physics)
     physics = _start(ros_process, 'physics_node', scene, node_cache, **free)
     assert loop.advances(), physics.log()  # the right scene again: answers resume
+    _kill(collision)
+    assert loop.advances(wrenches=False)  # free-running: the physics goes on alone
+    collision = _start(ros_process, 'collision_node', scene, node_cache)
+    assert loop.advances(), collision.log()  # and takes the new answers
     assert ros.spin_until(lambda: loop.status('dftc collision') is not None, 10.0)
     assert loop.status('dftc collision')['internal_errors'] == '0'
     _quiet_exit(collision, signal.SIGINT, 130)
