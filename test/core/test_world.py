@@ -190,3 +190,41 @@ def test_warm_up_measures_the_query_floor_with_an_injected_clock(prepared_two_bl
     assert answer.traversal.tests == 0 and answer.interrupted
     assert answer.total_s == pytest.approx(floor, abs=3 * tick_s)
     assert world.counters.deadline_missed == 1
+
+
+def test_a_pair_subset_queries_only_those_pairs(tmp_path):
+    scene = scene_from_mapping({
+        'name': 'three', 'time_step': 1e-3, 'gravity': [0, 0, 0],
+        'contact': {'stiffness': 400.0, 'damping': 1.0},
+        'collision': {'budget_mode': 'tests', 'test_budget': 100000},
+        'objects': [blob('a', -0.04, 0.0, 1), blob('b', 0.04, 0.0, 2),
+                    blob('c', 0.0, 0.0, 3)]})
+    prepared = prepare_scene(scene, PreparedCache(tmp_path))
+    positions = [p.coarse.vertices + spec.pose.position for p, spec in
+                 zip(prepared, scene.objects)]
+    velocities = [np.zeros_like(x) for x in positions]
+    whole = CollisionWorld(scene, prepared).answer(positions, velocities)
+    assert {tuple(p) for p in whole.candidate_pairs} == {(0, 1), (0, 2), (1, 2)}
+    shard = CollisionWorld(scene, prepared, pair_subset=[('c', 'a'), (1, 2)])
+    part = shard.answer(positions, velocities)
+    assert {tuple(p) for p in part.candidate_pairs} == {(0, 2), (1, 2)}
+    assert part.contact_count > 0
+    with pytest.raises(DftcError, match='not a collision pair'):
+        CollisionWorld(scene, prepared, pair_subset=[('a', 'a')])
+    with pytest.raises(DftcError, match='object names or indices'):
+        CollisionWorld(scene, prepared, pair_subset=[('a', 'nobody')])
+
+
+def test_answers_say_the_level_they_reached(prepared_two_blobs):
+    sim = Simulation(two_blobs(), prepared_two_blobs)
+    for _ in range(60):
+        sim.cycle()
+    positions, velocities = sim.physics.coarse_states()
+    full = sim.collision.answer(positions, velocities, Budget.exhaustive())
+    assert full.contact_level == full.leaf_level and not full.root_level
+    starved = sim.collision.answer(positions, velocities, Budget.tests(0))
+    assert starved.interrupted and starved.contact_level in (-1, 0)
+    assert starved.root_level == (starved.contact_count > 0)
+    assert sim.collision.counters.root_level == int(starved.root_level)
+    stats = starved.statistics()
+    assert stats['contact_level'] == starved.contact_level and 'response_skipped_rows' in stats

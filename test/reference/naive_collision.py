@@ -166,9 +166,31 @@ def traversal_leaf_pairs(tree_a, centers_a, radii_a, tree_b, centers_b, radii_b)
 # --------------------------------------------------------------------------------------------
 # Penalty response reference (Eq. 11 with the averaging of dftc_ros.core.collision.response).
 
+def leaves_beneath(first_child, child_count, sphere):
+    """Global leaves in the subtree of global ``sphere`` (packed first_child / child_count)."""
+    if child_count[sphere] == 0:
+        return [int(sphere)]
+    found = []
+    for k in range(child_count[sphere]):
+        found += leaves_beneath(first_child, child_count, first_child[sphere] + k)
+    return found
+
+
+def pending_depth_cap(a, b, centers, radii, first_child, child_count):
+    """Deepest any leaf pair beneath (a, b) could penetrate: h_a(n) + h_b(-n) - |O_b - O_a|."""
+    offset = centers[b] - centers[a]
+    distance = float(np.linalg.norm(offset))
+    normal = offset / distance
+    h_a = max(float(np.dot(normal, centers[u] - centers[a])) + radii[u]
+              for u in leaves_beneath(first_child, child_count, a))
+    h_b = max(float(np.dot(-normal, centers[v] - centers[b])) + radii[v]
+              for v in leaves_beneath(first_child, child_count, b))
+    return h_a + h_b - distance
+
+
 def penalty_forces(contacts, centers, radii, owner, assoc, vertex_owner, positions,
                    stiffness, damping=0.0, velocities=None, centers_of_mass=None,
-                   averaging=True):
+                   averaging=True, depth_caps=None):
     """Per-vertex penalty forces, written as plainly as possible.
 
     contacts: list of (sphere a, sphere b) global sphere indices (a from the first object).
@@ -178,14 +200,17 @@ def penalty_forces(contacts, centers, radii, owner, assoc, vertex_owner, positio
     stiffness: N/m; damping: N s/m (along the normal, only with velocities (M, 3) m/s).
     centers_of_mass: (N, 3) used as the fallback direction for coincident centres.
     averaging: divide each contact by how many contacts share its vertices (see response).
+    depth_caps: optional list, per contact, of the largest depth it may have (None: no cap).
 
     Returns (forces (M, 3) N, list of (a, b, depth, normal, magnitude) of active contacts).
     """
     active = []
-    for a, b in contacts:
+    for index, (a, b) in enumerate(contacts):
         offset = centers[b] - centers[a]
         distance = float(np.linalg.norm(offset))
         depth = radii[a] + radii[b] - distance
+        if depth_caps is not None and depth_caps[index] is not None and depth > 0.0:
+            depth = min(depth, depth_caps[index])
         if depth <= 0.0:
             continue
         if distance > 0.0:

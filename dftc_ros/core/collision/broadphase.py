@@ -168,11 +168,67 @@ def object_boxes(trees: TreeSet, out: Optional[tuple] = None):
     return out
 
 
+@njit(cache=True, nogil=True)
+def candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upper, order,
+                     out):
+    """Boxes around every object's spheres, sweep and prune on x, sorted pairs: one call.
+
+    centers (S, 3), radii (S,) float64 metres; sphere_offsets (N + 1,) int64; margin: metres;
+    allowed: (N, N) bool; lower, upper: (N, 3) float64 scratch; order: (N,) int64 scratch;
+    out: (C, 2) int32. Returns the number of pairs (may exceed C: call again with room for
+    all), or -1 when a sphere is not finite. Pairs are (i < j), sorted lexicographically.
+    """
+    n = sphere_offsets.shape[0] - 1
+    for o in range(n):
+        for axis in range(3):
+            lower[o, axis] = np.inf
+            upper[o, axis] = -np.inf
+        for s in range(sphere_offsets[o], sphere_offsets[o + 1]):
+            r = radii[s]
+            if not np.isfinite(r):
+                return -1
+            for axis in range(3):
+                c = centers[s, axis]
+                if not np.isfinite(c):
+                    return -1
+                if c - r < lower[o, axis]:
+                    lower[o, axis] = c - r
+                if c + r > upper[o, axis]:
+                    upper[o, axis] = c + r
+        for axis in range(3):
+            lower[o, axis] -= margin
+            upper[o, axis] += margin
+    for o in range(n):   # insertion sort by lower x: nearly sorted from one cycle to the next
+        order[o] = o
+    for p in range(1, n):
+        item = order[p]
+        q = p - 1
+        while q >= 0 and lower[order[q], 0] > lower[item, 0]:
+            order[q + 1] = order[q]
+            q -= 1
+        order[q + 1] = item
+    count = sweep_and_prune(lower, upper, order, allowed, out)
+    if count > out.shape[0]:
+        return count
+    for p in range(1, count):   # sort the pairs (i, j) lexicographically
+        a = out[p, 0]
+        b = out[p, 1]
+        q = p - 1
+        while q >= 0 and (out[q, 0] > a or (out[q, 0] == a and out[q, 1] > b)):
+            out[q + 1, 0] = out[q, 0]
+            out[q + 1, 1] = out[q, 1]
+            q -= 1
+        out[q + 1, 0] = a
+        out[q + 1, 1] = b
+    return count
+
+
 class BroadPhase:
     """Candidate pairs of one TreeSet, cycle after cycle, without per-call set-up.
 
     The allowed-pair matrix and the output buffers are built once; :meth:`pairs` then costs
-    one box kernel and one sweep. Results equal :func:`candidate_pairs` with ``'aabb'``.
+    one kernel call (boxes, sweep and prune over an insertion-sorted x order, sorted pairs).
+    Results equal :func:`candidate_pairs` with ``'aabb'``.
     trees: the TreeSet; allowed_pairs: (P, 2) int or None (every pair); margin: metres.
     """
 
@@ -186,21 +242,19 @@ class BroadPhase:
         self._lower = np.empty((count, 3))
         self._upper = np.empty((count, 3))
         self._out = np.zeros((max(4 * count, 16), 2), dtype=np.int32)
+        self._order = np.zeros(count, dtype=np.int64)
 
     def pairs(self) -> np.ndarray:
         """Find the candidate object pairs of the current spheres: (Q, 2) int32, i < j, sorted."""
         t = self.trees
-        tree_boxes(t.centers, t.radii, t.packed.sphere_offsets, self._lower, self._upper)
-        if not (np.isfinite(self._lower).all() and np.isfinite(self._upper).all()):
+        found = candidate_kernel(t.centers, t.radii, t.packed.sphere_offsets, self.margin,
+                                 self.allowed, self._lower, self._upper, self._order,
+                                 self._out)
+        if found < 0:
             raise DftcError('sphere boxes are not finite: check the sphere update')
-        lower = self._lower - self.margin if self.margin else self._lower
-        upper = self._upper + self.margin if self.margin else self._upper
-        order = np.argsort(lower[:, 0], kind='stable')
-        found = sweep_and_prune(lower, upper, order, self.allowed, self._out)
         if found > self._out.shape[0]:
             self._out = np.zeros((found, 2), dtype=np.int32)
-            sweep_and_prune(lower, upper, order, self.allowed, self._out)
-        out = self._out[:found].copy()
-        if found > 1:
-            out = out[np.lexsort((out[:, 1], out[:, 0]))]
-        return out
+            found = candidate_kernel(t.centers, t.radii, t.packed.sphere_offsets, self.margin,
+                                     self.allowed, self._lower, self._upper, self._order,
+                                     self._out)
+        return self._out[:found].copy()

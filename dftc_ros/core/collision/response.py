@@ -2,7 +2,8 @@
 
 Every contact is a sphere pair (s_a of object a, s_b of object b): the COLLISIONLIST leaf pairs
 and, after an interrupt, the untested PAIRLIST pairs (assumed colliding, but a pending pair
-contributes only if its spheres really overlap). For an overlapping pair
+contributes only if its spheres really overlap, and never deeper than the leaves beneath it
+could: :mod:`dftc_ros.core.collision.pending_bound`). For an overlapping pair
 
     depth = r_a + r_b - |O_b - O_a|   (metres),   n = (O_b - O_a) / |O_b - O_a|   (Eq. 11)
 
@@ -18,12 +19,19 @@ force is split evenly over its V_i and divided by its *sharing* -- the mean, ove
 V_i, of how many active contacts use each vertex. When several contacts land on the same
 vertices this is exactly the average the paper asks for; the forces on the two objects stay
 equal and opposite contact by contact. ``averaging=False`` sums instead.
+
+Cost: PAIRLIST can hold 10^5 rows, so the response can run under the query's deadline: it
+takes the leaf pairs first, then PAIRLIST from its end (the deepest generation: most refined,
+cheapest to bound) to its start, reads the clock every 32 rows and skips the rest once the
+time is out (``ContactResponse.skipped_rows`` counts them).
 """
 
 import math
 import time
 from typing import NamedTuple, Optional
 
+from dftc_ros.core.collision.clock import new_timer, time_left
+from dftc_ros.core.collision.pending_bound import pending_depth_bound
 from dftc_ros.core.collision.traversal import TraversalResult, TreeSet
 from dftc_ros.core.errors import DftcError
 from numba import njit
@@ -31,12 +39,21 @@ import numpy as np
 
 
 @njit(cache=True, nogil=True)
-def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
-                   velocities, use_velocity, stiffness, damping, centers_of_mass, averaging,
-                   depth, normal, magnitude, active, uses, forces):
+def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
+                   assoc_vertices, velocities, use_velocity, stiffness, damping,
+                   centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces,
+                   leaf_order, leaf_start, leaf_stop, timer, reserve):
     """Compute Eq. 11 penalty forces of sphere-pair contacts and spread them on coarse vertices.
 
-    rows: (K, 3) int32 -- (sphere a, sphere b, object pair), global sphere indices.
+    collisions: (C, 3) int32 -- COLLISIONLIST; pending: (Q, 3) int32 -- PAIRLIST rows used
+        (assumed colliding); both (sphere a, sphere b, object pair), global sphere indices.
+        Processed in this order: every COLLISIONLIST row (leaf level), then PAIRLIST from
+        its end (the deepest, most refined generation) to its start.
+    rows: (C + Q, 3) int32 out -- the rows in processing order.
+    leaf_order, leaf_start, leaf_stop: the TreeSet's leaf ranges: a pending row's depth is
+        capped by :func:`~dftc_ros.core.collision.pending_bound.pending_depth_bound`.
+    timer: clock timer (:mod:`dftc_ros.core.collision.clock`); every 32 rows the kernel
+        stops when less than ``reserve`` seconds are left: later rows are skipped.
     centers: (S, 3) float64, metres; radii: (S,) float64, metres.
     owner: (S,) int32 -- object of each sphere.
     assoc_start: (S + 1,) int64; assoc_vertices: (A,) int32 -- V_i, global vertex indices.
@@ -49,17 +66,34 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
     active: (K,) bool out -- spheres overlap (depth > 0).
     uses: (M,) float64 scratch out -- active contacts using each vertex.
     forces: (M, 3) float64 out, N -- force on every coarse vertex.
+
+    Returns the number of rows processed (the first ones of ``rows``).
     """
-    count = rows.shape[0]
+    collision_count = collisions.shape[0]
+    pending_count = pending.shape[0]
+    count = collision_count + pending_count
     for v in range(forces.shape[0]):
         uses[v] = 0.0
         forces[v, 0] = 0.0
         forces[v, 1] = 0.0
         forces[v, 2] = 0.0
+    processed = count
     for k in range(count):
-        a = rows[k, 0]
-        b = rows[k, 1]
-        pair = rows[k, 2]
+        if (k & 31) == 0 and k > 0 and time_left(timer, reserve) < reserve:
+            processed = k
+            break
+        if k < collision_count:
+            a = collisions[k, 0]
+            b = collisions[k, 1]
+            pair = collisions[k, 2]
+        else:
+            q = pending_count - 1 - (k - collision_count)
+            a = pending[q, 0]
+            b = pending[q, 1]
+            pair = pending[q, 2]
+        rows[k, 0] = a
+        rows[k, 1] = b
+        rows[k, 2] = pair
         dx = centers[b, 0] - centers[a, 0]
         dy = centers[b, 1] - centers[a, 1]
         dz = centers[b, 2] - centers[a, 2]
@@ -90,6 +124,21 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
                 normal[k, 0] = 0.0
                 normal[k, 1] = 0.0
                 normal[k, 2] = 1.0
+        if k >= collision_count:
+            # untested pair: no deeper than its leaves could be (pending_bound)
+            bound = pending_depth_bound(a, b, normal[k, 0], normal[k, 1], normal[k, 2],
+                                        distance, centers, radii, leaf_order, leaf_start,
+                                        leaf_stop)
+            if bound < d:
+                d = bound
+                depth[k] = d
+            if d <= 0.0:
+                active[k] = False
+                normal[k, 0] = 0.0
+                normal[k, 1] = 0.0
+                normal[k, 2] = 0.0
+                magnitude[k] = 0.0
+                continue
         f = stiffness[pair] * d
         if use_velocity and damping[pair] > 0.0:
             closing = 0.0
@@ -109,7 +158,9 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
         for s in (a, b):
             for j in range(assoc_start[s], assoc_start[s + 1]):
                 uses[assoc_vertices[j]] += 1.0
-    for k in range(count):
+    for k in range(processed, count):
+        active[k] = False
+    for k in range(processed):
         if not active[k]:
             continue
         a = rows[k, 0]
@@ -135,7 +186,7 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
                 forces[v, 0] += share * normal[k, 0]
                 forces[v, 1] += share * normal[k, 1]
                 forces[v, 2] += share * normal[k, 2]
-    return count
+    return processed
 
 
 @njit(cache=True, nogil=True)
@@ -215,35 +266,39 @@ def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, ve
 
 
 @njit(cache=True, nogil=True)
-def response_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, vertex_offsets,
-                    vertex_owner, positions, velocities, use_velocity, stiffness, damping,
-                    centers_of_mass, com_given, averaging, collision_count, depth, normal,
-                    magnitude, active, uses, forces, net_force, net_torque, pair_force,
-                    pair_max_depth, contacts, from_pending, in_contact):
+def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
+                    assoc_vertices, vertex_offsets, vertex_owner, positions, velocities,
+                    use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
+                    depth, normal, magnitude, active, uses, forces, net_force, net_torque,
+                    pair_force, pair_max_depth, contacts, from_pending, in_contact,
+                    leaf_order, leaf_start, leaf_stop, timer, reserve):
     """Run the whole response in one call (see the three kernels it chains).
 
-    Returns (code, value): (0, active rows) on success; (1, row) when positions row is not
-    finite, (2, row) for velocities, (3, -1) when a force came out non-finite.
+    Returns (code, value, processed): (0, active rows, rows processed) on success; (1, row,
+    0) when positions row is not finite, (2, row, 0) for velocities, (3, -1, 0) when a force
+    came out non-finite. Rows past ``processed`` were skipped: the timer ran out.
     """
     row = first_non_finite(positions)
     if row >= 0:
-        return 1, row
+        return 1, row, 0
     if use_velocity:
         row = first_non_finite(velocities)
         if row >= 0:
-            return 2, row
+            return 2, row, 0
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
-    penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, velocities,
-                   use_velocity, stiffness, damping, centers_of_mass, averaging, depth,
-                   normal, magnitude, active, uses, forces)
+    processed = penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
+                               assoc_vertices, velocities, use_velocity, stiffness, damping,
+                               centers_of_mass, averaging, depth, normal, magnitude, active,
+                               uses, forces, leaf_order, leaf_start, leaf_stop, timer,
+                               reserve)
     kept = summary_kernel(rows, depth, normal, magnitude, active, forces, positions,
-                          vertex_owner, centers_of_mass, collision_count, uses, net_force,
+                          vertex_owner, centers_of_mass, collisions.shape[0], uses, net_force,
                           net_torque, pair_force, pair_max_depth, contacts, from_pending,
                           in_contact)
     if first_non_finite(forces) >= 0 or first_non_finite(net_torque) >= 0:
-        return 3, -1
-    return 0, kept
+        return 3, -1, 0
+    return 0, kept, processed
 
 
 class ContactResponse(NamedTuple):
@@ -265,6 +320,8 @@ class ContactResponse(NamedTuple):
     traversal: the :class:`TraversalResult` the contacts came from.
     response_s: seconds spent here (perf_counter).
     vertex_offsets, sphere_offsets, sphere_owner: the TreeSet's numbering (for the views).
+    skipped_rows: COLLISIONLIST + PAIRLIST rows left out because the deadline came (the
+        rows are taken leaf pairs first, then PAIRLIST deepest first).
     """
 
     vertex_forces: np.ndarray
@@ -284,6 +341,7 @@ class ContactResponse(NamedTuple):
     vertex_offsets: np.ndarray
     sphere_offsets: np.ndarray
     sphere_owner: np.ndarray
+    skipped_rows: int = 0
 
     def forces_of(self, obj: int) -> np.ndarray:
         """(M_o, 3) float64 view, N: coarse vertex forces of object ``obj``."""
@@ -302,6 +360,8 @@ class ContactResponse(NamedTuple):
 
 
 _SCALAR_ARRAYS = {}
+_NO_ROWS = np.zeros((0, 3), dtype=np.int32)
+_NO_TIMER = new_timer()   # no clock: every row is processed
 
 
 def _per_pair(values, pairs: np.ndarray, pair_count: int, name: str) -> np.ndarray:
@@ -362,7 +422,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
                      centers_of_mass: Optional[np.ndarray] = None,
                      include_pending: bool = True, averaging: bool = True,
                      sphere_centers: Optional[np.ndarray] = None,
-                     sphere_radii: Optional[np.ndarray] = None) -> ContactResponse:
+                     sphere_radii: Optional[np.ndarray] = None,
+                     timer: Optional[np.ndarray] = None,
+                     reserve_s: float = 0.0) -> ContactResponse:
     """Turn a traversal answer into per-coarse-vertex penalty forces (Eq. 11).
 
     trees: the TreeSet the traversal ran on (its current spheres are used unless
@@ -378,6 +440,10 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     centers_of_mass: (N, 3) metres; default: mean of each object's coarse vertices.
     include_pending: use the PAIRLIST left by an interrupt (where it overlaps).
     averaging: see the module docstring; False sums the contacts.
+    timer: a running deadline (:func:`dftc_ros.core.collision.clock.start_timer`): rows are
+        processed leaf pairs first, then PAIRLIST deepest first, and the rest is skipped
+        (counted in ``skipped_rows``) once less than ``reserve_s`` seconds are left. None:
+        every row.
     """
     started = time.perf_counter()
     centers = trees.centers if sphere_centers is None else sphere_centers
@@ -405,11 +471,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     else:
         centers_of_mass = np.empty((objects, 3))
     collisions = traversal.collisions
-    if include_pending and traversal.pending.shape[0]:
-        rows = np.concatenate([collisions, traversal.pending])
-    else:
-        rows = collisions
-    count = rows.shape[0]
+    pending = traversal.pending if include_pending else _NO_ROWS
+    count = collisions.shape[0] + pending.shape[0]
+    rows = np.empty((count, 3), dtype=np.int32)
     vertices = positions.shape[0]
     depth = np.empty(count)
     normal = np.empty((count, 3))
@@ -424,12 +488,14 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     net_torque = np.empty((objects, 3))
     pair_force = np.empty((pair_count, 3))
     pair_max_depth = np.empty(pair_count)
-    code, kept = response_kernel(
-        rows, centers, radii, packed.owner, packed.assoc_start,
+    code, kept, processed = response_kernel(
+        collisions, pending, rows, centers, radii, packed.owner, packed.assoc_start,
         packed.assoc_vertices, packed.vertex_offsets, packed.vertex_owner, positions,
         velocities, use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
-        collisions.shape[0], depth, normal, magnitude, active, uses, forces, net_force,
-        net_torque, pair_force, pair_max_depth, contacts, from_pending, in_contact)
+        depth, normal, magnitude, active, uses, forces, net_force, net_torque, pair_force,
+        pair_max_depth, contacts, from_pending, in_contact, packed.leaf_order,
+        packed.leaf_start, packed.leaf_stop, _NO_TIMER if timer is None else timer,
+        float(reserve_s))
     if code == 1:
         raise _not_finite(trees, kept, 'coarse positions')
     if code == 2:
@@ -444,4 +510,4 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
         pair_force=pair_force, pair_max_depth=pair_max_depth, vertex_in_contact=in_contact,
         traversal=traversal, response_s=time.perf_counter() - started,
         vertex_offsets=packed.vertex_offsets, sphere_offsets=packed.sphere_offsets,
-        sphere_owner=packed.owner)
+        sphere_owner=packed.owner, skipped_rows=int(count - processed))

@@ -1,9 +1,10 @@
-"""Time-critical, interruptible sphere-tree traversal (paper Sec. 4.2, Fig. 7).
+"""Time-critical, interruptible sphere-tree traversal (paper Sec. 4.2, Fig. 7): the driver.
 
-All objects' trees are packed into one set of global arrays (:class:`TreeSet`); a sphere is
-named by its *global* index ``sphere_offsets[object] + local index``. One traversal handles
-every candidate object pair at once: their root pairs start in a single FIFO (PAIRLIST), so the
-budget is shared fairly, level by level (generation by generation) over all pairs.
+All objects' trees are packed into one set of global arrays (:class:`TreeSet`, in
+:mod:`~dftc_ros.core.collision.tree_set`); the kernels are in
+:mod:`~dftc_ros.core.collision.traversal_kernels`. One traversal handles every candidate object
+pair at once: their root pairs start in a single FIFO (PAIRLIST), so the budget is shared
+fairly, level by level (generation by generation) over all pairs.
 
 Per popped pair ``(p1, p2)`` the kernel counts one sphere test; if the spheres overlap:
 
@@ -15,12 +16,19 @@ Per popped pair ``(p1, p2)`` the kernel counts one sphere test; if the spheres o
   children gives the same pairs one redundant test earlier.
 
 Budgets (:class:`Budget`): exhaustive (run to the end, the reference), a deterministic count of
-sphere tests (exact, reproducible) or wall-clock seconds. There is no clock inside numba code,
-so the wall-clock mode runs the kernel in bounded chunks from a Python driver: each chunk gets a
-test allowance sized from the measured test rate so that it ends well before the deadline (at
-least ``min_chunk_tests``, at most ``max_chunk_tests``), and the driver stops when no time is
-left after a learned reserve for packaging the answer (which grows with the PAIRLIST). The
-overshoot is thus bounded by one minimal chunk plus one kernel call. The clock is injectable.
+sphere tests (exact, reproducible) or seconds on a clock:
+
+- the wall clock (``time.perf_counter``, the default) or the thread's CPU clock
+  (``time.thread_time``, :meth:`Budget.cpu`): the kernel reads that clock itself
+  (:mod:`~dftc_ros.core.collision.clock`) every ``check_every`` tests and stops as soon as the
+  time left is below the reserve for packaging (and, in a whole query, the response):
+  ``reserve_fixed + reserve_row * rows`` for the rows then in PAIRLIST + COLLISIONLIST;
+- any other callable (an injected clock, for deterministic tests): the kernel runs in bounded
+  chunks from a Python driver, each chunk sized from the measured test rate so that it ends
+  well before the deadline (at least ``min_chunk_tests``, at most ``max_chunk_tests``).
+
+The packaging reserve is learned as the p90 of the last 32 runs (capped), so one preempted run
+cannot inflate it (:class:`~dftc_ros.core.collision.reserve.RobustReserve`).
 
 On an interrupt the pairs still queued are returned as ``pending`` (PAIRLIST: assumed colliding,
 see :mod:`dftc_ros.core.collision.response`). ``order='depth_first'`` runs the same kernel
@@ -32,359 +40,29 @@ moves the queued rows to the front, and when they fill it the driver doubles it,
 ``max_queue`` entries; past that limit the traversal stops as if interrupted (reason
 ``'queue_limit'``), so memory stays bounded. COLLISIONLIST grows the same way. A pair that finds
 no room is put back untested, so the answer never depends on the capacities. The peak PAIRLIST
-size of every run is reported.
+size of every run is reported. A result's ``collisions`` and ``pending`` are the lists
+themselves (no copy): the next run takes fresh lists.
 """
 
 import time
-from typing import Callable, NamedTuple, Optional, Sequence
+from typing import Callable, NamedTuple, Optional
 
+from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, kernel_clock,
+                                           measure_read_cost, new_timer, NO_KERNEL_CLOCK,
+                                           start_timer, TIMER_READS)
+from dftc_ros.core.collision.reserve import RobustReserve
+from dftc_ros.core.collision.traversal_kernels import (  # noqa: F401 (re-exported)
+    breadth_first_chunk, breadth_first_timed, CHECK_EVERY, COUNTER_COLLISIONS, COUNTER_HEAD,
+    COUNTER_LENGTH, COUNTER_PEAK, COUNTER_TAIL, COUNTER_TESTS, depth_first_chunk,
+    depth_first_timed, FINISH_ROWS, INDEX_DTYPE, OFFSET_DTYPE, ORDERS, REAL_DTYPE, REASONS,
+    start_kernel, STATUS_BUDGET, STATUS_COLLISIONS_FULL, STATUS_DEADLINE, STATUS_DONE,
+    STATUS_QUEUE_FULL)
+from dftc_ros.core.collision.tree_set import PackedTrees, TreeSet  # noqa: F401 (re-exported)
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.spheretree.layout import SphereTree, validate_tree
 from numba import njit
 import numpy as np
 
-INDEX_DTYPE = np.int32
-OFFSET_DTYPE = np.int64
-REAL_DTYPE = np.float64
-
-# Kernel return codes.
-STATUS_DONE = 0             # PAIRLIST is empty: the answer is complete
-STATUS_BUDGET = 1           # the chunk's test allowance is used up
-STATUS_QUEUE_FULL = 2       # the next expansion does not fit into the queue
-STATUS_COLLISIONS_FULL = 3  # the next leaf pair does not fit into COLLISIONLIST
-
-# Slots of the int64 ``counters`` array shared by the kernel and its driver.
-COUNTER_HEAD = 0        # queue row of the first queued pair
-COUNTER_TAIL = 1        # queue row after the last queued pair
-COUNTER_PEAK = 2        # largest queue size seen
-COUNTER_TESTS = 3       # sphere tests done
-COUNTER_COLLISIONS = 4  # entries in COLLISIONLIST
-COUNTER_LENGTH = 5
-
-ORDERS = ('breadth_first', 'depth_first')
-REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
 _UNLIMITED = np.iinfo(np.int64).max
-FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + rows copied / FINISH_ROWS)
-
-
-@njit(cache=True, nogil=True, inline='always')
-def _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-              collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-              depth_first):
-    capacity = queue.shape[0]
-    collision_capacity = collisions.shape[0]
-    head = counters[0]
-    tail = counters[1]
-    peak = counters[2]
-    found = counters[4]
-    done = 0
-    status = STATUS_DONE
-    while head < tail:
-        if done >= max_tests:
-            status = STATUS_BUDGET
-            break
-        if not depth_first and head > 0 and (capacity - tail) < 64 * max_children:
-            for i in range(tail - head):  # move the queued rows to the front
-                queue[i, 0] = queue[head + i, 0]
-                queue[i, 1] = queue[head + i, 1]
-                queue[i, 2] = queue[head + i, 2]
-                second_descends[i] = second_descends[head + i]
-            tail -= head
-            head = 0
-        # tests that surely fit: each pushes at most max_children rows and one collision
-        safe = min((capacity - tail) // max_children, collision_capacity - found,
-                   max_tests - done)
-        checked = safe <= 0
-        if checked:
-            safe = 1
-        stop = done + safe
-        while head < tail and done < stop:
-            if depth_first:
-                tail -= 1
-                slot = tail
-            else:
-                slot = head
-                head += 1
-            sa = queue[slot, 0]
-            sb = queue[slot, 1]
-            done += 1
-            dx = centers[sa, 0] - centers[sb, 0]
-            dy = centers[sa, 1] - centers[sb, 1]
-            dz = centers[sa, 2] - centers[sb, 2]
-            reach = radii[sa] + radii[sb]
-            if dx * dx + dy * dy + dz * dz > reach * reach:
-                continue
-            count_a = child_count[sa]
-            count_b = child_count[sb]
-            pair = queue[slot, 2]
-            if count_a == 0 and count_b == 0:
-                if checked and found >= collision_capacity:
-                    status = STATUS_COLLISIONS_FULL
-                    break
-                collisions[found, 0] = sa
-                collisions[found, 1] = sb
-                collisions[found, 2] = pair
-                found += 1
-            else:
-                # Fig. 7: the pair's second sphere descends, its children take the first slot
-                # (so the other tree descends next); a leaf second lets the first descend
-                flag = second_descends[slot]
-                descend_b = count_b > 0 if flag else count_a == 0
-                # when p.2 descends the roles swap (the flag flips); when p.1 does they stay
-                if descend_b == (flag == 1):
-                    next_flag = 1 - flag
-                else:
-                    next_flag = flag
-                if descend_b:
-                    count = count_b
-                    first = first_child[sb]
-                else:
-                    count = count_a
-                    first = first_child[sa]
-                if checked and tail + count > capacity:
-                    status = STATUS_QUEUE_FULL
-                    break
-                for k in range(count):
-                    # depth-first pushes the last child first: the first child pops first
-                    child = first + (count - 1 - k if depth_first else k)
-                    if descend_b:
-                        queue[tail, 0] = sa
-                        queue[tail, 1] = child
-                    else:
-                        queue[tail, 0] = child
-                        queue[tail, 1] = sb
-                    queue[tail, 2] = pair
-                    second_descends[tail] = next_flag
-                    tail += 1
-                pair_pushed[pair] += count
-                if tail - head > peak:
-                    peak = tail - head
-            deepest = level[sa] if level[sa] > level[sb] else level[sb]
-            if deepest > pair_level[pair]:
-                pair_level[pair] = deepest
-        if status != STATUS_DONE:
-            # no room: give the pair back untested, so capacities never change the answer
-            done -= 1
-            if depth_first:
-                tail += 1
-            else:
-                head -= 1
-            break
-    counters[0] = head
-    counters[1] = tail
-    counters[2] = peak
-    counters[3] += done
-    counters[4] = found
-    return status
-
-
-@njit(cache=True, nogil=True)
-def breadth_first_chunk(first_child, child_count, level, centers, radii, queue,
-                        second_descends, collisions, counters, pair_pushed, pair_level,
-                        max_tests, max_children):
-    """Pop and test up to ``max_tests`` queued sphere pairs, FIFO (one bounded chunk).
-
-    first_child: (S,) int32 -- global index of the first child, -1 for a leaf.
-    child_count: (S,) int32 -- number of children.
-    level: (S,) int32 -- depth of each sphere in its own tree.
-    centers: (S, 3) float64, metres; radii: (S,) float64, metres -- current spheres.
-    queue: (C, 3) int32 -- rows head..tail-1 are queued: (sphere of the pair's first object,
-        sphere of its second object, object pair).
-    second_descends: (C,) uint8 -- per queue row, 1 when the second column is Fig. 7's p.2
-        (the sphere that descends next), 0 when the first column is.
-    collisions: (K, 3) int32 -- COLLISIONLIST rows, same layout as the queue.
-    counters: (5,) int64 -- head, tail, peak, tests, collisions (updated in place).
-    pair_pushed: (P,) int64 -- pairs queued by each object pair's expansions (in place).
-    pair_level: (P,) int32 -- deepest sphere level found overlapping per pair (in place).
-    max_tests: int -- test allowance of this chunk.
-    max_children: int >= 1 -- largest child_count of any sphere.
-
-    Returns one of the STATUS_* codes. Runs of tests that surely fit are done without room
-    checks; near the end of the queue the queued rows move to the front, and a pair that needs
-    room that is not there is put back untested, so the sequence of tests never depends on
-    the capacities.
-    """
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                     False)
-
-
-@njit(cache=True, nogil=True)
-def depth_first_chunk(first_child, child_count, level, centers, radii, queue,
-                      second_descends, collisions, counters, pair_pushed, pair_level,
-                      max_tests, max_children):
-    """Do what :func:`breadth_first_chunk` does with a LIFO stack (the counter-example)."""
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                     True)
-
-
-@njit(cache=True)
-def start_kernel(pairs, sphere_offsets, queue, second_descends, counters, pair_pushed,
-                 pair_level):
-    """Queue the root pair of every object pair and reset the counters.
-
-    pairs: (P, 2) int32; sphere_offsets: (N + 1,) int64; queue: (C >= P, 3) int32;
-    second_descends: (C,) uint8; counters: (5,) int64; pair_pushed: (P,) int64 out;
-    pair_level: (P,) int32 out.
-    """
-    count = pairs.shape[0]
-    for p in range(count):
-        queue[p, 0] = sphere_offsets[pairs[p, 0]]
-        queue[p, 1] = sphere_offsets[pairs[p, 1]]
-        queue[p, 2] = p
-        second_descends[p] = 1   # Fig. 7 starts with p.1 = root of a, p.2 = root of b
-        pair_pushed[p] = 0
-        pair_level[p] = -1
-    counters[0] = 0
-    counters[1] = count
-    counters[2] = count
-    counters[3] = 0
-    counters[4] = 0
-
-
-class PackedTrees(NamedTuple):
-    """Topology of all objects' sphere trees in global arrays (N objects, S spheres in all).
-
-    first_child: (S,) int32 -- global index of the first child, -1 for a leaf.
-    child_count: (S,) int32 -- number of children.
-    level: (S,) int32 -- depth of each sphere in its own tree (root 0).
-    owner: (S,) int32 -- object of each sphere.
-    sphere_offsets: (N + 1,) int64 -- first global sphere of each object, then S.
-    assoc_start: (S + 1,) int64 -- CSR offsets into assoc_vertices.
-    assoc_vertices: (K,) int32 -- V_i of each sphere as *global* coarse vertex indices.
-    assoc_rest_distance: (K,) float64, metres -- rest distance of each association.
-    vertex_offsets: (N + 1,) int64 -- first global coarse vertex of each object, then M.
-    vertex_owner: (M,) int32 -- object of each global coarse vertex.
-    """
-
-    first_child: np.ndarray
-    child_count: np.ndarray
-    level: np.ndarray
-    owner: np.ndarray
-    sphere_offsets: np.ndarray
-    assoc_start: np.ndarray
-    assoc_vertices: np.ndarray
-    assoc_rest_distance: np.ndarray
-    vertex_offsets: np.ndarray
-    vertex_owner: np.ndarray
-
-
-class TreeSet:
-    """The sphere trees of all objects of a scene plus their current spheres, packed.
-
-    trees: one :class:`SphereTree` per object (validated here).
-    coarse_vertex_counts: number of coarse vertices M_o of each object (V_i indices must be
-        below it).
-    names: optional object names used in error messages.
-
-    The current spheres live in :attr:`centers` (S, 3) float64 metres and :attr:`radii` (S,)
-    float64 metres, world frame; :meth:`centers_of` / :meth:`radii_of` return contiguous views
-    of one object's rows that a sphere-update kernel can write into directly. They start at the
-    rest spheres.
-    """
-
-    def __init__(self, trees: Sequence[SphereTree], coarse_vertex_counts: Sequence[int],
-                 names: Optional[Sequence[str]] = None):
-        if len(trees) == 0:
-            raise DftcError('TreeSet: at least one sphere tree is required')
-        if len(coarse_vertex_counts) != len(trees):
-            raise DftcError(f'TreeSet: {len(trees)} trees but {len(coarse_vertex_counts)} '
-                            'coarse vertex counts')
-        self.names = list(names) if names is not None else [f'object {i}'
-                                                            for i in range(len(trees))]
-        if len(self.names) != len(trees):
-            raise DftcError(f'TreeSet: {len(trees)} trees but {len(self.names)} names')
-        for name, tree, count in zip(self.names, trees, coarse_vertex_counts):
-            try:
-                validate_tree(tree, int(count))
-            except ValueError as error:
-                raise DftcError(f'{name}: sphere tree: {error}') from None
-        self.trees = list(trees)
-        sphere_counts = [t.sphere_count for t in trees]
-        sphere_offsets = np.zeros(len(trees) + 1, dtype=OFFSET_DTYPE)
-        sphere_offsets[1:] = np.cumsum(sphere_counts)
-        vertex_offsets = np.zeros(len(trees) + 1, dtype=OFFSET_DTYPE)
-        vertex_offsets[1:] = np.cumsum([int(c) for c in coarse_vertex_counts])
-        first_child, assoc_vertices, assoc_start = [], [], [np.zeros(1, dtype=OFFSET_DTYPE)]
-        for i, tree in enumerate(trees):
-            first_child.append(np.where(tree.first_child >= 0,
-                                        tree.first_child + sphere_offsets[i], -1))
-            assoc_vertices.append(tree.assoc_vertices.astype(np.int64) + vertex_offsets[i])
-            base = assoc_start[-1][-1]
-            assoc_start.append(tree.assoc_start[1:] + base)
-        self.packed = PackedTrees(
-            first_child=np.concatenate(first_child).astype(INDEX_DTYPE),
-            child_count=np.concatenate([t.child_count for t in trees]).astype(INDEX_DTYPE),
-            level=np.concatenate([t.level for t in trees]).astype(INDEX_DTYPE),
-            owner=np.repeat(np.arange(len(trees), dtype=INDEX_DTYPE), sphere_counts),
-            sphere_offsets=sphere_offsets,
-            assoc_start=np.concatenate(assoc_start).astype(OFFSET_DTYPE),
-            assoc_vertices=np.concatenate(assoc_vertices).astype(INDEX_DTYPE),
-            assoc_rest_distance=np.concatenate(
-                [t.assoc_rest_distance for t in trees]).astype(REAL_DTYPE),
-            vertex_offsets=vertex_offsets,
-            vertex_owner=np.repeat(np.arange(len(trees), dtype=INDEX_DTYPE),
-                                   [int(c) for c in coarse_vertex_counts]))
-        self.centers = np.ascontiguousarray(
-            np.concatenate([t.rest_centers for t in trees]), dtype=REAL_DTYPE)
-        self.radii = np.ascontiguousarray(
-            np.concatenate([t.rest_radii for t in trees]), dtype=REAL_DTYPE)
-
-    @property
-    def object_count(self) -> int:
-        return len(self.trees)
-
-    @property
-    def sphere_count(self) -> int:
-        return int(self.packed.sphere_offsets[-1])
-
-    @property
-    def vertex_count(self) -> int:
-        return int(self.packed.vertex_offsets[-1])
-
-    def sphere_range(self, obj: int) -> slice:
-        """Slice of object ``obj``'s spheres in the global arrays."""
-        return slice(int(self.packed.sphere_offsets[obj]),
-                     int(self.packed.sphere_offsets[obj + 1]))
-
-    def vertex_range(self, obj: int) -> slice:
-        """Slice of object ``obj``'s coarse vertices in the global vertex numbering."""
-        return slice(int(self.packed.vertex_offsets[obj]),
-                     int(self.packed.vertex_offsets[obj + 1]))
-
-    def centers_of(self, obj: int) -> np.ndarray:
-        """(S_o, 3) float64 view, metres: object ``obj``'s current sphere centres."""
-        return self.centers[self.sphere_range(obj)]
-
-    def radii_of(self, obj: int) -> np.ndarray:
-        """(S_o,) float64 view, metres: object ``obj``'s current sphere radii."""
-        return self.radii[self.sphere_range(obj)]
-
-    def set_spheres(self, obj: int, centers: np.ndarray, radii: np.ndarray) -> None:
-        """Copy object ``obj``'s current spheres: centers (S_o, 3), radii (S_o,), metres."""
-        rows = self.sphere_range(obj)
-        count = rows.stop - rows.start
-        centers = np.asarray(centers, dtype=REAL_DTYPE)
-        radii = np.asarray(radii, dtype=REAL_DTYPE)
-        if centers.shape != (count, 3) or radii.shape != (count,):
-            raise DftcError(f'{self.names[obj]}: spheres must be ({count}, 3) centres and '
-                            f'({count},) radii, got {centers.shape} and {radii.shape}')
-        if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(radii))):
-            raise DftcError(f'{self.names[obj]}: sphere centres and radii must be finite')
-        self.centers[rows] = centers
-        self.radii[rows] = radii
-
-    def local_index(self, spheres: np.ndarray) -> np.ndarray:
-        """Local (per-object) index of global sphere indices (any shape, int32)."""
-        spheres = np.asarray(spheres)
-        return (spheres - self.packed.sphere_offsets[self.packed.owner[spheres]]).astype(
-            INDEX_DTYPE)
-
-    def root_spheres(self):
-        """Return the current root spheres: centers (N, 3) and radii (N,), metres."""
-        roots = self.packed.sphere_offsets[:-1]
-        return self.centers[roots], self.radii[roots]
 
 
 class Budget(NamedTuple):
@@ -392,12 +70,17 @@ class Budget(NamedTuple):
 
     kind: 'exhaustive' (to the end), 'tests' (a number of sphere tests) or 'seconds'.
     value: the test count or the deadline in seconds (ignored when exhaustive).
-    clock: for 'seconds', a callable returning seconds (default ``time.perf_counter``).
+    clock: for 'seconds', a callable returning seconds (default ``time.perf_counter``);
+        ``time.perf_counter`` / ``time.monotonic`` and ``time.thread_time`` are read inside
+        the kernel, any other callable by a chunked Python driver.
+    start: for 'seconds', the clock reading the deadline counts from (default: the start
+        of the call), so a caller can hand the traversal what is left of a longer query.
     """
 
     kind: str
     value: float = 0.0
     clock: Optional[Callable[[], float]] = None
+    start: Optional[float] = None
 
     @staticmethod
     def exhaustive() -> 'Budget':
@@ -415,6 +98,15 @@ class Budget(NamedTuple):
             raise DftcError(f'deadline must be a positive finite number of seconds, '
                             f'got {deadline!r}')
         return Budget('seconds', float(deadline), clock)
+
+    @staticmethod
+    def cpu(deadline: float) -> 'Budget':
+        """Seconds of this thread's CPU time (preemption by other processes not counted)."""
+        return Budget.seconds(deadline, time.thread_time)
+
+    def counted_from(self, start: float) -> 'Budget':
+        """Return the same budget with its deadline counted from clock reading ``start``."""
+        return self._replace(start=float(start))
 
 
 class TraversalResult(NamedTuple):
@@ -437,6 +129,9 @@ class TraversalResult(NamedTuple):
     deadline_s: the deadline in seconds, or None.
     overshoot_s: max(0, elapsed_s - deadline_s), 0 without a deadline.
     chunks: kernel calls made.
+    clock: 'kernel' (the kernel read the clock), 'driver' (chunked, injected clock) or ''
+        (no deadline).
+    clock_reads: clock reads made by the kernel.
     """
 
     pairs: np.ndarray
@@ -454,6 +149,8 @@ class TraversalResult(NamedTuple):
     deadline_s: Optional[float]
     overshoot_s: float
     chunks: int
+    clock: str = ''
+    clock_reads: int = 0
 
     @property
     def pair_tests(self) -> np.ndarray:
@@ -528,12 +225,14 @@ class Traverser:
     max_chunk_tests: largest test allowance of one chunk in the wall-clock mode.
     chunk_fraction: share of the time left that one chunk may use (0 < f < 1).
     test_rate: initial estimate of sphere tests per second (refined from every timed chunk).
+    check_every: sphere tests between two clock reads of the in-kernel deadline.
     """
 
     def __init__(self, trees: TreeSet, order: str = 'breadth_first',
                  initial_capacity: int = 4096, max_queue: int = 1 << 22,
                  min_chunk_tests: int = 64, max_chunk_tests: int = 8192,
-                 chunk_fraction: float = 0.6, test_rate: float = 2.0e7):
+                 chunk_fraction: float = 0.6, test_rate: float = 2.0e7,
+                 check_every: int = CHECK_EVERY):
         if order not in ORDERS:
             raise DftcError(f'traversal order {order!r} unknown; expected one of {ORDERS}')
         if not 0.0 < chunk_fraction < 1.0:
@@ -546,6 +245,8 @@ class Traverser:
                             f'{min_chunk_tests} and {max_chunk_tests}')
         if not np.isfinite(test_rate) or test_rate <= 0.0:
             raise DftcError(f'test_rate must be positive, got {test_rate!r}')
+        if int(check_every) != check_every or check_every < 1:
+            raise DftcError(f'check_every must be an integer >= 1, got {check_every!r}')
         self.trees = trees
         self.order = order
         self.max_queue = int(max_queue)
@@ -553,10 +254,15 @@ class Traverser:
         self.max_chunk_tests = int(max_chunk_tests)
         self.chunk_fraction = float(chunk_fraction)
         self.test_rate = float(test_rate)
-        # seconds to package an answer, per unit of (1 + queued rows / FINISH_ROWS)
-        self.finish_unit_s = 5e-6
-        self._finish_outliers = 0
+        self.check_every = int(check_every)
+        # seconds to package an answer, per unit of (1 + queued rows / FINISH_ROWS): p90 of
+        # the last 32 runs, at most 50 us
+        self.finish_reserve = RobustReserve(initial=5e-6, cap=5e-5)
         self._kernel = depth_first_chunk if order == 'depth_first' else breadth_first_chunk
+        self._timed_kernel = depth_first_timed if order == 'depth_first' \
+            else breadth_first_timed
+        self._timer = new_timer()
+        self._read_costs = {}
         self._max_children = max(1, int(trees.packed.child_count.max()))
         capacity = int(initial_capacity)
         self._queue = np.zeros((capacity, 3), dtype=INDEX_DTYPE)
@@ -577,6 +283,7 @@ class Traverser:
         if self.trees.object_count >= 2:
             self.run(np.array([[0, 1]]), Budget.exhaustive())
             self.run(np.array([[0, 1]]), Budget.seconds(1e-3))
+            self.run(np.array([[0, 1]]), Budget.cpu(1e-3))
             self.run(np.array([[0, 1]]), Budget.tests(1))
 
     def _call(self, allowance: int) -> int:
@@ -655,24 +362,41 @@ class Traverser:
                      self._second_descends, self._counters, self._pair_pushed,
                      self._pair_level)
 
-    def run(self, pairs, budget: Budget = Budget.exhaustive()) -> TraversalResult:
+    def run(self, pairs, budget: Budget = Budget.exhaustive(), reserve_fixed_s: float = 0.0,
+            reserve_row_s: float = 0.0, trusted_pairs: bool = False) -> TraversalResult:
         """Traverse every candidate object pair under one shared budget.
 
         pairs: (P, 2) int -- object pairs (a, b), a != b, each pair once.
         budget: see :class:`Budget`.
+        reserve_fixed_s, reserve_row_s: for a deadline, time the caller needs after the
+            traversal, seconds and seconds per PAIRLIST + COLLISIONLIST row (the response of
+            a whole query); the traversal's own packaging reserve is added.
+        trusted_pairs: the caller vouches that ``pairs`` is a valid (P, 2) int32 array (the
+            broad phase's output): it is not checked again.
         """
         clock = budget.clock if budget.clock is not None else time.perf_counter
-        start = clock()
-        pairs = self._pairs(pairs)
         kind = budget.kind
         if kind not in ('exhaustive', 'tests', 'seconds'):
             raise DftcError(f'budget kind {kind!r} unknown')
+        start = budget.start if budget.start is not None and kind == 'seconds' else clock()
+        if not trusted_pairs:
+            pairs = self._pairs(pairs)
         self._start(pairs)
         counters = self._counters
         chunks = 0
         reason = 'complete'
+        clock_kind = ''
+        reads = 0
         if kind == 'seconds':
-            reason, chunks = self._run_timed(start, budget.value, clock)
+            clock_id = kernel_clock(budget.clock)
+            if clock_id == NO_KERNEL_CLOCK:
+                clock_kind = 'driver'
+                reason, chunks = self._run_timed(start, budget.value, clock)
+            else:
+                clock_kind = 'kernel'
+                reason, chunks = self._run_in_kernel(start + budget.value, clock_id,
+                                                     reserve_fixed_s, reserve_row_s)
+                reads = int(self._timer[TIMER_READS])
         else:
             limit = budget.value if kind == 'tests' else _UNLIMITED
             while True:
@@ -690,13 +414,19 @@ class Traverser:
         found = int(counters[COUNTER_COLLISIONS])
         head = int(counters[COUNTER_HEAD])
         tail = int(counters[COUNTER_TAIL])
-        collisions = self._collisions[:found].copy()
+        # hand the lists over as they are and take fresh ones for the next run (no copy:
+        # PAIRLIST can hold 10^5 rows)
+        collisions = self._collisions[:found]
+        pending = self._queue[head:tail]
         queue_capacity = int(self._queue.shape[0])
-        pending = self._queue[head:tail].copy()   # rows are stored oriented: a plain copy
+        self._collisions = np.empty_like(self._collisions)
+        self._queue = np.empty_like(self._queue)
+        self._second_descends = np.empty_like(self._second_descends)
         if tail == head:
             reason = 'complete'
         end = clock()
-        self._learn_finish(end - finish_start, tail - head + found)
+        rows = tail - head + found
+        self.finish_reserve.add((end - finish_start) / (1.0 + rows / FINISH_ROWS))
         elapsed = end - start
         deadline = budget.value if kind == 'seconds' else None
         return TraversalResult(
@@ -707,23 +437,51 @@ class Traverser:
             interrupted=tail > head, reason=reason, order=self.order,
             elapsed_s=float(elapsed), deadline_s=deadline,
             overshoot_s=float(max(0.0, elapsed - deadline)) if deadline is not None else 0.0,
-            chunks=chunks)
+            chunks=chunks, clock=clock_kind, clock_reads=reads)
+
+    @property
+    def finish_unit_s(self) -> float:
+        """Seconds to package an answer, per unit of (1 + rows / FINISH_ROWS) (learned)."""
+        return self.finish_reserve.value
 
     def finish_estimate(self, rows: int) -> float:
         """Estimate the seconds to package an answer of ``rows`` PAIRLIST + COLLISIONLIST rows."""
         return self.finish_unit_s * (1.0 + rows / FINISH_ROWS)
 
-    def _learn_finish(self, seconds: float, rows: int) -> None:
-        # samples over twice the estimate are taken for preemption and skipped, unless they
-        # keep coming (8 in a row): then the packaging really got slower
-        sample = seconds / (1.0 + rows / FINISH_ROWS)
-        if sample < 0.0:
-            return
-        if sample > 2.0 * self.finish_unit_s and self._finish_outliers < 8:
-            self._finish_outliers += 1
-            return
-        self._finish_outliers = 0
-        self.finish_unit_s = 0.9 * self.finish_unit_s + 0.1 * sample
+    def read_cost(self, clock_id: int) -> float:
+        """Seconds one read of kernel clock ``clock_id`` costs (measured once)."""
+        cost = self._read_costs.get(clock_id)
+        if cost is None:
+            cost = measure_read_cost(clock_id)
+            self._read_costs[clock_id] = cost
+        return cost
+
+    def _run_in_kernel(self, end: float, clock_id: int, reserve_fixed: float,
+                       reserve_row: float):
+        """Run the timed kernel until done or ``end`` (absolute, on kernel clock ``clock_id``)."""
+        packed = self.trees.packed
+        unit = self.finish_unit_s
+        fixed = unit + reserve_fixed
+        per_row = unit / FINISH_ROWS + reserve_row
+        if clock_id == CLOCK_THREAD_CPUTIME_ID:
+            # the final reading of the caller's clock is one more CPU read
+            fixed += self.read_cost(clock_id)
+        start_timer(self._timer, clock_id, end, self.read_cost(clock_id)
+                    if clock_id == CLOCK_THREAD_CPUTIME_ID else 0.0)
+        chunks = 0
+        while True:
+            status = self._timed_kernel(
+                packed.first_child, packed.child_count, packed.level, self.trees.centers,
+                self.trees.radii, self._queue, self._second_descends, self._collisions,
+                self._counters, self._pair_pushed, self._pair_level, self._max_children,
+                self._timer, fixed, per_row, self.check_every)
+            chunks += 1
+            if status == STATUS_DONE:
+                return 'complete', chunks
+            if status == STATUS_DEADLINE:
+                return 'deadline', chunks
+            if not self._grow(status):
+                return 'queue_limit', chunks
 
     def _run_timed(self, start: float, deadline: float, clock):
         counters = self._counters

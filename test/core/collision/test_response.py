@@ -1,11 +1,13 @@
 """Tests of the Eq. 11 penalty response against the reference and physical invariants."""
 
+from dftc_ros.core.collision.clock import CLOCK_MONOTONIC, new_timer, start_timer
 from dftc_ros.core.collision.response import penalty_response
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
 import numpy as np
 import pytest
-from reference.naive_collision import blob_tree, penalty_forces
+from reference.naive_collision import (blob_tree, leaves_beneath, penalty_forces,
+                                       pending_depth_cap)
 
 
 def scene(offsets, seed=3, branching=4, depth=3):
@@ -17,12 +19,20 @@ def scene(offsets, seed=3, branching=4, depth=3):
     return TreeSet(trees, [c.shape[0] for c in coarse]), coarse
 
 
-def reference_of(trees, rows, positions, **kwargs):
+def reference_of(trees, rows, positions, pending_from=None, **kwargs):
+    """Return the reference forces of ``rows`` (from ``pending_from`` on: capped PAIRLIST)."""
     packed = trees.packed
     assoc = [packed.assoc_vertices[packed.assoc_start[i]:packed.assoc_start[i + 1]]
              for i in range(trees.sphere_count)]
+    caps = None
+    if pending_from is not None:
+        caps = [None if k < pending_from else
+                pending_depth_cap(int(a), int(b), trees.centers, trees.radii,
+                                  packed.first_child, packed.child_count)
+                for k, (a, b, _) in enumerate(rows)]
     return penalty_forces([(int(a), int(b)) for a, b, _ in rows], trees.centers, trees.radii,
-                          packed.owner, assoc, packed.vertex_owner, positions, **kwargs)
+                          packed.owner, assoc, packed.vertex_owner, positions,
+                          depth_caps=caps, **kwargs)
 
 
 def rotation(angle, axis):
@@ -42,10 +52,13 @@ def test_forces_match_reference(averaging, budget):
     velocities = [rng.normal(scale=0.3, size=c.shape) for c in coarse]
     response = penalty_response(trees, traversal, coarse, stiffness=800.0, damping=3.0,
                                 coarse_velocities=velocities, averaging=averaging)
-    rows = np.concatenate([traversal.collisions, traversal.pending])
+    # leaf pairs first, then PAIRLIST deepest (last) first, each capped by its leaves
+    rows = np.concatenate([traversal.collisions, traversal.pending[::-1]])
     positions = np.concatenate(coarse)
     com = np.array([c.mean(axis=0) for c in coarse])
-    expected, active = reference_of(trees, rows, positions, stiffness=800.0, damping=3.0,
+    expected, active = reference_of(trees, rows, positions,
+                                    pending_from=traversal.collisions.shape[0],
+                                    stiffness=800.0, damping=3.0,
                                     velocities=np.concatenate(velocities),
                                     centers_of_mass=com, averaging=averaging)
     assert len(active) > 0
@@ -99,8 +112,12 @@ def test_pending_pairs_contribute_only_where_they_overlap():
     gap = np.linalg.norm(trees.centers[pending[:, 0]] - trees.centers[pending[:, 1]], axis=1)
     overlapping = gap < trees.radii[pending[:, 0]] + trees.radii[pending[:, 1]]
     assert overlapping.any() and not overlapping.all()
+    packed = trees.packed
+    leaves_could = np.array([pending_depth_cap(int(a), int(b), trees.centers, trees.radii,
+                                               packed.first_child, packed.child_count) > 0.0
+                             for a, b, _ in pending])
     response = penalty_response(trees, traversal, coarse, 1000.0)
-    assert int(response.from_pending.sum()) == int(overlapping.sum())
+    assert int(response.from_pending.sum()) == int((overlapping & leaves_could).sum())
     assert np.all(response.depth > 0.0)
     without = penalty_response(trees, traversal, coarse, 1000.0, include_pending=False)
     assert not without.from_pending.any()
@@ -173,3 +190,81 @@ def test_bad_parameters_are_refused():
     broken[1][4, 1] = np.nan
     with pytest.raises(DftcError, match='vertex 4 is not finite'):
         penalty_response(trees, traversal, broken, 1.0)
+
+
+@pytest.mark.parametrize('budget', [0, 1, 9, 40, 120])
+def test_a_pending_pair_is_never_deeper_than_a_leaf_pair_beneath_it_could_be(budget):
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.13, 0.01, 0.0)])
+    traversal = Traverser(trees).run([[0, 1]], Budget.tests(budget))
+    assert traversal.interrupted
+    packed = trees.packed
+    response = penalty_response(trees, traversal, coarse, 1000.0)
+    pending_contacts = response.contacts[response.from_pending]
+    pending_depths = response.depth[response.from_pending]
+    for (a, b, _), depth in zip(pending_contacts, pending_depths):
+        deepest_leaf_pair = 0.0
+        for u in leaves_beneath(packed.first_child, packed.child_count, a):
+            for v in leaves_beneath(packed.first_child, packed.child_count, b):
+                gap = np.linalg.norm(trees.centers[u] - trees.centers[v])
+                deepest_leaf_pair = max(deepest_leaf_pair,
+                                        trees.radii[u] + trees.radii[v] - gap)
+        cap = pending_depth_cap(int(a), int(b), trees.centers, trees.radii,
+                                packed.first_child, packed.child_count)
+        # the bound holds (no leaf pair beneath is deeper) and the answer keeps to it
+        assert deepest_leaf_pair <= cap + 1e-12
+        assert depth <= cap + 1e-12
+
+
+def test_objects_close_but_not_touching_get_no_phantom_force_from_a_starved_traversal():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.0, 0.0, 0.0)])
+    rest_b = trees.centers_of(1).copy()
+    packed = trees.packed
+    leaves_a = packed.child_count[trees.sphere_range(0)] == 0
+    leaves_b = packed.child_count[trees.sphere_range(1)] == 0
+
+    def leaf_overlap(shift):
+        ca = trees.centers_of(0)[leaves_a]
+        cb = rest_b[leaves_b] + [shift, 0.0, 0.0]
+        gap = np.linalg.norm(ca[:, None] - cb[None], axis=2)
+        return (trees.radii_of(0)[leaves_a][:, None] + trees.radii_of(1)[leaves_b][None]
+                - gap).max()
+
+    # the smallest x shift at which no leaf pair overlaps any more: the objects just apart
+    low, high = 0.0, 1.0
+    for _ in range(50):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if leaf_overlap(middle) > 0.0 else (low, middle)
+    shift = high * 1.02
+    trees.set_spheres(1, rest_b + [shift, 0.0, 0.0], trees.radii_of(1))
+    moved = [coarse[0], coarse[1] + [shift, 0.0, 0.0]]
+    root_a, root_b = packed.sphere_offsets[0], packed.sphere_offsets[1]
+    root_overlap = (trees.radii[root_a] + trees.radii[root_b]
+                    - np.linalg.norm(trees.centers[root_a] - trees.centers[root_b]))
+    assert root_overlap > 0.01   # the paper's rule would push with k * root_overlap
+    starved = Traverser(trees).run([[0, 1]], Budget.tests(0))
+    assert starved.pending.shape[0] == 1 and starved.tests == 0
+    response = penalty_response(trees, starved, moved, 1000.0)
+    assert np.abs(response.net_force).max() < 0.05 * 1000.0 * root_overlap
+    complete = penalty_response(trees, Traverser(trees).run([[0, 1]]), moved, 1000.0)
+    assert complete.contacts.shape[0] == 0
+
+
+def test_a_response_out_of_time_takes_leaf_pairs_first_and_counts_what_it_skipped():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.1, 0.0, 0.0)])
+    traverser = Traverser(trees)
+    full_tests = traverser.run([[0, 1]]).tests
+    for budget in range(full_tests // 2, full_tests):
+        traversal = traverser.run([[0, 1]], Budget.tests(budget))
+        rows = traversal.collisions.shape[0] + traversal.pending.shape[0]
+        if traversal.collisions.shape[0] > 0 and traversal.pending.shape[0] > 0 and rows > 64:
+            break
+    assert traversal.collisions.shape[0] > 0 and traversal.pending.shape[0] > 0 and rows > 64
+    timer = new_timer()
+    start_timer(timer, CLOCK_MONOTONIC, 0.0, 0.0)   # a deadline long past
+    late = penalty_response(trees, traversal, coarse, 1000.0, timer=timer, reserve_s=0.0)
+    assert late.skipped_rows == rows - 32   # the first clock check comes after 32 rows
+    full = penalty_response(trees, traversal, coarse, 1000.0)
+    assert full.skipped_rows == 0
+    used = min(32, traversal.collisions.shape[0])
+    np.testing.assert_array_equal(late.contacts[:used], full.contacts[:used])
+    assert not late.from_pending[:used].any()

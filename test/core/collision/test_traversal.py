@@ -1,5 +1,7 @@
 """Tests of the interruptible sphere-tree traversal against the references."""
 
+import time
+
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
 import numpy as np
@@ -262,3 +264,55 @@ def test_pending_rows_of_a_kept_result_survive_later_runs():
     np.testing.assert_array_equal(kept.pending, snapshot)
     again = traverser.run([[0, 1]], Budget.tests(40))
     np.testing.assert_array_equal(again.pending, snapshot)
+
+
+def test_in_kernel_clock_stops_before_the_first_test_when_no_time_is_left():
+    trees = two_objects(0.05, 2, 6, min_points=2)
+    traverser = Traverser(trees)
+    for budget in (Budget.seconds(1e-9), Budget.cpu(1e-9)):
+        result = traverser.run([[0, 1]], budget)
+        assert result.clock == 'kernel' and result.clock_reads >= 1
+        assert result.tests == 0 and result.interrupted and result.reason == 'deadline'
+        assert result.pending.shape[0] == 1
+    # a reserve larger than the deadline leaves the traversal nothing
+    reserved = traverser.run([[0, 1]], Budget.seconds(1.0), reserve_fixed_s=10.0)
+    assert reserved.tests == 0 and reserved.reason == 'deadline'
+    # an injected clock keeps the chunked driver
+    injected = traverser.run([[0, 1]], Budget.seconds(1.0, lambda: 0.0))
+    assert injected.clock == 'driver' and not injected.interrupted
+
+
+@pytest.mark.parametrize('budget', [Budget.seconds(5.0), Budget.cpu(5.0)])
+def test_in_kernel_clock_with_a_long_deadline_gives_the_complete_answer(budget):
+    trees = two_objects(0.05, 2, 6, min_points=2)
+    full = Traverser(trees).run([[0, 1]])
+    timed = Traverser(trees, check_every=7).run([[0, 1]], budget)
+    assert timed.clock == 'kernel' and not timed.interrupted and timed.reason == 'complete'
+    assert np.array_equal(timed.collisions, full.collisions) and timed.tests == full.tests
+    assert timed.clock_reads >= full.tests // 7
+
+
+def test_in_kernel_cpu_deadline_ends_close_to_the_deadline():
+    """With the thread's CPU clock (no preemption counted) a deadline is kept to microseconds."""
+    built = [make_tree(1 + k, (0.01 * k, 0.0, 0.0), 2, 9, min_points=2) for k in range(8)]
+    trees = TreeSet([t for t, _ in built], [m for _, m in built])
+    pairs = [[i, j] for i in range(8) for j in range(i + 1, 8)]
+    traverser = Traverser(trees)
+    traverser.warm_up()
+    full_tests = traverser.run(pairs).tests
+    over, tests = [], []
+    for _ in range(30):
+        result = traverser.run(pairs, Budget.cpu(3e-4))
+        over.append(result.overshoot_s)
+        tests.append(result.tests)
+    assert np.median(tests) < full_tests   # the deadline really interrupts
+    # generous for a loaded machine: one CPU clock read is microseconds in a virtual machine
+    assert np.median(over) < 5e-5
+
+
+def test_budget_counted_from_an_earlier_start_leaves_less_time():
+    trees = two_objects(0.05, 2, 6, min_points=2)
+    traverser = Traverser(trees)
+    started = time.perf_counter() - 1.0   # a query that started a second ago
+    late = traverser.run([[0, 1]], Budget.seconds(0.5).counted_from(started))
+    assert late.tests == 0 and late.elapsed_s >= 1.0 and late.overshoot_s >= 0.5

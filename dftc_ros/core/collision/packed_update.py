@@ -1,0 +1,90 @@
+"""One kernel call that updates the spheres of every heuristic object of a crowd.
+
+A crowd has tens of objects; one Python call per object and stage (sphere update, box, ...)
+costs more than the work. :class:`PackedHeuristic` concatenates the paper's sphere update
+(:func:`dftc_ros.core.spheretree.update.update_heuristic_kernel`: centre += weighted
+displacement of V_i, radius *= largest distance ratio) of all heuristic objects of a
+:class:`~dftc_ros.core.collision.tree_set.TreeSet` into global arrays, and
+:func:`update_packed` runs it in one call on the global coarse positions.
+"""
+
+from typing import Sequence
+
+from dftc_ros.core.spheretree.update import HeuristicBinding
+from numba import njit
+import numpy as np
+
+
+class PackedHeuristic:
+    """Heuristic bindings of some objects of a TreeSet, in global numbering.
+
+    bindings: one HeuristicBinding per object in ``slots`` (TreeSet object indices);
+    sphere_offsets, vertex_offsets: the TreeSet's.
+    """
+
+    def __init__(self, bindings: Sequence[HeuristicBinding], slots: Sequence[int],
+                 sphere_offsets: np.ndarray, vertex_offsets: np.ndarray):
+        spheres, starts, vertices, weights, inverse = [], [np.zeros(1, np.int64)], [], [], []
+        centers, radii, rest = [], [], np.zeros((int(vertex_offsets[-1]), 3))
+        for binding, slot in zip(bindings, slots):
+            first = int(sphere_offsets[slot])
+            count = binding.rest_radii.shape[0]
+            spheres.append(np.arange(first, first + count, dtype=np.int64))
+            starts.append(binding.assoc_start[1:].astype(np.int64) + starts[-1][-1])
+            vertices.append(binding.assoc_vertices.astype(np.int64) + int(vertex_offsets[slot]))
+            weights.append(binding.assoc_weight)
+            inverse.append(binding.assoc_inverse_sq)
+            centers.append(binding.rest_centers)
+            radii.append(binding.rest_radii)
+            base = int(vertex_offsets[slot])
+            rest[base:base + binding.rest_coarse.shape[0]] = binding.rest_coarse
+        empty = not spheres
+        self.sphere_index = np.concatenate(spheres) if not empty else np.zeros(0, np.int64)
+        self.assoc_start = np.concatenate(starts)
+        self.assoc_vertices = np.concatenate(vertices) if not empty else np.zeros(0, np.int64)
+        self.assoc_weight = np.concatenate(weights) if not empty else np.zeros(0)
+        self.assoc_inverse_sq = np.concatenate(inverse) if not empty else np.zeros(0)
+        self.rest_centers = np.ascontiguousarray(np.concatenate(centers)) if not empty \
+            else np.zeros((0, 3))
+        self.rest_radii = np.concatenate(radii) if not empty else np.zeros(0)
+        self.rest_coarse = rest
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def heuristic_packed(rest_centers, rest_radii, assoc_start, assoc_vertices, weight, inverse_sq,
+                     rest_coarse, sphere_index, coarse, out_centers, out_radii):
+    """Paper Sec. 4.4 for packed spheres: same arithmetic as update_heuristic_kernel.
+
+    coarse: (M, 3) float64 m, global coarse positions; out_centers (S, 3) / out_radii (S,):
+    the TreeSet's sphere arrays, rows ``sphere_index`` written.
+    """
+    for p in range(rest_centers.shape[0]):
+        cx = rest_centers[p, 0]
+        cy = rest_centers[p, 1]
+        cz = rest_centers[p, 2]
+        for k in range(assoc_start[p], assoc_start[p + 1]):
+            j = assoc_vertices[k]
+            w = weight[k]
+            cx += w * (coarse[j, 0] - rest_coarse[j, 0])
+            cy += w * (coarse[j, 1] - rest_coarse[j, 1])
+            cz += w * (coarse[j, 2] - rest_coarse[j, 2])
+        ratio_sq = 0.0
+        for k in range(assoc_start[p], assoc_start[p + 1]):
+            j = assoc_vertices[k]
+            d_sq = ((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2
+                    + (coarse[j, 2] - cz) ** 2)
+            ratio_sq = max(ratio_sq, d_sq * inverse_sq[k])
+        ratio = np.sqrt(ratio_sq) if ratio_sq > 0.0 else 1.0
+        s = sphere_index[p]
+        out_centers[s, 0] = cx
+        out_centers[s, 1] = cy
+        out_centers[s, 2] = cz
+        out_radii[s] = ratio * rest_radii[p]
+
+
+def update_packed(packed: PackedHeuristic, coarse: np.ndarray, centers: np.ndarray,
+                  radii: np.ndarray) -> None:
+    """Update the packed spheres from global coarse positions (M, 3) float64, metres."""
+    heuristic_packed(packed.rest_centers, packed.rest_radii, packed.assoc_start,
+                     packed.assoc_vertices, packed.assoc_weight, packed.assoc_inverse_sq,
+                     packed.rest_coarse, packed.sphere_index, coarse, centers, radii)

@@ -1,0 +1,65 @@
+"""A time reserve learned from recent samples that one preempted sample cannot inflate.
+
+The deadline of a query has to leave room for the work after the traversal (packaging the
+lists, the penalty response). That room is learned from what that work took lately, as a
+*high quantile over a window* of samples, capped: a single sample taken while the process
+lost the CPU (milliseconds instead of microseconds) moves neither the median nor the p90 of
+the last 32, so it cannot starve the following traversals; only a lasting slow-down moves the
+estimate, and never past the cap.
+"""
+
+from typing import List
+
+from dftc_ros.core.errors import DftcError
+
+
+class RobustReserve:
+    """Quantile over the last ``window`` samples (seconds per unit of work), capped.
+
+    initial: value before any sample; cap: largest value ever returned; quantile in (0, 1];
+    window: samples kept (>= 1). ``value`` is recomputed every ``refresh`` samples.
+    """
+
+    def __init__(self, initial: float, cap: float, quantile: float = 0.9, window: int = 32,
+                 refresh: int = 4):
+        if not (0.0 <= initial <= cap) or not 0.0 < quantile <= 1.0 or window < 1 \
+                or refresh < 1:
+            raise DftcError(f'RobustReserve: need 0 <= initial <= cap, 0 < quantile <= 1, '
+                            f'window, refresh >= 1; got {initial!r}, {cap!r}, {quantile!r}, '
+                            f'{window!r}, {refresh!r}')
+        self.initial = float(initial)
+        self.cap = float(cap)
+        self.quantile = float(quantile)
+        self.window = int(window)
+        self.refresh = int(refresh)
+        self.value = self.initial
+        self._samples: List[float] = []
+        self._next = 0
+        self._since = 0
+
+    def add(self, sample: float) -> None:
+        """Record one sample (negative or non-finite samples are ignored)."""
+        if not sample >= 0.0 or sample == float('inf'):
+            return
+        if len(self._samples) < self.window:
+            self._samples.append(float(sample))
+        else:
+            self._samples[self._next] = float(sample)
+            self._next = (self._next + 1) % self.window
+        self._since += 1
+        if self._since >= self.refresh or len(self._samples) <= self.refresh:
+            self._since = 0
+            ordered = sorted(self._samples)
+            value = ordered[min(len(ordered) - 1, int(self.quantile * len(ordered)))]
+            self.value = min(value, self.cap)
+
+    def reset(self) -> None:
+        """Forget every sample (back to ``initial``)."""
+        self._samples.clear()
+        self._next = 0
+        self._since = 0
+        self.value = self.initial
+
+    @property
+    def samples(self) -> int:
+        return len(self._samples)
