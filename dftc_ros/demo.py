@@ -71,6 +71,8 @@ class _Recorder:
         row = {'sim_time_s': self.collision.last_answer_stamp_ns * 1e-9,
                'total_s': answer.total_s, 'interrupted': int(answer.interrupted),
                'contacts': answer.contact_count, 'level_reached': stats['level_reached'],
+               'contact_level': stats['contact_level'],
+               'root_level': int(stats['root_level']),
                'sphere_tests': stats['sphere_tests']}
         row.update({f'force_{name}_n': f for name, f in zip(self.names, forces)})
         self.rows.append(row)
@@ -85,23 +87,51 @@ def snapshot(physics, collision, answer, sim_time: float) -> Dict[str, object]:
     """Copy the dense meshes and the deepest contact spheres of this moment (for the picture).
 
     Of the spheres in an active contact only the deepest level of each object's tree is kept
-    (an interrupted answer also holds inner spheres, which would hide the surface).
+    (an interrupted answer also holds inner spheres, which would hide the surface); the
+    snapshot says which level that is (``levels``: per object the level drawn, -1 for none),
+    how deep the trees go (``leaf_level``) and whether the answer was interrupted.
     """
     world = physics.world
     meshes = []
     for index, prep in enumerate(world.prepared):
         meshes.append((np.array(world.dense_vertices(index)), prep.dense.faces))
     spheres = []
+    levels = []
+    leaf_level = -1
     if answer is not None:
         for index, contact in enumerate(answer.objects):
             tree = collision.prepared[index].tree
             keep = np.ones(contact.spheres_used.shape[0], dtype=bool)
+            level = -1
+            if tree is not None:
+                leaf_level = max(leaf_level, int(tree.level.max()))
             if tree is not None and contact.spheres_used.size:
-                levels = tree.level[contact.spheres_used]
-                keep = levels == levels.max()
+                drawn = tree.level[contact.spheres_used]
+                level = int(drawn.max())
+                keep = drawn == level
+            levels.append(level)
             spheres.append((contact.sphere_centers[keep].copy(),
                             contact.sphere_radii[keep].copy()))
-    return {'time': sim_time, 'meshes': meshes, 'spheres': spheres}
+    return {'time': sim_time, 'meshes': meshes, 'spheres': spheres, 'levels': levels,
+            'leaf_level': leaf_level,
+            'interrupted': bool(answer is not None and answer.interrupted)}
+
+
+def sphere_label(shot: Dict[str, object], shown: int) -> str:
+    """Say truthfully what the red spheres of a snapshot are: how many, which tree level."""
+    if shown == 0:
+        return 'no contact spheres'
+    drawn = sorted({level for level in shot.get('levels', []) if level >= 0})
+    leaf = shot.get('leaf_level', -1)
+    where = ', '.join(str(level) for level in drawn)
+    text = f'{shown} contact spheres at tree level {where} of {leaf}'
+    if drawn and max(drawn) == 0:
+        text += ' (root spheres)'
+    elif drawn and min(drawn) == leaf:
+        text += ' (leaves)'
+    if shot.get('interrupted'):
+        text += ', interrupted answer'
+    return text
 
 
 class _Progress:
@@ -167,8 +197,8 @@ def draw(path: Path, panels, names: List[str]) -> None:
         axes.set_xlabel('x (m)')
         axes.set_ylabel('y (m)')
         axes.set_zlabel('z (m)')
-        axes.set_title(f'{title}: t = {shot["time"]:.3f} s, {shown} contact spheres '
-                       '(deepest level)')
+        axes.set_title(f'{title}: t = {shot["time"]:.3f} s, {sphere_label(shot, shown)}',
+                       fontsize=9)
     figure.suptitle(', '.join(names), fontsize=9)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
@@ -289,10 +319,11 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
         line += (f' (query time p50 {np.percentile(times, 50) * 1e3:.3f} ms, '
                  f'p99 {np.percentile(times, 99) * 1e3:.3f} ms)')
     lines.append(line)
-    interrupted = collision.world.counters.interrupted
-    lines.append(f'traversal: interrupted in {interrupted} queries, broad phase ruled out '
-                 f'{collision.world.counters.pairs_ruled_out} of '
-                 f'{collision.world.counters.pairs_considered} pair checks')
+    counters = collision.world.counters
+    lines.append(f'traversal: interrupted in {counters.interrupted} queries, '
+                 f'{counters.root_level} answers from root spheres only, response skipped '
+                 f'{counters.response_skipped_rows} rows for time; broad phase ruled out '
+                 f'{counters.pairs_ruled_out} of {counters.pairs_considered} pair checks')
     touching = [row for row in recorder.rows if row['contacts'] > 0]
     if touching:
         most = max(row['contacts'] for row in touching)

@@ -367,6 +367,8 @@ class CollisionNode(Node):
             'deadline_met_percent': 100.0 * self.counters['deadline_met'] / queries
             if queries else 100.0,
             'interrupted': c.interrupted, 'deadline_missed': c.deadline_missed,
+            'root_level_answers': c.root_level,
+            'response_skipped_rows': c.response_skipped_rows,
             'pairs_considered': c.pairs_considered, 'pairs_ruled_out': c.pairs_ruled_out,
             'pairs_traversed': c.pairs_traversed,
             'tree_objects': len(self.objects),

@@ -21,6 +21,7 @@ def test_demo_runs_the_nodes_and_writes_summary_picture_and_table(tmp_path, node
     assert 'scene test_two_blobs: 30 steps (0.030 s simulated)' in printed.out
     assert 'sphere tests per query' in printed.out  # the scene's deterministic budget
     assert 'contacts: in' in printed.out and 'peak net force' in printed.out
+    assert 'answers from root spheres only' in printed.out
     assert '100.0%' in printed.err  # the progress bar reached the end
     png = (out / 'demo.png').read_bytes()
     assert png.startswith(b'\x89PNG') and len(png) > 10_000
@@ -35,3 +36,17 @@ def test_demo_refuses_bad_options_with_the_reason(tmp_path, capsys):
     assert '--duration' in capsys.readouterr().err
     assert cli.main(['demo', '--deadline', '0', '--out', str(tmp_path)]) == 2
     assert 'out of range' in capsys.readouterr().err
+
+
+def test_the_picture_label_says_which_tree_level_it_draws():
+    from dftc_ros.demo import sphere_label
+
+    root = {'levels': [0, 0], 'leaf_level': 3, 'interrupted': True}
+    assert sphere_label(root, 2) == ('2 contact spheres at tree level 0 of 3 (root spheres), '
+                                     'interrupted answer')
+    leaves = {'levels': [3, 3], 'leaf_level': 3, 'interrupted': False}
+    assert sphere_label(leaves, 40) == '40 contact spheres at tree level 3 of 3 (leaves)'
+    mixed = {'levels': [2, 3, -1], 'leaf_level': 3, 'interrupted': True}
+    assert sphere_label(mixed, 9) == ('9 contact spheres at tree level 2, 3 of 3, '
+                                      'interrupted answer')
+    assert sphere_label(leaves, 0) == 'no contact spheres'
