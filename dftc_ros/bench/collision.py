@@ -13,7 +13,11 @@ surfaces interpenetrate by a given depth. Measured in one run:
 3. per cycle on deforming meshes (a smooth squash-and-bend field moving both objects in and
    out of contact): sphere update + traversal + response, against python-fcl rebuilding its
    BVHs of the same deforming dense meshes every frame and colliding them with all contacts,
-   and against our own exact dense contact (BVH refit + triangle pairs + penetration depths).
+   and against our own exact dense contact (BVH refit + triangle pairs + penetration depths);
+4. whole-query overshoot on every shipped scene (``--scenes``, the crowd included): contact
+   states recorded closed loop with exhaustive answers, then the whole query (update, broad
+   phase, traversal, response) answered under each deadline on the wall clock and on the
+   thread's CPU clock; written to ``DIR/overshoot.csv`` with ``--out DIR``.
 
 The trees are read with :mod:`dftc_ros.core.spheretree.sph_format`. The sphere update here is
 the paper's heuristic (centre += mean displacement of V_i, radius *= largest distance ratio),
@@ -24,7 +28,9 @@ import json
 import os
 from pathlib import Path
 import time
+from typing import List
 
+from dftc_ros.bench._states import CLOCKS, contact_states, time_queries, write_csv
 from dftc_ros.core.coarse.coarse import CoarseParams, simplify_surface
 from dftc_ros.core.collision.exact_contact import (ClosedSurface, dense_contact,
                                                    intersecting_triangles)
@@ -34,17 +40,23 @@ from dftc_ros.core.errors import DftcError
 from dftc_ros.core.mesh.mesh_io import load_mesh, shared_mesh_folder
 from dftc_ros.core.spheretree.layout import with_associations
 from dftc_ros.core.spheretree.sph_format import read_sph, sph_to_tree
+from dftc_ros.core.world import Simulation
 from numba import njit
 import numpy as np
 
-DESCRIPTION = ('Sphere-tree collision: tests/s, complete-answer time, deadline overshoot, '
-               'cycle cost against python-fcl.')
+DESCRIPTION = ('Sphere-tree collision: tests/s, complete-answer time, deadline overshoot '
+               '(also of whole queries per scene: overshoot.csv), cycle cost against '
+               'python-fcl.')
 
 MODELS = {'bunny': 1.0, 'dragon': 0.2}      # scale of each model, as in the scene files
 SCENES = (('bunny', 'bunny'), ('dragon', 'dragon'), ('bunny', 'dragon'))
 DEPTHS = (0.02, 0.05, 0.10)                 # push past first contact, of the smaller extent
 STIFFNESS = 400.0                           # N/m, the scenes' contact stiffness
 VERTICES_PER_SPHERE = 4
+OVERSHOOT_SCENES = ('default', 'tool_press', 'bunny_bunny', 'dragon_dragon', 'bunny_dragon',
+                    'crowd')
+OVERSHOOT_COLUMNS = ('scene', 'clock', 'deadline_s', 'overshoot_p50_s', 'overshoot_p99_s',
+                     'overshoot_max_s', 'interrupted_fraction')
 
 
 def add_arguments(parser) -> None:
@@ -61,6 +73,15 @@ def add_arguments(parser) -> None:
                         help='comma-separated wall-clock deadlines, seconds')
     parser.add_argument('--no-fcl', action='store_true', help='skip python-fcl')
     parser.add_argument('--json', default=None, help='also write every figure to this file')
+    parser.add_argument('--out', default=None,
+                        help='folder for overshoot.csv (part 4, whole queries per scene)')
+    parser.add_argument('--scenes', default=','.join(OVERSHOOT_SCENES),
+                        help='scenes of part 4 (shipped names or YAML paths; scenes whose '
+                             'model files are missing are skipped and said so)')
+    parser.add_argument('--query-deadlines', default='1e-4,3e-4,1e-3,3e-3',
+                        help='comma-separated deadlines of part 4, seconds')
+    parser.add_argument('--only-overshoot', action='store_true',
+                        help='run part 4 only (no model files needed for procedural scenes)')
 
 
 # --------------------------------------------------------------------------------------------
@@ -435,13 +456,74 @@ def cycles(bodies, frames: int, use_fcl: bool, report: dict) -> None:
     report['cycles'] = rows
 
 
+def query_overshoot(scene_names, deadlines, repeats: int, meshes, out) -> List[dict]:
+    """Part 4: whole-query overshoot per scene and clock; writes overshoot.csv into ``out``."""
+    from dftc_ros.reports._recording import resolve_scenes
+
+    scenes, skipped = resolve_scenes(scene_names, meshes)
+    for line in skipped:
+        print(f'   skipped {line}')
+    print(f'\n4. whole-query overshoot (update + broad phase + traversal + response), '
+          f'{repeats} queries per deadline over recorded contact states')
+    print(f'{"scene":14s} {"clock":>5s} {"deadline us":>11s} {"floor us":>8s} '
+          f'{"over p50":>8s} {"p99":>7s} {"max":>7s} {"interrupted":>11s} {"root-level":>10s}'
+          f' {"skipped rows":>12s}')
+    rows = []
+    for scene in scenes:
+        simulation = Simulation(scene)
+        simulation.warm_up()
+        cycles = min(int(round(scene.duration / scene.time_step)), 400)
+        states = contact_states(simulation, cycles, keep=40)
+        if not states:
+            print(f'   {scene.name}: no contact in {cycles} cycles: skipped')
+            continue
+        world = simulation.collision
+        for clock_name, clock in CLOCKS.items():
+            for deadline in deadlines:
+                timed = time_queries(world, states, Budget.seconds(deadline, clock), repeats)
+                over = timed['overshoot_s']
+                row = {'scene': scene.name, 'clock': clock_name, 'deadline_s': deadline,
+                       'overshoot_p50_s': float(np.percentile(over, 50)),
+                       'overshoot_p99_s': float(np.percentile(over, 99)),
+                       'overshoot_max_s': float(over.max()),
+                       'interrupted_fraction': float(timed['interrupted'].mean())}
+                rows.append(row)
+                print(f'{scene.name:14s} {clock_name:>5s} {deadline * 1e6:11.0f} '
+                      f'{world.query_floor_s * 1e6:8.1f} {row["overshoot_p50_s"] * 1e6:8.2f} '
+                      f'{row["overshoot_p99_s"] * 1e6:7.2f} {row["overshoot_max_s"] * 1e6:7.1f}'
+                      f' {row["interrupted_fraction"]:11.2f} {timed["root_level"].mean():10.2f}'
+                      f' {np.median(timed["skipped_rows"]):12.0f}')
+    cpu = [r for r in rows if r['clock'] == 'cpu' and r['deadline_s'] >= 1e-4]
+    wall = [r for r in rows if r['clock'] == 'wall' and r['deadline_s'] >= 1e-4]
+    if cpu:
+        print(f'worst over scenes and deadlines >= 100 us: cpu p99 '
+              f'{max(r["overshoot_p99_s"] for r in cpu) * 1e6:.1f} us (target <= 10), max '
+              f'{max(r["overshoot_max_s"] for r in cpu) * 1e6:.1f} us (target <= 50); wall p99 '
+              f'{max(r["overshoot_p99_s"] for r in wall) * 1e6:.1f} us (target <= 20)')
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_csv(out / 'overshoot.csv', OVERSHOOT_COLUMNS, rows)
+        print(f'wrote {out / "overshoot.csv"}')
+    return rows
+
+
 def run(args) -> int:
+    if args.repeats < 5 or args.frames < 3:
+        raise DftcError('need --repeats >= 5 and --frames >= 3')
+    out = Path(args.out) if args.out else None
+    scene_names = [s.strip() for s in args.scenes.split(',') if s.strip()]
+    query_deadlines = [float(v) for v in args.query_deadlines.split(',') if v.strip()]
+    load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
+    if args.only_overshoot:
+        print(f'dftc bench collision (part 4 only); load average {load:.2f} on '
+              f'{os.cpu_count()} cores (figures are only comparable on a quiet machine)')
+        rows = query_overshoot(scene_names, query_deadlines, args.repeats, args.meshes, out)
+        if args.json:
+            Path(args.json).write_text(json.dumps({'query_overshoot': rows}, indent=1))
+        return 0
     folder = shared_mesh_folder(args.meshes,
                                 holding='bunny-5000.obj/.sph and dragon-5000.obj/.sph')
     deadlines = [float(v) for v in args.deadlines.split(',') if v.strip()]
-    if args.repeats < 5 or args.frames < 3:
-        raise DftcError('need --repeats >= 5 and --frames >= 3')
-    load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
     print(f'dftc bench collision: models {args.size} from {folder}; load average {load:.2f} '
           f'on {os.cpu_count()} cores (figures are only comparable on a quiet machine)')
     started = time.perf_counter()
@@ -459,6 +541,8 @@ def run(args) -> int:
     complete_answers(bodies, args.repeats, report)
     overshoot(bodies, deadlines, args.repeats, report)
     cycles(bodies, args.frames, not args.no_fcl, report)
+    report['query_overshoot'] = query_overshoot(scene_names, query_deadlines, args.repeats,
+                                                args.meshes, out)
     print(f'\nbench took {time.perf_counter() - started:.1f} s')
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))

@@ -313,6 +313,8 @@ class CollisionWorld:
             [np.arange(self._vertex_starts[o], self._vertex_starts[o + 1])
              for o in self.tree_objects]).astype(np.int64) if self.tree_objects else None
         self._all_trees = self.tree_objects == list(range(n))
+        packed_set = set(self._packed_objects) if self._packed is not None else set()
+        self._unpacked_objects = [o for o in self.tree_objects if o not in packed_set]
         self._slot_array = np.array(self.tree_objects, dtype=np.int32)
         self._mark = np.zeros(self.trees.sphere_count if self.trees is not None else 0,
                               dtype=np.bool_)
@@ -417,7 +419,7 @@ class CollisionWorld:
             update_packed(self._packed, coarse, self.trees.centers, self.trees.radii)
             for obj in self._packed_objects:
                 self.counters.tree_updates[obj] += 1
-        for obj in self.tree_objects:
+        for obj in self._unpacked_objects:
             slot = self.slot_of[obj]
             updater = self._updaters.get(obj)
             if updater is not None:
@@ -545,8 +547,10 @@ class CollisionWorld:
         if len(arrays) != len(self.names):
             raise DftcError(f'collision query: {len(arrays)} {what} arrays for '
                             f'{len(self.names)} objects')
+        counts = self._vertex_counts
         for obj, array in enumerate(arrays):
-            if np.shape(array) != (self._vertex_counts[obj], 3):
+            shape = array.shape if isinstance(array, np.ndarray) else np.shape(array)
+            if shape != (counts[obj], 3):
                 raise DftcError(f'{self.names[obj]}: coarse {what} must be '
                                 f'({self._vertex_counts[obj]}, 3), got {np.shape(array)}')
         joined = np.concatenate(arrays).astype(np.float64, copy=False) if len(arrays) > 1 \
