@@ -541,9 +541,10 @@ def _scene_findings(facts: Dict, rows: List[Dict], test_rows: List[Dict],
             f'- Starved queries: at {len(starved)} (deadline, order) rows of at least twice the '
             f'floor some queries tested nothing (at most {100.0 * worst["no_test_fraction"]:.1f} '
             f'%, at {worst["deadline_s"]:.3g} s, {worst["order"]}): the query reserves time for '
-            'the response, learned from the previous responses (1.5 times plus slack); a large '
-            'response (many contacts) or one slow, preempted response raises that reserve '
-            'above the time left, for a few queries.')
+            'the response in proportion to the rows it will hold (the p90 of the last 32 '
+            'responses, capped, so one preempted response does not raise it); when many '
+            'recent responses were slow (a loaded machine) it exceeds the time left, for a '
+            'few queries.')
     tbfs = [r for r in test_rows if r['order'] == 'breadth_first']
     tdfs = [r for r in test_rows if r['order'] == 'depth_first']
     largest = facts['exhaustive_tests_max']

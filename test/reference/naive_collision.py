@@ -177,15 +177,18 @@ def leaves_beneath(first_child, child_count, sphere):
 
 
 def pending_depth_cap(a, b, centers, radii, first_child, child_count):
-    """Deepest any leaf pair beneath (a, b) could penetrate: h_a(n) + h_b(-n) - |O_b - O_a|."""
+    """Deepest any leaf pair beneath (a, b) could be: min(h_a + h_b - |O_b - O_a|, r_a + r_b).
+
+    h: support of the leaves along the centre line; r: the largest leaf radius on each side.
+    """
     offset = centers[b] - centers[a]
     distance = float(np.linalg.norm(offset))
     normal = offset / distance
-    h_a = max(float(np.dot(normal, centers[u] - centers[a])) + radii[u]
-              for u in leaves_beneath(first_child, child_count, a))
-    h_b = max(float(np.dot(-normal, centers[v] - centers[b])) + radii[v]
-              for v in leaves_beneath(first_child, child_count, b))
-    return h_a + h_b - distance
+    leaves_a = leaves_beneath(first_child, child_count, a)
+    leaves_b = leaves_beneath(first_child, child_count, b)
+    h_a = max(float(np.dot(normal, centers[u] - centers[a])) + radii[u] for u in leaves_a)
+    h_b = max(float(np.dot(-normal, centers[v] - centers[b])) + radii[v] for v in leaves_b)
+    return min(h_a + h_b - distance, max(radii[leaves_a]) + max(radii[leaves_b]))
 
 
 def penalty_forces(contacts, centers, radii, owner, assoc, vertex_owner, positions,

@@ -413,25 +413,30 @@ class CollisionWorld:
                                      Budget.seconds(1e-9, self.clock)).total_s)
         return float(np.median(times))
 
-    def _update_spheres(self, positions: Sequence[np.ndarray], coarse: np.ndarray) -> None:
-        """Move every tree's spheres; coarse: (M, 3) global (TreeSet numbering) positions."""
+    def _update_spheres(self, all_positions: np.ndarray, coarse: np.ndarray) -> None:
+        """Move every tree's spheres from the checked positions of all objects (scene order).
+
+        coarse: the same rows in the TreeSet's numbering (tree objects only).
+        """
         if self._packed is not None:
             update_packed(self._packed, coarse, self.trees.centers, self.trees.radii)
             for obj in self._packed_objects:
                 self.counters.tree_updates[obj] += 1
+        starts = self._vertex_starts
         for obj in self._unpacked_objects:
             slot = self.slot_of[obj]
+            mine = all_positions[starts[obj]:starts[obj + 1]]   # checked float64 rows
             updater = self._updaters.get(obj)
             if updater is not None:
                 kind, binding = updater
                 kernel = (update_heuristic_kernel if kind == 'heuristic'
                           else update_conservative_kernel)
-                kernel(binding, positions[obj], self.trees.centers_of(slot),
+                kernel(binding, mine, self.trees.centers_of(slot),
                        self.trees.radii_of(slot))
                 force_update = self._force_updaters.get(obj)
                 if force_update is not None:
                     rows = self.trees.sphere_range(slot)
-                    update_heuristic_kernel(force_update[1], positions[obj],
+                    update_heuristic_kernel(force_update[1], mine,
                                             self._force_centers[rows],
                                             self._force_radii[rows])
             elif self.plan.objects[obj].dynamics != 'fem':
@@ -439,7 +444,7 @@ class CollisionWorld:
                     continue
                 tree = self.prepared[obj].tree
                 rotation, origin = fit_rigid_pose(self.prepared[obj].coarse.vertices,
-                                                  positions[obj])
+                                                  mine)
                 self.trees.centers_of(slot)[...] = tree.rest_centers @ rotation.T + origin
                 self.trees.radii_of(slot)[...] = tree.rest_radii
                 if self._force_centers is not None:
@@ -480,7 +485,7 @@ class CollisionWorld:
         coarse = all_positions if self._all_trees else all_positions[self._tree_rows]
         coarse_velocities = all_velocities if self._all_trees else \
             all_velocities[self._tree_rows]
-        self._update_spheres(positions, coarse)
+        self._update_spheres(all_positions, coarse)
         updated = clock()
         pairs = self.broad_phase.pairs() if self._allowed.size else \
             np.zeros((0, 2), dtype=np.int32)
