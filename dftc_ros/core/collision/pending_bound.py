@@ -14,7 +14,8 @@ so it also holds for wrapped trees whose leaves stick out of their parents); and
 depth(u, v) <= r_u + r_v, never more than the two largest leaf radii beneath s_a and s_b: a
 root pair pushes at most like one leaf pair. The bound is <= 0 when the leaves of the two
 sides are separated along the centre line: objects that do not touch there get no force from
-a starved traversal. A pending leaf pair's bound is its own overlap. The cost is one pass over the leaves beneath each sphere (``TreeSet.packed``:
+a starved traversal. A pending leaf pair's bound is its own overlap. The cost is one pass
+over the leaves beneath each sphere (``TreeSet.packed``:
 ``leaf_order[leaf_start[s]:leaf_stop[s]]``), so deep pending pairs are cheap and root pairs
 cost one pass over the trees' leaves.
 """
