@@ -14,7 +14,8 @@ INTEGRATORS = ['rk4', 'symplectic', 'implicit']
 
 
 def box(cells=(2, 2, 2), size=(0.1, 0.08, 0.06), origin=(0.0, 0.0, 0.0)):
-    return box_tet_mesh(size, cells, origin)
+    # the single-diagonal split the symplectic energy tolerances were tuned on
+    return box_tet_mesh(size, cells, origin, split='uniform')
 
 
 def mass_centre(body):
