@@ -20,6 +20,11 @@ def add_arguments(parser):
                         help='rebuild everything and write nothing to the cache')
 
 
+def _ratio(value: float) -> str:
+    """Radius ratio: three decimals, scientific below 0.01 (8.7e-04, not 0.001)."""
+    return f'{value:.3f}' if value >= 0.01 else f'{value:.1e}'
+
+
 def format_table(prepared) -> str:
     header = ('object', 'kind', 'dense V', 'dense F', 'coarse V', 'tets', 'min q', 'spheres',
               'dense s', 'coarse s', 'tree s', 'cache')
@@ -33,7 +38,7 @@ def format_table(prepared) -> str:
                                                           'partial: ' + ','.join(hits))
         rows.append((p.name, p.spec.kind, str(p.dense.vertices.shape[0]),
                      str(p.dense.faces.shape[0]), str(p.coarse.vertices.shape[0]),
-                     str(p.coarse.tets.shape[0]), f'{p.coarse.min_radius_ratio:.3f}',
+                     str(p.coarse.tets.shape[0]), _ratio(p.coarse.min_radius_ratio),
                      '-' if p.tree is None else str(p.tree.sphere_count),
                      stage('dense'), stage('coarse'), stage('tree'), cache))
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]

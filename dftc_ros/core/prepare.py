@@ -25,7 +25,7 @@ from dftc_ros.core.scene import ObjectSpec
 import numpy as np
 
 DENSE_STAGE_VERSION = 1
-COARSE_STAGE_VERSION = 1
+COARSE_STAGE_VERSION = 2  # 2: lattice models by default, density_scale stored
 
 
 def _digest(*parts) -> str:
@@ -148,7 +148,7 @@ def prepare_dense(spec: ObjectSpec, cache: PreparedCache,
 
 def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
                    stages: Dict[str, StageResult]) -> CoarseModel:
-    """Simplify and tetrahedralize (cached)."""
+    """Build the coarse model (lattice or TetGen, see coarse.build_coarse_model; cached)."""
     key = _digest('coarse', COARSE_STAGE_VERSION, dense.vertices, dense.faces,
                   spec.coarse.cache_key())
 
@@ -157,13 +157,14 @@ def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
         return {'vertices': model.vertices, 'tets': model.tets,
                 'surface_vertices': model.surface_vertices,
                 'surface_faces': model.surface_faces,
-                'quality': np.array([model.min_radius_ratio, model.min_dihedral_deg]),
+                'quality': np.array([model.min_radius_ratio, model.min_dihedral_deg,
+                                     model.density_scale]),
                 'notes': _text_array(model.notes)}
 
     a = _cached(cache, 'coarse', key, build, stages)
     return CoarseModel(a['vertices'], a['tets'], a['surface_vertices'], a['surface_faces'],
                        float(a['quality'][0]), float(a['quality'][1]),
-                       tuple(str(n) for n in a['notes']))
+                       tuple(str(n) for n in a['notes']), float(a['quality'][2]))
 
 
 def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,

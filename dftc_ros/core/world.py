@@ -21,7 +21,7 @@ traversal and response. The traversal gets what is left after the update, minus 
 the response that is learned from the previous queries.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -304,6 +304,10 @@ class PhysicsWorld:
         angular = np.asarray(spec.velocity.angular, dtype=np.float64)
         dynamics = self.plan.objects[index].dynamics
         ground = self.scene.ground
+        # a lattice coarse model holds more (or less) volume than the dense mesh: scale the
+        # density so that the mass is density x dense volume (CoarseModel.density_scale)
+        material = replace(
+            spec.material, density=spec.material.density * prep.coarse.density_scale)
         if dynamics == 'fem':
             fixed = None
             if spec.fixed_below is not None:
@@ -313,11 +317,11 @@ class PhysicsWorld:
                                     f'{spec.fixed_below} m is below every coarse vertex '
                                     f'(lowest at {world[:, 2].min():.4f} m)')
             velocities = linear + np.cross(angular, world - origin)
-            return DeformableBody(rest, prep.coarse.tets, spec.material, spec.integrator,
+            return DeformableBody(rest, prep.coarse.tets, material, spec.integrator,
                                   gravity=self.scene.gravity, ground=ground, fixed=fixed,
                                   positions=world, velocities=velocities, name=spec.name)
         if dynamics == 'rigid':
-            return RigidBody(rest, prep.coarse.tets, spec.material.density,
+            return RigidBody(rest, prep.coarse.tets, material.density,
                              gravity=self.scene.gravity, ground=ground,
                              surface_vertices=prep.coarse.surface_vertices, position=origin,
                              orientation=spec.pose.orientation, linear_velocity=linear,

@@ -1,6 +1,20 @@
-"""Coarse model: quadric-error simplification of the dense surface, then tetrahedralization.
+"""Coarse model of an object: a lattice of cube cells (default) or a TetGen tetrahedralization.
 
-Pipeline (paper Sec. 5: Garland & Heckbert simplification, then a tetrahedral mesher):
+``CoarseParams.method`` picks the construction per object:
+
+* ``'lattice'`` (default, :mod:`dftc_ros.core.coarse.lattice`): cube cells covering the dense
+  solid (``cells`` along its longest side, or a size from ``target_faces``), five tets each, boundary vertices moved
+  onto the dense surface while the tets stay well shaped. Worst radius ratio >= 0.3 for every
+  closed mesh; thin parts survive as one layer of cells. The lattice's volume differs from the
+  dense volume (cells partly outside the surface), so :attr:`CoarseModel.density_scale` =
+  dense volume / lattice volume scales the material density: the body's mass is
+  rho x (dense volume). Stiffness is not scaled.
+* ``'tetgen'``: the paper's pipeline below. TetGen keeps the simplified surface and leaves
+  slivers on thin features; when its tets fail the quality check, the model falls back to the
+  lattice and says so in :attr:`CoarseModel.notes` (the defect is in the tets we generated,
+  not in the user's mesh).
+
+TetGen pipeline (paper Sec. 5: Garland & Heckbert simplification, then a tetrahedral mesher):
 
 1. ``fast_simplification`` (quadric error metrics) reduces the dense surface to about
    ``target_faces`` triangles; a result that is not a valid closed surface is retried at a
@@ -19,7 +33,7 @@ Vertex numbering: coarse surface vertices come first (``0 .. K-1``), interior St
 after, so :attr:`CoarseModel.surface_vertices` is ``arange(K)``.
 """
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Tuple
 
 from dftc_ros.core.errors import MeshError, ParameterRangeError, PreparationError
@@ -28,19 +42,31 @@ import numpy as np
 
 #: Default size of the simplified surface (triangles): ~400 surface vertices, ~1500 tets.
 DEFAULT_TARGET_FACES = 800
+#: Coarse constructions, the default first.
+METHODS = ('lattice', 'tetgen')
 
 
 @dataclass(frozen=True)
 class CoarseParams:
     """How the coarse tetrahedral model is built.
 
-    target_faces: triangles of the simplified surface (>= 20).
+    method: 'lattice' (default) or 'tetgen' (see the module doc).
+    cells: lattice cells along the longest side of the bounding box (2..100; lattice only);
+    0 (default) derives the cell size from ``target_faces``: about target_faces / 2 boundary
+    vertices, as many as the TetGen model's surface has (:func:`lattice_cells_for`).
+    target_faces: triangles of the simplified surface (>= 20; tetgen), or the lattice's
+    resolution when ``cells`` is 0.
+    snap: move the lattice's boundary vertices onto the dense surface (lattice only).
     aggressiveness: fast_simplification's ``agg`` (1..10; lower keeps better triangles).
     max_radius_edge: TetGen's radius-edge quality bound (>= 1.1).
     min_dihedral_deg: TetGen's dihedral angle target, degrees (0..25).
-    min_radius_ratio: refuse a mesh whose worst tet has 3*inradius/circumradius below this.
+    min_radius_ratio: refuse a mesh whose worst tet has 3*inradius/circumradius below this
+    (tetgen falls back to the lattice instead; the lattice always meets it).
     """
 
+    method: str = 'lattice'
+    cells: int = 0
+    snap: bool = True
     target_faces: int = DEFAULT_TARGET_FACES
     aggressiveness: int = 3
     max_radius_edge: float = 1.5
@@ -48,7 +74,15 @@ class CoarseParams:
     min_radius_ratio: float = 1e-3
 
     def __post_init__(self):
+        if self.method not in METHODS:
+            raise ParameterRangeError('method', self.method,
+                                      'one of ' + ', '.join(repr(m) for m in METHODS))
+        if self.cells == 1:
+            raise ParameterRangeError('cells', self.cells, '0 (from target_faces) or 2..100')
+        if not isinstance(self.snap, bool):
+            raise ParameterRangeError('snap', self.snap, 'true or false')
         checks = (
+            ('cells', self.cells, 0, 100),
             ('target_faces', self.target_faces, 20, 200000),
             ('aggressiveness', self.aggressiveness, 1, 10),
             ('max_radius_edge', self.max_radius_edge, 1.1, 10.0),
@@ -72,7 +106,10 @@ class CoarseModel:
     ((b-a) . ((c-a) x (d-a)) > 0). surface_vertices: (K,) int64 = arange(K).
     surface_faces: (G, 3) int64, outward, the tet mesh's boundary.
     min_radius_ratio / min_dihedral_deg: worst element quality.
-    notes: what the builder did (retries, caps removed).
+    notes: what the builder did (retries, caps removed, lattice size, fallback).
+    density_scale: factor on the material density so that the body's mass is
+    density x (dense mesh volume) (1 for tetgen models, whose volume is the simplified
+    surface's).
     """
 
     vertices: np.ndarray
@@ -82,6 +119,13 @@ class CoarseModel:
     min_radius_ratio: float
     min_dihedral_deg: float
     notes: Tuple[str, ...] = field(default=())
+    density_scale: float = 1.0
+
+
+def coarse_quality(model: CoarseModel) -> dict:
+    """Return {'coarse_vertices', 'tets', 'min_radius_ratio'} of a model (report columns)."""
+    return {'coarse_vertices': int(model.vertices.shape[0]), 'tets': int(model.tets.shape[0]),
+            'min_radius_ratio': float(model.min_radius_ratio)}
 
 
 def tet_signed_volumes(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
@@ -298,19 +342,72 @@ def check_tet_mesh(nodes, tets, surface_count, params: CoarseParams, source: str
     return surface_faces, float(quality[worst]), dihedral
 
 
-def build_coarse_model(dense: DenseMesh, params: CoarseParams = CoarseParams()) -> CoarseModel:
-    """Simplify ``dense`` and tetrahedralize it; see the module docstring."""
-    surface_vertices, surface_faces, notes = simplify_surface(dense, params)
-    nodes, tets, tet_notes = tetrahedralize(surface_vertices, surface_faces, params,
-                                            dense.source)
-    count = surface_vertices.shape[0]
-    boundary, quality, dihedral = check_tet_mesh(nodes, tets, count, params, dense.source)
+def _model(nodes, tets, count, params, source, notes, density_scale=1.0) -> CoarseModel:
+    boundary, quality, dihedral = check_tet_mesh(nodes, tets, count, params, source)
     return CoarseModel(
         vertices=np.ascontiguousarray(nodes),
-        tets=np.ascontiguousarray(tets),
+        tets=np.ascontiguousarray(tets, dtype=np.int64),
         surface_vertices=np.arange(count, dtype=np.int64),
         surface_faces=np.ascontiguousarray(boundary),
         min_radius_ratio=quality,
         min_dihedral_deg=dihedral,
-        notes=tuple(notes + tet_notes),
+        notes=tuple(notes),
+        density_scale=density_scale,
     )
+
+
+def lattice_cells_for(dense: DenseMesh, params: CoarseParams) -> int:
+    """Return the lattice cells along the longest side: ``params.cells``, or from target_faces.
+
+    Cell edge h = sqrt(dense area / (target_faces / 2)), so the lattice's surface has about
+    target_faces / 2 vertices; clipped to 2..100 cells.
+    """
+    if params.cells:
+        return int(params.cells)
+    tri = dense.vertices[dense.faces]
+    area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                      axis=1).sum())
+    h = np.sqrt(area / (0.5 * params.target_faces))
+    return int(np.clip(round(float(np.ptp(dense.vertices, axis=0).max()) / h), 2, 100))
+
+
+def build_lattice(dense: DenseMesh, params: CoarseParams, notes=()) -> CoarseModel:
+    """Build the lattice coarse model of ``dense`` (see :mod:`lattice`)."""
+    from dftc_ros.core.coarse.lattice import build_lattice_model
+
+    nodes, tets, count, lattice_notes = build_lattice_model(
+        dense.vertices, dense.faces, lattice_cells_for(dense, params), params.snap,
+        dense.source, params.min_radius_ratio)
+    volume = float(tet_signed_volumes(nodes, tets).sum())
+    scale = float(dense.volume()) / volume
+    lattice_notes.append(f'lattice volume {volume:.3g} m^3 = {1.0 / scale:.3f} x the dense '
+                         f'volume: density scaled by {scale:.3f} to keep the mass')
+    return _model(nodes, tets, count, params, dense.source, list(notes) + lattice_notes, scale)
+
+
+def build_tetgen(dense: DenseMesh, params: CoarseParams) -> CoarseModel:
+    """Simplify ``dense`` and tetrahedralize it with TetGen; raise PreparationError if bad."""
+    surface_vertices, surface_faces, notes = simplify_surface(dense, params)
+    nodes, tets, tet_notes = tetrahedralize(surface_vertices, surface_faces, params,
+                                            dense.source)
+    return _model(nodes, tets, surface_vertices.shape[0], params, dense.source,
+                  notes + tet_notes)
+
+
+def build_coarse_model(dense: DenseMesh, params: CoarseParams = CoarseParams()) -> CoarseModel:
+    """Build the coarse model ``params.method`` asks for; see the module docstring.
+
+    A TetGen model that fails the tet check (slivers) or a TetGen failure falls back to the
+    lattice with a note naming the defect: no valid closed mesh is refused for tets we made.
+    """
+    if params.method == 'lattice':
+        return build_lattice(dense, params)
+    try:
+        return build_tetgen(dense, params)
+    except PreparationError as error:
+        if error.stage not in ('simplification', 'tet check', 'tetrahedralization'):
+            raise
+        note = (f'TetGen model refused ({error.defect}): the defect is in the tets we '
+                'generated, not in the mesh; used the lattice model instead (set '
+                'coarse.method: lattice to choose it, or coarse.cells for its size)')
+        return build_lattice(dense, replace(params, method='lattice'), [note])

@@ -59,8 +59,9 @@ def split_cells(ijk: np.ndarray, vertex_shape: Sequence[int], split: str = 'five
 
     vertex_shape: (3,) lattice vertices per axis; vertex (a, b, c) has id
     ``(a * vertex_shape[1] + b) * vertex_shape[2] + c``. split: 'five' (5 tets per cell),
-    'kuhn' or 'uniform' (6). positions: optional (V, 3) lattice vertex positions; when given the tets are
-    oriented positively ((b-a) . ((c-a) x (d-a)) > 0) for them, else for the unit lattice.
+    'kuhn' or 'uniform' (6). positions: optional (V, 3) lattice vertex positions; when given,
+    the tets are oriented positively ((b-a) . ((c-a) x (d-a)) > 0) for them, else for the
+    unit lattice.
     Cells come in order, ``SPLITS[split]`` consecutive tets each.
     """
     if split not in SPLITS:

@@ -56,9 +56,8 @@ def cantilever(cells, split):
     return abs(tip_u[1] / tip_u[2]), second / first - 1.0
 
 
-@pytest.mark.parametrize('cells, sideways, modes', [((10, 1, 1), 0.04, 0.05),
-                                                     ((10, 2, 2), 1e-9, 1e-9),
-                                                     ((12, 3, 3), 0.002, 0.002)])
+@pytest.mark.parametrize('cells, sideways, modes', [
+    ((10, 1, 1), 0.04, 0.05), ((10, 2, 2), 1e-9, 1e-9), ((12, 3, 3), 0.002, 0.002)])
 def test_square_cantilever_bends_straight_with_degenerate_modes(cells, sideways, modes):
     side, split = cantilever(cells, 'five')
     assert side < sideways
