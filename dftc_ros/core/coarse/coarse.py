@@ -3,9 +3,9 @@
 ``CoarseParams.method`` picks the construction per object:
 
 * ``'lattice'`` (default, :mod:`dftc_ros.core.coarse.lattice`): cube cells covering the dense
-  solid (``cells`` along its longest side, or a size from ``target_faces``), five tets each, boundary vertices moved
-  onto the dense surface while the tets stay well shaped. Worst radius ratio >= 0.3 for every
-  closed mesh; thin parts survive as one layer of cells. The lattice's volume differs from the
+  solid (``cells`` along its longest side, or a size from ``target_faces``), five tets each,
+  boundary vertices moved onto the dense surface while the tets stay well shaped. Worst radius
+  ratio >= 0.3 for every closed mesh; thin parts survive as one layer of cells. The lattice's volume differs from the
   dense volume (cells partly outside the surface), so :attr:`CoarseModel.density_scale` =
   dense volume / lattice volume scales the material density: the body's mass is
   rho x (dense volume). Stiffness is not scaled.
