@@ -5,10 +5,10 @@
 * ``'lattice'`` (default, :mod:`dftc_ros.core.coarse.lattice`): cube cells covering the dense
   solid (``cells`` along its longest side, or a size from ``target_faces``), five tets each,
   boundary vertices moved onto the dense surface while the tets stay well shaped. Worst radius
-  ratio >= 0.3 for every closed mesh; thin parts survive as one layer of cells. The lattice's volume differs from the
-  dense volume (cells partly outside the surface), so :attr:`CoarseModel.density_scale` =
-  dense volume / lattice volume scales the material density: the body's mass is
-  rho x (dense volume). Stiffness is not scaled.
+  ratio >= 0.3 for every closed mesh; thin parts survive as one layer of cells. The
+  lattice's volume differs from the dense volume (cells partly outside the surface), so
+  :attr:`CoarseModel.density_scale` = dense volume / lattice volume scales the material
+  density: the body's mass is rho x (dense volume). Stiffness is not scaled.
 * ``'tetgen'``: the paper's pipeline below. TetGen keeps the simplified surface and leaves
   slivers on thin features; when its tets fail the quality check, the model falls back to the
   lattice and says so in :attr:`CoarseModel.notes` (the defect is in the tets we generated,
