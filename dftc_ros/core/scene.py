@@ -15,6 +15,7 @@ A scene is a YAML mapping (see ``config/default.yaml`` for a commented example):
         pose: {position: [-0.06, 0, 0.1], orientation: [0, 0, 0, 1]}
         velocity: {linear: [0.5, 0, 0]}
         material: {youngs_modulus: 5.0e4, poisson_ratio: 0.3, density: 1000}
+        coarse: {method: lattice, cells: 10}    # or {method: tetgen, target_faces: 800}
 
 Every key is checked: unknown keys are errors, numbers must lie in the documented range, and
 each error names the file, the field path (``objects[1].material.poisson_ratio``), the

@@ -52,8 +52,9 @@ class CoarseParams:
 
     method: 'lattice' (default) or 'tetgen' (see the module doc).
     cells: lattice cells along the longest side of the bounding box (2..100; lattice only);
-    0 (default) derives the cell size from ``target_faces``: about target_faces / 2 boundary
-    vertices, as many as the TetGen model's surface has (:func:`lattice_cells_for`).
+    0 (default) derives the cell size from ``target_faces``: about target_faces / 4 boundary
+    vertices, so about as many vertices in all as the TetGen model of target_faces triangles
+    (:func:`lattice_cells_for`).
     target_faces: triangles of the simplified surface (>= 20; tetgen), or the lattice's
     resolution when ``cells`` is 0.
     snap: move the lattice's boundary vertices onto the dense surface (lattice only).
@@ -359,15 +360,16 @@ def _model(nodes, tets, count, params, source, notes, density_scale=1.0) -> Coar
 def lattice_cells_for(dense: DenseMesh, params: CoarseParams) -> int:
     """Return the lattice cells along the longest side: ``params.cells``, or from target_faces.
 
-    Cell edge h = sqrt(dense area / (target_faces / 2)), so the lattice's surface has about
-    target_faces / 2 vertices; clipped to 2..100 cells.
+    Cell edge h = sqrt(dense area / (target_faces / 4)), so the lattice's surface has about
+    target_faces / 4 vertices (measured: about 0.6 target_faces vertices in all, like TetGen's
+    model); clipped to 2..100 cells.
     """
     if params.cells:
         return int(params.cells)
     tri = dense.vertices[dense.faces]
     area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
                                       axis=1).sum())
-    h = np.sqrt(area / (0.5 * params.target_faces))
+    h = np.sqrt(area / (0.25 * params.target_faces))
     return int(np.clip(round(float(np.ptp(dense.vertices, axis=0).max()) / h), 2, 100))
 
 

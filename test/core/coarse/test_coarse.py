@@ -79,3 +79,19 @@ def test_shared_models_prepare_with_tetgen(name):
     dense = load_mesh(SHARED / f'{name}.obj')
     params = CoarseParams(method='tetgen')
     check_model(build_coarse_model(dense, params), dense, params)
+
+
+def test_scene_coarse_section_names_field_value_and_range():
+    from dftc_ros.core.errors import SceneError
+    from dftc_ros.core.scene import scene_from_mapping
+
+    def scene(coarse):
+        return scene_from_mapping({'objects': [{'name': 'a', 'shape': {'type': 'sphere'},
+                                                'coarse': coarse}]}, 'x.yaml')
+
+    assert scene({'method': 'tetgen'}).objects[0].coarse.method == 'tetgen'
+    assert scene({}).objects[0].coarse.method == 'lattice'
+    with pytest.raises(SceneError, match=r"objects\[0\]\.coarse\.method.*'voxel'.*'lattice'"):
+        scene({'method': 'voxel'})
+    with pytest.raises(SceneError, match=r'objects\[0\]\.coarse\.cells.*500'):
+        scene({'cells': 500})
