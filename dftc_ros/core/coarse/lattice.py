@@ -10,20 +10,24 @@ Construction (:func:`build_lattice_model`):
 
 1. Cubic cells of edge ``h = longest bounding-box side / cells``, the grid centred on the
    bounding box.
-2. Occupied cells: every cell whose interior the dense surface passes through (exact
-   triangle-box overlap), so thin parts one cell thin or less survive, plus every cell inside
-   the surface. Cells the surface only touches on their boundary (a face of a box lying on a
-   grid plane) count when their centre is inside. Enclosed cavities are filled.
+2. Occupied cells: every cell inside the surface (the cells the surface does not touch form
+   components that are wholly inside or outside; one winding-number test each; a cell the
+   surface touches counts when its centre is inside) plus every cell holding a surface sample
+   (samples at most h / 2 apart, nudged 1e-6 h inward so a face lying on a grid plane does
+   not claim the outside cell), so parts thinner than a cell survive. Cavities are filled.
 3. Cells are added until the cell set is *well-composed*: no two cells share only an edge or
    only a corner (and no two empty cells do), so neighbouring tets meet through full faces
    and the boundary is a closed 2-manifold; then the cells must form one face-connected body.
 4. Each cell is split into five tets with alternating parity (:mod:`tet_grid`): conforming,
-   mirror-symmetric, radius ratio 0.732.
-5. Boundary vertices, all on or outside the dense surface, are moved onto it (their closest
-   dense surface point) as far as every tet keeps a radius ratio of at least
-   :data:`SNAP_MIN_RADIUS_RATIO` and a positive volume: the coarse surface then hugs the
-   dense one, the model's volume is close to the dense volume and it rests on the ground where
-   the dense mesh does. A vertex whose move would break that is moved less, or not at all.
+   mirror-symmetric, radius ratio 0.732. Corner tets whose apex is in no other tet are cut
+   (that apex would carry 1/24 of a cell's mass: the lightest vertex sets the stable step of
+   the penalty contact).
+5. Boundary vertices (on or just outside the dense surface) are moved toward their closest
+   dense surface point, each as far as every tet keeps a radius ratio of at least
+   :data:`SNAP_MIN_RADIUS_RATIO` and half its unmoved volume (:data:`SNAP_MIN_VOLUME`), so
+   the coarse surface comes closer to the dense one (at default sizes the lattice holds 1.3x
+   the dense volume on smooth shapes, 1.5x on the bunny, 2.6x on the dragon) without
+   shortening the stable step much.
 
 Vertex numbering as for every coarse model: boundary vertices first (``0 .. K-1``).
 """

@@ -31,10 +31,10 @@ def face_components(tets):
     return count
 
 
-def check_lattice(model, dense):
+def check_lattice(model, dense, min_ratio=SNAP_MIN_RADIUS_RATIO):
     volumes = tet_signed_volumes(model.vertices, model.tets)
     assert np.all(volumes > 0)
-    assert tet_radius_ratio(model.vertices, model.tets).min() >= SNAP_MIN_RADIUS_RATIO - 1e-9
+    assert tet_radius_ratio(model.vertices, model.tets).min() >= min_ratio - 1e-9
     assert model.min_radius_ratio >= 0.1
     k = model.surface_vertices.shape[0]
     boundary = boundary_faces(model.tets)
@@ -128,3 +128,11 @@ def test_shared_models_get_sliver_free_lattices(name, scale):
     model = build_coarse_model(dense)
     check_lattice(model, dense)
     assert step_against_regular(model).ratio >= 0.5
+
+
+def test_the_tet_check_never_refuses_a_lattice():
+    # the strictest threshold the parameters allow: snapping stops short of it
+    dense = load_shape('torus', minor_radius=0.01)
+    model = build_coarse_model(dense, CoarseParams(min_radius_ratio=0.5))
+    assert model.min_radius_ratio >= 0.5
+    check_lattice(model, dense, min_ratio=0.5)
