@@ -162,3 +162,51 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
         v[i] += change * normal
         x[i] += dt * change * normal
     return x, v
+
+
+def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, height,
+                             stiffness, damping, theta):
+    """Per-vertex ground after an explicit step, position moved by ``theta dt dv``.
+
+    stiffness, damping: (M,) per vertex. Root of m dv = dt F(dv) with F = max(0, k d' - c (v_n
+    + dv)) and d' = d - theta dt dv by bisection; a root at or beyond d' = 0 (the spring lets
+    go during the step) is an inelastic landing: the vertex is put on the plane and a normal
+    velocity into the ground set to zero. Returns corrected copies (positions, velocities,
+    normal impulses m dv).
+    """
+    normal = np.asarray(normal, dtype=float)
+    x = np.array(positions, dtype=float)
+    v = np.array(velocities, dtype=float)
+    impulses = np.zeros(len(x))
+    for i in range(len(x)):
+        depth = height - normal @ x[i]
+        if inv_masses[i] <= 0 or depth <= 0:
+            continue
+        mass = 1.0 / inv_masses[i]
+        speed = normal @ v[i]
+        k, c = stiffness[i], damping[i]
+
+        def residual(change):
+            end_depth = depth - theta * dt * change
+            force = max(0.0, k * end_depth - c * (speed + change)) if end_depth > 0 else 0.0
+            return mass * change - dt * force
+
+        if residual(0.0) >= 0:
+            continue
+        low, high = 0.0, depth / (theta * dt)
+        # the residual just before the vertex reaches the plane (spring force there 0+)
+        if mass * high - dt * max(0.0, -c * (speed + high)) < 0:
+            change = max(-speed, 0.0)
+            x[i] += depth * normal
+        else:
+            for _ in range(200):
+                middle = 0.5 * (low + high)
+                if residual(middle) < 0:
+                    low = middle
+                else:
+                    high = middle
+            change = high
+            x[i] += theta * dt * change * normal
+        v[i] += change * normal
+        impulses[i] = mass * change
+    return x, v, impulses

@@ -25,21 +25,31 @@ element health and the events in words).
 
 from collections import deque
 import math
+import time
 from typing import NamedTuple, Optional, Tuple
 
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.physics.fem import (elastic_energy, elastic_parameters, element_health,
-                                       gravity_energy, kinetic_energy, lumped_masses, prepare_tets,
-                                       REAL_DTYPE, rest_spectrum)
-from dftc_ros.core.physics.ground import ground_energy, GroundPlane
-from dftc_ros.core.physics.integrators import (Bounds, explicit_step_limit, ForceModel,
-                                               INTEGRATORS, make_integrator, STATUS_OK,
-                                               STATUS_TEXT)
+from dftc_ros.core.physics.clock import CLOCK
+from dftc_ros.core.physics.elements import MONITOR_FIELDS
+from dftc_ros.core.physics.fem import (elastic_parameters, ElementHealth, lumped_masses,
+                                       prepare_tets, REAL_DTYPE, rest_spectrum)
+from dftc_ros.core.physics.ground import GroundPlane, vertex_ground_parameters
+from dftc_ros.core.physics.health import VERTEX_FIELDS
+from dftc_ros.core.physics.integrators import (Bounds, finish_run, ForceModel, INTEGRATORS,
+                                               make_integrator, STATUS_OK, STATUS_TEXT)
 from dftc_ros.core.physics.material import Material
+from dftc_ros.core.physics.step_limit import cached_step_limit
 import numpy as np
 
 #: Number of recent steps over which the cumulative energy balance is checked.
 ENERGY_WINDOW = 50
+
+#: Energy growth (fraction of the energy scale) in an accepted step that is reported as an
+#: event: the step is kept (below energy_tolerance) but the report says energy was gained.
+ENERGY_NOTICE = 0.01
+
+#: Poisson ratio from which a warning about volumetric locking of linear tets is given.
+LOCKING_POISSON = 0.45
 
 OUTCOMES = ('ok', 'adapted', 'recovered', 'refused')
 
@@ -73,6 +83,9 @@ class StepReport(NamedTuple):
     of the accepted attempt (<= 0 means dissipation). min_volume_ratio, inverted_count:
     element health at the end. max_speed: m/s at the end. attempts: how many were run.
     events: what happened, in words.
+    ground_force: N, mean normal force of the ground over the step (its impulse / dt).
+    monitoring_fraction: share of this step's wall time spent monitoring (energy, element
+    health, stable-step prediction, bounds, bookkeeping), see DeformableBody.step.
     """
 
     ok: bool
@@ -88,6 +101,8 @@ class StepReport(NamedTuple):
     max_speed: float
     attempts: int
     events: Tuple[str, ...]
+    ground_force: float = 0.0
+    monitoring_fraction: float = 0.0
 
 
 def _index_array(indices, count: int, what: str) -> np.ndarray:
@@ -160,7 +175,22 @@ class DeformableBody:
         self.rest_omega_squared, self.rest_damping_rate = rest_spectrum(
             self.rest_positions, self.geometry, self.masses, self.params)
         self.gravity = _finite_vectors(gravity, (3,), f'{name}: gravity')
+        self._gravity_norm = float(np.linalg.norm(self.gravity))
         self.ground = GroundPlane.coerce(ground)
+        self.warnings = []
+        if material.poisson_ratio >= LOCKING_POISSON:
+            self.warnings.append(
+                f'{name}: poisson_ratio {material.poisson_ratio:g} >= {LOCKING_POISSON:g}: '
+                'linear tetrahedra lock when nearly incompressible (a cantilever deflects '
+                'only 0.02-0.3 of theory at 0.49-0.499); use nu <= 0.45 or expect a body '
+                'much stiffer than the material')
+        if self.ground is not None:
+            self._ground_stiffness, self._ground_damping = vertex_ground_parameters(
+                self.ground, self.rest_positions, self.geometry.tets, self.masses,
+                math.sqrt(self.rest_omega_squared))
+        else:
+            self._ground_stiffness = np.zeros(self.vertex_count)
+            self._ground_damping = np.zeros(self.vertex_count)
         self.integrator_name = integrator
         self.fallback = fallback
         self.safety = float(safety)
@@ -183,6 +213,16 @@ class DeformableBody:
         self.fixed = (np.zeros(0, dtype=np.int64) if fixed is None else
                       np.unique(_index_array(fixed, count, f'{name}: fixed')))
         self._no_forces = np.zeros((count, 3))
+        self._internal = np.zeros((count, 3))
+        self._stats = np.zeros(len(MONITOR_FIELDS))
+        self._vertex_stats = np.zeros(len(VERTEX_FIELDS))
+        self._impulses = np.zeros(count)
+        self._constant = np.zeros((count, 3))
+        self._gravity_forces = self.masses[:, None] * self.gravity
+        self._model = None
+        #: Total wall time of step() and the part of it spent monitoring, s.
+        self.step_seconds = 0.0
+        self.monitoring_seconds = 0.0
         self.reset()
 
     # --- state ---------------------------------------------------------------------------
@@ -197,6 +237,8 @@ class DeformableBody:
         self._history = deque(maxlen=ENERGY_WINDOW + 1)
         self._work_total = 0.0
         self.time = 0.0
+        self._monitor_valid = False
+        self._model = None
 
     @property
     def positions(self) -> np.ndarray:
@@ -225,6 +267,8 @@ class DeformableBody:
         if velocities is not None:
             self._v = _finite_vectors(velocities, (count, 3), f'{self.name}: velocities').copy()
         self._history.clear()
+        self._monitor_valid = False
+        self._model = None
 
     def set_prescribed(self, indices, positions, velocities=None) -> None:
         """Drive vertices: place them at ``positions`` ((k, 3) m) moving at ``velocities``.
@@ -241,6 +285,8 @@ class DeformableBody:
         self._v[ids] = vel
         self._driven[ids] = True
         self._history.clear()
+        self._monitor_valid = False
+        self._model = None
 
     def release_prescribed(self, indices=None) -> None:
         """Stop driving ``indices`` (default: every prescribed vertex except ``fixed``)."""
@@ -251,27 +297,49 @@ class DeformableBody:
             self._driven[_index_array(indices, self.vertex_count,
                                       f'{self.name}: released indices')] = False
         self._history.clear()
+        self._model = None
 
     # --- diagnostics ---------------------------------------------------------------------
 
-    def energy(self) -> EnergyTerms:
-        """Return the EnergyTerms (J) of the current state."""
-        return self._energy(self._x, self._v)
+    def _ensure_monitor(self) -> None:
+        """Make the cached tet forces, energy and health describe the current state.
 
-    def _energy(self, x, v) -> EnergyTerms:
-        kinetic = kinetic_energy(self.masses, v)
-        elastic = elastic_energy(x, self.geometry, self.params)
-        gravity = gravity_energy(self.masses, x, self.gravity)
-        ground = 0.0
-        if self.ground is not None:
-            ground = float(ground_energy(x, self.ground.normal_array(), self.ground.height,
-                                         self.ground.stiffness))
+        They are written by the last successful step's end-of-run evaluation (fused into a
+        force evaluation the next step reuses); only after set_state, set_prescribed or
+        reset does this run an evaluation of its own.
+        """
+        if not self._monitor_valid:
+            finish_run(self._x, self._v, self._force_model(), CLOCK)
+            self._monitor_valid = True
+
+    def _ground_normal(self):
+        return self.ground.normal_array() if self.ground is not None else \
+            np.array([0.0, 0.0, 1.0])
+
+    def _cached_energy(self) -> EnergyTerms:
+        kinetic, gravity, ground = self._vertex_stats[:3].tolist()
+        elastic = self._stats[0].item()
         return EnergyTerms(kinetic, elastic, gravity, ground,
                            kinetic + elastic + gravity + ground)
 
-    def health(self):
+    def _cached_health(self) -> ElementHealth:
+        st = self._stats.tolist()
+        return ElementHealth(st[1], int(st[2]), st[3], st[4], st[5], st[6])
+
+    def energy(self) -> EnergyTerms:
+        """Return the EnergyTerms (J) of the current state."""
+        self._ensure_monitor()
+        return self._cached_energy()
+
+    def health(self) -> ElementHealth:
         """Return fem.ElementHealth of the current state."""
-        return element_health(self._x, self.geometry, self.params, self.material.density)
+        self._ensure_monitor()
+        return self._cached_health()
+
+    @property
+    def monitoring_fraction(self) -> float:
+        """Share of the wall time of all steps so far spent monitoring (0 before a step)."""
+        return self.monitoring_seconds / self.step_seconds if self.step_seconds > 0 else 0.0
 
     def stable_time_step(self, extra_stiffness: float = 0.0, extra_damping: float = 0.0,
                          integrator: Optional[str] = None) -> float:
@@ -290,10 +358,10 @@ class DeformableBody:
         return self.safety * self._limit(name, health, extra_stiffness, extra_damping)
 
     def _limit(self, name, health, extra_stiffness=0.0, extra_damping=0.0) -> float:
-        free = ~self._driven
-        if not free.any():
+        self._force_model()
+        if not self._any_free:
             return math.inf
-        m_min = float(self.masses[free].min())
+        m_min = self._m_min
         stiffness = float(extra_stiffness)
         damping = float(extra_damping)
         # Exact rest spectrum scaled by the worst element's stiffening, capped by the
@@ -302,7 +370,7 @@ class DeformableBody:
                        self.rest_omega_squared * health.stiffness_factor) + stiffness / m_min
         rate = min(health.damping_rate_bound,
                    self.rest_damping_rate * health.stretch_factor) + damping / m_min
-        return explicit_step_limit(name, math.sqrt(omega_sq), rate)
+        return cached_step_limit(name, math.sqrt(omega_sq), rate)
 
     # --- stepping ------------------------------------------------------------------------
 
@@ -311,35 +379,44 @@ class DeformableBody:
             self._integrators[name] = make_integrator(name, self.geometry, self.masses)
         return self._integrators[name]
 
-    def _force_model(self, constant_forces) -> ForceModel:
+    def _force_model(self) -> ForceModel:
+        """Return the ForceModel; rebuilt only when the driven set changes.
+
+        Its constant forces are self._constant, written in place by step().
+        """
+        if self._model is not None:
+            return self._model
         inv_masses = np.where(self._driven, 0.0, 1.0 / self.masses)
         ground = self.ground
         p = self.params
-        return ForceModel(
+        self._model = ForceModel(
             self.geometry.tets, self.geometry.inv_rest_edges, self.geometry.rest_volumes,
             p.lame_lambda, p.lame_mu, p.damping_phi, p.damping_psi, p.inversion_stiffness,
-            p.inversion_threshold, p.damped, inv_masses, constant_forces,
-            ground is not None,
-            ground.normal_array() if ground is not None else np.array([0.0, 0.0, 1.0]),
+            p.inversion_threshold, p.damped, inv_masses, self._constant,
+            ground is not None, self._ground_normal(),
             float(ground.height) if ground is not None else 0.0,
-            float(ground.stiffness) if ground is not None else 0.0,
-            float(ground.damping) if ground is not None else 0.0,
-            np.flatnonzero(self._driven).astype(np.int32))
-
-    def _bounds(self, dt, external, energy: EnergyTerms) -> Bounds:
-        x, v = self._x, self._v
+            self._ground_stiffness, self._ground_damping,
+            np.flatnonzero(self._driven).astype(np.int32), self.geometry.gradient_norms,
+            float(self.material.density), self._internal, self._stats, self._impulses,
+            self.masses, self.gravity, self._vertex_stats)
         free = ~self._driven
-        m_min = float(self.masses[free].min()) if free.any() else float(self.masses.min())
-        speed = float(np.sqrt(np.max(np.einsum('ij,ij->i', v, v))))
-        force = float(np.sqrt(np.max(np.einsum('ij,ij->i', external, external))))
-        g = float(np.linalg.norm(self.gravity))
+        self._any_free = bool(free.any())
+        self._m_min = float(self.masses[free].min()) if free.any() else float(
+            self.masses.min())
+        return self._model
+
+    def _bounds(self, dt, external_max, energy: EnergyTerms) -> Bounds:
+        m_min = self._m_min
+        speed = float(self._vertex_stats[3])
+        force = external_max
+        g = self._gravity_norm
         available = energy.kinetic + energy.elastic + energy.ground \
             + self.total_mass * g * (self.rest_radius + speed * dt + g * dt * dt) \
             + force * (speed * dt + force / m_min * dt * dt) + self._energy_floor
         speed_limit = 10.0 * (speed + g * dt + force / m_min * dt
                               + math.sqrt(2.0 * available / m_min))
-        centre = x.mean(axis=0)
-        radius = float(np.max(np.linalg.norm(x - centre, axis=1)))
+        centre = self._vertex_stats[4:7].copy()
+        radius = float(self._vertex_stats[7])
         radius_limit = self.max_stretch * max(self.rest_radius, radius) \
             + 2.0 * (speed * dt + 0.5 * g * dt * dt + force / m_min * dt * dt)
         return Bounds(speed_limit, centre, radius_limit)
@@ -378,53 +455,81 @@ class DeformableBody:
 
         external_forces: (M, 3) float64 N per coarse vertex, constant over the step (contact
         forces); ignored on driven vertices. A non-finite dt or force raises DftcError.
+
+        Monitoring is fused: the energy, element health and stable-step bounds of the end
+        state come from one monitored tet-force evaluation whose forces are the first stage
+        of the next step, and one pass over the vertices. The step's monitoring time is its
+        wall time minus the integrator runs, with the end evaluation credited at the cost of
+        one plain force evaluation of the run (the stage it saves the next step).
         """
+        began = time.perf_counter()
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0.0):
             raise DftcError(f'{self.name}: step dt={dt!r}; expected a finite dt > 0 s')
         external = self._no_forces if external_forces is None else _finite_vectors(
             external_forces, (self.vertex_count, 3), f'{self.name}: external_forces')
-        health = self.health()
+        model = self._force_model()
+        self._ensure_monitor()
+        health = self._cached_health()
+        start_energy = self._cached_energy()
         name, substeps, stable, events = self._plan(dt, health)
-        start_energy = self._energy(self._x, self._v)
         if not self._history:
             self._history.append((start_energy.total, self._work_total))
         if name is None:
-            return self._report(False, 'refused', dt, self.integrator_name, 0, stable,
-                                start_energy, 0.0, health, 0, events + [
-                                    'refused: no fallback integrator'])
+            return self._finish(began, 0.0, self._report(
+                False, 'refused', dt, self.integrator_name, 0, stable, start_energy, 0.0,
+                health, 0, events + ['refused: no fallback integrator'], 0.0))
         adapted = name != self.integrator_name
-        constant = external + self.masses[:, None] * self.gravity
-        model = self._force_model(np.ascontiguousarray(constant))
         free = ~self._driven
-        external_free = np.where(free[:, None], external, 0.0)
-        bounds = self._bounds(dt, external, start_energy)
+        if external_forces is None:
+            self._constant[:] = self._gravity_forces
+            external_free = None
+            external_max = 0.0
+        else:
+            np.add(external, self._gravity_forces, out=self._constant)
+            external_free = np.where(free[:, None], external, 0.0)
+            external_max = float(np.sqrt(np.max(np.einsum('ij,ij->i', external, external))))
+        bounds = self._bounds(dt, external_max, start_energy)
         scale = max(start_energy.kinetic + start_energy.elastic + start_energy.ground
-                    + self.total_mass * float(np.linalg.norm(self.gravity))
-                    * self.rest_radius, self._energy_floor)
+                    + self.total_mass * self._gravity_norm * self.rest_radius,
+                    self._energy_floor)
         x0 = self._x.copy()
         v0 = self._v.copy()
+        saved = (self._internal.copy(), self._stats.copy(), self._vertex_stats.copy())
         attempts = 0
+        run_seconds = 0.0
         for attempt_name, attempt_substeps in self._attempts(name, substeps, dt, health):
             attempts += 1
             integrator = self._integrator(attempt_name)
             sub_dt = dt / attempt_substeps
+            self._impulses[:] = 0.0
+            run_began = time.perf_counter()
             result = integrator.run(self._x, self._v, sub_dt, attempt_substeps, model, bounds,
-                                    self.params)
+                                    self.params, reuse=True)
+            run_ended = time.perf_counter()
+            run_seconds += run_ended - run_began
             label = f'attempt {attempts} ({attempt_name}, {attempt_substeps} x {sub_dt:.3g} s)'
             problem = None
             if result.status != STATUS_OK:
                 problem = f'{STATUS_TEXT[result.status]} at substep {result.substeps}'
             else:
-                end_energy = self._energy(self._x, self._v)
-                work = float(np.sum(external_free * (self._x - x0))) + result.driven_work
+                # the end monitoring counts as monitoring beyond the plain force evaluation
+                # it replaces in the next step (the reused first stage)
+                monitor = result.monitor_seconds
+                evaluations = attempt_substeps * (4 if attempt_name == 'rk4' else 1) - 1
+                integration = run_ended - run_began - monitor
+                run_seconds -= monitor - min(monitor, integration / max(evaluations, 1))
+                end_energy = self._cached_energy()
+                work = result.driven_work
+                if external_free is not None:
+                    work += float(np.sum(external_free * (self._x - x0)))
                 growth = (end_energy.total - start_energy.total - work) / max(
                     scale, abs(work))
                 window_energy, window_work = self._history[0]
                 window_growth = (end_energy.total - window_energy
                                  - (self._work_total + work - window_work)) / max(
                                      scale, abs(work))
-                if not math.isfinite(end_energy.total):
+                if self._vertex_stats[8] == 0.0 or not math.isfinite(end_energy.total):
                     problem = 'energy became non-finite'
                 elif growth > self.energy_tolerance:
                     problem = (f'energy grew by {growth:.3g} of its scale '
@@ -433,18 +538,33 @@ class DeformableBody:
                     problem = (f'energy grew by {window_growth:.3g} of its scale over the '
                                f'last {len(self._history)} steps')
             if problem is None:
+                if growth > ENERGY_NOTICE:
+                    events.append(f'energy grew by {growth:.3g} of its scale (not dissipated; '
+                                  f'tolerance {self.energy_tolerance:.3g})')
                 self._work_total += work
                 self._history.append((end_energy.total, self._work_total))
                 self.time += dt
                 outcome = 'recovered' if attempts > 1 else ('adapted' if adapted else 'ok')
-                return self._report(True, outcome, dt, attempt_name, attempt_substeps, stable,
-                                    end_energy, growth, self.health(), attempts, events)
+                ground_force = float(self._impulses.sum()) / dt
+                return self._finish(began, run_seconds, self._report(
+                    True, outcome, dt, attempt_name, attempt_substeps, stable, end_energy,
+                    growth, self._cached_health(), attempts, events, ground_force))
             events.append(f'{label}: {problem}; state restored')
             self._x[:] = x0
             self._v[:] = v0
+            self._internal[:], self._stats[:], self._vertex_stats[:] = saved
         events.append('refused: every attempt failed; state left at the step start')
-        return self._report(False, 'refused', dt, name, 0, stable, start_energy, 0.0, health,
-                            attempts, events)
+        return self._finish(began, run_seconds, self._report(
+            False, 'refused', dt, name, 0, stable, start_energy, 0.0, health, attempts, events,
+            0.0))
+
+    def _finish(self, began, run_seconds, report: StepReport) -> StepReport:
+        """Account the step's wall and monitoring time; return the report with its share."""
+        wall = time.perf_counter() - began
+        monitoring = max(wall - run_seconds, 0.0)
+        self.step_seconds += wall
+        self.monitoring_seconds += monitoring
+        return report._replace(monitoring_fraction=monitoring / wall if wall > 0 else 0.0)
 
     def _attempts(self, name, substeps, dt, health):
         """Yield (integrator, substeps) of the first attempt and of the retries."""
@@ -461,8 +581,9 @@ class DeformableBody:
             yield name, substeps * 64
 
     def _report(self, ok, outcome, dt, integrator, substeps, stable, energy, growth, health,
-                attempts, events) -> StepReport:
-        speed = float(np.sqrt(np.max(np.einsum('ij,ij->i', self._v, self._v))))
+                attempts, events, ground_force) -> StepReport:
+        speed = float(self._vertex_stats[3])
         return StepReport(ok, outcome, dt, integrator, int(substeps), float(stable), energy,
                           float(growth), float(health.min_volume_ratio),
-                          int(health.inverted_count), speed, int(attempts), tuple(events))
+                          int(health.inverted_count), speed, int(attempts), tuple(events),
+                          float(ground_force))

@@ -151,6 +151,99 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
     return active
 
 
+@njit(cache=True, nogil=True)
+def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, height, stiffness,
+                             damping, theta, impulses):
+    """Apply the ground over one step of ``dt`` seconds, per vertex, with per-vertex springs.
+
+    The deformable body's ground (see implicit_ground_correction for the idea). stiffness,
+    damping: (M,) float64, N/m and N s/m of each vertex's spring and dashpot. theta: how far
+    the velocity change moves the vertex, ``dx = theta dt dv``: 1 after symplectic Euler
+    (its position update uses the end velocity), 1/2 after RK4 (a force constant over the
+    step moves the vertex by ``dt^2 / 2`` per unit acceleration). With the integrator's own
+    theta a vertex resting on the ground is in exact equilibrium at ``k d = load`` with zero
+    velocity (the static solution of the penalty model). Backward Euler for the spring with
+    that theta: ``dv (1 + dt c / m + theta dt^2 k / m) = dt / m (k d - c v_n)``. When that
+    would carry the vertex past the plane the vertex is put on the plane and its normal
+    velocity, if it points into the ground, set to zero (an inelastic landing: no vertex is
+    left on the plane moving into it). ``impulses`` (M,) float64 N s receives each vertex's
+    normal impulse ``m dv`` (added). Returns the number of vertices in contact.
+    """
+    n0 = normal[0]
+    n1 = normal[1]
+    n2 = normal[2]
+    active = 0
+    for i in range(positions.shape[0]):
+        inv_m = inv_masses[i]
+        if inv_m <= 0.0:
+            continue
+        depth = height - (n0 * positions[i, 0] + n1 * positions[i, 1] + n2 * positions[i, 2])
+        if depth <= 0.0:
+            continue
+        k = stiffness[i]
+        c = damping[i]
+        normal_speed = n0 * velocities[i, 0] + n1 * velocities[i, 1] + n2 * velocities[i, 2]
+        change = dt * inv_m * (k * depth - c * normal_speed) / (
+            1.0 + dt * c * inv_m + theta * dt * dt * k * inv_m)
+        move = theta * dt * change
+        if depth - move < 0.0:
+            move = depth
+            change = max(-normal_speed, 0.0)
+        elif change <= 0.0:
+            continue  # the vertex leaves fast enough on its own: no push
+        velocities[i, 0] += change * n0
+        velocities[i, 1] += change * n1
+        velocities[i, 2] += change * n2
+        positions[i, 0] += move * n0
+        positions[i, 1] += move * n1
+        positions[i, 2] += move * n2
+        impulses[i] += change / inv_m
+        active += 1
+    return active
+
+
+@njit(cache=True, nogil=True)
+def vertex_ground_energy(positions, normal, height, stiffness):
+    """Return the energy (J) of per-vertex ground springs ((M,) N/m): sum of k_i d_i^2 / 2."""
+    energy = 0.0
+    for i in range(positions.shape[0]):
+        depth = height - (normal[0] * positions[i, 0] + normal[1] * positions[i, 1]
+                          + normal[2] * positions[i, 2])
+        if depth > 0.0:
+            energy += 0.5 * stiffness[i] * depth * depth
+    return energy
+
+
+def vertex_ground_parameters(plane: GroundPlane, rest_positions: np.ndarray, tets: np.ndarray,
+                             masses: np.ndarray, omega_max: float):
+    """Return per-vertex ground (stiffness N/m, damping N s/m), (M,) float64 each.
+
+    The plane's stiffness and damping are per vertex of average surface area: each surface
+    vertex gets them scaled by its lumped boundary area over the mean (a contact patch then
+    pushes with a stiffness per area, whatever the vertex count). Floors make the ground
+    mass-aware: every vertex gets at least ``m_i omega_max^2`` (the ground is as stiff as the
+    body's highest rest mode, omega_max rad/s, so a heavy stiff body does not sink through a
+    spring chosen for a soft one; the ground is implicit, so this costs no stability) and a
+    dashpot of at least ``sqrt(k_i m_i)`` (damping ratio 1/2).
+    """
+    rest = np.asarray(rest_positions, dtype=np.float64)
+    count = rest.shape[0]
+    faces = np.sort(np.asarray(tets)[:, [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]]
+                    .reshape(-1, 3), axis=1)
+    unique, counts = np.unique(faces, axis=0, return_counts=True)
+    boundary = unique[counts == 1]
+    a, b, c = (rest[boundary[:, k]] for k in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    lumped = np.zeros(count)
+    np.add.at(lumped, boundary.ravel(), np.repeat(area / 3.0, 3))
+    surface = lumped > 0.0
+    mean = float(lumped[surface].mean()) if surface.any() else 1.0
+    weight = lumped / mean
+    stiffness = np.maximum(plane.stiffness * weight, masses * float(omega_max) ** 2)
+    damping = np.maximum(plane.damping * weight, np.sqrt(stiffness * masses))
+    return stiffness, damping
+
+
 def ground_forces(positions: np.ndarray, velocities: np.ndarray, plane: GroundPlane):
     """Return ``(forces (M, 3) float64 N, penetrating vertex count)`` of ``plane``.
 

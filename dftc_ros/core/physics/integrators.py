@@ -39,8 +39,11 @@ import math
 from typing import NamedTuple
 import warnings
 
-from dftc_ros.core.physics.fem import accumulate_tet_forces, TangentAssembler
-from dftc_ros.core.physics.ground import accumulate_ground_forces, implicit_ground_correction
+from dftc_ros.core.physics.clock import CLOCK, seconds
+from dftc_ros.core.physics.elements import accumulate_tet_forces, accumulate_tet_forces_monitored
+from dftc_ros.core.physics.ground import vertex_ground_correction
+from dftc_ros.core.physics.health import vertex_monitor
+from dftc_ros.core.physics.tangent import TangentAssembler
 from numba import njit
 import numpy as np
 import scipy.sparse.linalg
@@ -69,8 +72,16 @@ class ForceModel(NamedTuple):
     fem.TetGeometry arrays. lam, mu (Pa), phi, psi (Pa s), kappa (Pa), j_threshold, damped:
     fem.ElasticParameters. inv_masses: (M,) float64 1/kg, 0 for driven vertices.
     constant_forces: (M, 3) float64 N, gravity plus external loads. has_ground: bool;
-    ground_normal (3,) float64, ground_height m, ground_stiffness N/m, ground_damping N s/m.
+    ground_normal (3,) float64, ground_height m, ground_stiffness (M,) N/m and ground_damping
+    (M,) N s/m per vertex (ground.vertex_ground_parameters).
     driven_ids: (D,) int32 vertices with prescribed motion.
+    gradient_norms: (T,) 1/m^2 and density kg/m^3, for the monitoring of the end state.
+    internal: (M, 3) float64 N, the tet forces at the current state: read as the first
+    stage when a run is told to reuse it, rewritten at the end of every successful run.
+    stats: (len(elements.MONITOR_FIELDS),) float64, the monitoring of the end state.
+    ground_impulses: (M,) float64 N s, normal ground impulses, added to by every run.
+    masses (M,) kg, gravity (3,) m/s^2, vertex_stats (len(health.VERTEX_FIELDS),): for the
+    per-vertex monitoring of the end state (health.vertex_monitor).
     """
 
     tets: np.ndarray
@@ -88,9 +99,17 @@ class ForceModel(NamedTuple):
     has_ground: bool
     ground_normal: np.ndarray
     ground_height: float
-    ground_stiffness: float
-    ground_damping: float
+    ground_stiffness: np.ndarray
+    ground_damping: np.ndarray
     driven_ids: np.ndarray
+    gradient_norms: np.ndarray
+    density: float
+    internal: np.ndarray
+    stats: np.ndarray
+    ground_impulses: np.ndarray
+    masses: np.ndarray
+    gravity: np.ndarray
+    vertex_stats: np.ndarray
 
 
 class Bounds(NamedTuple):
@@ -112,35 +131,68 @@ class RunResult(NamedTuple):
     driven_work: J, work done on the body by the driven vertices (estimate).
     filtered_tets: implicit only, tets whose stiffness was filtered to be definite, summed
     over the substeps (fem.tet_tangent_blocks).
+    monitor_seconds: wall time of the end-state monitoring (finish_run) inside the run, s.
     """
 
     status: int
     substeps: int
     driven_work: float
     filtered_tets: int = 0
+    monitor_seconds: float = 0.0
 
 
 @njit(cache=True, nogil=True)
-def compute_forces(x, v, model, forces, with_ground):
+def compute_forces(x, v, model, forces):
     """Write the total force (N) on every vertex into ``forces`` ((M, 3) float64).
 
-    The ground springs are included only if ``with_ground`` (the implicit integrator).
+    Tet forces plus the constant forces; the ground is applied separately.
     """
     forces[:] = model.constant_forces
     accumulate_tet_forces(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
                           model.lam, model.mu, model.phi, model.psi, model.kappa,
                           model.j_threshold, model.damped, forces)
-    if with_ground and model.has_ground:
-        accumulate_ground_forces(x, v, model.ground_normal, model.ground_height,
-                                 model.ground_stiffness, model.ground_damping, forces)
 
 
 @njit(cache=True, nogil=True)
-def _ground_step(x, v, dt, model):
+def _first_forces(x, v, model, forces, reuse):
+    """compute_forces, or the constant forces plus model.internal when ``reuse``."""
+    if reuse:
+        for i in range(x.shape[0]):
+            for d in range(3):
+                forces[i, d] = model.constant_forces[i, d] + model.internal[i, d]
+    else:
+        compute_forces(x, v, model, forces)
+
+
+@njit(cache=True, nogil=True)
+def monitor_end_state(x, v, model):
+    """Write the tet forces at (x, v) into model.internal and their monitoring into stats."""
+    model.internal[:] = 0.0
+    accumulate_tet_forces_monitored(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
+                                    model.gradient_norms, model.density, model.lam, model.mu,
+                                    model.phi, model.psi, model.kappa, model.j_threshold,
+                                    model.damped, model.internal, model.stats)
+
+
+@njit(cache=True, nogil=True)
+def finish_run(x, v, model, clock):
+    """Monitor the end state (tets and vertices) into the model's buffers; return its seconds.
+
+    clock: clock.CLOCK.
+    """
+    began = seconds(clock)
+    monitor_end_state(x, v, model)
+    vertex_monitor(x, v, model.masses, model.gravity, model.has_ground, model.ground_normal,
+                   model.ground_height, model.ground_stiffness, model.vertex_stats)
+    return seconds(clock) - began
+
+
+@njit(cache=True, nogil=True)
+def _ground_step(x, v, dt, model, theta):
     if model.has_ground:
-        implicit_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
-                                   model.ground_height, model.ground_stiffness,
-                                   model.ground_damping)
+        vertex_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
+                                 model.ground_height, model.ground_stiffness,
+                                 model.ground_damping, theta, model.ground_impulses)
 
 
 @njit(cache=True, nogil=True)
@@ -175,32 +227,35 @@ def _driven_power(forces, v, driven_ids):
 
 
 @njit(cache=True, nogil=True)
-def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces):
+def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse, clock):
     """Advance (x, v) in place by ``substeps`` symplectic Euler steps of ``dt`` seconds.
 
-    forces: (M, 3) float64 scratch. Returns (status, substeps done, driven work J).
+    forces: (M, 3) float64 scratch. reuse: model.internal holds the tet forces at (x, v).
+    On success the end state is monitored (finish_run; clock: clock.CLOCK). Returns (status,
+    substeps done, driven work J, monitoring seconds).
     """
     work = 0.0
     inv_m = model.inv_masses
     for step in range(substeps):
-        compute_forces(x, v, model, forces, False)
+        _first_forces(x, v, model, forces, reuse and step == 0)
         work += dt * _driven_power(forces, v, model.driven_ids)
         for i in range(x.shape[0]):
             for d in range(3):
                 v[i, d] += dt * inv_m[i] * forces[i, d]
                 x[i, d] += dt * v[i, d]
-        _ground_step(x, v, dt, model)
+        _ground_step(x, v, dt, model, 1.0)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
-            return status, step + 1, work
-    return STATUS_OK, substeps, work
+            return status, step + 1, work, 0.0
+    return STATUS_OK, substeps, work, finish_run(x, v, model, clock)
 
 
 @njit(cache=True, nogil=True)
-def rk4_run(x, v, dt, substeps, model, bounds, scratch):
+def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse, clock):
     """Advance (x, v) in place by ``substeps`` classical RK4 steps of ``dt`` seconds.
 
-    scratch: (5, M, 3) float64. Returns (status, substeps done, driven work J).
+    scratch: (5, M, 3) float64; reuse and clock as in symplectic_euler_run. Returns (status,
+    substeps done, driven work J, monitoring seconds).
     """
     stage_x = scratch[0]
     stage_v = scratch[1]
@@ -213,7 +268,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
     half = 0.5 * dt
     for step in range(substeps):
         # Stage 1 at (x, v).
-        compute_forces(x, v, model, forces, False)
+        _first_forces(x, v, model, forces, reuse and step == 0)
         work += dt / 6.0 * _driven_power(forces, v, model.driven_ids)
         for i in range(count):
             for d in range(3):
@@ -224,7 +279,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
                 stage_v[i, d] = v[i, d] + half * a
         # Stages 2 and 3 at the half step.
         for stage in range(2):
-            compute_forces(stage_x, stage_v, model, forces, False)
+            compute_forces(stage_x, stage_v, model, forces)
             work += dt / 3.0 * _driven_power(forces, stage_v, model.driven_ids)
             step_size = half if stage == 0 else dt
             for i in range(count):
@@ -236,17 +291,17 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
                     stage_x[i, d] = x[i, d] + step_size * kx
                     stage_v[i, d] = v[i, d] + step_size * a
         # Stage 4 at the full step.
-        compute_forces(stage_x, stage_v, model, forces, False)
+        compute_forces(stage_x, stage_v, model, forces)
         work += dt / 6.0 * _driven_power(forces, stage_v, model.driven_ids)
         for i in range(count):
             for d in range(3):
                 x[i, d] += dt / 6.0 * (sum_x[i, d] + stage_v[i, d])
                 v[i, d] += dt / 6.0 * (sum_v[i, d] + inv_m[i] * forces[i, d])
-        _ground_step(x, v, dt, model)
+        _ground_step(x, v, dt, model, 0.5)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
-            return status, step + 1, work
-    return STATUS_OK, substeps, work
+            return status, step + 1, work, 0.0
+    return STATUS_OK, substeps, work, finish_run(x, v, model, clock)
 
 
 @njit(cache=True, nogil=True)
@@ -323,11 +378,12 @@ class SymplecticEuler:
     def __init__(self, vertex_count: int):
         self._forces = np.zeros((vertex_count, 3))
 
-    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None):
-        """Advance (x, v) in place; return a RunResult."""
-        status, done, work = symplectic_euler_run(x, v, float(dt), int(substeps), model,
-                                                  bounds, self._forces)
-        return RunResult(int(status), int(done), float(work))
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None,
+            reuse=False):
+        """Advance (x, v) in place; return a RunResult (see symplectic_euler_run)."""
+        status, done, work, monitor = symplectic_euler_run(
+            x, v, float(dt), int(substeps), model, bounds, self._forces, bool(reuse), CLOCK)
+        return RunResult(int(status), int(done), float(work), 0, float(monitor))
 
 
 class RungeKutta4:
@@ -339,11 +395,12 @@ class RungeKutta4:
     def __init__(self, vertex_count: int):
         self._scratch = np.zeros((5, vertex_count, 3))
 
-    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None):
-        """Advance (x, v) in place; return a RunResult."""
-        status, done, work = rk4_run(x, v, float(dt), int(substeps), model, bounds,
-                                     self._scratch)
-        return RunResult(int(status), int(done), float(work))
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None,
+            reuse=False):
+        """Advance (x, v) in place; return a RunResult (see rk4_run)."""
+        status, done, work, monitor = rk4_run(x, v, float(dt), int(substeps), model, bounds,
+                                              self._scratch, bool(reuse), CLOCK)
+        return RunResult(int(status), int(done), float(work), 0, float(monitor))
 
 
 class BackwardEuler:
@@ -382,7 +439,7 @@ class BackwardEuler:
             self._driven_key = key
         return self._driven_mask, self._driven_dofs
 
-    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params):
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params, reuse=False):
         """Advance (x, v) in place; return a RunResult. ``params``: fem.ElasticParameters.
 
         Ground contact uses an active set per substep: the springs of the vertices touching
@@ -401,7 +458,7 @@ class BackwardEuler:
         blocks = assembler.vertex_block_slots.ravel()
         free = model.inv_masses > 0.0
         for step in range(int(substeps)):
-            compute_forces(x, v, model, self._forces, False)
+            _first_forces(x, v, model, self._forces, bool(reuse) and step == 0)
             stiffness, damping, filtered = assembler.assemble(x, v, params, self.project)
             filtered_total += filtered
             active = np.zeros(x.shape[0], dtype=bool)
@@ -416,8 +473,8 @@ class BackwardEuler:
                 k_data, d_data = stiffness, damping
                 if active.any():
                     forces = self._forces.copy()
-                    forces[active] += ((model.ground_stiffness * depth[active]
-                                        - model.ground_damping * speed[active])[:, None]
+                    forces[active] += ((model.ground_stiffness[active] * depth[active]
+                                        - model.ground_damping[active] * speed[active])[:, None]
                                        * normal)
                     spring = np.where(active, model.ground_stiffness, 0.0)
                     dashpot = np.where(active, model.ground_damping, 0.0)
@@ -447,13 +504,18 @@ class BackwardEuler:
                 active &= ~released
             work += dt * _driven_power(forces, v0, model.driven_ids)
             if model.has_ground:
-                implicit_ground_correction(x, v, np.where(active, 0.0, model.inv_masses), dt,
-                                           normal, model.ground_height,
-                                           model.ground_stiffness, model.ground_damping)
+                if active.any():
+                    spring = model.ground_stiffness * (model.ground_height - x @ normal) \
+                        - model.ground_damping * (v @ normal)
+                    model.ground_impulses[active] += dt * np.maximum(spring[active], 0.0)
+                vertex_ground_correction(x, v, np.where(active, 0.0, model.inv_masses), dt,
+                                         normal, model.ground_height, model.ground_stiffness,
+                                         model.ground_damping, 1.0, model.ground_impulses)
             status = check_state(x, v, bounds)
             if status != STATUS_OK:
                 return RunResult(int(status), step + 1, work, filtered_total)
-        return RunResult(STATUS_OK, int(substeps), work, filtered_total)
+        monitor = finish_run(x, v, model, CLOCK)
+        return RunResult(STATUS_OK, int(substeps), work, filtered_total, float(monitor))
 
     def _solve(self, system, rhs):
         """Solve the step's SPD system: Jacobi-CG first, sparse LU if CG does not converge."""

@@ -3,7 +3,7 @@
 from dftc_ros.core.coarse.tet_grid import box_tet_mesh
 from dftc_ros.core.physics import fem
 from dftc_ros.core.physics import integrators as it
-from dftc_ros.core.physics.ground import implicit_ground_correction
+from dftc_ros.core.physics.ground import implicit_ground_correction, vertex_ground_correction
 from dftc_ros.core.physics.material import Material
 import numpy as np
 import pytest
@@ -33,11 +33,15 @@ class Setup:
         g, p = self.geometry, self.params
         constant = np.zeros_like(self.rest) if constant is None else constant
         height, stiffness, damping = ground if ground is not None else (0.0, 0.0, 0.0)
+        count = len(self.rest)
         return it.ForceModel(g.tets, g.inv_rest_edges, g.rest_volumes, p.lame_lambda,
                              p.lame_mu, p.damping_phi, p.damping_psi, p.inversion_stiffness,
                              p.inversion_threshold, p.damped, inv, constant,
-                             ground is not None, np.array([0.0, 0.0, 1.0]), height, stiffness,
-                             damping, driven)
+                             ground is not None, np.array([0.0, 0.0, 1.0]), height,
+                             np.full(count, float(stiffness)), np.full(count, float(damping)),
+                             driven, g.gradient_norms, self.material.density,
+                             np.zeros((count, 3)), np.zeros(len(fem.MONITOR_FIELDS)),
+                             np.zeros(count), self.masses, np.zeros(3), np.zeros(9))
 
     def smooth_velocity(self, amplitude=0.3):
         v = amplitude * np.sin(20.0 * self.rest[:, [1, 2, 0]])
@@ -110,8 +114,11 @@ def test_explicit_kernels_match_the_reference_step(name, step):
     for _ in range(4):
         # explicit step without the ground, then the ground implicitly per vertex
         ref_x, ref_v = step(ref_x, ref_v, dt, accel)
-        ref_x, ref_v = naive_fem.implicit_ground_correction(ref_x, ref_v, inv, dt, [0, 0, 1],
-                                                            *ground)
+        height, k, c = ground
+        count = len(ref_x)
+        ref_x, ref_v, _ = naive_fem.vertex_ground_correction(
+            ref_x, ref_v, inv, dt, [0, 0, 1], height, np.full(count, k), np.full(count, c),
+            0.5 if name == 'rk4' else 1.0)
     ours_x, ours_v = x.copy(), v.copy()
     result = integrator(name, setup).run(ours_x, ours_v, dt, 4,
                                          setup.model(constant, ground, driven), NO_BOUNDS)
@@ -246,3 +253,48 @@ def test_check_state_codes():
     assert it.check_state(x, v, bounds) == it.STATUS_ESCAPED
     x[0, 1] = np.nan
     assert it.check_state(x, v, bounds) == it.STATUS_NOT_FINITE
+
+
+@pytest.mark.parametrize('theta', [0.5, 1.0])
+def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(theta):
+    rng = np.random.default_rng(3)
+    count = 40
+    x = np.zeros((count, 3))
+    x[:, 2] = -np.abs(rng.normal(0.0, 1e-3, count))
+    x[::7, 2] = 1e-3  # above the plane: untouched
+    v = rng.normal(0.0, 0.5, (count, 3))
+    v[:5, 2] = -30.0  # fast impacts: the spring would let go during the step
+    inv_m = 1.0 / rng.uniform(1e-4, 1e-2, count)
+    inv_m[3] = 0.0  # driven
+    k = rng.uniform(1e2, 1e7, count)
+    c = rng.uniform(0.0, 20.0, count)
+    normal = np.array([0.0, 0.0, 1.0])
+    for dt in (1e-5, 1e-3):
+        ours_x, ours_v, impulses = x.copy(), v.copy(), np.zeros(count)
+        ref_x, ref_v, ref_impulses = naive_fem.vertex_ground_correction(
+            x, v, inv_m, dt, normal, 0.0, k, c, theta)
+        vertex_ground_correction(ours_x, ours_v, inv_m, dt, normal, 0.0, k, c, theta,
+                                 impulses)
+        assert np.allclose(ours_x, ref_x, rtol=1e-9, atol=1e-13)
+        assert np.allclose(ours_v, ref_v, rtol=1e-9, atol=1e-9)
+        assert np.allclose(impulses, ref_impulses, rtol=1e-9, atol=1e-12)
+        on_plane = np.abs(ours_x[:, 2]) < 1e-15
+        assert on_plane.any() or dt < 1e-3  # some vertices landed
+        assert np.all(ours_v[on_plane & (inv_m > 0), 2] >= 0.0)  # none keeps moving down
+        assert np.all(ours_x[:, 2] <= np.maximum(x[:, 2], 0.0) + 1e-15)  # never pushed past
+
+
+def test_rk4_resting_vertex_is_in_equilibrium_at_the_penalty_solution():
+    # One free vertex on a spring ground under gravity: RK4 + the theta = 1/2 correction keep
+    # it at depth m g / k with zero velocity (the static solution), not drifting or sinking.
+    mass, k, c, g, dt = 1e-3, 2e4, 20.0, 9.81, 1e-3
+    depth = mass * g / k
+    x = np.array([[0.0, 0.0, -depth]])
+    v = np.zeros((1, 3))
+    for _ in range(100):
+        v[0, 2] -= g * dt
+        x[0, 2] += -0.5 * g * dt * dt
+        vertex_ground_correction(x, v, np.array([1.0 / mass]), dt, np.array([0.0, 0.0, 1.0]),
+                                 0.0, np.array([k]), np.array([c]), 0.5, np.zeros(1))
+    assert x[0, 2] == pytest.approx(-depth, rel=1e-9)
+    assert abs(v[0, 2]) < 1e-12

@@ -1,0 +1,362 @@
+"""Element kernels of the linear-tetrahedron FEM (see fem.py for the model and its formulas).
+
+The force kernel is compiled four times: viscous terms in or out and monitoring in or out
+(compile-time constants). The monitored variant folds the state's elastic energy, element
+health and stable-step bounds into the same pass over the tets (health.py documents the
+bounds), so a step can monitor its end state at the cost of a force evaluation it reuses
+as the first stage of the next step. Plain numpy references in ``test/reference/naive_fem.py``.
+"""
+
+from numba import njit
+import numpy as np
+
+INDEX_DTYPE = np.int32
+REAL_DTYPE = np.float64
+
+#: fastmath flags of the hot kernels: contraction and reassociation, but NaN/inf are kept
+#: (no 'nnan'/'ninf'), so the blow-up checks downstream still see them.
+FASTMATH = {'nsz', 'arcp', 'contract', 'afn', 'reassoc'}
+
+#: What accumulate_tet_forces_monitored writes into ``stats``, in order: elastic energy (J),
+#: min volume ratio J, inverted tets, omega^2 bound (rad^2/s^2), damping-rate bound (1/s),
+#: stiffness factor, stretch factor (health.ElementHealth).
+MONITOR_FIELDS = ('elastic_energy', 'min_volume_ratio', 'inverted_count',
+                  'omega_squared_bound', 'damping_rate_bound', 'stiffness_factor',
+                  'stretch_factor')
+
+
+def _make_force_kernel(damped: bool, monitored: bool):
+    """Return the range kernel; viscous terms and monitoring compiled in or out (constants).
+
+    With ``monitored`` the kernel also folds every tet into ``stats`` (see MONITOR_FIELDS):
+    elastic energy, min J, inverted count and the stable-step bounds of health.tet_state_bounds
+    (same formulas), from the F, E and S it computes anyway.
+    """
+
+    @njit(cache=True, nogil=True, fastmath=FASTMATH)
+    def kernel(first, last, positions, velocities, tets, inv_rest_edges, rest_volumes, lam,
+               mu, phi, psi, kappa, j_threshold, forces, gradient_norms, density, stats):
+        rest_modulus = 3.0 * lam + 2.0 * mu
+        for t in range(first, last):
+            i0 = tets[t, 0]
+            i1 = tets[t, 1]
+            i2 = tets[t, 2]
+            i3 = tets[t, 3]
+            ax = positions[i1, 0] - positions[i0, 0]
+            ay = positions[i1, 1] - positions[i0, 1]
+            az = positions[i1, 2] - positions[i0, 2]
+            bx = positions[i2, 0] - positions[i0, 0]
+            by = positions[i2, 1] - positions[i0, 1]
+            bz = positions[i2, 2] - positions[i0, 2]
+            cx = positions[i3, 0] - positions[i0, 0]
+            cy = positions[i3, 1] - positions[i0, 1]
+            cz = positions[i3, 2] - positions[i0, 2]
+            b00 = inv_rest_edges[t, 0, 0]
+            b01 = inv_rest_edges[t, 0, 1]
+            b02 = inv_rest_edges[t, 0, 2]
+            b10 = inv_rest_edges[t, 1, 0]
+            b11 = inv_rest_edges[t, 1, 1]
+            b12 = inv_rest_edges[t, 1, 2]
+            b20 = inv_rest_edges[t, 2, 0]
+            b21 = inv_rest_edges[t, 2, 1]
+            b22 = inv_rest_edges[t, 2, 2]
+            # F = Ds Dm^-1, Ds = [a b c] as columns.
+            f00 = ax * b00 + bx * b10 + cx * b20
+            f01 = ax * b01 + bx * b11 + cx * b21
+            f02 = ax * b02 + bx * b12 + cx * b22
+            f10 = ay * b00 + by * b10 + cy * b20
+            f11 = ay * b01 + by * b11 + cy * b21
+            f12 = ay * b02 + by * b12 + cy * b22
+            f20 = az * b00 + bz * b10 + cz * b20
+            f21 = az * b01 + bz * b11 + cz * b21
+            f22 = az * b02 + bz * b12 + cz * b22
+            # Green strain E = (F^T F - I) / 2 (symmetric).
+            e00 = 0.5 * (f00 * f00 + f10 * f10 + f20 * f20 - 1.0)
+            e11 = 0.5 * (f01 * f01 + f11 * f11 + f21 * f21 - 1.0)
+            e22 = 0.5 * (f02 * f02 + f12 * f12 + f22 * f22 - 1.0)
+            e01 = 0.5 * (f00 * f01 + f10 * f11 + f20 * f21)
+            e02 = 0.5 * (f00 * f02 + f10 * f12 + f20 * f22)
+            e12 = 0.5 * (f01 * f02 + f11 * f12 + f21 * f22)
+            trace = lam * (e00 + e11 + e22)
+            s00 = 2.0 * mu * e00
+            s11 = 2.0 * mu * e11
+            s22 = 2.0 * mu * e22
+            s01 = 2.0 * mu * e01
+            s02 = 2.0 * mu * e02
+            s12 = 2.0 * mu * e12
+            if monitored:
+                # Elastic S = 2 mu E + lam tr(E) I, before the viscous part is added.
+                tr_e = e00 + e11 + e22
+                m00 = s00 + trace
+                m11 = s11 + trace
+                m22 = s22 + trace
+                s_norm = np.sqrt(m00 * m00 + m11 * m11 + m22 * m22
+                                 + 2.0 * (s01 * s01 + s02 * s02 + s12 * s12))
+                energy_density = mu * (e00 * e00 + e11 * e11 + e22 * e22 + 2.0 * (
+                    e01 * e01 + e02 * e02 + e12 * e12)) + 0.5 * lam * tr_e * tr_e
+                # Gershgorin bound of the largest eigenvalue of C = F^T F = 2 E + I.
+                stretch_sq = max(abs(2.0 * e00 + 1.0) + 2.0 * (abs(e01) + abs(e02)),
+                                 abs(2.0 * e11 + 1.0) + 2.0 * (abs(e01) + abs(e12)),
+                                 abs(2.0 * e22 + 1.0) + 2.0 * (abs(e02) + abs(e12)))
+            if damped:
+                uax = velocities[i1, 0] - velocities[i0, 0]
+                uay = velocities[i1, 1] - velocities[i0, 1]
+                uaz = velocities[i1, 2] - velocities[i0, 2]
+                ubx = velocities[i2, 0] - velocities[i0, 0]
+                uby = velocities[i2, 1] - velocities[i0, 1]
+                ubz = velocities[i2, 2] - velocities[i0, 2]
+                ucx = velocities[i3, 0] - velocities[i0, 0]
+                ucy = velocities[i3, 1] - velocities[i0, 1]
+                ucz = velocities[i3, 2] - velocities[i0, 2]
+                d00 = uax * b00 + ubx * b10 + ucx * b20
+                d01 = uax * b01 + ubx * b11 + ucx * b21
+                d02 = uax * b02 + ubx * b12 + ucx * b22
+                d10 = uay * b00 + uby * b10 + ucy * b20
+                d11 = uay * b01 + uby * b11 + ucy * b21
+                d12 = uay * b02 + uby * b12 + ucy * b22
+                d20 = uaz * b00 + ubz * b10 + ucz * b20
+                d21 = uaz * b01 + ubz * b11 + ucz * b21
+                d22 = uaz * b02 + ubz * b12 + ucz * b22
+                # Edot = sym(F^T Fdot).
+                g00 = f00 * d00 + f10 * d10 + f20 * d20
+                g11 = f01 * d01 + f11 * d11 + f21 * d21
+                g22 = f02 * d02 + f12 * d12 + f22 * d22
+                g01 = 0.5 * (f00 * d01 + f10 * d11 + f20 * d21 + f01 * d00 + f11 * d10 + f21 * d20)
+                g02 = 0.5 * (f00 * d02 + f10 * d12 + f20 * d22 + f02 * d00 + f12 * d10 + f22 * d20)
+                g12 = 0.5 * (f01 * d02 + f11 * d12 + f21 * d22 + f02 * d01 + f12 * d11 + f22 * d21)
+                trace += phi * (g00 + g11 + g22)
+                s00 += 2.0 * psi * g00
+                s11 += 2.0 * psi * g11
+                s22 += 2.0 * psi * g22
+                s01 += 2.0 * psi * g01
+                s02 += 2.0 * psi * g02
+                s12 += 2.0 * psi * g12
+            s00 += trace
+            s11 += trace
+            s22 += trace
+            # First Piola-Kirchhoff stress P = F S.
+            p00 = f00 * s00 + f01 * s01 + f02 * s02
+            p01 = f00 * s01 + f01 * s11 + f02 * s12
+            p02 = f00 * s02 + f01 * s12 + f02 * s22
+            p10 = f10 * s00 + f11 * s01 + f12 * s02
+            p11 = f10 * s01 + f11 * s11 + f12 * s12
+            p12 = f10 * s02 + f11 * s12 + f12 * s22
+            p20 = f20 * s00 + f21 * s01 + f22 * s02
+            p21 = f20 * s01 + f21 * s11 + f22 * s12
+            p22 = f20 * s02 + f21 * s12 + f22 * s22
+            c00 = f11 * f22 - f12 * f21
+            c01 = f12 * f20 - f10 * f22
+            c02 = f10 * f21 - f11 * f20
+            det = f00 * c00 + f01 * c01 + f02 * c02
+            if monitored:
+                modulus = s_norm + rest_modulus * stretch_sq
+                if det < j_threshold and kappa > 0.0:
+                    energy_density += 0.5 * kappa * (j_threshold - det) ** 2
+                    cof_sq = (c00 * c00 + c01 * c01 + c02 * c02
+                              + (f02 * f21 - f01 * f22) ** 2 + (f00 * f22 - f02 * f20) ** 2
+                              + (f01 * f20 - f00 * f21) ** 2 + (f01 * f12 - f02 * f11) ** 2
+                              + (f02 * f10 - f00 * f12) ** 2 + (f00 * f11 - f01 * f10) ** 2)
+                    f_norm = np.sqrt(f00 * f00 + f01 * f01 + f02 * f02 + f10 * f10
+                                     + f11 * f11 + f12 * f12 + f20 * f20 + f21 * f21
+                                     + f22 * f22)
+                    modulus += kappa * (cof_sq + 2.0 * (j_threshold - det) * f_norm)
+                stats[0] += rest_volumes[t] * energy_density
+                if det < stats[1]:
+                    stats[1] = det
+                if det <= 0.0:
+                    stats[2] += 1.0
+                bound = 4.0 * gradient_norms[t] / density
+                if bound * modulus > stats[3]:
+                    stats[3] = bound * modulus
+                rate = bound * (3.0 * phi + 2.0 * psi) * stretch_sq
+                if rate > stats[4]:
+                    stats[4] = rate
+                if modulus > stats[5] * rest_modulus:
+                    stats[5] = modulus / rest_modulus
+                if stretch_sq > stats[6]:
+                    stats[6] = stretch_sq
+            if det < j_threshold and kappa > 0.0:
+                scale = kappa * (j_threshold - det)
+                p00 -= scale * c00
+                p01 -= scale * c01
+                p02 -= scale * c02
+                p10 -= scale * (f02 * f21 - f01 * f22)
+                p11 -= scale * (f00 * f22 - f02 * f20)
+                p12 -= scale * (f01 * f20 - f00 * f21)
+                p20 -= scale * (f01 * f12 - f02 * f11)
+                p21 -= scale * (f02 * f10 - f00 * f12)
+                p22 -= scale * (f00 * f11 - f01 * f10)
+            # f_i = -vol P g_i, g_i = row i-1 of Dm^-1 for i = 1..3; f_0 = -(f_1 + f_2 + f_3).
+            w = -rest_volumes[t]
+            h0x = w * (p00 * b00 + p01 * b01 + p02 * b02)
+            h0y = w * (p10 * b00 + p11 * b01 + p12 * b02)
+            h0z = w * (p20 * b00 + p21 * b01 + p22 * b02)
+            h1x = w * (p00 * b10 + p01 * b11 + p02 * b12)
+            h1y = w * (p10 * b10 + p11 * b11 + p12 * b12)
+            h1z = w * (p20 * b10 + p21 * b11 + p22 * b12)
+            h2x = w * (p00 * b20 + p01 * b21 + p02 * b22)
+            h2y = w * (p10 * b20 + p11 * b21 + p12 * b22)
+            h2z = w * (p20 * b20 + p21 * b21 + p22 * b22)
+            forces[i1, 0] += h0x
+            forces[i1, 1] += h0y
+            forces[i1, 2] += h0z
+            forces[i2, 0] += h1x
+            forces[i2, 1] += h1y
+            forces[i2, 2] += h1z
+            forces[i3, 0] += h2x
+            forces[i3, 1] += h2y
+            forces[i3, 2] += h2z
+            forces[i0, 0] -= h0x + h1x + h2x
+            forces[i0, 1] -= h0y + h1y + h2y
+            forces[i0, 2] -= h0z + h1z + h2z
+
+    return kernel
+
+
+_forces_damped = _make_force_kernel(True, False)
+_forces_undamped = _make_force_kernel(False, False)
+_forces_damped_monitored = _make_force_kernel(True, True)
+_forces_undamped_monitored = _make_force_kernel(False, True)
+_NO_GRADIENTS = np.zeros(1)
+_NO_STATS = np.zeros(len(MONITOR_FIELDS))
+
+
+@njit(cache=True, nogil=True)
+def tet_force_kernel(t, positions, velocities, tets, inv_rest_edges, rest_volumes, lam, mu,
+                     phi, psi, kappa, j_threshold, damped, forces):
+    """Add the elastic, viscous and inversion forces of tet ``t`` to ``forces`` (N).
+
+    The per-element kernel. positions: (M, 3) float64 m; velocities: (M, 3) float64 m/s (read
+    only if ``damped``); tets: (T, 4) int32; inv_rest_edges: (T, 3, 3) float64;
+    rest_volumes: (T,) float64 m^3; lam, mu: Pa; phi, psi: Pa s; kappa: Pa; j_threshold: J_c;
+    forces: (M, 3) float64. The viscous terms are compiled out when ``damped`` is false.
+    """
+    if damped:
+        _forces_damped(t, t + 1, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                       lam, mu, phi, psi, kappa, j_threshold, forces, _NO_GRADIENTS, 1.0,
+                       _NO_STATS)
+    else:
+        _forces_undamped(t, t + 1, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                         lam, mu, phi, psi, kappa, j_threshold, forces, _NO_GRADIENTS, 1.0,
+                         _NO_STATS)
+
+
+@njit(cache=True, nogil=True)
+def accumulate_tet_forces(positions, velocities, tets, inv_rest_edges, rest_volumes, lam, mu,
+                          phi, psi, kappa, j_threshold, damped, forces):
+    """Add the forces of every tet to ``forces`` ((M, 3) float64, N); see tet_force_kernel."""
+    count = tets.shape[0]
+    if damped:
+        _forces_damped(0, count, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                       lam, mu, phi, psi, kappa, j_threshold, forces, _NO_GRADIENTS, 1.0,
+                       _NO_STATS)
+    else:
+        _forces_undamped(0, count, positions, velocities, tets, inv_rest_edges, rest_volumes,
+                         lam, mu, phi, psi, kappa, j_threshold, forces, _NO_GRADIENTS, 1.0,
+                         _NO_STATS)
+
+
+@njit(cache=True, nogil=True)
+def accumulate_tet_forces_monitored(positions, velocities, tets, inv_rest_edges, rest_volumes,
+                                    gradient_norms, density, lam, mu, phi, psi, kappa,
+                                    j_threshold, damped, forces, stats):
+    """Add every tet's forces to ``forces`` and write the MONITOR_FIELDS into ``stats``.
+
+    Same forces as accumulate_tet_forces. gradient_norms: (T,) 1/m^2 (TetGeometry);
+    density: kg/m^3; stats: (len(MONITOR_FIELDS),) float64, overwritten. One pass gives the
+    forces and the monitoring (energy, health, stable-step bounds) of the state.
+    """
+    stats[:] = 0.0
+    stats[1] = np.inf
+    count = tets.shape[0]
+    if damped:
+        _forces_damped_monitored(0, count, positions, velocities, tets, inv_rest_edges,
+                                 rest_volumes, lam, mu, phi, psi, kappa, j_threshold, forces,
+                                 gradient_norms, density, stats)
+    else:
+        _forces_undamped_monitored(0, count, positions, velocities, tets, inv_rest_edges,
+                                   rest_volumes, lam, mu, phi, psi, kappa, j_threshold, forces,
+                                   gradient_norms, density, stats)
+
+
+@njit(cache=True, nogil=True)
+def _deformation_gradient(t, positions, tets, inv_rest_edges, out):
+    """Write F of tet ``t`` into ``out`` (3, 3)."""
+    i0 = tets[t, 0]
+    for r in range(3):
+        for c in range(3):
+            value = 0.0
+            for k in range(3):
+                value += (positions[tets[t, k + 1], r] - positions[i0, r]) \
+                    * inv_rest_edges[t, k, c]
+            out[r, c] = value
+
+
+@njit(cache=True, nogil=True)
+def _det3(m):
+    return (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+            - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+            + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]))
+
+
+@njit(cache=True, nogil=True)
+def _cofactor3(m, out):
+    """Write cof(m) = det(m) m^-T into ``out`` (3, 3)."""
+    out[0, 0] = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
+    out[0, 1] = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
+    out[0, 2] = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
+    out[1, 0] = m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]
+    out[1, 1] = m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]
+    out[1, 2] = m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]
+    out[2, 0] = m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]
+    out[2, 1] = m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]
+    out[2, 2] = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+
+
+@njit(cache=True, nogil=True)
+def _elastic_stress(f, lam, mu, out):
+    """Write the elastic second Piola-Kirchhoff stress S(F) (Pa) into ``out`` (3, 3)."""
+    trace = 0.0
+    for r in range(3):
+        for c in range(3):
+            value = 0.0
+            for k in range(3):
+                value += f[k, r] * f[k, c]
+            if r == c:
+                value -= 1.0
+            out[r, c] = mu * value
+            if r == c:
+                trace += 0.5 * value
+    for r in range(3):
+        out[r, r] += lam * trace
+
+
+@njit(cache=True, nogil=True)
+def tet_elastic_energies(positions, tets, inv_rest_edges, rest_volumes, lam, mu, kappa,
+                         j_threshold, out):
+    """Write each tet's stored energy (J) into ``out`` (T,) and return their sum.
+
+    Energy = vol * (mu E:E + lam tr(E)^2 / 2 + [J < J_c] kappa (J_c - J)^2 / 2).
+    """
+    f = np.empty((3, 3))
+    total = 0.0
+    for t in range(tets.shape[0]):
+        _deformation_gradient(t, positions, tets, inv_rest_edges, f)
+        trace = 0.0
+        squared = 0.0
+        for r in range(3):
+            for c in range(3):
+                value = 0.0
+                for k in range(3):
+                    value += f[k, r] * f[k, c]
+                if r == c:
+                    value -= 1.0
+                    trace += 0.5 * value
+                squared += 0.25 * value * value
+        density = mu * squared + 0.5 * lam * trace * trace
+        det = _det3(f)
+        if det < j_threshold and kappa > 0.0:
+            density += 0.5 * kappa * (j_threshold - det) ** 2
+        out[t] = rest_volumes[t] * density
+        total += out[t]
+    return total
