@@ -165,48 +165,66 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
 
 
 def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, height,
-                             stiffness, damping, theta):
+                             stiffness, damping, theta, starts=None, push=None):
     """Per-vertex ground after an explicit step, position moved by ``theta dt dv``.
 
-    stiffness, damping: (M,) per vertex. Root of m dv = dt F(dv) with F = max(0, k d' - c (v_n
-    + dv)) and d' = d - theta dt dv by bisection; a root at or beyond d' = 0 (the spring lets
-    go during the step) is an inelastic landing: the vertex is put on the plane and a normal
-    velocity into the ground set to zero. Returns corrected copies (positions, velocities,
-    normal impulses m dv).
+    stiffness, damping: (M,) per vertex; push: (M,) the ground force (N) the explicit step
+    already applied (default 0). Root of m dv = dt (F(dv) - push) with F = max(0, k d' - c
+    (v_n + dv)) and d' = d - theta dt dv by bisection (F = 0 off the plane); a root at or
+    beyond d' = 0 (the spring lets go during the step) is an inelastic landing: the vertex
+    is put on the plane and a normal velocity into the ground set to zero. With ``starts``
+    (the step's start positions) a pushed vertex's normal velocity becomes its mean over the
+    step, n . (x_end - start) / dt. Returns corrected copies (positions, velocities, total
+    normal impulses, next push).
     """
     normal = np.asarray(normal, dtype=float)
     x = np.array(positions, dtype=float)
     v = np.array(velocities, dtype=float)
-    impulses = np.zeros(len(x))
-    for i in range(len(x)):
+    count = len(x)
+    pushed_all = np.zeros(count) if push is None else np.asarray(push, dtype=float)
+    impulses = np.zeros(count)
+    next_push = np.zeros(count)
+    for i in range(count):
         depth = height - normal @ x[i]
-        if inv_masses[i] <= 0 or depth <= 0:
+        pushed = pushed_all[i]
+        if inv_masses[i] <= 0 or (depth <= 0 and pushed <= 0):
             continue
         mass = 1.0 / inv_masses[i]
         speed = normal @ v[i]
+        if depth <= 0:
+            change = -dt * pushed / mass
+            x[i] += theta * dt * change * normal
+            v[i] += change * normal
+            continue
         k, c = stiffness[i], damping[i]
 
         def residual(change):
             end_depth = depth - theta * dt * change
             force = max(0.0, k * end_depth - c * (speed + change)) if end_depth > 0 else 0.0
-            return mass * change - dt * force
+            return mass * change - dt * (force - pushed)
 
-        if residual(0.0) >= 0:
-            continue
-        low, high = 0.0, depth / (theta * dt)
+        low, high = -dt * pushed / mass, depth / (theta * dt)
         # the residual just before the vertex reaches the plane (spring force there 0+)
-        if mass * high - dt * max(0.0, -c * (speed + high)) < 0:
+        if mass * high - dt * (max(0.0, -c * (speed + high)) - pushed) < 0:
             change = max(-speed, 0.0)
             x[i] += depth * normal
-        else:
-            for _ in range(200):
-                middle = 0.5 * (low + high)
-                if residual(middle) < 0:
-                    low = middle
-                else:
-                    high = middle
-            change = high
-            x[i] += theta * dt * change * normal
+            v[i] += change * normal
+            impulses[i] = pushed * dt + mass * change
+            continue
+        if residual(low) >= 0:
+            high = low  # no spring force left: the push is taken back, nothing more
+        for _ in range(200):
+            middle = 0.5 * (low + high)
+            if residual(middle) < 0:
+                low = middle
+            else:
+                high = middle
+        change = high
+        total = pushed + mass * change / dt
+        x[i] += theta * dt * change * normal
+        if starts is not None and change != 0.0:
+            change = normal @ (x[i] - starts[i]) / dt - speed
         v[i] += change * normal
-        impulses[i] = mass * change
-    return x, v, impulses
+        impulses[i] = total * dt
+        next_push[i] = total
+    return x, v, impulses, next_push

@@ -217,6 +217,7 @@ class DeformableBody:
         self._stats = np.zeros(len(MONITOR_FIELDS))
         self._vertex_stats = np.zeros(len(VERTEX_FIELDS))
         self._impulses = np.zeros(count)
+        self._push = np.zeros(count)
         self._constant = np.zeros((count, 3))
         self._gravity_forces = self.masses[:, None] * self.gravity
         self._model = None
@@ -239,6 +240,8 @@ class DeformableBody:
         self.time = 0.0
         self._monitor_valid = False
         self._model = None
+        if hasattr(self, '_push'):
+            self._push[:] = 0.0
 
     @property
     def positions(self) -> np.ndarray:
@@ -269,6 +272,8 @@ class DeformableBody:
         self._history.clear()
         self._monitor_valid = False
         self._model = None
+        if hasattr(self, '_push'):
+            self._push[:] = 0.0
 
     def set_prescribed(self, indices, positions, velocities=None) -> None:
         """Drive vertices: place them at ``positions`` ((k, 3) m) moving at ``velocities``.
@@ -287,6 +292,8 @@ class DeformableBody:
         self._history.clear()
         self._monitor_valid = False
         self._model = None
+        if hasattr(self, '_push'):
+            self._push[:] = 0.0
 
     def release_prescribed(self, indices=None) -> None:
         """Stop driving ``indices`` (default: every prescribed vertex except ``fixed``)."""
@@ -335,6 +342,11 @@ class DeformableBody:
         """Return fem.ElementHealth of the current state."""
         self._ensure_monitor()
         return self._cached_health()
+
+    @property
+    def ground_stiffness(self) -> np.ndarray:
+        """(M,) float64 N/m: the ground spring of each vertex (ground.vertex_ground_parameters)."""
+        return self._ground_stiffness.copy()
 
     @property
     def monitoring_fraction(self) -> float:
@@ -398,7 +410,7 @@ class DeformableBody:
             self._ground_stiffness, self._ground_damping,
             np.flatnonzero(self._driven).astype(np.int32), self.geometry.gradient_norms,
             float(self.material.density), self._internal, self._stats, self._impulses,
-            self.masses, self.gravity, self._vertex_stats)
+            self.masses, self.gravity, self._vertex_stats, self._push)
         free = ~self._driven
         self._any_free = bool(free.any())
         self._m_min = float(self.masses[free].min()) if free.any() else float(
@@ -495,7 +507,8 @@ class DeformableBody:
                     self._energy_floor)
         x0 = self._x.copy()
         v0 = self._v.copy()
-        saved = (self._internal.copy(), self._stats.copy(), self._vertex_stats.copy())
+        saved = (self._internal.copy(), self._stats.copy(), self._vertex_stats.copy(),
+                 self._push.copy())
         attempts = 0
         run_seconds = 0.0
         for attempt_name, attempt_substeps in self._attempts(name, substeps, dt, health):
@@ -552,7 +565,7 @@ class DeformableBody:
             events.append(f'{label}: {problem}; state restored')
             self._x[:] = x0
             self._v[:] = v0
-            self._internal[:], self._stats[:], self._vertex_stats[:] = saved
+            self._internal[:], self._stats[:], self._vertex_stats[:], self._push[:] = saved
         events.append('refused: every attempt failed; state left at the step start')
         return self._finish(began, run_seconds, self._report(
             False, 'refused', dt, name, 0, stable, start_energy, 0.0, health, attempts, events,
@@ -564,7 +577,7 @@ class DeformableBody:
         monitoring = max(wall - run_seconds, 0.0)
         self.step_seconds += wall
         self.monitoring_seconds += monitoring
-        return report._replace(monitoring_fraction=monitoring / wall if wall > 0 else 0.0)
+        return StepReport(*report[:-1], monitoring / wall if wall > 0 else 0.0)
 
     def _attempts(self, name, substeps, dt, health):
         """Yield (integrator, substeps) of the first attempt and of the retries."""

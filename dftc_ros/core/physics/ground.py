@@ -153,21 +153,31 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
 
 @njit(cache=True, nogil=True)
 def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, height, stiffness,
-                             damping, theta, impulses):
+                             damping, theta, impulses, starts, consistent, push):
     """Apply the ground over one step of ``dt`` seconds, per vertex, with per-vertex springs.
 
     The deformable body's ground (see implicit_ground_correction for the idea). stiffness,
     damping: (M,) float64, N/m and N s/m of each vertex's spring and dashpot. theta: how far
     the velocity change moves the vertex, ``dx = theta dt dv``: 1 after symplectic Euler
     (its position update uses the end velocity), 1/2 after RK4 (a force constant over the
-    step moves the vertex by ``dt^2 / 2`` per unit acceleration). With the integrator's own
-    theta a vertex resting on the ground is in exact equilibrium at ``k d = load`` with zero
-    velocity (the static solution of the penalty model). Backward Euler for the spring with
-    that theta: ``dv (1 + dt c / m + theta dt^2 k / m) = dt / m (k d - c v_n)``. When that
-    would carry the vertex past the plane the vertex is put on the plane and its normal
-    velocity, if it points into the ground, set to zero (an inelastic landing: no vertex is
-    left on the plane moving into it). ``impulses`` (M,) float64 N s receives each vertex's
-    normal impulse ``m dv`` (added). Returns the number of vertices in contact.
+    step moves the vertex by ``dt^2 / 2`` per unit acceleration).
+
+    push: (M,) float64 N, in and out: the normal ground force the explicit step already
+    applied as a constant force (the integrators add ``push n`` to the forces; the last
+    substep's ground force, so a resting body's step is balanced and the scheme's fixed point
+    is the exact static solution ``k d = load``). The correction is backward Euler for the
+    rest of the spring force: ``dv (1 + dt c / m + theta dt^2 k / m) = dt / m (k d - c v_n -
+    push)``, with the total ground force ``push + m dv / dt`` kept >= 0 (it never pulls; a
+    vertex that ends off the plane gets its push taken back). When the correction would carry
+    the vertex past the plane it is put on the plane and a normal velocity into the ground
+    set to zero (an inelastic landing; no vertex is left on the plane moving into it). The
+    total force becomes the next push (0 after a landing or off the plane).
+    ``impulses`` (M,) float64 N s receives each vertex's total normal ground impulse (added).
+    With ``consistent`` the normal velocity of a pushed vertex is then set to its mean over
+    the step, ``n . (x_end - starts) / dt`` (starts: (M, 3) positions at the step start):
+    after RK4, whose position update does not follow ``theta`` when the forces vary within the
+    step (strong damping), this removes a spurious steady velocity of vertices resting on the
+    ground. Returns the number of vertices in contact.
     """
     n0 = normal[0]
     n1 = normal[1]
@@ -176,29 +186,49 @@ def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, heig
     for i in range(positions.shape[0]):
         inv_m = inv_masses[i]
         if inv_m <= 0.0:
+            push[i] = 0.0
             continue
         depth = height - (n0 * positions[i, 0] + n1 * positions[i, 1] + n2 * positions[i, 2])
-        if depth <= 0.0:
+        pushed = push[i]
+        if depth <= 0.0 and pushed <= 0.0:
+            push[i] = 0.0
             continue
-        k = stiffness[i]
-        c = damping[i]
         normal_speed = n0 * velocities[i, 0] + n1 * velocities[i, 1] + n2 * velocities[i, 2]
-        change = dt * inv_m * (k * depth - c * normal_speed) / (
-            1.0 + dt * c * inv_m + theta * dt * dt * k * inv_m)
-        move = theta * dt * change
-        if depth - move < 0.0:
-            move = depth
-            change = max(-normal_speed, 0.0)
-        elif change <= 0.0:
-            continue  # the vertex leaves fast enough on its own: no push
-        velocities[i, 0] += change * n0
-        velocities[i, 1] += change * n1
-        velocities[i, 2] += change * n2
+        if depth <= 0.0:
+            change = -dt * inv_m * pushed  # off the plane: take the push back
+            move = theta * dt * change
+            total = 0.0
+        else:
+            k = stiffness[i]
+            c = damping[i]
+            change = dt * inv_m * (k * depth - c * normal_speed - pushed) / (
+                1.0 + dt * c * inv_m + theta * dt * dt * k * inv_m)
+            total = pushed + change / (inv_m * dt)
+            if total < 0.0:
+                change = -dt * inv_m * pushed  # the ground lets go: no pull
+                total = 0.0
+            move = theta * dt * change
+            if depth - move < 0.0:
+                move = depth
+                change = max(-normal_speed, 0.0)
+                total = pushed + change / (inv_m * dt)
+            elif consistent and change != 0.0:
+                positions[i, 0] += move * n0
+                positions[i, 1] += move * n1
+                positions[i, 2] += move * n2
+                move = 0.0
+                change = (n0 * (positions[i, 0] - starts[i, 0])
+                          + n1 * (positions[i, 1] - starts[i, 1])
+                          + n2 * (positions[i, 2] - starts[i, 2])) / dt - normal_speed
+            active += 1
         positions[i, 0] += move * n0
         positions[i, 1] += move * n1
         positions[i, 2] += move * n2
-        impulses[i] += change / inv_m
-        active += 1
+        velocities[i, 0] += change * n0
+        velocities[i, 1] += change * n1
+        velocities[i, 2] += change * n2
+        impulses[i] += total * dt
+        push[i] = total if depth - move > 0.0 else 0.0
     return active
 
 

@@ -82,6 +82,9 @@ class ForceModel(NamedTuple):
     ground_impulses: (M,) float64 N s, normal ground impulses, added to by every run.
     masses (M,) kg, gravity (3,) m/s^2, vertex_stats (len(health.VERTEX_FIELDS),): for the
     per-vertex monitoring of the end state (health.vertex_monitor).
+    ground_push: (M,) float64 N, the ground force of the last explicit substep on each vertex,
+    applied along the normal as a constant force by the explicit integrators (see
+    ground.vertex_ground_correction).
     """
 
     tets: np.ndarray
@@ -110,6 +113,7 @@ class ForceModel(NamedTuple):
     masses: np.ndarray
     gravity: np.ndarray
     vertex_stats: np.ndarray
+    ground_push: np.ndarray
 
 
 class Bounds(NamedTuple):
@@ -145,12 +149,26 @@ class RunResult(NamedTuple):
 def compute_forces(x, v, model, forces):
     """Write the total force (N) on every vertex into ``forces`` ((M, 3) float64).
 
-    Tet forces plus the constant forces; the ground is applied separately.
+    Tet forces plus the constant forces and the ground push (the rest of the ground is
+    applied after the substep).
     """
     forces[:] = model.constant_forces
+    _add_push(model, forces)
     accumulate_tet_forces(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
                           model.lam, model.mu, model.phi, model.psi, model.kappa,
                           model.j_threshold, model.damped, forces)
+
+
+@njit(cache=True, nogil=True)
+def _add_push(model, forces):
+    if model.has_ground:
+        n = model.ground_normal
+        for i in range(forces.shape[0]):
+            push = model.ground_push[i]
+            if push != 0.0:
+                forces[i, 0] += push * n[0]
+                forces[i, 1] += push * n[1]
+                forces[i, 2] += push * n[2]
 
 
 @njit(cache=True, nogil=True)
@@ -160,6 +178,7 @@ def _first_forces(x, v, model, forces, reuse):
         for i in range(x.shape[0]):
             for d in range(3):
                 forces[i, d] = model.constant_forces[i, d] + model.internal[i, d]
+        _add_push(model, forces)
     else:
         compute_forces(x, v, model, forces)
 
@@ -188,11 +207,12 @@ def finish_run(x, v, model, clock):
 
 
 @njit(cache=True, nogil=True)
-def _ground_step(x, v, dt, model, theta):
+def _ground_step(x, v, dt, model, theta, starts, consistent):
     if model.has_ground:
         vertex_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
                                  model.ground_height, model.ground_stiffness,
-                                 model.ground_damping, theta, model.ground_impulses)
+                                 model.ground_damping, theta, model.ground_impulses, starts,
+                                 consistent, model.ground_push)
 
 
 @njit(cache=True, nogil=True)
@@ -243,7 +263,7 @@ def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse, clock
             for d in range(3):
                 v[i, d] += dt * inv_m[i] * forces[i, d]
                 x[i, d] += dt * v[i, d]
-        _ground_step(x, v, dt, model, 1.0)
+        _ground_step(x, v, dt, model, 1.0, x, False)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
             return status, step + 1, work, 0.0
@@ -295,9 +315,10 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse, clock):
         work += dt / 6.0 * _driven_power(forces, stage_v, model.driven_ids)
         for i in range(count):
             for d in range(3):
+                stage_x[i, d] = x[i, d]  # the substep start, for the ground correction
                 x[i, d] += dt / 6.0 * (sum_x[i, d] + stage_v[i, d])
                 v[i, d] += dt / 6.0 * (sum_v[i, d] + inv_m[i] * forces[i, d])
-        _ground_step(x, v, dt, model, 0.5)
+        _ground_step(x, v, dt, model, 0.5, stage_x, True)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
             return status, step + 1, work, 0.0
@@ -457,6 +478,7 @@ class BackwardEuler:
         outer = np.outer(normal, normal).ravel()
         blocks = assembler.vertex_block_slots.ravel()
         free = model.inv_masses > 0.0
+        model.ground_push[:] = 0.0  # the ground is in the linear system here
         for step in range(int(substeps)):
             _first_forces(x, v, model, self._forces, bool(reuse) and step == 0)
             stiffness, damping, filtered = assembler.assemble(x, v, params, self.project)
@@ -510,7 +532,8 @@ class BackwardEuler:
                     model.ground_impulses[active] += dt * np.maximum(spring[active], 0.0)
                 vertex_ground_correction(x, v, np.where(active, 0.0, model.inv_masses), dt,
                                          normal, model.ground_height, model.ground_stiffness,
-                                         model.ground_damping, 1.0, model.ground_impulses)
+                                         model.ground_damping, 1.0, model.ground_impulses, x,
+                                         False, np.zeros(x.shape[0]))
             status = check_state(x, v, bounds)
             if status != STATUS_OK:
                 return RunResult(int(status), step + 1, work, filtered_total)

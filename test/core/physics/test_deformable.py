@@ -255,3 +255,33 @@ def test_external_forces_do_work_and_the_report_matches_the_state():
     assert report.ok and report.energy == body.energy()
     momentum = body.masses @ body.velocities
     assert momentum[0] == pytest.approx(0.01 * len(rest) * 0.02, rel=1e-9)
+
+
+@pytest.mark.parametrize('integrator', ['rk4', 'symplectic'])
+def test_resting_contact_settles_at_the_static_solution(integrator):
+    # Issue 9 a: a soft cube put on the ground under gravity. Its kinetic energy decays to ~0,
+    # no vertex on the plane keeps moving into it, the reported ground force carries the
+    # weight, and the resting shape is the model's own static solution (Newton, static.py).
+    from dftc_ros.core.physics.static import body_static_equilibrium
+
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3))
+    material = Material(2e4, 0.3, 1000.0, damping_psi=50.0)
+    body = DeformableBody(rest, tets, material, integrator, ground=GroundPlane(0.0, 2e4, 20.0))
+    weight = body.total_mass * 9.81
+    pushing = []
+    for step in range(1200):
+        report = body.step(1e-3)
+        assert report.ok
+        pushing.append(report.ground_force)
+    assert min(pushing[1:]) > 0.0  # the ground force is reported while it pushes
+    assert report.ground_force == pytest.approx(weight, rel=1e-3)
+    assert report.energy.kinetic < 1e-9 * weight * 0.1
+    x = body.positions
+    touching = x[:, 2] < 1e-9
+    assert touching.sum() >= 16
+    assert body.velocities[touching, 2].min() > -1e-6  # no spurious downward velocity
+    static = body_static_equilibrium(body, start=rest)
+    top = rest[:, 2] > 0.1 - 1e-9
+    sag, static_sag = 0.1 - x[top, 2].mean(), 0.1 - static[top, 2].mean()
+    assert static_sag > 1e-3  # a measurable compression
+    assert sag == pytest.approx(static_sag, rel=0.01)

@@ -41,7 +41,8 @@ class Setup:
                              np.full(count, float(stiffness)), np.full(count, float(damping)),
                              driven, g.gradient_norms, self.material.density,
                              np.zeros((count, 3)), np.zeros(len(fem.MONITOR_FIELDS)),
-                             np.zeros(count), self.masses, np.zeros(3), np.zeros(9))
+                             np.zeros(count), self.masses, np.zeros(3), np.zeros(9),
+                             np.zeros(count))
 
     def smooth_velocity(self, amplitude=0.3):
         v = amplitude * np.sin(20.0 * self.rest[:, [1, 2, 0]])
@@ -103,8 +104,10 @@ def test_explicit_kernels_match_the_reference_step(name, step):
     inv[driven] = 0.0
     p = setup.params
 
+    push = np.zeros(len(x))
+
     def accel(xx, vv):
-        forces = constant + naive_fem.mesh_forces(
+        forces = constant + push[:, None] * np.array([0.0, 0.0, 1.0]) + naive_fem.mesh_forces(
             setup.rest, setup.geometry.tets, xx, vv, p.lame_lambda, p.lame_mu, p.damping_phi,
             p.damping_psi, p.inversion_stiffness, p.inversion_threshold)
         return inv[:, None] * forces
@@ -113,12 +116,13 @@ def test_explicit_kernels_match_the_reference_step(name, step):
     ref_x, ref_v = x.copy(), v.copy()
     for _ in range(4):
         # explicit step without the ground, then the ground implicitly per vertex
+        start = ref_x
         ref_x, ref_v = step(ref_x, ref_v, dt, accel)
         height, k, c = ground
         count = len(ref_x)
-        ref_x, ref_v, _ = naive_fem.vertex_ground_correction(
+        ref_x, ref_v, _, push = naive_fem.vertex_ground_correction(
             ref_x, ref_v, inv, dt, [0, 0, 1], height, np.full(count, k), np.full(count, c),
-            0.5 if name == 'rk4' else 1.0)
+            0.5 if name == 'rk4' else 1.0, start if name == 'rk4' else None, push)
     ours_x, ours_v = x.copy(), v.copy()
     result = integrator(name, setup).run(ours_x, ours_v, dt, 4,
                                          setup.model(constant, ground, driven), NO_BOUNDS)
@@ -255,8 +259,9 @@ def test_check_state_codes():
     assert it.check_state(x, v, bounds) == it.STATUS_NOT_FINITE
 
 
-@pytest.mark.parametrize('theta', [0.5, 1.0])
-def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(theta):
+@pytest.mark.parametrize('theta,consistent', [(0.5, True), (1.0, False)])
+def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(theta,
+                                                                                consistent):
     rng = np.random.default_rng(3)
     count = 40
     x = np.zeros((count, 3))
@@ -271,10 +276,14 @@ def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(
     normal = np.array([0.0, 0.0, 1.0])
     for dt in (1e-5, 1e-3):
         ours_x, ours_v, impulses = x.copy(), v.copy(), np.zeros(count)
-        ref_x, ref_v, ref_impulses = naive_fem.vertex_ground_correction(
-            x, v, inv_m, dt, normal, 0.0, k, c, theta)
+        starts = x - dt * v + 1e-4 * rng.standard_normal(x.shape)
+        push = rng.uniform(0.0, 0.05, count) * (rng.uniform(size=count) < 0.5)
+        ours_push = push.copy()
+        ref_x, ref_v, ref_impulses, ref_push = naive_fem.vertex_ground_correction(
+            x, v, inv_m, dt, normal, 0.0, k, c, theta, starts if consistent else None, push)
         vertex_ground_correction(ours_x, ours_v, inv_m, dt, normal, 0.0, k, c, theta,
-                                 impulses)
+                                 impulses, starts, consistent, ours_push)
+        assert np.allclose(ours_push, ref_push, rtol=1e-9, atol=1e-12)
         assert np.allclose(ours_x, ref_x, rtol=1e-9, atol=1e-13)
         assert np.allclose(ours_v, ref_v, rtol=1e-9, atol=1e-9)
         assert np.allclose(impulses, ref_impulses, rtol=1e-9, atol=1e-12)
@@ -286,15 +295,22 @@ def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(
 
 def test_rk4_resting_vertex_is_in_equilibrium_at_the_penalty_solution():
     # One free vertex on a spring ground under gravity: RK4 + the theta = 1/2 correction keep
-    # it at depth m g / k with zero velocity (the static solution), not drifting or sinking.
+    # it at depth m g / k with zero velocity (the static solution), not drifting or sinking,
+    # and the push it carries to the next step is its weight.
     mass, k, c, g, dt = 1e-3, 2e4, 20.0, 9.81, 1e-3
     depth = mass * g / k
     x = np.array([[0.0, 0.0, -depth]])
     v = np.zeros((1, 3))
+    push = np.zeros(1)
     for _ in range(100):
-        v[0, 2] -= g * dt
-        x[0, 2] += -0.5 * g * dt * dt
+        # the explicit step: gravity and the ground push of the last step
+        accel = -g + push[0] / mass
+        start = x.copy()
+        x[0, 2] += v[0, 2] * dt + 0.5 * accel * dt * dt
+        v[0, 2] += accel * dt
         vertex_ground_correction(x, v, np.array([1.0 / mass]), dt, np.array([0.0, 0.0, 1.0]),
-                                 0.0, np.array([k]), np.array([c]), 0.5, np.zeros(1))
+                                 0.0, np.array([k]), np.array([c]), 0.5, np.zeros(1), start,
+                                 True, push)
     assert x[0, 2] == pytest.approx(-depth, rel=1e-9)
     assert abs(v[0, 2]) < 1e-12
+    assert push[0] == pytest.approx(mass * g, rel=1e-9)
