@@ -272,6 +272,9 @@ class PhysicsWorld:
         for i, (spec, prep) in enumerate(zip(scene.objects, self.prepared)):
             self.bodies.append(self._make_body(i, spec, prep))
         self.warnings: List[str] = []
+        for body in self.bodies:
+            if isinstance(body, DeformableBody):
+                self.warnings.extend(body.warnings)  # e.g. locking at nu >= 0.45
         contact = scene.contact.stiffness
         for i, body in enumerate(self.bodies):
             if isinstance(body, DeformableBody) and self.plan.objects[i].sphere_tree:

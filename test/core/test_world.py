@@ -190,3 +190,20 @@ def test_warm_up_measures_the_query_floor_with_an_injected_clock(prepared_two_bl
     assert answer.traversal.tests == 0 and answer.interrupted
     assert answer.total_s == pytest.approx(floor, abs=3 * tick_s)
     assert world.counters.deadline_missed == 1
+
+
+def test_nearly_incompressible_material_is_warned_about_at_load(prepared_two_blobs):
+    # Issue 9 d: linear tets lock at nu close to 0.5; the scene load says so.
+    from dftc_ros.core.world import PhysicsWorld
+
+    locking = blob('left', -0.058, 0.4, 1)
+    locking['material'] = dict(locking['material'], poisson_ratio=0.49)
+    scene = scene_from_mapping({
+        'name': 'locking', 'time_step': 1e-3, 'gravity': [0, 0, 0],
+        'contact': {'stiffness': 400.0, 'damping': 1.0},
+        'objects': [locking, blob('right', 0.058, -0.4, 2)]})
+    warnings = PhysicsWorld(scene, prepared_two_blobs).warnings
+    assert len([w for w in warnings if 'poisson_ratio 0.49' in w]) == 1
+    assert any(w.startswith('left:') and 'lock' in w for w in warnings)
+    assert not any('poisson' in w for w in PhysicsWorld(two_blobs(),
+                                                         prepared_two_blobs).warnings)

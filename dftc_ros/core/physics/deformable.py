@@ -48,6 +48,9 @@ ENERGY_WINDOW = 50
 #: event: the step is kept (below energy_tolerance) but the report says energy was gained.
 ENERGY_NOTICE = 0.01
 
+#: Largest fraction of its stable step symplectic Euler plans with (see DeformableBody._limit).
+SYMPLECTIC_ACCURACY = 0.4
+
 #: Poisson ratio from which a warning about volumetric locking of linear tets is given.
 LOCKING_POISSON = 0.45
 
@@ -382,7 +385,13 @@ class DeformableBody:
                        self.rest_omega_squared * health.stiffness_factor) + stiffness / m_min
         rate = min(health.damping_rate_bound,
                    self.rest_damping_rate * health.stretch_factor) + damping / m_min
-        return cached_step_limit(name, math.sqrt(omega_sq), rate)
+        limit = cached_step_limit(name, math.sqrt(omega_sq), rate)
+        if name == 'symplectic':
+            # stable is not enough: near its limit symplectic Euler pumps energy into a
+            # strongly deformed body (+45 % from 50 % compression at 0.8 of the limit,
+            # bounded to ~1 % at 0.4), so it plans on SYMPLECTIC_ACCURACY of the limit
+            limit *= SYMPLECTIC_ACCURACY / max(self.safety, SYMPLECTIC_ACCURACY)
+        return limit
 
     # --- stepping ------------------------------------------------------------------------
 

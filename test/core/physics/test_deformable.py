@@ -285,3 +285,50 @@ def test_resting_contact_settles_at_the_static_solution(integrator):
     sag, static_sag = 0.1 - x[top, 2].mean(), 0.1 - static[top, 2].mean()
     assert static_sag > 1e-3  # a measurable compression
     assert sag == pytest.approx(static_sag, rel=0.01)
+
+
+def compressed_cube_run(steps=300):
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3))
+    squeezed = rest.copy()
+    squeezed[:, 2] *= 0.5
+    body = DeformableBody(rest, tets, Material(5e4, 0.3, 1000.0), 'symplectic',
+                          gravity=(0, 0, 0), positions=squeezed)
+    start = body.energy().total
+    reports = [body.step(1e-3) for _ in range(steps)]
+    return start, reports
+
+
+def test_symplectic_energy_stays_bounded_from_50_percent_compression():
+    # Issue 9 b: undamped cube released from 50 % compression (was +22..45 % at the end).
+    start, reports = compressed_cube_run()
+    totals = np.array([r.energy.total for r in reports])
+    assert all(r.ok for r in reports)
+    assert abs(totals[-1] / start - 1.0) < 0.03
+    assert totals.max() / start - 1.0 < 0.08
+
+
+def test_energy_growth_is_reported(monkeypatch):
+    # At 0.8 of its stable step symplectic Euler gains energy: the steps stay accepted
+    # (below energy_tolerance) but their reports say so.
+    from dftc_ros.core.physics import deformable
+
+    monkeypatch.setattr(deformable, 'SYMPLECTIC_ACCURACY', 1.0)
+    start, reports = compressed_cube_run(100)
+    grew = [r for r in reports if any('energy grew' in e for e in r.events)]
+    assert grew and all(r.ok for r in grew)
+    assert all(r.energy_growth > deformable.ENERGY_NOTICE for r in grew)
+
+
+@pytest.mark.parametrize('integrator', ['rk4', 'symplectic'])
+def test_a_vertex_pushed_through_its_neighbours_recovers(integrator):
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3))
+    pushed = rest.copy()
+    corner = int(np.argmin(np.linalg.norm(rest - 0.1, axis=1)))
+    pushed[corner] = 0.05 - 0.08  # through the cube and out of the opposite side
+    body = DeformableBody(rest, tets, Material(5e4, 0.3, 1000.0, damping_psi=2.0),
+                          integrator, gravity=(0, 0, 0), positions=pushed)
+    assert body.health().inverted_count > 0
+    for _ in range(300):
+        assert body.step(1e-3).ok
+    assert body.health().inverted_count == 0
+    assert body.health().min_volume_ratio > 0.3
