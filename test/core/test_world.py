@@ -205,5 +205,5 @@ def test_nearly_incompressible_material_is_warned_about_at_load(prepared_two_blo
     warnings = PhysicsWorld(scene, prepared_two_blobs).warnings
     assert len([w for w in warnings if 'poisson_ratio 0.49' in w]) == 1
     assert any(w.startswith('left:') and 'lock' in w for w in warnings)
-    assert not any('poisson' in w for w in PhysicsWorld(two_blobs(),
-                                                         prepared_two_blobs).warnings)
+    plain = PhysicsWorld(two_blobs(), prepared_two_blobs).warnings
+    assert not any('poisson' in w for w in plain)
