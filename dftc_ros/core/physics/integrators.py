@@ -10,8 +10,10 @@ plus external loads, N) and an optional penalty ground plane:
   ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``; ``K`` and ``D`` are the force Jacobians of
   fem.TangentAssembler (filtered to be definite) plus the springs and dashpots of the
   ground contacts (an active set, see BackwardEuler.run), so the system is symmetric
-  positive definite: Jacobi-preconditioned conjugate gradients (numba, relative residual
-  1e-13), scipy's sparse LU when CG does not converge in 400 iterations.
+  positive definite: Jacobi-preconditioned conjugate gradients (numba), warm-started from
+  the previous substep's velocity change, to a relative residual of 1e-5 (the linearization
+  error of a 1 ms step is larger than that: 1e-13 cost 145-280 iterations a step for no
+  visible change); scipy's sparse LU when CG does not converge in 400 iterations.
 
 Ground. The explicit integrators leave the ground out of their forces and apply it after
 each substep with ground.implicit_ground_correction (backward Euler per vertex for the
@@ -435,12 +437,13 @@ class BackwardEuler:
     ACTIVE_SET_ROUNDS = 3
 
     def __init__(self, geometry, masses: np.ndarray, project: bool = True,
-                 cg_tolerance: float = 1e-13, cg_max_iterations: int = 400):
+                 cg_tolerance: float = 1e-5, cg_max_iterations: int = 400):
         self.assembler = TangentAssembler(geometry, masses.shape[0])
         self.project = project
         self.cg_tolerance = cg_tolerance
         self.cg_max_iterations = cg_max_iterations
         self.cg_iterations = 0
+        self._warm = np.zeros(3 * masses.shape[0])
         self._dof_masses = np.repeat(np.asarray(masses, dtype=np.float64), 3)
         self._forces = np.zeros((masses.shape[0], 3))
         counts = np.diff(self.assembler.indptr)
@@ -543,7 +546,7 @@ class BackwardEuler:
     def _solve(self, system, rhs):
         """Solve the step's SPD system: Jacobi-CG first, sparse LU if CG does not converge."""
         assembler = self.assembler
-        dv = np.zeros_like(rhs)
+        dv = self._warm.copy()  # warm start: the last substep's velocity change
         diagonal = system[assembler.diagonal_slots]
         if np.all(diagonal > 0.0) and self.project:
             iterations, _ = conjugate_gradient(assembler.indptr, assembler.indices, system,
@@ -551,6 +554,7 @@ class BackwardEuler:
                                                self.cg_max_iterations)
             self.cg_iterations = int(iterations)
             if iterations < self.cg_max_iterations:
+                self._warm[:] = dv
                 return dv
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')

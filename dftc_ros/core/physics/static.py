@@ -75,14 +75,16 @@ def static_equilibrium(problem: StaticProblem, start: np.ndarray, tolerance: flo
                        source: str = 'static equilibrium') -> np.ndarray:
     """Return the equilibrium positions (M, 3) m reached by Newton from ``start``.
 
-    tolerance: on |residual| relative to the largest of |loads| and the largest elastic nodal
-    force seen. load_steps: the loads are ramped in this many increments (large deformation).
+    tolerance: on the RMS residual relative to the largest load; Newton also stops once its
+    update is below 1e-13 of the body's extent (round-off). load_steps: the loads are
+    ramped in this many increments (large deformation).
     Raises DftcError naming ``source`` if Newton does not converge.
     """
     x = np.array(start, dtype=np.float64)
     free = problem.free_dofs
     full_loads = problem.loads.copy()
     scale = max(float(np.abs(full_loads).max()), 1e-30)
+    extent = float(np.ptp(x, axis=0).max())
     for stage in range(1, int(load_steps) + 1):
         problem.loads = full_loads * (stage / load_steps)
         for _ in range(max_iterations):
@@ -115,6 +117,8 @@ def static_equilibrium(problem: StaticProblem, start: np.ndarray, tolerance: flo
                     break
                 alpha *= 0.5
             x = trial
+            if alpha * float(np.abs(direction).max()) <= 1e-13 * extent:
+                break  # converged to round-off: the update no longer moves anything
         else:
             raise DftcError(f'{source}: Newton did not converge in {max_iterations} '
                             f'iterations (load step {stage} of {load_steps})')

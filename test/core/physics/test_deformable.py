@@ -332,3 +332,25 @@ def test_a_vertex_pushed_through_its_neighbours_recovers(integrator):
         assert body.step(1e-3).ok
     assert body.health().inverted_count == 0
     assert body.health().min_volume_ratio > 0.3
+
+
+def test_ground_springs_scale_with_area_and_are_mass_aware():
+    # Issue 9 e: per-vertex springs follow each surface vertex's area, and no vertex gets a
+    # spring softer than m omega_max^2 (a heavy stiff body is not let through the floor).
+    from dftc_ros.core.physics.ground import vertex_ground_parameters
+
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (4, 4, 4))
+    soft = DeformableBody(rest, tets, SOFT, ground=GroundPlane(0.0, 2e4, 20.0))
+    k = soft.ground_stiffness
+    bottom = rest[:, 2] < 1e-9
+    corner = bottom & (np.abs(rest[:, 0] - 0.05) > 0.049) & (np.abs(rest[:, 1] - 0.05) > 0.049)
+    middle = bottom & (np.abs(rest[:, 0] - 0.05) < 0.01) & (np.abs(rest[:, 1] - 0.05) < 0.01)
+    assert k[middle].min() > k[corner].mean()  # more area, stiffer
+    steel = Material(2e11, 0.3, 7800.0)
+    stiff = DeformableBody(rest, tets, steel, ground=GroundPlane(0.0, 2e4, 20.0))
+    floor = stiff.masses * stiff.rest_omega_squared
+    assert np.all(stiff.ground_stiffness >= floor * (1 - 1e-12))
+    assert stiff.ground_stiffness.min() > 1e3 * k.max()
+    k_again, c_again = vertex_ground_parameters(GroundPlane(0.0, 2e4, 20.0), rest, tets,
+                                                soft.masses, np.sqrt(soft.rest_omega_squared))
+    assert np.allclose(k_again, k) and np.all(c_again >= np.sqrt(k_again * soft.masses))
