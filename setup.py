@@ -34,8 +34,10 @@ test = [
     'colcon-ros',
 ] + lint
 
-# Peer simulators measured side by side in `dftc bench`.
-bench = ['python-fcl', 'pybullet', 'mujoco']
+# Peer simulators measured side by side in `dftc bench` (`dftc bench fem` section 4).
+peers = ['pybullet', 'mujoco']
+# Benchmarks: the peers, the contact oracle and a sampling profiler for the step profiles.
+bench = ['python-fcl', 'py-spy'] + peers
 
 setup(
     name=package_name,
@@ -63,6 +65,7 @@ setup(
         'test': test,
         'lint': lint,
         'bench': bench,
+        'peers': peers,
     },
     zip_safe=False,
     maintainer='dftc_ros maintainers',

@@ -138,7 +138,11 @@ def force_throughput(models, repeats):
 
 
 def ours_realtime(model, integrator, seconds):
-    """Return (ms per 1 ms step, mean substeps, sim s per wall s, ok) of a ground drop."""
+    """Return (ms per 1 ms step, mean substeps, sim s per wall s, ok, monitoring fraction).
+
+    The monitoring fraction is DeformableBody's own measure (StepReport.monitoring_fraction)
+    over the timed steps.
+    """
     rest = model.vertices
     body = DeformableBody(rest, model.tets, MATERIAL, integrator=integrator, ground=GROUND,
                           positions=rest + np.array([0.0, 0.0, model.lift]), name=model.name)
@@ -147,6 +151,7 @@ def ours_realtime(model, integrator, seconds):
     steps = max(10, int(seconds / CYCLE))
     substeps = []
     ok = True
+    body.step_seconds = body.monitoring_seconds = 0.0
     began = time.perf_counter()
     for _ in range(steps):
         report = body.step(CYCLE)
@@ -154,22 +159,24 @@ def ours_realtime(model, integrator, seconds):
         ok = ok and report.ok
     wall = (time.perf_counter() - began) / steps
     ok = ok and bool(np.all(np.isfinite(body.positions)))
-    return wall * 1e3, float(np.mean(substeps)), CYCLE / wall, ok
+    return (wall * 1e3, float(np.mean(substeps)), CYCLE / wall, ok,
+            body.monitoring_fraction)
 
 
 def integrator_speed(models, seconds):
     print('\n2. DeformableBody on the ground, 1 ms cycle (dropped 2 mm, then resting)')
     print(f'{"model":>8} {"tets":>6} {"integrator":>11} {"ms/step":>8} {"substeps":>9} '
-          f'{"sim s/wall s":>13} {"Mtet evals/s":>13}')
+          f'{"sim s/wall s":>13} {"Mtet evals/s":>13} {"monitoring":>11}')
     results = {}
     for model in models:
         for integrator in ('rk4', 'symplectic', 'implicit'):
-            ms, substeps, ratio, ok = ours_realtime(model, integrator, seconds)
+            ms, substeps, ratio, ok, monitoring = ours_realtime(model, integrator, seconds)
             evals = {'rk4': 4, 'symplectic': 1, 'implicit': 1}[integrator]
             rate = len(model.tets) * substeps * evals / (ms * 1e-3) / 1e6
             results[(model.name, integrator)] = ratio
             print(f'{model.name:>8} {len(model.tets):>6} {integrator:>11} {ms:>8.2f} '
-                  f'{substeps:>9.1f} {ratio:>13.2f} {rate:>13.1f}' + ('' if ok else '  FAILED'))
+                  f'{substeps:>9.1f} {ratio:>13.2f} {rate:>13.1f} {monitoring:>10.1%}'
+                  + ('' if ok else '  FAILED'))
     return results
 
 

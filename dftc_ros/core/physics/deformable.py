@@ -20,7 +20,14 @@
    refused and the state is left as it was. Positions and velocities never become NaN/inf.
 
 The :class:`StepReport` says what happened (outcome, substeps, predicted stable step, energy,
-element health and the events in words).
+element health, ground force, the share of the step spent monitoring and the events in words;
+an accepted step that gained more than ENERGY_NOTICE of the energy scale says so).
+
+Cheap steps: the energy, health and stable-step bounds of a step's start are those of the
+previous step's end, computed in the same pass as a force evaluation the next step reuses
+(integrators.finish_run), so monitoring costs one pass over the vertices, a cached
+stable-step lookup (step_limit.py) and the Python bookkeeping. ``monitoring_seconds`` /
+``step_seconds`` (and :attr:`DeformableBody.monitoring_fraction`) accumulate it.
 """
 
 from collections import deque

@@ -35,8 +35,11 @@ def test_free_fall_follows_gravity(integrator):
     # RK4 integrates the parabola exactly; the first-order schemes are off by g t dt / 2.
     tolerance = 1e-9 if integrator == 'rk4' else 9.81 * t * dt / 2 * 1.01
     assert drop == pytest.approx(9.81 * t * t / 2, abs=tolerance)
-    assert np.allclose(body.velocities[:, 2], -9.81 * t, rtol=1e-9)
-    assert np.max(np.abs(body.positions - rest - (body.positions - rest)[0])) < 1e-9
+    # the implicit step is solved by CG to a relative residual of 1e-5 (fit for a 1 ms step)
+    exact = integrator != 'implicit'
+    assert np.allclose(body.velocities[:, 2], -9.81 * t, rtol=1e-9 if exact else 1e-5)
+    assert np.max(np.abs(body.positions - rest - (body.positions - rest)[0])) < (
+        1e-9 if exact else 1e-6)
 
 
 @pytest.mark.parametrize('integrator', INTEGRATORS)
