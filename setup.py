@@ -35,8 +35,10 @@ test = [
     'colcon-ros',
 ] + lint
 
-# Peer simulators measured side by side in `dftc bench`.
-bench = ['python-fcl', 'pybullet', 'mujoco']
+# Peer simulators measured side by side in `dftc bench` (`dftc bench fem` section 4).
+peers = ['pybullet', 'mujoco']
+# Benchmarks: the peers, the contact oracle and a sampling profiler for the step profiles.
+bench = ['python-fcl', 'py-spy'] + peers
 
 setup(
     name=package_name,
@@ -64,6 +66,7 @@ setup(
         'test': test,
         'lint': lint,
         'bench': bench,
+        'peers': peers,
     },
     zip_safe=False,
     maintainer='dftc_ros maintainers',

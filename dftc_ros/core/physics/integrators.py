@@ -10,18 +10,31 @@ plus external loads, N) and an optional penalty ground plane:
   ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``; ``K`` and ``D`` are the force Jacobians of
   fem.TangentAssembler (filtered to be definite) plus the springs and dashpots of the
   ground contacts (an active set, see BackwardEuler.run), so the system is symmetric
-  positive definite: Jacobi-preconditioned conjugate gradients (numba, relative residual
-  1e-13), scipy's sparse LU when CG does not converge in 400 iterations.
+  positive definite: Jacobi-preconditioned conjugate gradients (numba), warm-started from
+  the previous substep's velocity change, to a relative residual of 1e-5 (the linearization
+  error of a 1 ms step is larger than that: 1e-13 cost 145-280 iterations a step for no
+  visible change); scipy's sparse LU when CG does not converge in 400 iterations.
 
-Ground. The explicit integrators leave the ground out of their forces and apply it after
-each substep with ground.implicit_ground_correction (backward Euler per vertex for the
-one-sided spring and dashpot, the end position moved with the velocity change). With
-symplectic Euler that is exactly backward Euler for the ground springs; after RK4 it is a
-first-order split during contact. The implicit integrator puts the springs of the vertices
-in contact during the substep into its linear system (coupled with the elasticity: needed
-for stiff bodies; active set) and gives the per-vertex correction to any vertex that still
-ends penetrating outside that set. Either way the ground's stiffness and damping (large
-against the lightest surface vertices) never limit the step and a vertex never tunnels.
+Ground. The ground is per vertex (springs and dashpots scaled by each surface vertex's area,
+with a mass-aware floor: ground.vertex_ground_parameters). The explicit integrators apply
+the last substep's ground force of each vertex as a constant force (``ground_push``) and
+the rest after each substep with ground.vertex_ground_correction (backward Euler per vertex
+for the one-sided spring and dashpot, the position moved by ``theta dt dv`` with the
+integrator's own theta: 1 for symplectic Euler, 1/2 for RK4; after RK4 a pushed vertex's
+normal velocity is its mean over the substep). A resting body is then in exact equilibrium
+at its static solution with zero velocity, the ground force is measured (StepReport
+.ground_force) and a vertex that would overshoot the plane lands on it without a velocity
+into it. The implicit integrator puts the springs of the vertices in contact during the
+substep into its linear system (coupled with the elasticity: needed for stiff bodies; active
+set) and gives the per-vertex correction to any vertex that still ends penetrating outside
+that set. Either way the ground's stiffness and damping never limit the step and a vertex
+never tunnels.
+
+Monitoring. Every successful run ends with finish_run: one monitored tet-force evaluation
+(elements.accumulate_tet_forces_monitored: energy, element health and stable-step bounds in
+the same pass) whose forces the next run reuses as its first stage (``reuse``), and one pass
+over the vertices (health.vertex_monitor); its wall time is measured inside the kernel
+(clock.py) and returned in RunResult.monitor_seconds.
 
 Driven vertices (fixed or prescribed) have zero inverse mass: they keep their velocity and move
 ``x += dt v`` exactly. Each run stops at the first substep whose state is not finite, exceeds
@@ -37,13 +50,13 @@ found numerically.
 
 import math
 from typing import NamedTuple
-import warnings
 
-from dftc_ros.core.physics.fem import accumulate_tet_forces, TangentAssembler
-from dftc_ros.core.physics.ground import accumulate_ground_forces, implicit_ground_correction
+from dftc_ros.core.physics.clock import CLOCK, seconds
+from dftc_ros.core.physics.elements import accumulate_tet_forces, accumulate_tet_forces_monitored
+from dftc_ros.core.physics.ground import vertex_ground_correction
+from dftc_ros.core.physics.health import vertex_monitor
 from numba import njit
 import numpy as np
-import scipy.sparse.linalg
 
 INTEGRATORS = ('rk4', 'symplectic', 'implicit')
 EXPLICIT_INTEGRATORS = ('rk4', 'symplectic')
@@ -69,8 +82,19 @@ class ForceModel(NamedTuple):
     fem.TetGeometry arrays. lam, mu (Pa), phi, psi (Pa s), kappa (Pa), j_threshold, damped:
     fem.ElasticParameters. inv_masses: (M,) float64 1/kg, 0 for driven vertices.
     constant_forces: (M, 3) float64 N, gravity plus external loads. has_ground: bool;
-    ground_normal (3,) float64, ground_height m, ground_stiffness N/m, ground_damping N s/m.
+    ground_normal (3,) float64, ground_height m, ground_stiffness (M,) N/m and ground_damping
+    (M,) N s/m per vertex (ground.vertex_ground_parameters).
     driven_ids: (D,) int32 vertices with prescribed motion.
+    gradient_norms: (T,) 1/m^2 and density kg/m^3, for the monitoring of the end state.
+    internal: (M, 3) float64 N, the tet forces at the current state: read as the first
+    stage when a run is told to reuse it, rewritten at the end of every successful run.
+    stats: (len(elements.MONITOR_FIELDS),) float64, the monitoring of the end state.
+    ground_impulses: (M,) float64 N s, normal ground impulses, added to by every run.
+    masses (M,) kg, gravity (3,) m/s^2, vertex_stats (len(health.VERTEX_FIELDS),): for the
+    per-vertex monitoring of the end state (health.vertex_monitor).
+    ground_push: (M,) float64 N, the ground force of the last explicit substep on each vertex,
+    applied along the normal as a constant force by the explicit integrators (see
+    ground.vertex_ground_correction).
     """
 
     tets: np.ndarray
@@ -88,9 +112,18 @@ class ForceModel(NamedTuple):
     has_ground: bool
     ground_normal: np.ndarray
     ground_height: float
-    ground_stiffness: float
-    ground_damping: float
+    ground_stiffness: np.ndarray
+    ground_damping: np.ndarray
     driven_ids: np.ndarray
+    gradient_norms: np.ndarray
+    density: float
+    internal: np.ndarray
+    stats: np.ndarray
+    ground_impulses: np.ndarray
+    masses: np.ndarray
+    gravity: np.ndarray
+    vertex_stats: np.ndarray
+    ground_push: np.ndarray
 
 
 class Bounds(NamedTuple):
@@ -112,35 +145,84 @@ class RunResult(NamedTuple):
     driven_work: J, work done on the body by the driven vertices (estimate).
     filtered_tets: implicit only, tets whose stiffness was filtered to be definite, summed
     over the substeps (fem.tet_tangent_blocks).
+    monitor_seconds: wall time of the end-state monitoring (finish_run) inside the run, s.
     """
 
     status: int
     substeps: int
     driven_work: float
     filtered_tets: int = 0
+    monitor_seconds: float = 0.0
 
 
 @njit(cache=True, nogil=True)
-def compute_forces(x, v, model, forces, with_ground):
+def compute_forces(x, v, model, forces):
     """Write the total force (N) on every vertex into ``forces`` ((M, 3) float64).
 
-    The ground springs are included only if ``with_ground`` (the implicit integrator).
+    Tet forces plus the constant forces and the ground push (the rest of the ground is
+    applied after the substep).
     """
     forces[:] = model.constant_forces
+    _add_push(model, forces)
     accumulate_tet_forces(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
                           model.lam, model.mu, model.phi, model.psi, model.kappa,
                           model.j_threshold, model.damped, forces)
-    if with_ground and model.has_ground:
-        accumulate_ground_forces(x, v, model.ground_normal, model.ground_height,
-                                 model.ground_stiffness, model.ground_damping, forces)
 
 
 @njit(cache=True, nogil=True)
-def _ground_step(x, v, dt, model):
+def _add_push(model, forces):
     if model.has_ground:
-        implicit_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
-                                   model.ground_height, model.ground_stiffness,
-                                   model.ground_damping)
+        n = model.ground_normal
+        for i in range(forces.shape[0]):
+            push = model.ground_push[i]
+            if push != 0.0:
+                forces[i, 0] += push * n[0]
+                forces[i, 1] += push * n[1]
+                forces[i, 2] += push * n[2]
+
+
+@njit(cache=True, nogil=True)
+def _first_forces(x, v, model, forces, reuse):
+    """compute_forces, or the constant forces plus model.internal when ``reuse``."""
+    if reuse:
+        for i in range(x.shape[0]):
+            for d in range(3):
+                forces[i, d] = model.constant_forces[i, d] + model.internal[i, d]
+        _add_push(model, forces)
+    else:
+        compute_forces(x, v, model, forces)
+
+
+@njit(cache=True, nogil=True)
+def monitor_end_state(x, v, model):
+    """Write the tet forces at (x, v) into model.internal and their monitoring into stats."""
+    model.internal[:] = 0.0
+    accumulate_tet_forces_monitored(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
+                                    model.gradient_norms, model.density, model.lam, model.mu,
+                                    model.phi, model.psi, model.kappa, model.j_threshold,
+                                    model.damped, model.internal, model.stats)
+
+
+@njit(cache=True, nogil=True)
+def finish_run(x, v, model, clock):
+    """Monitor the end state (tets and vertices) into the model's buffers; return its seconds.
+
+    clock: clock.CLOCK.
+    """
+    began = seconds(clock)
+    monitor_end_state(x, v, model)
+    vertex_monitor(x, v, model.masses, model.gravity, model.has_ground, model.ground_normal,
+                   model.ground_height, model.ground_stiffness, model.vertex_stats)
+    return seconds(clock) - began
+
+
+@njit(cache=True, nogil=True)
+def _ground_step(x, v, dt, model, theta, starts, consistent):
+    if model.has_ground:
+        vertex_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
+                                 model.ground_height, model.ground_stiffness,
+                                 model.ground_damping, theta, model.ground_impulses, starts,
+                                 consistent, model.ground_push)
 
 
 @njit(cache=True, nogil=True)
@@ -175,32 +257,35 @@ def _driven_power(forces, v, driven_ids):
 
 
 @njit(cache=True, nogil=True)
-def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces):
+def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse, clock):
     """Advance (x, v) in place by ``substeps`` symplectic Euler steps of ``dt`` seconds.
 
-    forces: (M, 3) float64 scratch. Returns (status, substeps done, driven work J).
+    forces: (M, 3) float64 scratch. reuse: model.internal holds the tet forces at (x, v).
+    On success the end state is monitored (finish_run; clock: clock.CLOCK). Returns (status,
+    substeps done, driven work J, monitoring seconds).
     """
     work = 0.0
     inv_m = model.inv_masses
     for step in range(substeps):
-        compute_forces(x, v, model, forces, False)
+        _first_forces(x, v, model, forces, reuse and step == 0)
         work += dt * _driven_power(forces, v, model.driven_ids)
         for i in range(x.shape[0]):
             for d in range(3):
                 v[i, d] += dt * inv_m[i] * forces[i, d]
                 x[i, d] += dt * v[i, d]
-        _ground_step(x, v, dt, model)
+        _ground_step(x, v, dt, model, 1.0, x, False)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
-            return status, step + 1, work
-    return STATUS_OK, substeps, work
+            return status, step + 1, work, 0.0
+    return STATUS_OK, substeps, work, finish_run(x, v, model, clock)
 
 
 @njit(cache=True, nogil=True)
-def rk4_run(x, v, dt, substeps, model, bounds, scratch):
+def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse, clock):
     """Advance (x, v) in place by ``substeps`` classical RK4 steps of ``dt`` seconds.
 
-    scratch: (5, M, 3) float64. Returns (status, substeps done, driven work J).
+    scratch: (5, M, 3) float64; reuse and clock as in symplectic_euler_run. Returns (status,
+    substeps done, driven work J, monitoring seconds).
     """
     stage_x = scratch[0]
     stage_v = scratch[1]
@@ -213,7 +298,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
     half = 0.5 * dt
     for step in range(substeps):
         # Stage 1 at (x, v).
-        compute_forces(x, v, model, forces, False)
+        _first_forces(x, v, model, forces, reuse and step == 0)
         work += dt / 6.0 * _driven_power(forces, v, model.driven_ids)
         for i in range(count):
             for d in range(3):
@@ -224,7 +309,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
                 stage_v[i, d] = v[i, d] + half * a
         # Stages 2 and 3 at the half step.
         for stage in range(2):
-            compute_forces(stage_x, stage_v, model, forces, False)
+            compute_forces(stage_x, stage_v, model, forces)
             work += dt / 3.0 * _driven_power(forces, stage_v, model.driven_ids)
             step_size = half if stage == 0 else dt
             for i in range(count):
@@ -236,82 +321,18 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch):
                     stage_x[i, d] = x[i, d] + step_size * kx
                     stage_v[i, d] = v[i, d] + step_size * a
         # Stage 4 at the full step.
-        compute_forces(stage_x, stage_v, model, forces, False)
+        compute_forces(stage_x, stage_v, model, forces)
         work += dt / 6.0 * _driven_power(forces, stage_v, model.driven_ids)
         for i in range(count):
             for d in range(3):
+                stage_x[i, d] = x[i, d]  # the substep start, for the ground correction
                 x[i, d] += dt / 6.0 * (sum_x[i, d] + stage_v[i, d])
                 v[i, d] += dt / 6.0 * (sum_v[i, d] + inv_m[i] * forces[i, d])
-        _ground_step(x, v, dt, model)
+        _ground_step(x, v, dt, model, 0.5, stage_x, True)
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
-            return status, step + 1, work
-    return STATUS_OK, substeps, work
-
-
-@njit(cache=True, nogil=True)
-def _csr_matvec(indptr, indices, data, x, out):
-    for row in range(indptr.shape[0] - 1):
-        total = 0.0
-        for k in range(indptr[row], indptr[row + 1]):
-            total += data[k] * x[indices[k]]
-        out[row] = total
-
-
-@njit(cache=True, nogil=True)
-def conjugate_gradient(indptr, indices, data, diagonal, rhs, x, tolerance, max_iterations):
-    """Solve the SPD CSR system A x = rhs by Jacobi-preconditioned conjugate gradients.
-
-    indptr, indices, data: CSR of A (n x n); diagonal: (n,) diagonal of A (> 0); rhs: (n,);
-    x: (n,) start value, overwritten with the solution. Stops when |r| <= tolerance |rhs|.
-    Returns (iterations, |r| / |rhs|); iterations == max_iterations means not converged.
-    """
-    n = rhs.shape[0]
-    r = np.empty(n)
-    z = np.empty(n)
-    p = np.empty(n)
-    q = np.empty(n)
-    _csr_matvec(indptr, indices, data, x, q)
-    norm_b = 0.0
-    rz = 0.0
-    for i in range(n):
-        r[i] = rhs[i] - q[i]
-        z[i] = r[i] / diagonal[i]
-        p[i] = z[i]
-        rz += r[i] * z[i]
-        norm_b += rhs[i] * rhs[i]
-    norm_b = np.sqrt(norm_b)
-    if norm_b == 0.0:
-        x[:] = 0.0
-        return 0, 0.0
-    for iteration in range(max_iterations):
-        norm_r = 0.0
-        for i in range(n):
-            norm_r += r[i] * r[i]
-        norm_r = np.sqrt(norm_r)
-        if norm_r <= tolerance * norm_b:
-            return iteration, norm_r / norm_b
-        _csr_matvec(indptr, indices, data, p, q)
-        pq = 0.0
-        for i in range(n):
-            pq += p[i] * q[i]
-        if not (pq > 0.0):
-            return max_iterations, norm_r / norm_b  # not positive definite here: give up
-        alpha = rz / pq
-        rz_new = 0.0
-        for i in range(n):
-            x[i] += alpha * p[i]
-            r[i] -= alpha * q[i]
-            z[i] = r[i] / diagonal[i]
-            rz_new += r[i] * z[i]
-        beta = rz_new / rz
-        rz = rz_new
-        for i in range(n):
-            p[i] = z[i] + beta * p[i]
-    norm_r = 0.0
-    for i in range(n):
-        norm_r += r[i] * r[i]
-    return max_iterations, np.sqrt(norm_r) / norm_b
+            return status, step + 1, work, 0.0
+    return STATUS_OK, substeps, work, finish_run(x, v, model, clock)
 
 
 class SymplecticEuler:
@@ -323,11 +344,12 @@ class SymplecticEuler:
     def __init__(self, vertex_count: int):
         self._forces = np.zeros((vertex_count, 3))
 
-    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None):
-        """Advance (x, v) in place; return a RunResult."""
-        status, done, work = symplectic_euler_run(x, v, float(dt), int(substeps), model,
-                                                  bounds, self._forces)
-        return RunResult(int(status), int(done), float(work))
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None,
+            reuse=False):
+        """Advance (x, v) in place; return a RunResult (see symplectic_euler_run)."""
+        status, done, work, monitor = symplectic_euler_run(
+            x, v, float(dt), int(substeps), model, bounds, self._forces, bool(reuse), CLOCK)
+        return RunResult(int(status), int(done), float(work), 0, float(monitor))
 
 
 class RungeKutta4:
@@ -339,141 +361,12 @@ class RungeKutta4:
     def __init__(self, vertex_count: int):
         self._scratch = np.zeros((5, vertex_count, 3))
 
-    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None):
-        """Advance (x, v) in place; return a RunResult."""
-        status, done, work = rk4_run(x, v, float(dt), int(substeps), model, bounds,
-                                     self._scratch)
-        return RunResult(int(status), int(done), float(work))
-
-
-class BackwardEuler:
-    """Linearized backward Euler with a sparse direct solve; unconditionally stable (linear).
-
-    masses: (M,) float64 kg. project: make indefinite element stiffness blocks definite.
-    """
-
-    name = 'implicit'
-    explicit = False
-    ACTIVE_SET_ROUNDS = 3
-
-    def __init__(self, geometry, masses: np.ndarray, project: bool = True,
-                 cg_tolerance: float = 1e-13, cg_max_iterations: int = 400):
-        self.assembler = TangentAssembler(geometry, masses.shape[0])
-        self.project = project
-        self.cg_tolerance = cg_tolerance
-        self.cg_max_iterations = cg_max_iterations
-        self.cg_iterations = 0
-        self._dof_masses = np.repeat(np.asarray(masses, dtype=np.float64), 3)
-        self._forces = np.zeros((masses.shape[0], 3))
-        counts = np.diff(self.assembler.indptr)
-        self._slot_rows = np.repeat(np.arange(counts.size), counts)
-        self._driven_key = None
-        self._driven_mask = None
-        self._driven_dofs = None
-
-    def _driven_slots(self, driven_ids: np.ndarray):
-        key = driven_ids.tobytes()
-        if key != self._driven_key:
-            dof = np.zeros(self._dof_masses.size, dtype=bool)
-            dofs = (3 * driven_ids[:, None].astype(np.int64) + np.arange(3)).ravel()
-            dof[dofs] = True
-            self._driven_mask = dof[self._slot_rows] | dof[self.assembler.indices]
-            self._driven_dofs = dofs
-            self._driven_key = key
-        return self._driven_mask, self._driven_dofs
-
-    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params):
-        """Advance (x, v) in place; return a RunResult. ``params``: fem.ElasticParameters.
-
-        Ground contact uses an active set per substep: the springs of the vertices touching
-        or able to touch within the substep enter the linear system as linear springs
-        ``k (d - dt v'_n) - c v'_n`` (d the penetration at the start, possibly negative);
-        vertices whose solution ends off the plane or pulled are dropped and the system is
-        solved again (at most ACTIVE_SET_ROUNDS times); vertices that still end penetrating
-        without being in the set get the per-vertex correction.
-        """
-        assembler = self.assembler
-        work = 0.0
-        filtered_total = 0
-        mask, driven_dofs = self._driven_slots(model.driven_ids)
-        normal = model.ground_normal
-        outer = np.outer(normal, normal).ravel()
-        blocks = assembler.vertex_block_slots.ravel()
-        free = model.inv_masses > 0.0
-        for step in range(int(substeps)):
-            compute_forces(x, v, model, self._forces, False)
-            stiffness, damping, filtered = assembler.assemble(x, v, params, self.project)
-            filtered_total += filtered
-            active = np.zeros(x.shape[0], dtype=bool)
-            if model.has_ground:
-                depth = model.ground_height - x @ normal
-                speed = v @ normal
-                active = free & (depth + dt * np.maximum(-speed, 0.0) > 0.0)
-            x0 = x.copy()
-            v0 = v.copy()
-            for _ in range(self.ACTIVE_SET_ROUNDS):
-                forces = self._forces
-                k_data, d_data = stiffness, damping
-                if active.any():
-                    forces = self._forces.copy()
-                    forces[active] += ((model.ground_stiffness * depth[active]
-                                        - model.ground_damping * speed[active])[:, None]
-                                       * normal)
-                    spring = np.where(active, model.ground_stiffness, 0.0)
-                    dashpot = np.where(active, model.ground_damping, 0.0)
-                    k_data = stiffness.copy()
-                    d_data = damping.copy()
-                    np.add.at(k_data, blocks, (-spring[:, None] * outer).ravel())
-                    np.add.at(d_data, blocks, (-dashpot[:, None] * outer).ravel())
-                rhs = dt * (forces.ravel() + dt * (assembler.matrix(k_data) @ v0.ravel()))
-                system = -dt * d_data - dt * dt * k_data
-                system[assembler.diagonal_slots] += self._dof_masses
-                if driven_dofs.size:
-                    system[mask] = 0.0
-                    system[assembler.diagonal_slots[driven_dofs]] = 1.0
-                    rhs[driven_dofs] = 0.0
-                dv = self._solve(system, rhs)
-                if dv is None or not np.all(np.isfinite(dv)):
-                    return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
-                v[:] = v0 + dv.reshape(-1, 3)
-                x[:] = x0 + dt * v
-                if not active.any():
-                    break
-                end_depth = model.ground_height - x @ normal
-                push = model.ground_stiffness * end_depth - model.ground_damping * (v @ normal)
-                released = active & ((end_depth <= 0.0) | (push <= 0.0))
-                if not released.any():
-                    break
-                active &= ~released
-            work += dt * _driven_power(forces, v0, model.driven_ids)
-            if model.has_ground:
-                implicit_ground_correction(x, v, np.where(active, 0.0, model.inv_masses), dt,
-                                           normal, model.ground_height,
-                                           model.ground_stiffness, model.ground_damping)
-            status = check_state(x, v, bounds)
-            if status != STATUS_OK:
-                return RunResult(int(status), step + 1, work, filtered_total)
-        return RunResult(STATUS_OK, int(substeps), work, filtered_total)
-
-    def _solve(self, system, rhs):
-        """Solve the step's SPD system: Jacobi-CG first, sparse LU if CG does not converge."""
-        assembler = self.assembler
-        dv = np.zeros_like(rhs)
-        diagonal = system[assembler.diagonal_slots]
-        if np.all(diagonal > 0.0) and self.project:
-            iterations, _ = conjugate_gradient(assembler.indptr, assembler.indices, system,
-                                               diagonal, rhs, dv, self.cg_tolerance,
-                                               self.cg_max_iterations)
-            self.cg_iterations = int(iterations)
-            if iterations < self.cg_max_iterations:
-                return dv
-        with warnings.catch_warnings():
-            warnings.simplefilter('ignore')
-            try:
-                return scipy.sparse.linalg.spsolve(assembler.matrix(system).tocsc(), rhs,
-                                                   permc_spec='MMD_AT_PLUS_A')
-            except (RuntimeError, ValueError):
-                return None
+    def run(self, x, v, dt, substeps, model: ForceModel, bounds: Bounds, params=None,
+            reuse=False):
+        """Advance (x, v) in place; return a RunResult (see rk4_run)."""
+        status, done, work, monitor = rk4_run(x, v, float(dt), int(substeps), model, bounds,
+                                              self._scratch, bool(reuse), CLOCK)
+        return RunResult(int(status), int(done), float(work), 0, float(monitor))
 
 
 def make_integrator(name: str, geometry, masses: np.ndarray):
@@ -483,6 +376,8 @@ def make_integrator(name: str, geometry, masses: np.ndarray):
     if name == 'symplectic':
         return SymplecticEuler(masses.shape[0])
     if name == 'implicit':
+        from dftc_ros.core.physics.implicit import BackwardEuler
+
         return BackwardEuler(geometry, masses)
     raise ValueError(f'integrator {name!r}: expected one of {", ".join(INTEGRATORS)}')
 

@@ -36,8 +36,11 @@ def test_free_fall_follows_gravity(integrator):
     # RK4 integrates the parabola exactly; the first-order schemes are off by g t dt / 2.
     tolerance = 1e-9 if integrator == 'rk4' else 9.81 * t * dt / 2 * 1.01
     assert drop == pytest.approx(9.81 * t * t / 2, abs=tolerance)
-    assert np.allclose(body.velocities[:, 2], -9.81 * t, rtol=1e-9)
-    assert np.max(np.abs(body.positions - rest - (body.positions - rest)[0])) < 1e-9
+    # the implicit step is solved by CG to a relative residual of 1e-5 (fit for a 1 ms step)
+    exact = integrator != 'implicit'
+    assert np.allclose(body.velocities[:, 2], -9.81 * t, rtol=1e-9 if exact else 1e-5)
+    assert np.max(np.abs(body.positions - rest - (body.positions - rest)[0])) < (
+        1e-9 if exact else 1e-6)
 
 
 @pytest.mark.parametrize('integrator', INTEGRATORS)
@@ -256,3 +259,102 @@ def test_external_forces_do_work_and_the_report_matches_the_state():
     assert report.ok and report.energy == body.energy()
     momentum = body.masses @ body.velocities
     assert momentum[0] == pytest.approx(0.01 * len(rest) * 0.02, rel=1e-9)
+
+
+@pytest.mark.parametrize('integrator', ['rk4', 'symplectic'])
+def test_resting_contact_settles_at_the_static_solution(integrator):
+    # Issue 9 a: a soft cube put on the ground under gravity. Its kinetic energy decays to ~0,
+    # no vertex on the plane keeps moving into it, the reported ground force carries the
+    # weight, and the resting shape is the model's own static solution (Newton, static.py).
+    from dftc_ros.core.physics.static import body_static_equilibrium
+
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3))
+    material = Material(2e4, 0.3, 1000.0, damping_psi=50.0)
+    body = DeformableBody(rest, tets, material, integrator, ground=GroundPlane(0.0, 2e4, 20.0))
+    weight = body.total_mass * 9.81
+    pushing = []
+    for step in range(1200):
+        report = body.step(1e-3)
+        assert report.ok
+        pushing.append(report.ground_force)
+    assert min(pushing[1:]) > 0.0  # the ground force is reported while it pushes
+    assert report.ground_force == pytest.approx(weight, rel=1e-3)
+    assert report.energy.kinetic < 1e-9 * weight * 0.1
+    x = body.positions
+    touching = x[:, 2] < 1e-9
+    assert touching.sum() >= 16
+    assert body.velocities[touching, 2].min() > -1e-6  # no spurious downward velocity
+    static = body_static_equilibrium(body, start=rest)
+    top = rest[:, 2] > 0.1 - 1e-9
+    sag, static_sag = 0.1 - x[top, 2].mean(), 0.1 - static[top, 2].mean()
+    assert static_sag > 1e-3  # a measurable compression
+    assert sag == pytest.approx(static_sag, rel=0.01)
+
+
+def compressed_cube_run(steps=300):
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3))
+    squeezed = rest.copy()
+    squeezed[:, 2] *= 0.5
+    body = DeformableBody(rest, tets, Material(5e4, 0.3, 1000.0), 'symplectic',
+                          gravity=(0, 0, 0), positions=squeezed)
+    start = body.energy().total
+    reports = [body.step(1e-3) for _ in range(steps)]
+    return start, reports
+
+
+def test_symplectic_energy_stays_bounded_from_50_percent_compression():
+    # Issue 9 b: undamped cube released from 50 % compression (was +22..45 % at the end).
+    start, reports = compressed_cube_run()
+    totals = np.array([r.energy.total for r in reports])
+    assert all(r.ok for r in reports)
+    assert abs(totals[-1] / start - 1.0) < 0.03
+    assert totals.max() / start - 1.0 < 0.08
+
+
+def test_energy_growth_is_reported(monkeypatch):
+    # At 0.8 of its stable step symplectic Euler gains energy: the steps stay accepted
+    # (below energy_tolerance) but their reports say so.
+    from dftc_ros.core.physics import deformable
+
+    monkeypatch.setattr(deformable, 'SYMPLECTIC_ACCURACY', 1.0)
+    start, reports = compressed_cube_run(100)
+    grew = [r for r in reports if any('energy grew' in e for e in r.events)]
+    assert grew and all(r.ok for r in grew)
+    assert all(r.energy_growth > deformable.ENERGY_NOTICE for r in grew)
+
+
+@pytest.mark.parametrize('integrator', ['rk4', 'symplectic'])
+def test_a_vertex_pushed_through_its_neighbours_recovers(integrator):
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3))
+    pushed = rest.copy()
+    corner = int(np.argmin(np.linalg.norm(rest - 0.1, axis=1)))
+    pushed[corner] = 0.05 - 0.08  # through the cube and out of the opposite side
+    body = DeformableBody(rest, tets, Material(5e4, 0.3, 1000.0, damping_psi=2.0),
+                          integrator, gravity=(0, 0, 0), positions=pushed)
+    assert body.health().inverted_count > 0
+    for _ in range(300):
+        assert body.step(1e-3).ok
+    assert body.health().inverted_count == 0
+    assert body.health().min_volume_ratio > 0.3
+
+
+def test_ground_springs_scale_with_area_and_are_mass_aware():
+    # Issue 9 e: per-vertex springs follow each surface vertex's area, and no vertex gets a
+    # spring softer than m omega_max^2 (a heavy stiff body is not let through the floor).
+    from dftc_ros.core.physics.ground import vertex_ground_parameters
+
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (4, 4, 4))
+    soft = DeformableBody(rest, tets, SOFT, ground=GroundPlane(0.0, 2e4, 20.0))
+    k = soft.ground_stiffness
+    bottom = rest[:, 2] < 1e-9
+    corner = bottom & (np.abs(rest[:, 0] - 0.05) > 0.049) & (np.abs(rest[:, 1] - 0.05) > 0.049)
+    middle = bottom & (np.abs(rest[:, 0] - 0.05) < 0.01) & (np.abs(rest[:, 1] - 0.05) < 0.01)
+    assert k[middle].min() > k[corner].mean()  # more area, stiffer
+    steel = Material(2e11, 0.3, 7800.0)
+    stiff = DeformableBody(rest, tets, steel, ground=GroundPlane(0.0, 2e4, 20.0))
+    floor = stiff.masses * stiff.rest_omega_squared
+    assert np.all(stiff.ground_stiffness >= floor * (1 - 1e-12))
+    assert stiff.ground_stiffness.min() > 1e3 * k.max()
+    k_again, c_again = vertex_ground_parameters(GroundPlane(0.0, 2e4, 20.0), rest, tets,
+                                                soft.masses, np.sqrt(soft.rest_omega_squared))
+    assert np.allclose(k_again, k) and np.all(c_again >= np.sqrt(k_again * soft.masses))
