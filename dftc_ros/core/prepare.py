@@ -125,8 +125,8 @@ def _dense_key(spec: ObjectSpec) -> str:
         except OSError:
             content = b''  # the loader reports the missing file with its own message
         return _digest('dense', DENSE_STAGE_VERSION, Path(spec.mesh).suffix.lower(), content,
-                       spec.scale)
-    return _digest('dense', DENSE_STAGE_VERSION, spec.shape, spec.scale)
+                       spec.scale, spec.size)
+    return _digest('dense', DENSE_STAGE_VERSION, spec.shape, spec.scale, spec.size)
 
 
 def _text_array(items: Tuple[str, ...]) -> np.ndarray:
@@ -137,7 +137,7 @@ def prepare_dense(spec: ObjectSpec, cache: PreparedCache,
                   stages: Dict[str, StageResult]) -> DenseMesh:
     """Load and validate the object's dense surface (cached)."""
     def build():
-        mesh = mesh_from_spec(spec.mesh, spec.shape, spec.scale)
+        mesh = mesh_from_spec(spec.mesh, spec.shape, spec.scale, spec.size)
         return {'vertices': mesh.vertices, 'faces': mesh.faces,
                 'source': np.array(mesh.source), 'repairs': _text_array(mesh.repairs)}
 

@@ -40,6 +40,8 @@ INTEGRATORS = ('rk4', 'symplectic', 'implicit')
 TREE_UPDATES = ('heuristic', 'conservative')
 BUDGET_MODES = ('wall', 'tests')
 STEERINGS = ('rigid_links', 'barycentric')
+#: ``units:`` of an object's mesh file: metres per file unit.
+UNITS = {'mm': 1e-3, 'cm': 1e-2, 'm': 1.0, 'inch': 0.0254}
 _NAME = re.compile(r'^[A-Za-z][A-Za-z0-9_]{0,62}$')
 _ENV = re.compile(r'\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}')
 
@@ -106,7 +108,9 @@ class ObjectSpec:
 
     steering: how a deformable object's dense mesh follows its coarse mesh: 'rigid_links'
     (the paper's Sec. 3.1-3.2) or 'barycentric' (embedding in the containing tet: smoother
-    under large deformation, see ``dftc report steering``).
+    under large deformation, see ``dftc report steering``). scale: metres per mesh unit (the
+    scene's ``scale`` times its ``units``); size: when set, the mesh is scaled uniformly so its
+    largest extent is ``size`` metres (scale is then unused).
     """
 
     name: str
@@ -114,6 +118,7 @@ class ObjectSpec:
     mesh: Optional[str] = None
     shape: Optional[Dict[str, Any]] = None
     scale: float = 1.0
+    size: Optional[float] = None
     pose: Pose = field(default_factory=Pose)
     velocity: Twist = field(default_factory=Twist)
     material: Material = field(default_factory=lambda: Material(**_MATERIAL_DEFAULTS))
@@ -308,9 +313,28 @@ def _resolve_mesh_path(c: _Checker, raw, where: str, base: Path) -> str:
     return str(path.resolve())
 
 
+def _scale_and_size(c: _Checker, raw, where: str):
+    """Read ``scale`` (factor), ``units`` (mm, cm, m, inch) and ``size`` (largest extent, m).
+
+    Returns (metres per mesh unit, size or None). size fixes the scale itself, so it cannot
+    be combined with scale or units.
+    """
+    scale = c.number(raw.get('scale', 1.0), f'{where}.scale', 0.0, 1e4, low_open=True)
+    units = c.choice(raw.get('units', 'm'), f'{where}.units', list(UNITS))
+    size = None
+    if raw.get('size') is not None:
+        for other in ('scale', 'units'):
+            if other in raw:
+                c.fail(f'{where}.size', f'sets the scale itself: give size or {other}, not '
+                       'both', raw['size'])
+        size = c.number(raw['size'], f'{where}.size', 1e-3, 100.0, unit='m (largest extent)')
+    return scale * UNITS[units], size
+
+
 def _object(c: _Checker, raw, where: str, base: Path, default_integrator: str) -> ObjectSpec:
-    allowed = ('name', 'mesh', 'shape', 'scale', 'kind', 'pose', 'velocity', 'material',
-               'integrator', 'steering', 'coarse', 'sphere_tree', 'fixed_below', 'motion')
+    allowed = ('name', 'mesh', 'shape', 'scale', 'units', 'size', 'kind', 'pose', 'velocity',
+               'material', 'integrator', 'steering', 'coarse', 'sphere_tree', 'fixed_below',
+               'motion')
     raw = c.mapping(raw, where, allowed)
     name = c.text(raw.get('name'), f'{where}.name')
     if not _NAME.match(name):
@@ -341,9 +365,9 @@ def _object(c: _Checker, raw, where: str, base: Path, default_integrator: str) -
         if kind != 'deformable':
             c.fail(f'{where}.fixed_below', 'only deformable objects have fixed vertices', kind)
         fixed_below = c.number(raw['fixed_below'], f'{where}.fixed_below', -1e4, 1e4, unit='m')
+    scale, size = _scale_and_size(c, raw, where)
     return ObjectSpec(
-        name=name, kind=kind, mesh=mesh, shape=shape,
-        scale=c.number(raw.get('scale', 1.0), f'{where}.scale', 0.0, 1e4, low_open=True),
+        name=name, kind=kind, mesh=mesh, shape=shape, scale=scale, size=size,
         pose=_pose(c, raw.get('pose'), f'{where}.pose'),
         velocity=_twist(c, raw.get('velocity'), f'{where}.velocity'),
         material=_material(c, raw.get('material'), f'{where}.material'),

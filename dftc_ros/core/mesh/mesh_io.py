@@ -244,9 +244,11 @@ def face_components(faces: np.ndarray, vertex_count: int) -> np.ndarray:
 
 
 def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
-                     repair: bool = True) -> DenseMesh:
+                     repair: bool = True, check_extent: bool = True) -> DenseMesh:
     """Check (and safely repair) a surface; return it as a :class:`DenseMesh`.
 
+    check_extent: refuse extents outside [MIN_EXTENT_M, MAX_EXTENT_M] (a scene's metres);
+    False for tools that work in the mesh's own units (``dftc tree``).
     Raises MeshError naming ``source`` and the first defect found.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -265,10 +267,13 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
         raise MeshError(source, f'face index out of range [0, {vertices.shape[0] - 1}] '
                         f'(found {int(faces.min())} .. {int(faces.max())})')
     extent = float(np.ptp(vertices, axis=0).max())
-    if not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
+    if not extent > 0.0:
+        raise MeshError(source, 'all vertices coincide (zero extent)')
+    if check_extent and not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
         raise MeshError(source, f'largest extent {extent:.6g} m is outside the sane range '
                         f'[{MIN_EXTENT_M}, {MAX_EXTENT_M}] m',
-                        "wrong unit? set the object's scale")
+                        "wrong unit? set the object's units: (mm, cm, m, inch), its size: "
+                        '(largest extent in m) or its scale:')
     if repair:
         vertices, faces, merged = merge_duplicate_vertices(vertices, faces,
                                                            MERGE_TOLERANCE * extent)
@@ -322,34 +327,53 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
                      tuple(repairs))
 
 
-def load_mesh(path, scale: float = 1.0, repair: bool = True) -> DenseMesh:
-    """Read, scale (uniformly, about the file's origin) and validate a mesh file."""
+def _size_scale(vertices: np.ndarray, size: Optional[float], scale: float, source: str):
+    """Return the factor that gives the largest extent ``size`` (or ``scale`` if None)."""
+    if size is None:
+        return float(scale)
+    extent = float(np.ptp(vertices, axis=0).max()) if vertices.size else 0.0
+    if not extent > 0.0 or not np.isfinite(extent):
+        raise MeshError(source, f'cannot be scaled to size {size} m: its extent is {extent}')
+    return float(size) / extent
+
+
+def load_mesh(path, scale: float = 1.0, repair: bool = True, size: Optional[float] = None,
+              check_extent: bool = True) -> DenseMesh:
+    """Read, scale (uniformly, about the file's origin) and validate a mesh file.
+
+    size: when given, the scale that makes the largest extent ``size`` (``scale`` unused).
+    """
     vertices, faces = read_mesh_file(path)
     if vertices.shape[0] == 0 or faces.shape[0] == 0:
         raise MeshError(str(path), f'holds no triangles ({vertices.shape[0]} vertices, '
                         f'{faces.shape[0]} faces)', 'empty or not a mesh file')
-    return validate_surface(vertices * float(scale), faces, str(path), repair=repair)
+    factor = _size_scale(vertices[np.isfinite(vertices).all(axis=1)], size, scale, str(path))
+    return validate_surface(vertices * factor, faces, str(path), repair=repair,
+                            check_extent=check_extent)
 
 
-def load_shape(kind: str, scale: float = 1.0, **params) -> DenseMesh:
+def load_shape(kind: str, scale: float = 1.0, size: Optional[float] = None,
+               **params) -> DenseMesh:
     """Build and validate a procedural shape (see :func:`dftc_ros.core.mesh.shapes.make_shape`)."""
     from dftc_ros.core.mesh.shapes import make_shape
 
     vertices, faces = make_shape(kind, **params)
     described = ', '.join(f'{k}={v}' for k, v in sorted(params.items()))
-    return validate_surface(vertices * float(scale), faces, f'shape {kind}({described})')
+    source = f'shape {kind}({described})'
+    return validate_surface(vertices * _size_scale(vertices, size, scale, source), faces,
+                            source)
 
 
 def mesh_from_spec(mesh_path: Optional[str], shape: Optional[dict],
-                   scale: float = 1.0) -> DenseMesh:
+                   scale: float = 1.0, size: Optional[float] = None) -> DenseMesh:
     """Load either a file or a procedural ``shape`` mapping (``{'type': kind, ...}``)."""
     if mesh_path is not None:
-        return load_mesh(mesh_path, scale)
+        return load_mesh(mesh_path, scale, size=size)
     if shape is None:
         raise MeshError('object', 'neither a mesh file nor a shape was given')
     params = dict(shape)
     kind = params.pop('type')
-    return load_shape(kind, scale, **params)
+    return load_shape(kind, scale, size, **params)
 
 
 def shared_mesh_folder(explicit=None, holding: Optional[str] = None) -> Path:
