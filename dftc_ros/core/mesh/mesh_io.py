@@ -9,7 +9,8 @@ duplicate vertices (positions equal within 1e-9 of the mesh extent, first occurr
 preserved), dropping vertices no face uses, making the winding consistent and outward. Anything
 else (open or non-manifold surface, several bodies, degenerate faces, non-finite coordinates,
 zero volume, insane scale) is refused with a :class:`~dftc_ros.core.errors.MeshError` naming
-the file and the defect. All of this happens before any data is bound to vertex indices; later
+the file and the defect; :func:`load_mesh` first closes small holes (:mod:`repair`). All of
+this happens before any data is bound to vertex indices; later
 stages never renumber vertices.
 """
 
@@ -295,7 +296,8 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
     if (counts == 1).any():
         first = edges[np.flatnonzero(counts == 1)[0]].tolist()
         raise MeshError(source, f'not watertight: {int((counts == 1).sum())} boundary edges '
-                        f'(first: edge {first})', 'close the holes in a mesh editor')
+                        f'(first: edge {first})', 'close the holes in a mesh editor '
+                        '(MeshLab: Filters > Remeshing > Close Holes)')
     if (counts > 2).any():
         first = edges[np.flatnonzero(counts > 2)[0]].tolist()
         raise MeshError(source, f'non-manifold: {int((counts > 2).sum())} edges are shared '
@@ -306,7 +308,9 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
         listing = ', '.join(str(int(s)) for s in sorted(sizes, reverse=True)[:5])
         raise MeshError(source, f'{sizes.shape[0]} separate bodies (triangles per body: '
                         f'{listing}{", ..." if sizes.shape[0] > 5 else ""})',
-                        'one object per mesh: split the file and list each body separately')
+                        'the defect is in this file: a scene object is one body; split the '
+                        'file and list each body as its own object (dftc tree accepts '
+                        'separate shells)')
     if not winding_is_consistent(faces):
         if not repair:
             raise MeshError(source, 'inconsistent triangle winding')
@@ -348,6 +352,9 @@ def load_mesh(path, scale: float = 1.0, repair: bool = True, size: Optional[floa
         raise MeshError(str(path), f'holds no triangles ({vertices.shape[0]} vertices, '
                         f'{faces.shape[0]} faces)', 'empty or not a mesh file')
     factor = _size_scale(vertices[np.isfinite(vertices).all(axis=1)], size, scale, str(path))
+    if repair:   # small holes closed too (see repair.py)
+        from dftc_ros.core.mesh.repair import prepare_surface
+        return prepare_surface(vertices * factor, faces, str(path), check_extent=check_extent)
     return validate_surface(vertices * factor, faces, str(path), repair=repair,
                             check_extent=check_extent)
 

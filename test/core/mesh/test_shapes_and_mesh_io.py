@@ -112,7 +112,10 @@ def test_open_mesh_is_refused_naming_the_file(tmp_path):
     sphere = load_shape('sphere', subdivisions=2)
     path = write_obj(tmp_path / 'open2.obj', sphere.vertices, sphere.faces[1:])
     with pytest.raises(MeshError, match='not watertight: 3 boundary edges'):
-        load_mesh(path)
+        load_mesh(path, repair=False)
+    closed = load_mesh(path)   # a one-triangle hole is small: closed and reported
+    assert closed.faces.shape[0] == sphere.faces.shape[0]
+    assert any('closed 1 holes' in r for r in closed.repairs)
 
 
 def test_nan_coordinates_are_refused(tmp_path):

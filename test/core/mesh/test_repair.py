@@ -1,0 +1,59 @@
+"""Open and multi-shell meshes: small holes closed, disjoint shells kept, the rest refused."""
+
+from dftc_ros.core.errors import MeshError
+from dftc_ros.core.mesh.mesh_io import signed_volume, validate_surface
+from dftc_ros.core.mesh.repair import boundary_loops, load_for_tree, prepare_surface
+from dftc_ros.core.mesh.shapes import make_shape
+import numpy as np
+import pytest
+
+
+def _blob():
+    return make_shape('blob')
+
+
+def _write_obj(path, vertices, faces):
+    lines = [f'v {x} {y} {z}' for x, y, z in vertices]
+    lines += [f'f {a + 1} {b + 1} {c + 1}' for a, b, c in faces]
+    path.write_text('\n'.join(lines) + '\n')
+
+
+def test_a_small_hole_is_closed_and_reported():
+    v, f = _blob()
+    hole = np.any(f == 0, axis=1)          # remove the one-ring of vertex 0
+    opened = f[~hole]
+    with pytest.raises(MeshError, match='not watertight'):
+        validate_surface(v, opened, 'scan.obj')
+    loops = boundary_loops(opened)
+    assert len(loops) == 1 and loops[0].shape[0] == int(hole.sum())
+    dense = prepare_surface(v, opened, 'scan.obj')
+    assert any('closed 1 holes of this file' in r for r in dense.repairs)
+    assert signed_volume(dense.vertices, dense.faces) == pytest.approx(
+        signed_volume(v, f), rel=0.01)
+
+
+def test_a_large_hole_is_refused_with_the_fix():
+    v, f = _blob()
+    opened = f[v[f].mean(axis=1)[:, 2] < 0.3 * v[:, 2].max()]   # the top cut away
+    with pytest.raises(MeshError) as info:
+        prepare_surface(v, opened, 'scan.obj')
+    text = str(info.value)
+    assert 'scan.obj' in text and 'open surface' in text and 'this file' in text
+    assert 'Close Holes' in text
+
+
+def test_disjoint_shells_make_one_tree_input_and_overlapping_ones_are_refused(tmp_path):
+    v, f = _blob()
+    width = np.ptp(v[:, 0])
+    apart = np.concatenate([v, v + [2.0 * width, 0, 0]]) * 1000.0   # millimetres: any unit
+    faces = np.concatenate([f, f + v.shape[0]])
+    path = tmp_path / 'two.obj'
+    _write_obj(path, apart, faces)
+    dense = load_for_tree(path)
+    assert dense.faces.shape[0] == 2 * f.shape[0]
+    assert any('2 separate closed shells' in r for r in dense.repairs)
+    with pytest.raises(MeshError, match='separate bodies'):
+        validate_surface(apart / 1000.0, faces, 'two.obj')      # a scene object: one body
+    overlapping = np.concatenate([v, v + [0.3 * width, 0, 0]])
+    with pytest.raises(MeshError, match='shells that overlap'):
+        prepare_surface(overlapping, faces, 'two.obj', several_shells=True)
