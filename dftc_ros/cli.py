@@ -1,4 +1,4 @@
-"""``dftc``: the command-line tool (prepare, report, bench, demo).
+"""``dftc``: the command-line tool (prepare, tree, report, bench, demo).
 
 ``dftc report NAME`` and ``dftc bench NAME`` run the module ``dftc_ros.reports.NAME`` or
 ``dftc_ros.bench.NAME`` (dashes in NAME become underscores). Each such module defines
@@ -48,6 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
                                  description=prepare_cli.DESCRIPTION)
     prepare_cli.add_arguments(prep)
     prep.set_defaults(handler=prepare_cli.run)
+
+    from dftc_ros import tree_cli
+    tree = subparsers.add_parser('tree', help=tree_cli.DESCRIPTION,
+                                 description=tree_cli.DESCRIPTION)
+    tree_cli.add_arguments(tree)
+    tree.set_defaults(handler=tree_cli.run)
 
     from dftc_ros import demo
     demo_parser = subparsers.add_parser('demo', help=demo.DESCRIPTION,

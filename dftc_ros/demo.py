@@ -92,16 +92,20 @@ def snapshot(physics, collision, answer, sim_time: float) -> Dict[str, object]:
     for index, prep in enumerate(world.prepared):
         meshes.append((np.array(world.dense_vertices(index)), prep.dense.faces))
     spheres = []
+    levels = []
     if answer is not None:
         for index, contact in enumerate(answer.objects):
             tree = collision.prepared[index].tree
             keep = np.ones(contact.spheres_used.shape[0], dtype=bool)
+            shown = (-1, -1 if tree is None else int(tree.depth))
             if tree is not None and contact.spheres_used.size:
-                levels = tree.level[contact.spheres_used]
-                keep = levels == levels.max()
+                used = tree.level[contact.spheres_used]
+                keep = used == used.max()
+                shown = (int(used.max()), int(tree.depth))
             spheres.append((contact.sphere_centers[keep].copy(),
                             contact.sphere_radii[keep].copy()))
-    return {'time': sim_time, 'meshes': meshes, 'spheres': spheres}
+            levels.append(shown)
+    return {'time': sim_time, 'meshes': meshes, 'spheres': spheres, 'levels': levels}
 
 
 class _Progress:
@@ -134,41 +138,86 @@ class _Progress:
         self.stream.flush()
 
 
-def draw(path: Path, panels, names: List[str]) -> None:
-    """Write a PNG with one 3-D panel per snapshot: dense meshes grey, contact spheres red."""
+def panel_limits(shot) -> np.ndarray:
+    """(2, 3) lower / upper corner of a cube around the objects of a snapshot.
+
+    The objects in contact (those with spheres) when there are any, else every object; the
+    spheres never widen it (an interrupted answer's inner spheres can be much larger).
+    """
+    chosen = [m for m, (c, _) in zip(shot['meshes'], shot['spheres']) if len(c)]
+    boxes = [v for v, _ in (chosen or shot['meshes'])]
+    low = np.min([v.min(axis=0) for v in boxes], axis=0)
+    high = np.max([v.max(axis=0) for v in boxes], axis=0)
+    span = 1.05 * float((high - low).max()) or 1.0
+    middle = (high + low) / 2.0
+    return np.stack([middle - span / 2.0, middle + span / 2.0])
+
+
+def _level_text(shot) -> str:
+    reached = [(lv, depth) for lv, depth in shot.get('levels', []) if lv >= 0]
+    if not reached:
+        return 'no contact spheres'
+    return ', '.join(f'level {lv} of {depth}' for lv, depth in reached)
+
+
+def draw(path: Path, panels, names: List[str], rows=None) -> None:
+    """Write a PNG: one 3-D panel per snapshot and a time plot of force and level reached.
+
+    Dense meshes are grey-blue, contact spheres red at their true radii (the deepest level
+    the traversal reached, named in the title); axes have equal aspect and limits from the
+    objects (:func:`panel_limits`), and spheres centred outside them are not drawn. rows: the
+    recorder's per-query rows (net force per object, level reached) for the time plot.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     colours = ['#8fa8c8', '#c8b48f', '#9fc89a', '#c89ab8', '#a0a0a0']
-    figure = plt.figure(figsize=(6.0 * len(panels), 5.5))
-    u, v = np.meshgrid(np.linspace(0.0, 2.0 * np.pi, 13), np.linspace(0.0, np.pi, 7))
+    columns = len(panels) + (1 if rows else 0)
+    figure = plt.figure(figsize=(5.5 * columns, 5.0))
+    u, v = np.meshgrid(np.linspace(0.0, 2.0 * np.pi, 17), np.linspace(0.0, np.pi, 9))
     unit = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
     for column, (title, shot) in enumerate(panels):
-        axes = figure.add_subplot(1, len(panels), column + 1, projection='3d')
-        low, high = np.full(3, np.inf), np.full(3, -np.inf)
+        axes = figure.add_subplot(1, columns, column + 1, projection='3d')
         for index, (vertices, faces) in enumerate(shot['meshes']):
             axes.plot_trisurf(vertices[:, 0], vertices[:, 1], vertices[:, 2], triangles=faces,
                               color=colours[index % len(colours)], alpha=0.35, linewidth=0.0,
                               shade=True)
-            low, high = np.minimum(low, vertices.min(axis=0)), np.maximum(high,
-                                                                          vertices.max(axis=0))
+        limits = panel_limits(shot)
         shown = 0
         for centres, radii in shot['spheres']:
             for centre, radius in zip(centres, radii):
+                if np.any(centre < limits[0]) or np.any(centre > limits[1]):
+                    continue
                 x, y, z = (unit * radius) + centre[:, None, None]
                 axes.plot_surface(x, y, z, color='red', alpha=0.3, linewidth=0.0)
                 shown += 1
-        span = float((high - low).max()) or 1.0
-        middle = (high + low) / 2.0
-        for setter, centre in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), middle):
-            setter(centre - span / 2.0, centre + span / 2.0)
+        for setter, low, high in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim),
+                                     limits[0], limits[1]):
+            setter(low, high)
         axes.set_box_aspect((1.0, 1.0, 1.0))
         axes.set_xlabel('x (m)')
         axes.set_ylabel('y (m)')
         axes.set_zlabel('z (m)')
-        axes.set_title(f'{title}: t = {shot["time"]:.3f} s, {shown} contact spheres '
-                       '(deepest level)')
+        axes.set_title(f'{title}: t = {shot["time"]:.3f} s\n{shown} contact spheres '
+                       f'({_level_text(shot)})', fontsize=9)
+    if rows:
+        axes = figure.add_subplot(1, columns, columns)
+        t = np.array([row['sim_time_s'] for row in rows])
+        for index, name in enumerate(names):
+            key = f'force_{name}_n'
+            if key in rows[0]:
+                axes.plot(t, [row[key] for row in rows], color=colours[index % len(colours)],
+                          label=f'|net force| {name}')
+        axes.set_xlabel('simulated time (s)')
+        axes.set_ylabel('contact force (N)')
+        axes.legend(loc='upper left', fontsize=8)
+        level = axes.twinx()
+        level.step(t, [row['level_reached'] for row in rows], where='post', color='red',
+                   alpha=0.6, label='level reached')
+        level.set_ylabel('deepest level reached (-1: no overlap)')
+        level.legend(loc='upper right', fontsize=8)
+        axes.set_title('contact force and traversal depth per query', fontsize=9)
     figure.suptitle(', '.join(names), fontsize=9)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
@@ -260,7 +309,7 @@ def run(args) -> int:
         panels = [('final state', final)]
         if recorder.peak is not None:
             panels.insert(0, (f'peak contact ({recorder.peak_force:.3g} N)', recorder.peak))
-        draw(out / 'demo.png', panels, [spec.name for spec in scene.objects])
+        draw(out / 'demo.png', panels, [spec.name for spec in scene.objects], recorder.rows)
         _write_csv(out / 'cycles.csv', recorder.rows)
         (out / 'summary.txt').write_text(summary + '\n')
         print(f'wrote {out / "demo.png"}, {out / "cycles.csv"} and {out / "summary.txt"}')

@@ -18,6 +18,14 @@ def add_arguments(parser):
                         help='cache folder (default: $DFTC_CACHE_DIR or ~/.cache/dftc_ros)')
     parser.add_argument('--no-cache', action='store_true',
                         help='rebuild everything and write nothing to the cache')
+    parser.add_argument('--all-trees', action='store_true',
+                        help='build the sphere tree of every object, also those in no '
+                             'collision pair')
+
+
+def _quality(value: float) -> str:
+    """Three decimals, or scientific notation for values below 0.01 (8.7e-04, not 0.001)."""
+    return f'{value:.3f}' if value >= 0.01 or value == 0.0 else f'{value:.1e}'
 
 
 def format_table(prepared) -> str:
@@ -33,7 +41,7 @@ def format_table(prepared) -> str:
                                                           'partial: ' + ','.join(hits))
         rows.append((p.name, p.spec.kind, str(p.dense.vertices.shape[0]),
                      str(p.dense.faces.shape[0]), str(p.coarse.vertices.shape[0]),
-                     str(p.coarse.tets.shape[0]), f'{p.coarse.min_radius_ratio:.3f}',
+                     str(p.coarse.tets.shape[0]), _quality(p.coarse.min_radius_ratio),
                      '-' if p.tree is None else str(p.tree.sphere_count),
                      stage('dense'), stage('coarse'), stage('tree'), cache))
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
@@ -49,11 +57,16 @@ def run(args) -> int:
     cache = PreparedCache(root, enabled=not args.no_cache)
     start = time.perf_counter()
     plan = plan_scene(scene)
-    prepared = prepare_scene(scene, cache, plan)
+    prepared = prepare_scene(scene, cache, plan, all_trees=args.all_trees)
     print(f'scene {scene.name} ({path}): {len(prepared)} objects, '
           f'cache {cache.root if cache.enabled else "disabled"}')
     print(format_table(prepared))
     for line in plan.describe():
+        if args.all_trees:
+            line = line.replace('no sphere tree built (dftc prepare --all-trees or '
+                                'sphere_tree.build: always builds it)',
+                                'its sphere tree is built (--all-trees) but not used for '
+                                'contact')
         print(f'  plan: {line}')
     for p in prepared:
         for note in p.dense.repairs + p.coarse.notes:

@@ -174,6 +174,7 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
 
     options = dict(spec.sphere_tree)
     method = options.pop('method', 'medial')
+    options.pop('build', None)   # when to build, not how
     params = tree_build.TreeParams(**options)
     key = _digest('tree', tree_build.BUILDER_VERSION, method, dense.vertices, dense.faces,
                   coarse.vertices, params.cache_key())

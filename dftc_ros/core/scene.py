@@ -40,6 +40,7 @@ INTEGRATORS = ('rk4', 'symplectic', 'implicit')
 TREE_UPDATES = ('heuristic', 'conservative')
 BUDGET_MODES = ('wall', 'tests')
 STEERINGS = ('rigid_links', 'barycentric')
+TREE_BUILDS = ('auto', 'always')
 #: ``units:`` of an object's mesh file: metres per file unit.
 UNITS = {'mm': 1e-3, 'cm': 1e-2, 'm': 1.0, 'inch': 0.0254}
 _NAME = re.compile(r'^[A-Za-z][A-Za-z0-9_]{0,62}$')
@@ -283,16 +284,21 @@ def _dataclass_section(c: _Checker, raw, where: str, cls):
 
 
 def _tree_section(c: _Checker, raw, where: str) -> Dict[str, Any]:
-    """Check sphere-tree keys: ``method`` plus the builder's own TreeParams fields."""
+    """Check sphere-tree keys: ``method``, ``build`` and the builder's TreeParams fields.
+
+    build: 'auto' (a tree only for objects in a collision pair) or 'always'.
+    """
     from dftc_ros.core.spheretree.build import METHODS, TreeParams
 
-    raw = dict(raw or {})
-    method = c.choice(raw.pop('method', 'medial'), f'{where}.method', METHODS)
     names = [f.name for f in fields(TreeParams)]
-    c.mapping(raw, where, ['method'] + names)
+    raw = dict(c.mapping(raw, where, ['method', 'build'] + names))
+    method = c.choice(raw.pop('method', 'medial'), f'{where}.method', METHODS)
+    build = c.choice(raw.pop('build', 'auto'), f'{where}.build', TREE_BUILDS)
     params = _dataclass_section(c, raw, where, TreeParams)
     section = {name: getattr(params, name) for name in names if name in raw}
     section['method'] = method
+    if build != 'auto':
+        section['build'] = build
     return section
 
 

@@ -23,7 +23,7 @@ from dftc_ros.core.spheretree.sampling import face_areas, sample_surface, sphere
 import numpy as np
 
 # Bump when a change alters the trees built from the same inputs (cache key of prepare.py).
-BUILDER_VERSION = 1
+BUILDER_VERSION = 2
 
 METHODS = ('medial', 'octree', 'kmeans')
 
@@ -135,15 +135,22 @@ def _check_inputs(vertices, faces, coarse, source):
     return vertices, faces, coarse
 
 
+def _no_progress(fraction, text):
+    return None
+
+
 def build_levels(vertices: np.ndarray, faces: np.ndarray, params: TreeParams,
-                 method: str = 'medial', source: str = 'surface'):
+                 method: str = 'medial', source: str = 'surface', progress=None):
     """Levels of a tree before certification and associations.
 
+    progress: optional ``progress(fraction, stage text)`` callable (fractions 0 .. 0.9).
     Returns (centers per level, radii per level, parents per level, info dict). info holds
     ``cover_points`` and ``medial_budgets`` (metres, medial only).
     """
+    progress = progress or _no_progress
     if method not in METHODS:
         raise ValueError(f'method {method!r}, expected one of {", ".join(METHODS)}')
+    progress(0.0, 'sampling the surface')
     points, _ = sample_surface(vertices, faces, params.surface_samples,
                                params.min_samples_per_face, seed=params.seed)
     key = np.random.default_rng(params.seed).random(points.shape[0])
@@ -158,6 +165,7 @@ def build_levels(vertices: np.ndarray, faces: np.ndarray, params: TreeParams,
         lv = baselines.kmeans_levels(points, key, params.branching, params.depth,
                                      params.seed)
         return lv.centers, lv.radii, lv.parents, info
+    progress(0.01, 'mesh query and distance grid')
     q = build_mesh_query(vertices, faces, source)
     extent = float(np.ptp(vertices, axis=0).max())
     spacing = float(np.sqrt(face_areas(vertices, faces).sum() / points.shape[0]))
@@ -169,7 +177,7 @@ def build_levels(vertices: np.ndarray, faces: np.ndarray, params: TreeParams,
     ctx = medial.Context(q, grid, sphere_directions(1), sphere_directions(params.sphere_samples),
                          points, key, spacing, extent, options)
     lv = medial.medial_levels(ctx, params.branching, params.depth, params.budgets(),
-                              (vertices, faces, params.certify_edge * extent))
+                              (vertices, faces, params.certify_edge * extent), progress)
     info['medial_budgets'] = [float(b) for b in lv.budgets]
     return lv.centers, lv.radii, lv.parents, info
 
@@ -177,26 +185,31 @@ def build_levels(vertices: np.ndarray, faces: np.ndarray, params: TreeParams,
 def build_sphere_tree_with_info(vertices: np.ndarray, faces: np.ndarray,
                                 coarse_rest_vertices: np.ndarray,
                                 params: TreeParams = TreeParams(), method: str = 'medial',
-                                source: str = 'surface'):
+                                source: str = 'surface', progress=None):
     """:func:`build_sphere_tree`, also returning a dict of what the build did.
 
+    progress: optional ``progress(fraction, stage text)`` callable.
     info: build_s (seconds), cover_points, per-level ``certify_fixes`` and
     ``certify_growth_m`` (largest radius growth closing a coverage gap, metres).
     """
+    progress = progress or _no_progress
     started = time.perf_counter()
     vertices, faces, coarse = _check_inputs(vertices, faces, coarse_rest_vertices, source)
     try:
-        centers, radii, parents, info = build_levels(vertices, faces, params, method, source)
+        centers, radii, parents, info = build_levels(vertices, faces, params, method, source,
+                                                     progress)
     except MeshError as error:
         raise PreparationError(source, 'sphere tree', str(error)) from None
     extent = float(np.ptp(vertices, axis=0).max())
     fixes, growth = [], []
     certified = []
-    for c, r in zip(centers, radii):
+    for level, (c, r) in enumerate(zip(centers, radii)):
+        progress(0.9 + 0.08 * level / len(centers), f'certifying coverage of level {level}')
         r2, report = certify_cover(vertices, faces, c, r, params.certify_edge * extent)
         certified.append(r2)
         fixes.append(report.fixes)
         growth.append(report.max_growth)
+    progress(0.98, 'associating coarse vertices')
     tree = tree_from_levels(centers, certified, parents)
     tree = associate(tree, coarse, params.vertices_per_sphere)
     validate_tree(tree, coarse.shape[0])

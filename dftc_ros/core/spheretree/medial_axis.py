@@ -1,0 +1,190 @@
+"""Medial candidates: inner Voronoi poles of surface samples and their error tables.
+
+Part of the adaptive medial-axis builder (see :mod:`medial` for the vocabulary): the options
+and context every step reads, the candidate centres with their medial radii, and per candidate
+a table of sphere error against radius (so a budget maps to a radius without new samples).
+"""
+
+from typing import NamedTuple, Tuple
+
+from dftc_ros.core.spheretree.distance_field import DistanceGrid, grid_sphere_error
+from dftc_ros.core.spheretree.mesh_query import MeshQuery, signed_distance
+from numba import njit
+import numpy as np
+from scipy.spatial import QhullError, Voronoi
+
+REDUCTIONS = ('expand', 'merge', 'burst', 'best')
+REFINE_STEP = 0.15   # radians: first step of the local search for a sphere's error peak
+REFINE_ROUNDS = 4
+
+
+class MedialOptions(NamedTuple):
+    """Knobs of the medial builder (documented on :class:`build.TreeParams`)."""
+
+    reduction: str = 'expand'
+    initial_samples: int = 4000
+    adaptive_rounds: int = 3
+    adaptive_samples: int = 4000
+    error_reduction: float = 2.0
+    table_columns: int = 28
+    table_cap: float = np.inf
+    bisect_steps: int = 7
+    level_points: int = 6000
+    level_candidates: int = 2500
+    refit_rounds: int = 3
+    refit_evals: int = 60
+    tie: float = 1e-3
+    link_rounds: int = 4
+    link_swaps: int = 40
+    link_restarts: int = 12
+
+
+class Candidates(NamedTuple):
+    """Medial sphere centres and their error tables.
+
+    centers: (C, 3) float64, metres. medial_radius: (C,) float64, metres (distance to the
+    surface). table_r, table_e: (C, J) float64, metres -- error of sphere (centre, table_r)
+    is table_e, non-decreasing along J.
+    """
+
+    centers: np.ndarray
+    medial_radius: np.ndarray
+    table_r: np.ndarray
+    table_e: np.ndarray
+
+
+class Context(NamedTuple):
+    """What every step of the builder reads.
+
+    q: exact mesh query; g: lazy distance grid; coarse_dirs (42, 3) and fine_dirs (162, 3):
+    sphere sample directions for tables and refits; points: (P, 3) cover points, metres;
+    key: (P,) random floats (deterministic subsets and orders); spacing: typical distance
+    between neighbouring cover points, metres; extent: largest side of the bounding box.
+    """
+
+    q: MeshQuery
+    g: DistanceGrid
+    coarse_dirs: np.ndarray
+    fine_dirs: np.ndarray
+    points: np.ndarray
+    key: np.ndarray
+    spacing: float
+    extent: float
+    options: MedialOptions
+
+
+def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Inner Voronoi poles of surface samples (S, 3): centres (C, 3) and medial radii (C,).
+
+    Samples whose Voronoi cell has no vertex inside the object contribute nothing; poles
+    shared by several samples appear once.
+    """
+    if samples.shape[0] < 5:
+        return np.zeros((0, 3)), np.zeros(0)
+    try:
+        vor = Voronoi(samples)
+    except QhullError:
+        vor = Voronoi(samples, qhull_options='QJ Qbb Qc')
+    vertices = vor.vertices
+    lo = samples.min(axis=0)
+    hi = samples.max(axis=0)
+    boxed = np.all((vertices >= lo) & (vertices <= hi), axis=1)   # outside the box: outside
+    sd = np.full(vertices.shape[0], np.inf)
+    sd[boxed] = signed_distance(q, vertices[boxed])
+    inside = sd < 0.0
+    # flatten the regions once, then take the farthest inside vertex per sample
+    regions = vor.regions
+    region_of = vor.point_region
+    lengths = np.array([len(regions[r]) for r in region_of])
+    flat = np.fromiter((v for r in region_of for v in regions[r]), dtype=np.int64,
+                       count=int(lengths.sum()))
+    owner = np.repeat(np.arange(samples.shape[0]), lengths)
+    ok = flat >= 0
+    ok[ok] = inside[flat[ok]]
+    flat, owner = flat[ok], owner[ok]
+    dist = np.sum((vertices[flat] - samples[owner]) ** 2, axis=1)
+    order = np.lexsort((-dist, owner))
+    first = np.ones(order.shape[0], dtype=bool)
+    first[1:] = owner[order][1:] != owner[order][:-1]
+    poles = np.unique(flat[order][first])
+    return np.ascontiguousarray(vertices[poles]), -sd[poles]
+
+
+@njit(cache=True)
+def error_table(q, g, directions, centers, medial, step_low, step_high, columns, cap):
+    """Error of sphere (centre, r_j) for r_j = medial + step_low * ratio**j, j < columns.
+
+    The increments grow geometrically from step_low to step_high (metres), so small spheres
+    near the medial radius are resolved finely and upper-level sizes are still reached.
+    Errors are made non-decreasing along j. Once the error passes ``cap`` (metres) the rest
+    of the row is not evaluated and reads +inf (no budget up to cap selects those radii).
+    Returns radii and errors, (C, columns) each.
+    """
+    k = centers.shape[0]
+    radii = np.empty((k, columns))
+    errors = np.empty((k, columns))
+    ratio = (step_high / step_low) ** (1.0 / max(columns - 1, 1))
+    for c in range(k):
+        running = 0.0
+        step = step_low
+        for j in range(columns):
+            r = medial[c] + step
+            if running > cap:
+                radii[c, j] = r
+                errors[c, j] = np.inf
+                step *= ratio
+                continue
+            e = grid_sphere_error(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2],
+                                  r)
+            running = max(running, e)
+            radii[c, j] = r
+            errors[c, j] = running
+            step *= ratio
+    return radii, errors
+
+
+@njit(cache=True)
+def radius_for_budget(radii, errors, budget, out):
+    """out[c] = largest radius whose tabulated error is within budget.
+
+    Linear between table columns; -1 when even the smallest tabulated radius is over budget.
+    """
+    k, columns = radii.shape
+    for c in range(k):
+        if errors[c, 0] > budget:
+            out[c] = -1.0
+            continue
+        j = 0
+        while j + 1 < columns and errors[c, j + 1] <= budget:
+            j += 1
+        if j + 1 == columns:
+            out[c] = radii[c, j]
+            continue
+        e0 = errors[c, j]
+        e1 = errors[c, j + 1]
+        t = (budget - e0) / (e1 - e0) if e1 > e0 else 0.0
+        out[c] = radii[c, j] + t * (radii[c, j + 1] - radii[c, j])
+
+
+def make_candidates(ctx: Context, centers: np.ndarray, medial: np.ndarray,
+                    reach: float = 0.25, cap: float = -1.0) -> Candidates:
+    """Tabulate the errors of candidate centres (C, 3) with medial radii (C,).
+
+    Radii run from the medial radius + a quarter of the cover spacing to the medial radius +
+    ``reach`` x the extent (small for the leaf levels, large for the top levels). Errors
+    beyond ``cap`` x the extent are not evaluated (default: options.table_cap for the leaf
+    tables, none for reach >= 1).
+    """
+    o = ctx.options
+    if cap < 0.0:
+        cap = o.table_cap if reach < 1.0 else np.inf
+    centers = np.ascontiguousarray(centers, dtype=np.float64).reshape(-1, 3)
+    medial = np.ascontiguousarray(medial, dtype=np.float64).reshape(-1)
+    r, e = error_table(ctx.q, ctx.g, ctx.coarse_dirs, centers, medial, 0.25 * ctx.spacing,
+                       reach * ctx.extent, o.table_columns, cap * ctx.extent)
+    return Candidates(centers, medial, r, e)
+
+
+def join_candidates(a: Candidates, b: Candidates) -> Candidates:
+    """Concatenate two candidate sets."""
+    return Candidates(*(np.concatenate([x, y]) for x, y in zip(a, b)))
