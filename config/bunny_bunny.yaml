@@ -1,7 +1,9 @@
-# bunny_bunny: the paper's Table 1 interaction, bunny-5000 against bunny-5000 (Stanford models).
-# The mesh folder defaults to the shared models beside the repository; point DFTC_MESH_DIR at
-# another folder holding bunny-5000.obj and bunny-5000.obj to use your own copy.
-# The dragon file is about 1 m long and the bunny 0.16 m: the dragon is scaled to 0.2 m.
+# bunny_bunny: the paper's Table 1 interaction, two copies of bunny-5000 (the Stanford bunny,
+# 5000 triangles, about 0.16 m long) pushed into each other.
+# Mesh paths: ${DFTC_MESH_DIR} when that variable is set, else ../../shared/meshes. A relative
+# path is resolved against the folder of this scene file (config/), so the default is
+# shared/meshes beside the repository checkout (<checkout>/../shared/meshes). Point
+# DFTC_MESH_DIR at any folder holding bunny-5000.obj to use your own copy.
 name: bunny_bunny
 description: bunny-5000 and bunny-5000 pushed into each other, as in the paper's Table 1
 time_step: 0.001

@@ -20,6 +20,7 @@ from typing import Callable, Dict, Optional, Tuple
 
 from dftc_ros.core.cache_dir import default_cache_dir
 from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseModel
+from dftc_ros.core.errors import DftcError, PreparationError
 from dftc_ros.core.mesh.mesh_io import DenseMesh, mesh_from_spec
 from dftc_ros.core.scene import ObjectSpec
 import numpy as np
@@ -188,16 +189,53 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
     return SphereTree(**{name: a[name] for name in SphereTree._fields})
 
 
+class ObjectPreparationError(PreparationError):
+    """A stage of one scene object failed: names the scene, object, field, whose mesh, fix."""
+
+
+_STAGE_NAMES = {'dense': 'dense mesh', 'coarse': 'coarse model', 'tree': 'sphere tree'}
+
+
+def _whose(spec: ObjectSpec, stage: str) -> Tuple[str, str, str]:
+    """Return (field, whose mesh has the defect, the fix) for a failed stage."""
+    if stage == 'dense':
+        if spec.mesh is not None:
+            return ('mesh', f'your mesh file {spec.mesh}',
+                    'repair the file (or set units:/size: if only the scale is wrong)')
+        return ('shape', 'the procedural shape', 'change the shape parameters')
+    if stage == 'coarse':
+        return ('coarse', 'the coarse model dftc_ros generated from your mesh (not your file)',
+                'change coarse.target_faces (e.g. halve or double it) or '
+                'coarse.min_radius_ratio, and prepare again')
+    return ('sphere_tree', 'the sphere tree dftc_ros built for your mesh (not your file)',
+            'change sphere_tree (depth, branching, surface_samples) or method: octree')
+
+
+def _stage(spec: ObjectSpec, where: str, stage: str, run: Callable):
+    try:
+        return run()
+    except DftcError as error:
+        if not where or isinstance(error, ObjectPreparationError):
+            raise
+        field, whose, fix = _whose(spec, stage)
+        raise ObjectPreparationError(
+            f'{where} ({spec.name}), field {field}', _STAGE_NAMES[stage],
+            f'the defect is in {whose}: {error}; fix: {fix}') from None
+
+
 def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
-                   cache: Optional[PreparedCache] = None) -> PreparedObject:
+                   cache: Optional[PreparedCache] = None, where: str = '') -> PreparedObject:
     """Run (or load) every offline stage the object needs.
 
     Static and kinematic objects still get a coarse model: its surface vertices carry the
-    sphere associations and receive forces like any other object's.
+    sphere associations and receive forces like any other object's. where: the object's
+    place in its scene ('scene.yaml: objects[1]'); then a failing stage raises
+    :class:`ObjectPreparationError` naming it, the field, whose mesh is at fault and the fix.
     """
     cache = cache if cache is not None else PreparedCache()
     stages: Dict[str, StageResult] = {}
-    dense = prepare_dense(spec, cache, stages)
-    coarse = prepare_coarse(dense, spec, cache, stages)
-    tree = prepare_tree(dense, coarse, spec, cache, stages) if needs_tree else None
+    dense = _stage(spec, where, 'dense', lambda: prepare_dense(spec, cache, stages))
+    coarse = _stage(spec, where, 'coarse', lambda: prepare_coarse(dense, spec, cache, stages))
+    tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
+                                                            stages)) if needs_tree else None
     return PreparedObject(spec, dense, coarse, tree, stages)

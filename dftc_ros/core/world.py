@@ -130,7 +130,8 @@ def prepare_scene(scene: Scene, cache: Optional[PreparedCache] = None,
     plan = plan or plan_scene(scene)
     cache = cache if cache is not None else PreparedCache()
     return [prepare_object(spec, cache=cache, needs_tree=plan.objects[i].sphere_tree
-                           or all_trees or spec.sphere_tree.get('build') == 'always')
+                           or all_trees or spec.sphere_tree.get('build') == 'always',
+                           where=f'{scene.path}: objects[{i}]')
             for i, spec in enumerate(scene.objects)]
 
 

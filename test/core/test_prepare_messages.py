@@ -1,0 +1,35 @@
+"""Preparation errors name the scene file, the object, the field, whose mesh and the fix."""
+
+from dftc_ros.core.errors import DftcError
+from dftc_ros.core.mesh.shapes import make_shape
+from dftc_ros.core.prepare import ObjectPreparationError, PreparedCache
+from dftc_ros.core.scene import scene_from_mapping
+from dftc_ros.core.world import prepare_scene
+from dftc_ros.prepare_cli import _quality
+import numpy as np
+import pytest
+
+
+def test_a_broken_user_file_is_named_with_scene_object_field_and_fix(tmp_path):
+    v, f = make_shape('blob')
+    keep = v[f].mean(axis=1)[:, 2] < 0.3 * v[:, 2].max()     # a big hole: refused
+    path = tmp_path / 'scan.obj'
+    lines = [f'v {x} {y} {z}' for x, y, z in v]
+    lines += [f'f {a + 1} {b + 1} {c + 1}' for a, b, c in f[keep]]
+    path.write_text('\n'.join(lines) + '\n')
+    scene = scene_from_mapping({'objects': [
+        {'name': 'ball', 'shape': {'type': 'sphere'}},
+        {'name': 'scan', 'mesh': str(path)}]}, str(tmp_path / 'scene.yaml'))
+    with pytest.raises(ObjectPreparationError) as info:
+        prepare_scene(scene, PreparedCache(tmp_path / 'cache'))
+    text = str(info.value)
+    assert 'scene.yaml: objects[1] (scan), field mesh' in text
+    assert 'your mesh file' in text and 'scan.obj' in text and 'fix:' in text
+    assert isinstance(info.value, DftcError)
+
+
+def test_small_quality_values_use_scientific_notation():
+    assert _quality(8.7e-4) == '8.7e-04'
+    assert _quality(0.25) == '0.250'
+    assert _quality(0.0) == '0.000'
+    assert np.isfinite(float(_quality(3e-7)))
