@@ -6,6 +6,7 @@ import time
 from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.scene import find_scene, load_scene
 from dftc_ros.core.world import plan_scene, prepare_scene
+from dftc_ros.progress import Progress
 
 DESCRIPTION = ('Prepare every object of a scene (dense mesh, coarse tets, sphere tree), '
                'cached on disk, and print what each stage cost.')
@@ -57,7 +58,9 @@ def run(args) -> int:
     cache = PreparedCache(root, enabled=not args.no_cache)
     start = time.perf_counter()
     plan = plan_scene(scene)
-    prepared = prepare_scene(scene, cache, plan, all_trees=args.all_trees)
+    progress = Progress('prepare')
+    prepared = prepare_scene(scene, cache, plan, all_trees=args.all_trees, progress=progress)
+    progress.done(f'{len(prepared)} objects')
     print(f'scene {scene.name} ({path}): {len(prepared)} objects, '
           f'cache {cache.root if cache.enabled else "disabled"}')
     print(format_table(prepared))

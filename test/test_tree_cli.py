@@ -1,11 +1,11 @@
 """``dftc tree`` and ``dftc prepare --all-trees``: trees of meshes in their own units."""
 
 from dftc_ros.cli import main
+from dftc_ros.core.mesh.repair import load_for_tree
 from dftc_ros.core.mesh.shapes import make_shape
 from dftc_ros.core.spheretree.build import TreeParams
 from dftc_ros.core.spheretree.sph_format import read_sph, sph_to_tree
 from dftc_ros.core.spheretree.standalone import build_standalone
-from dftc_ros.core.mesh.repair import load_for_tree
 import numpy as np
 import pytest
 import yaml
@@ -22,7 +22,7 @@ def _write_obj(path, vertices, faces):
 
 @pytest.fixture(scope='module')
 def big_blob(tmp_path_factory):
-    """A blob 2000 units across, far from the origin (a toolkit-style model)."""
+    """Write a blob 2000 units across, far from the origin (a toolkit-style model)."""
     v, f = make_shape('blob')
     v = v / np.ptp(v, axis=0).max() * 2000.0 + [5000.0, -300.0, 40.0]
     path = tmp_path_factory.mktemp('tree') / 'blob2000.obj'

@@ -33,7 +33,9 @@ def add_arguments(parser) -> None:
                              '$DFTC_MESH_DIR, else ../shared/meshes beside the repository; '
                              'skipped when absent)')
     parser.add_argument('--models', default=None,
-                        help='comma-separated subset of the meshes (model or shape names)')
+                        help='comma-separated subset (bunny-5000, shape-blob, ...)')
+    parser.add_argument('--quick', action='store_true',
+                        help='small trees and coarse models (a smoke run, not the figures)')
 
 
 def _warm_up() -> float:
@@ -61,7 +63,7 @@ def _inputs(args):
                 items.append((name, lambda n=name: load_mesh(folder / f'{n}.obj'),
                               folder / f'{name}.sph'))
     for name in sorted(SHAPES):
-        if wanted is None or name in wanted:
+        if wanted is None or f'shape-{name}' in wanted:
             items.append((f'shape-{name}', lambda n=name: load_shape(n), None))
     return items
 
@@ -90,12 +92,17 @@ def run(args) -> int:
           'process; not inside the stage times below)')
     rows = []
     params = TreeParams()
+    coarse_params = CoarseParams()
+    if args.quick:
+        params = TreeParams(depth=2, surface_samples=2000, medial_samples=500,
+                            adaptive_rounds=1, distance_grid_cells=48)
+        coarse_params = CoarseParams(target_faces=200)
     for name, load, sph_path in _inputs(args):
         start = time.perf_counter()
         dense = load()
         dense_s = time.perf_counter() - start
         start = time.perf_counter()
-        coarse = build_coarse_model(dense, CoarseParams())
+        coarse = build_coarse_model(dense, coarse_params)
         coarse_s = time.perf_counter() - start
         start = time.perf_counter()
         tree, _ = build_sphere_tree_with_info(dense.vertices, dense.faces, coarse.vertices,

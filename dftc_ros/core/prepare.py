@@ -168,8 +168,8 @@ def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
 
 
 def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
-                 cache: PreparedCache, stages: Dict[str, StageResult]):
-    """Build the object's sphere tree (cached)."""
+                 cache: PreparedCache, stages: Dict[str, StageResult], progress=None):
+    """Build the object's sphere tree (cached); progress(fraction, text) while building."""
     from dftc_ros.core.spheretree import build as tree_build
     from dftc_ros.core.spheretree.layout import SphereTree
 
@@ -181,8 +181,9 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
                   coarse.vertices, params.cache_key())
 
     def build():
-        tree = tree_build.build_sphere_tree(dense.vertices, dense.faces, coarse.vertices,
-                                            params, method=method)
+        tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
+                                                         coarse.vertices, params, method,
+                                                         progress=progress)
         return dict(tree._asdict())
 
     a = _cached(cache, 'tree', key, build, stages)
@@ -224,18 +225,31 @@ def _stage(spec: ObjectSpec, where: str, stage: str, run: Callable):
 
 
 def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
-                   cache: Optional[PreparedCache] = None, where: str = '') -> PreparedObject:
+                   cache: Optional[PreparedCache] = None, where: str = '',
+                   progress: Optional[Callable[[float, str], None]] = None) -> PreparedObject:
     """Run (or load) every offline stage the object needs.
 
     Static and kinematic objects still get a coarse model: its surface vertices carry the
     sphere associations and receive forces like any other object's. where: the object's
     place in its scene ('scene.yaml: objects[1]'); then a failing stage raises
     :class:`ObjectPreparationError` naming it, the field, whose mesh is at fault and the fix.
+    progress: optional ``progress(fraction, text)`` for a progress bar (see dftc_ros.progress).
     """
     cache = cache if cache is not None else PreparedCache()
     stages: Dict[str, StageResult] = {}
+
+    def report(fraction, text):
+        if progress is not None:
+            progress(fraction, f'{spec.name}: {text}')
+
+    report(0.0, 'dense mesh')
     dense = _stage(spec, where, 'dense', lambda: prepare_dense(spec, cache, stages))
+    report(0.0, 'coarse model')
     coarse = _stage(spec, where, 'coarse', lambda: prepare_coarse(dense, spec, cache, stages))
-    tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
-                                                            stages)) if needs_tree else None
+    tree = None
+    if needs_tree:
+        report(0.0, 'sphere tree')
+        tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
+                                                                stages, report))
+    report(1.0, 'done')
     return PreparedObject(spec, dense, coarse, tree, stages)

@@ -104,10 +104,12 @@ def plan_scene(scene: Scene) -> ScenePlan:
             reasons.append('static: no FEM, never moves')
         has_tree = i in in_pair
         if not has_tree:
-            reasons.append('in no collision pair: its sphere tree is built (sphere_tree.build:'
-                           ' always) but not used for contact' if spec.sphere_tree.get('build') == 'always' else
-                           'in no collision pair: no sphere tree built (dftc prepare '
-                           '--all-trees or sphere_tree.build: always builds it)')
+            if spec.sphere_tree.get('build') == 'always':
+                reasons.append('in no collision pair: its sphere tree is built '
+                               '(sphere_tree.build: always) but not used for contact')
+            else:
+                reasons.append('in no collision pair: no sphere tree built (dftc prepare '
+                               '--all-trees or sphere_tree.build: always builds it)')
             update = ''
         elif dynamics == 'fem':
             update = scene.collision.tree_update
@@ -121,17 +123,18 @@ def plan_scene(scene: Scene) -> ScenePlan:
 
 def prepare_scene(scene: Scene, cache: Optional[PreparedCache] = None,
                   plan: Optional[ScenePlan] = None,
-                  all_trees: bool = False) -> List[PreparedObject]:
+                  all_trees: bool = False, progress=None) -> List[PreparedObject]:
     """Prepare every object of ``scene``.
 
     Trees where the plan needs them, for objects whose ``sphere_tree.build`` is 'always',
-    and with ``all_trees`` for every object (``dftc prepare --all-trees``).
+    and with ``all_trees`` for every object (``dftc prepare --all-trees``). progress:
+    optional ``progress(fraction, text)`` passed to each object's preparation.
     """
     plan = plan or plan_scene(scene)
     cache = cache if cache is not None else PreparedCache()
     return [prepare_object(spec, cache=cache, needs_tree=plan.objects[i].sphere_tree
                            or all_trees or spec.sphere_tree.get('build') == 'always',
-                           where=f'{scene.path}: objects[{i}]')
+                           where=f'{scene.path}: objects[{i}]', progress=progress)
             for i, spec in enumerate(scene.objects)]
 
 

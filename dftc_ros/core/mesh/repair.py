@@ -30,7 +30,7 @@ HOLE_PERIMETER = 0.5
 
 
 def boundary_loops(faces: np.ndarray) -> List[np.ndarray]:
-    """Closed loops of boundary edges, each as vertex indices in face order.
+    """Return the closed loops of boundary edges, each as vertex indices in face order.
 
     A boundary edge is used by one triangle; each loop follows the edges in the direction
     the triangles use them. Raises ValueError when a vertex starts two boundary edges (two

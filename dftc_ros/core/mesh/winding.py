@@ -136,10 +136,10 @@ def build_winding_tree(vertices: np.ndarray, faces: np.ndarray,
 
 def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
                     exact: bool = False, tree: WindingTree = None) -> np.ndarray:
-    """(P,) float64 generalized winding number of every point (1 inside, 0 outside a closed,
-    outward surface; in between near the holes of an open one).
+    """Return the (P,) float64 generalized winding number of every point.
 
-    exact: sum every triangle for every point (O(P F)); else far clusters are approximated
+    1 inside and 0 outside a closed, outward surface; in between near the holes of an open
+    one. exact: sum every triangle for every point (O(P F)); else far clusters are approximated
     (error well below 0.01 at points farther than a cluster's size from it).
     """
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)

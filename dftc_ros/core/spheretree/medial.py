@@ -80,13 +80,16 @@ def _candidate_key(cand: Candidates) -> np.ndarray:
 
 
 def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
-                start_budget: float = 0.0):
+                start_budget: float = 0.0, memo=None):
     """Cover the whole surface with at most ``limit`` spheres (the configured reduction).
 
     Levels of fewer spheres are selected on a subset of the points (their spheres are big:
-    thousands of points each) and of the candidates; the refit uses every point. Returns
-    centres, radii, owned lists, errors, budget, grown candidates and samples.
+    thousands of points each) and of the candidates; the refit uses every point. memo: a
+    dict kept across levels -- the subset's error table is reused while the candidate set is
+    unchanged (it is the same table). Returns centres, radii, owned lists, errors, budget,
+    grown candidates and samples.
     """
+    memo = {} if memo is None else memo
     o = ctx.options
     n = ctx.points.shape[0]
     all_ids = np.arange(n, dtype=np.int64)
@@ -95,8 +98,12 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
     select_ids = all_ids if select_n >= n else np.sort(np.argsort(ctx.key)[:select_n])
     use = cand
     if limit < 512:  # big spheres: a subset of the candidates, tabulated to larger radii
-        pick = np.sort(np.argsort(_candidate_key(cand))[:o.level_candidates])
-        use = make_candidates(ctx, cand.centers[pick], cand.medial_radius[pick], 1.0)
+        if memo.get('subset_of') is cand:
+            use = memo['subset']
+        else:
+            pick = np.sort(np.argsort(_candidate_key(cand))[:o.level_candidates])
+            use = make_candidates(ctx, cand.centers[pick], cand.medial_radius[pick], 1.0)
+            memo.update(subset_of=cand, subset=use)
     try:
         cover, grown, samples = adaptive_cover(ctx, use, samples, select_ids, limit,
                                                start_budget)
@@ -159,6 +166,7 @@ def medial_levels(ctx: Context, branching: int, depth: int, budgets=None,
     report(0.05, f'error tables of {centers.shape[0]} medial candidates')
     cand = make_candidates(ctx, centers, medial)
     solved = []
+    memo = {}
     budget = 0.0
     if budgets is None:
         budgets = [branching ** level for level in range(1, depth + 1)]
@@ -166,7 +174,8 @@ def medial_levels(ctx: Context, branching: int, depth: int, budgets=None,
         report(0.1 + 0.55 * (depth - level) / depth,
                f'level {level}: cover by {budgets[level - 1]} spheres')
         c, r, owned, err, budget, cand, samples = solve_level(ctx, cand, samples,
-                                                              budgets[level - 1], 2.0 * budget)
+                                                              budgets[level - 1], 2.0 * budget,
+                                                              memo)
         solved.append([c, r, owned, err, budget])
     solved.reverse()    # solved[l - 1] is level l
     # link bottom-up: children keep their spheres, parents are refitted to their children

@@ -19,7 +19,14 @@ REFINE_ROUNDS = 4
 
 
 class MedialOptions(NamedTuple):
-    """Knobs of the medial builder (documented on :class:`build.TreeParams`)."""
+    """Knobs of the medial builder (documented on :class:`build.TreeParams`).
+
+    table_cap: leaf error tables stop at this error (fraction of the extent; inf = never).
+    Measured on bunny/dragon (CPU, doc/meshes.md): 20 columns, cap 0.1, 5 bisection steps,
+    1500 upper-level candidates with 12000 surface / 3000 medial samples and 2 adaptive
+    rounds cost about 30 % less than these defaults and keep the leaf worst error below the
+    toolkit's, but raise the level-2 worst error up to 2.4x on bunny-1500: not the default.
+    """
 
     reduction: str = 'expand'
     initial_samples: int = 4000
