@@ -20,6 +20,7 @@ from typing import Callable, Dict, Optional, Tuple
 
 from dftc_ros.core.cache_dir import default_cache_dir
 from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseModel
+from dftc_ros.core.errors import DftcError, PreparationError
 from dftc_ros.core.mesh.mesh_io import DenseMesh, mesh_from_spec
 from dftc_ros.core.scene import ObjectSpec
 import numpy as np
@@ -125,8 +126,8 @@ def _dense_key(spec: ObjectSpec) -> str:
         except OSError:
             content = b''  # the loader reports the missing file with its own message
         return _digest('dense', DENSE_STAGE_VERSION, Path(spec.mesh).suffix.lower(), content,
-                       spec.scale)
-    return _digest('dense', DENSE_STAGE_VERSION, spec.shape, spec.scale)
+                       spec.scale, spec.size)
+    return _digest('dense', DENSE_STAGE_VERSION, spec.shape, spec.scale, spec.size)
 
 
 def _text_array(items: Tuple[str, ...]) -> np.ndarray:
@@ -137,7 +138,7 @@ def prepare_dense(spec: ObjectSpec, cache: PreparedCache,
                   stages: Dict[str, StageResult]) -> DenseMesh:
     """Load and validate the object's dense surface (cached)."""
     def build():
-        mesh = mesh_from_spec(spec.mesh, spec.shape, spec.scale)
+        mesh = mesh_from_spec(spec.mesh, spec.shape, spec.scale, spec.size)
         return {'vertices': mesh.vertices, 'faces': mesh.faces,
                 'source': np.array(mesh.source), 'repairs': _text_array(mesh.repairs)}
 
@@ -168,36 +169,88 @@ def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
 
 
 def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
-                 cache: PreparedCache, stages: Dict[str, StageResult]):
-    """Build the object's sphere tree (cached)."""
+                 cache: PreparedCache, stages: Dict[str, StageResult], progress=None):
+    """Build the object's sphere tree (cached); progress(fraction, text) while building."""
     from dftc_ros.core.spheretree import build as tree_build
     from dftc_ros.core.spheretree.layout import SphereTree
 
     options = dict(spec.sphere_tree)
     method = options.pop('method', 'medial')
+    options.pop('build', None)   # when to build, not how
     params = tree_build.TreeParams(**options)
     key = _digest('tree', tree_build.BUILDER_VERSION, method, dense.vertices, dense.faces,
                   coarse.vertices, params.cache_key())
 
     def build():
-        tree = tree_build.build_sphere_tree(dense.vertices, dense.faces, coarse.vertices,
-                                            params, method=method)
+        tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
+                                                         coarse.vertices, params, method,
+                                                         progress=progress)
         return dict(tree._asdict())
 
     a = _cached(cache, 'tree', key, build, stages)
     return SphereTree(**{name: a[name] for name in SphereTree._fields})
 
 
+class ObjectPreparationError(PreparationError):
+    """A stage of one scene object failed: names the scene, object, field, whose mesh, fix."""
+
+
+_STAGE_NAMES = {'dense': 'dense mesh', 'coarse': 'coarse model', 'tree': 'sphere tree'}
+
+
+def _whose(spec: ObjectSpec, stage: str) -> Tuple[str, str, str]:
+    """Return (field, whose mesh has the defect, the fix) for a failed stage."""
+    if stage == 'dense':
+        if spec.mesh is not None:
+            return ('mesh', f'your mesh file {spec.mesh}',
+                    'repair the file (or set units:/size: if only the scale is wrong)')
+        return ('shape', 'the procedural shape', 'change the shape parameters')
+    if stage == 'coarse':
+        return ('coarse', 'the coarse model dftc_ros generated from your mesh (not your file)',
+                'change coarse.target_faces (e.g. halve or double it) or '
+                'coarse.min_radius_ratio, and prepare again')
+    return ('sphere_tree', 'the sphere tree dftc_ros built for your mesh (not your file)',
+            'change sphere_tree (depth, branching, surface_samples) or method: octree')
+
+
+def _stage(spec: ObjectSpec, where: str, stage: str, run: Callable):
+    try:
+        return run()
+    except DftcError as error:
+        if not where or isinstance(error, ObjectPreparationError):
+            raise
+        field, whose, fix = _whose(spec, stage)
+        raise ObjectPreparationError(
+            f'{where} ({spec.name}), field {field}', _STAGE_NAMES[stage],
+            f'the defect is in {whose}: {error}; fix: {fix}') from None
+
+
 def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
-                   cache: Optional[PreparedCache] = None) -> PreparedObject:
+                   cache: Optional[PreparedCache] = None, where: str = '',
+                   progress: Optional[Callable[[float, str], None]] = None) -> PreparedObject:
     """Run (or load) every offline stage the object needs.
 
     Static and kinematic objects still get a coarse model: its surface vertices carry the
-    sphere associations and receive forces like any other object's.
+    sphere associations and receive forces like any other object's. where: the object's
+    place in its scene ('scene.yaml: objects[1]'); then a failing stage raises
+    :class:`ObjectPreparationError` naming it, the field, whose mesh is at fault and the fix.
+    progress: optional ``progress(fraction, text)`` for a progress bar (see dftc_ros.progress).
     """
     cache = cache if cache is not None else PreparedCache()
     stages: Dict[str, StageResult] = {}
-    dense = prepare_dense(spec, cache, stages)
-    coarse = prepare_coarse(dense, spec, cache, stages)
-    tree = prepare_tree(dense, coarse, spec, cache, stages) if needs_tree else None
+
+    def report(fraction, text):
+        if progress is not None:
+            progress(fraction, f'{spec.name}: {text}')
+
+    report(0.0, 'dense mesh')
+    dense = _stage(spec, where, 'dense', lambda: prepare_dense(spec, cache, stages))
+    report(0.0, 'coarse model')
+    coarse = _stage(spec, where, 'coarse', lambda: prepare_coarse(dense, spec, cache, stages))
+    tree = None
+    if needs_tree:
+        report(0.0, 'sphere tree')
+        tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
+                                                                stages, report))
+    report(1.0, 'done')
     return PreparedObject(spec, dense, coarse, tree, stages)

@@ -9,7 +9,8 @@ duplicate vertices (positions equal within 1e-9 of the mesh extent, first occurr
 preserved), dropping vertices no face uses, making the winding consistent and outward. Anything
 else (open or non-manifold surface, several bodies, degenerate faces, non-finite coordinates,
 zero volume, insane scale) is refused with a :class:`~dftc_ros.core.errors.MeshError` naming
-the file and the defect. All of this happens before any data is bound to vertex indices; later
+the file and the defect; :func:`load_mesh` first closes small holes (:mod:`repair`). All of
+this happens before any data is bound to vertex indices; later
 stages never renumber vertices.
 """
 
@@ -244,9 +245,11 @@ def face_components(faces: np.ndarray, vertex_count: int) -> np.ndarray:
 
 
 def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
-                     repair: bool = True) -> DenseMesh:
+                     repair: bool = True, check_extent: bool = True) -> DenseMesh:
     """Check (and safely repair) a surface; return it as a :class:`DenseMesh`.
 
+    check_extent: refuse extents outside [MIN_EXTENT_M, MAX_EXTENT_M] (a scene's metres);
+    False for tools that work in the mesh's own units (``dftc tree``).
     Raises MeshError naming ``source`` and the first defect found.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -265,10 +268,13 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
         raise MeshError(source, f'face index out of range [0, {vertices.shape[0] - 1}] '
                         f'(found {int(faces.min())} .. {int(faces.max())})')
     extent = float(np.ptp(vertices, axis=0).max())
-    if not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
+    if not extent > 0.0:
+        raise MeshError(source, 'all vertices coincide (zero extent)')
+    if check_extent and not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
         raise MeshError(source, f'largest extent {extent:.6g} m is outside the sane range '
                         f'[{MIN_EXTENT_M}, {MAX_EXTENT_M}] m',
-                        "wrong unit? set the object's scale")
+                        "wrong unit? set the object's units: (mm, cm, m, inch), its size: "
+                        '(largest extent in m) or its scale:')
     if repair:
         vertices, faces, merged = merge_duplicate_vertices(vertices, faces,
                                                            MERGE_TOLERANCE * extent)
@@ -290,7 +296,8 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
     if (counts == 1).any():
         first = edges[np.flatnonzero(counts == 1)[0]].tolist()
         raise MeshError(source, f'not watertight: {int((counts == 1).sum())} boundary edges '
-                        f'(first: edge {first})', 'close the holes in a mesh editor')
+                        f'(first: edge {first})', 'close the holes in a mesh editor '
+                        '(MeshLab: Filters > Remeshing > Close Holes)')
     if (counts > 2).any():
         first = edges[np.flatnonzero(counts > 2)[0]].tolist()
         raise MeshError(source, f'non-manifold: {int((counts > 2).sum())} edges are shared '
@@ -301,7 +308,9 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
         listing = ', '.join(str(int(s)) for s in sorted(sizes, reverse=True)[:5])
         raise MeshError(source, f'{sizes.shape[0]} separate bodies (triangles per body: '
                         f'{listing}{", ..." if sizes.shape[0] > 5 else ""})',
-                        'one object per mesh: split the file and list each body separately')
+                        'the defect is in this file: a scene object is one body; split the '
+                        'file and list each body as its own object (dftc tree accepts '
+                        'separate shells)')
     if not winding_is_consistent(faces):
         if not repair:
             raise MeshError(source, 'inconsistent triangle winding')
@@ -322,34 +331,56 @@ def validate_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
                      tuple(repairs))
 
 
-def load_mesh(path, scale: float = 1.0, repair: bool = True) -> DenseMesh:
-    """Read, scale (uniformly, about the file's origin) and validate a mesh file."""
+def _size_scale(vertices: np.ndarray, size: Optional[float], scale: float, source: str):
+    """Return the factor that gives the largest extent ``size`` (or ``scale`` if None)."""
+    if size is None:
+        return float(scale)
+    extent = float(np.ptp(vertices, axis=0).max()) if vertices.size else 0.0
+    if not extent > 0.0 or not np.isfinite(extent):
+        raise MeshError(source, f'cannot be scaled to size {size} m: its extent is {extent}')
+    return float(size) / extent
+
+
+def load_mesh(path, scale: float = 1.0, repair: bool = True, size: Optional[float] = None,
+              check_extent: bool = True) -> DenseMesh:
+    """Read, scale (uniformly, about the file's origin) and validate a mesh file.
+
+    size: when given, the scale that makes the largest extent ``size`` (``scale`` unused).
+    """
     vertices, faces = read_mesh_file(path)
     if vertices.shape[0] == 0 or faces.shape[0] == 0:
         raise MeshError(str(path), f'holds no triangles ({vertices.shape[0]} vertices, '
                         f'{faces.shape[0]} faces)', 'empty or not a mesh file')
-    return validate_surface(vertices * float(scale), faces, str(path), repair=repair)
+    factor = _size_scale(vertices[np.isfinite(vertices).all(axis=1)], size, scale, str(path))
+    if repair:   # small holes closed too (see repair.py)
+        from dftc_ros.core.mesh.repair import prepare_surface
+        return prepare_surface(vertices * factor, faces, str(path), check_extent=check_extent)
+    return validate_surface(vertices * factor, faces, str(path), repair=repair,
+                            check_extent=check_extent)
 
 
-def load_shape(kind: str, scale: float = 1.0, **params) -> DenseMesh:
+def load_shape(kind: str, scale: float = 1.0, size: Optional[float] = None,
+               **params) -> DenseMesh:
     """Build and validate a procedural shape (see :func:`dftc_ros.core.mesh.shapes.make_shape`)."""
     from dftc_ros.core.mesh.shapes import make_shape
 
     vertices, faces = make_shape(kind, **params)
     described = ', '.join(f'{k}={v}' for k, v in sorted(params.items()))
-    return validate_surface(vertices * float(scale), faces, f'shape {kind}({described})')
+    source = f'shape {kind}({described})'
+    return validate_surface(vertices * _size_scale(vertices, size, scale, source), faces,
+                            source)
 
 
 def mesh_from_spec(mesh_path: Optional[str], shape: Optional[dict],
-                   scale: float = 1.0) -> DenseMesh:
+                   scale: float = 1.0, size: Optional[float] = None) -> DenseMesh:
     """Load either a file or a procedural ``shape`` mapping (``{'type': kind, ...}``)."""
     if mesh_path is not None:
-        return load_mesh(mesh_path, scale)
+        return load_mesh(mesh_path, scale, size=size)
     if shape is None:
         raise MeshError('object', 'neither a mesh file nor a shape was given')
     params = dict(shape)
     kind = params.pop('type')
-    return load_shape(kind, scale, **params)
+    return load_shape(kind, scale, size, **params)
 
 
 def shared_mesh_folder(explicit=None, holding: Optional[str] = None) -> Path:
