@@ -35,7 +35,7 @@ test = [
 ] + lint
 
 # Peer simulators measured side by side in `dftc bench`.
-bench = ['python-fcl', 'pybullet', 'mujoco']
+bench = ['python-fcl', 'pybullet', 'mujoco', 'py-spy']
 
 setup(
     name=package_name,

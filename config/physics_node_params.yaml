@@ -9,14 +9,18 @@ physics_node:
     mode: free_running
     # Simulated seconds per wall-clock second; 0 steps as fast as possible (in lockstep a positive value caps the speed); 0 .. 1000
     real_time_factor: 1.0
-    # Lockstep: longest wall-clock wait for the collision answer of a state before stepping without it (counted as a timeout) [s]; 0.001 .. 600 s
+    # Longest wall-clock wait for a collision answer (lockstep: of the current state; free-running: of any state) before the collision node counts as lost: logged once, counted, stepping goes on without forces until it answers again [s]; 0.001 .. 600 s
     lockstep_timeout: 1.0
-    # Contact forces that answer a state older than this (simulated time) are not applied; they are counted and logged [s]; 0 .. 1000 s
-    stale_force_age: 0.02
+    # Contact forces are applied only when they answer a state at most this many physics steps before the one being stepped (lockstep answers are 0 steps old); older ones are counted and logged; 0 .. 1e+06
+    stale_force_steps: 4
     # auto: steer and publish <object>/dense_points only while it has subscribers; always; never; one of 'auto', 'always', 'never'
     publish_dense: auto
-    # Wall-clock time between two <object>/surface_marker messages (RViz view of the coarse surface), sent only while someone subscribes [s]; 0.001 .. 3600 s
-    marker_period: 0.05
+    # Wall-clock rate of <object>/dense_points (from the newest state; at most once per physics step) [Hz]; 0.01 .. 10000 Hz
+    dense_rate: 30.0
+    # Wall-clock rate of <object>/pose, sent only while someone subscribes [Hz]; 0.01 .. 10000 Hz
+    pose_rate: 100.0
+    # Wall-clock rate of <object>/surface_marker (RViz view of the coarse surface), sent only while someone subscribes [Hz]; 0.01 .. 10000 Hz
+    marker_rate: 20.0
     # Frame of every published cloud and pose; pose commands must be in it too
     frame_id: world
     # Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros) (read-only)

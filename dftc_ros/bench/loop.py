@@ -1,13 +1,22 @@
 """``dftc bench loop``: what the closed loop costs, end to end, through the ROS nodes.
 
+Cycle times through ROS are wall time over the timed cycles divided by their number (every
+executor round, timer and publication included); the core's is the median cycle.
+
 Sections (``--sections``, all by default), each measured side by side in one run:
 
-* ``cycle``: per scene, the lockstep cycle (physics step -> state published -> collision
-  answer -> forces applied) three ways: the ROS-free :class:`dftc_ros.core.world.Simulation`
-  (the floor), both nodes in one process (``simulation``) and the nodes as two processes over
-  DDS. For two processes it also reports the latency from state publication to force
-  reception as the physics node measures it (p50 / p99 over the timed cycles) against the
-  target: within the deadline + 1 ms at p99.
+* ``cycle``: per scene (every shipped scene whose meshes are found, or ``--scenes``), the
+  lockstep cycle (physics step -> state published -> collision answer -> forces applied) three
+  ways: the ROS-free :class:`dftc_ros.core.world.Simulation` (the floor), both nodes in one
+  process (``simulation``: direct calls) and the nodes as two processes over DDS. For two
+  processes it also reports the latency from state publication to force reception as the
+  physics node measures it (p50 / p99 over the timed cycles) against the target (deadline +
+  0.5 ms at p99), the share of free-running steps (``real_time_factor`` 1) that applied fresh
+  forces (``fresh_force_fraction``, counted by the physics node) and the lockstep cycle
+  *loaded* by three dense_points subscribers in this process and 1 kHz pose commands (to the
+  scene's first kinematic object, holding it at its start pose; scenes without one get the
+  commands on a topic nobody reads, which loads only this process). With ``--out DIR`` the
+  section writes ``DIR/loop.csv`` (columns :data:`CSV_COLUMNS`).
 * ``dense``: the dense-mesh publication rate of a physics node process (free-running, as fast
   as it can) for meshes of 5k / 50k / 100k / 500k vertices, with a subscriber in this process
   (taking the serialized bytes, so its own deserialization does not compete for the CPU),
@@ -24,6 +33,7 @@ controlled here: run it on a quiet machine and say if it was not.
 
 import argparse
 import copy
+import csv
 import math
 import os
 from pathlib import Path
@@ -43,6 +53,8 @@ DESCRIPTION = ('Closed-loop cycle per scene (core / one process / two processes)
                'state->force latency, dense publication rate, leave-out effects.')
 
 SECTIONS = ('cycle', 'dense', 'leave-out')
+CSV_COLUMNS = ('scene', 'core_ms', 'one_process_ms', 'two_process_ms', 'latency_p50_ms',
+               'latency_p99_ms', 'fresh_force_fraction', 'loaded_two_process_ms')
 START_TIMEOUT_S = 600.0
 
 
@@ -66,6 +78,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '100000 500000)')
     parser.add_argument('--dense-seconds', type=float, default=3.0,
                         help='wall seconds each dense rate is measured (default: 3)')
+    parser.add_argument('--out', default=None,
+                        help='folder for loop.csv (the cycle section; created if needed)')
+    parser.add_argument('--free-seconds', type=float, default=3.0,
+                        help='wall seconds of the free-running freshness run (default: 3)')
     parser.add_argument('--cache-dir', default='',
                         help='prepared-object cache root (default: $DFTC_CACHE_DIR or '
                              '~/.cache/dftc_ros)')
@@ -158,20 +174,16 @@ def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, ca
                                              profile)
             simulation.executor.add_node(listener)
         world = simulation.physics.world
-        stamps: List[float] = []
-        last = world.step_index
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while world.step_index < warmup + steps + 1:
-            simulation.spin_once(timeout_sec=0.1)
-            if world.step_index != last:
-                last = world.step_index
-                if last > warmup:
-                    stamps.append(time.perf_counter())
-            if time.monotonic() > deadline:
-                raise DftcError(f'{scene_path}: the one-process loop stalled at step {last}')
+        marks = []
+        for target in (warmup, warmup + steps):
+            if not simulation.run_until(target, START_TIMEOUT_S):
+                raise DftcError(f'{scene_path}: the one-process loop stalled at step '
+                                f'{world.step_index}')
+            marks.append((world.step_index, time.perf_counter()))
+        (first_step, first_time), (last_step, last_time) = marks
         physics_step = simulation.physics.step_wall.percentile(50.0)
         query = simulation.collision.query_time.percentile(50.0)
-        return {'cycle_ms': _median_ms(np.diff(stamps)),
+        return {'cycle_ms': 1e3 * (last_time - first_time) / max(1, last_step - first_step),
                 'physics_step_ms': math.nan if physics_step is None else 1e3 * physics_step,
                 'query_ms': math.nan if query is None else 1e3 * query,
                 'deadline_s': simulation.collision.params['deadline'],
@@ -251,12 +263,64 @@ def _diagnostics_listener(ros: _Rclpy, name: str):
     return node, executor, latest, arrivals
 
 
+class _Load:
+    """Three dense_points subscribers and 1 kHz pose commands, run by this process."""
+
+    def __init__(self, ros: _Rclpy, scene_path: Path):
+        from dftc_ros.nodes import conversions as conv
+        from dftc_ros.nodes import qos
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import PointCloud2
+
+        scene = load_scene(scene_path)
+        self.node = ros.rclpy.create_node('bench_load', context=ros.context)
+        self.received = 0
+        names = [spec.name for spec in scene.objects]
+        for k in range(3):
+            self.node.create_subscription(
+                PointCloud2, f'{names[k % len(names)]}/dense_points', self._count,
+                qos.dense_cloud_qos(), raw=True)
+        kinematic = [spec for spec in scene.objects if spec.kind == 'kinematic']
+        target = kinematic[0].name if kinematic else 'bench_no_kinematic_object'
+        self.command = PoseStamped(header=conv.make_header('world', 0))
+        if kinematic:
+            position, orientation = kinematic[0].pose.position, kinematic[0].pose.orientation
+            p = self.command.pose.position
+            p.x, p.y, p.z = (float(v) for v in position)
+            o = self.command.pose.orientation
+            o.x, o.y, o.z, o.w = (float(v) for v in orientation)
+        else:
+            self.command.pose.orientation.w = 1.0
+        self.publisher = self.node.create_publisher(PoseStamped, f'{target}/pose_command',
+                                                    qos.command_qos())
+        self.sent = 0
+        self.node.create_timer(0.001, self._send)
+        self.executor = SingleThreadedExecutor(context=ros.context)
+        self.executor.add_node(self.node)
+
+    def _count(self, data) -> None:
+        self.received += 1
+
+    def _send(self) -> None:
+        self.publisher.publish(self.command)
+        self.sent += 1
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
 def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
-                      cache_dir: str, log_dir: Path) -> Dict:
-    """Lockstep with physics_node and collision_node as two processes over DDS."""
+                      cache_dir: str, log_dir: Path, loaded: bool = False) -> Dict:
+    """Lockstep with physics_node and collision_node as two processes over DDS.
+
+    loaded: run :class:`_Load` (three dense subscribers, 1 kHz pose commands) meanwhile.
+    """
     common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 0.2,
               'statistics_window': max(10, steps)}
     node, executor, latest, arrivals = _diagnostics_listener(ros, 'bench_two_process')
+    load = _Load(ros, scene_path) if loaded else None
     collision = _Process('dftc_ros.nodes.collision_node', common, log_dir)
     physics = None
     try:
@@ -272,7 +336,9 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
         for target in (warmup, warmup + steps):
             deadline = time.monotonic() + START_TIMEOUT_S
             while step_now() < target:
-                executor.spin_once(timeout_sec=0.1)
+                executor.spin_once(timeout_sec=0.0 if load else 0.1)
+                if load is not None:
+                    load.executor.spin_once(timeout_sec=0.001)
                 if time.monotonic() > deadline or physics.process.poll() is not None:
                     raise DftcError(f'two-process loop stalled at step {step_now()}:\n'
                                     f'{physics.log()}')
@@ -289,7 +355,45 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
             'answer_p99_ms': 1e3 * float(collision_values.get('state_to_answer_p99_s', 'nan')),
             'timeouts': int(values.get('lockstep_timeouts', 0)),
             'deadline_s': float(collision_values.get('deadline_s', 'nan')),
-            'budget_mode': collision_values.get('budget_mode', '?')}
+            'budget_mode': collision_values.get('budget_mode', '?'),
+            'dense_received': load.received if load else 0,
+            'commands_sent': load.sent if load else 0}
+    finally:
+        for process in (physics, collision):
+            if process is not None:
+                process.stop()
+        if load is not None:
+            load.close()
+        executor.shutdown()
+        node.destroy_node()
+
+
+def free_running_freshness(ros: _Rclpy, scene_path: Path, seconds: float, cache_dir: str,
+                           log_dir: Path) -> float:
+    """Share of free-running steps (real time) that applied fresh forces, two processes."""
+    common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 0.2}
+    node, executor, latest, arrivals = _diagnostics_listener(ros, 'bench_free_running')
+    collision = _Process('dftc_ros.nodes.collision_node', common, log_dir)
+    physics = None
+    try:
+        collision.wait_ready(START_TIMEOUT_S)
+        physics = _Process('dftc_ros.nodes.physics_node', {
+            **common, 'mode': 'free_running', 'real_time_factor': 1.0}, log_dir)
+        physics.wait_ready(START_TIMEOUT_S)
+
+        def sample(after: float) -> Dict[str, str]:
+            deadline = time.monotonic() + START_TIMEOUT_S
+            while arrivals.get('dftc physics', -1.0) < after:
+                executor.spin_once(timeout_sec=0.1)
+                if time.monotonic() > deadline or physics.process.poll() is not None:
+                    raise DftcError(f'no diagnostics from the physics node:\n{physics.log()}')
+            return dict(latest['dftc physics'])
+
+        first = sample(time.monotonic() + 1.0)  # a second to connect and settle
+        last = sample(time.monotonic() + seconds)
+        steps = int(last['steps']) - int(first['steps'])
+        fresh = int(last['steps_with_forces']) - int(first['steps_with_forces'])
+        return fresh / steps if steps > 0 else math.nan
     finally:
         for process in (physics, collision):
             if process is not None:
@@ -301,42 +405,75 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
 # ----------------------------------------------------------------------------- sections
 
 def _default_scenes() -> List[str]:
-    scenes = ['default', 'tool_press']
-    try:
-        scene = load_scene(find_scene('bunny_dragon'))
+    """Return every shipped scene (config/*.yaml) whose meshes are found on this machine."""
+    from dftc_ros.core.scene import config_dir
+
+    scenes = []
+    for path in sorted(config_dir().glob('*.yaml')):
+        if path.stem.endswith('_params'):
+            continue
+        try:
+            scene = load_scene(path)
+        except DftcError:
+            continue
         if all(spec.mesh is None or Path(spec.mesh).exists() for spec in scene.objects):
-            scenes.append('bunny_dragon')
-    except DftcError:
-        pass
-    return scenes
+            scenes.append(path.stem)
+    default_first = sorted(scenes, key=lambda name: (name != 'default', name))
+    return default_first
 
 
 def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
     lines = ['## cycle: lockstep, physics step -> state -> collision answer -> forces applied',
              '',
-             '| scene | budget | core ms | 1 process ms | 2 processes ms | 2p / core | '
-             'physics step ms | query ms | state->forces p50 ms | p99 ms | target p99 | |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+             '| scene | budget | core ms | 1 process ms | 1p / core | 2 processes ms | '
+             '2p / core | state->forces p50 ms | p99 ms | target p99 | | fresh forces '
+             '(free-running) | loaded 2p ms | loaded / 2p |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+    rows = []
     for name in args.scenes or _default_scenes():
         path = find_scene(name)
         core = core_cycle_ms(path, args.steps, args.warmup, args.cache_dir)
         one = one_process_cycle(ros, path, args.steps, args.warmup, args.cache_dir)
         two = two_process_cycle(ros, path, args.steps, args.warmup, args.cache_dir, folder)
+        fresh = free_running_freshness(ros, path, args.free_seconds, args.cache_dir, folder)
+        loaded = two_process_cycle(ros, path, args.steps, args.warmup, args.cache_dir, folder,
+                                   loaded=True)
         if two['budget_mode'] == 'wall':
-            target = two['deadline_s'] * 1e3 + 1.0
+            target = two['deadline_s'] * 1e3 + 0.5
             budget = f'deadline {two["deadline_s"] * 1e3:g} ms'
             verdict = 'met' if two['latency_p99_ms'] <= target else 'MISSED'
             target_text = f'{target:.3f}'
         else:
             budget, target_text, verdict = 'test count', '-', ''
+        scene_name = load_scene(path).name
         lines.append(
-            f'| {load_scene(path).name} | {budget} | {core["cycle_ms"]:.3f} | '
-            f'{one["cycle_ms"]:.3f} | {two["cycle_ms"]:.3f} | '
-            f'{two["cycle_ms"] / core["cycle_ms"]:.2f} | {two["physics_step_ms"]:.3f} | '
-            f'{two["query_ms"]:.3f} | {two["latency_p50_ms"]:.3f} | '
-            f'{two["latency_p99_ms"]:.3f} | {target_text} | {verdict} |')
-        if two['timeouts']:
-            lines.append(f'({load_scene(path).name}: {two["timeouts"]} lockstep timeouts)')
+            f'| {scene_name} | {budget} | {core["cycle_ms"]:.3f} | {one["cycle_ms"]:.3f} | '
+            f'{one["cycle_ms"] / core["cycle_ms"]:.2f} | {two["cycle_ms"]:.3f} | '
+            f'{two["cycle_ms"] / core["cycle_ms"]:.2f} | {two["latency_p50_ms"]:.3f} | '
+            f'{two["latency_p99_ms"]:.3f} | {target_text} | {verdict} | {fresh:.3f} | '
+            f'{loaded["cycle_ms"]:.3f} | {loaded["cycle_ms"] / two["cycle_ms"]:.2f} |')
+        for run, label in ((two, 'unloaded'), (loaded, 'loaded')):
+            if run['timeouts']:
+                lines.append(f'({scene_name}, {label}: {run["timeouts"]} lockstep timeouts)')
+        lines.append(f'({scene_name}, loaded: {loaded["dense_received"]} dense clouds '
+                     f'received, {loaded["commands_sent"]} pose commands sent)')
+        rows.append({'scene': scene_name, 'core_ms': core['cycle_ms'],
+                     'one_process_ms': one['cycle_ms'], 'two_process_ms': two['cycle_ms'],
+                     'latency_p50_ms': two['latency_p50_ms'],
+                     'latency_p99_ms': two['latency_p99_ms'], 'fresh_force_fraction': fresh,
+                     'loaded_two_process_ms': loaded['cycle_ms']})
+    lines += ['', 'Targets (quiet 2-core machine): 1p / core <= 1.15, 2p / core <= 1.5, p99 <= '
+              'deadline + 0.5 ms, fresh forces >= 0.95, loaded / 2p <= 1.1.']
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / 'loop.csv', 'w', newline='') as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(CSV_COLUMNS))
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({key: (f'{value:.6g}' if isinstance(value, float) else value)
+                                 for key, value in row.items()})
+        lines.append(f'wrote {out / "loop.csv"}')
     return lines + ['']
 
 
@@ -371,7 +508,7 @@ def dense_section(ros: _Rclpy, args, folder: Path) -> List[str]:
         node, executor, latest, arrivals = _diagnostics_listener(ros, f'bench_dense_{size}')
         physics = _Process('dftc_ros.nodes.physics_node', {
             'scene': str(path), 'cache_dir': args.cache_dir, 'real_time_factor': 0.0,
-            'diagnostics_period': 0.25}, folder)
+            'diagnostics_period': 0.25, 'dense_rate': 10000.0}, folder)
         key = 'dftc physics: ring'
         try:
             physics.wait_ready(START_TIMEOUT_S)

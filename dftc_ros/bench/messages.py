@@ -14,6 +14,12 @@ Measured side by side in one run (medians over ``--repeats``):
 * In-process delivery through a real publisher and subscriber (one private context, one
   SingleThreadedExecutor): from ``publish()`` to the subscriber callback, for a 100k-point
   cloud (issue 6's target is 100k dense vertices at >= 100 Hz) and for the 50k Mesh.
+* The serialized fast path (issue 10, :mod:`dftc_ros.nodes.codec`): serializing a cloud with
+  the numpy codec against building the message and ``serialize_message``; parsing the bytes
+  with ``np.frombuffer`` against ``deserialize_message`` + ``cloud_to_array``; delivery as
+  bytes (``publish(bytes)`` to a ``raw=True`` subscription, parse included) against the
+  message object; and one loop cycle between the nodes (every object's state out, forces
+  back) as one scene message each way against one message per object each way.
 """
 
 import argparse
@@ -42,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='points of the delivered cloud (default: 100000)')
     parser.add_argument('--mesh-vertices', type=int, default=50_000,
                         help='vertices of the Mesh (default: 50000)')
+    parser.add_argument('--loop-objects', type=int, default=4,
+                        help='objects of the loop-cycle comparison (default: 4)')
+    parser.add_argument('--loop-vertices', type=int, default=500,
+                        help='coarse vertices per object there (default: 500)')
 
 
 def _median_ms(function: Callable[[], object], repeats: int, budget_s: float = 1e9) -> float:
@@ -224,6 +234,159 @@ def _delivery(points_count, vertex_count, repeats) -> Dict[str, float]:
     return results
 
 
+def _codec_rows(sizes, repeats) -> List[Dict[str, float]]:
+    """Serialize / parse one cloud: numpy codec against message object + rclpy."""
+    from dftc_ros.nodes import codec
+    from dftc_ros.nodes import conversions as conv
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import PointCloud2
+
+    rows = []
+    for size in sizes:
+        points = np.random.default_rng(size).random((size, 3)) - 0.5
+        header = conv.make_header('world', 1)
+        writer = codec.CloudWriter(codec.DENSE_LAYOUT, size, 'world')
+
+        def fast_serialize():
+            writer.floats[:] = points
+            return writer.serialize(1)
+
+        message_serialize = _median_ms(
+            lambda: serialize_message(conv.points_to_cloud(points, header)), repeats)
+        data = fast_serialize()
+        reader = codec.CloudReader(codec.DENSE_LAYOUT, size)
+        rows.append({
+            'points': size, 'message_serialize': message_serialize,
+            'codec_serialize': _median_ms(fast_serialize, repeats),
+            'message_parse': _median_ms(lambda: conv.cloud_to_points(
+                deserialize_message(data, PointCloud2), expected_count=size), repeats),
+            'codec_parse': _median_ms(lambda: reader.parse(data), repeats)})
+    return rows
+
+
+def _fast_delivery(points_count, objects, vertices, repeats) -> Dict[str, float]:
+    """In-process delivery: bytes + raw subscription against message objects."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import PointCloud2
+
+    from dftc_ros.nodes import codec
+    from dftc_ros.nodes import conversions as conv
+    from dftc_ros.nodes import qos
+    from dftc_ros.nodes.scene_messages import SceneForcesReader, SceneForcesWriter
+    from dftc_ros.nodes.scene_messages import SceneRows, SceneStateReader, SceneStateWriter
+
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    source = Node('dftc_bench_fast_source', context=context)
+    sink = Node('dftc_bench_fast_sink', context=context)
+    for node in (source, sink):
+        executor.add_node(node)
+    prefix = f'dftc_bench_fast_{os.getpid()}'
+    got: List[object] = []
+    results: Dict[str, float] = {}
+    try:
+        def endpoint(name, raw, profile):
+            publisher = source.create_publisher(PointCloud2, f'{prefix}/{name}', profile)
+            sink.create_subscription(PointCloud2, f'{prefix}/{name}', got.append, profile,
+                                     raw=raw)
+            return publisher
+
+        object_pubs = [endpoint(f'object{k}', False, qos.state_qos()) for k in range(objects)]
+        answer_pubs = [endpoint(f'answer{k}', False, qos.state_qos()) for k in range(objects)]
+        dense_obj = endpoint('dense_obj', False, qos.dense_cloud_qos())
+        dense_raw = endpoint('dense_raw', True, qos.dense_cloud_qos())
+        scene_pub = endpoint('scene_state', True, qos.state_qos())
+        forces_pub = endpoint('scene_forces', True, qos.state_qos())
+        everything = object_pubs + answer_pubs + [dense_obj, dense_raw, scene_pub, forces_pub]
+        limit = time.monotonic() + 10.0
+        while any(p.get_subscription_count() < 1 for p in everything):
+            if time.monotonic() > limit:
+                raise RuntimeError('in-process subscribers were not discovered within 10 s')
+            executor.spin_once(timeout_sec=0.05)
+
+        def wait(count):
+            limit = time.monotonic() + 10.0
+            while len(got) < count:
+                if time.monotonic() > limit:
+                    raise RuntimeError('message not delivered within 10 s')
+                executor.spin_once(timeout_sec=0.01)
+
+        def timed(function):
+            times = []
+            for index in range(max(3, repeats) + 2):
+                got.clear()
+                start = time.perf_counter()
+                function()
+                if index >= 2:  # two warm-up rounds
+                    times.append(time.perf_counter() - start)
+            return 1e3 * statistics.median(times)
+
+        points = np.random.default_rng(3).random((points_count, 3))
+        header = conv.make_header('world', 1)
+        writer = codec.CloudWriter(codec.DENSE_LAYOUT, points_count, 'world')
+        reader = codec.CloudReader(codec.DENSE_LAYOUT, points_count)
+
+        def dense_as_message():
+            dense_obj.publish(conv.points_to_cloud(points, header))
+            wait(1)
+            conv.cloud_to_points(got[0], expected_count=points_count)
+
+        def dense_as_bytes():
+            writer.floats[:] = points
+            dense_raw.publish(writer.serialize(1))
+            wait(1)
+            reader.parse(got[0])
+
+        results['dense_points'] = points_count
+        results['dense_message'] = timed(dense_as_message)
+        results['dense_bytes'] = timed(dense_as_bytes)
+        rows = SceneRows(list(range(objects)), [vertices] * objects)
+        rng = np.random.default_rng(4)
+        positions = [rng.random((vertices, 3)) for _ in range(objects)]
+        velocities = [rng.random((vertices, 3)) for _ in range(objects)]
+        state_writer, forces_writer = (SceneStateWriter(rows, 'world'),
+                                       SceneForcesWriter(rows, 'world'))
+        state_reader, forces_reader = SceneStateReader(rows), SceneForcesReader(rows)
+
+        def per_object_cycle():
+            for k, publisher in enumerate(object_pubs):
+                publisher.publish(conv.state_to_cloud(positions[k], velocities[k], header))
+            wait(objects)
+            states = [conv.cloud_to_state(m, expected_count=vertices) for m in got]
+            got.clear()
+            for k, publisher in enumerate(answer_pubs):
+                publisher.publish(conv.forces_to_cloud(states[k][0], velocities[k], header,
+                                                       dtype=np.float64))
+            wait(objects)
+            for message in got:
+                conv.cloud_to_forces(message, expected_count=vertices)
+
+        def scene_cycle():
+            scene_pub.publish(state_writer.serialize(1, positions, velocities))
+            wait(1)
+            state_reader.parse(got[0])
+            got.clear()
+            forces_pub.publish(forces_writer.serialize(1, velocities))
+            wait(1)
+            forces_reader.parse(got[0])
+
+        results['loop_objects'] = objects
+        results['loop_vertices'] = vertices
+        results['loop_per_object'] = timed(per_object_cycle)
+        results['loop_scene'] = timed(scene_cycle)
+    finally:
+        for node in (source, sink):
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=context)
+    return results
+
+
 def run(args: argparse.Namespace) -> int:
     """Run every measurement and print one table per group."""
     load = os.getloadavg()[0]
@@ -257,6 +420,27 @@ def run(args: argparse.Namespace) -> int:
           f'Hz on one core (issue 6 target: 100k vertices at >= 100 Hz)')
     print(f'  shape_msgs/Mesh {delivery["mesh_vertices"]} vertices: '
           f'{delivery["mesh_delivery"]:.1f} ms')
+
+    print('\nserialized fast path (numpy CDR codec, dftc_ros.nodes.codec), ms')
+    print(f'{"points":>9} {"serialize: message":>19} {"codec":>8} {"saving":>7}'
+          f' {"parse: message":>15} {"codec":>8} {"saving":>7}')
+    for row in _codec_rows(args.sizes, args.repeats):
+        print(f'{row["points"]:>9} {row["message_serialize"]:19.3f} '
+              f'{row["codec_serialize"]:8.3f} '
+              f'{row["message_serialize"] / row["codec_serialize"]:6.1f}x '
+              f'{row["message_parse"]:15.3f} {row["codec_parse"]:8.3f} '
+              f'{row["message_parse"] / row["codec_parse"]:6.1f}x')
+    fast = _fast_delivery(args.delivery_points, args.loop_objects, args.loop_vertices,
+                          args.repeats)
+    print(f'\nin-process, build + publish + deliver + parse, {fast["dense_points"]} dense '
+          f'points: message {fast["dense_message"]:.2f} ms, bytes + raw subscription '
+          f'{fast["dense_bytes"]:.2f} ms '
+          f'({fast["dense_message"] / fast["dense_bytes"]:.1f}x saving)')
+    print(f'one loop cycle, {fast["loop_objects"]} objects x {fast["loop_vertices"]} coarse '
+          f'vertices (state out, forces back): one message per object each way '
+          f'{fast["loop_per_object"]:.2f} ms, one scene message each way '
+          f'{fast["loop_scene"]:.2f} ms '
+          f'({fast["loop_per_object"] / fast["loop_scene"]:.1f}x saving)')
     return 0
 
 

@@ -1,15 +1,19 @@
 """The collision node: answers "what touches what, with which forces" within a deadline.
 
-It subscribes to ``<object>/coarse_state`` of every object that is in a collision pair (the
-others get no sphere tree and no subscription). Once every such object has sent the state of
-the same time stamp, it runs one query of :class:`dftc_ros.core.world.CollisionWorld`: sphere
-update, broad phase, the time-critical breadth-first traversal under ``deadline`` (or a
-deterministic test count, ``budget_mode: tests``) and the penalty response. Then it publishes,
-per object, ``contact_forces`` (x y z fx fy fz per coarse vertex) and ``wrench`` (net force and
-torque about the object's centre of mass), both stamped with the state they answer, and the
-contact spheres as red markers on ``spheres`` while someone listens. Statistics (time used,
-interrupted or not, PAIRLIST / COLLISIONLIST sizes, level reached, and the counters of what was
-left out) go to ``/diagnostics`` every ``diagnostics_period``.
+It subscribes to ``scene_state`` (raw CDR bytes: the coarse state of every object that is in
+a collision pair, one message per physics step; :mod:`dftc_ros.nodes.scene_messages`) and
+answers only the newest state: one that arrives while it is busy supersedes the one waiting
+(``states_superseded``; ``steps_unanswered`` counts the physics steps never answered). Each
+answer is one query of :class:`dftc_ros.core.world.CollisionWorld`: sphere update, broad
+phase, the time-critical breadth-first traversal under ``deadline`` (or a deterministic test
+count, ``budget_mode: tests``) and the penalty response. The forces go back as one
+``scene_forces`` message stamped with the state they answer; per object it publishes, only
+while someone subscribes, ``contact_forces`` (x y z fx fy fz per coarse vertex), ``wrench``
+(net force and torque about the object's centre of mass) and the contact spheres as red
+markers on ``spheres``. Inside the ``simulation`` executable the physics node calls
+:meth:`CollisionNode.answer_state` directly instead. Statistics (time used, interrupted or not,
+PAIRLIST / COLLISIONLIST sizes, level reached, and the counters of what was left out) go to
+``/diagnostics`` every ``diagnostics_period``.
 
 ``deadline``, ``budget_mode`` and ``test_budget`` may change at run time; their defaults are
 the scene's ``collision`` section. A bad state message is dropped with a logged reason.
@@ -22,15 +26,18 @@ from typing import Dict, List, Optional, Tuple
 
 from dftc_ros.core.scene import BUDGET_MODES, TREE_UPDATES
 from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, prepare_scene
+from dftc_ros.nodes import codec
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
 from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
-from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending, Timings
+from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
+from dftc_ros.nodes.node_support import take_pending, Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
 from dftc_ros.nodes.parameters import DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
+from dftc_ros.nodes.scene_messages import SceneForcesWriter, SceneRows, SceneStateReader
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
@@ -107,15 +114,13 @@ class _TreeObject:
         self.name = name
         self.vertex_count = vertex_count
         self.sphere_count = sphere_count
-        self.state_sub = None
         self.force_pub = None
+        self.force_writer = None
         self.wrench_pub = None
         self.marker_pub = None
-        self.stamp_ns: Optional[int] = None
-        self.positions: Optional[np.ndarray] = None
-        self.velocities: Optional[np.ndarray] = None
         self.peak_force_n = 0.0
-        self.counts = {'states_received': 0, 'markers_published': 0, 'answers_published': 0}
+        self.counts = {'states_received': 0, 'markers_published': 0, 'answers_published': 0,
+                       'forces_published': 0}
 
 
 class CollisionNode(Node):
@@ -127,8 +132,11 @@ class CollisionNode(Node):
     a collision node that can answer.
     """
 
-    def __init__(self, node_name: str = 'collision_node', **kwargs):
+    def __init__(self, node_name: str = 'collision_node', direct: bool = False, **kwargs):
         super().__init__(node_name, **kwargs)
+        #: True inside ``simulation``: no scene_state subscription; the physics node calls
+        #: :meth:`answer_state` instead.
+        self._direct = bool(direct)
         start_or_destroy(self, self._start)
 
     def _start(self) -> None:
@@ -163,11 +171,16 @@ class CollisionNode(Node):
         self._pair_index = {pair: k for k, pair in enumerate(self.plan.pairs)}
         self._pair_counts = [{'traversed': 0, 'ruled_out': 0, 'level_reached': -1}
                              for _ in self.plan.pairs]
-        self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0}
+        self.rows = SceneRows([o.index for o in self.objects],
+                              [o.vertex_count for o in self.objects])
+        self._dt_ns = max(1, seconds_to_nanoseconds(self.scene.time_step))
+        self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0,
+                         'states_superseded': 0, 'steps_unanswered': 0}
         self.answer_latency = Timings(self.params['statistics_window'])
         self.query_time = Timings(self.params['statistics_window'])
         self.last_answer: Optional[CollisionAnswer] = None
         self._last_stamp_ns = -1
+        self._forces_writer: Optional[SceneForcesWriter] = None
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
         for o in self.objects:
@@ -178,11 +191,14 @@ class CollisionNode(Node):
                 WrenchStamped, topics.object_topic(o.name, topics.WRENCH), qos.state_qos())
             o.marker_pub = self.create_publisher(
                 MarkerArray, topics.object_topic(o.name, topics.SPHERES), qos.markers_qos())
-        for o in self.objects:  # subscribe last: from here on the node answers
-            o.state_sub = self.create_subscription(
-                PointCloud2, topics.object_topic(o.name, topics.COARSE_STATE),
-                lambda message, o=o: self._guarded(self._on_state, message, o),
-                qos.state_qos())
+        self.forces_pub = self.create_publisher(PointCloud2, topics.SCENE_FORCES,
+                                                qos.state_qos())
+        self.state_sub = None
+        if self.objects and not self._direct:  # subscribe last: from here on it answers
+            self.state_sub = self.create_subscription(
+                PointCloud2, topics.SCENE_STATE,
+                lambda data: self._guarded(self._on_state, data), qos.state_qos(), raw=True)
+            self._state_reader = SceneStateReader(self.rows, self.state_sub.topic_name)
         self._diagnostics_timer = None
         self._restart_diagnostics()
         for o in self.objects:
@@ -242,58 +258,69 @@ class CollisionNode(Node):
     def _guarded(self, callback, *args) -> None:
         call_guarded(self, self.guard, callback, *args)
 
-    def _on_state(self, message: PointCloud2, o: _TreeObject) -> None:
+    def _on_state(self, data: bytes) -> None:
         received = time.monotonic()
-        stamp = self._store_state(message, o)
-        if stamp is None:
+        # Answer only the newest state: one that arrived meanwhile supersedes this one.
+        while True:
+            pending = take_pending(self.state_sub)
+            if pending is None:
+                break
+            self.counters['states_superseded'] += 1
+            data = pending
+        state = self._parse_state(data)
+        if state is None:
             return
-        # The other objects' states of this step were sent together: take them now.
-        for other in self.objects:
-            while other.stamp_ns != stamp:
-                pending = take_pending(other.state_sub)
-                if pending is None or self._store_state(pending, other) is None:
-                    break
-        if stamp > self._last_stamp_ns and all(other.stamp_ns == stamp
-                                               for other in self.objects):
-            self._answer(stamp, received)
+        stamp, positions, velocities = state
+        if stamp == self._last_stamp_ns:
+            return  # answered already (a repeated sample)
+        self._answer(stamp, received, positions, velocities)
 
-    def _store_state(self, message: PointCloud2, o: _TreeObject) -> Optional[int]:
-        """Check and keep one state; return its stamp (ns), or None when it was dropped."""
-        topic = o.state_sub.topic_name
+    def _parse_state(self, data: bytes):
+        """Check one scene_state; return (stamp, positions, velocities) or None if dropped."""
+        topic = self.state_sub.topic_name
         try:
-            if message.header.frame_id != self.params['frame_id']:
+            stamp, frame, tree_positions, tree_velocities = self._state_reader.parse(data)
+            if frame != self.params['frame_id']:
                 raise conv.MessageError(topic, 'header.frame_id', 'state is in another frame',
-                                        message.header.frame_id,
-                                        repr(self.params['frame_id']))
-            stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
-            positions, velocities = conv.cloud_to_state(message, topic,
-                                                        expected_count=o.vertex_count)
+                                        frame, repr(self.params['frame_id']))
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None
-        if o.stamp_ns is not None and stamp < o.stamp_ns:
+        positions = list(self._rest)
+        velocities = list(self._zero)
+        for o, p, v in zip(self.objects, tree_positions, tree_velocities):
+            positions[o.index] = p
+            velocities[o.index] = v
+            o.counts['states_received'] += 1
+        return stamp, positions, velocities
+
+    def answer_state(self, stamp: int, positions, velocities) -> Optional[List[np.ndarray]]:
+        """Answer a state handed over directly (one process, no serialization).
+
+        stamp: sim time of the state (int, ns). positions / velocities: per scene object
+        (M, 3) float64 arrays. Returns the per-object forces (N), or None if no answer could
+        be published. Every external topic is published as for a state received on
+        ``scene_state``.
+        """
+        received = time.monotonic()
+        for o in self.objects:
+            o.counts['states_received'] += 1
+        return self._answer(stamp, received, positions, velocities)
+
+    def _answer(self, stamp: int, received: float, positions,
+                velocities) -> Optional[List[np.ndarray]]:
+        """Run one query on the states of time ``stamp`` and publish the answers."""
+        if stamp < self._last_stamp_ns:
             # Time went backwards (a restarted physics node, a replayed bag): start over.
             self.counters['time_jumps'] += 1
             self.get_logger().warning(
-                f'{topic}: time went back from {o.stamp_ns * 1e-9:.6f} s to '
-                f'{stamp * 1e-9:.6f} s; forgetting every held state')
-            for other in self.objects:
-                other.stamp_ns = other.positions = other.velocities = None
+                f'{topics.SCENE_STATE}: time went back from {self._last_stamp_ns * 1e-9:.6f} s '
+                f'to {stamp * 1e-9:.6f} s; starting over')
             self._last_stamp_ns = -1
-        o.stamp_ns = stamp
-        o.positions = positions
-        o.velocities = velocities
-        o.counts['states_received'] += 1
-        return stamp
-
-    def _answer(self, stamp: int, received: float) -> None:
-        """Run one query on the states of time ``stamp`` and publish the answers."""
+        if self._last_stamp_ns >= 0:
+            skipped = (stamp - self._last_stamp_ns) // self._dt_ns - 1
+            self.counters['steps_unanswered'] += max(0, int(skipped))
         self._last_stamp_ns = stamp
-        positions = list(self._rest)
-        velocities = list(self._zero)
-        for o in self.objects:
-            positions[o.index] = o.positions
-            velocities[o.index] = o.velocities
         params = self.params
         budget = self.world.budget(deadline=params['deadline'],
                                    test_budget=params['test_budget'],
@@ -305,25 +332,27 @@ class CollisionNode(Node):
             self.counters['deadline_met'] += 1
         self.query_time.add(answer.total_s)
         self._count_pairs(answer)
-        header = conv.make_header(params['frame_id'], stamp)
+        forces = [contact.forces for contact in answer.objects]
         try:
-            # Forces first, for every object: they close the loop (the physics node waits for
-            # them in lockstep); wrenches and markers follow.
-            clouds = [conv.forces_to_cloud(positions[o.index], answer.objects[o.index].forces,
-                                           header, dtype=np.float64,
-                                           topic=o.force_pub.topic_name)
-                      for o in self.objects]
-            for o, cloud in zip(self.objects, clouds):
-                o.force_pub.publish(cloud)
+            # Forces first: they close the loop (the physics node waits for them in
+            # lockstep); the per-object topics follow, each only while someone listens.
+            if self.forces_pub.get_subscription_count() > 0:
+                writer = self._forces_writer
+                if writer is None or writer.frame_id != params['frame_id']:
+                    writer = self._forces_writer = SceneForcesWriter(
+                        self.rows, params['frame_id'], self.forces_pub.topic_name)
+                self.forces_pub.publish(writer.serialize(stamp, forces))
             answered = time.monotonic()
+            header = None
             for o in self.objects:
-                self._publish_extras(o, answer, header)
+                header = self._publish_extras(o, answer, positions, stamp, header)
         except conv.MessageError as error:  # never publish a non-finite force
             self.counters['publish_errors'] += 1
             self.get_logger().error(f'answer not published: {error}',
                                     throttle_duration_sec=1.0)
-            return
+            return None
         self.answer_latency.add(answered - received)
+        return forces
 
     def _count_pairs(self, answer: CollisionAnswer) -> None:
         traversed = {}
@@ -337,20 +366,36 @@ class CollisionNode(Node):
                 counts['ruled_out'] += 1
                 counts['level_reached'] = -1
 
-    def _publish_extras(self, o: _TreeObject, answer: CollisionAnswer, header) -> None:
-        """Publish the wrench and (while someone listens) the contact spheres of ``o``."""
+    def _publish_extras(self, o: _TreeObject, answer: CollisionAnswer, positions, stamp: int,
+                        header):
+        """Publish what someone listens to of ``o``: forces, wrench, contact spheres."""
         contact = answer.objects[o.index]
-        o.wrench_pub.publish(conv.wrench_stamped(header, contact.net_force, contact.net_torque,
-                                                 topic=o.wrench_pub.topic_name))
-        o.counts['answers_published'] += 1
         o.peak_force_n = max(o.peak_force_n, float(np.linalg.norm(contact.net_force)))
+        frame = self.params['frame_id']
+        if o.force_pub.get_subscription_count() > 0:
+            writer = o.force_writer
+            if writer is None or writer.frame_id != frame:
+                writer = o.force_writer = codec.CloudWriter(
+                    codec.FORCE_LAYOUT, o.vertex_count, frame, o.force_pub.topic_name)
+            writer.floats[:, 0:3] = positions[o.index]
+            writer.floats[:, 3:6] = contact.forces
+            o.force_pub.publish(writer.serialize(stamp))
+            o.counts['forces_published'] += 1
+        if o.wrench_pub.get_subscription_count() > 0:
+            header = header or conv.make_header(frame, stamp)
+            o.wrench_pub.publish(conv.wrench_stamped(header, contact.net_force,
+                                                     contact.net_torque,
+                                                     topic=o.wrench_pub.topic_name))
+            o.counts['answers_published'] += 1
         if o.marker_pub.get_subscription_count() > 0:
+            header = header or conv.make_header(frame, stamp)
             radii = contact.sphere_radii
             o.marker_pub.publish(conv.sphere_markers(
                 header, o.name, contact.sphere_centers, radii,
                 colliding=np.ones(radii.shape[0], dtype=bool), show_free=False,
                 topic=o.marker_pub.topic_name))
             o.counts['markers_published'] += 1
+        return header
 
     # --- diagnostics ------------------------------------------------------------------------
 
@@ -372,6 +417,9 @@ class CollisionNode(Node):
             'tree_objects': len(self.objects),
             'objects_without_tree': len(self.scene.objects) - len(self.objects),
             'time_jumps': self.counters['time_jumps'],
+            'states_superseded': self.counters['states_superseded'],
+            'steps_unanswered': self.counters['steps_unanswered'],
+            'direct': self._direct,
             'publish_errors': self.counters['publish_errors'],
             'dropped_messages': self.guard.total,
             'internal_errors': self.guard.internal_errors}
@@ -401,9 +449,7 @@ class CollisionNode(Node):
             o = by_index.get(p.index)
             values = {'sphere_tree': o is not None, 'tree_updates': tree_updates[p.index]}
             if o is not None:
-                values.update({'spheres': o.sphere_count, 'peak_force_n': o.peak_force_n,
-                               'dropped_messages': self.guard.dropped.get(
-                                   o.state_sub.topic_name, 0)})
+                values.update({'spheres': o.sphere_count, 'peak_force_n': o.peak_force_n})
                 values.update(o.counts)
             statuses.append(conv.diagnostic_status(
                 f'dftc collision: {p.name}', finite_statistics(values),

@@ -1,21 +1,31 @@
 """The physics node: steps every object of a scene and publishes what it looks like.
 
 Per physics step (the scene's ``time_step``) it applies the newest contact forces it received
-(unless they answer a state older than ``stale_force_age``), steps the coarse FEM of every
+when they answer a state at most ``stale_force_steps`` steps old, steps the coarse FEM of every
 deformable object and the rigid bodies, moves kinematic objects (``pose_command`` or their
-scripted motion), then publishes per object (relative names, see :mod:`dftc_ros.nodes.topics`):
-``coarse_state`` (what the collision node consumes), ``dense_points`` (only while someone
-subscribes, unless ``publish_dense`` says otherwise; no dense steering otherwise) and ``pose``
-(while subscribed), plus ``/clock``. The dense topology goes out once, latched, on ``mesh``.
+scripted motion) and publishes ``/clock`` and, for the collision node, the coarse state of
+every object with a sphere tree in one serialized message, ``scene_state``; the answer comes
+back as one ``scene_forces`` message (:mod:`dftc_ros.nodes.scene_messages`). Per object
+(relative names, see :mod:`dftc_ros.nodes.topics`) it publishes only while someone subscribes:
+``coarse_state`` every step, ``dense_points`` at ``dense_rate`` (``publish_dense``; no dense
+steering otherwise), ``pose`` at ``pose_rate`` and ``surface_marker`` at ``marker_rate``, each
+from the newest state, so listeners never hold the physics up. The dense topology goes out
+once, latched, on ``mesh``.
 
 Modes (parameter ``mode``):
 
 * ``free_running``: the node steps at ``real_time_factor`` times real time (0: as fast as it
   can) and applies the newest forces it has; the collision node answers at its own pace.
-* ``lockstep``: after publishing state k the node waits for the collision answer of state k
-  for every object whose forces it applies (bounded by ``lockstep_timeout``), then steps.
-  Before the first step it waits until a collision node is connected. With the collision
-  node's ``tests`` budget the run is deterministic.
+* ``lockstep``: after publishing state k the node waits for the collision answer of state k,
+  then steps: one wake-up per answer, no polling. Before the first step it waits until a
+  collision node is connected. With the collision node's ``tests`` budget the run is
+  deterministic.
+
+In both modes a collision node that stays silent for ``lockstep_timeout`` (wall clock) counts
+as lost: logged once, counted (``collision_lost``), the physics goes on without contact forces
+(as fast as ``real_time_factor`` allows) and lockstep resumes with its next answer. Inside the
+``simulation`` executable the collision node is called directly (:meth:`attach_collision`)
+right before each step: no serialization, no executor hop, every answer is fresh.
 
 Everything it leaves out is counted in ``/diagnostics`` (``fem_steps``, ``dense_updates``,
 ``dense_published``, ``states_published``...); bad input messages are dropped with a logged
@@ -24,12 +34,12 @@ reason and counted, never fatal.
 
 from collections import OrderedDict
 import copy
-import math
 import sys
 import time
 from typing import Dict, List, Optional
 
 from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
+from dftc_ros.nodes import codec
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
@@ -40,10 +50,12 @@ from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, declare_parameters, DIAGNOSTICS_PERIOD
 from dftc_ros.nodes.parameters import ParameterSpec, SCENE
+from dftc_ros.nodes.scene_messages import SceneForcesReader, SceneRows, SceneStateWriter
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
@@ -53,9 +65,10 @@ from visualization_msgs.msg import Marker
 MODES = ('free_running', 'lockstep')
 DENSE_POLICIES = ('auto', 'always', 'never')
 
-#: Bounds of the tick timer's period when it only watches for lockstep timeouts (seconds,
-#: wall): lockstep_timeout / 20 within them. The steps themselves start from the answers.
-LOCKSTEP_WATCH_PERIOD_S = (0.002, 0.05)
+#: Free-running or direct as fast as possible: one timer callback steps for up to this long
+#: (wall seconds) before the executor gets a turn; answers and pose commands are taken
+#: in between without an executor round.
+BURST_S = 0.004
 
 PHYSICS_PARAMETERS = (
     SCENE,
@@ -69,21 +82,31 @@ PHYSICS_PARAMETERS = (
         'positive value caps the speed)', minimum=0.0, maximum=1000.0),
     ParameterSpec(
         'lockstep_timeout', 1.0,
-        'Lockstep: longest wall-clock wait for the collision answer of a state before '
-        'stepping without it (counted as a timeout)', unit='s', minimum=1e-3, maximum=600.0),
+        'Longest wall-clock wait for a collision answer (lockstep: of the current state; '
+        'free-running: of any state) before the collision node counts as lost: logged once, '
+        'counted, stepping goes on without forces until it answers again', unit='s',
+        minimum=1e-3, maximum=600.0),
     ParameterSpec(
-        'stale_force_age', 0.02,
-        'Contact forces that answer a state older than this (simulated time) are not '
-        'applied; they are counted and logged', unit='s', minimum=0.0, maximum=1000.0),
+        'stale_force_steps', 4,
+        'Contact forces are applied only when they answer a state at most this many physics '
+        'steps before the one being stepped (lockstep answers are 0 steps old); older ones '
+        'are counted and logged', minimum=0, maximum=1000000),
     ParameterSpec(
         'publish_dense', 'auto',
         'auto: steer and publish <object>/dense_points only while it has subscribers; '
         'always; never', choices=DENSE_POLICIES),
     ParameterSpec(
-        'marker_period', 0.05,
-        'Wall-clock time between two <object>/surface_marker messages (RViz view of the '
-        'coarse surface), sent only while someone subscribes', unit='s', minimum=1e-3,
-        maximum=3600.0),
+        'dense_rate', 30.0,
+        'Wall-clock rate of <object>/dense_points (from the newest state; at most once per '
+        'physics step)', unit='Hz', minimum=0.01, maximum=10000.0),
+    ParameterSpec(
+        'pose_rate', 100.0,
+        'Wall-clock rate of <object>/pose, sent only while someone subscribes', unit='Hz',
+        minimum=0.01, maximum=10000.0),
+    ParameterSpec(
+        'marker_rate', 20.0,
+        'Wall-clock rate of <object>/surface_marker (RViz view of the coarse surface), sent '
+        'only while someone subscribes', unit='Hz', minimum=0.01, maximum=10000.0),
     ParameterSpec(
         'frame_id', 'world',
         'Frame of every published cloud and pose; pose commands must be in it too',
@@ -111,14 +134,14 @@ class _ObjectIO:
         self.mesh_pub = None
         self.pose_pub = None
         self.marker_pub = None
-        self.marker_sent_at = -math.inf
         self.surface_faces: Optional[np.ndarray] = None
-        self.force_sub = None
         self.command_sub = None
         self.dense_buffer: Optional[np.ndarray] = None
+        self.dense_writer: Optional[codec.CloudWriter] = None
+        self.state_writer: Optional[codec.CloudWriter] = None
         self.vertex_count = 0
-        self.force_stamp_ns: Optional[int] = None
-        self.forces: Optional[np.ndarray] = None
+        #: stamps (ns) of the state last sent on each rate-limited topic
+        self.sent = {'dense': -1, 'pose': -1, 'marker': -1}
         self.counts = {'states_published': 0, 'dense_published': 0, 'poses_published': 0,
                        'forces_received': 0, 'forces_applied': 0, 'stale_forces': 0,
                        'commands_received': 0, 'markers_published': 0}
@@ -133,8 +156,10 @@ class PhysicsNode(Node):
     parameter.
     """
 
-    def __init__(self, node_name: str = 'physics_node', **kwargs):
+    def __init__(self, node_name: str = 'physics_node', direct: bool = False, **kwargs):
         super().__init__(node_name, **kwargs)
+        #: True inside ``simulation``: no scene_forces subscription, see attach_collision.
+        self._direct = bool(direct)
         start_or_destroy(self, self._start)
 
     def _start(self) -> None:
@@ -161,19 +186,36 @@ class PhysicsNode(Node):
         for p in self.plan.objects:
             self.objects.append(_ObjectIO(p.index, p.name, p.dynamics, p.sphere_tree))
         self._awaited = [o for o in self.objects if o.applies_forces]
-        self.counters = {'steps': 0, 'lockstep_timeouts': 0,
+        trees = [o for o in self.objects if o.has_tree]
+        self.rows = SceneRows([o.index for o in trees],
+                              [prepared[o.index].coarse.vertices.shape[0] for o in trees])
+        self.counters = {'steps': 0, 'lockstep_timeouts': 0, 'collision_lost': 0,
+                         'collision_returned': 0, 'steps_with_forces': 0,
+                         'steps_with_stale_forces': 0, 'steps_without_answer': 0,
                          'behind_real_time': 0, 'publish_errors': 0}
         self.latency = Timings(self.params['statistics_window'])
         self.step_wall = Timings(self.params['statistics_window'])
         self._published_at: 'OrderedDict[int, float]' = OrderedDict()
-        self._answers: Dict[int, int] = {}
-        self._awaiting_since: Optional[float] = None
+        self._local = None  # the collision node called directly (simulation executable)
+        self._forces: Optional[List[Optional[np.ndarray]]] = None
+        self._force_stamp_ns: Optional[int] = None
+        self._lost = False
+        self._lost_since = 0.0
+        self._last_answer_wall = time.monotonic()
+        self._awaiting_since = time.monotonic()
         self._state_out = False
         self._stamp_ns = 0
         self._started_wall: Optional[float] = None
         self._started_sim = 0.0
+        self._state_writer: Optional[SceneStateWriter] = None
         self._tick_timer = None
+        self._watchdog = None
         self._diagnostics_timer = None
+        self._listener_timers: Dict[str, object] = {}
+        #: Wall seconds one tick may keep stepping (as fast as possible); 0: one step.
+        self.burst_s = BURST_S
+        #: Stop a burst at this step index (None: no limit), for runs of a set length.
+        self.step_limit: Optional[int] = None
         self._warm_up(prepared)
         warmed = time.perf_counter()
         self._create_endpoints(prepared)
@@ -193,6 +235,17 @@ class PhysicsNode(Node):
                  f'{self.params["real_time_factor"]:g}; preparation {loaded - started:.2f} s, '
                  f'model set-up {built - loaded:.2f} s, warm-up {warmed - built:.2f} s, '
                  f'total {time.perf_counter() - started:.2f} s')
+
+    def attach_collision(self, collision) -> None:
+        """Answer every state by calling ``collision.answer_state`` directly (one process).
+
+        collision: a :class:`~dftc_ros.nodes.collision_node.CollisionNode` on the same
+        executor, made with ``direct=True``. It still publishes every external topic itself.
+        """
+        self._local = collision
+        self._set_timer_modes()
+        if not self._state_out:
+            self._publish_state()
 
     # --- set-up ---------------------------------------------------------------------------
 
@@ -226,32 +279,47 @@ class PhysicsNode(Node):
                 steering.steer_rigid_links(links, positions)
 
     def _create_endpoints(self, prepared) -> None:
+        watch = PublisherEventCallbacks(
+            matched=lambda info: self._guarded(self._on_listeners_changed))
         for o in self.objects:
             name = o.name
             o.state_pub = self.create_publisher(
                 PointCloud2, topics.object_topic(name, topics.COARSE_STATE), qos.state_qos())
             o.dense_pub = self.create_publisher(
                 PointCloud2, topics.object_topic(name, topics.DENSE_POINTS),
-                qos.dense_cloud_qos())
+                qos.dense_cloud_qos(), event_callbacks=watch)
             o.mesh_pub = self.create_publisher(
                 Mesh, topics.object_topic(name, topics.MESH), qos.topology_qos())
             o.pose_pub = self.create_publisher(
-                PoseStamped, topics.object_topic(name, topics.POSE), qos.state_qos())
+                PoseStamped, topics.object_topic(name, topics.POSE), qos.state_qos(),
+                event_callbacks=watch)
             o.marker_pub = self.create_publisher(
-                Marker, topics.object_topic(name, topics.SURFACE_MARKER), qos.markers_qos())
+                Marker, topics.object_topic(name, topics.SURFACE_MARKER), qos.markers_qos(),
+                event_callbacks=watch)
             o.surface_faces = np.ascontiguousarray(prepared[o.index].coarse.surface_faces)
             o.dense_buffer = np.empty_like(prepared[o.index].dense.vertices)
             o.vertex_count = int(prepared[o.index].coarse.vertices.shape[0])
-            if o.applies_forces:
-                o.force_sub = self.create_subscription(
-                    PointCloud2, topics.object_topic(name, topics.CONTACT_FORCES),
-                    lambda message, o=o: self._guarded(self._on_forces, message, o),
-                    qos.state_qos())
             if o.dynamics == 'kinematic':
                 o.command_sub = self.create_subscription(
                     PoseStamped, topics.object_topic(name, topics.POSE_COMMAND),
                     lambda message, o=o: self._guarded(self._on_command, message, o),
                     qos.command_qos(), qos_overriding_options=qos.overridable())
+        self.scene_state_pub = None
+        self.forces_sub = None
+        self._forces_reader = None
+        if self.rows.indices:
+            self.scene_state_pub = self.create_publisher(
+                PointCloud2, topics.SCENE_STATE, qos.state_qos(),
+                event_callbacks=PublisherEventCallbacks(
+                    matched=lambda info: self._guarded(self._on_connection_changed)))
+        if self._awaited and not self._direct:
+            self.forces_sub = self.create_subscription(
+                PointCloud2, topics.SCENE_FORCES, lambda data: self._guarded(self._on_forces,
+                                                                             data),
+                qos.state_qos(), raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    matched=lambda info: self._guarded(self._on_connection_changed)))
+            self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
@@ -266,29 +334,74 @@ class PhysicsNode(Node):
     # --- parameters -----------------------------------------------------------------------
 
     def _on_parameters(self, changed, values) -> None:
-        if {'mode', 'real_time_factor', 'diagnostics_period', 'lockstep_timeout'} & set(changed):
+        if {'mode', 'real_time_factor', 'diagnostics_period', 'lockstep_timeout', 'dense_rate',
+                'pose_rate', 'marker_rate', 'publish_dense'} & set(changed):
             self._reset_pacing()
             self._restart_timers()
             self.get_logger().info(
                 'now ' + ', '.join(f'{k} = {v!r}' for k, v in sorted(changed.items())))
         if changed.get('mode') == 'lockstep' and self._state_out:
             self._awaiting_since = time.monotonic()  # the current state awaits its answer
+            self._arm_watchdog()
+
+    def _waits_for_answers(self) -> bool:
+        """Whether steps start from collision answers (lockstep over topics, nothing lost)."""
+        return (self.params['mode'] == 'lockstep' and bool(self._awaited)
+                and self._local is None and not self._lost)
 
     def _restart_timers(self) -> None:
-        for timer in (self._tick_timer, self._diagnostics_timer):
+        timers = [self._tick_timer, self._watchdog, self._diagnostics_timer]
+        for timer in timers + list(self._listener_timers.values()):
             if timer is not None:
                 self.destroy_timer(timer)
         rate = self.params['real_time_factor']
-        if rate > 0.0:
-            period = max(self.scene.time_step / rate, 1e-5)
-        elif self.params['mode'] == 'lockstep' and self._awaited:
-            low, high = LOCKSTEP_WATCH_PERIOD_S  # steps start from the answer callbacks
-            period = min(max(self.params['lockstep_timeout'] / 20.0, low), high)
-        else:
-            period = 0.0  # as fast as possible: a timer that is always ready
-        self._tick_timer = self.create_timer(period, lambda: self._guarded(self._advance))
+        period = max(self.scene.time_step / rate, 1e-5) if rate > 0.0 else 0.0
+        self._tick_timer = self.create_timer(period, lambda: self._guarded(self._tick))
+        self._watchdog = self.create_timer(self.params['lockstep_timeout'],
+                                           lambda: self._guarded(self._on_watchdog))
+        self._set_timer_modes()
         self._diagnostics_timer = self.create_timer(
             self.params['diagnostics_period'], lambda: self._guarded(self.publish_diagnostics))
+        self._listener_timers = {
+            'dense': self.create_timer(1.0 / self.params['dense_rate'],
+                                       lambda: self._guarded(self._publish_dense)),
+            'pose': self.create_timer(1.0 / self.params['pose_rate'],
+                                      lambda: self._guarded(self._publish_poses)),
+            'marker': self.create_timer(1.0 / self.params['marker_rate'],
+                                        lambda: self._guarded(self._publish_markers))}
+        self._on_listeners_changed()
+
+    def _set_timer_modes(self) -> None:
+        """Run the tick timer unless the steps start from answers; watch only when needed."""
+        if self._waits_for_answers() and self.params['real_time_factor'] == 0.0:
+            self._tick_timer.cancel()  # lockstep: each answer starts the next step
+        elif self._tick_timer.is_canceled():
+            self._tick_timer.reset()
+        if self._local is not None or not self._awaited or self._lost:
+            self._watchdog.cancel()
+        elif self._watchdog.is_canceled():
+            self._watchdog.reset()
+
+    def _on_connection_changed(self) -> None:
+        """Send the first lockstep state once a collision node is there (it came or went)."""
+        if self._waits_for_answers() and not self._state_out:
+            self._advance()
+
+    def _on_listeners_changed(self) -> None:
+        """Run each listener timer only while its topic has a subscriber (or always-dense)."""
+        if not self._listener_timers:
+            return
+        dense = self.params['publish_dense']
+        wanted = {
+            'dense': dense == 'always' or (dense == 'auto' and any(
+                o.dense_pub.get_subscription_count() for o in self.objects)),
+            'pose': any(o.pose_pub.get_subscription_count() for o in self.objects),
+            'marker': any(o.marker_pub.get_subscription_count() for o in self.objects)}
+        for key, timer in self._listener_timers.items():
+            if wanted[key] and timer.is_canceled():
+                timer.reset()
+            elif not wanted[key] and not timer.is_canceled():
+                timer.cancel()
 
     def _reset_pacing(self) -> None:
         self._pace_wall = time.monotonic()
@@ -299,26 +412,26 @@ class PhysicsNode(Node):
     def _guarded(self, callback, *args) -> None:
         call_guarded(self, self.guard, callback, *args)
 
-    def _on_forces(self, message: PointCloud2, o: _ObjectIO) -> None:
-        stamp = self._store_forces(message, o)
-        if stamp is None:
-            return
-        # The answers for the other objects were sent together: take them now.
-        for other in self._awaited:
-            while other.force_stamp_ns != stamp:
-                pending = take_pending(other.force_sub)
-                if pending is None or self._store_forces(pending, other) is None:
-                    break
-        if self._answered(stamp) and self.params['mode'] == 'lockstep' and (
-                stamp == self._stamp_ns):
+    def _on_forces(self, data: bytes) -> None:
+        # A newer answer may already wait behind this one: keep only the newest.
+        while True:
+            pending = take_pending(self.forces_sub)
+            if pending is None:
+                break
+            self._store_forces(data)
+            data = pending
+        if self._store_forces(data) is not None and self._waits_for_answers() and (
+                self._answered(self._stamp_ns)):
             self._advance()
 
-    def _store_forces(self, message: PointCloud2, o: _ObjectIO) -> Optional[int]:
+    def _store_forces(self, data: bytes) -> Optional[int]:
         """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
-        topic = o.force_sub.topic_name
+        topic = self.forces_sub.topic_name
         try:
-            stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
-            _, forces = conv.cloud_to_forces(message, topic, expected_count=o.vertex_count)
+            stamp, frame, forces = self._forces_reader.parse(data)
+            if frame != self.params['frame_id']:
+                raise conv.MessageError(topic, 'header.frame_id', 'forces in another frame',
+                                        frame, repr(self.params['frame_id']))
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None
@@ -326,23 +439,39 @@ class PhysicsNode(Node):
             self.guard.drop(topic, f'answers a state at {stamp * 1e-9:.6f} s, later than the '
                             f'current sim time {self._stamp_ns * 1e-9:.6f} s')
             return None
-        if o.force_stamp_ns is not None and stamp < o.force_stamp_ns:
+        if self._force_stamp_ns is not None and stamp < self._force_stamp_ns:
             self.guard.drop(topic, f'older ({stamp * 1e-9:.6f} s) than the forces already held '
-                            f'({o.force_stamp_ns * 1e-9:.6f} s)')
+                            f'({self._force_stamp_ns * 1e-9:.6f} s)')
             return None
-        o.counts['forces_received'] += 1
-        repeated = stamp == o.force_stamp_ns
-        o.force_stamp_ns = stamp
-        o.forces = forces
-        if not repeated:
-            answered = self._answers.get(stamp, 0) + 1
-            self._answers[stamp] = answered
-            if answered == len(self._awaited):
-                published = self._published_at.get(stamp)
-                if published is not None:
-                    self.latency.add(time.monotonic() - published)
-                self._answers = {s: n for s, n in self._answers.items() if s > stamp}
+        by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
+        for index, values in zip(self.rows.indices, forces):
+            by_index[index] = values
+        self._keep_answer(stamp, by_index)
         return stamp
+
+    def _keep_answer(self, stamp: int, forces: List[Optional[np.ndarray]]) -> None:
+        """Hold the forces answering the state at ``stamp`` (ns); note latency and liveness."""
+        now = time.monotonic()
+        repeated = stamp == self._force_stamp_ns
+        self._force_stamp_ns = stamp
+        self._forces = forces
+        self._last_answer_wall = now
+        for o in self._awaited:
+            o.counts['forces_received'] += 1
+        if not repeated:
+            published = self._published_at.get(stamp)
+            if published is not None:
+                self.latency.add(now - published)
+        if self._lost:
+            self._lost = False
+            self.counters['collision_returned'] += 1
+            resumes = ', lockstep resumes' if self.params['mode'] == 'lockstep' else ''
+            self.get_logger().info(
+                f'collision node answers again (after {now - self._lost_since:.2f} s without '
+                f'answers); contact forces resume{resumes}')
+            self._set_timer_modes()
+        if self.params['mode'] == 'free_running' and self._local is None:
+            self._watchdog.reset()
 
     def _on_command(self, message: PoseStamped, o: _ObjectIO) -> None:
         topic = o.command_sub.topic_name
@@ -360,39 +489,88 @@ class PhysicsNode(Node):
                                 stamp * 1e-9 if stamp > 0 else None)
         o.counts['commands_received'] += 1
 
+    def _take_inputs(self) -> None:
+        """Take commands and answers that already arrived, without an executor round."""
+        for o in self.objects:
+            if o.command_sub is not None:
+                message = take_pending(o.command_sub)
+                if message is not None:
+                    self._guarded(self._on_command, message, o)
+        if self.forces_sub is not None:
+            data = take_pending(self.forces_sub)
+            if data is not None:
+                self._guarded(self._store_forces, data)
+
+    def _on_watchdog(self) -> None:
+        """Notice a silent collision node (lockstep: the current state; else any answer)."""
+        now = time.monotonic()
+        timeout = self.params['lockstep_timeout']
+        if self._local is not None or not self._awaited:
+            self._watchdog.cancel()
+            return
+        if self.params['mode'] == 'lockstep' and not self._lost:
+            if not self._state_out:
+                self._advance()  # not connected yet: check again
+                return
+            if self._answered(self._stamp_ns) or now - self._awaiting_since < 0.999 * timeout:
+                return
+            self.counters['lockstep_timeouts'] += 1
+            self._lose(f'no answer for the state at {self._stamp_ns * 1e-9:.6f} s within '
+                       f'lockstep_timeout {timeout:g} s')
+            self._advance()
+        elif not self._lost and now - self._last_answer_wall >= 0.999 * timeout:
+            self._lose(f'no answer for {now - self._last_answer_wall:.2f} s (lockstep_timeout '
+                       f'{timeout:g} s)')
+
+    def _lose(self, reason: str) -> None:
+        """Count and log (once) a collision node that stopped answering; step on without it."""
+        self._lost = True
+        self._lost_since = time.monotonic()
+        self.counters['collision_lost'] += 1
+        self.get_logger().warning(f'collision node lost: {reason}; stepping on without '
+                                  'contact forces until it answers again')
+        self._set_timer_modes()
+
     # --- stepping -------------------------------------------------------------------------
 
     def collision_connected(self) -> bool:
-        """Whether every object whose forces are applied has a collision node on both topics."""
-        return all(o.state_pub.get_subscription_count() > 0
-                   and o.force_sub.get_publisher_count() > 0 for o in self._awaited)
+        """Whether a collision node subscribes to the states and publishes the answers."""
+        if self._local is not None:
+            return True
+        return (self.scene_state_pub is not None
+                and self.scene_state_pub.get_subscription_count() > 0
+                and self.forces_sub is not None and self.forces_sub.get_publisher_count() > 0)
 
-    def _advance(self) -> None:
-        """Step once if the mode allows it now (called by the tick timer and by answers)."""
+    def _tick(self) -> None:
+        """Tick timer: one paced step, or (as fast as possible) a burst of steps."""
+        if self.params['real_time_factor'] > 0.0:
+            self._advance()
+            return
+        until = time.monotonic() + self.burst_s
+        while self._advance() and time.monotonic() < until and self.context.ok() and (
+                self.step_limit is None or self.world.step_index < self.step_limit):
+            self._take_inputs()
+
+    def _advance(self) -> bool:
+        """Step once if the mode allows it now; return whether it stepped."""
         now = time.monotonic()
-        if self.params['mode'] == 'lockstep' and self._awaited:
+        if self._waits_for_answers():
             if not self._state_out:
                 if not self.collision_connected():
                     self.get_logger().info(
-                        'lockstep: waiting for a collision node on '
-                        + ', '.join(o.state_pub.topic_name for o in self._awaited),
-                        throttle_duration_sec=5.0)
-                    return
+                        f'lockstep: waiting for a collision node on {topics.SCENE_STATE} / '
+                        f'{topics.SCENE_FORCES}', throttle_duration_sec=5.0)
+                    self._arm_watchdog()
+                    return False
                 self._publish_state()  # state k goes out once its answerer is there
-                return
+                return False
             if not self._answered(self._stamp_ns):
-                if now - self._awaiting_since < self.params['lockstep_timeout']:
-                    return
-                self.counters['lockstep_timeouts'] += 1
-                self.get_logger().warning(
-                    f'lockstep: no collision answer for the state at '
-                    f'{self._stamp_ns * 1e-9:.6f} s within {self.params["lockstep_timeout"]:g}'
-                    ' s; stepping with the newest forces held', throttle_duration_sec=2.0)
+                return False
         rate = self.params['real_time_factor']
         if rate > 0.0:
             ahead = (self.world.time - self._pace_sim) - (now - self._pace_wall) * rate
             if ahead > 1e-9:
-                return
+                return False
             if ahead < -0.1 * rate:  # more than 0.1 s (wall) behind: stop trying to catch up
                 self.counters['behind_real_time'] += 1
                 self.get_logger().warning(
@@ -402,30 +580,39 @@ class PhysicsNode(Node):
                     throttle_duration_sec=10.0)
                 self._reset_pacing()
         self._step()
+        return True
 
     def _answered(self, stamp_ns: int) -> bool:
-        return all(o.force_stamp_ns == stamp_ns for o in self._awaited)
+        return not self._awaited or self._force_stamp_ns == stamp_ns
 
     def _forces_for_step(self) -> List[Optional[np.ndarray]]:
-        limit = seconds_to_nanoseconds(self.params['stale_force_age'])
         forces: List[Optional[np.ndarray]] = [None] * len(self.objects)
-        for o in self._awaited:
-            if o.forces is None:
-                continue
-            if self._stamp_ns - o.force_stamp_ns > limit:
+        if not self._awaited:
+            return forces
+        if self._forces is None:
+            self.counters['steps_without_answer'] += 1
+            return forces
+        age = (self._stamp_ns - self._force_stamp_ns) // self._dt_ns
+        limit = self.params['stale_force_steps']
+        if age > limit:
+            self.counters['steps_with_stale_forces'] += 1
+            for o in self._awaited:
                 o.counts['stale_forces'] += 1
-                self.get_logger().warning(
-                    f'{o.name}: contact forces answer the state at {o.force_stamp_ns * 1e-9:.6f}'
-                    f' s, {(self._stamp_ns - o.force_stamp_ns) * 1e-9:.6f} s old (limit '
-                    f'stale_force_age {self.params["stale_force_age"]:g} s): not applied',
-                    throttle_duration_sec=2.0)
-                continue
+            self.get_logger().warning(
+                f'contact forces answer the state at {self._force_stamp_ns * 1e-9:.6f} s, '
+                f'{age} steps before the current one (limit stale_force_steps {limit}): not '
+                'applied', throttle_duration_sec=2.0)
+            return forces
+        self.counters['steps_with_forces'] += 1
+        for o in self._awaited:
             o.counts['forces_applied'] += 1
-            forces[o.index] = o.forces
+            forces[o.index] = self._forces[o.index]
         return forces
 
     def _step(self) -> None:
         started = time.perf_counter()
+        if self._local is not None and self._force_stamp_ns != self._stamp_ns:
+            self._answer_locally()  # state k answered right before stepping to k+1
         report = self.world.step(self._forces_for_step())
         for event in report.events:
             self.get_logger().warning(f'step {report.step}: {event}',
@@ -436,18 +623,41 @@ class PhysicsNode(Node):
         self._publish_state()
         self.step_wall.add(time.perf_counter() - started)
 
+    def _arm_watchdog(self) -> None:
+        if self._watchdog is not None and self._local is None and self._awaited and (
+                not self._lost):
+            self._watchdog.reset()
+
     def _publish_state(self) -> None:
-        """Publish the current state (``coarse_state``, dense, pose, ``/clock``)."""
+        """Publish the current state (``/clock``, ``scene_state``, ``coarse_state``)."""
         now = time.monotonic()
         if self._started_wall is None:
             self._started_wall = now
             self._started_sim = self.world.time
         stamp = self._stamp_ns
-        header = conv.make_header(self.params['frame_id'], stamp)
+        world = self.world
         try:
             self.clock_pub.publish(conv.clock_message(stamp))
+            if self.scene_state_pub is not None and (
+                    self.scene_state_pub.get_subscription_count() > 0):
+                writer = self._state_writer
+                if writer is None or writer.frame_id != self.params['frame_id']:
+                    writer = self._state_writer = SceneStateWriter(
+                        self.rows, self.params['frame_id'], self.scene_state_pub.topic_name)
+                bodies = world.bodies
+                self.scene_state_pub.publish(writer.serialize(
+                    stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
             for o in self.objects:
-                self._publish_object(o, header)
+                if o.state_pub.get_subscription_count() > 0:
+                    writer = o.state_writer
+                    if writer is None or writer.frame_id != self.params['frame_id']:
+                        writer = o.state_writer = codec.CloudWriter(
+                            codec.STATE_LAYOUT, o.vertex_count, self.params['frame_id'],
+                            o.state_pub.topic_name)
+                    writer.floats[:, 0:3] = world.coarse_positions(o.index)
+                    writer.floats[:, 3:6] = world.coarse_velocities(o.index)
+                    o.state_pub.publish(writer.serialize(stamp))
+                    o.counts['states_published'] += 1
         except conv.MessageError as error:  # a non-finite state is refused, never sent
             self.counters['publish_errors'] += 1
             self.get_logger().error(f'not published: {error}', throttle_duration_sec=1.0)
@@ -456,34 +666,66 @@ class PhysicsNode(Node):
             self._published_at.popitem(last=False)
         self._state_out = True
         self._awaiting_since = now
+        if self._local is None and self.params['mode'] == 'lockstep':
+            self._arm_watchdog()
 
-    def _publish_object(self, o: _ObjectIO, header) -> None:
-        world = self.world
-        if o.state_pub.get_subscription_count() > 0:
-            o.state_pub.publish(conv.state_to_cloud(
-                world.coarse_positions(o.index), world.coarse_velocities(o.index), header,
-                topic=o.state_pub.topic_name))
-            o.counts['states_published'] += 1
+    def _answer_locally(self) -> None:
+        """Run the attached collision node's query on the current state (no serialization)."""
+        bodies = self.world.bodies
+        self._published_at[self._stamp_ns] = time.monotonic()  # latency: the query itself
+        forces = self._local.answer_state(self._stamp_ns, [b.positions for b in bodies],
+                                          [b.velocities for b in bodies])
+        if forces is not None:
+            self._keep_answer(self._stamp_ns, list(forces))
+
+    # --- listeners: their own rates, from the newest state --------------------------------
+
+    def _header(self):
+        return conv.make_header(self.params['frame_id'], self._stamp_ns)
+
+    def _publish_dense(self) -> None:
         policy = self.params['publish_dense']
-        if policy == 'always' or (policy == 'auto' and o.dense_pub.get_subscription_count()):
-            vertices = world.dense_vertices(o.index, o.dense_buffer)
-            o.dense_pub.publish(conv.points_to_cloud(vertices, header,
-                                                     topic=o.dense_pub.topic_name))
+        for o in self.objects:
+            if o.sent['dense'] == self._stamp_ns or policy == 'never' or (
+                    policy == 'auto' and o.dense_pub.get_subscription_count() == 0):
+                continue
+            writer = o.dense_writer
+            if writer is None or writer.frame_id != self.params['frame_id']:
+                writer = o.dense_writer = codec.CloudWriter(
+                    codec.DENSE_LAYOUT, o.dense_buffer.shape[0], self.params['frame_id'],
+                    o.dense_pub.topic_name)
+            vertices = self.world.dense_vertices(o.index, o.dense_buffer)
+            writer.floats[:, :] = vertices
+            try:
+                o.dense_pub.publish(writer.serialize(self._stamp_ns))
+            except conv.MessageError as error:
+                self.counters['publish_errors'] += 1
+                self.get_logger().error(f'not published: {error}', throttle_duration_sec=1.0)
+                continue
+            o.sent['dense'] = self._stamp_ns
             o.counts['dense_published'] += 1
-        if o.marker_pub.get_subscription_count() > 0:
-            now = time.monotonic()
-            if now - o.marker_sent_at >= self.params['marker_period']:
-                o.marker_pub.publish(conv.surface_marker(
-                    header, o.name, world.coarse_positions(o.index), o.surface_faces,
-                    conv.SURFACE_COLOURS[o.index % len(conv.SURFACE_COLOURS)],
-                    topic=o.marker_pub.topic_name))
-                o.marker_sent_at = now
-                o.counts['markers_published'] += 1
-        if o.pose_pub.get_subscription_count() > 0:
-            position, orientation = world.object_pose(o.index)
-            o.pose_pub.publish(conv.arrays_to_pose(position, orientation, header,
+
+    def _publish_poses(self) -> None:
+        for o in self.objects:
+            if o.sent['pose'] == self._stamp_ns or o.pose_pub.get_subscription_count() == 0:
+                continue
+            position, orientation = self.world.object_pose(o.index)
+            o.pose_pub.publish(conv.arrays_to_pose(position, orientation, self._header(),
                                                    topic=o.pose_pub.topic_name))
+            o.sent['pose'] = self._stamp_ns
             o.counts['poses_published'] += 1
+
+    def _publish_markers(self) -> None:
+        for o in self.objects:
+            if o.sent['marker'] == self._stamp_ns or (
+                    o.marker_pub.get_subscription_count() == 0):
+                continue
+            o.marker_pub.publish(conv.surface_marker(
+                self._header(), o.name, self.world.coarse_positions(o.index), o.surface_faces,
+                conv.SURFACE_COLOURS[o.index % len(conv.SURFACE_COLOURS)],
+                topic=o.marker_pub.topic_name))
+            o.sent['marker'] = self._stamp_ns
+            o.counts['markers_published'] += 1
 
     # --- diagnostics ------------------------------------------------------------------------
 
@@ -497,6 +739,13 @@ class PhysicsNode(Node):
             values['real_time_factor'] = ((self.world.time - self._started_sim)
                                           / (now - self._started_wall))
         values.update(self.counters)
+        if self._awaited and self.counters['steps']:
+            values['fresh_force_fraction'] = (self.counters['steps_with_forces']
+                                              / self.counters['steps'])
+        values['direct'] = self._local is not None
+        values['collision_lost_now'] = self._lost
+        if self._force_stamp_ns is not None:
+            values['forces_age_steps'] = (self._stamp_ns - self._force_stamp_ns) // self._dt_ns
         values['dropped_messages'] = self.guard.total
         values['internal_errors'] = self.guard.internal_errors
         values.update(self.latency.summary('state_to_forces'))
@@ -514,7 +763,7 @@ class PhysicsNode(Node):
             'pose_updates': c.pose_updates[i], 'dense_updates': c.dense_updates[i],
             'substeps': c.substeps[i], 'refused_steps': c.refused_steps[i]}
         values.update(o.counts)
-        for sub in (o.force_sub, o.command_sub):
+        for sub in (self.forces_sub if o.applies_forces else None, o.command_sub):
             if sub is not None:
                 values[f'dropped {sub.topic_name}'] = self.guard.dropped.get(sub.topic_name, 0)
         return values
@@ -524,7 +773,8 @@ class PhysicsNode(Node):
         header = conv.make_header(self.params['frame_id'], self._stamp_ns)
         statuses = [conv.diagnostic_status(
             'dftc physics', finite_statistics(self.statistics()),
-            level=1 if self.counters['lockstep_timeouts'] or self.guard.total else 0,
+            level=1 if (self.counters['lockstep_timeouts'] or self._lost
+                        or self.guard.total) else 0,
             message=f'{self.params["mode"]} at sim time {self.world.time:.3f} s',
             hardware_id=self.get_fully_qualified_name())]
         for o in self.objects:

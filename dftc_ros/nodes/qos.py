@@ -177,8 +177,8 @@ PROFILES: Dict[str, ProfileInfo] = {
         'MB-sized, fragmented between hosts: RELIABLE repairs a lost fragment, depth 1 never '
         'queues stale frames; BEST_EFFORT readers still connect'),
     'state': ProfileInfo(
-        state_qos, 'coarse_state, contact_forces, wrench',
-        'sensor_msgs/PointCloud2 (x y z / x y z fx fy fz), geometry_msgs/WrenchStamped',
+        state_qos, 'scene_state, scene_forces, coarse_state, contact_forces, wrench, pose',
+        'sensor_msgs/PointCloud2, geometry_msgs/WrenchStamped, geometry_msgs/PoseStamped',
         'every physics / collision cycle',
         'the closed loop: lockstep must not lose a sample; depth 1 answers the newest state'),
     'command': ProfileInfo(
@@ -197,7 +197,7 @@ PROFILES: Dict[str, ProfileInfo] = {
     'markers': ProfileInfo(
         markers_qos, 'spheres, surface_marker',
         'visualization_msgs/MarkerArray, visualization_msgs/Marker',
-        'every collision cycle / every marker_period, only while subscribed',
+        'every collision cycle / at marker_rate, only while subscribed',
         'RViz subscribes RELIABLE; each array starts with DELETEALL and stands alone, and the '
         'surface marker replaces itself (same id), so depth 1 loses nothing'),
 }

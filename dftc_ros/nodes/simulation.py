@@ -1,13 +1,18 @@
 """Both nodes in one process on one executor (the ``simulation`` executable, the demo).
 
-The two nodes still talk over their topics exactly as in two processes (the middleware
-delivers in-process messages without the network), so a single-process run exercises the same
-code paths; it only saves a process and shares one core. Parameters are per node, so one
+The physics node calls the collision node directly (:meth:`PhysicsNode.attach_collision`):
+the physics -> collision -> forces loop runs at the speed of the core, without serializing
+the state or waiting for an executor round, and every answer is fresh (0 steps old) in both
+modes. Everything else is as with two processes: both nodes keep their names, publish every
+external topic with the same names, types, QoS, stamps and diagnostics, and the internal
+``scene_state`` / ``scene_forces`` are still published while someone (a logger) subscribes;
+only the two internal subscriptions are not made. Parameters are per node, so one
 ``--params-file`` holding a ``physics_node:`` and a ``collision_node:`` section configures
 both (see ``config/physics_node_params.yaml`` and ``config/collision_node_params.yaml``).
 """
 
 import sys
+import time
 from typing import Optional, Sequence
 
 from dftc_ros.nodes.collision_node import CollisionNode
@@ -23,7 +28,7 @@ class Simulation:
     context: the rclpy context (None: the default one). physics_parameters /
     collision_parameters: ``rclpy.parameter.Parameter`` overrides for each node; they win
     over the command line's ``--ros-args`` (rclpy's rule for ``parameter_overrides``). The
-    collision node is created first, so it can answer the physics node's first state.
+    collision node is created first, then attached to the physics node.
     """
 
     def __init__(self, context=None,
@@ -34,10 +39,11 @@ class Simulation:
         self.physics: Optional[PhysicsNode] = None
         self.collision: Optional[CollisionNode] = None
         try:
-            self.collision = CollisionNode(context=context,
+            self.collision = CollisionNode(context=context, direct=True,
                                            parameter_overrides=list(collision_parameters))
-            self.physics = PhysicsNode(context=context,
+            self.physics = PhysicsNode(context=context, direct=True,
                                        parameter_overrides=list(physics_parameters))
+            self.physics.attach_collision(self.collision)
         except BaseException:
             self.close()
             raise
@@ -45,11 +51,28 @@ class Simulation:
         self.executor.add_node(self.physics)
 
     def spin_once(self, timeout_sec: float = 0.1) -> None:
-        """Run at most one ready callback of either node."""
-        self.executor.spin_once(timeout_sec=timeout_sec)
+        """Run at most one ready callback of either node (at most one physics step)."""
+        burst, self.physics.burst_s = self.physics.burst_s, 0.0
+        try:
+            self.executor.spin_once(timeout_sec=timeout_sec)
+        finally:
+            self.physics.burst_s = burst
+
+    def run_until(self, step: int, timeout_s: float = 600.0) -> bool:
+        """Spin (the physics stepping in bursts) until step index ``step``; False on timeout."""
+        self.physics.step_limit = step
+        deadline = time.monotonic() + timeout_s
+        try:
+            while self.physics.world.step_index < step:
+                if time.monotonic() > deadline:
+                    return False
+                self.executor.spin_once(timeout_sec=0.1)
+        finally:
+            self.physics.step_limit = None
+        return True
 
     def spin(self) -> None:
-        """Run until shutdown."""
+        """Run until shutdown (the physics steps in bursts between executor rounds)."""
         self.executor.spin()
 
     def close(self) -> None:

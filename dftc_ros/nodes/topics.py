@@ -19,6 +19,11 @@ SURFACE_MARKER = 'surface_marker'
 POSE = 'pose'
 POSE_COMMAND = 'pose_command'
 
+#: The loop between our own nodes: every object's state in one message, forces back
+#: (relative names, resolved in the nodes' namespace; see dftc_ros.nodes.scene_messages).
+SCENE_STATE = 'scene_state'
+SCENE_FORCES = 'scene_forces'
+
 #: Absolute topics.
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
@@ -42,29 +47,38 @@ class TopicInfo(NamedTuple):
 
 #: Every topic, in the order of ``doc/topics.md``. ``<object>`` is the object's name.
 TOPICS: Tuple[TopicInfo, ...] = (
+    TopicInfo('scene_state', 'sensor_msgs/PointCloud2 (x y z vx vy vz FLOAT64, object '
+              'UINT32; m, m/s), serialized', 'state',
+              'every physics step while subscribed; every object with a sphere tree, scene '
+              'order; stamp = sim time of the state', 'physics_node', 'collision_node'),
+    TopicInfo('scene_forces', 'sensor_msgs/PointCloud2 (fx fy fz FLOAT64, object UINT32; N), '
+              'serialized', 'state',
+              'every collision query while subscribed; stamp echoes the state answered',
+              'collision_node', 'physics_node'),
     TopicInfo('<object>/coarse_state', 'sensor_msgs/PointCloud2 (x y z vx vy vz; m, m/s)',
-              'state', 'every physics step while subscribed; stamp = sim time of the state',
-              'physics_node', 'collision_node (objects with a sphere tree)'),
+              'state', 'every physics step, only while subscribed; stamp = sim time of the '
+              'state', 'physics_node', 'robot stacks, loggers'),
     TopicInfo('<object>/contact_forces', 'sensor_msgs/PointCloud2 (x y z fx fy fz; m, N)',
-              'state', 'every collision query; stamp echoes the state answered',
-              'collision_node', 'physics_node (deformable and rigid objects)'),
+              'state', 'every collision query, only while subscribed; stamp echoes the state '
+              'answered', 'collision_node', 'robot stacks, loggers'),
     TopicInfo('<object>/wrench', 'geometry_msgs/WrenchStamped (N, N m)', 'state',
-              'every collision query; net force and torque about the centre of mass',
-              'collision_node', 'robot stacks'),
+              'every collision query, only while subscribed; net force and torque about the '
+              'centre of mass', 'collision_node', 'robot stacks'),
     TopicInfo('<object>/dense_points', 'sensor_msgs/PointCloud2 (x y z; m)', 'dense_cloud',
-              'every physics step, only while subscribed (`publish_dense`)', 'physics_node',
-              'RViz, robot stacks'),
+              'at `dense_rate` (wall clock) from the newest state, only while subscribed '
+              '(`publish_dense`)', 'physics_node', 'RViz, robot stacks'),
     TopicInfo('<object>/mesh', 'shape_msgs/Mesh (object frame)', 'topology',
               'once at start-up, latched', 'physics_node', 'RViz, robot stacks'),
     TopicInfo('<object>/pose', 'geometry_msgs/PoseStamped', 'state',
-              'every physics step while subscribed', 'physics_node', 'robot stacks'),
+              'at `pose_rate` (wall clock) from the newest state, only while subscribed',
+              'physics_node', 'robot stacks'),
     TopicInfo('<object>/pose_command', 'geometry_msgs/PoseStamped', 'command',
               'as the driver sends (kinematic objects only)', 'robot stacks', 'physics_node'),
     TopicInfo('<object>/spheres', 'visualization_msgs/MarkerArray', 'markers',
               'every collision query, only while subscribed', 'collision_node', 'RViz'),
     TopicInfo('<object>/surface_marker', 'visualization_msgs/Marker (TRIANGLE_LIST)',
-              'markers', 'at most every `marker_period` (wall clock), only while subscribed; '
-              'the coarse surface as the FEM moves it', 'physics_node', 'RViz'),
+              'markers', 'at `marker_rate` (wall clock), only while subscribed; the coarse '
+              'surface as the FEM moves it', 'physics_node', 'RViz'),
     TopicInfo('/clock', 'rosgraph_msgs/Clock', 'clock', 'every physics step', 'physics_node',
               'nodes with use_sim_time'),
     TopicInfo('/diagnostics', 'diagnostic_msgs/DiagnosticArray', 'diagnostics',

@@ -11,6 +11,7 @@ from dftc_ros.core.scene import load_scene  # noqa: E402
 from dftc_ros.core.world import Simulation  # noqa: E402
 from dftc_ros.nodes import conversions as conv  # noqa: E402
 from dftc_ros.nodes import qos  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneStateWriter  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
@@ -25,31 +26,32 @@ pytestmark = pytest.mark.ros
 
 
 class FakePhysics:
-    """Publishes coarse states of chosen objects, at chosen offsets from their rest shape."""
+    """Publishes scene states of the tree objects, at chosen offsets from their rest shape."""
 
     def __init__(self, ros, collision, offsets):
         self.ros = ros
         self.collision = collision
         self.node = ros.node('fake_physics')
         self.offsets = {name: np.asarray(offset, dtype=float) for name, offset in offsets.items()}
-        self.publishers = {name: self.node.create_publisher(
-            PointCloud2, f'{name}/coarse_state', qos.state_qos()) for name in offsets}
-        for publisher in self.publishers.values():
-            assert ros.wait_for_subscribers(publisher)
+        self.publisher = self.node.create_publisher(PointCloud2, 'scene_state', qos.state_qos())
+        assert ros.wait_for_subscribers(self.publisher)
+        self.names = [spec.name for spec in collision.scene.objects]
         self.stamp = 0
 
     def rest(self, name):
-        index = [spec.name for spec in self.collision.scene.objects].index(name)
-        return self.collision.prepared[index].coarse.vertices
+        return self.collision.prepared[self.names.index(name)].coarse.vertices
+
+    def state(self, frame='world'):
+        """Return the serialized state of every tree object at the next stamp."""
+        self.stamp += 1_000_000
+        positions = [self.rest(name) + self.offsets.get(name, 0.0) for name in self.names]
+        writer = SceneStateWriter(self.collision.rows, frame)
+        return writer.serialize(self.stamp, positions, [np.zeros_like(p) for p in positions])
 
     def publish(self, frame='world'):
-        """Publish one state of every object (same stamp) and wait for its answer."""
-        self.stamp += 1_000_000
+        """Publish one state of every object (one message) and wait for its answer."""
         queries = self.collision.counters['queries']
-        for name, publisher in self.publishers.items():
-            positions = self.rest(name) + self.offsets[name]
-            publisher.publish(conv.state_to_cloud(positions, np.zeros_like(positions),
-                                                  conv.make_header(frame, self.stamp)))
+        self.publisher.publish(self.state(frame))
         return self.ros.spin_until(lambda: self.collision.counters['queries'] > queries, 10.0)
 
 
@@ -119,21 +121,20 @@ def test_bad_states_are_dropped_and_answers_go_on(ros, tmp_path, node_cache, cap
     collision = start_collision(ros, write_scene(tmp_path, two_blobs_scene()), node_cache)
     physics = FakePhysics(ros, collision, {'left': (-0.1, 0.0, 0.0), 'right': (0.1, 0, 0)})
     assert physics.publish()
-    publisher = physics.publishers['left']
-    topic = collision.objects[0].state_sub.topic_name
-    count = collision.objects[0].vertex_count
+    publisher = physics.publisher
+    topic = collision.state_sub.topic_name
+    count = collision.rows.total
     header = conv.make_header('world', 5_000_000)
-    nan_state = conv.state_to_cloud(np.zeros((count, 3)), np.zeros((count, 3)), header)
-    data = np.frombuffer(nan_state.data, dtype=np.float64).copy()
-    data[7] = np.inf
-    nan_state.data = data.tobytes()
+    nan_state = bytearray(physics.state())
+    offset = len(nan_state) - 1 - 56 * count  # the points end one byte (is_dense) early
+    nan_state[offset + 7 * 8:offset + 8 * 8] = np.array([np.inf]).tobytes()
     bad = [
-        (nan_state, 'not finite'),
+        (bytes(nan_state), 'not finite'),
         (conv.state_to_cloud(np.zeros((3, 3)), np.zeros((3, 3)), header),
          'wrong number of points'),
-        (conv.points_to_cloud(np.zeros((count, 3)), header), 'missing field'),
-        (conv.state_to_cloud(np.zeros((count, 3)), np.zeros((count, 3)),
-                             conv.make_header('map', 5_000_000)), 'another frame'),
+        (conv.state_to_cloud(np.zeros((count, 3)), np.zeros((count, 3)), header),
+         'missing field'),
+        (physics.state(frame='map'), 'another frame'),
     ]
     for message, reason in bad:
         before = collision.guard.dropped.get(topic, 0)
@@ -142,10 +143,26 @@ def test_bad_states_are_dropped_and_answers_go_on(ros, tmp_path, node_cache, cap
         assert reason in collision.guard.last_reason[topic]
     assert physics.publish()
     assert collision.guard.internal_errors == 0
-    assert 'dropped a message on /left/coarse_state' in capfd.readouterr().err
+    assert 'dropped a message on /scene_state' in capfd.readouterr().err
     physics.stamp = 0  # a restarted physics node: time goes back, the node starts over
     assert physics.publish()
     assert collision.counters['time_jumps'] == 1
+
+
+def test_only_the_newest_state_is_answered_and_the_rest_are_counted(ros, tmp_path,
+                                                                    node_cache):
+    collision = start_collision(ros, write_scene(tmp_path, two_blobs_scene()), node_cache)
+    physics = FakePhysics(ros, collision, {'left': (-0.1, 0.0, 0.0), 'right': (0.1, 0, 0)})
+    assert physics.publish()
+    queries = collision.counters['queries']
+    for _ in range(4):  # four states before the node gets a turn: it answers the last one
+        physics.publisher.publish(physics.state())
+    assert ros.spin_until(lambda: collision.last_answer_stamp_ns == physics.stamp, 10.0)
+    ros.spin_for(0.2)
+    assert collision.counters['queries'] == queries + 1
+    assert collision.counters['steps_unanswered'] == 3
+    values = collision.statistics()
+    assert values['steps_unanswered'] == 3 and values['queries'] == queries + 1
 
 
 def _run_lockstep(ros, path, cache, steps, **physics_parameters):
@@ -182,7 +199,8 @@ def test_leave_out_counters_prove_what_did_not_run(ros, tmp_path, node_cache):
     soft, wall, ball = physics.objects
     assert collision.prepared[2].tree is None  # the ball is in no pair: no tree built
     assert [o.name for o in collision.objects] == ['soft', 'wall']
-    assert collision.count_subscribers('ball/coarse_state') == 0
+    assert collision.count_subscribers('ball/coarse_state') == 0  # nobody needs them
+    assert collision.rows.indices == [0, 1]  # the scene state carries soft and wall
     assert ball.counts['states_published'] == 0
     listener = ros.node('leave_out_listener')
     diagnostics = Recorder()
@@ -242,7 +260,7 @@ def test_free_running_loop_applies_the_newest_answers(ros, tmp_path, node_cache)
     path = write_scene(tmp_path, two_blobs_scene(gap=0.01))
     collision = start_collision(ros, path, node_cache)
     physics = start_physics(ros, path, node_cache, real_time_factor=0.0,
-                            stale_force_age=0.005)
+                            stale_force_steps=5)
     assert ros.spin_until(lambda: physics.world.time >= 0.08, timeout_sec=60.0)
     left, right = physics.objects
     assert collision.counters['queries'] > 0 and physics.latency.count > 0

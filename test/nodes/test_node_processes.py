@@ -4,7 +4,9 @@ The test process only listens (and checks); the nodes get their parameters from 
 ``config/*_params.yaml`` files plus ``-p`` overrides, as a user would start them.
 """
 
+import os
 from pathlib import Path
+import signal
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from node_scenes import diagnostics_values, Recorder, two_blobs_scene  # noqa: E402
 from node_scenes import write_scene  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
@@ -89,7 +92,7 @@ def test_two_processes_close_the_loop_over_dds_and_the_blobs_bounce(
     gap = right_state[0][:, 0].mean() - left_state[0][:, 0].mean()
     assert gap > 0.06  # further apart than their 0.06 m of diameter: separated
     assert physics.running() and collision.running()
-    assert 'lockstep: no collision answer' not in physics.log()
+    assert 'collision node lost' not in physics.log()
     assert physics.stop() == 0 and collision.stop() == 0
 
 
@@ -124,3 +127,107 @@ def test_an_invalid_start_parameter_stops_the_executable_with_its_reason(ros_pro
     assert physics.process.wait(timeout=120.0) == 2
     log = physics.log()
     assert "parameter 'mode'" in log and 'sideways' in log and "'lockstep'" in log
+
+
+def _latest(diagnostics, name):
+    for message in reversed(diagnostics.messages):
+        values = diagnostics_values(message, name)
+        if values is not None:
+            return values
+    return {}
+
+
+def test_a_killed_collision_node_is_noticed_and_the_loop_resumes_when_it_returns(
+        ros, ros_process, tmp_path, node_cache):
+    scene = write_scene(tmp_path, two_blobs_scene(gap=0.0, speed=0.05))  # touching
+    common = {'scene': str(scene), 'cache_dir': node_cache}
+    listener = ros.node('kill_listener')
+    diagnostics = Recorder()
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
+                                 qos.diagnostics_qos())
+    collision = ros_process.start('collision_node', parameters=common, name='collision_a')
+    assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
+    physics = ros_process.start('physics_node', parameters={
+        **common, 'mode': 'lockstep', 'real_time_factor': 0.0, 'lockstep_timeout': 0.3,
+        'stale_force_steps': 2, 'diagnostics_period': 0.1})
+    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
+
+    def physics_value(key):
+        return int(_latest(diagnostics, 'dftc physics').get(key, -1))
+
+    assert ros.spin_until(lambda: physics_value('steps_with_forces') >= 20, 120.0), (
+        physics.log())
+    os.killpg(collision.pid, signal.SIGKILL)  # no goodbye to the DDS graph
+    collision.process.wait(timeout=30.0)
+    killed = physics_value('steps')
+    # noticed within a bounded wall time, logged once, and the physics keeps going
+    assert ros.spin_until(lambda: physics_value('collision_lost') == 1, 30.0), physics.log()
+    assert ros.spin_until(lambda: physics_value('steps') >= killed + 50, 60.0), physics.log()
+    with_forces = physics_value('steps_with_forces')
+    ros.spin_for(0.5)
+    assert physics_value('steps_with_forces') == with_forces  # no stale forces applied
+    assert physics_value('steps_with_stale_forces') > 0
+    assert physics.log().count('collision node lost') == 1
+    restarted = ros_process.start('collision_node', parameters=common, name='collision_b')
+    assert restarted.wait_for_log(r'\bready\b', START_TIMEOUT_S), restarted.log()
+    assert ros.spin_until(lambda: physics_value('collision_returned') == 1, 60.0), (
+        physics.log())
+    assert ros.spin_until(lambda: physics_value('steps_with_forces') >= with_forces + 20,
+                          60.0), physics.log()
+    assert 'collision node answers again' in physics.log()
+    assert physics_value('collision_lost') == 1
+    assert physics.stop() == 0 and restarted.stop() == 0
+
+
+def _published_graph(node, names):
+    """Return {(topic, type, node, reliability, durability, history, depth)} published by names."""
+    graph = set()
+    for topic, types in node.get_topic_names_and_types():
+        for info in node.get_publishers_info_by_topic(topic):
+            if info.node_name in names:
+                profile = info.qos_profile
+                graph.add((topic, tuple(types), info.node_name, profile.reliability.name,
+                           profile.durability.name, profile.history.name, profile.depth))
+    return graph
+
+
+def test_simulation_publishes_every_topic_exactly_as_the_two_nodes(
+        ros, ros_process, tmp_path, node_cache):
+    scene = write_scene(tmp_path, two_blobs_scene())
+    common = {'scene': str(scene), 'cache_dir': node_cache, 'mode': 'lockstep',
+              'real_time_factor': 0.0}
+    listener = ros.node('graph_listener')
+    names = ('physics_node', 'collision_node')
+    clocks = Recorder()
+    listener.create_subscription(Clock, '/clock', clocks, qos.clock_qos())
+    wrenches = Recorder()
+    listener.create_subscription(WrenchStamped, 'left/wrench', wrenches, qos.state_qos())
+    graphs = []
+    for mode in ('one process', 'two processes'):
+        if mode == 'one process':
+            processes = [ros_process.start('simulation', parameters=common)]
+            ready = [r'\[physics_node\]: ready']
+        else:
+            processes = [ros_process.start('collision_node', parameters=common),
+                         ros_process.start('physics_node', parameters=common)]
+            ready = [r'\bready\b', r'\bready\b']
+        for process, pattern in zip(processes, ready):
+            assert process.wait_for_log(pattern, START_TIMEOUT_S), process.log()
+        clocks.messages.clear()
+        wrenches.messages.clear()
+        assert ros.spin_until(lambda: len(clocks) > 20 and len(wrenches) > 5, 60.0), (
+            ros_process.logs())
+        ros.spin_for(0.5)
+        graphs.append(_published_graph(listener, names))
+        # the wrench echoes a state (a whole step) the clock went through, in both modes
+        stamp = conv.time_to_nanoseconds(wrenches.last.header.stamp)
+        assert stamp % 1_000_000 == 0
+        assert stamp <= max(conv.time_to_nanoseconds(m.clock) for m in clocks.messages)
+        for process in reversed(processes):
+            assert process.stop() == 0
+        assert ros.spin_until(lambda: not _published_graph(listener, names), 30.0)
+    one, two = graphs
+    assert one == two, (sorted(one ^ two))
+    topics_seen = {row[0] for row in one}
+    assert {'/scene_state', '/scene_forces', '/left/contact_forces', '/left/dense_points',
+            '/clock', '/diagnostics', '/right/wrench'} <= topics_seen

@@ -14,6 +14,8 @@ pytest.importorskip('rclpy')
 from dftc_ros.core.errors import DftcError  # noqa: E402, I100
 from dftc_ros.nodes import conversions as conv  # noqa: E402
 from dftc_ros.nodes import qos  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneForcesWriter, SceneRows  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneStateReader  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from node_scenes import diagnostics_values, leave_out_scene, Recorder  # noqa: E402
@@ -73,10 +75,10 @@ def test_dense_points_flow_only_while_subscribed(ros, tmp_path, node_cache):
     assert left.counts['dense_published'] == published == counters.dense_updates[0]
 
 
-def test_surface_markers_flow_only_while_subscribed_at_most_every_marker_period(
+def test_surface_markers_flow_only_while_subscribed_at_marker_rate(
         ros, tmp_path, node_cache):
     physics = start_physics(ros, write_scene(tmp_path, two_blobs_scene()), node_cache,
-                            real_time_factor=0.0, marker_period=0.1)
+                            real_time_factor=0.0, marker_rate=10.0)
     assert ros.spin_until(lambda: physics.world.step_index >= 20, timeout_sec=20.0)
     left, right = physics.objects
     assert left.counts['markers_published'] == right.counts['markers_published'] == 0
@@ -95,8 +97,8 @@ def test_surface_markers_flow_only_while_subscribed_at_most_every_marker_period(
     assert np.isfinite(corners).all()
     coarse = physics.world.coarse_positions(1)
     assert np.all(corners.min(axis=0) >= coarse.min(axis=0) - 1e-9)
-    # throttled: three more markers took at least about two marker periods, while the
-    # physics ran hundreds of steps
+    # at 10 Hz: three more markers took at least about two periods, while the physics ran
+    # hundreds of steps
     assert elapsed > 0.15
     assert right.counts['markers_published'] < physics.world.step_index / 10
     assert left.counts['markers_published'] == 0  # nobody listens to the left blob
@@ -105,9 +107,10 @@ def test_surface_markers_flow_only_while_subscribed_at_most_every_marker_period(
 def test_publish_dense_always_and_never_override_the_subscription_rule(ros, tmp_path,
                                                                        node_cache):
     physics = start_physics(ros, write_scene(tmp_path, two_blobs_scene()), node_cache,
-                            real_time_factor=0.0, publish_dense='always')
-    assert ros.spin_until(lambda: physics.world.step_index >= 10, timeout_sec=20.0)
-    assert min(physics.world.counters.dense_updates) >= 9
+                            real_time_factor=0.0, publish_dense='always', dense_rate=50.0)
+    assert ros.spin_until(lambda: min(physics.world.counters.dense_updates) >= 5, 20.0)
+    # at its own rate, not every step: nobody listens, the physics runs far faster
+    assert physics.world.step_index > 2 * max(physics.world.counters.dense_updates)
     client = ros.node('dense_policy_client')
     result, = set_remote_parameters(ros, client, 'physics_node',
                                     [Parameter('publish_dense', value='never')])
@@ -154,64 +157,95 @@ def test_rigid_and_static_objects_run_no_fem_and_report_it(ros, tmp_path, node_c
 
 
 class FakeCollision:
-    """Answers the physics node's coarse states as a collision node would, on request."""
+    """Answers the physics node's scene states as a collision node would, on request."""
 
-    def __init__(self, ros, names, force_per_vertex):
+    def __init__(self, ros, physics, force_per_vertex):
         self.node = ros.node('fake_collision')
         self.answering = True
+        self.rows = physics.rows
+        self.names = [physics.objects[i].name for i in self.rows.indices]
         self.force_per_vertex = {name: np.asarray(f, dtype=float)
                                  for name, f in force_per_vertex.items()}
-        self.stamps = {name: [] for name in names}
-        self.publishers = {}
-        for name in names:
-            self.publishers[name] = self.node.create_publisher(
-                PointCloud2, f'{name}/contact_forces', qos.state_qos())
-            self.node.create_subscription(
-                PointCloud2, f'{name}/coarse_state',
-                lambda message, name=name: self._answer(name, message), qos.state_qos())
+        self.stamps = []
+        self.reader = SceneStateReader(self.rows)
+        self.writer = SceneForcesWriter(self.rows, 'world')
+        self.publisher = self.node.create_publisher(PointCloud2, 'scene_forces',
+                                                    qos.state_qos())
+        self.node.create_subscription(PointCloud2, 'scene_state', self._answer,
+                                      qos.state_qos(), raw=True)
 
-    def _answer(self, name, message):
-        stamp = conv.time_to_nanoseconds(message.header.stamp)
-        self.stamps[name].append(stamp)
+    def _answer(self, data):
+        stamp, _, positions, _ = self.reader.parse(data)
+        self.stamps.append(stamp)
         if not self.answering:
             return
-        positions, _ = conv.cloud_to_state(message)
-        forces = np.tile(self.force_per_vertex[name], (positions.shape[0], 1))
-        self.publishers[name].publish(conv.forces_to_cloud(positions, forces, message.header,
-                                                           dtype=np.float64))
+        forces = [None] * (max(self.rows.indices) + 1)
+        for index, name, p in zip(self.rows.indices, self.names, positions):
+            forces[index] = np.tile(self.force_per_vertex[name], (p.shape[0], 1))
+        self.publisher.publish(self.writer.serialize(stamp, forces))
 
 
-def test_lockstep_waits_for_each_answer_then_times_out_and_refuses_stale_forces(
-        ros, tmp_path, node_cache):
+def test_lockstep_waits_for_each_answer_then_notices_a_lost_collision_node(
+        ros, tmp_path, node_cache, capfd):
     physics = start_physics(ros, write_scene(tmp_path, two_blobs_scene()), node_cache,
                             mode='lockstep', real_time_factor=0.0, lockstep_timeout=60.0,
-                            stale_force_age=0.0025)
+                            stale_force_steps=2)
     ros.spin_for(0.5)
     assert physics.world.step_index == 0  # no collision node: it waits, stepping nothing
-    fake = FakeCollision(ros, ('left', 'right'), {'left': (0.0, 0.0, 0.02),
-                                                  'right': (0.0, 0.0, 0.0)})
+    assert physics._tick_timer.is_canceled()  # and polls nothing: answers start the steps
+    fake = FakeCollision(ros, physics, {'left': (0.0, 0.0, 0.02), 'right': (0.0, 0.0, 0.0)})
     assert ros.spin_until(lambda: physics.world.step_index >= 15, timeout_sec=30.0)
     fake.answering = False
     steps = physics.world.step_index
     ros.spin_for(0.3)
     assert physics.world.step_index == steps  # the unanswered state holds the loop
     assert physics.counters['lockstep_timeouts'] == 0
-    for name in ('left', 'right'):
-        stamps = fake.stamps[name]
-        assert stamps == [k * 1_000_000 for k in range(len(stamps))]  # each state once
+    assert fake.stamps == [k * 1_000_000 for k in range(len(fake.stamps))]  # each state once
     left, right = physics.objects
     assert left.counts['forces_applied'] == right.counts['forces_applied'] == steps
+    assert physics.counters['steps_with_forces'] == steps
     assert physics.world.coarse_velocities(0)[:, 2].mean() > 0.0  # pushed up by +z forces
     assert abs(physics.world.coarse_velocities(1)[:, 2].mean()) < 1e-9
     client = ros.node('timeout_client')
     result, = set_remote_parameters(ros, client, 'physics_node',
-                                    [Parameter('lockstep_timeout', value=0.02)])
+                                    [Parameter('lockstep_timeout', value=0.05)])
     assert result.successful, result.reason
-    assert ros.spin_until(lambda: physics.world.step_index >= steps + 6, timeout_sec=30.0)
-    assert physics.counters['lockstep_timeouts'] >= 6
-    # Forces answer state `steps - 1`: applied while at most 2.5 ms old, then refused.
+    # Lost after one timeout: logged once, counted, and the physics steps on by itself.
+    assert ros.spin_until(lambda: physics.world.step_index >= steps + 30, timeout_sec=30.0)
+    assert physics.counters['lockstep_timeouts'] == 1
+    assert physics.counters['collision_lost'] == 1
+    # Forces answer state `steps - 1`: applied while at most 2 steps old, then refused.
     assert left.counts['forces_applied'] == steps + 2
-    assert left.counts['stale_forces'] >= 4
+    assert left.counts['stale_forces'] >= 20
+    assert capfd.readouterr().err.count('collision node lost') == 1
+    # It answers again: counted, and lockstep resumes with fresh (0 steps old) forces.
+    fake.answering = True
+    assert ros.spin_until(lambda: physics.counters['collision_returned'] == 1, 30.0)
+    ros.spin_for(0.1)
+    applied, stale = left.counts['forces_applied'], left.counts['stale_forces']
+    assert ros.spin_until(lambda: left.counts['forces_applied'] >= applied + 20, 30.0)
+    assert left.counts['stale_forces'] == stale  # in lockstep again: every answer is fresh
+    assert physics.counters['collision_lost'] == 1
+    stats = physics.statistics()
+    # between an answer and the next step the held forces answer the previous state
+    assert stats['forces_age_steps'] <= 1 and stats['collision_lost_now'] is False
+
+
+def test_free_running_applies_forces_up_to_stale_force_steps_old(ros, tmp_path, node_cache):
+    # slow enough (one step per 20 ms of wall time) that the answer arrives within a step
+    physics = start_physics(ros, write_scene(tmp_path, two_blobs_scene()), node_cache,
+                            real_time_factor=0.05, stale_force_steps=3)
+    fake = FakeCollision(ros, physics, {'left': (0.0, 0.0, 0.01), 'right': (0.0, 0.0, 0.0)})
+    fake.answering = False
+    assert ros.spin_until(lambda: len(fake.stamps) >= 2, timeout_sec=30.0)
+    # answer exactly one state, then watch the physics use it for 3 more steps only
+    stamp = physics._stamp_ns
+    forces = [np.tile((0.0, 0.0, 0.01), (c, 1)) for c in physics.rows.counts]
+    fake.publisher.publish(fake.writer.serialize(stamp, forces))
+    left = physics.objects[0]
+    assert ros.spin_until(lambda: left.counts['stale_forces'] >= 5, timeout_sec=30.0)
+    assert left.counts['forces_applied'] == 4  # ages 0, 1, 2 and 3 steps
+    assert physics.counters['steps_with_forces'] == 4
 
 
 def test_real_time_factor_caps_the_pace(ros, tmp_path, node_cache):
@@ -223,13 +257,16 @@ def test_real_time_factor_caps_the_pace(ros, tmp_path, node_cache):
     assert 0.0 < physics.world.time - start_sim <= 0.2 * elapsed + 0.002
 
 
-def _nan_force_cloud(count, stamp_ns):
-    message = conv.forces_to_cloud(np.zeros((count, 3)), np.zeros((count, 3)),
-                                   conv.make_header('world', stamp_ns))
-    data = np.frombuffer(message.data, dtype=np.float32).copy()
-    data[4] = np.nan
-    message.data = data.tobytes()
-    return message
+def _scene_forces(physics, stamp_ns, poke=None):
+    """Return serialized scene forces (zeros) for ``physics``; ``poke``: (float index, value)."""
+    writer = SceneForcesWriter(physics.rows, 'world')
+    forces = [np.zeros((o.vertex_count, 3)) for o in physics.objects]
+    data = bytearray(writer.serialize(stamp_ns, forces))
+    if poke is not None:
+        offset = writer._writer.data_offset
+        view = np.frombuffer(data, dtype='<f8', offset=offset, count=4 * physics.rows.total)
+        view[poke[0]] = poke[1]
+    return bytes(data)
 
 
 def test_bad_input_messages_are_dropped_with_a_reason_and_the_node_goes_on(
@@ -237,9 +274,9 @@ def test_bad_input_messages_are_dropped_with_a_reason_and_the_node_goes_on(
     physics = start_physics(ros, write_scene(tmp_path, tool_scene()), node_cache,
                             real_time_factor=0.0)
     block, tool = physics.objects
-    count = block.vertex_count
+    total = physics.rows.total
     driver = ros.node('bad_driver')
-    forces = driver.create_publisher(PointCloud2, 'block/contact_forces', qos.state_qos())
+    forces = driver.create_publisher(PointCloud2, 'scene_forces', qos.state_qos())
     commands = driver.create_publisher(PoseStamped, 'tool/pose_command', qos.command_qos())
     assert ros.wait_for_subscribers(forces) and ros.wait_for_subscribers(commands)
     assert ros.spin_until(lambda: physics.world.step_index >= 5, timeout_sec=20.0)
@@ -251,17 +288,20 @@ def test_bad_input_messages_are_dropped_with_a_reason_and_the_node_goes_on(
         o.x, o.y, o.z, o.w = q
         return message
 
-    far_future = conv.make_header('world', 10 ** 15)
+    header = conv.make_header('world', 0)
+    other_scene = SceneForcesWriter(SceneRows([0, 1], [total - 3, 3]), 'world')
     bad = [
-        (forces, block.force_sub, _nan_force_cloud(count, 0), 'not finite'),
-        (forces, block.force_sub, conv.forces_to_cloud(np.zeros((5, 3)), np.zeros((5, 3)),
-                                                       conv.make_header('world', 0)),
+        (forces, physics.forces_sub, _scene_forces(physics, 0, poke=(5, np.nan)), 'not finite'),
+        (forces, physics.forces_sub, conv.arrays_to_cloud(
+            header, ('fx', 'fy', 'fz'), np.zeros((5, 3)), dtype=np.float64),
          'wrong number of points'),
-        (forces, block.force_sub, conv.points_to_cloud(np.zeros((count, 3)),
-                                                       conv.make_header('world', 0)),
+        (forces, physics.forces_sub, conv.arrays_to_cloud(
+            header, ('fx', 'fy', 'fz'), np.zeros((total, 3)), dtype=np.float64),
          'missing field'),
-        (forces, block.force_sub, conv.forces_to_cloud(np.zeros((count, 3)),
-                                                       np.zeros((count, 3)), far_future),
+        (forces, physics.forces_sub, other_scene.serialize(0, [np.zeros((total - 3, 3)),
+                                                               np.zeros((3, 3))]),
+         "differ from this node's scene"),
+        (forces, physics.forces_sub, _scene_forces(physics, 10 ** 15),
          'later than the current sim time'),
         (commands, tool.command_sub, pose(float('nan'), 0.0, 0.1), 'not finite'),
         (commands, tool.command_sub, pose(0.0, 0.0, 0.1, q=(0.0, 0.0, 0.0, 0.0)),
@@ -279,7 +319,7 @@ def test_bad_input_messages_are_dropped_with_a_reason_and_the_node_goes_on(
     assert physics.guard.internal_errors == 0
     assert block.counts['forces_applied'] == 0 and tool.counts['commands_received'] == 0
     log = capfd.readouterr().err
-    assert 'dropped a message on /block/contact_forces' in log and 'not finite' in log
+    assert 'dropped a message on /scene_forces' in log and 'not finite' in log
     assert 'dropped a message on /tool/pose_command' in log
     # A good command after all that is followed.
     states = Recorder()
@@ -312,9 +352,9 @@ def test_invalid_parameters_are_refused_and_the_node_keeps_running(ros, tmp_path
         assert reason in result.reason, (parameter.name, result.reason)
     assert physics.params['real_time_factor'] == 0.0 and physics.params['mode'] == 'free_running'
     result, = set_remote_parameters(ros, client, 'physics_node',
-                                    [Parameter('stale_force_age', value=1)])  # int -> float
+                                    [Parameter('lockstep_timeout', value=2)])  # int -> float
     assert result.successful, result.reason
-    assert physics.params['stale_force_age'] == 1.0
+    assert physics.params['lockstep_timeout'] == 2.0
     steps = physics.world.step_index
     assert ros.spin_until(lambda: physics.world.step_index > steps + 5, timeout_sec=20.0)
 

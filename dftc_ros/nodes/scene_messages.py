@@ -1,0 +1,144 @@
+"""The two messages our own nodes exchange per cycle: every object's state out, forces back.
+
+Between the physics and the collision node one ``sensor_msgs/PointCloud2`` per cycle carries
+the coarse state of *every* object that has a sphere tree (``scene_state``: fields
+``x y z vx vy vz`` FLOAT64 and ``object`` UINT32, the object's scene index, 56 bytes per
+vertex), and one carries the per-vertex contact forces back (``scene_forces``: ``fx fy fz``
+FLOAT64 and ``object`` UINT32, 32 bytes per vertex, stamped with the state it answers). The
+objects appear in scene order, each with all its coarse vertices, so the ``object`` column is
+the same in every message of a scene: a reader compares it with the one its own scene gives
+(one vectorized comparison) and refuses a message from a node running another scene.
+
+Both travel serialized (:mod:`dftc_ros.nodes.codec`): the writer fills one preallocated
+buffer, the reader views the received bytes with ``np.frombuffer``.
+"""
+
+from typing import List, Sequence, Tuple
+
+from dftc_ros.nodes.codec import CloudReader, CloudWriter
+from dftc_ros.nodes.codec import SCENE_FORCES_LAYOUT, SCENE_STATE_LAYOUT
+from dftc_ros.nodes.message_error import MessageError
+import numpy as np
+
+
+class SceneRows:
+    """Which objects ride in the scene messages and where their rows are.
+
+    indices: scene indices of the objects, ascending. counts: coarse vertices of each.
+    """
+
+    def __init__(self, indices: Sequence[int], counts: Sequence[int]):
+        self.indices = [int(i) for i in indices]
+        self.counts = [int(c) for c in counts]
+        if self.indices != sorted(set(self.indices)):
+            raise ValueError(f'object indices must be ascending and unique: {self.indices}')
+        ends = np.cumsum([0] + self.counts)
+        self.slices = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
+        self.total = int(ends[-1])
+        self.object_column = np.repeat(np.asarray(self.indices, dtype=np.int64),
+                                       np.asarray(self.counts, dtype=np.int64))
+
+    def describe(self) -> str:
+        """Return ``index:count`` per object, for error messages."""
+        return ', '.join(f'{i}:{c}' for i, c in zip(self.indices, self.counts))
+
+    def check_objects(self, column: np.ndarray, topic: str) -> None:
+        """Refuse a message whose ``object`` column is not this scene's."""
+        if column.shape == self.object_column.shape and np.array_equal(column,
+                                                                       self.object_column):
+            return
+        found, counts = np.unique(column, return_counts=True)
+        got = ', '.join(f'{i}:{c}' for i, c in zip(found.tolist(), counts.tolist()))
+        raise MessageError(topic, 'data.object', 'objects or vertex counts differ from this '
+                           "node's scene (is the other node running another scene?)",
+                           got or 'no points', f'object:vertices {self.describe()}')
+
+
+class SceneStateWriter:
+    """Serializes the coarse states of the objects of ``rows`` into one message."""
+
+    def __init__(self, rows: SceneRows, frame_id: str, topic: str = ''):
+        self.rows = rows
+        self._writer = CloudWriter(SCENE_STATE_LAYOUT, rows.total, frame_id, topic)
+        self._writer.set_index('object', rows.object_column)
+
+    @property
+    def frame_id(self) -> str:
+        """Return the frame written in every message."""
+        return self._writer.frame_id
+
+    def serialize(self, stamp_ns: int, positions: Sequence[np.ndarray],
+                  velocities: Sequence[np.ndarray]) -> bytes:
+        """Return the CDR bytes of one state.
+
+        positions / velocities: per *scene* object (scene order) (M, 3) float64 arrays; only
+        the objects of ``rows`` are read.
+        """
+        floats = self._writer.floats
+        for index, rows in zip(self.rows.indices, self.rows.slices):
+            floats[rows, 0:3] = positions[index]
+            floats[rows, 3:6] = velocities[index]
+        return self._writer.serialize(stamp_ns)
+
+
+class SceneStateReader:
+    """Checks and splits ``scene_state`` messages (see the module docstring)."""
+
+    def __init__(self, rows: SceneRows, topic: str = ''):
+        self.rows = rows
+        self.topic = topic
+        self._reader = CloudReader(SCENE_STATE_LAYOUT, rows.total, topic)
+
+    def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray], List[np.ndarray]]:
+        """Return ``(stamp_ns, frame_id, positions, velocities)``, one (M, 3) array per object.
+
+        Raises:
+            MessageError: on any defect (layout, count, objects, non-finite values).
+
+        """
+        stamp, frame, floats, column = self._reader.parse(data)
+        self.rows.check_objects(column, self.topic)
+        positions = [np.ascontiguousarray(floats[rows, 0:3]) for rows in self.rows.slices]
+        velocities = [np.ascontiguousarray(floats[rows, 3:6]) for rows in self.rows.slices]
+        return stamp, frame, positions, velocities
+
+
+class SceneForcesWriter:
+    """Serializes the contact forces of the objects of ``rows`` into one message."""
+
+    def __init__(self, rows: SceneRows, frame_id: str, topic: str = ''):
+        self.rows = rows
+        self._writer = CloudWriter(SCENE_FORCES_LAYOUT, rows.total, frame_id, topic)
+        self._writer.set_index('object', rows.object_column)
+
+    @property
+    def frame_id(self) -> str:
+        """Return the frame written in every message."""
+        return self._writer.frame_id
+
+    def serialize(self, stamp_ns: int, forces: Sequence[np.ndarray]) -> bytes:
+        """Return the CDR bytes of one answer; forces: per scene object (M, 3) newtons."""
+        floats = self._writer.floats
+        for index, rows in zip(self.rows.indices, self.rows.slices):
+            floats[rows, 0:3] = forces[index]
+        return self._writer.serialize(stamp_ns)
+
+
+class SceneForcesReader:
+    """Checks and splits ``scene_forces`` messages (see the module docstring)."""
+
+    def __init__(self, rows: SceneRows, topic: str = ''):
+        self.rows = rows
+        self.topic = topic
+        self._reader = CloudReader(SCENE_FORCES_LAYOUT, rows.total, topic)
+
+    def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray]]:
+        """Return ``(stamp_ns, frame_id, forces)``, one (M, 3) float64 array (N) per object.
+
+        Raises:
+            MessageError: on any defect (layout, count, objects, non-finite values).
+
+        """
+        stamp, frame, floats, column = self._reader.parse(data)
+        self.rows.check_objects(column, self.topic)
+        return stamp, frame, [np.ascontiguousarray(floats[rows]) for rows in self.rows.slices]

@@ -1,0 +1,124 @@
+"""The numpy CDR codec against rclpy's own serialization, and the scene messages."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dftc_ros.nodes import codec  # noqa: E402, I100
+from dftc_ros.nodes import conversions as conv  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneForcesReader, SceneForcesWriter  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneRows, SceneStateReader  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneStateWriter  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from sensor_msgs.msg import PointCloud2  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+def _fields(message):
+    return [(f.name, f.offset, f.datatype, f.count) for f in message.fields]
+
+
+@pytest.mark.parametrize('frame', ['world', 'w', 'abc', 'map_frame_long/x'])
+@pytest.mark.parametrize('count', [0, 1, 7])
+def test_written_state_equals_rclpy_serializing_the_message(frame, count):
+    rng = np.random.default_rng(count)
+    positions, velocities = rng.normal(size=(count, 3)), rng.normal(size=(count, 3))
+    writer = codec.CloudWriter(codec.STATE_LAYOUT, count, frame)
+    writer.floats[:, 0:3] = positions
+    writer.floats[:, 3:6] = velocities
+    data = writer.serialize(3_000_000_123)
+    reference = conv.state_to_cloud(positions, velocities, conv.make_header(frame, 3_000_000_123))
+    expected = serialize_message(reference)
+    assert len(data) == len(expected)
+    decoded = deserialize_message(data, PointCloud2)
+    assert decoded.header == reference.header and _fields(decoded) == _fields(reference)
+    assert (decoded.width, decoded.height, decoded.point_step, decoded.row_step) == (
+        reference.width, reference.height, reference.point_step, reference.row_step)
+    assert bytes(decoded.data) == bytes(reference.data) and decoded.is_dense
+    # and the reader takes what rclpy serialized
+    stamp, got_frame, floats, index = codec.CloudReader(codec.STATE_LAYOUT, count).parse(
+        expected)
+    assert stamp == 3_000_000_123 and got_frame == frame and index is None
+    np.testing.assert_array_equal(floats, np.hstack((positions, velocities)))
+
+
+def test_dense_float32_round_trip_and_no_nan_is_ever_written():
+    points = np.random.default_rng(2).random((1000, 3))
+    writer = codec.CloudWriter(codec.DENSE_LAYOUT, 1000, 'world', topic='/ring/dense_points')
+    writer.floats[:] = points
+    data = writer.serialize(5)
+    reference = conv.points_to_cloud(points, conv.make_header('world', 5))
+    decoded = deserialize_message(data, PointCloud2)
+    assert _fields(decoded) == _fields(reference) and decoded.header == reference.header
+    assert bytes(decoded.data) == bytes(reference.data)
+    _, _, floats, _ = codec.CloudReader(codec.DENSE_LAYOUT).parse(data)
+    np.testing.assert_array_equal(floats, points.astype(np.float32))
+    writer.floats[10, 1] = np.nan
+    with pytest.raises(conv.MessageError, match=r'/ring/dense_points: points\[10\]\.y'):
+        writer.serialize(6)
+
+
+def _bad(message):
+    return serialize_message(message)
+
+
+@pytest.mark.parametrize('data, reason', [
+    (b'\x00\x01', 'message too short'),
+    (b'\x01\x00\x00\x00' + bytes(40), 'not little-endian CDR'),
+    (_bad(conv.points_to_cloud(np.zeros((4, 3)), conv.make_header('world', 0))),
+     "missing field(s) ['vx']"),
+    (_bad(conv.state_to_cloud(np.zeros((3, 3)), np.zeros((3, 3)), conv.make_header('w', 0))),
+     'wrong number of points'),
+    (_bad(conv.state_to_cloud(np.zeros((4, 3)), np.zeros((4, 3)), conv.make_header('w', 0),
+                              dtype=np.float32)), "fields['x'].datatype"),
+    (_bad(conv.arrays_to_cloud(conv.make_header('w', 0), ('x', 'y', 'z', 'vx', 'vy', 'vz', 'q'),
+                               np.zeros((4, 7)), dtype=np.float64)), "unexpected field(s) ['q']"),
+    (_bad(conv.arrays_to_cloud(conv.make_header('w', 0), ('y', 'x', 'z', 'vx', 'vy', 'vz'),
+                               np.zeros((4, 6)), dtype=np.float64)), "fields['x'].offset"),
+])
+def test_reader_names_what_is_wrong(data, reason):
+    with pytest.raises(conv.MessageError) as error:
+        codec.CloudReader(codec.STATE_LAYOUT, 4, topic='/left/coarse_state').parse(data)
+    assert reason in str(error.value) and '/left/coarse_state' in str(error.value)
+
+
+def test_reader_refuses_truncated_non_finite_and_bad_stamps():
+    writer = codec.CloudWriter(codec.STATE_LAYOUT, 4, 'world')
+    good = writer.serialize(1)
+    reader = codec.CloudReader(codec.STATE_LAYOUT, 4)
+    reader.parse(good)
+    with pytest.raises(conv.MessageError, match='data length'):
+        reader.parse(good[:-9])
+    broken = bytearray(good)
+    start = len(good) - 1 - 4 * 48
+    broken[start + 8 * 9:start + 8 * 10] = np.array([np.nan]).tobytes()
+    with pytest.raises(conv.MessageError, match=r'data\[1\]\.vx: value is not finite'):
+        reader.parse(bytes(broken))
+    late = bytearray(good)
+    late[8:12] = (2_000_000_000).to_bytes(4, 'little')
+    with pytest.raises(conv.MessageError, match='nanosec'):
+        reader.parse(bytes(late))
+
+
+def test_scene_messages_carry_every_object_and_refuse_another_scene():
+    rows = SceneRows([0, 2], [3, 5])
+    positions = [np.full((3, 3), 1.0), None, np.full((5, 3), 2.0)]
+    velocities = [np.full((3, 3), -1.0), None, np.full((5, 3), -2.0)]
+    data = SceneStateWriter(rows, 'world').serialize(7, positions, velocities)
+    message = deserialize_message(data, PointCloud2)
+    assert [f.name for f in message.fields][-1] == 'object' and message.width == 8
+    stamp, frame, got_p, got_v = SceneStateReader(rows).parse(data)
+    assert (stamp, frame) == (7, 'world')
+    np.testing.assert_array_equal(got_p[1], positions[2])
+    np.testing.assert_array_equal(got_v[0], velocities[0])
+    with pytest.raises(conv.MessageError, match="differ from this node's scene"):
+        SceneStateReader(SceneRows([0, 2], [4, 4])).parse(data)
+    forces = [np.arange(9.0).reshape(3, 3), None, np.ones((5, 3))]
+    data = SceneForcesWriter(rows, 'world').serialize(9, forces)
+    stamp, _, got = SceneForcesReader(rows).parse(data)
+    assert stamp == 9
+    np.testing.assert_array_equal(got[0], forces[0])
+    np.testing.assert_array_equal(got[1], forces[2])
+    assert len(data) < len(SceneStateWriter(rows, 'world').serialize(7, positions, velocities))
