@@ -134,8 +134,9 @@ FORCE_LAYOUT = CloudLayout(('x', 'y', 'z', 'fx', 'fy', 'fz'), FLOAT64)
 DENSE_LAYOUT = CloudLayout(('x', 'y', 'z'), FLOAT32)
 #: Every tree object's coarse state in one message; ``object`` is the scene index.
 SCENE_STATE_LAYOUT = CloudLayout(('x', 'y', 'z', 'vx', 'vy', 'vz'), FLOAT64, ('object',))
-#: Every tree object's per-vertex forces (N) in one message; ``object`` is the scene index.
-SCENE_FORCES_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64, ('object',))
+#: Every tree object's per-vertex forces (N) in one message; ``object`` is the scene index,
+#: ``shard`` / ``shards`` say which of how many collision nodes answered (0 / 1 unsharded).
+SCENE_FORCES_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64, ('object', 'shard', 'shards'))
 
 
 class CloudWriter:
@@ -248,7 +249,7 @@ class CloudReader:
         Returns:
             ``(stamp_ns, frame_id, floats, index)``: floats (N, F) float64, C-contiguous and
             owning its memory (F float fields in layout order, all finite); index (N,) int64
-            of the first UINT32 field, or None when the layout has none.
+            of the UINT32 field ((N, I) for I of them), or None when the layout has none.
 
         Raises:
             MessageError: naming the first defect found.
@@ -297,7 +298,11 @@ class CloudReader:
         if layout.indices:
             words = np.frombuffer(data, dtype='<u4', count=width * layout.point_step // 4,
                                   offset=end).reshape(width, -1)
-            index = words[:, layout.fields[len(layout.floats)][1] // 4].astype(np.int64)
+            first = len(layout.floats)
+            columns = [layout.fields[first + k][1] // 4 for k in range(len(layout.indices))]
+            index = words[:, columns].astype(np.int64)
+            if index.shape[1] == 1:
+                index = index[:, 0]
         return stamp, frame, floats, index
 
     def _explain(self, data: bytes, start: int, width: int) -> None:

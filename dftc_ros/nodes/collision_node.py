@@ -37,7 +37,8 @@ from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_n
 from dftc_ros.nodes.node_support import take_pending, Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
 from dftc_ros.nodes.parameters import DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
-from dftc_ros.nodes.scene_messages import SceneForcesWriter, SceneRows, SceneStateReader
+from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesWriter, SceneRows
+from dftc_ros.nodes.scene_messages import SceneStateReader
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
@@ -50,7 +51,25 @@ from visualization_msgs.msg import MarkerArray
 STARTUP_PARAMETERS = (
     SCENE,
     CACHE_DIR,
+    ParameterSpec(
+        'shard', [0, 1],
+        "[k, n]: this node answers pairs k, k + n, k + 2n ... of the scene's pair list; n "
+        'collision nodes with k = 0 .. n-1 split the pairs and the physics node sums their '
+        'answers', minimum=0, maximum=MAX_SHARDS, read_only=True,
+        constraints='two integers, 0 <= k < n'),
 )
+
+
+def check_shard(values) -> Optional[str]:
+    """Cross-field validator: ``shard`` is ``[k, n]`` with ``0 <= k < n``."""
+    shard = values.get('shard')
+    if shard is None:
+        return None
+    if len(shard) != 2 or not 0 <= shard[0] < shard[1] <= MAX_SHARDS:
+        return (f"parameter 'shard': {list(shard)!r} is not [k, n] with 0 <= k < n <= "
+                f'{MAX_SHARDS}')
+    return None
+
 
 #: Parameters whose defaults come from the scene's ``collision`` section (see
 #: :func:`query_parameters`); the values here are those of the shipped default scene.
@@ -143,11 +162,19 @@ class CollisionNode(Node):
         started = time.perf_counter()
         log = self.get_logger()
         self.guard = InputGuard(log)
-        startup = declare_parameters(self, STARTUP_PARAMETERS)
+        startup = declare_parameters(self, STARTUP_PARAMETERS, (check_shard,))
         self.scene = load_node_scene(startup['scene'])
         self.params = declare_parameters(self, query_parameters(self.scene), (check_frame_id,),
                                          self._on_parameters)
-        self.plan = plan_scene(self.scene)
+        self.shard, self.shards = (int(v) for v in startup['shard'])
+        full = plan_scene(self.scene)
+        # A shard keeps every tree object (the scene messages carry them all) but only its
+        # own pairs: pair i belongs to shard i mod n.
+        self.plan = replace(full, pairs=tuple(pair for i, pair in enumerate(full.pairs)
+                                              if i % self.shards == self.shard))
+        if self.shards > 1:
+            log.info(f'shard {self.shard} of {self.shards}: {len(self.plan.pairs)} of '
+                     f'{len(full.pairs)} pairs')
         log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
                  f'objects')
         for line in self.plan.describe():
@@ -340,7 +367,8 @@ class CollisionNode(Node):
                 writer = self._forces_writer
                 if writer is None or writer.frame_id != params['frame_id']:
                     writer = self._forces_writer = SceneForcesWriter(
-                        self.rows, params['frame_id'], self.forces_pub.topic_name)
+                        self.rows, params['frame_id'], self.forces_pub.topic_name,
+                        self.shard, self.shards)
                 self.forces_pub.publish(writer.serialize(stamp, forces))
             answered = time.monotonic()
             header = None
@@ -419,7 +447,7 @@ class CollisionNode(Node):
             'time_jumps': self.counters['time_jumps'],
             'states_superseded': self.counters['states_superseded'],
             'steps_unanswered': self.counters['steps_unanswered'],
-            'direct': self._direct,
+            'direct': self._direct, 'shard': self.shard, 'shards': self.shards,
             'publish_errors': self.counters['publish_errors'],
             'dropped_messages': self.guard.total,
             'internal_errors': self.guard.internal_errors}
@@ -439,7 +467,9 @@ class CollisionNode(Node):
         missed = self.world.counters.deadline_missed
         statuses = [conv.diagnostic_status(
             'dftc collision', values, level=1 if missed or self.guard.total else 0,
-            message=self._budget_text(), hardware_id=self.get_fully_qualified_name())]
+            message=self._budget_text() + (f'; shard {self.shard} of {self.shards}'
+                                           if self.shards > 1 else ''),
+            hardware_id=self.get_fully_qualified_name())]
         for name, counts in zip(self._pair_names, self._pair_counts):
             statuses.append(conv.diagnostic_status(f'dftc collision: {name}', counts,
                                                    message='pair', hardware_id=name))

@@ -36,7 +36,7 @@ from collections import OrderedDict
 import copy
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import codec
@@ -50,7 +50,8 @@ from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, declare_parameters, DIAGNOSTICS_PERIOD
 from dftc_ros.nodes.parameters import ParameterSpec, SCENE
-from dftc_ros.nodes.scene_messages import SceneForcesReader, SceneRows, SceneStateWriter
+from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesReader, SceneRows
+from dftc_ros.nodes.scene_messages import SceneStateWriter
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
@@ -197,7 +198,10 @@ class PhysicsNode(Node):
         self.step_wall = Timings(self.params['statistics_window'])
         self._published_at: 'OrderedDict[int, float]' = OrderedDict()
         self._local = None  # the collision node called directly (simulation executable)
-        self._forces: Optional[List[Optional[np.ndarray]]] = None
+        #: newest answer of each collision shard: shard -> (stamp ns, forces by scene index)
+        self._shard_answers: Dict[int, Tuple[int, List[Optional[np.ndarray]]]] = {}
+        self._shard_count = 1
+        #: oldest stamp among the held answers (None before any)
         self._force_stamp_ns: Optional[int] = None
         self._lost = False
         self._lost_since = 0.0
@@ -313,10 +317,15 @@ class PhysicsNode(Node):
                 event_callbacks=PublisherEventCallbacks(
                     matched=lambda info: self._guarded(self._on_connection_changed)))
         if self._awaited and not self._direct:
+            # Several collision shards publish on one topic: the reader keeps one sample per
+            # shard (the writers share one keyless instance, so depth 1 would let one shard's
+            # answer overwrite another's before it is taken). The newest of each wins below.
+            answers = qos.state_qos()
+            answers.depth = MAX_SHARDS
             self.forces_sub = self.create_subscription(
                 PointCloud2, topics.SCENE_FORCES, lambda data: self._guarded(self._on_forces,
                                                                              data),
-                qos.state_qos(), raw=True,
+                answers, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
                     matched=lambda info: self._guarded(self._on_connection_changed)))
             self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
@@ -428,7 +437,7 @@ class PhysicsNode(Node):
         """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
         topic = self.forces_sub.topic_name
         try:
-            stamp, frame, forces = self._forces_reader.parse(data)
+            stamp, frame, forces, shard, shards = self._forces_reader.parse(data)
             if frame != self.params['frame_id']:
                 raise conv.MessageError(topic, 'header.frame_id', 'forces in another frame',
                                         frame, repr(self.params['frame_id']))
@@ -439,26 +448,36 @@ class PhysicsNode(Node):
             self.guard.drop(topic, f'answers a state at {stamp * 1e-9:.6f} s, later than the '
                             f'current sim time {self._stamp_ns * 1e-9:.6f} s')
             return None
-        if self._force_stamp_ns is not None and stamp < self._force_stamp_ns:
+        held = self._shard_answers.get(shard)
+        if held is not None and stamp < held[0] and shards == self._shard_count:
             self.guard.drop(topic, f'older ({stamp * 1e-9:.6f} s) than the forces already held '
-                            f'({self._force_stamp_ns * 1e-9:.6f} s)')
+                            f'({held[0] * 1e-9:.6f} s) from shard {shard} of {shards}')
             return None
         by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
         for index, values in zip(self.rows.indices, forces):
             by_index[index] = values
-        self._keep_answer(stamp, by_index)
+        self._keep_answer(stamp, by_index, shard, shards)
         return stamp
 
-    def _keep_answer(self, stamp: int, forces: List[Optional[np.ndarray]]) -> None:
-        """Hold the forces answering the state at ``stamp`` (ns); note latency and liveness."""
+    def _keep_answer(self, stamp: int, forces: List[Optional[np.ndarray]], shard: int = 0,
+                     shards: int = 1) -> None:
+        """Hold the forces of ``shard`` answering the state at ``stamp`` (ns).
+
+        Notes the latency once every shard answered that state, and the liveness.
+        """
         now = time.monotonic()
-        repeated = stamp == self._force_stamp_ns
-        self._force_stamp_ns = stamp
-        self._forces = forces
+        if shards != self._shard_count:
+            self.get_logger().info(f'contact forces now come from {shards} collision node '
+                                   f'shard(s) (was {self._shard_count}); summing them')
+            self._shard_count = shards
+            self._shard_answers = {k: v for k, v in self._shard_answers.items() if k < shards}
+        was_answered = self._answered(stamp)
+        self._shard_answers[shard] = (stamp, forces)
+        self._force_stamp_ns = min(s for s, _ in self._shard_answers.values())
         self._last_answer_wall = now
         for o in self._awaited:
             o.counts['forces_received'] += 1
-        if not repeated:
+        if not was_answered and self._answered(stamp):
             published = self._published_at.get(stamp)
             if published is not None:
                 self.latency.add(now - published)
@@ -583,35 +602,52 @@ class PhysicsNode(Node):
         return True
 
     def _answered(self, stamp_ns: int) -> bool:
-        return not self._awaited or self._force_stamp_ns == stamp_ns
+        """Whether every collision shard has answered the state at ``stamp_ns``."""
+        if not self._awaited:
+            return True
+        answers = self._shard_answers
+        return len(answers) == self._shard_count and all(
+            stamp == stamp_ns for stamp, _ in answers.values())
 
     def _forces_for_step(self) -> List[Optional[np.ndarray]]:
+        """Sum the fresh answers of every shard (each at most stale_force_steps old)."""
         forces: List[Optional[np.ndarray]] = [None] * len(self.objects)
         if not self._awaited:
             return forces
-        if self._forces is None:
+        if not self._shard_answers:
             self.counters['steps_without_answer'] += 1
             return forces
-        age = (self._stamp_ns - self._force_stamp_ns) // self._dt_ns
         limit = self.params['stale_force_steps']
-        if age > limit:
+        fresh, stale_stamp = [], None
+        for stamp, answer in self._shard_answers.values():
+            if (self._stamp_ns - stamp) // self._dt_ns <= limit:
+                fresh.append(answer)
+            else:
+                stale_stamp = stamp if stale_stamp is None else min(stale_stamp, stamp)
+        if stale_stamp is not None:
             self.counters['steps_with_stale_forces'] += 1
             for o in self._awaited:
                 o.counts['stale_forces'] += 1
+            age = (self._stamp_ns - stale_stamp) // self._dt_ns
             self.get_logger().warning(
-                f'contact forces answer the state at {self._force_stamp_ns * 1e-9:.6f} s, '
-                f'{age} steps before the current one (limit stale_force_steps {limit}): not '
-                'applied', throttle_duration_sec=2.0)
+                f'contact forces answer the state at {stale_stamp * 1e-9:.6f} s, {age} steps '
+                f'before the current one (limit stale_force_steps {limit}): not applied',
+                throttle_duration_sec=2.0)
+        if not fresh:
             return forces
-        self.counters['steps_with_forces'] += 1
+        if len(fresh) == self._shard_count:
+            self.counters['steps_with_forces'] += 1
         for o in self._awaited:
+            parts = [answer[o.index] for answer in fresh if answer[o.index] is not None]
+            if not parts:
+                continue
             o.counts['forces_applied'] += 1
-            forces[o.index] = self._forces[o.index]
+            forces[o.index] = parts[0] if len(parts) == 1 else np.sum(parts, axis=0)
         return forces
 
     def _step(self) -> None:
         started = time.perf_counter()
-        if self._local is not None and self._force_stamp_ns != self._stamp_ns:
+        if self._local is not None and not self._answered(self._stamp_ns):
             self._answer_locally()  # state k answered right before stepping to k+1
         report = self.world.step(self._forces_for_step())
         for event in report.events:
@@ -744,6 +780,7 @@ class PhysicsNode(Node):
                                               / self.counters['steps'])
         values['direct'] = self._local is not None
         values['collision_lost_now'] = self._lost
+        values['collision_shards'] = self._shard_count
         if self._force_stamp_ns is not None:
             values['forces_age_steps'] = (self._stamp_ns - self._force_stamp_ns) // self._dt_ns
         values['dropped_messages'] = self.guard.total

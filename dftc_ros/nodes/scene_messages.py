@@ -4,7 +4,9 @@ Between the physics and the collision node one ``sensor_msgs/PointCloud2`` per c
 the coarse state of *every* object that has a sphere tree (``scene_state``: fields
 ``x y z vx vy vz`` FLOAT64 and ``object`` UINT32, the object's scene index, 56 bytes per
 vertex), and one carries the per-vertex contact forces back (``scene_forces``: ``fx fy fz``
-FLOAT64 and ``object`` UINT32, 32 bytes per vertex, stamped with the state it answers). The
+FLOAT64, then ``object``, ``shard`` and ``shards`` UINT32, 40 bytes per vertex, stamped with
+the state it answers; when n collision nodes split the pairs, ``shard`` k of ``shards`` n
+says which one answered, and the physics node sums the n answers). The
 objects appear in scene order, each with all its coarse vertices, so the ``object`` column is
 the same in every message of a scene: a reader compares it with the one its own scene gives
 (one vectorized comparison) and refuses a message from a node running another scene.
@@ -19,6 +21,9 @@ from dftc_ros.nodes.codec import CloudReader, CloudWriter
 from dftc_ros.nodes.codec import SCENE_FORCES_LAYOUT, SCENE_STATE_LAYOUT
 from dftc_ros.nodes.message_error import MessageError
 import numpy as np
+
+#: Most collision nodes that may split the pairs of one scene.
+MAX_SHARDS = 64
 
 
 class SceneRows:
@@ -104,12 +109,18 @@ class SceneStateReader:
 
 
 class SceneForcesWriter:
-    """Serializes the contact forces of the objects of ``rows`` into one message."""
+    """Serializes the contact forces of the objects of ``rows`` into one message.
 
-    def __init__(self, rows: SceneRows, frame_id: str, topic: str = ''):
+    shard, shards: this answer is from collision node ``shard`` (0-based) of ``shards``.
+    """
+
+    def __init__(self, rows: SceneRows, frame_id: str, topic: str = '', shard: int = 0,
+                 shards: int = 1):
         self.rows = rows
         self._writer = CloudWriter(SCENE_FORCES_LAYOUT, rows.total, frame_id, topic)
         self._writer.set_index('object', rows.object_column)
+        self._writer.set_index('shard', np.full(rows.total, int(shard)))
+        self._writer.set_index('shards', np.full(rows.total, int(shards)))
 
     @property
     def frame_id(self) -> str:
@@ -132,13 +143,22 @@ class SceneForcesReader:
         self.topic = topic
         self._reader = CloudReader(SCENE_FORCES_LAYOUT, rows.total, topic)
 
-    def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray]]:
-        """Return ``(stamp_ns, frame_id, forces)``, one (M, 3) float64 array (N) per object.
+    def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray], int, int]:
+        """Return ``(stamp_ns, frame_id, forces, shard, shards)``.
+
+        forces: one (M, 3) float64 array (N) per object of ``rows``; shard / shards: which of
+        how many collision nodes answered.
 
         Raises:
-            MessageError: on any defect (layout, count, objects, non-finite values).
+            MessageError: on any defect (layout, count, objects, shard, non-finite values).
 
         """
-        stamp, frame, floats, column = self._reader.parse(data)
-        self.rows.check_objects(column, self.topic)
-        return stamp, frame, [np.ascontiguousarray(floats[rows]) for rows in self.rows.slices]
+        stamp, frame, floats, columns = self._reader.parse(data)
+        self.rows.check_objects(columns[:, 0], self.topic)
+        shard, shards = (int(columns[0, 1]), int(columns[0, 2])) if len(columns) else (0, 1)
+        if not (0 <= shard < shards <= MAX_SHARDS) or not (
+                np.all(columns[:, 1] == shard) and np.all(columns[:, 2] == shards)):
+            raise MessageError(self.topic, 'data.shard', 'malformed shard columns',
+                               (shard, shards), f'one shard k < n <= {MAX_SHARDS} per message')
+        return (stamp, frame, [np.ascontiguousarray(floats[rows]) for rows in self.rows.slices],
+                shard, shards)

@@ -116,9 +116,22 @@ def test_scene_messages_carry_every_object_and_refuse_another_scene():
     with pytest.raises(conv.MessageError, match="differ from this node's scene"):
         SceneStateReader(SceneRows([0, 2], [4, 4])).parse(data)
     forces = [np.arange(9.0).reshape(3, 3), None, np.ones((5, 3))]
-    data = SceneForcesWriter(rows, 'world').serialize(9, forces)
-    stamp, _, got = SceneForcesReader(rows).parse(data)
-    assert stamp == 9
+    data = SceneForcesWriter(rows, 'world', shard=1, shards=3).serialize(9, forces)
+    stamp, _, got, shard, shards = SceneForcesReader(rows).parse(data)
+    assert (stamp, shard, shards) == (9, 1, 3)
     np.testing.assert_array_equal(got[0], forces[0])
     np.testing.assert_array_equal(got[1], forces[2])
     assert len(data) < len(SceneStateWriter(rows, 'world').serialize(7, positions, velocities))
+
+
+def test_forces_with_inconsistent_shard_columns_are_refused():
+    rows = SceneRows([0], [4])
+    writer = SceneForcesWriter(rows, 'world', shard=0, shards=2)
+    data = bytearray(writer.serialize(1, [np.zeros((4, 3))]))
+    start = len(data) - 1 - 40 * 4
+    data[start + 40 + 28:start + 40 + 32] = (1).to_bytes(4, 'little')  # row 1: shard 1
+    with pytest.raises(conv.MessageError, match='malformed shard columns'):
+        SceneForcesReader(rows).parse(bytes(data))
+    bad = SceneForcesWriter(rows, 'world', shard=2, shards=2).serialize(1, [np.zeros((4, 3))])
+    with pytest.raises(conv.MessageError, match='data.shard'):
+        SceneForcesReader(rows).parse(bad)

@@ -15,7 +15,7 @@ from dftc_ros.nodes.scene_messages import SceneStateWriter  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from node_scenes import diagnostics_values, leave_out_scene, Recorder  # noqa: E402
+from node_scenes import blob, diagnostics_values, leave_out_scene, Recorder  # noqa: E402
 from node_scenes import set_remote_parameters, start_collision, start_physics  # noqa: E402
 from node_scenes import tool_scene, two_blobs_scene, write_scene  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -271,3 +271,58 @@ def test_free_running_loop_applies_the_newest_answers(ros, tmp_path, node_cache)
     assert collision.world.counters.pairs_traversed > 0
     assert physics.guard.internal_errors == collision.guard.internal_errors == 0
     assert physics.counters['lockstep_timeouts'] == 0
+
+
+def _three_blobs_scene():
+    scene = two_blobs_scene()
+    scene['name'] = 'test_three_blobs'
+    left, right = scene['objects']
+    left['pose']['position'][0] = -0.064
+    right['pose']['position'][0] = 0.064
+    scene['objects'] = [left, blob('middle', (0.0, 0.0, 0.0), seed=3), right]
+    scene['collision']['pairs'] = [['left', 'middle'], ['middle', 'right']]
+    return scene
+
+
+def test_two_shards_split_the_pairs_and_the_physics_sums_their_answers(
+        ros, tmp_path, node_cache):
+    from dataclasses import replace
+
+    from dftc_ros.core.world import CollisionWorld, PhysicsWorld, plan_scene, prepare_scene
+    from dftc_ros.nodes.collision_node import CollisionNode
+
+    path = write_scene(tmp_path, _three_blobs_scene())
+    shards = []
+    for k in range(2):
+        values = {'scene': str(path), 'cache_dir': node_cache, 'shard': [k, 2]}
+        shards.append(ros.add(CollisionNode(
+            f'collision_shard_{k}', context=ros.context,
+            parameter_overrides=[Parameter(n, value=v) for n, v in values.items()])))
+    assert [s.plan.pairs for s in shards] == [((0, 1),), ((1, 2),)]
+    steps = 60
+    physics = start_physics(ros, path, node_cache, mode='lockstep', real_time_factor=0.0)
+    assert ros.spin_until(lambda: physics.world.step_index >= steps, timeout_sec=120.0)
+    assert physics.counters['lockstep_timeouts'] == 0 and physics._shard_count == 2
+    assert all(s.counters['queries'] >= steps for s in shards)
+    assert physics.counters['steps_with_forces'] == physics.world.step_index
+    # The same loop without ROS: the two shards' answers summed before each step.
+    scene = load_scene(path)
+    cache = PreparedCache(f'{node_cache}/prepared')
+    plan = plan_scene(scene)
+    prepared = prepare_scene(scene, cache, plan)
+    worlds = [CollisionWorld(scene, prepared, replace(plan, pairs=s.plan.pairs))
+              for s in shards]
+    reference = PhysicsWorld(scene, prepared, plan)
+    budget = Budget.tests(scene.collision.test_budget)
+    middle_pushed = 0
+    for _ in range(steps):
+        positions, velocities = reference.coarse_states()
+        answers = [w.answer(positions, velocities, budget) for w in worlds]
+        forces = [answers[0].objects[i].forces + answers[1].objects[i].forces
+                  for i in range(3)]
+        middle_pushed += all(np.abs(a.objects[1].forces).sum() > 0 for a in answers)
+        reference.step(forces)
+    assert middle_pushed > 3  # the middle blob felt both shards' contacts at once
+    for index in range(3):
+        np.testing.assert_allclose(physics.world.coarse_positions(index),
+                                   reference.coarse_positions(index), rtol=0.0, atol=1e-9)

@@ -12,6 +12,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 from dftc_ros.core.errors import DftcError  # noqa: E402, I100
+from dftc_ros.nodes import codec  # noqa: E402
 from dftc_ros.nodes import conversions as conv  # noqa: E402
 from dftc_ros.nodes import qos  # noqa: E402
 from dftc_ros.nodes.scene_messages import SceneForcesWriter, SceneRows  # noqa: E402
@@ -264,7 +265,8 @@ def _scene_forces(physics, stamp_ns, poke=None):
     data = bytearray(writer.serialize(stamp_ns, forces))
     if poke is not None:
         offset = writer._writer.data_offset
-        view = np.frombuffer(data, dtype='<f8', offset=offset, count=4 * physics.rows.total)
+        stride = codec.SCENE_FORCES_LAYOUT.stride
+        view = np.frombuffer(data, dtype='<f8', offset=offset, count=stride * physics.rows.total)
         view[poke[0]] = poke[1]
     return bytes(data)
 
@@ -381,3 +383,24 @@ def test_lockstep_with_nothing_to_wait_for_steps_freely(ros, tmp_path, node_cach
     assert ros.spin_until(lambda: physics.world.step_index >= 20, timeout_sec=20.0)
     assert physics.counters['lockstep_timeouts'] == 0
     assert [o.applies_forces for o in physics.objects] == [False, False]
+
+
+def test_poses_go_out_at_pose_rate_from_the_newest_state_not_every_step(
+        ros, tmp_path, node_cache):
+    physics = start_physics(ros, write_scene(tmp_path, tool_scene()), node_cache,
+                            real_time_factor=0.0, pose_rate=20.0)
+    block, tool = physics.objects
+    listener = ros.node('pose_listener')
+    poses = Recorder()
+    listener.create_subscription(PoseStamped, 'tool/pose', poses, qos.state_qos())
+    assert ros.spin_until(lambda: len(poses) >= 2, timeout_sec=20.0)
+    steps, count, started = physics.world.step_index, len(poses), time.monotonic()
+    ros.spin_for(1.0)
+    elapsed = time.monotonic() - started
+    sent = len(poses) - count
+    assert 5 <= sent <= 20.0 * elapsed + 3  # about 20 Hz
+    assert physics.world.step_index - steps > 2 * sent  # the physics ran far more steps
+    stamp = conv.time_to_nanoseconds(poses.last.header.stamp)
+    assert 0 < stamp <= physics.world.step_index * 1_000_000
+    assert block.counts['poses_published'] == 0  # nobody listens to the block's pose
+    assert physics._listener_timers['marker'].is_canceled()  # no marker listener: no timer
