@@ -1,7 +1,7 @@
 """``dftc bench loop``: what the closed loop costs, end to end, through the ROS nodes.
 
-Cycle times through ROS are wall time over the timed cycles divided by their number (every
-executor round, timer and publication included); the core's is the median cycle.
+Cycle times are wall time over the timed cycles divided by their number (through ROS every
+executor round, timer and publication included), the core's measured the same way.
 
 Sections (``--sections``, all by default), each measured side by side in one run:
 
@@ -148,8 +148,11 @@ def core_cycle_ms(scene_path: Path, steps: int, warmup: int, cache_dir: str) -> 
     simulation.warm_up()
     for _ in range(warmup):
         simulation.cycle()
+    start = time.perf_counter()
     times = [simulation.cycle().wall_s for _ in range(steps)]
-    return {'cycle_ms': _median_ms(times)}
+    # the same measure as through ROS (wall time / cycles); the median for reference
+    return {'cycle_ms': 1e3 * (time.perf_counter() - start) / steps,
+            'median_ms': _median_ms(times)}
 
 
 def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, cache_dir: str,
@@ -270,7 +273,6 @@ class _Load:
         from dftc_ros.nodes import conversions as conv
         from dftc_ros.nodes import qos
         from geometry_msgs.msg import PoseStamped
-        from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import PointCloud2
 
         scene = load_scene(scene_path)
@@ -296,8 +298,6 @@ class _Load:
                                                     qos.command_qos())
         self.sent = 0
         self.node.create_timer(0.001, self._send)
-        self.executor = SingleThreadedExecutor(context=ros.context)
-        self.executor.add_node(self.node)
 
     def _count(self, data) -> None:
         self.received += 1
@@ -307,7 +307,6 @@ class _Load:
         self.sent += 1
 
     def close(self) -> None:
-        self.executor.shutdown()
         self.node.destroy_node()
 
 
@@ -321,6 +320,8 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
               'statistics_window': max(10, steps)}
     node, executor, latest, arrivals = _diagnostics_listener(ros, 'bench_two_process')
     load = _Load(ros, scene_path) if loaded else None
+    if load is not None:
+        executor.add_node(load.node)  # one executor: it sleeps until a timer or a message
     collision = _Process('dftc_ros.nodes.collision_node', common, log_dir)
     physics = None
     try:
@@ -336,9 +337,7 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
         for target in (warmup, warmup + steps):
             deadline = time.monotonic() + START_TIMEOUT_S
             while step_now() < target:
-                executor.spin_once(timeout_sec=0.0 if load else 0.1)
-                if load is not None:
-                    load.executor.spin_once(timeout_sec=0.001)
+                executor.spin_once(timeout_sec=0.1)
                 if time.monotonic() > deadline or physics.process.poll() is not None:
                     raise DftcError(f'two-process loop stalled at step {step_now()}:\n'
                                     f'{physics.log()}')
@@ -362,9 +361,9 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
         for process in (physics, collision):
             if process is not None:
                 process.stop()
+        executor.shutdown()
         if load is not None:
             load.close()
-        executor.shutdown()
         node.destroy_node()
 
 
