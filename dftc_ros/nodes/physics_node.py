@@ -41,6 +41,7 @@ from typing import Dict, List, Optional, Tuple
 from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import codec
 from dftc_ros.nodes import conversions as conv
+from dftc_ros.nodes import physics_listeners as listeners
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
@@ -373,11 +374,11 @@ class PhysicsNode(Node):
             self.params['diagnostics_period'], lambda: self._guarded(self.publish_diagnostics))
         self._listener_timers = {
             'dense': self.create_timer(1.0 / self.params['dense_rate'],
-                                       lambda: self._guarded(self._publish_dense)),
+                                       lambda: self._guarded(listeners.publish_dense, self)),
             'pose': self.create_timer(1.0 / self.params['pose_rate'],
-                                      lambda: self._guarded(self._publish_poses)),
+                                      lambda: self._guarded(listeners.publish_poses, self)),
             'marker': self.create_timer(1.0 / self.params['marker_rate'],
-                                        lambda: self._guarded(self._publish_markers))}
+                                        lambda: self._guarded(listeners.publish_markers, self))}
         self._on_listeners_changed()
 
     def _set_timer_modes(self) -> None:
@@ -713,55 +714,6 @@ class PhysicsNode(Node):
                                           [b.velocities for b in bodies])
         if forces is not None:
             self._keep_answer(self._stamp_ns, list(forces))
-
-    # --- listeners: their own rates, from the newest state --------------------------------
-
-    def _header(self):
-        return conv.make_header(self.params['frame_id'], self._stamp_ns)
-
-    def _publish_dense(self) -> None:
-        policy = self.params['publish_dense']
-        for o in self.objects:
-            if o.sent['dense'] == self._stamp_ns or policy == 'never' or (
-                    policy == 'auto' and o.dense_pub.get_subscription_count() == 0):
-                continue
-            writer = o.dense_writer
-            if writer is None or writer.frame_id != self.params['frame_id']:
-                writer = o.dense_writer = codec.CloudWriter(
-                    codec.DENSE_LAYOUT, o.dense_buffer.shape[0], self.params['frame_id'],
-                    o.dense_pub.topic_name)
-            vertices = self.world.dense_vertices(o.index, o.dense_buffer)
-            writer.floats[:, :] = vertices
-            try:
-                o.dense_pub.publish(writer.serialize(self._stamp_ns))
-            except conv.MessageError as error:
-                self.counters['publish_errors'] += 1
-                self.get_logger().error(f'not published: {error}', throttle_duration_sec=1.0)
-                continue
-            o.sent['dense'] = self._stamp_ns
-            o.counts['dense_published'] += 1
-
-    def _publish_poses(self) -> None:
-        for o in self.objects:
-            if o.sent['pose'] == self._stamp_ns or o.pose_pub.get_subscription_count() == 0:
-                continue
-            position, orientation = self.world.object_pose(o.index)
-            o.pose_pub.publish(conv.arrays_to_pose(position, orientation, self._header(),
-                                                   topic=o.pose_pub.topic_name))
-            o.sent['pose'] = self._stamp_ns
-            o.counts['poses_published'] += 1
-
-    def _publish_markers(self) -> None:
-        for o in self.objects:
-            if o.sent['marker'] == self._stamp_ns or (
-                    o.marker_pub.get_subscription_count() == 0):
-                continue
-            o.marker_pub.publish(conv.surface_marker(
-                self._header(), o.name, self.world.coarse_positions(o.index), o.surface_faces,
-                conv.SURFACE_COLOURS[o.index % len(conv.SURFACE_COLOURS)],
-                topic=o.marker_pub.topic_name))
-            o.sent['marker'] = self._stamp_ns
-            o.counts['markers_published'] += 1
 
     # --- diagnostics ------------------------------------------------------------------------
 
