@@ -305,5 +305,23 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
     counters = physics.world.counters
     lines.append('physics: FEM steps ' + ', '.join(
         f'{o.name} {counters.fem_steps[o.index]}' for o in physics.objects)
+        + '; ' + physics_problems(counters, [o.name for o in physics.objects])
         + f'; lockstep timeouts {physics.counters["lockstep_timeouts"]}')
     return '\n'.join(lines)
+
+
+def physics_problems(counters, names: List[str]) -> str:
+    """Return 'blow-ups B, refused steps R, adapted steps A' with the objects they hit.
+
+    counters: core.world.PhysicsCounters (per-object lists in scene order).
+    """
+    parts = []
+    for label, values in (('blow-ups', counters.blowups),
+                          ('refused steps', counters.refused_steps),
+                          ('adapted steps', counters.adapted_steps)):
+        text = f'{label} {sum(values)}'
+        hit = [f'{names[i]} {v}' for i, v in enumerate(values) if v]
+        if hit:
+            text += ' (' + ', '.join(hit) + ')'
+        parts.append(text)
+    return ', '.join(parts)

@@ -6,7 +6,7 @@ A scene is a YAML mapping (see ``config/default.yaml`` for a commented example):
     time_step: 0.001            # s, one physics cycle
     gravity: [0, 0, -9.81]      # m/s^2
     ground: {height: 0.0, stiffness: 2.0e4, damping: 20.0}   # or null / omitted
-    contact: {stiffness: 2.0e3, damping: 2.0}                # penalty, N/m and N s/m
+    contact: {stiffness: auto, damping: auto}                # penalty: auto or N/m, N s/m
     collision: {deadline: 0.001, pairs: all}
     objects:
       - name: left
@@ -28,7 +28,7 @@ import math
 import os
 from pathlib import Path
 import re
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 from dftc_ros.core.coarse.coarse import CoarseParams
 from dftc_ros.core.errors import ParameterRangeError, SceneError
@@ -74,10 +74,14 @@ class Motion:
 
 @dataclass(frozen=True)
 class ContactParams:
-    """Penalty response between objects: stiffness N/m, damping N s/m along the normal."""
+    """Penalty response between objects: stiffness N/m, damping N s/m along the normal.
 
-    stiffness: float = 2.0e3
-    damping: float = 2.0
+    'auto' (the default) derives each pair's value from its materials, sphere sizes, masses and
+    the time step (dftc_ros.core.collision.contact_model); a number is used as given.
+    """
+
+    stiffness: Union[str, float] = 'auto'
+    damping: Union[str, float] = 'auto'
 
 
 @dataclass(frozen=True)
@@ -375,11 +379,13 @@ def scene_from_mapping(raw, path: str = '<memory>') -> Scene:
             damping=c.number(g.get('damping', d.damping), 'ground.damping', 0.0, 1e8,
                              unit='N s/m'))
     k = c.mapping(raw.get('contact'), 'contact', ('stiffness', 'damping'))
+    stiffness = k.get('stiffness', ContactParams.stiffness)
+    damping = k.get('damping', ContactParams.damping)
     contact = ContactParams(
-        stiffness=c.number(k.get('stiffness', ContactParams.stiffness), 'contact.stiffness',
-                           0.0, 1e10, low_open=True, unit='N/m'),
-        damping=c.number(k.get('damping', ContactParams.damping), 'contact.damping', 0.0, 1e8,
-                         unit='N s/m'))
+        stiffness=stiffness if stiffness == 'auto' else c.number(
+            stiffness, 'contact.stiffness', 0.0, 1e10, low_open=True, unit="N/m (or 'auto')"),
+        damping=damping if damping == 'auto' else c.number(
+            damping, 'contact.damping', 0.0, 1e8, unit="N s/m (or 'auto')"))
     col = c.mapping(raw.get('collision'), 'collision',
                     ('deadline', 'budget_mode', 'test_budget', 'tree_update', 'pairs'))
     raw_objects = raw.get('objects')

@@ -28,7 +28,9 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 from dftc_ros.core.coarse.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
                                            steer_rigid_links)
 from dftc_ros.core.collision.broadphase import BroadPhase
-from dftc_ros.core.collision.response import ContactResponse, penalty_response
+from dftc_ros.core.collision.contact_model import (contact_warnings, lumped_vertex_masses,
+                                                   pair_contacts)
+from dftc_ros.core.collision.response import ContactResponse, mass_weights, penalty_response
 from dftc_ros.core.collision.traversal import Budget, TraversalResult, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.deformable import DeformableBody
@@ -233,7 +235,13 @@ class PosedBody:
 
 @dataclass
 class PhysicsCounters:
-    """How often each piece of work ran, per object (scene order)."""
+    """How often each piece of work ran, per object (scene order).
+
+    refused_steps: steps not taken (state left as it was). adapted_steps: steps taken another
+    way than planned (fallback integrator, or a retry with more substeps after a blow-up).
+    blowups: attempts stopped by the blow-up protection (non-finite state, speed bound, a
+    vertex leaving the body's ball, energy growth), whether a retry then succeeded or not.
+    """
 
     fem_steps: List[int]
     rigid_steps: List[int]
@@ -241,6 +249,8 @@ class PhysicsCounters:
     dense_updates: List[int]
     refused_steps: List[int]
     substeps: List[int]
+    adapted_steps: List[int] = field(default_factory=list)
+    blowups: List[int] = field(default_factory=list)
 
 
 @dataclass
@@ -267,31 +277,14 @@ class PhysicsWorld:
         self.names = [spec.name for spec in scene.objects]
         self.bodies = []
         n = len(scene.objects)
-        self.counters = PhysicsCounters(*([0] * n for _ in range(6)))
+        self.counters = PhysicsCounters(*([0] * n for _ in range(8)))
         self._links: Dict[int, object] = {}
         for i, (spec, prep) in enumerate(zip(scene.objects, self.prepared)):
             self.bodies.append(self._make_body(i, spec, prep))
         self.warnings: List[str] = []
-        contact = scene.contact.stiffness
-        for i, body in enumerate(self.bodies):
-            if isinstance(body, DeformableBody) and self.plan.objects[i].sphere_tree:
-                # contact forces are held constant over a cycle (explicit coupling), so the
-                # cycle itself must be short enough for the penalty spring on the lightest
-                # vertex: dt < 2 / omega = 2 sqrt(m / k)
-                limit = 2.0 * float(np.sqrt(body.masses.min() / contact))
-                if scene.time_step > limit:
-                    self.warnings.append(
-                        f'{self.names[i]}: time_step {scene.time_step:g} s exceeds the stable '
-                        f'step {limit:.3g} s of contact stiffness {contact:g} N/m on its '
-                        'lightest vertex; contacts may ring: lower contact.stiffness or '
-                        'time_step')
-        damping = scene.contact.damping
-        if self.plan.pairs and damping < 2.0 * contact * scene.time_step:
-            # the penalty force is held over the cycle: without damping of about
-            # 2 k dt the contact gains energy (measured on two blobs: +12 % at 1.25 k dt)
-            self.warnings.append(
-                f'contact.damping {damping:g} N s/m is below 2 x stiffness x time_step = '
-                f'{2.0 * contact * scene.time_step:.3g} N s/m: contacts may gain energy')
+        #: Penalty parameters per collision pair (contact_model): auto or the scene's.
+        self.contacts = pair_contacts(scene, self.prepared, self.plan)
+        self.warnings.extend(contact_warnings(self.contacts, self.names, scene.time_step))
         self.time = 0.0
         self.step_index = 0
 
@@ -415,6 +408,9 @@ class PhysicsWorld:
                 c.substeps[i] += report.substeps
                 if not report.ok:
                     c.refused_steps[i] += 1
+                elif report.outcome != 'ok':
+                    c.adapted_steps[i] += 1
+                c.blowups[i] += report.attempts - (1 if report.ok else 0)
                 events.extend(f'{self.names[i]}: {e}' for e in report.events)
             elif isinstance(body, RigidBody):
                 report = body.step(dt, forces)
@@ -603,8 +599,23 @@ class CollisionWorld:
                 self._force_centers = self.trees.centers.copy()
                 self._force_radii = self.trees.radii.copy()
         self.tree_update = mode
-        self._stiffness = scene.contact.stiffness
-        self._damping = scene.contact.damping
+        #: Penalty parameters per collision pair (contact_model), in plan.pairs order.
+        self.contacts = pair_contacts(scene, self.prepared, self.plan)
+        slots = max(len(self.tree_objects), 1)
+        self._stiffness = np.zeros((slots, slots))
+        self._damping = np.zeros((slots, slots))
+        for contact in self.contacts:
+            a, b = (self.slot_of[o] for o in contact.pair)
+            self._stiffness[a, b] = self._stiffness[b, a] = contact.stiffness
+            self._damping[a, b] = self._damping[b, a] = contact.damping
+        self._weights = None
+        if self.trees is not None:
+            # spread each sphere's force over V_i by vertex mass (contact_model docstring)
+            masses = np.concatenate([lumped_vertex_masses(
+                self.prepared[o].coarse.vertices, self.prepared[o].coarse.tets,
+                scene.objects[o].material.density) for o in self.tree_objects])
+            packed = self.trees.packed
+            self._weights = mass_weights(packed.assoc_start, packed.assoc_vertices, masses)
         self._response_reserve_s = 2e-5  # learned: seconds the response needs
         #: Median time (s) of a query whose traversal gets no time, measured by
         #: :meth:`warm_up` (0 before): wall-clock deadlines below it cannot be met.
@@ -736,10 +747,13 @@ class CollisionWorld:
         slots = self.tree_objects
         tree_positions = [positions[o] for o in slots]
         tree_velocities = [velocities[o] for o in slots]
+        first, second = traversal.pairs[:, 0], traversal.pairs[:, 1]
         response = penalty_response(self.trees, traversal, tree_positions,
-                                    self._stiffness, self._damping, tree_velocities,
+                                    self._stiffness[first, second],
+                                    self._damping[first, second], tree_velocities,
                                     sphere_centers=self._force_centers,
-                                    sphere_radii=self._force_radii)
+                                    sphere_radii=self._force_radii,
+                                    association_weights=self._weights)
         done = clock()
         response_s = done - traversed
         # reserve for the next query's response: a smoothed 1.5x of what it took, plus slack

@@ -512,7 +512,8 @@ class PhysicsNode(Node):
             'dynamics': o.dynamics, 'sphere_tree': o.has_tree,
             'fem_steps': c.fem_steps[i], 'rigid_steps': c.rigid_steps[i],
             'pose_updates': c.pose_updates[i], 'dense_updates': c.dense_updates[i],
-            'substeps': c.substeps[i], 'refused_steps': c.refused_steps[i]}
+            'substeps': c.substeps[i], 'refused_steps': c.refused_steps[i],
+            'adapted_steps': c.adapted_steps[i], 'blowups': c.blowups[i]}
         values.update(o.counts)
         for sub in (o.force_sub, o.command_sub):
             if sub is not None:

@@ -190,3 +190,57 @@ def test_warm_up_measures_the_query_floor_with_an_injected_clock(prepared_two_bl
     assert answer.traversal.tests == 0 and answer.interrupted
     assert answer.total_s == pytest.approx(floor, abs=3 * tick_s)
     assert world.counters.deadline_missed == 1
+
+
+def test_blowups_refusals_and_adapted_steps_are_counted(prepared_two_blobs):
+    world = Simulation(two_blobs(), prepared_two_blobs).physics
+    left, right = world.bodies
+    left.max_substeps = 1       # a 20 ms step needs more: adapted (implicit fallback)
+    right.energy_tolerance = -1.0  # every attempt fails the energy check: refused
+    step = world.step(dt=0.02)
+    c = world.counters
+    assert step.reports[0].outcome == 'adapted' and c.adapted_steps == [1, 0]
+    assert not step.reports[1].ok and c.refused_steps == [0, 1]
+    assert c.blowups == [0, step.reports[1].attempts] and c.blowups[1] >= 2
+    assert any('right: refused' in e for e in step.events)
+
+
+def scaled_blobs(size, speed, contact=None):
+    """Two blobs of diameter ``size`` (m) meeting head-on at ``speed`` each (auto contact)."""
+    objects = [blob('left', -0.58 * size, speed, 1), blob('right', 0.58 * size, -speed, 2)]
+    for o in objects:
+        o['shape']['radius'] = 0.5 * size
+        o['pose']['position'][1] *= size / 0.1
+        o['material']['damping_psi'] = 20.0 * size
+    return scene_from_mapping({
+        'name': 'scaled', 'time_step': 1e-3, 'gravity': [0, 0, 0],
+        'contact': contact or {}, 'objects': objects,
+        'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 7}})
+
+
+@pytest.mark.parametrize('size, speed, cycles', [(0.01, 0.04, 400), (0.1, 0.4, 400),
+                                                 (1.0, 0.4, 2500)])
+def test_auto_contact_bounces_without_injecting_energy_from_1cm_to_1m(tmp_path_factory, size,
+                                                                      speed, cycles):
+    scene = scaled_blobs(size, speed)
+    sim = Simulation(scene, prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('c'))))
+    assert [c.stiffness_source for c in sim.collision.contacts] == ['auto']
+    bodies = sim.physics.bodies
+
+    def energy():
+        return sum(b.energy().kinetic + b.energy().elastic for b in bodies)
+
+    def relative_speed():
+        vx = [float(b.masses @ b.velocities[:, 0] / b.total_mass) for b in bodies]
+        return vx[1] - vx[0]
+
+    before, approach = energy(), relative_speed()
+    touched = 0
+    for _ in range(cycles):
+        touched += sim.cycle().answer.contact_count > 0
+    restitution = -relative_speed() / approach
+    assert touched > 5
+    assert 0.3 < restitution <= 1.0, 'the blobs did not bounce, or left faster than they came'
+    assert energy() <= 1.02 * before, 'the contact injected energy'
+    c = sim.physics.counters
+    assert c.blowups == [0, 0] and c.refused_steps == [0, 0] and c.adapted_steps == [0, 0]

@@ -21,6 +21,7 @@ def test_demo_runs_the_nodes_and_writes_summary_picture_and_table(tmp_path, node
     assert 'scene test_two_blobs: 30 steps (0.030 s simulated)' in printed.out
     assert 'sphere tests per query' in printed.out  # the scene's deterministic budget
     assert 'contacts: in' in printed.out and 'peak net force' in printed.out
+    assert 'blow-ups 0, refused steps 0, adapted steps 0' in printed.out
     assert '100.0%' in printed.err  # the progress bar reached the end
     png = (out / 'demo.png').read_bytes()
     assert png.startswith(b'\x89PNG') and len(png) > 10_000
@@ -35,3 +36,13 @@ def test_demo_refuses_bad_options_with_the_reason(tmp_path, capsys):
     assert '--duration' in capsys.readouterr().err
     assert cli.main(['demo', '--deadline', '0', '--out', str(tmp_path)]) == 2
     assert 'out of range' in capsys.readouterr().err
+
+
+def test_summary_names_the_objects_that_blew_up_or_were_adapted():
+    from types import SimpleNamespace
+
+    from dftc_ros.demo import physics_problems
+
+    counters = SimpleNamespace(blowups=[0, 3], refused_steps=[0, 1], adapted_steps=[2, 2])
+    assert physics_problems(counters, ['a', 'b']) == (
+        'blow-ups 3 (b 3), refused steps 1 (b 1), adapted steps 4 (a 2, b 2)')

@@ -137,6 +137,8 @@ def test_rigid_and_static_objects_run_no_fem_and_report_it(ros, tmp_path, node_c
               for name in ('soft', 'wall', 'ball')}
     assert values['soft']['dynamics'] == 'fem' and int(values['soft']['fem_steps']) > 0
     assert int(values['soft']['rigid_steps']) == 0
+    for key in ('blowups', 'refused_steps', 'adapted_steps'):
+        assert int(values['soft'][key]) == 0
     for name in ('wall', 'ball'):
         assert int(values[name]['fem_steps']) == 0
     assert values['wall']['dynamics'] == 'static' and int(values['wall']['pose_updates']) == 0

@@ -18,6 +18,9 @@ force is split evenly over its V_i and divided by its *sharing* -- the mean, ove
 V_i, of how many active contacts use each vertex. When several contacts land on the same
 vertices this is exactly the average the paper asks for; the forces on the two objects stay
 equal and opposite contact by contact. ``averaging=False`` sums instead.
+With ``association_weights`` the split
+over V_i follows given shares instead (:func:`mass_weights`: by vertex mass, so a light vertex
+of V_i is not flung by the share meant for a heavy one; the simulation loop uses it).
 """
 
 import math
@@ -31,7 +34,7 @@ import numpy as np
 
 
 @njit(cache=True, nogil=True)
-def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
+def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, assoc_weights,
                    velocities, use_velocity, stiffness, damping, centers_of_mass, averaging,
                    depth, normal, magnitude, active, uses, forces):
     """Compute Eq. 11 penalty forces of sphere-pair contacts and spread them on coarse vertices.
@@ -40,6 +43,8 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
     centers: (S, 3) float64, metres; radii: (S,) float64, metres.
     owner: (S,) int32 -- object of each sphere.
     assoc_start: (S + 1,) int64; assoc_vertices: (A,) int32 -- V_i, global vertex indices.
+    assoc_weights: (A,) float64 -- share of sphere i's force on each vertex of V_i (sums to 1
+    over V_i; 1 / |V_i| is the paper's even split); also weighs V_i's mean velocity.
     velocities: (M, 3) float64, m/s -- coarse vertex velocities, read only when use_velocity.
     stiffness, damping: (P,) float64 -- N/m and N s/m per object pair.
     centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
@@ -98,12 +103,11 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
                 sign = -1.0 if side == 0 else 1.0
                 start = assoc_start[s]
                 stop = assoc_start[s + 1]
-                share = sign / (stop - start)
                 for j in range(start, stop):
                     v = assoc_vertices[j]
-                    closing += share * (velocities[v, 0] * normal[k, 0]
-                                        + velocities[v, 1] * normal[k, 1]
-                                        + velocities[v, 2] * normal[k, 2])
+                    closing += sign * assoc_weights[j] * (
+                        velocities[v, 0] * normal[k, 0] + velocities[v, 1] * normal[k, 1]
+                        + velocities[v, 2] * normal[k, 2])
             f -= damping[pair] * closing
         magnitude[k] = f if f > 0.0 else 0.0
         for s in (a, b):
@@ -129,9 +133,9 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices,
         for s in (a, b):
             start = assoc_start[s]
             stop = assoc_start[s + 1]
-            share = (f if s == b else -f) / (stop - start)
             for j in range(start, stop):
                 v = assoc_vertices[j]
+                share = (f if s == b else -f) * assoc_weights[j]
                 forces[v, 0] += share * normal[k, 0]
                 forces[v, 1] += share * normal[k, 1]
                 forces[v, 2] += share * normal[k, 2]
@@ -215,7 +219,8 @@ def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, ve
 
 
 @njit(cache=True, nogil=True)
-def response_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, vertex_offsets,
+def response_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, assoc_weights,
+                    vertex_offsets,
                     vertex_owner, positions, velocities, use_velocity, stiffness, damping,
                     centers_of_mass, com_given, averaging, collision_count, depth, normal,
                     magnitude, active, uses, forces, net_force, net_torque, pair_force,
@@ -234,8 +239,8 @@ def response_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, ve
             return 2, row
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
-    penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, velocities,
-                   use_velocity, stiffness, damping, centers_of_mass, averaging, depth,
+    penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, assoc_weights,
+                   velocities, use_velocity, stiffness, damping, centers_of_mass, averaging, depth,
                    normal, magnitude, active, uses, forces)
     kept = summary_kernel(rows, depth, normal, magnitude, active, forces, positions,
                           vertex_owner, centers_of_mass, collision_count, uses, net_force,
@@ -302,6 +307,29 @@ class ContactResponse(NamedTuple):
 
 
 _SCALAR_ARRAYS = {}
+_EVEN_WEIGHTS = {}
+
+
+def even_weights(assoc_start: np.ndarray) -> np.ndarray:
+    """Return (A,) float64 weights 1 / |V_i| for every association (cached per layout)."""
+    key = (id(assoc_start), assoc_start.shape[0])
+    cached = _EVEN_WEIGHTS.get(key)
+    if cached is None or cached[0] is not assoc_start:
+        if len(_EVEN_WEIGHTS) > 64:
+            _EVEN_WEIGHTS.clear()
+        sizes = np.diff(assoc_start)
+        cached = (assoc_start, np.repeat(1.0 / sizes, sizes))
+        _EVEN_WEIGHTS[key] = cached
+    return cached[1]
+
+
+def mass_weights(assoc_start: np.ndarray, assoc_vertices: np.ndarray,
+                 vertex_masses: np.ndarray) -> np.ndarray:
+    """Return (A,) float64 weights m_v / sum(m over V_i): each V_i accelerated uniformly."""
+    start = np.asarray(assoc_start, dtype=np.int64)
+    masses = np.asarray(vertex_masses, dtype=np.float64)[assoc_vertices]
+    totals = np.add.reduceat(masses, start[:-1])
+    return masses / np.repeat(totals, np.diff(start))
 
 
 def _per_pair(values, pairs: np.ndarray, pair_count: int, name: str) -> np.ndarray:
@@ -362,7 +390,8 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
                      centers_of_mass: Optional[np.ndarray] = None,
                      include_pending: bool = True, averaging: bool = True,
                      sphere_centers: Optional[np.ndarray] = None,
-                     sphere_radii: Optional[np.ndarray] = None) -> ContactResponse:
+                     sphere_radii: Optional[np.ndarray] = None,
+                     association_weights: Optional[np.ndarray] = None) -> ContactResponse:
     """Turn a traversal answer into per-coarse-vertex penalty forces (Eq. 11).
 
     trees: the TreeSet the traversal ran on (its current spheres are used unless
@@ -378,6 +407,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     centers_of_mass: (N, 3) metres; default: mean of each object's coarse vertices.
     include_pending: use the PAIRLIST left by an interrupt (where it overlaps).
     averaging: see the module docstring; False sums the contacts.
+    association_weights: (A,) float64 in the TreeSet's association order, each sphere's
+        shares summing to 1 (:func:`mass_weights` spreads by vertex mass, so every vertex of
+        V_i gets the same acceleration); default the paper's even split 1 / |V_i|.
     """
     started = time.perf_counter()
     centers = trees.centers if sphere_centers is None else sphere_centers
@@ -395,6 +427,13 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     velocities = (_global_vertices(trees, coarse_velocities, 'coarse velocities')
                   if use_velocity else positions)
     packed = trees.packed
+    if association_weights is None:
+        weights = even_weights(packed.assoc_start)
+    else:
+        weights = np.asarray(association_weights, dtype=np.float64)
+        if weights.shape != packed.assoc_vertices.shape or not np.all(np.isfinite(weights)):
+            raise DftcError(f'association_weights must be {packed.assoc_vertices.shape} '
+                            f'finite float64, got {weights.shape}')
     objects = trees.object_count
     com_given = centers_of_mass is not None
     if com_given:
@@ -426,7 +465,7 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     pair_max_depth = np.empty(pair_count)
     code, kept = response_kernel(
         rows, centers, radii, packed.owner, packed.assoc_start,
-        packed.assoc_vertices, packed.vertex_offsets, packed.vertex_owner, positions,
+        packed.assoc_vertices, weights, packed.vertex_offsets, packed.vertex_owner, positions,
         velocities, use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
         collisions.shape[0], depth, normal, magnitude, active, uses, forces, net_force,
         net_torque, pair_force, pair_max_depth, contacts, from_pending, in_contact)

@@ -1,0 +1,111 @@
+"""Penalty parameters that stay stable for the masses they act on (contact_model)."""
+
+import math
+from types import SimpleNamespace
+
+from dftc_ros.core.collision import contact_model as cm
+from dftc_ros.core.collision.response import even_weights, mass_weights
+from dftc_ros.core.physics.material import Material
+import numpy as np
+import pytest
+
+
+def held_spring_energy_ratio(k, c, m, dt, cycles=2000):
+    """Energy after / before of one mass on a spring whose force is held over each cycle."""
+    x, v = 1e-3, 0.0
+    start = 0.5 * k * x * x
+    for _ in range(cycles):
+        a = -(k * x + c * v) / m
+        x, v = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+    return (0.5 * k * x * x + 0.5 * m * v * v) / start
+
+
+def test_held_force_theory_the_bounds_rest_on():
+    m, dt, k = 0.01, 1e-3, 0.1 * 0.01 / 1e-6
+    assert held_spring_energy_ratio(k, 0.0, m, dt) > 1.5          # no damping: gains
+    assert held_spring_energy_ratio(k, 0.4 * k * dt, m, dt) > 1.0  # below k dt / 2: gains
+    assert held_spring_energy_ratio(k, 4.0 * k * dt, m, dt) < 1e-3  # the auto floor: decays
+    assert not held_spring_energy_ratio(k, 2.5 * m / dt, m, dt, 200) < 1e3  # c dt / m > 2
+
+
+def fake_tree(radii, starts, vertices, leaves=None):
+    radii = np.asarray(radii, dtype=np.float64)
+    child_count = np.zeros(radii.size, dtype=np.int32) if leaves is None else \
+        np.where(leaves, 0, 1).astype(np.int32)
+    return SimpleNamespace(rest_radii=radii, child_count=child_count,
+                           assoc_start=np.asarray(starts, dtype=np.int64),
+                           assoc_vertices=np.asarray(vertices, dtype=np.int32))
+
+
+def test_sphere_set_masses_and_weights_match_a_plain_loop():
+    tree = fake_tree([0.1, 0.05, 0.05], [0, 3, 5, 7], [0, 1, 2, 0, 1, 2, 3])
+    masses = np.array([1.0, 2.0, 3.0, 4.0])
+    np.testing.assert_allclose(cm.sphere_set_masses(tree, masses), [6.0, 3.0, 7.0])
+    weights = mass_weights(tree.assoc_start, tree.assoc_vertices, masses)
+    np.testing.assert_allclose(weights, [1 / 6, 2 / 6, 3 / 6, 1 / 3, 2 / 3, 3 / 7, 4 / 7])
+    np.testing.assert_allclose(even_weights(tree.assoc_start), [1 / 3] * 3 + [0.5] * 4)
+
+
+def test_lumped_masses_of_a_unit_tet():
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    masses = cm.lumped_vertex_masses(vertices, np.array([[0, 1, 2, 3]]), 600.0)
+    np.testing.assert_allclose(masses, [25.0] * 4)  # 600 kg/m^3 * 1/6 m^3 / 4
+
+
+def pair(scale, stiffness='auto', damping='auto', dt=1e-3, dynamics=('fem', 'fem')):
+    """Two soft spheres of leaf radius 5 mm x scale, contact masses 0.1 kg x scale^3."""
+    material = Material(youngs_modulus=3e4, poisson_ratio=0.3, density=1000.0)
+    tree = fake_tree([0.005 * scale] * 4, [0, 1, 2, 3, 4], [0, 1, 2, 3])
+    masses = [0.1 * scale ** 3] * 2
+    return cm.pair_contact((0, 1), dynamics, [material] * 2, [tree] * 2, masses, dt,
+                           stiffness, damping)
+
+
+def test_auto_stiffness_follows_the_material_and_sphere_size():
+    c = pair(1.0)
+    e_star = 3e4 / (2 * (1 - 0.3 ** 2))
+    assert c.material_stiffness == pytest.approx(cm.PUNCH * e_star * 0.0025)
+    assert c.stiffness == pytest.approx(c.material_stiffness)
+    assert (c.stiffness_source, c.damping_source) == ('auto', 'auto')
+    assert pair(10.0).material_stiffness == pytest.approx(10.0 * c.material_stiffness)
+    # a kinematic tool counts as rigid: only the soft side is compliant
+    tool = pair(1.0, dynamics=('fem', 'kinematic'))
+    assert tool.material_stiffness == pytest.approx(2.0 * c.material_stiffness)
+    assert tool.mass == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize('scale', [0.01, 0.1, 1.0, 10.0])
+def test_auto_parameters_respect_every_bound_at_every_size(scale):
+    c = pair(scale)
+    m, dt = c.mass, 1e-3
+    assert c.stiffness <= cm.ALPHA * m / dt ** 2 * (1 + 1e-12)
+    assert c.stiffness <= c.material_stiffness * (1 + 1e-12)
+    assert cm.DISSIPATION * c.stiffness * dt * (1 - 1e-12) <= c.damping
+    assert c.damping <= cm.BETA * m / dt * (1 + 1e-12)
+    # and the held-force map of that spring on that mass loses energy
+    assert held_spring_energy_ratio(c.stiffness, c.damping, m, dt) < 0.5
+    assert cm.contact_warnings([c], ['a', 'b'], dt) == [] or c.stiffness < c.material_stiffness
+
+
+def test_small_contact_masses_cap_the_stiffness_and_say_so():
+    c = pair(0.01)  # 1e-7 kg: 1 ms is far too long for the material stiffness
+    assert c.stiffness == pytest.approx(cm.ALPHA * c.mass / 1e-6)
+    assert c.stiffness < 0.5 * c.material_stiffness
+    text = ' '.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
+    assert 'a-b: contact stiffness held at' in text and 'time_step of' in text
+
+
+def test_explicit_values_are_used_as_given_and_warned_about():
+    c = pair(0.1, stiffness=400.0, damping=0.1)
+    assert (c.stiffness, c.damping) == (400.0, 0.1)
+    assert (c.stiffness_source, c.damping_source) == ('scene', 'scene')
+    text = '\n'.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
+    assert 'stable step' in text and 'may ring or blow up' in text  # 400 N/m on 1e-4 kg
+    assert 'may gain energy' in text                                # 0.1 < 2 k dt = 0.8
+    c = pair(0.1, stiffness=0.01, damping=10.0)
+    assert 'overshoots' in ' '.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
+
+
+def test_two_immovable_sides_keep_finite_parameters():
+    c = pair(1.0, dynamics=('kinematic', 'static'))
+    assert math.isinf(c.mass) and math.isfinite(c.stiffness) and math.isfinite(c.damping)
