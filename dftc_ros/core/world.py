@@ -28,8 +28,8 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 from dftc_ros.core.coarse.steering import (bind_barycentric, bind_rigid_links, steer_embedded,
                                            steer_rigid_links)
 from dftc_ros.core.collision.broadphase import BroadPhase
-from dftc_ros.core.collision.contact_model import (contact_warnings, lumped_vertex_masses,
-                                                   pair_contacts)
+from dftc_ros.core.collision.contact_model import (contact_limits, contact_warnings,
+                                                   lumped_vertex_masses, pair_contacts)
 from dftc_ros.core.collision.response import ContactResponse, mass_weights, penalty_response
 from dftc_ros.core.collision.traversal import Budget, TraversalResult, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
@@ -606,9 +606,12 @@ class CollisionWorld:
         self._damping = np.zeros((slots, slots))
         for contact in self.contacts:
             a, b = (self.slot_of[o] for o in contact.pair)
-            self._stiffness[a, b] = self._stiffness[b, a] = contact.stiffness
+            # auto: the material estimate, capped per contact by its V_i masses (limits)
+            k = contact.material_stiffness if contact.stiffness_source == 'auto' \
+                else contact.stiffness
+            self._stiffness[a, b] = self._stiffness[b, a] = k
             self._damping[a, b] = self._damping[b, a] = contact.damping
-        self._weights = None
+        self._weights = self._limits = None
         if self.trees is not None:
             # spread each sphere's force over V_i by vertex mass (contact_model docstring)
             masses = np.concatenate([lumped_vertex_masses(
@@ -616,6 +619,7 @@ class CollisionWorld:
                 scene.objects[o].material.density) for o in self.tree_objects])
             packed = self.trees.packed
             self._weights = mass_weights(packed.assoc_start, packed.assoc_vertices, masses)
+            self._limits = contact_limits(scene, self.prepared, self.plan, self.tree_objects)
         self._response_reserve_s = 2e-5  # learned: seconds the response needs
         #: Median time (s) of a query whose traversal gets no time, measured by
         #: :meth:`warm_up` (0 before): wall-clock deadlines below it cannot be met.
@@ -753,7 +757,8 @@ class CollisionWorld:
                                     self._damping[first, second], tree_velocities,
                                     sphere_centers=self._force_centers,
                                     sphere_radii=self._force_radii,
-                                    association_weights=self._weights)
+                                    association_weights=self._weights,
+                                    contact_limits=self._limits)
         done = clock()
         response_s = done - traversed
         # reserve for the next query's response: a smoothed 1.5x of what it took, plus slack

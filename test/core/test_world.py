@@ -244,3 +244,38 @@ def test_auto_contact_bounces_without_injecting_energy_from_1cm_to_1m(tmp_path_f
     assert energy() <= 1.02 * before, 'the contact injected energy'
     c = sim.physics.counters
     assert c.blowups == [0, 0] and c.refused_steps == [0, 0] and c.adapted_steps == [0, 0]
+
+
+def press_scene():
+    """Return a scene: a kinematic capsule pressed ~5 mm into a soft block, then held."""
+    trees = {'method': 'kmeans', 'depth': 2}
+    return scene_from_mapping({
+        'name': 'press', 'time_step': 1e-3, 'gravity': [0, 0, -9.81],
+        'ground': {'height': 0.0, 'stiffness': 2.0e3, 'damping': 0.5},
+        'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 6,
+                      'pairs': [['tool', 'block']]},
+        'objects': [
+            {'name': 'block', 'kind': 'deformable',
+             'shape': {'type': 'box', 'extents': [0.08, 0.08, 0.04], 'resolution': 0.02},
+             'pose': {'position': [0.0, 0.0, 0.02]}, 'fixed_below': 0.002,
+             'material': {'youngs_modulus': 2.0e4, 'poisson_ratio': 0.35, 'density': 800.0,
+                          'damping_psi': 2.0},
+             'coarse': {'target_faces': 600}, 'sphere_tree': trees},
+            {'name': 'tool', 'kind': 'kinematic',
+             'shape': {'type': 'capsule', 'radius': 0.01, 'length': 0.03, 'sections': 12},
+             'pose': {'position': [0.0, 0.0, 0.066]},
+             'motion': {'linear': [0.0, 0.0, -0.02], 'start': 0.0, 'stop': 0.3},
+             'coarse': {'target_faces': 200}, 'sphere_tree': trees}]})
+
+
+def test_a_pressing_tool_reaches_a_steady_force(tmp_path_factory):
+    scene = press_scene()
+    sim = Simulation(scene, prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('p'))))
+    force = np.array([sim.cycle().answer.objects[0].net_force[2] for _ in range(900)])
+    held = force[500:]  # the tool stopped at 0.3 s; 0.2 s later the block has settled
+    assert held.mean() < -0.05, 'the tool does not press on the block'
+    assert held.std() < 0.05 * abs(held.mean()), 'the pressing force does not settle'
+    early, late = np.abs(held[:200]).mean(), np.abs(held[200:]).mean()
+    assert abs(late - early) < 0.03 * early, 'the pressing force drifts'
+    c = sim.physics.counters
+    assert c.blowups == [0, 0] and c.refused_steps == [0, 0]

@@ -12,22 +12,26 @@ damping have a mass-aware ceiling, and the damping a stiffness-aware floor:
 
     k <= ALPHA m / dt^2,    max(DISSIPATION k dt, 2 ZETA sqrt(k m)) <= c <= BETA m / dt.
 
-``m`` is the mass a contact's force acts on. The simulation loop spreads each sphere's force
-over its coarse vertices V_i by vertex mass (response.mass_weights), so every vertex of V_i
-gets the same acceleration, as if V_i were one mass ``sum(m_v)``. (The paper's even split would
-fling V_i's lightest vertex as if the set weighed ``|V_i| * min(m_v)``: 30-40x less on a bunny
-coarse model with sliver tets.) The lightest V_i of the tree (for a deformable body), the body's
-mass (a rigid body, divided by 4 for the rotation it also gets) or infinity (kinematic and
-static) bounds an object's side, and the two sides combine like a reduced mass.
+``m`` is the mass a contact's force acts on: the bounds are applied per contact in the
+response kernel (:func:`contact_limits`), from the masses of the two spheres' V_i. The
+simulation loop spreads each sphere's force over its coarse vertices V_i by vertex mass
+(response.mass_weights), so every vertex of V_i gets the same acceleration, as if V_i were one
+mass ``sum(m_v)``. (The paper's even split would fling V_i's lightest vertex as if the set
+weighed ``|V_i| * min(m_v)``: 30-40x less on a bunny coarse model with sliver tets.) A
+sphere's side weighs its V_i (deformable body), a quarter of the body's mass (rigid: a contact
+at the rim also turns it) or infinity (kinematic and static); the two sides combine like a
+reduced mass. Heavy V_i pairs get the material stiffness, light ones only what they can carry
+over one cycle.
 
 ``stiffness: auto`` (the default) derives the stiffness from the materials and the sphere sizes,
 like a Hertz / flat-punch estimate ``k = PUNCH E* r*`` with ``1/E* = sum (1 - nu^2) / E`` over
 the deformable sides (kinematic, static and rigid bodies count as rigid) and ``r*`` the
-effective radius of the two trees' median leaf spheres; then it takes the mass-aware ceiling.
+effective radius of the two trees' median leaf spheres; each contact then takes the
+mass-aware ceiling of its own V_i pair.
 Both scale with the object's size the same way as its own FEM (E r against rho r^3 / dt^2), so
 the default carries over from 1 cm to 1 m objects. ``damping: auto`` is the lower bound above,
-clipped to the ceiling. A number for either is used as given (an explicit override); the
-warnings below say when it breaks a bound.
+clipped to the ceiling, per contact. A number for either is used as given (an explicit
+override); the warnings below say when it breaks a bound.
 """
 
 import math
@@ -57,10 +61,11 @@ RIGID_SHARE = 0.25
 class PairContact(NamedTuple):
     """Penalty parameters of one scene pair (a, b) and how they were chosen.
 
-    stiffness N/m, damping N s/m; stiffness_source / damping_source: 'auto' or 'scene'.
-    material_stiffness: the Hertz-like estimate, N/m; stable_stiffness, min_damping,
-    max_damping: the bounds of the module docstring for this pair's masses and dt.
-    mass: the reduced contact mass, kg (inf between two immovable sides).
+    stiffness N/m, damping N s/m: the values on the pair's lightest V_i pair (auto) or the
+    scene's; stiffness_source / damping_source: 'auto' or 'scene'. material_stiffness: the
+    Hertz-like estimate, N/m (what heavy V_i pairs get); stable_stiffness, min_damping,
+    max_damping: the bounds of the module docstring for the lightest V_i pair and dt.
+    mass: the reduced mass of the lightest V_i pair, kg (inf between two immovable sides).
     """
 
     pair: Tuple[int, int]
@@ -161,13 +166,44 @@ def pair_contacts(scene, prepared, plan) -> List[PairContact]:
             for pair in plan.pairs]
 
 
+def contact_limits(scene, prepared, plan, tree_objects: Sequence[int]):
+    """Return (inverse_mass (S,) 1/kg, limits (5,)) for response.penalty_response.
+
+    tree_objects: scene indices of the TreeSet's objects, in its order (spheres numbered as
+    their trees concatenated). inverse_mass: 1 / mass of each sphere's V_i (0 for kinematic
+    and static bodies). limits: (ALPHA / dt^2 when the stiffness is auto, else inf; BETA / dt;
+    DISSIPATION dt; 2 ZETA; 1 when the damping is auto, else 0).
+    """
+    dt = scene.time_step
+    parts = []
+    for obj in tree_objects:
+        dynamics = plan.objects[obj].dynamics
+        tree = prepared[obj].tree
+        count = int(np.asarray(tree.assoc_start).shape[0] - 1)
+        if dynamics in ('kinematic', 'static'):
+            parts.append(np.zeros(count))
+            continue
+        coarse = prepared[obj].coarse
+        masses = lumped_vertex_masses(np.asarray(coarse.vertices), np.asarray(coarse.tets),
+                                      scene.objects[obj].material.density)
+        if dynamics == 'rigid':
+            parts.append(np.full(count, 1.0 / (RIGID_SHARE * float(masses.sum()))))
+        else:
+            parts.append(1.0 / sphere_set_masses(tree, masses))
+    inverse_mass = np.concatenate(parts) if parts else np.zeros(0)
+    limits = np.array([ALPHA / (dt * dt) if scene.contact.stiffness == 'auto' else math.inf,
+                       BETA / dt, DISSIPATION * dt, 2.0 * ZETA,
+                       1.0 if scene.contact.damping == 'auto' else 0.0])
+    return inverse_mass, limits
+
+
 def contact_warnings(contacts: Sequence[PairContact], names: Sequence[str],
                      dt: float) -> List[str]:
     """Say which explicit (scene) settings break the stability or dissipation bounds."""
     lines = []
     for c in contacts:
         label = f'{names[c.pair[0]]}-{names[c.pair[1]]}'
-        if c.stiffness > c.stable_stiffness * (1.0 + 1e-9):
+        if c.stiffness_source == 'scene' and c.stiffness > c.stable_stiffness * (1.0 + 1e-9):
             limit = 2.0 * math.sqrt(c.mass / c.stiffness)
             lines.append(
                 f'{label}: time_step {dt:g} s against the stable step {limit:.3g} s of '
@@ -181,17 +217,18 @@ def contact_warnings(contacts: Sequence[PairContact], names: Sequence[str],
                 f'{label}: contact.damping {c.damping:g} N s/m is below 2 x stiffness x '
                 f'time_step = {floor:.3g} N s/m: contacts may gain energy (auto: '
                 f'{min(c.min_damping, c.max_damping):.3g} N s/m)')
-        if c.damping > c.max_damping * (1.0 + 1e-9):
+        if c.damping_source == 'scene' and c.damping > c.max_damping * (1.0 + 1e-9):
             lines.append(
                 f'{label}: contact.damping {c.damping:g} N s/m exceeds {c.max_damping:.3g} N s/m '
                 f'(contact mass {c.mass:.3g} kg / time_step): the damping overshoots and '
                 'contacts may blow up; use contact.damping auto')
         if c.stiffness_source == 'auto' and c.stiffness < 0.5 * c.material_stiffness:
             lines.append(
-                f'{label}: contact stiffness held at {c.stiffness:.3g} N/m, below the '
-                f'material estimate {c.material_stiffness:.3g} N/m, so that a contact mass of '
-                f'{c.mass:.3g} kg stays stable over a time_step of {dt:g} s: fast objects may '
-                'sink into each other; a time_step of '
+                f'{label}: contacts on the lightest sphere sets are held at '
+                f'{c.stiffness:.3g} N/m, below the material estimate '
+                f'{c.material_stiffness:.3g} N/m, so that a contact mass of {c.mass:.3g} kg '
+                f'stays stable over a time_step of {dt:g} s: fast objects may sink into each '
+                'other there; a time_step of '
                 f'{dt * math.sqrt(c.stiffness / c.material_stiffness):.2g} s would let the '
                 'material stiffness act')
     return lines

@@ -35,8 +35,8 @@ import numpy as np
 
 @njit(cache=True, nogil=True)
 def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, assoc_weights,
-                   velocities, use_velocity, stiffness, damping, centers_of_mass, averaging,
-                   depth, normal, magnitude, active, uses, forces):
+                   velocities, use_velocity, stiffness, damping, inverse_mass, limits,
+                   centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces):
     """Compute Eq. 11 penalty forces of sphere-pair contacts and spread them on coarse vertices.
 
     rows: (K, 3) int32 -- (sphere a, sphere b, object pair), global sphere indices.
@@ -47,6 +47,11 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, ass
     over V_i; 1 / |V_i| is the paper's even split); also weighs V_i's mean velocity.
     velocities: (M, 3) float64, m/s -- coarse vertex velocities, read only when use_velocity.
     stiffness, damping: (P,) float64 -- N/m and N s/m per object pair.
+    inverse_mass: (S,) float64, 1/kg -- 1 / mass of each sphere's V_i (0: cannot move), or
+    empty for no per-contact limits; limits: (5,) float64 -- (k per kg, c per kg, floor of c
+    per unit k, 2 zeta, damping auto 1/0): a contact of spheres with inverse masses summing to
+    w > 0 uses k = min(stiffness, limits[0] / w) and, when damping is auto,
+    c = min(max(limits[2] k, limits[3] sqrt(k / w)), limits[1] / w) (contact_model).
     centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
     averaging: divide each contact by its vertex sharing (see module docstring).
     depth: (K,) float64 out, metres; normal: (K, 3) float64 out, unit, a -> b.
@@ -95,8 +100,17 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, ass
                 normal[k, 0] = 0.0
                 normal[k, 1] = 0.0
                 normal[k, 2] = 1.0
-        f = stiffness[pair] * d
-        if use_velocity and damping[pair] > 0.0:
+        k_c = stiffness[pair]
+        c_c = damping[pair]
+        if inverse_mass.shape[0] > 0:
+            w = inverse_mass[a] + inverse_mass[b]
+            if w > 0.0:
+                k_c = min(k_c, limits[0] / w)
+                if limits[4] > 0.0:
+                    c_c = min(max(limits[2] * k_c, limits[3] * np.sqrt(k_c / w)),
+                              limits[1] / w)
+        f = k_c * d
+        if use_velocity and c_c > 0.0:
             closing = 0.0
             for side in range(2):
                 s = a if side == 0 else b
@@ -108,7 +122,7 @@ def penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, ass
                     closing += sign * assoc_weights[j] * (
                         velocities[v, 0] * normal[k, 0] + velocities[v, 1] * normal[k, 1]
                         + velocities[v, 2] * normal[k, 2])
-            f -= damping[pair] * closing
+            f -= c_c * closing
         magnitude[k] = f if f > 0.0 else 0.0
         for s in (a, b):
             for j in range(assoc_start[s], assoc_start[s + 1]):
@@ -220,11 +234,10 @@ def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, ve
 
 @njit(cache=True, nogil=True)
 def response_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, assoc_weights,
-                    vertex_offsets,
-                    vertex_owner, positions, velocities, use_velocity, stiffness, damping,
-                    centers_of_mass, com_given, averaging, collision_count, depth, normal,
-                    magnitude, active, uses, forces, net_force, net_torque, pair_force,
-                    pair_max_depth, contacts, from_pending, in_contact):
+                    vertex_offsets, vertex_owner, positions, velocities, use_velocity, stiffness,
+                    damping, inverse_mass, limits, centers_of_mass, com_given, averaging,
+                    collision_count, depth, normal, magnitude, active, uses, forces, net_force,
+                    net_torque, pair_force, pair_max_depth, contacts, from_pending, in_contact):
     """Run the whole response in one call (see the three kernels it chains).
 
     Returns (code, value): (0, active rows) on success; (1, row) when positions row is not
@@ -240,8 +253,8 @@ def response_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, as
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
     penalty_kernel(rows, centers, radii, owner, assoc_start, assoc_vertices, assoc_weights,
-                   velocities, use_velocity, stiffness, damping, centers_of_mass, averaging, depth,
-                   normal, magnitude, active, uses, forces)
+                   velocities, use_velocity, stiffness, damping, inverse_mass, limits,
+                   centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces)
     kept = summary_kernel(rows, depth, normal, magnitude, active, forces, positions,
                           vertex_owner, centers_of_mass, collision_count, uses, net_force,
                           net_torque, pair_force, pair_max_depth, contacts, from_pending,
@@ -308,6 +321,8 @@ class ContactResponse(NamedTuple):
 
 _SCALAR_ARRAYS = {}
 _EVEN_WEIGHTS = {}
+_NO_MASSES = np.zeros(0)
+_NO_LIMITS = np.zeros(5)
 
 
 def even_weights(assoc_start: np.ndarray) -> np.ndarray:
@@ -391,7 +406,8 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
                      include_pending: bool = True, averaging: bool = True,
                      sphere_centers: Optional[np.ndarray] = None,
                      sphere_radii: Optional[np.ndarray] = None,
-                     association_weights: Optional[np.ndarray] = None) -> ContactResponse:
+                     association_weights: Optional[np.ndarray] = None,
+                     contact_limits: Optional[tuple] = None) -> ContactResponse:
     """Turn a traversal answer into per-coarse-vertex penalty forces (Eq. 11).
 
     trees: the TreeSet the traversal ran on (its current spheres are used unless
@@ -410,6 +426,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     association_weights: (A,) float64 in the TreeSet's association order, each sphere's
         shares summing to 1 (:func:`mass_weights` spreads by vertex mass, so every vertex of
         V_i gets the same acceleration); default the paper's even split 1 / |V_i|.
+    contact_limits: None, or (inverse_mass (S,) float64 1/kg per sphere's V_i, limits (5,)
+        float64) for per-contact stiffness and damping ceilings (see :func:`penalty_kernel`;
+        contact_model.contact_limits builds them).
     """
     started = time.perf_counter()
     centers = trees.centers if sphere_centers is None else sphere_centers
@@ -434,6 +453,14 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
         if weights.shape != packed.assoc_vertices.shape or not np.all(np.isfinite(weights)):
             raise DftcError(f'association_weights must be {packed.assoc_vertices.shape} '
                             f'finite float64, got {weights.shape}')
+    if contact_limits is None:
+        inverse_mass, limits = _NO_MASSES, _NO_LIMITS
+    else:
+        inverse_mass = np.asarray(contact_limits[0], dtype=np.float64)
+        limits = np.asarray(contact_limits[1], dtype=np.float64)
+        if inverse_mass.shape != (trees.sphere_count,) or limits.shape != (5,):
+            raise DftcError(f'contact_limits must be ({trees.sphere_count},) inverse masses '
+                            f'and 5 limits, got {inverse_mass.shape} and {limits.shape}')
     objects = trees.object_count
     com_given = centers_of_mass is not None
     if com_given:
@@ -466,9 +493,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     code, kept = response_kernel(
         rows, centers, radii, packed.owner, packed.assoc_start,
         packed.assoc_vertices, weights, packed.vertex_offsets, packed.vertex_owner, positions,
-        velocities, use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
-        collisions.shape[0], depth, normal, magnitude, active, uses, forces, net_force,
-        net_torque, pair_force, pair_max_depth, contacts, from_pending, in_contact)
+        velocities, use_velocity, stiffness, damping, inverse_mass, limits, centers_of_mass,
+        com_given, averaging, collisions.shape[0], depth, normal, magnitude, active, uses, forces,
+        net_force, net_torque, pair_force, pair_max_depth, contacts, from_pending, in_contact)
     if code == 1:
         raise _not_finite(trees, kept, 'coarse positions')
     if code == 2:

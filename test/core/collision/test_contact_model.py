@@ -92,7 +92,8 @@ def test_small_contact_masses_cap_the_stiffness_and_say_so():
     assert c.stiffness == pytest.approx(cm.ALPHA * c.mass / 1e-6)
     assert c.stiffness < 0.5 * c.material_stiffness
     text = ' '.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
-    assert 'a-b: contact stiffness held at' in text and 'time_step of' in text
+    assert 'a-b: contacts on the lightest sphere sets are held at' in text
+    assert 'time_step of' in text
 
 
 def test_explicit_values_are_used_as_given_and_warned_about():

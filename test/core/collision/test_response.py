@@ -173,3 +173,29 @@ def test_bad_parameters_are_refused():
     broken[1][4, 1] = np.nan
     with pytest.raises(DftcError, match='vertex 4 is not finite'):
         penalty_response(trees, traversal, broken, 1.0)
+
+
+def test_contact_limits_cap_stiffness_and_set_damping_from_the_sphere_masses():
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.12, 0.01, 0.0)])
+    traversal = Traverser(trees).run([[0, 1]])
+    rng = np.random.default_rng(1)
+    velocities = [rng.normal(scale=0.3, size=c.shape) for c in coarse]
+    inverse = np.full(trees.sphere_count, 2.0)  # every V_i 0.5 kg: reduced mass 0.25 kg
+    limits = np.array([0.1 / 1e-6, 1.0 / 1e-3, 4e-3, 0.6, 0.0])  # explicit damping first
+    kwargs = {'averaging': False, 'coarse_velocities': velocities}
+
+    def forces(stiffness, damping, with_limits):
+        return penalty_response(trees, traversal, coarse, stiffness, damping,
+                                contact_limits=(inverse, limits) if with_limits else None,
+                                **kwargs).vertex_forces
+
+    assert np.abs(forces(2.5e4, 0.0, False)).max() > 0.0
+    # above the ceiling 0.1 m / dt^2 = 2.5e4 N/m: held there
+    np.testing.assert_allclose(forces(1e9, 1.0, True), forces(2.5e4, 1.0, False), rtol=1e-12)
+    # below it: as given
+    np.testing.assert_allclose(forces(100.0, 1.0, True), forces(100.0, 1.0, False), rtol=1e-12)
+    # auto damping: max(4e-3 x 100, 0.6 sqrt(100 x 0.25)) = 3 N s/m, under m / dt = 250
+    limits[4] = 1.0
+    np.testing.assert_allclose(forces(100.0, 0.0, True), forces(100.0, 3.0, False), rtol=1e-12)
+    with pytest.raises(DftcError, match='contact_limits'):
+        penalty_response(trees, traversal, coarse, 1.0, contact_limits=(inverse[:3], limits))
