@@ -599,8 +599,10 @@ class CollisionWorld:
                 self._force_centers = self.trees.centers.copy()
                 self._force_radii = self.trees.radii.copy()
         self.tree_update = mode
-        #: Penalty parameters per collision pair (contact_model), in plan.pairs order.
+        #: Penalty parameters per collision pair (contact_model), in plan.pairs order, and
+        #: what is wrong with the scene's explicit ones (the collision node logs them).
         self.contacts = pair_contacts(scene, self.prepared, self.plan)
+        self.warnings = contact_warnings(self.contacts, self.names, scene.time_step)
         slots = max(len(self.tree_objects), 1)
         self._stiffness = np.zeros((slots, slots))
         self._damping = np.zeros((slots, slots))

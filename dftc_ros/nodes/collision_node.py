@@ -148,6 +148,8 @@ class CollisionNode(Node):
         loaded = time.perf_counter()
         self.world = CollisionWorld(self.scene, self.prepared, self.plan,
                                     tree_update=self.params['tree_update'])
+        for warning in getattr(self.world, 'warnings', ()):
+            self.get_logger().warning(warning)
         self.world.warm_up()
         warmed = time.perf_counter()
         self.objects: List[_TreeObject] = []

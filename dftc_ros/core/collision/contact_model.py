@@ -151,19 +151,24 @@ def pair_contact(pair, dynamics: Sequence[str], materials: Sequence, trees: Sequ
 
 
 def pair_contacts(scene, prepared, plan) -> List[PairContact]:
-    """Return one :class:`PairContact` per collision pair of ``plan`` (same order)."""
+    """Return one :class:`PairContact` per collision pair of ``plan`` (same order).
+
+    Pairs with an object prepared without its sphere tree (a physics node loads none) are
+    left out: their parameters need the trees.
+    """
     n = len(scene.objects)
     dynamics = [p.dynamics for p in plan.objects]
     materials = [spec.material for spec in scene.objects]
     trees: List[Optional[object]] = [prepared[i].tree for i in range(n)]
+    pairs = [pair for pair in plan.pairs if all(trees[o] is not None for o in pair)]
     masses = [math.inf] * n
-    for i in {o for pair in plan.pairs for o in pair}:
+    for i in {o for pair in pairs for o in pair}:
         coarse = prepared[i].coarse
         masses[i] = side_mass(dynamics[i], trees[i], np.asarray(coarse.vertices),
                               np.asarray(coarse.tets), materials[i].density)
     return [pair_contact(pair, dynamics, materials, trees, masses, scene.time_step,
                          scene.contact.stiffness, scene.contact.damping)
-            for pair in plan.pairs]
+            for pair in pairs]
 
 
 def contact_limits(scene, prepared, plan, tree_objects: Sequence[int]):

@@ -110,3 +110,13 @@ def test_explicit_values_are_used_as_given_and_warned_about():
 def test_two_immovable_sides_keep_finite_parameters():
     c = pair(1.0, dynamics=('kinematic', 'static'))
     assert math.isinf(c.mass) and math.isfinite(c.stiffness) and math.isfinite(c.damping)
+
+
+def test_pairs_of_objects_prepared_without_trees_are_left_out():
+    # a physics node prepares no sphere trees: no parameters, no failure
+    material = Material(youngs_modulus=3e4, poisson_ratio=0.3, density=1000.0)
+    scene = SimpleNamespace(objects=[SimpleNamespace(material=material)] * 2, time_step=1e-3,
+                            contact=SimpleNamespace(stiffness='auto', damping='auto'))
+    plan = SimpleNamespace(objects=[SimpleNamespace(dynamics='fem')] * 2, pairs=((0, 1),))
+    prepared = [SimpleNamespace(tree=None, coarse=None)] * 2
+    assert cm.pair_contacts(scene, prepared, plan) == []
