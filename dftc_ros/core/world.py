@@ -29,6 +29,7 @@ from dftc_ros.core.coarse.steering import (bind_barycentric, bind_rigid_links, s
                                            steer_rigid_links)
 from dftc_ros.core.collision.collision_world import (  # noqa: F401 (re-exported)
     CollisionAnswer, CollisionCounters, CollisionWorld, ObjectContact)
+from dftc_ros.core.collision.contact_model import contact_warnings, pair_contacts
 from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.limits import command_twist, CommandLimits, CommandRefused
@@ -159,7 +160,13 @@ class PosedBody:
 
 @dataclass
 class PhysicsCounters:
-    """How often each piece of work ran, per object (scene order)."""
+    """How often each piece of work ran, per object (scene order).
+
+    refused_steps: steps not taken (state left as it was). adapted_steps: steps taken another
+    way than planned (fallback integrator, or a retry with more substeps after a blow-up).
+    blowups: attempts stopped by the blow-up protection (non-finite state, speed bound, a
+    vertex leaving the body's ball, energy growth), whether a retry then succeeded or not.
+    """
 
     fem_steps: List[int]
     rigid_steps: List[int]
@@ -167,6 +174,8 @@ class PhysicsCounters:
     dense_updates: List[int]
     refused_steps: List[int]
     substeps: List[int]
+    adapted_steps: List[int] = field(default_factory=list)
+    blowups: List[int] = field(default_factory=list)
 
 
 @dataclass
@@ -193,7 +202,7 @@ class PhysicsWorld:
         self.names = [spec.name for spec in scene.objects]
         self.bodies = []
         n = len(scene.objects)
-        self.counters = PhysicsCounters(*([0] * n for _ in range(6)))
+        self.counters = PhysicsCounters(*([0] * n for _ in range(8)))
         self._links: Dict[int, object] = {}
         for i, (spec, prep) in enumerate(zip(scene.objects, self.prepared)):
             self.bodies.append(self._make_body(i, spec, prep))
@@ -201,26 +210,9 @@ class PhysicsWorld:
         for body in self.bodies:
             if isinstance(body, DeformableBody):
                 self.warnings.extend(body.warnings)  # e.g. locking at nu >= 0.45
-        contact = scene.contact.stiffness
-        for i, body in enumerate(self.bodies):
-            if isinstance(body, DeformableBody) and self.plan.objects[i].sphere_tree:
-                # contact forces are held constant over a cycle (explicit coupling), so the
-                # cycle itself must be short enough for the penalty spring on the lightest
-                # vertex: dt < 2 / omega = 2 sqrt(m / k)
-                limit = 2.0 * float(np.sqrt(body.masses.min() / contact))
-                if scene.time_step > limit:
-                    self.warnings.append(
-                        f'{self.names[i]}: time_step {scene.time_step:g} s exceeds the stable '
-                        f'step {limit:.3g} s of contact stiffness {contact:g} N/m on its '
-                        'lightest vertex; contacts may ring: lower contact.stiffness or '
-                        'time_step')
-        damping = scene.contact.damping
-        if self.plan.pairs and damping < 2.0 * contact * scene.time_step:
-            # the penalty force is held over the cycle: without damping of about
-            # 2 k dt the contact gains energy (measured on two blobs: +12 % at 1.25 k dt)
-            self.warnings.append(
-                f'contact.damping {damping:g} N s/m is below 2 x stiffness x time_step = '
-                f'{2.0 * contact * scene.time_step:.3g} N s/m: contacts may gain energy')
+        #: Penalty parameters per collision pair (contact_model): auto or the scene's.
+        self.contacts = pair_contacts(scene, self.prepared, self.plan)
+        self.warnings.extend(contact_warnings(self.contacts, self.names, scene.time_step))
         self.time = 0.0
         self.step_index = 0
 
@@ -348,6 +340,9 @@ class PhysicsWorld:
                 c.substeps[i] += report.substeps
                 if not report.ok:
                     c.refused_steps[i] += 1
+                elif report.outcome != 'ok':
+                    c.adapted_steps[i] += 1
+                c.blowups[i] += report.attempts - (1 if report.ok else 0)
                 events.extend(f'{self.names[i]}: {e}' for e in report.events)
             elif isinstance(body, RigidBody):
                 report = body.step(dt, forces)

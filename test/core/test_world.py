@@ -245,3 +245,92 @@ def test_nearly_incompressible_material_is_warned_about_at_load(prepared_two_blo
     assert any(w.startswith('left:') and 'lock' in w for w in warnings)
     plain = PhysicsWorld(two_blobs(), prepared_two_blobs).warnings
     assert not any('poisson' in w for w in plain)
+
+
+def test_blowups_refusals_and_adapted_steps_are_counted(prepared_two_blobs):
+    world = Simulation(two_blobs(), prepared_two_blobs).physics
+    left, right = world.bodies
+    left.max_substeps = 1       # a 20 ms step needs more: adapted (implicit fallback)
+    right.energy_tolerance = -1.0  # every attempt fails the energy check: refused
+    step = world.step(dt=0.02)
+    c = world.counters
+    assert step.reports[0].outcome == 'adapted' and c.adapted_steps == [1, 0]
+    assert not step.reports[1].ok and c.refused_steps == [0, 1]
+    assert c.blowups == [0, step.reports[1].attempts] and c.blowups[1] >= 2
+    assert any('right: refused' in e for e in step.events)
+
+
+def scaled_blobs(size, speed, contact=None):
+    """Two blobs of diameter ``size`` (m) meeting head-on at ``speed`` each (auto contact)."""
+    objects = [blob('left', -0.58 * size, speed, 1), blob('right', 0.58 * size, -speed, 2)]
+    for o in objects:
+        o['shape']['radius'] = 0.5 * size
+        o['pose']['position'][1] *= size / 0.1
+        o['material']['damping_psi'] = 20.0 * size
+    return scene_from_mapping({
+        'name': 'scaled', 'time_step': 1e-3, 'gravity': [0, 0, 0],
+        'contact': contact or {}, 'objects': objects,
+        'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 7}})
+
+
+@pytest.mark.parametrize('size, speed, cycles', [(0.01, 0.04, 400), (0.1, 0.4, 400),
+                                                 (1.0, 0.4, 2500)])
+def test_auto_contact_bounces_without_injecting_energy_from_1cm_to_1m(tmp_path_factory, size,
+                                                                      speed, cycles):
+    scene = scaled_blobs(size, speed)
+    sim = Simulation(scene, prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('c'))))
+    assert [c.stiffness_source for c in sim.collision.contacts] == ['auto']
+    bodies = sim.physics.bodies
+
+    def energy():
+        return sum(b.energy().kinetic + b.energy().elastic for b in bodies)
+
+    def relative_speed():
+        vx = [float(b.masses @ b.velocities[:, 0] / b.total_mass) for b in bodies]
+        return vx[1] - vx[0]
+
+    before, approach = energy(), relative_speed()
+    touched = 0
+    for _ in range(cycles):
+        touched += sim.cycle().answer.contact_count > 0
+    restitution = -relative_speed() / approach
+    assert touched > 5
+    assert 0.3 < restitution <= 1.0, 'the blobs did not bounce, or left faster than they came'
+    assert energy() <= 1.02 * before, 'the contact injected energy'
+    c = sim.physics.counters
+    assert c.blowups == [0, 0] and c.refused_steps == [0, 0] and c.adapted_steps == [0, 0]
+
+
+def press_scene():
+    """Return a scene: a kinematic capsule pressed ~5 mm into a soft block, then held."""
+    trees = {'method': 'kmeans', 'depth': 2}
+    return scene_from_mapping({
+        'name': 'press', 'time_step': 1e-3, 'gravity': [0, 0, -9.81],
+        'ground': {'height': 0.0, 'stiffness': 2.0e3, 'damping': 0.5},
+        'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 6,
+                      'pairs': [['tool', 'block']]},
+        'objects': [
+            {'name': 'block', 'kind': 'deformable',
+             'shape': {'type': 'box', 'extents': [0.08, 0.08, 0.04], 'resolution': 0.02},
+             'pose': {'position': [0.0, 0.0, 0.02]}, 'fixed_below': 0.002,
+             'material': {'youngs_modulus': 2.0e4, 'poisson_ratio': 0.35, 'density': 800.0,
+                          'damping_psi': 2.0},
+             'coarse': {'target_faces': 600}, 'sphere_tree': trees},
+            {'name': 'tool', 'kind': 'kinematic',
+             'shape': {'type': 'capsule', 'radius': 0.01, 'length': 0.03, 'sections': 12},
+             'pose': {'position': [0.0, 0.0, 0.066]},
+             'motion': {'linear': [0.0, 0.0, -0.02], 'start': 0.0, 'stop': 0.3},
+             'coarse': {'target_faces': 200}, 'sphere_tree': trees}]})
+
+
+def test_a_pressing_tool_reaches_a_steady_force(tmp_path_factory):
+    scene = press_scene()
+    sim = Simulation(scene, prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('p'))))
+    force = np.array([sim.cycle().answer.objects[0].net_force[2] for _ in range(900)])
+    held = force[500:]  # the tool stopped at 0.3 s; 0.2 s later the block has settled
+    assert held.mean() < -0.05, 'the tool does not press on the block'
+    assert held.std() < 0.05 * abs(held.mean()), 'the pressing force does not settle'
+    early, late = np.abs(held[:200]).mean(), np.abs(held[200:]).mean()
+    assert abs(late - early) < 0.03 * early, 'the pressing force drifts'
+    c = sim.physics.counters
+    assert c.blowups == [0, 0] and c.refused_steps == [0, 0]

@@ -22,6 +22,7 @@ def test_demo_runs_the_nodes_and_writes_summary_picture_and_table(tmp_path, node
     assert 'sphere tests per query' in printed.out  # the scene's deterministic budget
     assert 'contacts: in' in printed.out and 'peak net force' in printed.out
     assert 'answers from root spheres only' in printed.out
+    assert 'blow-ups 0, refused steps 0, adapted steps 0' in printed.out
     assert '100.0%' in printed.err  # the progress bar reached the end
     png = (out / 'demo.png').read_bytes()
     assert png.startswith(b'\x89PNG') and len(png) > 10_000
@@ -50,3 +51,13 @@ def test_the_picture_label_says_which_tree_level_it_draws():
     assert sphere_label(mixed, 9) == ('9 contact spheres at tree level 2, 3 of 3, '
                                       'interrupted answer')
     assert sphere_label(leaves, 0) == 'no contact spheres'
+
+
+def test_summary_names_the_objects_that_blew_up_or_were_adapted():
+    from types import SimpleNamespace
+
+    from dftc_ros.demo import physics_problems
+
+    counters = SimpleNamespace(blowups=[0, 3], refused_steps=[0, 1], adapted_steps=[2, 2])
+    assert physics_problems(counters, ['a', 'b']) == (
+        'blow-ups 3 (b 3), refused steps 1 (b 1), adapted steps 4 (a 2, b 2)')

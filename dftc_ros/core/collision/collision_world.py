@@ -27,9 +27,12 @@ from dftc_ros.core.coarse.steering import bind_barycentric, bind_rigid_links
 from dftc_ros.core.collision.broadphase import BroadPhase
 from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, kernel_clock, new_timer,
                                            start_timer)
+from dftc_ros.core.collision.contact_model import (contact_limits, contact_warnings,
+                                                   lumped_vertex_masses, pair_contacts,
+                                                   scaled_density)
 from dftc_ros.core.collision.packed_update import PackedHeuristic, update_packed
 from dftc_ros.core.collision.reserve import RobustReserve
-from dftc_ros.core.collision.response import ContactResponse, penalty_response
+from dftc_ros.core.collision.response import ContactResponse, mass_weights, penalty_response
 from dftc_ros.core.collision.traversal import Budget, TraversalResult, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.plan import fit_rigid_pose, plan_scene, ScenePlan
@@ -319,8 +322,31 @@ class CollisionWorld:
         self._mark = np.zeros(self.trees.sphere_count if self.trees is not None else 0,
                               dtype=np.bool_)
         self.tree_update = mode
-        self._stiffness = scene.contact.stiffness
-        self._damping = scene.contact.damping
+        #: Penalty parameters per collision pair (contact_model), in plan.pairs order, and
+        #: what is wrong with the scene's explicit ones (the collision node logs them).
+        self.contacts = pair_contacts(scene, self.prepared, self.plan)
+        self.warnings = contact_warnings(self.contacts, self.names, scene.time_step)
+        slots = max(len(self.tree_objects), 1)
+        self._stiffness = np.zeros((slots, slots))
+        self._damping = np.zeros((slots, slots))
+        for contact in self.contacts:
+            if not all(o in self.slot_of for o in contact.pair):
+                continue  # a pair of another shard
+            a, b = (self.slot_of[o] for o in contact.pair)
+            # auto: the material estimate, capped per contact by its V_i masses (limits)
+            k = contact.material_stiffness if contact.stiffness_source == 'auto' \
+                else contact.stiffness
+            self._stiffness[a, b] = self._stiffness[b, a] = k
+            self._damping[a, b] = self._damping[b, a] = contact.damping
+        self._weights = self._limits = None
+        if self.trees is not None:
+            # spread each sphere's force over V_i by vertex mass (contact_model docstring)
+            masses = np.concatenate([lumped_vertex_masses(
+                self.prepared[o].coarse.vertices, self.prepared[o].coarse.tets,
+                scaled_density(scene, self.prepared, o)) for o in self.tree_objects])
+            packed = self.trees.packed
+            self._weights = mass_weights(packed.assoc_start, packed.assoc_vertices, masses)
+            self._limits = contact_limits(scene, self.prepared, self.plan, self.tree_objects)
         # seconds the response needs per unit of (1 + rows / RESPONSE_ROWS): p90 of the last
         # 32 responses, at most 200 us (one preempted response cannot inflate it)
         self.response_reserve = RobustReserve(initial=1e-5, cap=2e-4)
@@ -508,12 +534,15 @@ class CollisionWorld:
                                        reserve_row_s=unit / self.RESPONSE_ROWS,
                                        trusted_pairs=True)
         traversed = clock()
-        response = penalty_response(self.trees, traversal, coarse, self._stiffness,
-                                    self._damping, coarse_velocities,
+        first, second = traversal.pairs[:, 0], traversal.pairs[:, 1]
+        response = penalty_response(self.trees, traversal, coarse,
+                                    self._stiffness[first, second],
+                                    self._damping[first, second], coarse_velocities,
                                     sphere_centers=self._force_centers,
                                     sphere_radii=self._force_radii,
                                     timer=self._timer if clock_id >= 0 else None,
-                                    reserve_s=after)
+                                    reserve_s=after, association_weights=self._weights,
+                                    contact_limits=self._limits)
         responded = clock()
         response_s = responded - traversed
         rows = traversal.collisions.shape[0] + traversal.pending.shape[0] \

@@ -19,6 +19,9 @@ force is split evenly over its V_i and divided by its *sharing* -- the mean, ove
 V_i, of how many active contacts use each vertex. When several contacts land on the same
 vertices this is exactly the average the paper asks for; the forces on the two objects stay
 equal and opposite contact by contact. ``averaging=False`` sums instead.
+With ``association_weights`` the split over V_i follows given shares instead
+(:func:`mass_weights`: by vertex mass, so a light vertex of V_i is not flung by the share meant
+for a heavy one; the simulation loop uses it).
 
 Cost: PAIRLIST can hold 10^5 rows, so the response can run under the query's deadline: it
 takes the leaf pairs first, then PAIRLIST from its end (the deepest generation: most refined,
@@ -40,9 +43,9 @@ import numpy as np
 
 @njit(cache=True, nogil=True)
 def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
-                   assoc_vertices, velocities, use_velocity, stiffness, damping,
-                   centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces,
-                   leaf_order, leaf_start, leaf_stop, timer, reserve):
+                   assoc_vertices, assoc_weights, velocities, use_velocity, stiffness, damping,
+                   inverse_mass, limits, centers_of_mass, averaging, depth, normal, magnitude,
+                   active, uses, forces, leaf_order, leaf_start, leaf_stop, timer, reserve):
     """Compute Eq. 11 penalty forces of sphere-pair contacts and spread them on coarse vertices.
 
     collisions: (C, 3) int32 -- COLLISIONLIST; pending: (Q, 3) int32 -- PAIRLIST rows used
@@ -57,8 +60,15 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     centers: (S, 3) float64, metres; radii: (S,) float64, metres.
     owner: (S,) int32 -- object of each sphere.
     assoc_start: (S + 1,) int64; assoc_vertices: (A,) int32 -- V_i, global vertex indices.
+    assoc_weights: (A,) float64 -- share of sphere i's force on each vertex of V_i (sums to 1
+        over V_i; 1 / |V_i| is the paper's even split); also weighs V_i's mean velocity.
     velocities: (M, 3) float64, m/s -- coarse vertex velocities, read only when use_velocity.
     stiffness, damping: (P,) float64 -- N/m and N s/m per object pair.
+    inverse_mass: (S,) float64, 1/kg -- 1 / mass of each sphere's V_i (0: cannot move), or
+        empty for no per-contact limits; limits: (5,) float64 -- (k per kg, c per kg, floor of
+        c per unit k, 2 zeta, damping auto 1/0): a contact of spheres with inverse masses
+        summing to w > 0 uses k = min(stiffness, limits[0] / w) and, when damping is auto,
+        c = min(max(limits[2] k, limits[3] sqrt(k / w)), limits[1] / w) (contact_model).
     centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
     averaging: divide each contact by its vertex sharing (see module docstring).
     depth: (K,) float64 out, metres; normal: (K, 3) float64 out, unit, a -> b.
@@ -139,21 +149,29 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                 normal[k, 2] = 0.0
                 magnitude[k] = 0.0
                 continue
-        f = stiffness[pair] * d
-        if use_velocity and damping[pair] > 0.0:
+        k_c = stiffness[pair]
+        c_c = damping[pair]
+        if inverse_mass.shape[0] > 0:
+            w = inverse_mass[a] + inverse_mass[b]
+            if w > 0.0:
+                k_c = min(k_c, limits[0] / w)
+                if limits[4] > 0.0:
+                    c_c = min(max(limits[2] * k_c, limits[3] * np.sqrt(k_c / w)),
+                              limits[1] / w)
+        f = k_c * d
+        if use_velocity and c_c > 0.0:
             closing = 0.0
             for side in range(2):
                 s = a if side == 0 else b
                 sign = -1.0 if side == 0 else 1.0
                 start = assoc_start[s]
                 stop = assoc_start[s + 1]
-                share = sign / (stop - start)
                 for j in range(start, stop):
                     v = assoc_vertices[j]
-                    closing += share * (velocities[v, 0] * normal[k, 0]
-                                        + velocities[v, 1] * normal[k, 1]
-                                        + velocities[v, 2] * normal[k, 2])
-            f -= damping[pair] * closing
+                    closing += sign * assoc_weights[j] * (
+                        velocities[v, 0] * normal[k, 0] + velocities[v, 1] * normal[k, 1]
+                        + velocities[v, 2] * normal[k, 2])
+            f -= c_c * closing
         magnitude[k] = f if f > 0.0 else 0.0
         for s in (a, b):
             for j in range(assoc_start[s], assoc_start[s + 1]):
@@ -180,9 +198,9 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         for s in (a, b):
             start = assoc_start[s]
             stop = assoc_start[s + 1]
-            share = (f if s == b else -f) / (stop - start)
             for j in range(start, stop):
                 v = assoc_vertices[j]
+                share = (f if s == b else -f) * assoc_weights[j]
                 forces[v, 0] += share * normal[k, 0]
                 forces[v, 1] += share * normal[k, 1]
                 forces[v, 2] += share * normal[k, 2]
@@ -267,8 +285,9 @@ def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, ve
 
 @njit(cache=True, nogil=True)
 def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
-                    assoc_vertices, vertex_offsets, vertex_owner, positions, velocities,
-                    use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
+                    assoc_vertices, assoc_weights, vertex_offsets, vertex_owner, positions,
+                    velocities, use_velocity, stiffness, damping, inverse_mass, limits,
+                    centers_of_mass, com_given, averaging,
                     depth, normal, magnitude, active, uses, forces, net_force, net_torque,
                     pair_force, pair_max_depth, contacts, from_pending, in_contact,
                     leaf_order, leaf_start, leaf_stop, timer, reserve):
@@ -288,10 +307,10 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
     processed = penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
-                               assoc_vertices, velocities, use_velocity, stiffness, damping,
-                               centers_of_mass, averaging, depth, normal, magnitude, active,
-                               uses, forces, leaf_order, leaf_start, leaf_stop, timer,
-                               reserve)
+                               assoc_vertices, assoc_weights, velocities, use_velocity,
+                               stiffness, damping, inverse_mass, limits, centers_of_mass,
+                               averaging, depth, normal, magnitude, active, uses, forces,
+                               leaf_order, leaf_start, leaf_stop, timer, reserve)
     kept = summary_kernel(rows, depth, normal, magnitude, active, forces, positions,
                           vertex_owner, centers_of_mass, collisions.shape[0], uses, net_force,
                           net_torque, pair_force, pair_max_depth, contacts, from_pending,
@@ -362,6 +381,31 @@ class ContactResponse(NamedTuple):
 _SCALAR_ARRAYS = {}
 _NO_ROWS = np.zeros((0, 3), dtype=np.int32)
 _NO_TIMER = new_timer()   # no clock: every row is processed
+_EVEN_WEIGHTS = {}
+_NO_MASSES = np.zeros(0)
+_NO_LIMITS = np.zeros(5)
+
+
+def even_weights(assoc_start: np.ndarray) -> np.ndarray:
+    """Return (A,) float64 weights 1 / |V_i| for every association (cached per layout)."""
+    key = (id(assoc_start), assoc_start.shape[0])
+    cached = _EVEN_WEIGHTS.get(key)
+    if cached is None or cached[0] is not assoc_start:
+        if len(_EVEN_WEIGHTS) > 64:
+            _EVEN_WEIGHTS.clear()
+        sizes = np.diff(assoc_start)
+        cached = (assoc_start, np.repeat(1.0 / sizes, sizes))
+        _EVEN_WEIGHTS[key] = cached
+    return cached[1]
+
+
+def mass_weights(assoc_start: np.ndarray, assoc_vertices: np.ndarray,
+                 vertex_masses: np.ndarray) -> np.ndarray:
+    """Return (A,) float64 weights m_v / sum(m over V_i): each V_i accelerated uniformly."""
+    start = np.asarray(assoc_start, dtype=np.int64)
+    masses = np.asarray(vertex_masses, dtype=np.float64)[assoc_vertices]
+    totals = np.add.reduceat(masses, start[:-1])
+    return masses / np.repeat(totals, np.diff(start))
 
 
 def _per_pair(values, pairs: np.ndarray, pair_count: int, name: str) -> np.ndarray:
@@ -424,7 +468,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
                      sphere_centers: Optional[np.ndarray] = None,
                      sphere_radii: Optional[np.ndarray] = None,
                      timer: Optional[np.ndarray] = None,
-                     reserve_s: float = 0.0) -> ContactResponse:
+                     reserve_s: float = 0.0,
+                     association_weights: Optional[np.ndarray] = None,
+                     contact_limits: Optional[tuple] = None) -> ContactResponse:
     """Turn a traversal answer into per-coarse-vertex penalty forces (Eq. 11).
 
     trees: the TreeSet the traversal ran on (its current spheres are used unless
@@ -444,6 +490,12 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
         processed leaf pairs first, then PAIRLIST deepest first, and the rest is skipped
         (counted in ``skipped_rows``) once less than ``reserve_s`` seconds are left. None:
         every row.
+    association_weights: (A,) float64 in the TreeSet's association order, each sphere's
+        shares summing to 1 (:func:`mass_weights` spreads by vertex mass, so every vertex of
+        V_i gets the same acceleration); default the paper's even split 1 / |V_i|.
+    contact_limits: None, or (inverse_mass (S,) float64 1/kg per sphere's V_i, limits (5,)
+        float64) for per-contact stiffness and damping ceilings (see :func:`penalty_kernel`;
+        contact_model.contact_limits builds them).
     """
     started = time.perf_counter()
     centers = trees.centers if sphere_centers is None else sphere_centers
@@ -461,6 +513,21 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     velocities = (_global_vertices(trees, coarse_velocities, 'coarse velocities')
                   if use_velocity else positions)
     packed = trees.packed
+    if association_weights is None:
+        weights = even_weights(packed.assoc_start)
+    else:
+        weights = np.asarray(association_weights, dtype=np.float64)
+        if weights.shape != packed.assoc_vertices.shape or not np.all(np.isfinite(weights)):
+            raise DftcError(f'association_weights must be {packed.assoc_vertices.shape} '
+                            f'finite float64, got {weights.shape}')
+    if contact_limits is None:
+        inverse_mass, limits = _NO_MASSES, _NO_LIMITS
+    else:
+        inverse_mass = np.asarray(contact_limits[0], dtype=np.float64)
+        limits = np.asarray(contact_limits[1], dtype=np.float64)
+        if inverse_mass.shape != (trees.sphere_count,) or limits.shape != (5,):
+            raise DftcError(f'contact_limits must be ({trees.sphere_count},) inverse masses '
+                            f'and 5 limits, got {inverse_mass.shape} and {limits.shape}')
     objects = trees.object_count
     com_given = centers_of_mass is not None
     if com_given:
@@ -490,8 +557,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     pair_max_depth = np.empty(pair_count)
     code, kept, processed = response_kernel(
         collisions, pending, rows, centers, radii, packed.owner, packed.assoc_start,
-        packed.assoc_vertices, packed.vertex_offsets, packed.vertex_owner, positions,
-        velocities, use_velocity, stiffness, damping, centers_of_mass, com_given, averaging,
+        packed.assoc_vertices, weights, packed.vertex_offsets, packed.vertex_owner, positions,
+        velocities, use_velocity, stiffness, damping, inverse_mass, limits, centers_of_mass,
+        com_given, averaging,
         depth, normal, magnitude, active, uses, forces, net_force, net_torque, pair_force,
         pair_max_depth, contacts, from_pending, in_contact, packed.leaf_order,
         packed.leaf_start, packed.leaf_stop, _NO_TIMER if timer is None else timer,
