@@ -151,8 +151,11 @@ def pair_contact(pair, dynamics: Sequence[str], materials: Sequence, trees: Sequ
 
 
 def scaled_density(scene, prepared, obj: int) -> float:
-    """Density (kg/m^3) the physics uses for ``obj``: the material's times the coarse model's
-    ``density_scale`` (a lattice covers more than the dense volume; the mass stays right)."""
+    """Return the density (kg/m^3) the physics uses for ``obj``.
+
+    The material's density times the coarse model's ``density_scale`` (a lattice covers more
+    than the dense volume; the mass stays that of the dense volume).
+    """
     return float(scene.objects[obj].material.density) * float(
         getattr(prepared[obj].coarse, 'density_scale', 1.0))
 
