@@ -41,8 +41,10 @@ FLOAT32 = 7
 FLOAT64 = 8
 _SIZES = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 8: 8}
 _FLOAT_DTYPES = {FLOAT32: np.dtype('<f4'), FLOAT64: np.dtype('<f8')}
-#: Longest frame_id accepted (bytes); a longer one is refused as malformed.
-MAX_FRAME_BYTES = 256
+#: Longest frame_id the codec reads (bytes with the NUL): the largest value the nodes'
+#: ``max_frame_id_length`` parameter may take (4096 characters), so that parameter, checked
+#: after decoding, is the bound that applies; anything longer is refused here unread.
+MAX_FRAME_BYTES = 4097
 #: Most fields a received cloud may declare.
 MAX_FIELDS = 64
 _NANOSECONDS = 1_000_000_000
@@ -231,6 +233,10 @@ class CloudReader:
         if nanosec >= _NANOSECONDS:
             raise self._error('header.stamp.nanosec', 'not normalized', nanosec,
                               'nanosec < 1000000000')
+        if MAX_FRAME_BYTES < length and 16 + length <= len(data):
+            raise self._error('header.frame_id', 'frame_id too long', None,
+                              f'at most {MAX_FRAME_BYTES - 1} bytes (the largest '
+                              f'max_frame_id_length), got {length - 1}')
         if not 1 <= length <= MAX_FRAME_BYTES or 16 + length > len(data):
             raise self._error('header.frame_id', 'malformed string length', length,
                               f'1 .. {MAX_FRAME_BYTES} bytes inside the message')

@@ -9,14 +9,17 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from dftc_ros.nodes import conversions as conv  # noqa: E402, I100
-from dftc_ros.nodes import qos  # noqa: E402
+from dftc_ros.nodes import codec  # noqa: E402, I100
+from dftc_ros.nodes import conversions as conv  # noqa: E402
+from dftc_ros.nodes import qos, topics  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneForcesWriter, SceneStateWriter  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from node_scenes import diagnostics_values, Recorder  # noqa: E402
 from node_scenes import set_remote_parameters, start_collision, start_physics  # noqa: E402
 from node_scenes import tool_scene, two_blobs_scene, write_scene  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -70,9 +73,13 @@ def test_pose_commands_one_nanosecond_apart_or_from_the_future_are_dropped(
     assert physics.guard.internal_errors == 0
 
 
-def _forces(count, force, frame='world', stamp_ns=0):
-    return conv.forces_to_cloud(np.zeros((count, 3)), np.tile(force, (count, 1)),
-                                conv.make_header(frame, stamp_ns), dtype=np.float64)
+def _forces(node, force, frame='world', stamp_ns=0):
+    """Return a serialized scene_forces answer pushing every vertex by ``force`` (N)."""
+    writer = SceneForcesWriter(node.rows, frame, topics.SCENE_FORCES)
+    counts = dict(zip(node.rows.indices, node.rows.counts))
+    forces = [np.tile(force, (counts.get(i, 0), 1)).astype(np.float64)
+              for i in range(len(node.objects))]
+    return writer.serialize(stamp_ns, forces)
 
 
 def test_implausible_forces_and_foreign_or_huge_frames_are_dropped(
@@ -80,33 +87,38 @@ def test_implausible_forces_and_foreign_or_huge_frames_are_dropped(
     physics = start_physics(ros, write_scene(tmp_path, tool_scene()), node_cache,
                             real_time_factor=0.0)
     block, tool = physics.objects
-    count = block.vertex_count
     driver = ros.node('force_driver')
-    forces = driver.create_publisher(PointCloud2, 'block/contact_forces', qos.state_qos())
+    forces = driver.create_publisher(PointCloud2, topics.SCENE_FORCES, qos.state_qos())
     commands = driver.create_publisher(PoseStamped, 'tool/pose_command', qos.command_qos())
     assert ros.wait_for_subscribers(forces) and ros.wait_for_subscribers(commands)
     assert ros.spin_until(lambda: physics.world.step_index >= 5, timeout_sec=20.0)
-    _send(ros, physics, forces, block.force_sub, _forces(count, (0.0, 0.0, 1e3)),
+    _send(ros, physics, forces, physics.forces_sub, _forces(physics, (0.0, 0.0, 1e3)),
           'max_force_per_vertex')
-    _send(ros, physics, forces, block.force_sub, _forces(count, (0.0, 0.0, 0.1), 'map'),
+    _send(ros, physics, forces, physics.forces_sub, _forces(physics, (0.0, 0.0, 0.1), 'map'),
           'forces is in another frame')
-    huge = 'f' * 100_000
-    reason = _send(ros, physics, forces, block.force_sub, _forces(count, (0, 0, 0.1), huge),
-                   'frame_id too long')
+    long_frame = 'f' * 300  # beyond max_frame_id_length (256), decoded and refused by it
+    reason = _send(ros, physics, forces, physics.forces_sub,
+                   _forces(physics, (0, 0, 0.1), long_frame), 'max_frame_id_length 256')
     assert len(reason) < 500
+    huge = 'f' * 100_000  # beyond anything the codec reads: refused unread
+    reason = _send(ros, physics, forces, physics.forces_sub, _forces(physics, (0, 0, 0.1), huge),
+                   'frame_id too long')
+    assert 'max_frame_id_length' in reason and len(reason) < 500
     reason = _send(ros, physics, commands, tool.command_sub, _pose(0.0, 0.0, 0.06, 0, huge),
                    'frame_id too long')
     assert len(reason) < 500
     for _ in range(20):  # a flood: the log stays short (throttled, values shortened)
         commands.publish(_pose(0.0, 0.0, 0.06, 0, huge))
+        forces.publish(_forces(physics, (0, 0, 0.1), huge))
     ros.spin_for(0.5)
     assert len(capfd.readouterr().err) < 20_000
     assert block.counts['forces_applied'] == 0 and physics.guard.internal_errors == 0
+    assert block.counts['forces_received'] == 0
     ros.node('second_driver').create_publisher(PoseStamped, 'tool/pose_command',
                                                qos.command_qos())
     assert ros.spin_until(lambda: physics.publisher_watch.check(), 10.0)  # D5
     assert physics.publisher_watch.extra == {tool.command_sub.topic_name: 2}
-    good = _forces(count, (0.0, 0.0, 0.1), stamp_ns=physics.world.step_index * 1_000_000)
+    good = _forces(physics, (0.0, 0.0, 0.1), stamp_ns=physics.world.step_index * 1_000_000)
     forces.publish(good)
     assert ros.spin_until(lambda: block.counts['forces_received'] >= 1, 10.0)
     client = ros.node('frame_client')
@@ -115,41 +127,53 @@ def test_implausible_forces_and_foreign_or_huge_frames_are_dropped(
     assert not result.successful and 'max_frame_id_length' in result.reason
 
 
+def _big_endian_flagged(data):
+    """Return the serialized cloud ``data`` with its ``is_bigendian`` flag set."""
+    message = deserialize_message(data, PointCloud2)
+    message.is_bigendian = True
+    return message
+
+
 def test_huge_or_byte_swapped_states_are_refused_at_the_input_check(
         ros, tmp_path, node_cache):
     collision = start_collision(ros, write_scene(tmp_path, two_blobs_scene()), node_cache)
     driver = ros.node('state_driver')
-    left = driver.create_publisher(PointCloud2, 'left/coarse_state', qos.state_qos())
-    right = driver.create_publisher(PointCloud2, 'right/coarse_state', qos.state_qos())
-    assert ros.wait_for_subscribers(left) and ros.wait_for_subscribers(right)
-    subscription = collision.objects[0].state_sub
+    states = driver.create_publisher(PointCloud2, topics.SCENE_STATE, qos.state_qos())
+    assert ros.wait_for_subscribers(states)
+    subscription = collision.state_sub
+    writer = SceneStateWriter(collision.rows, 'world', topics.SCENE_STATE)
     rest = [collision.prepared[i].coarse.vertices for i in (0, 1)]
 
-    def state(index, stamp_ns, scale=1.0, offset=0.1):
-        positions = rest[index] * scale + [offset * (2 * index - 1), 0.0, 0.0]
-        return conv.state_to_cloud(positions, np.zeros_like(positions),
-                                   conv.make_header('world', stamp_ns))
+    def state(stamp_ns, scale=1.0, offset=0.1, speed=0.0):
+        positions = [rest[i] * (scale if i == 0 else 1.0) + [offset * (2 * i - 1), 0.0, 0.0]
+                     for i in (0, 1)]
+        velocities = [np.zeros_like(p) for p in positions]
+        velocities[0][0, 0] = speed
+        return writer.serialize(stamp_ns, positions, velocities)
 
     queries = collision.counters['queries']
-    left.publish(state(0, 2_000_000))
-    right.publish(state(1, 2_000_000))
+    states.publish(state(2_000_000))
     assert ros.spin_until(lambda: collision.counters['queries'] > queries, 10.0)
-    _send(ros, collision, left, subscription, state(0, 1_000_000, 1e300 / 0.05),
+    _send(ros, collision, states, subscription, state(1_000_000, 1e300 / 0.05),
           'beyond max_coordinate')
-    swapped = state(0, 1_000_000)
-    swapped.is_bigendian = True  # little-endian bytes flagged big-endian
-    reason = _send(ros, collision, left, subscription, swapped, '')
-    assert 'beyond max_coordinate' in reason or 'not finite' in reason
-    fast = state(0, 1_000_000)
-    data = np.frombuffer(fast.data, dtype=np.float64).copy()
-    data[3] = 1e300  # a velocity
-    fast.data = data.tobytes()
-    _send(ros, collision, left, subscription, fast, 'beyond max_state_speed')
+    # little-endian bytes flagged big-endian: refused by the layout check
+    _send(ros, collision, states, subscription, _big_endian_flagged(state(1_000_000)),
+          'big-endian points')
+    # big-endian bytes flagged little-endian: the values read are absurd or not finite
+    swapped = bytearray(state(1_000_000))
+    start = len(swapped) - 1 - collision.rows.total * codec.SCENE_STATE_LAYOUT.point_step
+    words = np.frombuffer(swapped, dtype='<f8', offset=start,
+                          count=collision.rows.total * codec.SCENE_STATE_LAYOUT.stride)
+    floats = words.reshape(collision.rows.total, -1)[:, :3]
+    floats[:] = floats.byteswap()
+    reason = _send(ros, collision, states, subscription, bytes(swapped), '')
+    assert 'beyond max_coordinate' in reason or 'not finite' in reason, reason
+    _send(ros, collision, states, subscription, state(1_000_000, speed=1e300),
+          'beyond max_state_speed')
     assert collision.counters['time_jumps'] == 0  # refused before the stamp was looked at
     assert collision.guard.internal_errors == 0
     queries = collision.counters['queries']
-    left.publish(state(0, 3_000_000))
-    right.publish(state(1, 3_000_000))
+    states.publish(state(3_000_000))
     assert ros.spin_until(lambda: collision.counters['queries'] > queries, 10.0)
 
 
@@ -170,12 +194,12 @@ def test_a_second_source_on_a_single_source_topic_is_reported(ros, tmp_path, nod
     diagnostics = Recorder()
     listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
                                  qos.diagnostics_qos())
-    first = ros.node('physics_one').create_publisher(PointCloud2, 'left/coarse_state',
+    first = ros.node('physics_one').create_publisher(PointCloud2, topics.SCENE_STATE,
                                                      qos.state_qos())
     assert ros.wait_for_subscribers(first)
     ros.spin_for(0.3)
     assert collision.publisher_watch.extra == {}
-    second = ros.node('physics_two').create_publisher(PointCloud2, 'left/coarse_state',
+    second = ros.node('physics_two').create_publisher(PointCloud2, topics.SCENE_STATE,
                                                       qos.state_qos())
     assert ros.wait_for_subscribers(second)
 
@@ -185,7 +209,7 @@ def test_a_second_source_on_a_single_source_topic_is_reported(ros, tmp_path, nod
 
     assert ros.spin_until(reported, timeout_sec=10.0)
     values = diagnostics_values(diagnostics.last, 'dftc collision')
-    assert values['publishers /left/coarse_state'] == '2'
+    assert values['publishers /scene_state'] == '2'
     status = next(s for s in diagnostics.last.status if s.name == 'dftc collision')
     assert conv.status_level(status) == 1
-    assert '/left/coarse_state has 2 publishers' in capfd.readouterr().err
+    assert '/scene_state has 2 publishers' in capfd.readouterr().err
