@@ -23,12 +23,18 @@ from dftc_ros.core.world import PosedBody  # noqa: E402
 from dftc_ros.nodes import collision_node, physics_node  # noqa: E402
 from dftc_ros.nodes import conversions as conv  # noqa: E402
 from dftc_ros.nodes import input_limits  # noqa: E402
+from dftc_ros.nodes.message_error import MessageError  # noqa: E402
+from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesReader  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneForcesWriter, SceneRows  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneStateReader, SceneStateWriter  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import PointCloud2, PointField  # noqa: E402
 
 FUZZ = settings(max_examples=150, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-NAMES = st.sampled_from(['x', 'y', 'z', 'vx', 'vy', 'vz', 'fx', 'fy', 'fz', 'rgb', ''])
+NAMES = st.sampled_from(['x', 'y', 'z', 'vx', 'vy', 'vz', 'fx', 'fy', 'fz', 'rgb', '',
+                         'object', 'shard', 'shards'])
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
@@ -173,3 +179,74 @@ def test_parameter_values_are_judged_never_raise(name, value):
         assert coerced >= spec.minimum
     if spec.maximum is not None:
         assert coerced <= spec.maximum
+
+
+#: A scene of three objects, two with a sphere tree (scene indices 0 and 2, 3 and 2 vertices).
+ROWS = SceneRows([0, 2], [3, 2])
+BIG_FLOAT = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@st.composite
+def scene_messages(draw, forces):
+    """Return bytes: a valid scene_state / scene_forces message, mutated, or arbitrary."""
+    kind = draw(st.sampled_from(['valid', 'mutated', 'cloud', 'random']))
+    if kind == 'random':
+        return draw(st.binary(max_size=600))
+    if kind == 'cloud':  # an arbitrary layout through rclpy's own serializer
+        return serialize_message(draw(clouds()))
+    frame = draw(st.one_of(st.just('world'), st.text(max_size=300)))
+    stamp = draw(st.integers(0, 2 ** 31 * 10 ** 9 - 1))
+    arrays = [[np.asarray(draw(st.lists(st.one_of(BIG_FLOAT, st.floats(-0.1, 0.1)),
+                                        min_size=3 * n, max_size=3 * n))).reshape(n, 3)
+               if i in ROWS.indices else np.zeros((0, 3)) for i, n in enumerate([3, 1, 2])]
+              for _ in range(2)]
+    if forces:
+        shards = draw(st.integers(1, 4))
+        writer = SceneForcesWriter(ROWS, frame, '/fuzz', draw(st.integers(0, shards - 1)),
+                                   shards)
+        data = bytearray(writer.serialize(stamp, arrays[0]))
+    else:
+        data = bytearray(SceneStateWriter(ROWS, frame, '/fuzz').serialize(stamp, *arrays))
+    if kind == 'mutated':
+        for _ in range(draw(st.integers(1, 4))):
+            data[draw(st.integers(0, len(data) - 1))] = draw(st.integers(0, 255))
+        cut = draw(st.one_of(st.none(), st.integers(0, len(data))))
+        if cut is not None:
+            data = data[:cut] + draw(st.binary(max_size=16))
+    return bytes(data)
+
+
+@FUZZ
+@given(scene_messages(forces=False))
+def test_scene_state_reader_refuses_cleanly_or_returns_finite_bounded_states(data):
+    try:
+        stamp, frame, positions, velocities = SceneStateReader(ROWS, '/fuzz').parse(data)
+        input_limits.check_frame(frame, 'world', LIMITS, '/fuzz', 'state')
+        for p, v in zip(positions, velocities):
+            input_limits.check_state(p, v, LIMITS, '/fuzz')
+    except MessageError as error:
+        assert str(error).startswith('/fuzz: ') and len(str(error)) < 1000
+        return
+    assert stamp >= 0 and frame == 'world'
+    assert [p.shape for p in positions] == [(3, 3), (2, 3)]
+    assert [v.shape for v in velocities] == [(3, 3), (2, 3)]
+    for p, v in zip(positions, velocities):
+        assert np.abs(p).max() <= 1e4 and np.abs(v).max() <= 1e4
+
+
+@FUZZ
+@given(scene_messages(forces=True))
+def test_scene_forces_reader_refuses_cleanly_or_returns_finite_bounded_forces(data):
+    try:
+        stamp, frame, forces, shard, shards = SceneForcesReader(ROWS, '/fuzz').parse(data)
+        input_limits.check_frame(frame, 'world', LIMITS, '/fuzz', 'forces')
+        for values in forces:
+            input_limits.check_forces(values, LIMITS, '/fuzz')
+    except MessageError as error:
+        assert str(error).startswith('/fuzz: ') and len(str(error)) < 1000
+        return
+    assert stamp >= 0 and frame == 'world' and 0 <= shard < shards <= MAX_SHARDS
+    assert [f.shape for f in forces] == [(3, 3), (2, 3)]
+    for values in forces:
+        assert np.isfinite(values).all()
+        assert np.linalg.norm(values, axis=1).max() <= 100.0
