@@ -21,7 +21,7 @@ physics_node:
     pose_rate: 100.0
     # Wall-clock rate of <object>/surface_marker (RViz view of the coarse surface), sent only while someone subscribes [Hz]; 0.01 .. 10000 Hz
     marker_rate: 20.0
-    # Frame of every published cloud and pose; pose commands must be in it too
+    # Frame of every published cloud and pose; pose commands and scene_forces must be in it
     frame_id: world
     # Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros) (read-only)
     cache_dir: ''

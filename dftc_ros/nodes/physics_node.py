@@ -114,7 +114,7 @@ PHYSICS_PARAMETERS = (
         'only while someone subscribes', unit='Hz', minimum=0.01, maximum=10000.0),
     ParameterSpec(
         'frame_id', 'world',
-        'Frame of every published cloud and pose; pose commands must be in it too',
+        'Frame of every published cloud and pose; pose commands and scene_forces must be in it',
         constraints='letters, digits, _ . / -; not empty'),
     CACHE_DIR,
     DIAGNOSTICS_PERIOD,
