@@ -176,7 +176,7 @@ def test_a_killed_collision_node_is_noticed_and_the_loop_resumes_when_it_returns
                           60.0), physics.log()
     assert 'collision node answers again' in physics.log()
     assert physics_value('collision_lost') == 1
-    assert physics.stop() == 0 and restarted.stop() == 0
+    assert physics.stop() == 130 and restarted.stop() == 130  # Ctrl-C: 128 + SIGINT
 
 
 def _published_graph(node, names):
@@ -224,7 +224,7 @@ def test_simulation_publishes_every_topic_exactly_as_the_two_nodes(
         assert stamp % 1_000_000 == 0
         assert stamp <= max(conv.time_to_nanoseconds(m.clock) for m in clocks.messages)
         for process in reversed(processes):
-            assert process.stop() == 0
+            assert process.stop() == 130  # Ctrl-C: 128 + SIGINT
         assert ros.spin_until(lambda: not _published_graph(listener, names), 30.0)
     one, two = graphs
     assert one == two, (sorted(one ^ two))
