@@ -135,3 +135,17 @@ def test_forces_with_inconsistent_shard_columns_are_refused():
     bad = SceneForcesWriter(rows, 'world', shard=2, shards=2).serialize(1, [np.zeros((4, 3))])
     with pytest.raises(conv.MessageError, match='data.shard'):
         SceneForcesReader(rows).parse(bad)
+
+
+def test_frames_up_to_the_largest_max_frame_id_length_are_read_longer_ones_refused():
+    from dftc_ros.nodes.input_limits import MAX_FRAME_ID_LENGTH
+
+    assert codec.MAX_FRAME_BYTES == MAX_FRAME_ID_LENGTH.maximum + 1  # the NUL
+    reader = codec.CloudReader(codec.STATE_LAYOUT, 2)
+    longest = 'f' * MAX_FRAME_ID_LENGTH.maximum
+    _, frame, _, _ = reader.parse(codec.CloudWriter(codec.STATE_LAYOUT, 2, longest).serialize(0))
+    assert frame == longest  # the node's max_frame_id_length decides about it
+    data = codec.CloudWriter(codec.STATE_LAYOUT, 2, longest + 'f').serialize(0)
+    with pytest.raises(conv.MessageError, match='frame_id too long') as error:
+        reader.parse(data)
+    assert 'max_frame_id_length' in str(error.value) and len(str(error.value)) < 200
