@@ -209,13 +209,12 @@ def contact_warnings(contacts: Sequence[PairContact], names: Sequence[str],
     for c in contacts:
         label = f'{names[c.pair[0]]}-{names[c.pair[1]]}'
         if c.stiffness_source == 'scene' and c.stiffness > c.stable_stiffness * (1.0 + 1e-9):
-            limit = 2.0 * math.sqrt(c.mass / c.stiffness)
             lines.append(
-                f'{label}: time_step {dt:g} s against the stable step {limit:.3g} s of '
-                f'contact stiffness {c.stiffness:g} N/m on a contact mass of {c.mass:.3g} kg; '
-                f'contacts may ring or blow up: use contact.stiffness auto (here '
-                f'{min(c.material_stiffness, c.stable_stiffness):.3g} N/m) or at most '
-                f'{c.stable_stiffness:.3g} N/m')
+                f'{label}: contact stiffness {c.stiffness:g} N/m exceeds the '
+                f'{c.stable_stiffness:.3g} N/m that a contact mass of {c.mass:.3g} kg carries '
+                f'over a time_step of {dt:g} s ({ALPHA:g} m / dt^2); contacts may ring or blow '
+                'up: use contact.stiffness auto (the material estimate '
+                f'{c.material_stiffness:.3g} N/m, held per contact by its masses)')
         floor = 2.0 * c.stiffness * dt
         if c.damping < floor * (1.0 - 1e-9):
             lines.append(

@@ -101,7 +101,7 @@ def test_explicit_values_are_used_as_given_and_warned_about():
     assert (c.stiffness, c.damping) == (400.0, 0.1)
     assert (c.stiffness_source, c.damping_source) == ('scene', 'scene')
     text = '\n'.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
-    assert 'stable step' in text and 'may ring or blow up' in text  # 400 N/m on 1e-4 kg
+    assert 'that a contact mass of' in text and 'may ring or blow' in text  # 400 N/m, 1e-4 kg
     assert 'may gain energy' in text                                # 0.1 < 2 k dt = 0.8
     c = pair(0.1, stiffness=0.01, damping=10.0)
     assert 'overshoots' in ' '.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
