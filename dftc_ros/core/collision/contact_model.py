@@ -42,9 +42,12 @@ import numpy as np
 #: Flat-punch factor: a patch of radius a pressed d into an elastic half-space takes 2 a E* d.
 PUNCH = 2.0
 #: Stiffness ceiling as a fraction of m / dt^2. One held spring is stable up to 4 with enough
-#: damping, but overlapping V_i add up on shared vertices: 1 cm blobs gained 23 % energy at
-#: 0.25 and lost energy at 0.1 (with the damping floor below).
-ALPHA = 0.1
+#: damping, but overlapping V_i add up on shared vertices: on TetGen coarse models 1 cm blobs
+#: gained 23 % energy at 0.25 and lost energy at 0.1 (with the damping floor below). Lattice
+#: models (the default) overlap far more: every V_i is the 8 corners of one cell of a
+#: ~60-vertex lattice, ~27 contacts at once share them, and at 0.1 the 1 cm blobs left with a
+#: restitution of 1.048 (+18 % energy); at 0.03 they bounce at 0.90 and lose 10 %.
+ALPHA = 0.03
 #: Damping ceiling as a fraction of m / dt (explicit damping overshoots at c dt / m = 2).
 BETA = 1.0
 #: Damping floor as a multiple of k dt (1/2 is energy-neutral for one held spring; two blobs
