@@ -43,10 +43,10 @@ import numpy as np
 PUNCH = 2.0
 #: Stiffness ceiling as a fraction of m / dt^2. One held spring is stable up to 4 with enough
 #: damping, but overlapping V_i add up on shared vertices: on TetGen coarse models 1 cm blobs
-#: gained 23 % energy at 0.25 and lost energy at 0.1 (with the damping floor below). Lattice
-#: models (the default) overlap far more: every V_i is the 8 corners of one cell of a
-#: ~60-vertex lattice, ~27 contacts at once share them, and at 0.1 the 1 cm blobs left with a
-#: restitution of 1.048 (+18 % energy); at 0.03 they bounce at 0.90 and lose 10 %.
+#: gained 23 % energy at 0.25 and lost energy at 0.1 (with the damping floor below). On
+#: lattice models (the default) every leaf V_i is the 8 corners of one cell and a vertex sits
+#: in up to 17 leaf V_i (10 on TetGen); with ~27 contacts at once the 1 cm blobs left at a
+#: restitution of 1.048 (+18 % energy) at 0.1, 0.967 (+1.9 %) at 0.05, 0.90 (-10 %) at 0.03.
 ALPHA = 0.03
 #: Damping ceiling as a fraction of m / dt (explicit damping overshoots at c dt / m = 2).
 BETA = 1.0
@@ -55,7 +55,8 @@ BETA = 1.0
 DISSIPATION = 4.0
 #: Damping ratio asked of the contact oscillator of one V_i pair (when the bounds allow): at 0.1
 #: two 1 m blobs gained 5 % energy (the heuristic sphere update is not conservative); 0.3 gives
-#: a restitution of ~0.85 at 1 cm, 10 cm and 1 m.
+#: a restitution of ~0.85 at 1 cm, 10 cm and 1 m on TetGen models; on lattice models 0.90, 0.69
+#: and 0.52 (test_world's scaled blobs).
 ZETA = 0.3
 #: Share of a rigid body's mass a contact at its rim moves (rotation included).
 RIGID_SHARE = 0.25
