@@ -336,7 +336,9 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
         marks = []
         for target in (warmup, warmup + steps):
             deadline = time.monotonic() + START_TIMEOUT_S
-            while step_now() < target:
+            # the second mark must come from a later diagnostics message than the first
+            # (a short run can pass both targets within one diagnostics period)
+            while step_now() < target or (marks and arrivals['dftc physics'] <= marks[0][1]):
                 executor.spin_once(timeout_sec=0.1)
                 if time.monotonic() > deadline or physics.process.poll() is not None:
                     raise DftcError(f'two-process loop stalled at step {step_now()}:\n'
