@@ -37,13 +37,11 @@ import csv
 import math
 import os
 from pathlib import Path
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 from typing import Dict, List, Optional, Sequence
 
+from dftc_ros.bench.node_process import NodeProcess
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.scene import find_scene, load_scene
 import numpy as np
@@ -199,51 +197,9 @@ def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, ca
 
 # --------------------------------------------------------------------- two-process measures
 
-class _Process:
-    """One node executable started by the benchmark (stopped by its own process group)."""
-
-    def __init__(self, module: str, parameters: Dict, log_dir: Path):
-        arguments = ['--ros-args']
-        for name, value in parameters.items():
-            text = yaml.safe_dump(value, default_flow_style=True).strip()
-            if text.endswith('...'):
-                text = text[:-3].strip()
-            arguments += ['-p', f'{name}:={text}']
-        self.log_path = log_dir / f'{module.rsplit(".", 1)[-1]}.log'
-        self._log = open(self.log_path, 'wb')
-        import dftc_ros
-
-        # The child runs the same dftc_ros as this process (a source tree or an install).
-        root = str(Path(dftc_ros.__file__).resolve().parents[1])
-        path = [root] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]
-        env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0',
-                   PYTHONPATH=os.pathsep.join(path))
-        self.process = subprocess.Popen([sys.executable, '-m', module] + arguments,
-                                        stdin=subprocess.DEVNULL, stdout=self._log,
-                                        stderr=subprocess.STDOUT, env=env,
-                                        start_new_session=True)
-
-    def log(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text(errors='replace')
-
-    def wait_ready(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while 'ready:' not in self.log():
-            if self.process.poll() is not None or time.monotonic() > deadline:
-                raise DftcError(f'{self.log_path.stem} did not become ready:\n{self.log()}')
-            time.sleep(0.1)
-
-    def stop(self) -> None:
-        for sig in (signal.SIGINT, signal.SIGKILL):
-            if self.process.poll() is not None:
-                break
-            try:
-                os.killpg(self.process.pid, sig)
-                self.process.wait(timeout=10.0)
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                pass
-        self._log.close()
+def _Process(module: str, parameters: Dict, log_dir: Path) -> NodeProcess:
+    """Start one node executable, its log in ``log_dir/<node>.log``."""
+    return NodeProcess(module, parameters, log_dir / f'{module.rsplit(".", 1)[-1]}.log')
 
 
 def _diagnostics_listener(ros: _Rclpy, name: str):

@@ -24,18 +24,14 @@ import argparse
 import csv
 import fcntl
 import math
-import os
 from pathlib import Path
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 from typing import Dict, List, Optional
 
+from dftc_ros.bench.node_process import NodeProcess
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.scene import find_scene, load_scene
-import yaml
 
 DESCRIPTION = ('Soak: shipped scenes for N minutes with listeners and a pose driver; '
                'per-minute RSS, real-time factor, deadlines met, drops, internal errors.')
@@ -77,54 +73,10 @@ def _claim_domains(count: int) -> List[object]:
     return handles
 
 
-class _Node:
-    """One node executable of one scene, in that scene's domain."""
-
-    def __init__(self, module: str, parameters: Dict, domain: int, log_path: Path):
-        arguments = ['--ros-args']
-        for name, value in parameters.items():
-            text = yaml.safe_dump(value, default_flow_style=True).strip()
-            arguments += ['-p', f'{name}:={text[:-3].strip() if text.endswith("...") else text}']
-        import dftc_ros
-
-        root = str(Path(dftc_ros.__file__).resolve().parents[1])
-        path = [root] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]
-        env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0',
-                   PYTHONPATH=os.pathsep.join(path), ROS_DOMAIN_ID=str(domain),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        self.log_path = log_path
-        self._log = open(log_path, 'wb')
-        self.process = subprocess.Popen([sys.executable, '-m', module] + arguments,
-                                        stdin=subprocess.DEVNULL, stdout=self._log,
-                                        stderr=subprocess.STDOUT, env=env,
-                                        start_new_session=True)
-
-    def log(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text(errors='replace')
-
-    def rss_mb(self) -> float:
-        """Return the process's resident memory, MiB (0 once it ended)."""
-        try:
-            text = Path(f'/proc/{self.process.pid}/status').read_text()
-        except OSError:
-            return 0.0
-        for line in text.splitlines():
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-        return 0.0
-
-    def stop(self) -> Optional[int]:
-        for sig in (signal.SIGINT, signal.SIGKILL):
-            if self.process.poll() is not None:
-                break
-            try:
-                os.killpg(self.process.pid, sig)
-                self.process.wait(timeout=15.0)
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                pass
-        self._log.close()
-        return self.process.poll()
+def _node(module: str, parameters: Dict, domain: int, log_path: Path) -> NodeProcess:
+    """Start one node executable of one scene, in that scene's domain."""
+    return NodeProcess(module, parameters, log_path, {
+        'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
 
 
 class _SceneRun:
@@ -140,9 +92,9 @@ class _SceneRun:
         common = {'scene': str(find_scene(scene_name)), 'cache_dir': cache_dir,
                   'diagnostics_period': 1.0}
         self.nodes = [
-            _Node('dftc_ros.nodes.collision_node', common, domain,
+            _node('dftc_ros.nodes.collision_node', common, domain,
                   out / f'{self.name}_collision_node.log'),
-            _Node('dftc_ros.nodes.physics_node', {**common, 'mode': 'free_running',
+            _node('dftc_ros.nodes.physics_node', {**common, 'mode': 'free_running',
                                                   'real_time_factor': 1.0},
                   domain, out / f'{self.name}_physics_node.log')]
         self.context = Context()
