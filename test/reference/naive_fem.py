@@ -112,6 +112,23 @@ def symplectic_euler_step(x, v, dt, acceleration):
     return x + dt * v, v
 
 
+def leapfrog_run(x, v, dt, substeps, acceleration, after_drift):
+    """Run ``substeps`` leapfrog steps (kick dt/2, drift dt, kick dt/2). Returns (x, v).
+
+    Consecutive half kicks merge into symplectic_euler_step on (x, the half-step velocity),
+    so the damped force of a kick sees the velocity before it. after_drift(x, v) -> (x, v)
+    runs after each drift (the ground correction).
+    """
+    a = acceleration(x, v)
+    kick = 0.5 * dt
+    for _ in range(substeps):
+        v = v + kick * a
+        x, v = after_drift(x + dt * v, v)
+        a = acceleration(x, v)
+        kick = dt
+    return x, v + 0.5 * dt * a
+
+
 def ground_forces(positions, velocities, normal, height, stiffness, damping):
     """Return (M, 3) penalty ground forces: max(0, k d - c n.v) n where d = h - n.x > 0."""
     normal = np.asarray(normal, dtype=float)

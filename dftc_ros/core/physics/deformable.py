@@ -55,8 +55,8 @@ ENERGY_WINDOW = 50
 #: event: the step is kept (below energy_tolerance) but the report says energy was gained.
 ENERGY_NOTICE = 0.01
 
-#: Largest fraction of its stable step symplectic Euler plans with (see DeformableBody._limit).
-SYMPLECTIC_ACCURACY = 0.4
+#: Largest fraction of its stable step the symplectic leapfrog plans with (DeformableBody._limit).
+SYMPLECTIC_ACCURACY = 0.2
 
 #: Poisson ratio from which a warning about volumetric locking of linear tets is given.
 LOCKING_POISSON = 0.45
@@ -394,9 +394,10 @@ class DeformableBody:
                    self.rest_damping_rate * health.stretch_factor) + damping / m_min
         limit = cached_step_limit(name, math.sqrt(omega_sq), rate)
         if name == 'symplectic':
-            # stable is not enough: near its limit symplectic Euler pumps energy into a
-            # strongly deformed body (+45 % from 50 % compression at 0.8 of the limit,
-            # bounded to ~1 % at 0.4), so it plans on SYMPLECTIC_ACCURACY of the limit
+            # stable is not enough: near its limit the symplectic scheme pumps energy into
+            # a strongly deformed body (cube from 50 % compression, five split: leapfrog
+            # +37 % at the limit, +7 % at 0.4, +0.7 % at 0.2; the former first-order
+            # symplectic Euler +71 % at 0.4), so it plans on SYMPLECTIC_ACCURACY of it
             limit *= SYMPLECTIC_ACCURACY / max(self.safety, SYMPLECTIC_ACCURACY)
         return limit
 

@@ -302,21 +302,10 @@ def compressed_cube_run(steps=300, split='five'):
     return start, reports
 
 
-FIVE_SPLIT_DRIFT = (
-    'symplectic Euler drifts on the five-tet split: final/initial energy 1.71 at '
-    'SYMPLECTIC_ACCURACY 0.4 (3 substeps/ms), 1.125 at 0.2, 1.067 at 0.1, 1.032 at 0.05, '
-    '1.016 at 0.025 (31 substeps/ms; rk4 needs 1). Not an energy/force mismatch (central '
-    'differences of the elastic energy match the forces to 1e-7) and not the C1 inversion '
-    'term alone (without it still 1.17, elements invert to J=-1.7): slow convergence as '
-    'elements flatten; a drift-controlled substep count (modified energy) reached 1.039 at '
-    '55 substeps/ms, so no fix yet')
-
-
-@pytest.mark.parametrize('split', [
-    'uniform', pytest.param('five', marks=pytest.mark.xfail(strict=True,
-                                                            reason=FIVE_SPLIT_DRIFT))])
+@pytest.mark.parametrize('split', ['uniform', 'five', 'kuhn'])
 def test_symplectic_energy_stays_bounded_from_50_percent_compression(split):
-    # Issue 9 b: undamped cube released from 50 % compression (was +22..45 % at the end).
+    # Issue 9 b: undamped cube released from 50 % compression (was +22..45 % at the end;
+    # first-order symplectic Euler +71 % on the five split, leapfrog +0.7 %).
     start, reports = compressed_cube_run(split=split)
     totals = np.array([r.energy.total for r in reports])
     assert all(r.ok for r in reports)
@@ -325,7 +314,7 @@ def test_symplectic_energy_stays_bounded_from_50_percent_compression(split):
 
 
 def test_energy_growth_is_reported(monkeypatch):
-    # At 0.8 of its stable step symplectic Euler gains energy: the steps stay accepted
+    # At its full stable step the leapfrog gains energy: the steps stay accepted
     # (below energy_tolerance) but their reports say so.
     from dftc_ros.core.physics import deformable
 

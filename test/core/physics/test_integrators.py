@@ -115,16 +115,25 @@ def test_explicit_kernels_match_the_reference_step(name, step):
         return inv[:, None] * forces
 
     dt = 0.3 * setup.limit(name)
+
+    def ground_correction(xx, vv, start):
+        nonlocal push
+        height, k, c = ground
+        count = len(xx)
+        xx, vv, _, push = naive_fem.vertex_ground_correction(
+            xx, vv, inv, dt, [0, 0, 1], height, np.full(count, k), np.full(count, c),
+            0.5 if name == 'rk4' else 1.0, start if name == 'rk4' else None, push)
+        return xx, vv
+
     ref_x, ref_v = x.copy(), v.copy()
-    for _ in range(4):
+    if name == 'symplectic':
+        # the kernel is leapfrog: symplectic Euler between a first and a last half kick
+        ref_x, ref_v = naive_fem.leapfrog_run(
+            ref_x, ref_v, dt, 4, accel, lambda xx, vv: ground_correction(xx, vv, None))
+    for _ in range(4 if name == 'rk4' else 0):
         # explicit step without the ground, then the ground implicitly per vertex
         start = ref_x
-        ref_x, ref_v = step(ref_x, ref_v, dt, accel)
-        height, k, c = ground
-        count = len(ref_x)
-        ref_x, ref_v, _, push = naive_fem.vertex_ground_correction(
-            ref_x, ref_v, inv, dt, [0, 0, 1], height, np.full(count, k), np.full(count, c),
-            0.5 if name == 'rk4' else 1.0, start if name == 'rk4' else None, push)
+        ref_x, ref_v = ground_correction(*step(ref_x, ref_v, dt, accel), start)
     ours_x, ours_v = x.copy(), v.copy()
     result = integrator(name, setup).run(ours_x, ours_v, dt, 4,
                                          setup.model(constant, ground, driven), NO_BOUNDS)
@@ -176,14 +185,15 @@ def test_rk4_converges_with_fourth_order():
     assert np.all((orders > 3.7) & (orders < 4.4)), orders
 
 
-def test_symplectic_euler_converges():
+def test_symplectic_leapfrog_converges_with_second_order():
     orders = convergence_order('symplectic', [800, 1600, 3200], 6400, 40)
-    assert np.all(orders > 0.9), orders
+    assert np.all((orders > 1.8) & (orders < 2.4)), orders
 
 
 def test_symplectic_energy_is_conserved_without_damping():
-    # Symplectic Euler conserves a modified energy; the true energy oscillates around it with
-    # an amplitude proportional to omega dt and does not drift.
+    # Leapfrog conserves a modified energy; the true energy oscillates around it with an
+    # amplitude proportional to (omega dt)^2 (first-order symplectic Euler: omega dt) and
+    # does not drift.
     setup = Setup()
     deviations = []
     for fraction in (0.25, 0.125):
@@ -200,7 +210,7 @@ def test_symplectic_energy_is_conserved_without_damping():
         drift = abs(np.mean(energies[-30:]) - np.mean(energies[:30])) / start
         assert drift < 0.005, drift
     assert deviations[0] < 0.05, deviations
-    assert 1.5 < deviations[0] / deviations[1] < 2.6, deviations
+    assert 3.0 < deviations[0] / deviations[1] < 5.5, deviations
 
 
 @pytest.mark.parametrize('name', ['rk4', 'symplectic', 'implicit'])
