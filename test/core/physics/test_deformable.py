@@ -291,8 +291,8 @@ def test_resting_contact_settles_at_the_static_solution(integrator):
     assert sag == pytest.approx(static_sag, rel=0.01)
 
 
-def compressed_cube_run(steps=300):
-    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3))
+def compressed_cube_run(steps=300, split='five'):
+    rest, tets = box_tet_mesh((0.1, 0.1, 0.1), (3, 3, 3), split=split)
     squeezed = rest.copy()
     squeezed[:, 2] *= 0.5
     body = DeformableBody(rest, tets, Material(5e4, 0.3, 1000.0), 'symplectic',
@@ -302,9 +302,11 @@ def compressed_cube_run(steps=300):
     return start, reports
 
 
-def test_symplectic_energy_stays_bounded_from_50_percent_compression():
-    # Issue 9 b: undamped cube released from 50 % compression (was +22..45 % at the end).
-    start, reports = compressed_cube_run()
+@pytest.mark.parametrize('split', ['uniform', 'five', 'kuhn'])
+def test_symplectic_energy_stays_bounded_from_50_percent_compression(split):
+    # Issue 9 b: undamped cube released from 50 % compression (was +22..45 % at the end;
+    # first-order symplectic Euler +71 % on the five split, leapfrog +0.7 %).
+    start, reports = compressed_cube_run(split=split)
     totals = np.array([r.energy.total for r in reports])
     assert all(r.ok for r in reports)
     assert abs(totals[-1] / start - 1.0) < 0.03
@@ -312,7 +314,7 @@ def test_symplectic_energy_stays_bounded_from_50_percent_compression():
 
 
 def test_energy_growth_is_reported(monkeypatch):
-    # At 0.8 of its stable step symplectic Euler gains energy: the steps stay accepted
+    # At its full stable step the leapfrog gains energy: the steps stay accepted
     # (below energy_tolerance) but their reports say so.
     from dftc_ros.core.physics import deformable
 
