@@ -170,11 +170,14 @@ def binned(outcomes, bins: int = 16, minimum: int = 4) -> List[Dict]:
     """Aggregate queries by their own elapsed time: log-spaced bins from min to max.
 
     Returns one row per bin holding at least ``minimum`` queries: elapsed_low_s /
-    elapsed_high_s (bin edges), elapsed_median_s and the :func:`aggregate` columns.
+    elapsed_high_s (bin edges), elapsed_median_s and the :func:`aggregate` columns. A short
+    run gets fewer bins (at most one per ``minimum`` queries), so its queries are not spread
+    too thin for any bin to count.
     """
     elapsed = np.array([o.elapsed_s for o in outcomes])
     if elapsed.size == 0:
         return []
+    bins = max(1, min(bins, elapsed.size // minimum))
     low, high = float(elapsed.min()), float(elapsed.max())
     if not high > low > 0.0:
         edges = np.array([low, high])
@@ -356,7 +359,8 @@ def plot_error_vs_time(path: Path, binned_rows, scenes: Sequence[str]) -> None:
         ax_dense.set_ylabel('recall / precision')
         ax_depth.set_ylabel('|max depth error| (mm)')
         for ax in axes[i]:
-            ax.set_xscale('log')
+            if ax.has_data():  # a log axis of no data cannot scale
+                ax.set_xscale('log')
             ax.grid(True, which='both', alpha=0.3)
         if i == 0:
             for ax, title in zip(axes[i], titles):
