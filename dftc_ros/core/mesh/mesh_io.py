@@ -395,7 +395,7 @@ def shared_mesh_folder(explicit=None, holding: Optional[str] = None) -> Path:
     elif os.environ.get('DFTC_MESH_DIR'):
         folder = Path(os.environ['DFTC_MESH_DIR'])
     else:
-        folder = Path(__file__).resolve().parents[3] / 'shared' / 'meshes'
+        folder = Path(__file__).resolve().parents[4] / 'shared' / 'meshes'
     if holding is not None and not folder.is_dir():
         raise DftcError(f'{folder}: model folder not found; pass --meshes DIR or set '
                         f'DFTC_MESH_DIR to a folder holding {holding}')
