@@ -331,7 +331,7 @@ class CloudReader:
                 seen.append((name, field_offset, datatype, elements))
             big_endian = data[offset]
             point_step, row_step, size = struct.unpack_from('<III', data, _align4(offset + 1))
-        except struct.error:
+        except (struct.error, IndexError):  # the bytes end inside the field list
             raise self._error('data', 'message ends inside the field list', len(data)) from None
         names = [row[0] for row in seen]
         expected = [name for name, _, _ in self.layout.fields]

@@ -171,14 +171,16 @@ def test_parameter_values_are_judged_never_raise(name, value):
     if reason is not None:
         assert isinstance(reason, str) and reason
         return
-    assert isinstance(coerced, spec.scalar_type) and not isinstance(coerced, bool) or (
-        spec.scalar_type is bool)
-    if isinstance(coerced, float):
-        assert math.isfinite(coerced)
-    if spec.minimum is not None:
-        assert coerced >= spec.minimum
-    if spec.maximum is not None:
-        assert coerced <= spec.maximum
+    # an array parameter (e.g. shard [k, n]) is judged element by element
+    for item in (list(coerced) if spec.is_array else [coerced]):
+        assert isinstance(item, spec.scalar_type) and not isinstance(item, bool) or (
+            spec.scalar_type is bool)
+        if isinstance(item, float):
+            assert math.isfinite(item)
+        if spec.minimum is not None:
+            assert item >= spec.minimum
+        if spec.maximum is not None:
+            assert item <= spec.maximum
 
 
 #: A scene of three objects, two with a sphere tree (scene indices 0 and 2, 3 and 2 vertices).
