@@ -10,7 +10,7 @@ displacement of V_i, radius *= largest distance ratio) of all heuristic objects 
 
 from typing import Sequence
 
-from dftc_ros.core.spheretree.update import HeuristicBinding
+from dftc_ros.core.spheretree.update import heuristic_sphere, HeuristicBinding
 from numba import njit
 import numpy as np
 
@@ -53,33 +53,20 @@ class PackedHeuristic:
 @njit(cache=True, nogil=True, fastmath=True)
 def heuristic_packed(rest_centers, rest_radii, assoc_start, assoc_vertices, weight, inverse_sq,
                      rest_coarse, sphere_index, coarse, out_centers, out_radii):
-    """Paper Sec. 4.4 for packed spheres: same arithmetic as update_heuristic_kernel.
+    """Paper Sec. 4.4 for packed spheres: :func:`heuristic_sphere` per packed sphere.
 
     coarse: (M, 3) float64 m, global coarse positions; out_centers (S, 3) / out_radii (S,):
     the TreeSet's sphere arrays, rows ``sphere_index`` written.
     """
     for p in range(rest_centers.shape[0]):
-        cx = rest_centers[p, 0]
-        cy = rest_centers[p, 1]
-        cz = rest_centers[p, 2]
-        for k in range(assoc_start[p], assoc_start[p + 1]):
-            j = assoc_vertices[k]
-            w = weight[k]
-            cx += w * (coarse[j, 0] - rest_coarse[j, 0])
-            cy += w * (coarse[j, 1] - rest_coarse[j, 1])
-            cz += w * (coarse[j, 2] - rest_coarse[j, 2])
-        ratio_sq = 0.0
-        for k in range(assoc_start[p], assoc_start[p + 1]):
-            j = assoc_vertices[k]
-            d_sq = ((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2
-                    + (coarse[j, 2] - cz) ** 2)
-            ratio_sq = max(ratio_sq, d_sq * inverse_sq[k])
-        ratio = np.sqrt(ratio_sq) if ratio_sq > 0.0 else 1.0
+        cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
+                                         assoc_vertices, weight, inverse_sq, rest_coarse,
+                                         coarse)
         s = sphere_index[p]
         out_centers[s, 0] = cx
         out_centers[s, 1] = cy
         out_centers[s, 2] = cz
-        out_radii[s] = ratio * rest_radii[p]
+        out_radii[s] = r
 
 
 def update_packed(packed: PackedHeuristic, coarse: np.ndarray, centers: np.ndarray,

@@ -101,41 +101,47 @@ def bind_heuristic(tree: SphereTree, coarse_rest: np.ndarray,
 
 
 @njit(cache=True, nogil=True, fastmath=True)
+def heuristic_sphere(s, rest_centers, rest_radii, start, vertices, weight, inverse_sq,
+                     rest_coarse, coarse):
+    """Return (cx, cy, cz, r) of sphere ``s`` after the paper's Sec. 4.4 update.
+
+    c' = c + sum w_j (q'_j - q_j); r' = r * max_j |q'_j - c'| / d_j (inverse_sq = 1 / d_j^2);
+    a sphere whose every association sits at its centre keeps its radius.
+    """
+    cx = rest_centers[s, 0]
+    cy = rest_centers[s, 1]
+    cz = rest_centers[s, 2]
+    for k in range(start[s], start[s + 1]):
+        j = vertices[k]
+        w = weight[k]
+        cx += w * (coarse[j, 0] - rest_coarse[j, 0])
+        cy += w * (coarse[j, 1] - rest_coarse[j, 1])
+        cz += w * (coarse[j, 2] - rest_coarse[j, 2])
+    ratio_sq = 0.0
+    for k in range(start[s], start[s + 1]):
+        j = vertices[k]
+        d_sq = ((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2
+                + (coarse[j, 2] - cz) ** 2)
+        ratio_sq = max(ratio_sq, d_sq * inverse_sq[k])
+    ratio = np.sqrt(ratio_sq) if ratio_sq > 0.0 else 1.0
+    return cx, cy, cz, ratio * rest_radii[s]
+
+
+@njit(cache=True, nogil=True, fastmath=True)
 def update_heuristic_kernel(b, coarse, out_centers, out_radii):
-    """Paper Sec. 4.4: c' = c + sum w_j (q'_j - q_j); r' = r * max_j |q'_j - c'| / d_j.
+    """Paper Sec. 4.4 for every sphere of a binding (:func:`heuristic_sphere`).
 
     b: HeuristicBinding; coarse: (M, 3) float64 m current positions; out_centers (S, 3),
-    out_radii (S,) float64 m. A sphere whose every association sits at its centre keeps its
-    radius.
+    out_radii (S,) float64 m.
     """
-    rest_centers = b.rest_centers
-    rest_radii = b.rest_radii
-    start = b.assoc_start
-    vertices = b.assoc_vertices
-    weight = b.assoc_weight
-    inverse_sq = b.assoc_inverse_sq
-    rest_coarse = b.rest_coarse
-    for s in range(rest_centers.shape[0]):
-        cx = rest_centers[s, 0]
-        cy = rest_centers[s, 1]
-        cz = rest_centers[s, 2]
-        for k in range(start[s], start[s + 1]):
-            j = vertices[k]
-            w = weight[k]
-            cx += w * (coarse[j, 0] - rest_coarse[j, 0])
-            cy += w * (coarse[j, 1] - rest_coarse[j, 1])
-            cz += w * (coarse[j, 2] - rest_coarse[j, 2])
-        ratio_sq = 0.0
-        for k in range(start[s], start[s + 1]):
-            j = vertices[k]
-            d_sq = ((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2
-                    + (coarse[j, 2] - cz) ** 2)
-            ratio_sq = max(ratio_sq, d_sq * inverse_sq[k])
-        ratio = np.sqrt(ratio_sq) if ratio_sq > 0.0 else 1.0
+    for s in range(b.rest_centers.shape[0]):
+        cx, cy, cz, r = heuristic_sphere(s, b.rest_centers, b.rest_radii, b.assoc_start,
+                                         b.assoc_vertices, b.assoc_weight,
+                                         b.assoc_inverse_sq, b.rest_coarse, coarse)
         out_centers[s, 0] = cx
         out_centers[s, 1] = cy
         out_centers[s, 2] = cz
-        out_radii[s] = ratio * rest_radii[s]
+        out_radii[s] = r
 
 
 class ConservativeBinding(NamedTuple):
