@@ -106,6 +106,11 @@ class _SceneRun:
         self.received = 0
         self.commands_sent = 0
         self.sim_time_ns = 0
+        # the press starts once both nodes are ready (a free-running physics node steps on
+        # while the collision node still prepares: pressing then drives the tool through
+        # the block with no contact to stop it), from its rest pose at that moment
+        self.driving = False
+        self._drive_start_ns = None
         self._listen()
 
     def _listen(self) -> None:
@@ -144,10 +149,12 @@ class _SceneRun:
 
         now = conv.time_to_nanoseconds(message.clock)
         self.sim_time_ns = now
-        if now < self._next_command_ns or not self.commanders:
+        if not self.driving or now < self._next_command_ns or not self.commanders:
             return
+        if self._drive_start_ns is None:
+            self._drive_start_ns = now
         self._next_command_ns = now + int(1e9 / COMMAND_RATE_HZ)
-        t = now * 1e-9
+        t = (now - self._drive_start_ns) * 1e-9
         depth = PRESS_DEPTH_M * (1.0 - math.cos(2.0 * math.pi * t / PRESS_PERIOD_S))
         for spec, publisher in self.commanders:
             x, y, z = spec.pose.position
@@ -234,6 +241,8 @@ def run(args) -> int:
             while 'dftc physics' not in r.latest and time.monotonic() < deadline:
                 r.spin(0.05)
         before = {r.name: r.sample() for r in runs}
+        for r in runs:
+            r.driving = True
         mark = time.monotonic()
         for minute in range(1, minutes + 1):
             end = mark + minute_s

@@ -222,7 +222,10 @@ def test_simulation_publishes_every_topic_exactly_as_the_two_nodes(
         # the wrench echoes a state (a whole step) the clock went through, in both modes
         stamp = conv.time_to_nanoseconds(wrenches.last.header.stamp)
         assert stamp % 1_000_000 == 0
-        assert stamp <= max(conv.time_to_nanoseconds(m.clock) for m in clocks.messages)
+        # (the clock and the wrench are two topics: DDS does not order deliveries across
+        # topics, so the clock that went through the stamp may arrive just after the wrench)
+        assert ros.spin_until(lambda: stamp <= max(
+            conv.time_to_nanoseconds(m.clock) for m in clocks.messages), 10.0)
         for process in reversed(processes):
             assert process.stop() == 130  # Ctrl-C: 128 + SIGINT
         assert ros.spin_until(lambda: not _published_graph(listener, names), 30.0)
