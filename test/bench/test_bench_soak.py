@@ -29,7 +29,10 @@ def test_minute_rows_are_differences_of_the_counters():
 
 
 def test_a_short_soak_writes_soak_csv(tmp_path, capsys):
-    scene = write_scene(tmp_path, tool_scene())
+    pressed = tool_scene()
+    # the press asks more of a light coarse vertex than 800 N/m: the mass-aware default holds it
+    pressed['contact'] = {'stiffness': 'auto', 'damping': 'auto'}
+    scene = write_scene(tmp_path, pressed)
     parser = argparse.ArgumentParser()
     soak.add_arguments(parser)
     out = tmp_path / 'soak'
