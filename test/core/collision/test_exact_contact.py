@@ -1,8 +1,10 @@
 """Tests of the exact dense contact against slow references, analytic cases and python-fcl."""
 
-from dftc_ros.core.collision.exact_contact import (build_bvh, ClosedSurface, coarse_contact_mask,
+from dftc_ros.core.collision.exact_contact import (ClosedSurface, coarse_contact_mask,
                                                    dense_contact, intersecting_triangles,
-                                                   recall_precision, triangles_intersect)
+                                                   recall_precision)
+from dftc_ros.core.collision.triangle_bvh import build_bvh
+from dftc_ros.core.collision.triangle_geometry import triangles_intersect
 from dftc_ros.core.errors import MeshError
 from dftc_ros.core.mesh import shapes
 import numpy as np
