@@ -2,9 +2,13 @@
 
 Per scene (``--scenes``, default ``tool_press`` and ``default``) a physics node and a collision
 node run as two processes in a ROS domain of their own, free-running at real time. This process
-listens to every object's ``wrench``, ``dense_points``, ``surface_marker`` and ``spheres`` (so
-dense steering and the markers run too) and to ``/diagnostics``, and drives every kinematic
-object through ``pose_command`` on sim time (a slow up-and-down press into the scene).
+listens to every object's streamed outputs -- ``coarse_state``, ``contact_forces``, ``wrench``,
+``pose``, ``dense_points``, ``surface_marker`` and ``spheres`` (each is published only while
+subscribed, so every publishing path runs, dense steering and the markers included) -- and to
+``/diagnostics``, and drives every kinematic object through ``pose_command`` on sim time (a slow
+up-and-down press into the scene). The clouds (``coarse_state``, ``contact_forces``,
+``dense_points``) are taken serialized and checked by the nodes' own codec (layout, point
+count, finite values) and their stamps must not go backwards.
 
 After each minute it writes one row of ``soak.csv``:
 
@@ -16,8 +20,16 @@ After each minute it writes one row of ``soak.csv``:
 * ``dropped``: input messages the nodes dropped during the minute;
 * ``internal_errors``: callback failures the nodes logged during the minute.
 
-Targets (issue 11): RSS growth below 5 % after the first minute, internal_errors 0. The
-machine's other load is not controlled: run it on a quiet machine and say if it was not.
+and at the end ``listeners.csv``, one row per listened topic of every scene:
+
+* ``scene``, ``topic`` (e.g. ``block/coarse_state``);
+* ``messages``: messages received over the whole run (start-up included);
+* ``refused``: messages the listener's check refused (malformed, wrong point count, not finite);
+* ``stamps_backwards``: messages stamped before the previous one on that topic.
+
+Targets (issue 11): RSS growth below 5 % after the first minute, internal_errors 0; every
+listened topic received, nothing refused, no stamp backwards. The machine's other load is not
+controlled: run it on a quiet machine and say if it was not.
 """
 
 import argparse
@@ -27,7 +39,7 @@ import math
 from pathlib import Path
 import tempfile
 import time
-from typing import Dict, List, Optional
+from typing import Callable, Dict, List, Optional
 
 from dftc_ros.bench.node_process import NodeProcess
 from dftc_ros.core.errors import DftcError
@@ -37,6 +49,7 @@ DESCRIPTION = ('Soak: shipped scenes for N minutes with listeners and a pose dri
                'per-minute RSS, real-time factor, deadlines met, drops, internal errors.')
 
 COLUMNS = ('minute', 'rss_mb', 'rtf', 'deadline_met', 'dropped', 'internal_errors')
+LISTENER_COLUMNS = ('scene', 'topic', 'messages', 'refused', 'stamps_backwards')
 START_TIMEOUT_S = 1200.0
 #: Pose driver: depth (m) and period (s) of the press, commands per simulated second.
 PRESS_DEPTH_M = 0.0125
@@ -79,6 +92,54 @@ def _node(module: str, parameters: Dict, domain: int, log_path: Path) -> NodePro
         'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
 
 
+class _Listener:
+    """Counts one output topic's messages; checks them with ``check`` when it is given.
+
+    check(message) -> stamp in nanoseconds, or raises (the message is counted as refused).
+    """
+
+    def __init__(self, check: Optional[Callable[[object], int]] = None):
+        self.check = check
+        self.messages = 0
+        self.refused = 0
+        self.stamps_backwards = 0
+        self.first_refusal = ''
+        self._last_stamp_ns = -1
+
+    def __call__(self, message) -> None:
+        self.messages += 1
+        if self.check is None:
+            return
+        try:
+            stamp = self.check(message)
+        except Exception as error:  # noqa: B902 -- any refusal is what this counts
+            self.refused += 1
+            if not self.first_refusal:
+                self.first_refusal = f'{type(error).__name__}: {error}'
+            return
+        if stamp < self._last_stamp_ns:
+            self.stamps_backwards += 1
+        self._last_stamp_ns = stamp
+
+
+def _cloud_check(layout, topic: str) -> Callable[[bytes], int]:
+    """Return a check of serialized clouds in ``layout`` (the nodes' own reader)."""
+    from dftc_ros.nodes import codec
+
+    reader = codec.CloudReader(layout, topic=topic)
+    return lambda data: reader.parse(data)[0]
+
+
+def _pose_check(topic: str) -> Callable[[object], int]:
+    """Return a check of PoseStamped messages: finite position, unit quaternion."""
+    from dftc_ros.nodes import conversions as conv
+
+    def check(message) -> int:
+        conv.pose_to_arrays(message, topic)
+        return conv.time_to_nanoseconds(message.header.stamp, topic)
+    return check
+
+
 class _SceneRun:
     """The nodes of one scene, and this process's listeners and pose driver in its domain."""
 
@@ -103,7 +164,7 @@ class _SceneRun:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.latest: Dict[str, Dict[str, str]] = {}
-        self.received = 0
+        self.listeners: Dict[str, _Listener] = {}
         self.commands_sent = 0
         self.sim_time_ns = 0
         # the press starts once both nodes are ready (a free-running physics node steps on
@@ -113,36 +174,57 @@ class _SceneRun:
         self._drive_start_ns = None
         self._listen()
 
+    @property
+    def received(self) -> int:
+        """Messages received on every listened output topic."""
+        return sum(listener.messages for listener in self.listeners.values())
+
     def _listen(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from dftc_ros.nodes import qos
+        from dftc_ros.nodes import codec, qos, topics
         from geometry_msgs.msg import PoseStamped, WrenchStamped
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import PointCloud2
         from visualization_msgs.msg import Marker, MarkerArray
-
-        def count(_message):
-            self.received += 1
 
         def keep(message):
             for status in message.status:
                 self.latest[status.name] = {pair.key: pair.value for pair in status.values}
 
         n = self.node
-        n.create_subscription(DiagnosticArray, '/diagnostics', keep, qos.diagnostics_qos())
+        n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, keep, qos.diagnostics_qos())
         self.commanders = []
+        clouds = ((topics.COARSE_STATE, codec.STATE_LAYOUT, qos.state_qos),
+                  (topics.CONTACT_FORCES, codec.FORCE_LAYOUT, qos.state_qos),
+                  (topics.DENSE_POINTS, codec.DENSE_LAYOUT, qos.dense_cloud_qos))
         for spec in self.scene.objects:
             name = spec.name
-            n.create_subscription(WrenchStamped, f'{name}/wrench', count, qos.state_qos())
-            n.create_subscription(PointCloud2, f'{name}/dense_points', count,
-                                  qos.dense_cloud_qos())
-            n.create_subscription(Marker, f'{name}/surface_marker', count, qos.markers_qos())
-            n.create_subscription(MarkerArray, f'{name}/spheres', count, qos.markers_qos())
+            for leaf, layout, profile in clouds:
+                topic = topics.object_topic(name, leaf)
+                listener = self.listeners[topic] = _Listener(_cloud_check(layout, topic))
+                n.create_subscription(PointCloud2, topic, listener, profile(), raw=True)
+            topic = topics.object_topic(name, topics.POSE)
+            listener = self.listeners[topic] = _Listener(_pose_check(topic))
+            n.create_subscription(PoseStamped, topic, listener, qos.state_qos())
+            for message_type, leaf in ((WrenchStamped, topics.WRENCH),
+                                       (Marker, topics.SURFACE_MARKER),
+                                       (MarkerArray, topics.SPHERES)):
+                topic = topics.object_topic(name, leaf)
+                profile = qos.state_qos if leaf == topics.WRENCH else qos.markers_qos
+                listener = self.listeners[topic] = _Listener()
+                n.create_subscription(message_type, topic, listener, profile())
             if spec.kind == 'kinematic':
                 self.commanders.append((spec, n.create_publisher(
-                    PoseStamped, f'{name}/pose_command', qos.command_qos())))
+                    PoseStamped, topics.object_topic(name, topics.POSE_COMMAND),
+                    qos.command_qos())))
         self._next_command_ns = 0
-        n.create_subscription(Clock, '/clock', self._on_clock, qos.clock_qos())
+        n.create_subscription(Clock, topics.CLOCK, self._on_clock, qos.clock_qos())
+
+    def listener_rows(self) -> List[Dict]:
+        """One ``listeners.csv`` row per listened topic."""
+        return [{'scene': self.name, 'topic': topic, 'messages': listener.messages,
+                 'refused': listener.refused, 'stamps_backwards': listener.stamps_backwards}
+                for topic, listener in self.listeners.items()]
 
     def _on_clock(self, message) -> None:
         from dftc_ros.nodes import conversions as conv
@@ -263,12 +345,25 @@ def run(args) -> int:
         writer = csv.DictWriter(handle, fieldnames=COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
+    listened = [row for r in runs for row in r.listener_rows()]
+    with open(out / 'listeners.csv', 'w', newline='') as handle:
+        writer = csv.DictWriter(handle, fieldnames=LISTENER_COLUMNS)
+        writer.writeheader()
+        writer.writerows(listened)
+    silent = [f'{row["scene"]}:{row["topic"]}' for row in listened if not row['messages']]
+    refusals = [f'{r.name}:{topic}: {listener.first_refusal}' for r in runs
+                for topic, listener in r.listeners.items() if listener.refused]
+    backwards = sum(row['stamps_backwards'] for row in listened)
     first = rows[0]['rss_mb']
     growth = 100.0 * (max(r['rss_mb'] for r in rows[1:]) - first) / first \
         if len(rows) > 1 and first else 0.0
     errors = sum(r['internal_errors'] for r in rows)
     print(f'soak: wrote {out / "soak.csv"}; RSS growth after minute 1: {growth:+.1f} % '
           f'(target < 5 %), internal errors {errors} (target 0), listener messages '
-          f'{sum(r.received for r in runs)}, pose commands sent '
+          f'{sum(r.received for r in runs)} on {len(listened)} topics (silent: '
+          f'{", ".join(silent) or "none"}; refused: {sum(row["refused"] for row in listened)}; '
+          f'stamps backwards: {backwards}), pose commands sent '
           f'{sum(r.commands_sent for r in runs)}, node exit codes {codes} (130 = Ctrl-C)')
+    for line in refusals:
+        print(f'soak: refused on {line}')
     return 0

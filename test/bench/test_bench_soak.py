@@ -2,6 +2,7 @@
 
 import argparse
 import csv
+import struct
 
 import pytest
 
@@ -48,3 +49,36 @@ def test_a_short_soak_writes_soak_csv(tmp_path, capsys):
     assert sent > 0  # the pose driver drove the tool, and the physics node took it all
     physics_log = (out / 'test_tool_physics_node.log').read_text()
     assert 'Traceback' not in physics_log and 'dropped a message' not in physics_log
+    with open(out / 'listeners.csv') as handle:
+        listened = {row['topic']: row for row in csv.DictReader(handle)}
+    # every streamed output of both objects was listened to; the per-object state and
+    # force clouds (published only while subscribed) arrived, well-formed, finite, in order
+    for name in ('block', 'tool'):
+        for leaf in ('coarse_state', 'contact_forces', 'wrench', 'pose', 'dense_points',
+                     'surface_marker', 'spheres'):
+            assert f'{name}/{leaf}' in listened
+        for leaf in ('coarse_state', 'contact_forces'):
+            row = listened[f'{name}/{leaf}']
+            assert int(row['messages']) > 10, row
+            assert int(row['refused']) == 0 and int(row['stamps_backwards']) == 0, row
+    assert 'refused on' not in text
+
+
+def test_the_listener_counts_refusals_and_stamps_that_go_back():
+    from dftc_ros.nodes import codec
+
+    topic = 'block/contact_forces'
+    writer = codec.CloudWriter(codec.FORCE_LAYOUT, 3, 'world', topic)
+    listener = soak._Listener(soak._cloud_check(codec.FORCE_LAYOUT, topic))
+    writer.floats[:] = 1.25
+    listener(writer.serialize(2_000_000))
+    listener(writer.serialize(1_000_000))      # stamped before the previous one
+    listener(writer.serialize(3_000_000)[:-20])  # truncated
+    assert (listener.messages, listener.refused, listener.stamps_backwards) == (3, 1, 1)
+    assert 'MessageError' in listener.first_refusal
+    one = struct.pack('<d', 1.25)
+    with_nan = writer.serialize(4_000_000).replace(one, struct.pack('<d', float('nan')), 1)
+    listener(with_nan)
+    assert (listener.messages, listener.refused) == (4, 2)
+    listener(writer.serialize(5_000_000))
+    assert (listener.messages, listener.refused, listener.stamps_backwards) == (5, 2, 1)
