@@ -31,3 +31,5 @@ collision_node:
     max_state_speed: 10000.0
     # Longest header.frame_id accepted on any input topic (and for the frame_id parameter); 1 .. 4096
     max_frame_id_length: 256
+    # Largest contact force sent on one coarse vertex: a larger one is scaled down to it (direction kept; counted as clamped_vertices, logged); keep it at most the physics node's max_force_per_vertex, which drops an answer holding a larger one [N]; 1e-06 .. 1e+09 N
+    max_force_per_vertex: 100.0

@@ -31,6 +31,7 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
+from dftc_ros.nodes.force_bound import bounded_contact
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
 from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
@@ -141,7 +142,7 @@ class _TreeObject:
         self.marker_pub = None
         self.peak_force_n = 0.0
         self.counts = {'states_received': 0, 'markers_published': 0, 'answers_published': 0,
-                       'forces_published': 0}
+                       'forces_published': 0, 'clamped_vertices': 0}
 
 
 class CollisionNode(Node):
@@ -207,7 +208,8 @@ class CollisionNode(Node):
                               [o.vertex_count for o in self.objects])
         self._dt_ns = max(1, seconds_to_nanoseconds(self.scene.time_step))
         self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0,
-                         'states_superseded': 0, 'steps_unanswered': 0}
+                         'states_superseded': 0, 'steps_unanswered': 0,
+                         'clamped_answers': 0, 'clamped_vertices': 0}
         self.answer_latency = Timings(self.params['statistics_window'])
         self.query_time = Timings(self.params['statistics_window'])
         self.last_answer: Optional[CollisionAnswer] = None
@@ -371,7 +373,8 @@ class CollisionNode(Node):
             self.counters['deadline_met'] += 1
         self.query_time.add(answer.total_s)
         self._count_pairs(answer)
-        forces = [contact.forces for contact in answer.objects]
+        contacts = self._bounded_contacts(answer, positions, stamp)
+        forces = [contact.forces for contact in contacts]
         try:
             # Forces first: they close the loop (the physics node waits for them in
             # lockstep); the per-object topics follow, each only while someone listens.
@@ -385,7 +388,7 @@ class CollisionNode(Node):
             answered = time.monotonic()
             header = None
             for o in self.objects:
-                header = self._publish_extras(o, answer, positions, stamp, header)
+                header = self._publish_extras(o, contacts[o.index], positions, stamp, header)
         except conv.MessageError as error:  # never publish a non-finite force
             self.counters['publish_errors'] += 1
             self.get_logger().error(f'answer not published: {error}',
@@ -406,10 +409,33 @@ class CollisionNode(Node):
                 counts['ruled_out'] += 1
                 counts['level_reached'] = -1
 
-    def _publish_extras(self, o: _TreeObject, answer: CollisionAnswer, positions, stamp: int,
-                        header):
+    def _bounded_contacts(self, answer: CollisionAnswer, positions, stamp: int) -> List:
+        """Return the answer's per-object contacts, forces clamped to max_force_per_vertex.
+
+        The physics node drops a whole answer with a larger per-vertex force: sending one
+        would leave a deep press without any force (see :mod:`dftc_ros.nodes.force_bound`).
+        """
+        contacts = list(answer.objects)
+        bound = self.params['max_force_per_vertex']
+        clamped_now = 0
+        for o in self.objects:
+            contact, clamped, largest = bounded_contact(contacts[o.index], positions[o.index],
+                                                        bound)
+            if clamped:
+                contacts[o.index] = contact
+                o.counts['clamped_vertices'] += clamped
+                clamped_now += clamped
+                self.get_logger().warning(
+                    f'{o.name}: {clamped} coarse vertex force(s) up to {largest:.6g} N '
+                    f'clamped to max_force_per_vertex {bound:g} N (state at '
+                    f'{stamp * 1e-9:.6f} s; a deep penetration)', throttle_duration_sec=2.0)
+        if clamped_now:
+            self.counters['clamped_answers'] += 1
+            self.counters['clamped_vertices'] += clamped_now
+        return contacts
+
+    def _publish_extras(self, o: _TreeObject, contact, positions, stamp: int, header):
         """Publish what someone listens to of ``o``: forces, wrench, contact spheres."""
-        contact = answer.objects[o.index]
         o.peak_force_n = max(o.peak_force_n, float(np.linalg.norm(contact.net_force)))
         frame = self.params['frame_id']
         if o.force_pub.get_subscription_count() > 0:
@@ -461,6 +487,9 @@ class CollisionNode(Node):
             'time_jumps': self.counters['time_jumps'],
             'states_superseded': self.counters['states_superseded'],
             'steps_unanswered': self.counters['steps_unanswered'],
+            'clamped_answers': self.counters['clamped_answers'],
+            'clamped_vertices': self.counters['clamped_vertices'],
+            'max_force_per_vertex_n': self.params['max_force_per_vertex'],
             'direct': self._direct, 'shard': self.shard, 'shards': self.shards,
             'publish_errors': self.counters['publish_errors'],
             'dropped_messages': self.guard.total,

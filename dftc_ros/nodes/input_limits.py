@@ -26,6 +26,10 @@ MAX_COORDINATE = ParameterSpec(
     'Largest |coordinate| of an incoming position (states, forces, pose commands); beyond '
     'it the message is dropped', unit='m', minimum=1e-3, maximum=1e12)
 
+#: Default bound (N) of one coarse vertex's contact force, the same in both nodes: the
+#: collision node never sends more, the physics node drops an answer holding more.
+MAX_FORCE_PER_VERTEX_N = 100.0
+
 #: Bounds of the physics node's inputs (pose commands, contact forces).
 PHYSICS_LIMITS = (
     ParameterSpec(
@@ -49,14 +53,14 @@ PHYSICS_LIMITS = (
         'Pose commands stamped further ahead of the simulated time than this are dropped',
         unit='s', minimum=0.0, maximum=1e6),
     ParameterSpec(
-        'max_force_per_vertex', 100.0,
+        'max_force_per_vertex', MAX_FORCE_PER_VERTEX_N,
         'Largest contact force on one coarse vertex; a force message with a larger one is '
         'dropped', unit='N', minimum=1e-6, maximum=1e9),
     MAX_COORDINATE,
     MAX_FRAME_ID_LENGTH,
 )
 
-#: Bounds of the collision node's inputs (coarse states).
+#: Bounds of the collision node's inputs (coarse states) and of the forces it sends.
 COLLISION_LIMITS = (
     MAX_COORDINATE,
     ParameterSpec(
@@ -64,6 +68,12 @@ COLLISION_LIMITS = (
         'Largest |velocity component| of an incoming coarse state; beyond it the state is '
         'dropped', unit='m/s', minimum=1e-3, maximum=1e12),
     MAX_FRAME_ID_LENGTH,
+    ParameterSpec(
+        'max_force_per_vertex', MAX_FORCE_PER_VERTEX_N,
+        'Largest contact force sent on one coarse vertex: a larger one is scaled down to it '
+        '(direction kept; counted as clamped_vertices, logged); keep it at most the physics '
+        "node's max_force_per_vertex, which drops an answer holding a larger one",
+        unit='N', minimum=1e-6, maximum=1e9),
 )
 
 
