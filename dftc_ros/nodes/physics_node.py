@@ -40,119 +40,29 @@ from typing import Dict, List, Optional, Tuple
 
 from dftc_ros.core.limits import CommandRefused
 from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
-from dftc_ros.nodes import codec
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import physics_listeners as listeners
-from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.graph_watch import PublisherWatch
-from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
+from dftc_ros.nodes.node_support import call_guarded, check_frame_id
 from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
-from dftc_ros.nodes.parameters import CACHE_DIR, declare_parameters, DIAGNOSTICS_PERIOD
-from dftc_ros.nodes.parameters import ParameterSpec, SCENE
-from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesReader, SceneRows
-from dftc_ros.nodes.scene_messages import SceneStateWriter
-from diagnostic_msgs.msg import DiagnosticArray
+from dftc_ros.nodes.parameters import declare_parameters
+from dftc_ros.nodes.physics_forces import ForceIntake
+from dftc_ros.nodes.physics_parameters import BURST_S, PHYSICS_PARAMETERS
+from dftc_ros.nodes.physics_parameters import parameters_file  # noqa: F401 (re-exported)
+from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
+from dftc_ros.nodes.scene_messages import SceneRows
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import rclpy
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import PointCloud2
-from shape_msgs.msg import Mesh
-from visualization_msgs.msg import Marker
-
-MODES = ('free_running', 'lockstep')
-DENSE_POLICIES = ('auto', 'always', 'never')
-
-#: Free-running or direct as fast as possible: one timer callback steps for up to this long
-#: (wall seconds) before the executor gets a turn; answers and pose commands are taken
-#: in between without an executor round.
-BURST_S = 0.004
-
-PHYSICS_PARAMETERS = (
-    SCENE,
-    ParameterSpec(
-        'mode', 'free_running',
-        'free_running: step at real_time_factor, apply the newest forces; lockstep: wait for '
-        'the collision answer of state k before computing state k+1', choices=MODES),
-    ParameterSpec(
-        'real_time_factor', 1.0,
-        'Simulated seconds per wall-clock second; 0 steps as fast as possible (in lockstep a '
-        'positive value caps the speed)', minimum=0.0, maximum=1000.0),
-    ParameterSpec(
-        'lockstep_timeout', 1.0,
-        'Longest wall-clock wait for a collision answer (lockstep: of the current state; '
-        'free-running: of any state) before the collision node counts as lost: logged once, '
-        'counted, stepping goes on without forces until it answers again', unit='s',
-        minimum=1e-3, maximum=600.0),
-    ParameterSpec(
-        'stale_force_steps', 4,
-        'Contact forces are applied only when they answer a state at most this many physics '
-        'steps before the one being stepped (lockstep answers are 0 steps old); older ones '
-        'are counted and logged', minimum=0, maximum=1000000),
-    ParameterSpec(
-        'publish_dense', 'auto',
-        'auto: steer and publish <object>/dense_points only while it has subscribers; '
-        'always; never', choices=DENSE_POLICIES),
-    ParameterSpec(
-        'dense_rate', 30.0,
-        'Wall-clock rate of <object>/dense_points (from the newest state; at most once per '
-        'physics step)', unit='Hz', minimum=0.01, maximum=10000.0),
-    ParameterSpec(
-        'pose_rate', 100.0,
-        'Wall-clock rate of <object>/pose, sent only while someone subscribes', unit='Hz',
-        minimum=0.01, maximum=10000.0),
-    ParameterSpec(
-        'marker_rate', 20.0,
-        'Wall-clock rate of <object>/surface_marker (RViz view of the coarse surface), sent '
-        'only while someone subscribes', unit='Hz', minimum=0.01, maximum=10000.0),
-    ParameterSpec(
-        'frame_id', 'world',
-        'Frame of every published cloud and pose; pose commands and scene_forces must be in it',
-        constraints='letters, digits, _ . / -; not empty'),
-    CACHE_DIR,
-    DIAGNOSTICS_PERIOD,
-    ParameterSpec(
-        'statistics_window', 1000,
-        'Latency and step-time percentiles in /diagnostics cover this many recent cycles',
-        minimum=10, maximum=1000000, read_only=True),
-) + limits.PHYSICS_LIMITS
 
 
-class _ObjectIO:
-    """Publishers, subscriptions and counters of one object (scene order ``index``)."""
-
-    def __init__(self, index: int, name: str, dynamics: str, has_tree: bool):
-        self.index = index
-        self.name = name
-        self.dynamics = dynamics
-        self.has_tree = has_tree
-        self.applies_forces = has_tree and dynamics in ('fem', 'rigid')
-        self.state_pub = None
-        self.dense_pub = None
-        self.mesh_pub = None
-        self.pose_pub = None
-        self.marker_pub = None
-        self.surface_faces: Optional[np.ndarray] = None
-        self.command_sub = None
-        self.dense_buffer: Optional[np.ndarray] = None
-        self.dense_writer: Optional[codec.CloudWriter] = None
-        self.state_writer: Optional[codec.CloudWriter] = None
-        self.vertex_count = 0
-        #: stamps (ns) of the state last sent on each rate-limited topic
-        self.sent = {'dense': -1, 'pose': -1, 'marker': -1}
-        self.counts = {'states_published': 0, 'dense_published': 0, 'poses_published': 0,
-                       'forces_received': 0, 'forces_applied': 0, 'stale_forces': 0,
-                       'commands_received': 0, 'markers_published': 0}
-
-
-class PhysicsNode(Node):
+class PhysicsNode(ForceIntake, StatePublishing, Node):
     """The physics half of the loop as a ROS 2 node (see the module docstring).
 
     Keyword arguments go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``,
@@ -189,9 +99,9 @@ class PhysicsNode(Node):
         for warning in getattr(self.world, 'warnings', ()):
             log.warning(warning)
         self._dt_ns = seconds_to_nanoseconds(self.scene.time_step)
-        self.objects: List[_ObjectIO] = []
+        self.objects: List[ObjectIO] = []
         for p in self.plan.objects:
-            self.objects.append(_ObjectIO(p.index, p.name, p.dynamics, p.sphere_tree))
+            self.objects.append(ObjectIO(p.index, p.name, p.dynamics, p.sphere_tree))
         self._awaited = [o for o in self.objects if o.applies_forces]
         trees = [o for o in self.objects if o.has_tree]
         self.rows = SceneRows([o.index for o in trees],
@@ -217,7 +127,7 @@ class PhysicsNode(Node):
         self._stamp_ns = 0
         self._started_wall: Optional[float] = None
         self._started_sim = 0.0
-        self._state_writer: Optional[SceneStateWriter] = None
+        self._state_writer = None  # a SceneStateWriter once someone subscribes
         self._tick_timer = None
         self._watchdog = None
         self._diagnostics_timer = None
@@ -293,64 +203,6 @@ class PhysicsNode(Node):
                                                   prep.coarse.surface_vertices,
                                                   source=prep.name)
                 steering.steer_rigid_links(links, positions)
-
-    def _create_endpoints(self, prepared) -> None:
-        watch = PublisherEventCallbacks(
-            matched=lambda info: self._guarded(self._on_listeners_changed))
-        for o in self.objects:
-            name = o.name
-            o.state_pub = self.create_publisher(
-                PointCloud2, topics.object_topic(name, topics.COARSE_STATE), qos.state_qos())
-            o.dense_pub = self.create_publisher(
-                PointCloud2, topics.object_topic(name, topics.DENSE_POINTS),
-                qos.dense_cloud_qos(), event_callbacks=watch)
-            o.mesh_pub = self.create_publisher(
-                Mesh, topics.object_topic(name, topics.MESH), qos.topology_qos())
-            o.pose_pub = self.create_publisher(
-                PoseStamped, topics.object_topic(name, topics.POSE), qos.state_qos(),
-                event_callbacks=watch)
-            o.marker_pub = self.create_publisher(
-                Marker, topics.object_topic(name, topics.SURFACE_MARKER), qos.markers_qos(),
-                event_callbacks=watch)
-            o.surface_faces = np.ascontiguousarray(prepared[o.index].coarse.surface_faces)
-            o.dense_buffer = np.empty_like(prepared[o.index].dense.vertices)
-            o.vertex_count = int(prepared[o.index].coarse.vertices.shape[0])
-            if o.dynamics == 'kinematic':
-                o.command_sub = self.create_subscription(
-                    PoseStamped, topics.object_topic(name, topics.POSE_COMMAND),
-                    lambda message, o=o: self._guarded(self._on_command, message, o),
-                    qos.command_qos(), qos_overriding_options=qos.overridable())
-        self.scene_state_pub = None
-        self.forces_sub = None
-        self._forces_reader = None
-        if self.rows.indices:
-            self.scene_state_pub = self.create_publisher(
-                PointCloud2, topics.SCENE_STATE, qos.state_qos(),
-                event_callbacks=PublisherEventCallbacks(
-                    matched=lambda info: self._guarded(self._on_connection_changed)))
-        if self._awaited and not self._direct:
-            # Several collision shards publish on one topic: the reader keeps one sample per
-            # shard (the writers share one keyless instance, so depth 1 would let one shard's
-            # answer overwrite another's before it is taken). The newest of each wins below.
-            answers = qos.state_qos()
-            answers.depth = MAX_SHARDS
-            self.forces_sub = self.create_subscription(
-                PointCloud2, topics.SCENE_FORCES, lambda data: self._guarded(self._on_forces,
-                                                                             data),
-                answers, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(
-                    matched=lambda info: self._guarded(self._on_connection_changed)))
-            self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
-        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
-                                                     qos.diagnostics_qos())
-
-    def _publish_topology(self, prepared) -> None:
-        """Send each object's dense topology once on its latched ``mesh`` topic."""
-        for o in self.objects:
-            dense = prepared[o.index].dense
-            o.mesh_pub.publish(conv.mesh_topology(dense.vertices, dense.faces,
-                                                  topic=o.mesh_pub.topic_name))
 
     # --- parameters -----------------------------------------------------------------------
 
@@ -434,78 +286,7 @@ class PhysicsNode(Node):
     def _guarded(self, callback, *args) -> None:
         call_guarded(self, self.guard, callback, *args)
 
-    def _on_forces(self, data: bytes) -> None:
-        # A newer answer may already wait behind this one: keep only the newest.
-        while True:
-            pending = take_pending(self.forces_sub)
-            if pending is None:
-                break
-            self._store_forces(data)
-            data = pending
-        if self._store_forces(data) is not None and self._waits_for_answers() and (
-                self._answered(self._stamp_ns)):
-            self._advance()
-
-    def _store_forces(self, data: bytes) -> Optional[int]:
-        """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
-        topic = self.forces_sub.topic_name
-        try:
-            stamp, frame, forces, shard, shards = self._forces_reader.parse(data)
-            limits.check_frame(frame, self.params['frame_id'], self.params, topic, 'forces')
-            for values in forces:
-                limits.check_forces(values, self.params, topic)
-        except conv.MessageError as error:
-            self.guard.drop(topic, str(error))
-            return None
-        if stamp > self._stamp_ns:
-            self.guard.drop(topic, f'answers a state at {stamp * 1e-9:.6f} s, later than the '
-                            f'current sim time {self._stamp_ns * 1e-9:.6f} s')
-            return None
-        held = self._shard_answers.get(shard)
-        if held is not None and stamp < held[0] and shards == self._shard_count:
-            self.guard.drop(topic, f'older ({stamp * 1e-9:.6f} s) than the forces already held '
-                            f'({held[0] * 1e-9:.6f} s) from shard {shard} of {shards}')
-            return None
-        by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
-        for index, values in zip(self.rows.indices, forces):
-            by_index[index] = values
-        self._keep_answer(stamp, by_index, shard, shards)
-        return stamp
-
-    def _keep_answer(self, stamp: int, forces: List[Optional[np.ndarray]], shard: int = 0,
-                     shards: int = 1) -> None:
-        """Hold the forces of ``shard`` answering the state at ``stamp`` (ns).
-
-        Notes the latency once every shard answered that state, and the liveness.
-        """
-        now = time.monotonic()
-        if shards != self._shard_count:
-            self.get_logger().info(f'contact forces now come from {shards} collision node '
-                                   f'shard(s) (was {self._shard_count}); summing them')
-            self._shard_count = shards
-            self._shard_answers = {k: v for k, v in self._shard_answers.items() if k < shards}
-        was_answered = self._answered(stamp)
-        self._shard_answers[shard] = (stamp, forces)
-        self._force_stamp_ns = min(s for s, _ in self._shard_answers.values())
-        self._last_answer_wall = now
-        for o in self._awaited:
-            o.counts['forces_received'] += 1
-        if not was_answered and self._answered(stamp):
-            published = self._published_at.get(stamp)
-            if published is not None:
-                self.latency.add(now - published)
-        if self._lost:
-            self._lost = False
-            self.counters['collision_returned'] += 1
-            resumes = ', lockstep resumes' if self.params['mode'] == 'lockstep' else ''
-            self.get_logger().info(
-                f'collision node answers again (after {now - self._lost_since:.2f} s without '
-                f'answers); contact forces resume{resumes}')
-            self._set_timer_modes()
-        if self.params['mode'] == 'free_running' and self._local is None:
-            self._watchdog.reset()
-
-    def _on_command(self, message: PoseStamped, o: _ObjectIO) -> None:
+    def _on_command(self, message: PoseStamped, o: ObjectIO) -> None:
         topic = o.command_sub.topic_name
         try:
             limits.check_frame(message.header.frame_id, self.params['frame_id'], self.params,
@@ -613,50 +394,6 @@ class PhysicsNode(Node):
         self._step()
         return True
 
-    def _answered(self, stamp_ns: int) -> bool:
-        """Whether every collision shard has answered the state at ``stamp_ns``."""
-        if not self._awaited:
-            return True
-        answers = self._shard_answers
-        return len(answers) == self._shard_count and all(
-            stamp == stamp_ns for stamp, _ in answers.values())
-
-    def _forces_for_step(self) -> List[Optional[np.ndarray]]:
-        """Sum the fresh answers of every shard (each at most stale_force_steps old)."""
-        forces: List[Optional[np.ndarray]] = [None] * len(self.objects)
-        if not self._awaited:
-            return forces
-        if not self._shard_answers:
-            self.counters['steps_without_answer'] += 1
-            return forces
-        limit = self.params['stale_force_steps']
-        fresh, stale_stamp = [], None
-        for stamp, answer in self._shard_answers.values():
-            if (self._stamp_ns - stamp) // self._dt_ns <= limit:
-                fresh.append(answer)
-            else:
-                stale_stamp = stamp if stale_stamp is None else min(stale_stamp, stamp)
-        if stale_stamp is not None:
-            self.counters['steps_with_stale_forces'] += 1
-            for o in self._awaited:
-                o.counts['stale_forces'] += 1
-            age = (self._stamp_ns - stale_stamp) // self._dt_ns
-            self.get_logger().warning(
-                f'contact forces answer the state at {stale_stamp * 1e-9:.6f} s, {age} steps '
-                f'before the current one (limit stale_force_steps {limit}): not applied',
-                throttle_duration_sec=2.0)
-        if not fresh:
-            return forces
-        if len(fresh) == self._shard_count:
-            self.counters['steps_with_forces'] += 1
-        for o in self._awaited:
-            parts = [answer[o.index] for answer in fresh if answer[o.index] is not None]
-            if not parts:
-                continue
-            o.counts['forces_applied'] += 1
-            forces[o.index] = parts[0] if len(parts) == 1 else np.sum(parts, axis=0)
-        return forces
-
     def _step(self) -> None:
         started = time.perf_counter()
         if self._local is not None and not self._answered(self._stamp_ns):
@@ -675,126 +412,6 @@ class PhysicsNode(Node):
         if self._watchdog is not None and self._local is None and self._awaited and (
                 not self._lost):
             self._watchdog.reset()
-
-    def _publish_state(self) -> None:
-        """Publish the current state (``/clock``, ``scene_state``, ``coarse_state``)."""
-        now = time.monotonic()
-        if self._started_wall is None:
-            self._started_wall = now
-            self._started_sim = self.world.time
-        stamp = self._stamp_ns
-        world = self.world
-        try:
-            self.clock_pub.publish(conv.clock_message(stamp))
-            if self.scene_state_pub is not None and (
-                    self.scene_state_pub.get_subscription_count() > 0):
-                writer = self._state_writer
-                if writer is None or writer.frame_id != self.params['frame_id']:
-                    writer = self._state_writer = SceneStateWriter(
-                        self.rows, self.params['frame_id'], self.scene_state_pub.topic_name)
-                bodies = world.bodies
-                self.scene_state_pub.publish(writer.serialize(
-                    stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
-            for o in self.objects:
-                if o.state_pub.get_subscription_count() > 0:
-                    writer = o.state_writer
-                    if writer is None or writer.frame_id != self.params['frame_id']:
-                        writer = o.state_writer = codec.CloudWriter(
-                            codec.STATE_LAYOUT, o.vertex_count, self.params['frame_id'],
-                            o.state_pub.topic_name)
-                    writer.floats[:, 0:3] = world.coarse_positions(o.index)
-                    writer.floats[:, 3:6] = world.coarse_velocities(o.index)
-                    o.state_pub.publish(writer.serialize(stamp))
-                    o.counts['states_published'] += 1
-        except conv.MessageError as error:  # a non-finite state is refused, never sent
-            self.counters['publish_errors'] += 1
-            self.get_logger().error(f'not published: {error}', throttle_duration_sec=1.0)
-        self._published_at[stamp] = now
-        while len(self._published_at) > 4000:
-            self._published_at.popitem(last=False)
-        self._state_out = True
-        self._awaiting_since = now
-        if self._local is None and self.params['mode'] == 'lockstep':
-            self._arm_watchdog()
-
-    def _answer_locally(self) -> None:
-        """Run the attached collision node's query on the current state (no serialization)."""
-        bodies = self.world.bodies
-        self._published_at[self._stamp_ns] = time.monotonic()  # latency: the query itself
-        forces = self._local.answer_state(self._stamp_ns, [b.positions for b in bodies],
-                                          [b.velocities for b in bodies])
-        if forces is not None:
-            self._keep_answer(self._stamp_ns, list(forces))
-
-    # --- diagnostics ------------------------------------------------------------------------
-
-    def statistics(self) -> Dict[str, object]:
-        """Return the node-wide statistics published on ``/diagnostics``."""
-        now = time.monotonic()
-        values: Dict[str, object] = {
-            'mode': self.params['mode'], 'sim_time_s': self.world.time,
-            'step': self.world.step_index}
-        if self._started_wall is not None and now > self._started_wall:
-            values['real_time_factor'] = ((self.world.time - self._started_sim)
-                                          / (now - self._started_wall))
-        values.update(self.counters)
-        if self._awaited and self.counters['steps']:
-            values['fresh_force_fraction'] = (self.counters['steps_with_forces']
-                                              / self.counters['steps'])
-        values['direct'] = self._local is not None
-        values['collision_lost_now'] = self._lost
-        values['collision_shards'] = self._shard_count
-        if self._force_stamp_ns is not None:
-            values['forces_age_steps'] = (self._stamp_ns - self._force_stamp_ns) // self._dt_ns
-        values['dropped_messages'] = self.guard.total
-        values['internal_errors'] = self.guard.internal_errors
-        values.update(self.publisher_watch.statistics())
-        values.update(self.latency.summary('state_to_forces'))
-        values['state_to_forces_samples'] = self.latency.count
-        values.update(self.step_wall.summary('step'))
-        return values
-
-    def object_statistics(self, o: _ObjectIO) -> Dict[str, object]:
-        """Return one object's counters (what ran and what was left out)."""
-        c = self.world.counters
-        i = o.index
-        values: Dict[str, object] = {
-            'dynamics': o.dynamics, 'sphere_tree': o.has_tree,
-            'fem_steps': c.fem_steps[i], 'rigid_steps': c.rigid_steps[i],
-            'pose_updates': c.pose_updates[i], 'dense_updates': c.dense_updates[i],
-            'substeps': c.substeps[i], 'refused_steps': c.refused_steps[i],
-            'adapted_steps': c.adapted_steps[i], 'blowups': c.blowups[i]}
-        values.update(o.counts)
-        for sub in (self.forces_sub if o.applies_forces else None, o.command_sub):
-            if sub is not None:
-                values[f'dropped {sub.topic_name}'] = self.guard.dropped.get(sub.topic_name, 0)
-        return values
-
-    def publish_diagnostics(self) -> None:
-        """Publish one DiagnosticArray: the node, then one status per object."""
-        header = conv.make_header(self.params['frame_id'], self._stamp_ns)
-        extra = self.publisher_watch.check()
-        statuses = [conv.diagnostic_status(
-            'dftc physics', finite_statistics(self.statistics()),
-            level=1 if (self.counters['lockstep_timeouts'] or self._lost
-                        or self.guard.total or extra) else 0,
-            message=f'{self.params["mode"]} at sim time {self.world.time:.3f} s',
-            hardware_id=self.get_fully_qualified_name())]
-        for o in self.objects:
-            statuses.append(conv.diagnostic_status(
-                f'dftc physics: {o.name}', finite_statistics(self.object_statistics(o)),
-                message=o.dynamics, hardware_id=o.name))
-        self.diagnostics_pub.publish(conv.diagnostic_array(header, statuses))
-
-
-def parameters_file() -> str:
-    """Return the text of ``config/physics_node_params.yaml`` (every parameter documented)."""
-    from dftc_ros.nodes.parameters import specs_to_yaml
-
-    return ('# Parameters of physics_node (also read by the simulation executable):\n'
-            '#   physics_node --ros-args --params-file config/physics_node_params.yaml\n'
-            '# Generated by dftc_ros.nodes.physics_node.parameters_file(); a test keeps it in '
-            'sync.\n' + specs_to_yaml('physics_node', PHYSICS_PARAMETERS))
 
 
 def _without_trees(plan):

@@ -1,0 +1,145 @@
+"""How the physics node takes contact forces in: answers checked, held per shard, applied.
+
+Mixed into :class:`~dftc_ros.nodes.physics_node.PhysicsNode`. Each ``scene_forces`` answer is
+checked (frame, per-vertex bound, stamp not in the future nor older than the one held from
+its shard), held per collision shard, and the fresh ones (at most ``stale_force_steps`` steps
+old) are summed for the next step; inside ``simulation`` the attached collision node is
+called directly instead (:meth:`ForceIntake._answer_locally`). Holding an answer also notes
+the state-to-forces latency and brings a lost collision node back.
+"""
+
+import time
+from typing import List, Optional
+
+from dftc_ros.nodes import conversions as conv
+from dftc_ros.nodes import input_limits as limits
+from dftc_ros.nodes.node_support import take_pending
+import numpy as np
+
+
+class ForceIntake:
+    """Answers in, forces out for the next step (a mixin of the physics node)."""
+
+    def _on_forces(self, data: bytes) -> None:
+        # A newer answer may already wait behind this one: keep only the newest.
+        while True:
+            pending = take_pending(self.forces_sub)
+            if pending is None:
+                break
+            self._store_forces(data)
+            data = pending
+        if self._store_forces(data) is not None and self._waits_for_answers() and (
+                self._answered(self._stamp_ns)):
+            self._advance()
+
+    def _store_forces(self, data: bytes) -> Optional[int]:
+        """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
+        topic = self.forces_sub.topic_name
+        try:
+            stamp, frame, forces, shard, shards = self._forces_reader.parse(data)
+            limits.check_frame(frame, self.params['frame_id'], self.params, topic, 'forces')
+            for values in forces:
+                limits.check_forces(values, self.params, topic)
+        except conv.MessageError as error:
+            self.guard.drop(topic, str(error))
+            return None
+        if stamp > self._stamp_ns:
+            self.guard.drop(topic, f'answers a state at {stamp * 1e-9:.6f} s, later than the '
+                            f'current sim time {self._stamp_ns * 1e-9:.6f} s')
+            return None
+        held = self._shard_answers.get(shard)
+        if held is not None and stamp < held[0] and shards == self._shard_count:
+            self.guard.drop(topic, f'older ({stamp * 1e-9:.6f} s) than the forces already held '
+                            f'({held[0] * 1e-9:.6f} s) from shard {shard} of {shards}')
+            return None
+        by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
+        for index, values in zip(self.rows.indices, forces):
+            by_index[index] = values
+        self._keep_answer(stamp, by_index, shard, shards)
+        return stamp
+
+    def _keep_answer(self, stamp: int, forces: List[Optional[np.ndarray]], shard: int = 0,
+                     shards: int = 1) -> None:
+        """Hold the forces of ``shard`` answering the state at ``stamp`` (ns).
+
+        Notes the latency once every shard answered that state, and the liveness.
+        """
+        now = time.monotonic()
+        if shards != self._shard_count:
+            self.get_logger().info(f'contact forces now come from {shards} collision node '
+                                   f'shard(s) (was {self._shard_count}); summing them')
+            self._shard_count = shards
+            self._shard_answers = {k: v for k, v in self._shard_answers.items() if k < shards}
+        was_answered = self._answered(stamp)
+        self._shard_answers[shard] = (stamp, forces)
+        self._force_stamp_ns = min(s for s, _ in self._shard_answers.values())
+        self._last_answer_wall = now
+        for o in self._awaited:
+            o.counts['forces_received'] += 1
+        if not was_answered and self._answered(stamp):
+            published = self._published_at.get(stamp)
+            if published is not None:
+                self.latency.add(now - published)
+        if self._lost:
+            self._lost = False
+            self.counters['collision_returned'] += 1
+            resumes = ', lockstep resumes' if self.params['mode'] == 'lockstep' else ''
+            self.get_logger().info(
+                f'collision node answers again (after {now - self._lost_since:.2f} s without '
+                f'answers); contact forces resume{resumes}')
+            self._set_timer_modes()
+        if self.params['mode'] == 'free_running' and self._local is None:
+            self._watchdog.reset()
+
+    def _answered(self, stamp_ns: int) -> bool:
+        """Whether every collision shard has answered the state at ``stamp_ns``."""
+        if not self._awaited:
+            return True
+        answers = self._shard_answers
+        return len(answers) == self._shard_count and all(
+            stamp == stamp_ns for stamp, _ in answers.values())
+
+    def _forces_for_step(self) -> List[Optional[np.ndarray]]:
+        """Sum the fresh answers of every shard (each at most stale_force_steps old)."""
+        forces: List[Optional[np.ndarray]] = [None] * len(self.objects)
+        if not self._awaited:
+            return forces
+        if not self._shard_answers:
+            self.counters['steps_without_answer'] += 1
+            return forces
+        limit = self.params['stale_force_steps']
+        fresh, stale_stamp = [], None
+        for stamp, answer in self._shard_answers.values():
+            if (self._stamp_ns - stamp) // self._dt_ns <= limit:
+                fresh.append(answer)
+            else:
+                stale_stamp = stamp if stale_stamp is None else min(stale_stamp, stamp)
+        if stale_stamp is not None:
+            self.counters['steps_with_stale_forces'] += 1
+            for o in self._awaited:
+                o.counts['stale_forces'] += 1
+            age = (self._stamp_ns - stale_stamp) // self._dt_ns
+            self.get_logger().warning(
+                f'contact forces answer the state at {stale_stamp * 1e-9:.6f} s, {age} steps '
+                f'before the current one (limit stale_force_steps {limit}): not applied',
+                throttle_duration_sec=2.0)
+        if not fresh:
+            return forces
+        if len(fresh) == self._shard_count:
+            self.counters['steps_with_forces'] += 1
+        for o in self._awaited:
+            parts = [answer[o.index] for answer in fresh if answer[o.index] is not None]
+            if not parts:
+                continue
+            o.counts['forces_applied'] += 1
+            forces[o.index] = parts[0] if len(parts) == 1 else np.sum(parts, axis=0)
+        return forces
+
+    def _answer_locally(self) -> None:
+        """Run the attached collision node's query on the current state (no serialization)."""
+        bodies = self.world.bodies
+        self._published_at[self._stamp_ns] = time.monotonic()  # latency: the query itself
+        forces = self._local.answer_state(self._stamp_ns, [b.positions for b in bodies],
+                                          [b.velocities for b in bodies])
+        if forces is not None:
+            self._keep_answer(self._stamp_ns, list(forces))
