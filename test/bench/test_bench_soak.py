@@ -29,8 +29,20 @@ def test_minute_rows_are_differences_of_the_counters():
                    'dropped': 4, 'internal_errors': 0}
 
 
+def stable_tool_scene():
+    """The node tests' tool scene with the contact penalty the material carries.
+
+    Its fixed 800 N/m exceeds what the block's contact mass carries over one 1 ms step: the
+    press then rings, and ringing vertices get forces above max_force_per_vertex that the
+    physics node drops; a soak has to see none.
+    """
+    scene = tool_scene()
+    scene['contact'] = {'stiffness': 'auto', 'damping': 'auto'}
+    return scene
+
+
 def test_a_short_soak_writes_soak_csv(tmp_path, capsys):
-    scene = write_scene(tmp_path, tool_scene())
+    scene = write_scene(tmp_path, stable_tool_scene())
     parser = argparse.ArgumentParser()
     soak.add_arguments(parser)
     out = tmp_path / 'soak'
@@ -42,7 +54,7 @@ def test_a_short_soak_writes_soak_csv(tmp_path, capsys):
     assert list(rows[0]) == list(soak.COLUMNS) and len(rows) == 1
     row = rows[0]
     assert float(row['rss_mb']) > 50.0 and float(row['rtf']) > 0.0
-    assert int(row['internal_errors']) == 0
+    assert int(row['internal_errors']) == 0 and int(row['dropped']) == 0
     text = capsys.readouterr().out
     assert 'RSS growth after minute 1' in text and 'node exit codes [130, 130]' in text
     sent = int(text.split('pose commands sent ')[1].split(',')[0])
