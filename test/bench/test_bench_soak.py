@@ -30,7 +30,7 @@ def test_minute_rows_are_differences_of_the_counters():
 
 
 def stable_tool_scene():
-    """The node tests' tool scene with the contact penalty the material carries.
+    """Return the node tests' tool scene with the contact penalty the material carries.
 
     Its fixed 800 N/m exceeds what the block's contact mass carries over one 1 ms step: the
     press then rings, and ringing vertices get forces above max_force_per_vertex that the
