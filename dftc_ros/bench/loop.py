@@ -25,7 +25,9 @@ Sections (``--sections``, all by default), each measured side by side in one run
 * ``leave-out``: the one-process cycle of a base scene (``--base-scene``) and of variants
   where a leave-out rule applies or stops applying: dense subscribers on every object,
   marker subscribers, the second object static (no FEM), the objects far apart (the broad
-  phase rules the pair out), no collision pair (no trees at all).
+  phase rules the pair out), no collision pair (no trees at all). ``--repeats`` interleaved
+  rounds (every variant once per round, the order rotated), medians and the spread; each
+  row says what leaving out should save there and whether the medians show it.
 
 Medians are over ``--steps`` cycles after ``--warmup`` cycles. The machine's other load is not
 controlled here: run it on a quiet machine and say if it was not.
@@ -78,6 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='wall seconds each dense rate is measured (default: 3)')
     parser.add_argument('--out', default=None,
                         help='folder for loop.csv (the cycle section; created if needed)')
+    parser.add_argument('--repeats', type=int, default=5,
+                        help='interleaved rounds of the leave-out section (default: 5)')
     parser.add_argument('--free-seconds', type=float, default=3.0,
                         help='wall seconds of the free-running freshness run (default: 3)')
     parser.add_argument('--cache-dir', default='',
@@ -184,7 +188,15 @@ def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, ca
         (first_step, first_time), (last_step, last_time) = marks
         physics_step = simulation.physics.step_wall.percentile(50.0)
         query = simulation.collision.query_time.percentile(50.0)
+        counters = simulation.collision.world.counters
+        prepared = simulation.collision.prepared
         return {'cycle_ms': 1e3 * (last_time - first_time) / max(1, last_step - first_step),
+                'traversed_share': counters.pairs_traversed / counters.pairs_considered
+                if counters.pairs_considered else 0.0,
+                'query_floor_ms': 1e3 * simulation.collision.world.query_floor_s,
+                'fem_tets': [int(prepared[p.index].coarse.tets.shape[0])
+                             if p.dynamics == 'fem' else 0
+                             for p in simulation.physics.plan.objects],
                 'physics_step_ms': math.nan if physics_step is None else 1e3 * physics_step,
                 'query_ms': math.nan if query is None else 1e3 * query,
                 'deadline_s': simulation.collision.params['deadline'],
@@ -511,52 +523,6 @@ def dense_section(ros: _Rclpy, args, folder: Path) -> List[str]:
     return lines + ['']
 
 
-def leave_out_section(ros: _Rclpy, args, folder: Path) -> List[str]:
-    from dftc_ros.nodes import qos
-    from sensor_msgs.msg import PointCloud2
-    from visualization_msgs.msg import MarkerArray
-
-    base = _scene_mapping(args.base_scene)
-    names = [item['name'] for item in base['objects']]
-    dense = [(PointCloud2, f'{name}/dense_points', qos.dense_cloud_qos()) for name in names]
-    markers = [(MarkerArray, f'{name}/spheres', qos.markers_qos()) for name in names]
-    variants = [('as shipped (dense and markers left out: nobody listens)', base, ()),
-                ('+ a dense_points subscriber per object (steering + publication)', base,
-                 dense),
-                ('+ a spheres (markers) subscriber per object', base, markers)]
-    if len(names) >= 2:
-        static = copy.deepcopy(base)
-        static['objects'][1]['kind'] = 'static'
-        for key in ('velocity', 'material', 'integrator', 'fixed_below', 'motion'):
-            static['objects'][1].pop(key, None)
-        variants.append((f'{names[1]} static (its FEM left out)', static, ()))
-        apart = copy.deepcopy(base)
-        for index, item in enumerate(apart['objects']):
-            for key in ('velocity', 'motion', 'fixed_below'):
-                item.pop(key, None)
-            item['pose'] = {'position': [10.0 * index, 0.0, 0.0]}
-        apart['gravity'] = [0.0, 0.0, 0.0]
-        apart['ground'] = None
-        variants.append(('objects far apart at rest (broad phase rules every pair out)',
-                         apart, ()))
-        no_pairs = copy.deepcopy(base)
-        no_pairs.setdefault('collision', {})['pairs'] = []
-        variants.append(('no collision pair (no sphere trees, no query work)', no_pairs, ()))
-    lines = [f'## leave-out: one-process lockstep cycle of {base["name"]} and variants', '',
-             '| variant | cycle ms | vs as shipped | physics step ms | query ms |',
-             '|---|---|---|---|---|']
-    reference = None
-    for index, (label, mapping, subscribe) in enumerate(variants):
-        path = _write(folder, mapping, f'leave_out_{index}')
-        result = one_process_cycle(ros, path, args.steps, args.warmup, args.cache_dir,
-                                   subscribe=subscribe)
-        reference = reference or result['cycle_ms']
-        lines.append(f'| {label} | {result["cycle_ms"]:.3f} | '
-                     f'{result["cycle_ms"] / reference:.2f} | {result["physics_step_ms"]:.3f} | '
-                     f'{result["query_ms"]:.3f} |')
-    return lines + ['']
-
-
 def run(args) -> int:
     """Run the selected sections and print their tables (markdown)."""
     if args.steps < 2 or args.warmup < 0:
@@ -568,6 +534,8 @@ def run(args) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix='dftc_bench_loop_') as tmp:
             folder = Path(tmp)
+            from dftc_ros.bench.loop_leave_out import leave_out_section
+
             for section, function in (('cycle', cycle_section), ('dense', dense_section),
                                       ('leave-out', leave_out_section)):
                 if section in args.sections:

@@ -200,6 +200,27 @@ class CloudWriter:
         return bytes(self._buffer)
 
 
+def clock_bytes(stamp_ns: int, topic: str = '/clock') -> bytes:
+    """Return the CDR bytes of ``rosgraph_msgs/Clock`` at ``stamp_ns`` (int, ns >= 0).
+
+    Encapsulation, ``int32 sec``, ``uint32 nanosec``: 12 bytes, what ``serialize_message``
+    gives (a test compares them), in about a fifth of the time of building and publishing
+    the message object.
+
+    Raises:
+        MessageError: if the time is negative or beyond 2^31 s.
+
+    """
+    sec, nanosec = divmod(int(stamp_ns), _NANOSECONDS)
+    if not 0 <= sec < 2 ** 31:
+        raise MessageError(topic, 'clock', 'time out of range', stamp_ns,
+                           '0 .. 2^31 s in nanoseconds')
+    return _CLOCK.pack(CDR_LE, sec, nanosec)
+
+
+_CLOCK = struct.Struct('<4siI')
+
+
 class CloudReader:
     """Checks and decodes serialized PointCloud2 messages of one layout.
 

@@ -20,6 +20,7 @@ the scene's ``collision`` section. A bad state message is dropped with a logged 
 """
 
 from dataclasses import replace
+import math
 import sys
 import time
 from typing import Dict, List, Optional, Tuple
@@ -31,10 +32,11 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
+from dftc_ros.nodes.fast_spin import spin_with_fast_phases, SubscriptionWait
 from dftc_ros.nodes.force_bound import bounded_contact
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
-from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
+from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
 from dftc_ros.nodes.node_support import take_pending, Timings
@@ -45,7 +47,6 @@ from dftc_ros.nodes.scene_messages import SceneStateReader
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
@@ -227,12 +228,16 @@ class CollisionNode(Node):
                 MarkerArray, topics.object_topic(o.name, topics.SPHERES), qos.markers_qos())
         self.forces_pub = self.create_publisher(PointCloud2, topics.SCENE_FORCES,
                                                 qos.state_qos())
+        self._extras = ListenerCache([p for o in self.objects
+                                      for p in (o.force_pub, o.wrench_pub, o.marker_pub)])
         self.state_sub = None
         if self.objects and not self._direct:  # subscribe last: from here on it answers
             self.state_sub = self.create_subscription(
                 PointCloud2, topics.SCENE_STATE,
                 lambda data: self._guarded(self._on_state, data), qos.state_qos(), raw=True)
             self._state_reader = SceneStateReader(self.rows, self.state_sub.topic_name)
+        self._state_wait = (SubscriptionWait(self.state_sub, self.context)
+                            if self.state_sub is not None else None)
         # one physics node feeds scene_state; our outputs have no other source unless the
         # pairs are sharded over several collision nodes (then each shard publishes them)
         self.publisher_watch = PublisherWatch(
@@ -316,6 +321,22 @@ class CollisionNode(Node):
             return  # answered already (a repeated sample)
         self._answer(stamp, received, positions, velocities)
 
+    def fast_phase(self, until: float) -> None:
+        """Answer each state as it arrives, until the monotonic time ``until``.
+
+        Waits on the states' own wait set, no executor round (see
+        :mod:`dftc_ros.nodes.fast_spin`); returns at once without a state subscription.
+        """
+        if self._state_wait is None:
+            return
+        while self.context.ok():
+            remaining = until - time.monotonic()
+            if remaining <= 0.0 or not self._state_wait.wait(remaining):
+                return
+            data = take_pending(self.state_sub)
+            if data is not None:
+                self._guarded(self._on_state, data)
+
     def _parse_state(self, data: bytes):
         """Check one scene_state; return (stamp, positions, velocities) or None if dropped."""
         topic = self.state_sub.topic_name
@@ -387,8 +408,15 @@ class CollisionNode(Node):
                 self.forces_pub.publish(writer.serialize(stamp, forces))
             answered = time.monotonic()
             header = None
-            for o in self.objects:
-                header = self._publish_extras(o, contacts[o.index], positions, stamp, header)
+            wanted = self._extras.wanted()  # per object: forces, wrench, spheres
+            for k, o in enumerate(self.objects):
+                contact = contacts[o.index]
+                if contact.contact_vertices.shape[0]:
+                    o.peak_force_n = max(o.peak_force_n, math.sqrt(float(
+                        contact.net_force @ contact.net_force)))
+                if self._extras.any:
+                    header = self._publish_extras(o, contact, positions, stamp, header,
+                                                  wanted[3 * k:3 * k + 3])
         except conv.MessageError as error:  # never publish a non-finite force
             self.counters['publish_errors'] += 1
             self.get_logger().error(f'answer not published: {error}',
@@ -434,11 +462,15 @@ class CollisionNode(Node):
             self.counters['clamped_vertices'] += clamped_now
         return contacts
 
-    def _publish_extras(self, o: _TreeObject, contact, positions, stamp: int, header):
-        """Publish what someone listens to of ``o``: forces, wrench, contact spheres."""
-        o.peak_force_n = max(o.peak_force_n, float(np.linalg.norm(contact.net_force)))
+    def _publish_extras(self, o: _TreeObject, contact, positions, stamp: int, header,
+                        wanted):
+        """Publish what someone listens to of ``o``: forces, wrench, contact spheres.
+
+        wanted: three bools (forces, wrench, spheres have subscribers).
+        """
         frame = self.params['frame_id']
-        if o.force_pub.get_subscription_count() > 0:
+        want_forces, want_wrench, want_markers = wanted
+        if want_forces:
             writer = o.force_writer
             if writer is None or writer.frame_id != frame:
                 writer = o.force_writer = codec.CloudWriter(
@@ -447,13 +479,13 @@ class CollisionNode(Node):
             writer.floats[:, 3:6] = contact.forces
             o.force_pub.publish(writer.serialize(stamp))
             o.counts['forces_published'] += 1
-        if o.wrench_pub.get_subscription_count() > 0:
+        if want_wrench:
             header = header or conv.make_header(frame, stamp)
             o.wrench_pub.publish(conv.wrench_stamped(header, contact.net_force,
                                                      contact.net_torque,
                                                      topic=o.wrench_pub.topic_name))
             o.counts['answers_published'] += 1
-        if o.marker_pub.get_subscription_count() > 0:
+        if want_markers:
             header = header or conv.make_header(frame, stamp)
             radii = contact.sphere_radii
             o.marker_pub.publish(conv.sphere_markers(
@@ -535,7 +567,8 @@ class CollisionNode(Node):
 
 def main(args=None) -> int:
     """Run the collision node until Ctrl-C or shutdown (``collision_node`` executable)."""
-    return run_executable('collision_node', CollisionNode, rclpy.spin,
+    return run_executable('collision_node', CollisionNode,
+                          lambda node: spin_with_fast_phases(node, node.fast_phase),
                           lambda node: node.destroy_node(), args)
 
 

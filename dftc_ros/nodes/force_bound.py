@@ -46,14 +46,20 @@ def clamp_vertex_forces(forces: np.ndarray, bound: float) -> Tuple[np.ndarray, i
 def bounded_contact(contact, positions: np.ndarray, bound: float):
     """Return ``(contact, clamped, largest)`` with the contact's forces clamped to ``bound``.
 
-    contact: an :class:`~dftc_ros.core.collision.collision_world.ObjectContact`; positions:
-    the (M, 3) coarse vertex positions it answers. When a force was clamped, the returned
+    contact: an :class:`~dftc_ros.core.collision.collision_world.ObjectContact` (only its
+    ``contact_vertices`` rows carry a force: only they are looked at); positions: the (M, 3)
+    coarse vertex positions it answers. When a force was clamped, the returned
     contact carries the clamped forces and their net force and torque (about its centre of
     mass), so the wrench says what the physics node applies.
     """
-    forces, clamped, largest = clamp_vertex_forces(contact.forces, bound)
+    rows = contact.contact_vertices  # the only vertices with a force
+    if rows.shape[0] == 0:
+        return contact, 0, 0.0
+    touched, clamped, largest = clamp_vertex_forces(contact.forces[rows], bound)
     if not clamped:
         return contact, 0, largest
+    forces = contact.forces.copy()
+    forces[rows] = touched
     arms = positions - contact.center_of_mass
     return (replace(contact, forces=forces, net_force=forces.sum(axis=0),
                     net_torque=np.cross(arms, forces).sum(axis=0)), clamped, largest)

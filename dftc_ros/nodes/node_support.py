@@ -5,6 +5,8 @@
   flood the log).
 * :func:`load_node_scene` and :func:`make_cache` turn the ``scene`` and ``cache_dir``
   parameters into a validated scene and a prepared-object cache.
+* :class:`ListenerCache` says which publishers have subscribers, asking rcl at most every
+  :data:`LISTENER_REFRESH_S`.
 * :class:`Timings` keeps a bounded window of durations and reports percentiles.
 * :func:`finite_statistics` drops what a diagnostic value cannot hold (None, NaN, inf).
 * :func:`check_frame_id` is the ``frame_id`` validator of both nodes' parameter tables.
@@ -23,7 +25,7 @@ import re
 import sys
 import time
 import traceback
-from typing import Callable, Dict, Optional, TypeVar
+from typing import Callable, Dict, List, Optional, TypeVar
 
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.prepare import PreparedCache
@@ -149,6 +151,37 @@ class InputGuard:
         self._logger.error(f'{where} failed ({type(error).__name__}: {error}){more}; the node '
                            f'keeps running{details}')
         self._last_log[key] = now
+
+
+#: Wall seconds between two questions to rcl whether a publisher has subscribers (per-step
+#: topics published only while someone listens; a new subscriber waits at most this long).
+LISTENER_REFRESH_S = 0.05
+
+
+class ListenerCache:
+    """Which of ``publishers`` have subscribers, asked of rcl at most every ``period_s``.
+
+    A per-step publication that goes out only while someone listens would otherwise ask rcl
+    once per publisher and step (a few microseconds each, for topics nobody reads).
+    """
+
+    def __init__(self, publishers, period_s: float = LISTENER_REFRESH_S,
+                 clock: Callable[[], float] = time.monotonic):
+        self._publishers = list(publishers)
+        self._period_s = float(period_s)
+        self._clock = clock
+        self._checked = -math.inf
+        self._wanted = [False] * len(self._publishers)
+        self.any = False
+
+    def wanted(self) -> List[bool]:
+        """Return one bool per publisher: it had a subscriber when last asked."""
+        now = self._clock()
+        if now - self._checked >= self._period_s:
+            self._wanted = [p.get_subscription_count() > 0 for p in self._publishers]
+            self.any = any(self._wanted)
+            self._checked = now
+        return self._wanted
 
 
 class Timings:

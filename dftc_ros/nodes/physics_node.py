@@ -44,6 +44,8 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import physics_listeners as listeners
 from dftc_ros.nodes import topics
+from dftc_ros.nodes.fast_spin import seconds_to_next_timer, spin_with_fast_phases
+from dftc_ros.nodes.fast_spin import SubscriptionWait
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id
 from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
@@ -58,7 +60,6 @@ from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
 from dftc_ros.nodes.scene_messages import SceneRows
 from geometry_msgs.msg import PoseStamped
 import numpy as np
-import rclpy
 from rclpy.node import Node
 
 
@@ -139,6 +140,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._warm_up(prepared)
         warmed = time.perf_counter()
         self._create_endpoints(prepared)
+        self._answer_wait = (SubscriptionWait(self.forces_sub, self.context)
+                             if self.forces_sub is not None else None)
         # pose commands have one driver; our state topics have no other source (the forces
         # may come from several collision shards, so scene_forces is not watched)
         self.publisher_watch = PublisherWatch(
@@ -236,13 +239,19 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._set_timer_modes()
         self._diagnostics_timer = self.create_timer(
             self.params['diagnostics_period'], lambda: self._guarded(self.publish_diagnostics))
-        self._listener_timers = {
-            'dense': self.create_timer(1.0 / self.params['dense_rate'],
-                                       lambda: self._guarded(listeners.publish_dense, self)),
-            'pose': self.create_timer(1.0 / self.params['pose_rate'],
-                                      lambda: self._guarded(listeners.publish_poses, self)),
-            'marker': self.create_timer(1.0 / self.params['marker_rate'],
-                                        lambda: self._guarded(listeners.publish_markers, self))}
+        self._listener_timers = {}
+        self._listener_periods = {}
+        self._listener_publish = {}
+        for key, publish in (('dense', listeners.publish_dense),
+                             ('pose', listeners.publish_poses),
+                             ('marker', listeners.publish_markers)):
+            period = 1.0 / self.params[f'{key}_rate']
+            self._listener_periods[key] = period
+            self._listener_publish[key] = publish
+            self._listener_timers[key] = self.create_timer(
+                period, lambda key=key, publish=publish: self._publish_listener(key, publish))
+        self._listener_due = dict.fromkeys(self._listener_timers, 0.0)
+        self._listeners_next = 0.0
         self._on_listeners_changed()
 
     def _set_timer_modes(self) -> None:
@@ -277,6 +286,31 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             elif not wanted[key] and not timer.is_canceled():
                 timer.cancel()
 
+    def _publish_listener(self, key: str, publish) -> None:
+        """Send one listener topic now (its timer fired, or a step found it due)."""
+        self._guarded(publish, self)
+        self._listener_due[key] = time.monotonic() + self._listener_periods[key]
+        self._listeners_next = min(self._listener_due.values())
+
+    def _publish_due_listeners(self) -> None:
+        """From the step: send the listener topics that are due, then push their timers.
+
+        A stepping node serves dense points, poses and markers here, without an executor
+        round per publication; their timers (reset here) only fire while it does not step
+        (lockstep waiting, a paused or lost loop), so a new subscriber still gets the state.
+        """
+        now = time.monotonic()
+        if now < self._listeners_next:
+            return
+        for key, timer in self._listener_timers.items():
+            if now >= self._listener_due[key]:
+                if timer.is_canceled():  # nobody listens: look again one period later
+                    self._listener_due[key] = now + self._listener_periods[key]
+                    continue
+                self._publish_listener(key, self._listener_publish[key])
+                timer.reset()
+        self._listeners_next = min(self._listener_due.values())
+
     def _reset_pacing(self) -> None:
         self._pace_wall = time.monotonic()
         self._pace_sim = self.world.time
@@ -301,14 +335,14 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             return
         o.counts['commands_received'] += 1
 
-    def _take_inputs(self) -> None:
-        """Take commands and answers that already arrived, without an executor round."""
+    def _take_inputs(self, forces: bool = True) -> None:
+        """Take commands (and answers) that already arrived, without an executor round."""
         for o in self.objects:
             if o.command_sub is not None:
                 message = take_pending(o.command_sub)
                 if message is not None:
                     self._guarded(self._on_command, message, o)
-        if self.forces_sub is not None:
+        if forces and self.forces_sub is not None:
             data = take_pending(self.forces_sub)
             if data is not None:
                 self._guarded(self._store_forces, data)
@@ -358,10 +392,31 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         if self.params['real_time_factor'] > 0.0:
             self._advance()
             return
-        until = time.monotonic() + self.burst_s
+        nodes = [self] if self._local is None else [self, self._local]
+        until = time.monotonic() + min(self.burst_s,
+                                       seconds_to_next_timer(nodes, (self._tick_timer,)))
         while self._advance() and time.monotonic() < until and self.context.ok() and (
                 self.step_limit is None or self.world.step_index < self.step_limit):
             self._take_inputs()
+
+    def fast_phase(self, until: float) -> None:
+        """Lockstep over topics: take each answer as it arrives and step, until ``until``.
+
+        Waits on the answers' own wait set (no executor round, see
+        :mod:`dftc_ros.nodes.fast_spin`); returns at the monotonic time ``until``, or at once
+        when the node does not wait for answers (free-running, lost, direct).
+        """
+        if self._answer_wait is None:
+            return
+        while self._waits_for_answers() and self._state_out and self.context.ok() and (
+                self.step_limit is None or self.world.step_index < self.step_limit):
+            remaining = until - time.monotonic()
+            if remaining <= 0.0 or not self._answer_wait.wait(remaining):
+                return
+            data = take_pending(self.forces_sub)
+            if data is not None:
+                self._take_inputs(forces=False)
+                self._guarded(self._on_forces, data)
 
     def _advance(self) -> bool:
         """Step once if the mode allows it now; return whether it stepped."""
@@ -406,6 +461,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._stamp_ns = self.world.step_index * self._dt_ns
         self._state_out = False
         self._publish_state()
+        if self._listener_timers:
+            self._publish_due_listeners()
         self.step_wall.add(time.perf_counter() - started)
 
     def _arm_watchdog(self) -> None:
@@ -423,7 +480,8 @@ def _without_trees(plan):
 
 def main(args=None) -> int:
     """Run the physics node until Ctrl-C or shutdown (``physics_node`` executable)."""
-    return run_executable('physics_node', PhysicsNode, rclpy.spin,
+    return run_executable('physics_node', PhysicsNode,
+                          lambda node: spin_with_fast_phases(node, node.fast_phase),
                           lambda node: node.destroy_node(), args)
 
 

@@ -14,7 +14,7 @@ from dftc_ros.nodes import codec
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.node_support import finite_statistics
+from dftc_ros.nodes.node_support import finite_statistics, ListenerCache
 from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesReader, SceneStateWriter
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -103,6 +103,7 @@ class StatePublishing:
                 event_callbacks=SubscriptionEventCallbacks(
                     matched=lambda info: self._guarded(self._on_connection_changed)))
             self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
+        self._coarse_listeners = ListenerCache([o.state_pub for o in self.objects])
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
@@ -123,7 +124,7 @@ class StatePublishing:
         stamp = self._stamp_ns
         world = self.world
         try:
-            self.clock_pub.publish(conv.clock_message(stamp))
+            self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
             if self.scene_state_pub is not None and (
                     self.scene_state_pub.get_subscription_count() > 0):
                 writer = self._state_writer
@@ -133,8 +134,8 @@ class StatePublishing:
                 bodies = world.bodies
                 self.scene_state_pub.publish(writer.serialize(
                     stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
-            for o in self.objects:
-                if o.state_pub.get_subscription_count() > 0:
+            for o, wanted in zip(self.objects, self._coarse_listeners.wanted()):
+                if wanted:
                     writer = o.state_writer
                     if writer is None or writer.frame_id != self.params['frame_id']:
                         writer = o.state_writer = codec.CloudWriter(

@@ -16,10 +16,15 @@ import time
 from typing import Optional, Sequence
 
 from dftc_ros.nodes.collision_node import CollisionNode
+from dftc_ros.nodes.fast_spin import FAST_PHASE_S
 from dftc_ros.nodes.node_support import run_executable
 from dftc_ros.nodes.physics_node import PhysicsNode
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+
+#: Longest burst of physics steps (wall seconds) between two executor rounds (see
+#: :data:`dftc_ros.nodes.fast_spin.FAST_PHASE_S`).
+SIMULATION_BURST_S = FAST_PHASE_S
 
 
 class Simulation:
@@ -49,6 +54,10 @@ class Simulation:
             raise
         self.executor.add_node(self.collision)
         self.executor.add_node(self.physics)
+        # Bursts end at the next due timer of either node, at the latest after this long:
+        # an executor round (both nodes, their services and events) costs ~1-2 ms here,
+        # so it comes once per many steps; parameter requests wait at most this long.
+        self.physics.burst_s = SIMULATION_BURST_S
 
     def spin_once(self, timeout_sec: float = 0.1) -> None:
         """Run at most one ready callback of either node (at most one physics step)."""

@@ -149,3 +149,15 @@ def test_frames_up_to_the_largest_max_frame_id_length_are_read_longer_ones_refus
     with pytest.raises(conv.MessageError, match='frame_id too long') as error:
         reader.parse(data)
     assert 'max_frame_id_length' in str(error.value) and len(str(error.value)) < 200
+
+
+@pytest.mark.parametrize('stamp', [0, 1, 999_999_999, 1_000_000_000, 123_456_789_012,
+                                   conv.MAX_STAMP_NANOSECONDS])
+def test_clock_bytes_equal_rclpy_serializing_the_clock_message(stamp):
+    assert codec.clock_bytes(stamp) == serialize_message(conv.clock_message(stamp))
+
+
+@pytest.mark.parametrize('stamp', [-1, conv.MAX_STAMP_NANOSECONDS + 1])
+def test_clock_bytes_refuse_a_time_out_of_range(stamp):
+    with pytest.raises(conv.MessageError, match='time out of range'):
+        codec.clock_bytes(stamp)
