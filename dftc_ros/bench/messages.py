@@ -20,6 +20,9 @@ Measured side by side in one run (medians over ``--repeats``):
   bytes (``publish(bytes)`` to a ``raw=True`` subscription, parse included) against the
   message object; and one loop cycle between the nodes (every object's state out, forces
   back) as one scene message each way against one message per object each way.
+* Wake-up (issue 10): taking one scene message through an executor round against a wait set
+  of its own subscription (what the executables' fast phases do), and one ``/clock``
+  publication as a message object against 12 CDR bytes.
 """
 
 import argparse
@@ -387,6 +390,79 @@ def _fast_delivery(points_count, objects, vertices, repeats) -> Dict[str, float]
     return results
 
 
+def _wakeup(repeats: int, extra_publishers: int = 12) -> Dict[str, float]:
+    """Executor round against a one-subscription wait set, and /clock message against bytes.
+
+    One in-process source and sink; the sink node also owns ``extra_publishers`` idle
+    publishers (a node's per-object topics: each brings its QoS event handlers into every
+    executor round). Times (ms, medians): publish a 1-point scene message and take it in the
+    sink's callback through ``SingleThreadedExecutor.spin_once``, or through
+    :class:`dftc_ros.nodes.fast_spin.SubscriptionWait` + ``take_pending``; and one /clock
+    publication as a message object against :func:`dftc_ros.nodes.codec.clock_bytes`.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import PointCloud2
+
+    from dftc_ros.nodes import codec, qos
+    from dftc_ros.nodes import conversions as conv
+    from dftc_ros.nodes.fast_spin import SubscriptionWait
+    from dftc_ros.nodes.node_support import take_pending
+
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    source = Node('dftc_bench_wake_source', context=context)
+    sink = Node('dftc_bench_wake_sink', context=context)
+    executor.add_node(sink)
+    prefix = f'dftc_bench_wake_{os.getpid()}'
+    got: List[object] = []
+    try:
+        publisher = source.create_publisher(PointCloud2, f'{prefix}/state', qos.state_qos())
+        subscription = sink.create_subscription(PointCloud2, f'{prefix}/state', got.append,
+                                                qos.state_qos(), raw=True)
+        for k in range(extra_publishers):
+            sink.create_publisher(PointCloud2, f'{prefix}/idle{k}', qos.state_qos())
+        clock = source.create_publisher(Clock, f'{prefix}/clock', qos.clock_qos())
+        limit = time.monotonic() + 10.0
+        while publisher.get_subscription_count() < 1:
+            if time.monotonic() > limit:
+                raise RuntimeError('in-process subscriber not discovered within 10 s')
+            executor.spin_once(timeout_sec=0.05)
+        writer = codec.CloudWriter(codec.STATE_LAYOUT, 1, 'world')
+        data = writer.serialize(1)
+        waiter = SubscriptionWait(subscription, context)
+
+        def through_executor():
+            got.clear()
+            publisher.publish(data)
+            while not got:
+                executor.spin_once(timeout_sec=1.0)
+
+        def through_wait_set():
+            publisher.publish(data)
+            while take_pending(subscription) is None:
+                waiter.wait(1.0)
+
+        count = max(50, 20 * repeats)
+        return {'extra_publishers': extra_publishers,
+                'executor': _median_ms(through_executor, count),
+                'wait_set': _median_ms(through_wait_set, count),
+                'clock_message': _median_ms(lambda: clock.publish(conv.clock_message(12345)),
+                                            count),
+                'clock_bytes': _median_ms(lambda: clock.publish(codec.clock_bytes(12345)),
+                                          count)}
+    finally:
+        executor.remove_node(sink)
+        for node in (source, sink):
+            node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=context)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run every measurement and print one table per group."""
     load = os.getloadavg()[0]
@@ -441,6 +517,14 @@ def run(args: argparse.Namespace) -> int:
           f'{fast["loop_per_object"]:.2f} ms, one scene message each way '
           f'{fast["loop_scene"]:.2f} ms '
           f'({fast["loop_per_object"] / fast["loop_scene"]:.1f}x saving)')
+    wake = _wakeup(args.repeats)
+    print(f'\nwake-up on one scene message (in-process, the sink node with '
+          f'{wake["extra_publishers"]} idle publishers): executor spin_once '
+          f'{1e3 * wake["executor"]:.0f} us, one-subscription wait set + take '
+          f'{1e3 * wake["wait_set"]:.0f} us ({wake["executor"] / wake["wait_set"]:.1f}x saving)')
+    print(f'/clock publication: message object {1e3 * wake["clock_message"]:.1f} us, CDR '
+          f'bytes {1e3 * wake["clock_bytes"]:.1f} us '
+          f'({wake["clock_message"] / wake["clock_bytes"]:.1f}x saving)')
     return 0
 
 
