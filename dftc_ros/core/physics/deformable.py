@@ -23,37 +23,46 @@ The :class:`StepReport` says what happened (outcome, substeps, predicted stable 
 element health, ground force, the share of the step spent monitoring and the events in words;
 an accepted step that gained more than ENERGY_NOTICE of the energy scale says so).
 
-Cheap steps: the energy, health and stable-step bounds of a step's start are those of the
-previous step's end, computed in the same pass as a force evaluation the next step reuses
-(integrators.finish_run), so monitoring costs one pass over the vertices, a cached
-stable-step lookup (step_limit.py) and the Python bookkeeping. ``monitoring_seconds`` /
-``step_seconds`` (and :attr:`DeformableBody.monitoring_fraction`) accumulate it.
+Cheap steps: with an explicit integrator, points 1-4 up to the fallback are one numba call
+(explicit_step.explicit_step) on preallocated buffers; the energy, health and stable-step
+bounds of a step's start are those of the previous step's end, computed in the same pass as a
+force evaluation the next step reuses (integrators.finish_run). Python only checks the input,
+reads the kernel's ``out`` and builds the report; the fallback, refusals and the implicit
+integrator take the general Python path (:meth:`DeformableBody._general_step`), which applies
+the same rules. ``monitoring_seconds`` / ``step_seconds`` (and
+:attr:`DeformableBody.monitoring_fraction`) accumulate the wall time of a step minus its
+integration (measured inside the kernels).
 """
 
-from collections import deque
 import math
 import time
-from typing import NamedTuple, Optional, Tuple
+from typing import Optional
 
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.physics.clock import CLOCK
 from dftc_ros.core.physics.elements import MONITOR_FIELDS
+from dftc_ros.core.physics.explicit_step import (ATTEMPT_FIELDS, ENERGY_WINDOW,
+                                                 ExplicitStepBuffers, OUT_ATTEMPT,
+                                                 OUT_BAD_ROW, OUTCOME_BAD_EXTERNAL,
+                                                 OUTCOME_EXPLICIT_FAILED,
+                                                 OUTCOME_NEEDS_FALLBACK, OUTCOME_OK,
+                                                 PROBLEM_ENERGY_GREW,
+                                                 PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW,
+                                                 ROW_CONSTANT, ROW_GRAVITY_FORCE,
+                                                 ROW_GROUND_DAMPING, ROW_GROUND_STIFFNESS,
+                                                 ROW_IMPULSE, ROW_INTERNAL, ROW_INV_MASS,
+                                                 ROW_MASS, ROW_PUSH)
 from dftc_ros.core.physics.fem import (elastic_parameters, ElementHealth, lumped_masses,
                                        prepare_tets, REAL_DTYPE, rest_spectrum)
 from dftc_ros.core.physics.ground import GroundPlane, vertex_ground_parameters
 from dftc_ros.core.physics.health import VERTEX_FIELDS
-from dftc_ros.core.physics.integrators import (Bounds, finish_run, ForceModel, INTEGRATORS,
-                                               make_integrator, STATUS_OK, STATUS_TEXT)
+from dftc_ros.core.physics.integrators import (Bounds, EXPLICIT_INTEGRATORS, finish_run,
+                                               ForceModel, INTEGRATORS, make_integrator,
+                                               STATUS_OK, STATUS_TEXT)
 from dftc_ros.core.physics.material import Material
 from dftc_ros.core.physics.step_limit import cached_step_limit
+from dftc_ros.core.physics.step_report import (  # noqa: F401 (re-exported)
+    ENERGY_NOTICE, EnergyTerms, finite_vectors, index_array, OUTCOMES, StepReport)
 import numpy as np
-
-#: Number of recent steps over which the cumulative energy balance is checked.
-ENERGY_WINDOW = 50
-
-#: Energy growth (fraction of the energy scale) in an accepted step that is reported as an
-#: event: the step is kept (below energy_tolerance) but the report says energy was gained.
-ENERGY_NOTICE = 0.01
 
 #: Largest fraction of its stable step the symplectic leapfrog plans with (DeformableBody._limit).
 SYMPLECTIC_ACCURACY = 0.2
@@ -61,80 +70,8 @@ SYMPLECTIC_ACCURACY = 0.2
 #: Poisson ratio from which a warning about volumetric locking of linear tets is given.
 LOCKING_POISSON = 0.45
 
-OUTCOMES = ('ok', 'adapted', 'recovered', 'refused')
-
-
-class EnergyTerms(NamedTuple):
-    """Mechanical energy of a body, J.
-
-    kinetic, elastic, gravity (relative to the origin, along g), ground (penalty springs) and
-    their total.
-    """
-
-    kinetic: float
-    elastic: float
-    gravity: float
-    ground: float
-    total: float
-
-
-class StepReport(NamedTuple):
-    """What one DeformableBody.step did.
-
-    ok: the state advanced by dt (outcome is not 'refused').
-    outcome: 'ok' (as planned), 'adapted' (planned integrator needed more than max_substeps:
-    fallback used), 'recovered' (an attempt blew up, was stopped and a retry succeeded) or
-    'refused' (no attempt succeeded; the state is unchanged).
-    dt: requested step, s. integrator: the integrator of the accepted attempt (the planned
-    one when refused). substeps: substeps of the accepted attempt.
-    stable_dt: predicted stable substep (s) of the configured integrator at the step start
-    (with the safety factor; inf for 'implicit').
-    energy: EnergyTerms at the end. energy_growth: (energy change - work in) / energy scale
-    of the accepted attempt (<= 0 means dissipation). min_volume_ratio, inverted_count:
-    element health at the end. max_speed: m/s at the end. attempts: how many were run.
-    events: what happened, in words.
-    ground_force: N, mean normal force of the ground over the step (its impulse / dt).
-    monitoring_fraction: share of this step's wall time spent monitoring (energy, element
-    health, stable-step prediction, bounds, bookkeeping), see DeformableBody.step.
-    """
-
-    ok: bool
-    outcome: str
-    dt: float
-    integrator: str
-    substeps: int
-    stable_dt: float
-    energy: EnergyTerms
-    energy_growth: float
-    min_volume_ratio: float
-    inverted_count: int
-    max_speed: float
-    attempts: int
-    events: Tuple[str, ...]
-    ground_force: float = 0.0
-    monitoring_fraction: float = 0.0
-
-
-def _index_array(indices, count: int, what: str) -> np.ndarray:
-    array = np.asarray(indices).reshape(-1)
-    if array.size and not np.issubdtype(array.dtype, np.integer):
-        raise DftcError(f'{what}: indices have dtype {array.dtype}; expected integers')
-    array = array.astype(np.int64)
-    bad = np.flatnonzero((array < 0) | (array >= count))
-    if bad.size:
-        raise DftcError(f'{what}: index {int(array[bad[0]])} out of range; expected '
-                        f'0 <= index < {count}')
-    return array
-
-
-def _finite_vectors(values, shape, what: str) -> np.ndarray:
-    array = np.asarray(values, dtype=REAL_DTYPE)
-    if array.shape != shape:
-        raise DftcError(f'{what}: shape {array.shape}; expected {shape}')
-    if not np.all(np.isfinite(array)):
-        row = int(np.argwhere(~np.isfinite(array))[0, 0])
-        raise DftcError(f'{what}: row {row} is not finite ({array[row].tolist()})')
-    return array
+_PROBLEM_TEXT = dict(STATUS_TEXT)
+_PROBLEM_TEXT[PROBLEM_ENERGY_NOT_FINITE] = 'energy became non-finite'
 
 
 class DeformableBody:
@@ -180,11 +117,15 @@ class DeformableBody:
         self.rest_positions = np.array(rest_positions, dtype=REAL_DTYPE)
         self.vertex_count = self.rest_positions.shape[0]
         self.params = elastic_parameters(material, inversion_stiffness, inversion_threshold)
-        self.masses = lumped_masses(self.geometry, material.density, self.vertex_count)
+        self._buffers = ExplicitStepBuffers(self.vertex_count)
+        rows = self._buffers.vertex_rows
+        vectors = self._buffers.vector_rows
+        self.masses = rows[ROW_MASS]
+        self.masses[:] = lumped_masses(self.geometry, material.density, self.vertex_count)
         self.total_mass = float(self.masses.sum())
         self.rest_omega_squared, self.rest_damping_rate = rest_spectrum(
             self.rest_positions, self.geometry, self.masses, self.params)
-        self.gravity = _finite_vectors(gravity, (3,), f'{name}: gravity')
+        self.gravity = finite_vectors(gravity, (3,), f'{name}: gravity')
         self._gravity_norm = float(np.linalg.norm(self.gravity))
         self.ground = GroundPlane.coerce(ground)
         self.warnings = []
@@ -194,13 +135,12 @@ class DeformableBody:
                 'linear tetrahedra lock when nearly incompressible (a cantilever deflects '
                 'only 0.02-0.3 of theory at 0.49-0.499); use nu <= 0.45 or expect a body '
                 'much stiffer than the material')
+        self._ground_stiffness = rows[ROW_GROUND_STIFFNESS]
+        self._ground_damping = rows[ROW_GROUND_DAMPING]
         if self.ground is not None:
-            self._ground_stiffness, self._ground_damping = vertex_ground_parameters(
+            self._ground_stiffness[:], self._ground_damping[:] = vertex_ground_parameters(
                 self.ground, self.rest_positions, self.geometry.tets, self.masses,
                 math.sqrt(self.rest_omega_squared))
-        else:
-            self._ground_stiffness = np.zeros(self.vertex_count)
-            self._ground_damping = np.zeros(self.vertex_count)
         self.integrator_name = integrator
         self.fallback = fallback
         self.safety = float(safety)
@@ -215,21 +155,23 @@ class DeformableBody:
             self.geometry.rest_volumes.sum()) * 1e-8
         count = self.vertex_count
         self._initial_positions = (self.rest_positions.copy() if positions is None else
-                                   _finite_vectors(positions, (count, 3),
+                                   finite_vectors(positions, (count, 3),
                                                    f'{name}: positions').copy())
         self._initial_velocities = (np.zeros((count, 3)) if velocities is None else
-                                    _finite_vectors(velocities, (count, 3),
+                                    finite_vectors(velocities, (count, 3),
                                                     f'{name}: velocities').copy())
         self.fixed = (np.zeros(0, dtype=np.int64) if fixed is None else
-                      np.unique(_index_array(fixed, count, f'{name}: fixed')))
+                      np.unique(index_array(fixed, count, f'{name}: fixed')))
         self._no_forces = np.zeros((count, 3))
-        self._internal = np.zeros((count, 3))
+        self._internal = vectors[ROW_INTERNAL]
         self._stats = np.zeros(len(MONITOR_FIELDS))
         self._vertex_stats = np.zeros(len(VERTEX_FIELDS))
-        self._impulses = np.zeros(count)
-        self._push = np.zeros(count)
-        self._constant = np.zeros((count, 3))
-        self._gravity_forces = self.masses[:, None] * self.gravity
+        self._impulses = rows[ROW_IMPULSE]
+        self._push = rows[ROW_PUSH]
+        self._inv_masses = rows[ROW_INV_MASS]
+        self._constant = vectors[ROW_CONSTANT]
+        self._gravity_forces = vectors[ROW_GRAVITY_FORCE]
+        self._gravity_forces[:] = self.masses[:, None] * self.gravity
         self._model = None
         #: Total wall time of step() and the part of it spent monitoring, s.
         self.step_seconds = 0.0
@@ -245,13 +187,11 @@ class DeformableBody:
         self._driven = np.zeros(self.vertex_count, dtype=bool)
         self._driven[self.fixed] = True
         self._v[self.fixed] = 0.0
-        self._history = deque(maxlen=ENERGY_WINDOW + 1)
-        self._work_total = 0.0
+        self._buffers.history_clear()
         self.time = 0.0
         self._monitor_valid = False
         self._model = None
-        if hasattr(self, '_push'):
-            self._push[:] = 0.0
+        self._push[:] = 0.0
 
     @property
     def positions(self) -> np.ndarray:
@@ -276,14 +216,13 @@ class DeformableBody:
         """Overwrite positions and/or velocities ((M, 3), metres, m/s), e.g. a teleport."""
         count = self.vertex_count
         if positions is not None:
-            self._x = _finite_vectors(positions, (count, 3), f'{self.name}: positions').copy()
+            self._x = finite_vectors(positions, (count, 3), f'{self.name}: positions').copy()
         if velocities is not None:
-            self._v = _finite_vectors(velocities, (count, 3), f'{self.name}: velocities').copy()
-        self._history.clear()
+            self._v = finite_vectors(velocities, (count, 3), f'{self.name}: velocities').copy()
+        self._buffers.history_clear()
         self._monitor_valid = False
         self._model = None
-        if hasattr(self, '_push'):
-            self._push[:] = 0.0
+        self._push[:] = 0.0
 
     def set_prescribed(self, indices, positions, velocities=None) -> None:
         """Drive vertices: place them at ``positions`` ((k, 3) m) moving at ``velocities``.
@@ -291,19 +230,18 @@ class DeformableBody:
         velocities: (k, 3) m/s, default zero. Driven vertices keep that velocity during the
         following steps (x += v dt) until set again or released.
         """
-        ids = _index_array(indices, self.vertex_count, f'{self.name}: prescribed indices')
-        pos = _finite_vectors(positions, (ids.size, 3), f'{self.name}: prescribed positions')
+        ids = index_array(indices, self.vertex_count, f'{self.name}: prescribed indices')
+        pos = finite_vectors(positions, (ids.size, 3), f'{self.name}: prescribed positions')
         vel = (np.zeros((ids.size, 3)) if velocities is None else
-               _finite_vectors(velocities, (ids.size, 3),
+               finite_vectors(velocities, (ids.size, 3),
                                f'{self.name}: prescribed velocities'))
         self._x[ids] = pos
         self._v[ids] = vel
         self._driven[ids] = True
-        self._history.clear()
+        self._buffers.history_clear()
         self._monitor_valid = False
         self._model = None
-        if hasattr(self, '_push'):
-            self._push[:] = 0.0
+        self._push[:] = 0.0
 
     def release_prescribed(self, indices=None) -> None:
         """Stop driving ``indices`` (default: every prescribed vertex except ``fixed``)."""
@@ -311,9 +249,9 @@ class DeformableBody:
             self._driven[:] = False
             self._driven[self.fixed] = True
         else:
-            self._driven[_index_array(indices, self.vertex_count,
+            self._driven[index_array(indices, self.vertex_count,
                                       f'{self.name}: released indices')] = False
-        self._history.clear()
+        self._buffers.history_clear()
         self._model = None
 
     # --- diagnostics ---------------------------------------------------------------------
@@ -326,7 +264,7 @@ class DeformableBody:
         reset does this run an evaluation of its own.
         """
         if not self._monitor_valid:
-            finish_run(self._x, self._v, self._force_model(), CLOCK)
+            finish_run(self._x, self._v, self._force_model())
             self._monitor_valid = True
 
     def _ground_normal(self):
@@ -415,7 +353,8 @@ class DeformableBody:
         """
         if self._model is not None:
             return self._model
-        inv_masses = np.where(self._driven, 0.0, 1.0 / self.masses)
+        inv_masses = self._inv_masses
+        inv_masses[:] = np.where(self._driven, 0.0, 1.0 / self.masses)
         ground = self.ground
         p = self.params
         self._model = ForceModel(
@@ -432,6 +371,18 @@ class DeformableBody:
         self._any_free = bool(free.any())
         self._m_min = float(self.masses[free].min()) if free.any() else float(
             self.masses.min())
+        if self.integrator_name in EXPLICIT_INTEGRATORS:
+            symplectic = self.integrator_name == 'symplectic'
+            self._buffers.write_settings(
+                self.integrator_name, self.safety,
+                SYMPLECTIC_ACCURACY / max(self.safety, SYMPLECTIC_ACCURACY) if symplectic
+                else 1.0, self.max_substeps, self.energy_tolerance, self._m_min,
+                self._any_free, self.rest_omega_squared, self.rest_damping_rate,
+                self.total_mass, self.gravity, self.rest_radius, self.max_stretch,
+                self._energy_floor, p, float(self.material.density), ground is not None,
+                self._model.ground_height, self._model.ground_normal)
+            self._buffers.bind(self._x, self._v, self.geometry, self._model.driven_ids,
+                               self._stats, self._vertex_stats)
         return self._model
 
     def _bounds(self, dt, external_max, energy: EnergyTerms) -> Bounds:
@@ -495,22 +446,101 @@ class DeformableBody:
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0.0):
             raise DftcError(f'{self.name}: step dt={dt!r}; expected a finite dt > 0 s')
-        external = self._no_forces if external_forces is None else _finite_vectors(
-            external_forces, (self.vertex_count, 3), f'{self.name}: external_forces')
-        model = self._force_model()
+        count = self.vertex_count
+        if external_forces is None:
+            external = self._no_forces
+        elif (type(external_forces) is np.ndarray and external_forces.dtype == REAL_DTYPE
+              and external_forces.shape == (count, 3)
+              and external_forces.flags.c_contiguous):
+            external = external_forces  # checked for finite values in the kernel
+        else:
+            external = finite_vectors(external_forces, (count, 3),
+                                      f'{self.name}: external_forces')
+        self._force_model()
         self._ensure_monitor()
+        if self._buffers.bound:
+            out = self._buffers.step(dt, external)
+            code = out[0]
+            if code <= 1.0:  # OUTCOME_OK or OUTCOME_RECOVERED
+                return self._explicit_report(began, dt, out)
+            if code == OUTCOME_BAD_EXTERNAL:
+                row = int(out[OUT_BAD_ROW])
+                raise DftcError(f'{self.name}: external_forces: row {row} is not finite '
+                                f'({np.asarray(external[row]).tolist()})')
+            return self._general_step(began, dt, external, external_forces is not None, out)
+        return self._general_step(began, dt, external, external_forces is not None, None)
+
+    def _explicit_report(self, began, dt, out) -> StepReport:
+        """Return the StepReport of a step the kernel accepted (out: its ``out``)."""
+        (code, attempts, substeps, _, stable, growth, ground_force, integration,
+         history_length) = out[:9].tolist()
+        attempts = int(attempts)
+        events = []
+        if attempts > 1:
+            events.append(self._attempt_event(out, 0, dt, history_length))
+        if growth > ENERGY_NOTICE:
+            events.append(f'energy grew by {growth:.3g} of its scale (not dissipated; '
+                          f'tolerance {self.energy_tolerance:.3g})')
+        self.time += dt
+        st = self._stats.tolist()
+        kinetic, gravity, ground, speed = self._vertex_stats[:4].tolist()
+        energy = EnergyTerms(kinetic, st[0], gravity, ground, kinetic + st[0] + gravity + ground)
+        wall = time.perf_counter() - began
+        monitoring = max(wall - integration, 0.0)
+        self.step_seconds += wall
+        self.monitoring_seconds += monitoring
+        return StepReport(True, 'ok' if code == OUTCOME_OK else 'recovered', dt,
+                          self.integrator_name, int(substeps), stable, energy, growth, st[1],
+                          int(st[2]), speed, attempts, tuple(events), ground_force,
+                          monitoring / wall if wall > 0 else 0.0)
+
+    def _attempt_event(self, out, attempt, dt, history_length) -> str:
+        """Return the event text of the kernel's failed attempt ``attempt`` (0 or 1)."""
+        base = OUT_ATTEMPT + attempt * ATTEMPT_FIELDS
+        problem, done, substeps, growth, window_growth = out[base:base + 5].tolist()
+        problem = int(problem)
+        if problem == PROBLEM_ENERGY_GREW:
+            text = (f'energy grew by {growth:.3g} of its scale '
+                    f'(tolerance {self.energy_tolerance:.3g})')
+        elif problem == PROBLEM_WINDOW_GREW:
+            text = (f'energy grew by {window_growth:.3g} of its scale over the '
+                    f'last {int(history_length)} steps')
+        elif problem == PROBLEM_ENERGY_NOT_FINITE:
+            text = _PROBLEM_TEXT[problem]
+        else:
+            text = f'{_PROBLEM_TEXT[problem]} at substep {int(done)}'
+        return (f'attempt {attempt + 1} ({self.integrator_name}, {int(substeps)} x '
+                f'{dt / substeps:.3g} s): {text}; state restored')
+
+    def _general_step(self, began, dt, external, has_external, out) -> StepReport:
+        """Step in Python: the implicit integrator, the fallback and refusals.
+
+        out: None, or the ``out`` of an explicit_step call that did not accept the step
+        (OUTCOME_NEEDS_FALLBACK: nothing was run; OUTCOME_EXPLICIT_FAILED: both explicit
+        attempts failed and the state was restored: continue with the fallback).
+        """
+        model = self._force_model()
+        history = self._buffers
         health = self._cached_health()
         start_energy = self._cached_energy()
         name, substeps, stable, events = self._plan(dt, health)
-        if not self._history:
-            self._history.append((start_energy.total, self._work_total))
+        if history.history_length() == 0:
+            history.history_append(start_energy.total, 0.0)
         if name is None:
             return self._finish(began, 0.0, self._report(
                 False, 'refused', dt, self.integrator_name, 0, stable, start_energy, 0.0,
                 health, 0, events + ['refused: no fallback integrator'], 0.0))
         adapted = name != self.integrator_name
+        attempts = 0
+        run_seconds = 0.0
+        skip = 0
+        if out is not None and out[0] == OUTCOME_EXPLICIT_FAILED:
+            attempts = skip = 2
+            run_seconds = float(out[7])
+            length = history.history_length()
+            events += [self._attempt_event(out, k, dt, length) for k in range(2)]
         free = ~self._driven
-        if external_forces is None:
+        if not has_external:
             self._constant[:] = self._gravity_forces
             external_free = None
             external_max = 0.0
@@ -526,9 +556,11 @@ class DeformableBody:
         v0 = self._v.copy()
         saved = (self._internal.copy(), self._stats.copy(), self._vertex_stats.copy(),
                  self._push.copy())
-        attempts = 0
-        run_seconds = 0.0
-        for attempt_name, attempt_substeps in self._attempts(name, substeps, dt, health):
+        work_total = history.history_work_total()
+        for index, (attempt_name, attempt_substeps) in enumerate(
+                self._attempts(name, substeps, dt, health)):
+            if index < skip:
+                continue
             attempts += 1
             integrator = self._integrator(attempt_name)
             sub_dt = dt / attempt_substeps
@@ -555,9 +587,9 @@ class DeformableBody:
                     work += float(np.sum(external_free * (self._x - x0)))
                 growth = (end_energy.total - start_energy.total - work) / max(
                     scale, abs(work))
-                window_energy, window_work = self._history[0]
+                window_energy, window_work = history.history_oldest()
                 window_growth = (end_energy.total - window_energy
-                                 - (self._work_total + work - window_work)) / max(
+                                 - (work_total + work - window_work)) / max(
                                      scale, abs(work))
                 if self._vertex_stats[8] == 0.0 or not math.isfinite(end_energy.total):
                     problem = 'energy became non-finite'
@@ -566,13 +598,12 @@ class DeformableBody:
                                f'(tolerance {self.energy_tolerance:.3g})')
                 elif window_growth > 4.0 * self.energy_tolerance:
                     problem = (f'energy grew by {window_growth:.3g} of its scale over the '
-                               f'last {len(self._history)} steps')
+                               f'last {history.history_length()} steps')
             if problem is None:
                 if growth > ENERGY_NOTICE:
                     events.append(f'energy grew by {growth:.3g} of its scale (not dissipated; '
                                   f'tolerance {self.energy_tolerance:.3g})')
-                self._work_total += work
-                self._history.append((end_energy.total, self._work_total))
+                history.history_append(end_energy.total, work_total + work)
                 self.time += dt
                 outcome = 'recovered' if attempts > 1 else ('adapted' if adapted else 'ok')
                 ground_force = float(self._impulses.sum()) / dt
@@ -587,6 +618,7 @@ class DeformableBody:
         return self._finish(began, run_seconds, self._report(
             False, 'refused', dt, name, 0, stable, start_energy, 0.0, health, attempts, events,
             0.0))
+
 
     def _finish(self, began, run_seconds, report: StepReport) -> StepReport:
         """Account the step's wall and monitoring time; return the report with its share."""

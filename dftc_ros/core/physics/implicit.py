@@ -5,7 +5,6 @@ See integrators.py for the interface and the ground treatment. Split from it by 
 
 import warnings
 
-from dftc_ros.core.physics.clock import CLOCK
 from dftc_ros.core.physics.ground import vertex_ground_correction
 from dftc_ros.core.physics.integrators import (_driven_power, _first_forces, Bounds,
                                                check_state, finish_run, ForceModel, RunResult,
@@ -203,7 +202,7 @@ class BackwardEuler:
             status = check_state(x, v, bounds)
             if status != STATUS_OK:
                 return RunResult(int(status), step + 1, work, filtered_total)
-        monitor = finish_run(x, v, model, CLOCK)
+        monitor = finish_run(x, v, model)
         return RunResult(STATUS_OK, int(substeps), work, filtered_total, float(monitor))
 
     def _solve(self, system, rhs):

@@ -38,7 +38,7 @@ Monitoring. Every successful run ends with finish_run: one monitored tet-force e
 (elements.accumulate_tet_forces_monitored: energy, element health and stable-step bounds in
 the same pass) whose forces the next run reuses as its first stage (``reuse``), and one pass
 over the vertices (health.vertex_monitor); its wall time is measured inside the kernel
-(clock.py) and returned in RunResult.monitor_seconds.
+(clock.monotonic_seconds) and returned in RunResult.monitor_seconds.
 
 Driven vertices (fixed or prescribed) have zero inverse mass: they keep their velocity and move
 ``x += dt v`` exactly. Each run stops at the first substep whose state is not finite, exceeds
@@ -55,7 +55,7 @@ found numerically.
 import math
 from typing import NamedTuple
 
-from dftc_ros.core.physics.clock import CLOCK, seconds
+from dftc_ros.core.physics.clock import monotonic_seconds
 from dftc_ros.core.physics.elements import accumulate_tet_forces, accumulate_tet_forces_monitored
 from dftc_ros.core.physics.ground import vertex_ground_correction
 from dftc_ros.core.physics.health import vertex_monitor
@@ -208,16 +208,13 @@ def monitor_end_state(x, v, model):
 
 
 @njit(cache=True, nogil=True)
-def finish_run(x, v, model, clock):
-    """Monitor the end state (tets and vertices) into the model's buffers; return its seconds.
-
-    clock: clock.CLOCK.
-    """
-    began = seconds(clock)
+def finish_run(x, v, model):
+    """Monitor the end state (tets and vertices) into the model's buffers; return its seconds."""
+    began = monotonic_seconds()
     monitor_end_state(x, v, model)
     vertex_monitor(x, v, model.masses, model.gravity, model.has_ground, model.ground_normal,
                    model.ground_height, model.ground_stiffness, model.vertex_stats)
-    return seconds(clock) - began
+    return monotonic_seconds() - began
 
 
 @njit(cache=True, nogil=True)
@@ -261,11 +258,11 @@ def _driven_power(forces, v, driven_ids):
 
 
 @njit(cache=True, nogil=True)
-def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse, clock):
+def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse):
     """Advance (x, v) in place by ``substeps`` leapfrog steps of ``dt`` seconds.
 
     forces: (M, 3) float64 scratch. reuse: model.internal holds the tet forces at (x, v).
-    On success the end state is monitored (finish_run; clock: clock.CLOCK). Returns (status,
+    On success the end state is monitored (finish_run). Returns (status,
     substeps done, driven work J, monitoring seconds).
     """
     work = 0.0
@@ -288,14 +285,14 @@ def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse, clock
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
             return status, step + 1, work, 0.0
-    return STATUS_OK, substeps, work, finish_run(x, v, model, clock)
+    return STATUS_OK, substeps, work, finish_run(x, v, model)
 
 
 @njit(cache=True, nogil=True)
-def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse, clock):
+def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse):
     """Advance (x, v) in place by ``substeps`` classical RK4 steps of ``dt`` seconds.
 
-    scratch: (5, M, 3) float64; reuse and clock as in symplectic_euler_run. Returns (status,
+    scratch: (5, M, 3) float64; reuse as in symplectic_euler_run. Returns (status,
     substeps done, driven work J, monitoring seconds).
     """
     stage_x = scratch[0]
@@ -343,7 +340,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse, clock):
         status = check_state(x, v, bounds)
         if status != STATUS_OK:
             return status, step + 1, work, 0.0
-    return STATUS_OK, substeps, work, finish_run(x, v, model, clock)
+    return STATUS_OK, substeps, work, finish_run(x, v, model)
 
 
 class SymplecticEuler:
@@ -359,7 +356,7 @@ class SymplecticEuler:
             reuse=False):
         """Advance (x, v) in place; return a RunResult (see symplectic_euler_run)."""
         status, done, work, monitor = symplectic_euler_run(
-            x, v, float(dt), int(substeps), model, bounds, self._forces, bool(reuse), CLOCK)
+            x, v, float(dt), int(substeps), model, bounds, self._forces, bool(reuse))
         return RunResult(int(status), int(done), float(work), 0, float(monitor))
 
 
@@ -376,7 +373,7 @@ class RungeKutta4:
             reuse=False):
         """Advance (x, v) in place; return a RunResult (see rk4_run)."""
         status, done, work, monitor = rk4_run(x, v, float(dt), int(substeps), model, bounds,
-                                              self._scratch, bool(reuse), CLOCK)
+                                              self._scratch, bool(reuse))
         return RunResult(int(status), int(done), float(work), 0, float(monitor))
 
 

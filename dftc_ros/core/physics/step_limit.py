@@ -1,44 +1,82 @@
-"""Cached stable-step limits of the explicit integrators (the step planner calls it each step).
+"""Tabulated stable-step limits of the explicit integrators (the step planner needs one a step).
 
 integrators.explicit_step_limit solves the RK4 stability condition numerically (a scan and a
-bisection, ~0.1 ms). The planner needs it every step for slowly changing (omega, c), so
-:func:`cached_step_limit` evaluates it on a geometric grid (ratio ``GRID`` in omega and in c)
-at the corners of the grid cell holding (omega, c) and returns the smallest corner value: the
-same limit to within the grid ratio, never above it by more than the variation inside one
-cell, computed once per cell.
+bisection, ~0.1 ms): too slow for every step. The limit of a mode ``x'' + c x' + w^2 x = 0``
+scales exactly: the roots of ``s^2 + c s + w^2`` are ``|s|max`` times a shape that depends only
+on ``u = c / (c + 2 w)`` in [0, 1], so ``h(w, c) = g(u) / |s|max`` with one function ``g``.
+:func:`rk4_limit_table` tabulates ``g`` at RK4_TABLE_SIZE points of ``u`` (once per process,
+~0.2 s); :func:`tabulated_step_limit` (numba, callable from the step kernel) takes the
+smaller of the two table entries around ``u``: within the table spacing of the exact limit and
+never above it by more than ``g`` varies inside one cell (checked against the exact solver in
+test_integrators). Symplectic (leapfrog) has a closed form.
 """
 
+import functools
 import math
 
-from dftc_ros.core.physics.integrators import explicit_step_limit
+from dftc_ros.core.physics.integrators import _rk4_step_limit
+from numba import njit
+import numpy as np
 
-#: Grid ratio of the cache in omega and in the damping rate.
-GRID = 1.01
-_LOG = math.log(GRID)
-_CACHE = {}
-_CACHE_LIMIT = 100000
+#: Points of the RK4 table in u = c / (c + 2 w).
+RK4_TABLE_SIZE = 513
+
+#: Integrator codes of tabulated_step_limit.
+RK4_CODE = 0
+SYMPLECTIC_CODE = 1
+INTEGRATOR_CODES = {'rk4': RK4_CODE, 'symplectic': SYMPLECTIC_CODE}
 
 
-def _cell(value):
-    return math.floor(math.log(value) / _LOG) if value > 0.0 else None
+@njit(cache=True, nogil=True)
+def _largest_root(omega, c):
+    """Return the largest |s| over the roots of s^2 + c s + omega^2 (omega, c >= 0)."""
+    if c <= 2.0 * omega:
+        return omega
+    return 0.5 * (c + math.sqrt(c * c - 4.0 * omega * omega))
 
 
-def _corner(index, offset):
-    return 0.0 if index is None else GRID ** (index + offset)
+@njit(cache=True)
+def _rk4_table(size):
+    table = np.empty(size)
+    for k in range(size):
+        u = k / (size - 1)
+        omega = 1.0 - u
+        c = 2.0 * u
+        table[k] = _rk4_step_limit(omega, c) * _largest_root(omega, c)
+    return table
+
+
+@functools.lru_cache(maxsize=1)
+def rk4_limit_table() -> np.ndarray:
+    """Return (RK4_TABLE_SIZE,) float64: g(u), the RK4 limit times the largest root modulus."""
+    table = _rk4_table(RK4_TABLE_SIZE)
+    table.flags.writeable = False
+    return table
+
+
+@njit(cache=True, nogil=True)
+def tabulated_step_limit(integrator_code, omega, c, table):
+    """Return the largest stable step (s) of an explicit integrator for (omega, c).
+
+    integrator_code: RK4_CODE or SYMPLECTIC_CODE; omega: rad/s >= 0; c: damping rate 1/s
+    >= 0; table: rk4_limit_table(). ``inf`` when both are zero.
+    """
+    if not (omega > 0.0 or c > 0.0):
+        return np.inf
+    if integrator_code == SYMPLECTIC_CODE:
+        return 4.0 / (c + math.sqrt(c * c + 4.0 * omega * omega))
+    u = c / (c + 2.0 * omega)
+    last = table.shape[0] - 1
+    k = min(int(u * last), last - 1)
+    return min(table[k], table[k + 1]) / _largest_root(omega, c)
 
 
 def cached_step_limit(integrator: str, omega: float, damping_rate: float) -> float:
-    """Return explicit_step_limit(integrator, omega, damping_rate) from the grid cache, s."""
-    if integrator not in ('rk4', 'symplectic') or not (math.isfinite(omega)
-                                                       and math.isfinite(damping_rate)):
+    """Return the stable step (s) of 'rk4' or 'symplectic' from the table (see module)."""
+    from dftc_ros.core.physics.integrators import explicit_step_limit
+
+    if integrator not in INTEGRATOR_CODES or not (math.isfinite(omega)
+                                                  and math.isfinite(damping_rate)):
         return explicit_step_limit(integrator, omega, damping_rate)
-    key = (integrator, _cell(omega), _cell(damping_rate))
-    value = _CACHE.get(key)
-    if value is None:
-        _, io, ic = key
-        value = min(explicit_step_limit(integrator, _corner(io, a), _corner(ic, b))
-                    for a in (0, 1) for b in (0, 1))
-        if len(_CACHE) >= _CACHE_LIMIT:
-            _CACHE.clear()
-        _CACHE[key] = value
-    return value
+    return float(tabulated_step_limit(INTEGRATOR_CODES[integrator], float(omega),
+                                      float(damping_rate), rk4_limit_table()))

@@ -98,13 +98,22 @@ def test_stable_time_step_accounts_for_stiffness_and_integrator():
     assert stretched.stable_time_step() < 0.5 * free.stable_time_step()
 
 
+def mislead_planner(body, monkeypatch, factor):
+    """Make both step paths plan ``factor`` times the stable step (a wrong prediction)."""
+    from dftc_ros.core.physics.explicit_step import SET_PLAN_FACTOR
+
+    original = body._limit
+    monkeypatch.setattr(body, '_limit', lambda *a, **k: factor * original(*a, **k))
+    body._force_model()
+    body._buffers.settings[SET_PLAN_FACTOR] *= factor
+
+
 def test_a_bad_step_prediction_is_caught_and_recovered(monkeypatch):
     rest, tets = box()
     body = DeformableBody(rest, tets, UNDAMPED, gravity=(0, 0, 0),
                           positions=rest * np.array([1.3, 1.0, 1.0]))
     honest = body.stable_time_step()
-    original = body._limit
-    monkeypatch.setattr(body, '_limit', lambda *a, **k: 60.0 * original(*a, **k))
+    mislead_planner(body, monkeypatch, 60.0)
     report = body.step(50 * honest)  # planned: 1 substep, far past the limit
     assert report.ok and report.outcome == 'recovered'
     assert report.attempts >= 2
@@ -119,8 +128,7 @@ def test_a_step_that_cannot_be_made_safe_is_refused(monkeypatch):
     body = DeformableBody(rest, tets, UNDAMPED, gravity=(0, 0, 0), positions=start,
                           fallback=None)
     honest = body.stable_time_step()
-    original = body._limit
-    monkeypatch.setattr(body, '_limit', lambda *a, **k: 200.0 * original(*a, **k))
+    mislead_planner(body, monkeypatch, 200.0)
     report = body.step(150 * honest)
     assert not report.ok and report.outcome == 'refused'
     assert np.array_equal(body.positions, start)  # left exactly at the step start
