@@ -33,6 +33,7 @@ from dftc_ros.core.collision.contact_model import contact_warnings, pair_contact
 from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.limits import command_twist, CommandLimits, CommandRefused
+from dftc_ros.core.physics.batch_step import step_bodies
 from dftc_ros.core.physics.deformable import DeformableBody
 from dftc_ros.core.physics.rigid import quaternion_multiply, RigidBody, rotation_quaternion
 from dftc_ros.core.plan import (DYNAMICS, fit_rigid_pose, ObjectPlan,  # noqa: F401
@@ -332,10 +333,12 @@ class PhysicsWorld:
         reports = []
         events = []
         c = self.counters
+        # large explicit bodies step together, in parallel over the bodies (or {}: serial)
+        stepped = step_bodies(self.bodies, contact_forces, dt)
         for i, body in enumerate(self.bodies):
             forces = None if contact_forces is None else contact_forces[i]
             if isinstance(body, DeformableBody):
-                report = body.step(dt, forces)
+                report = stepped[i] if i in stepped else body.step(dt, forces)
                 c.fem_steps[i] += 1
                 c.substeps[i] += report.substeps
                 if not report.ok:

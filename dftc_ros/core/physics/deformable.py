@@ -40,11 +40,12 @@ from typing import Optional
 
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.elements import MONITOR_FIELDS
-from dftc_ros.core.physics.explicit_step import (ATTEMPT_FIELDS, ENERGY_WINDOW,
-                                                 ExplicitStepBuffers, OUT_ATTEMPT,
-                                                 OUT_BAD_ROW, OUTCOME_BAD_EXTERNAL,
-                                                 OUTCOME_EXPLICIT_FAILED,
-                                                 OUTCOME_NEEDS_FALLBACK, OUTCOME_OK,
+from dftc_ros.core.physics.explicit_step import (ATTEMPT_FIELDS, ENERGY_WINDOW,  # noqa: F401
+                                                 explicit_step, ExplicitStepBuffers,
+                                                 OUT_ATTEMPT, OUT_BAD_ROW,
+                                                 OUT_INTEGRATION_SECONDS, OUTCOME_BAD_EXTERNAL,
+                                                 OUTCOME_EXPLICIT_FAILED, OUTCOME_OK,
+                                                 OUTCOME_RECOVERED,
                                                  PROBLEM_ENERGY_GREW,
                                                  PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW,
                                                  ROW_CONSTANT, ROW_GRAVITY_FORCE,
@@ -176,6 +177,7 @@ class DeformableBody:
         #: Total wall time of step() and the part of it spent monitoring, s.
         self.step_seconds = 0.0
         self.monitoring_seconds = 0.0
+        self._batched_seconds = None
         self.reset()
 
     # --- state ---------------------------------------------------------------------------
@@ -444,36 +446,93 @@ class DeformableBody:
         """
         began = time.perf_counter()
         dt = float(dt)
-        if not (math.isfinite(dt) and dt > 0.0):
+        if not (0.0 < dt < math.inf):
             raise DftcError(f'{self.name}: step dt={dt!r}; expected a finite dt > 0 s')
-        count = self.vertex_count
+        external = self._external(external_forces)
+        if self._model is None:
+            self._force_model()
+        if not self._monitor_valid:
+            self._ensure_monitor()
+        arguments = self._buffers.arguments
+        if arguments is None:
+            return self._general_step(began, dt, external, external_forces is not None, None)
+        explicit_step(*arguments, external, dt)
+        return self._explicit_outcome(began, dt, external, external_forces is not None)
+
+    # --- stepping with other bodies (batch_step.step_bodies) ------------------------------
+
+    @property
+    def explicit(self) -> bool:
+        """Whether the configured integrator is explicit (steps in one kernel call)."""
+        return self.integrator_name in EXPLICIT_INTEGRATORS
+
+    def prepare_step(self) -> None:
+        """Make the step kernel's arguments and the start-state monitoring current."""
+        if self._model is None:
+            self._force_model()
+        if not self._monitor_valid:
+            self._ensure_monitor()
+
+    @property
+    def kernel_arguments(self):
+        """explicit_step's arguments before ``external, dt`` (after prepare_step)."""
+        return self._buffers.arguments
+
+    def batch_external(self, external_forces) -> np.ndarray:
+        """Return the external forces copied into this body's own (M, 3) buffer."""
+        buffer = self._buffers.external
         if external_forces is None:
-            external = self._no_forces
-        elif (type(external_forces) is np.ndarray and external_forces.dtype == REAL_DTYPE
-              and external_forces.shape == (count, 3)
-              and external_forces.flags.c_contiguous):
-            external = external_forces  # checked for finite values in the kernel
-        else:
-            external = finite_vectors(external_forces, (count, 3),
-                                      f'{self.name}: external_forces')
-        self._force_model()
-        self._ensure_monitor()
-        if self._buffers.bound:
-            out = self._buffers.step(dt, external)
-            code = out[0]
-            if code <= 1.0:  # OUTCOME_OK or OUTCOME_RECOVERED
-                return self._explicit_report(began, dt, out)
-            if code == OUTCOME_BAD_EXTERNAL:
-                row = int(out[OUT_BAD_ROW])
-                raise DftcError(f'{self.name}: external_forces: row {row} is not finite '
-                                f'({np.asarray(external[row]).tolist()})')
-            return self._general_step(began, dt, external, external_forces is not None, out)
-        return self._general_step(began, dt, external, external_forces is not None, None)
+            buffer[:] = 0.0
+            return buffer
+        array = np.asarray(external_forces, dtype=REAL_DTYPE)
+        if array.shape != buffer.shape:
+            raise DftcError(f'{self.name}: external_forces: shape {array.shape}; expected '
+                            f'{buffer.shape}')
+        np.copyto(buffer, array)
+        return buffer
+
+    def finish_batched_step(self, share, dt, external, has_external) -> StepReport:
+        """Return the report of a step run by batch_step (share: its Python seconds)."""
+        self._batched_seconds = share
+        try:
+            return self._explicit_outcome(time.perf_counter() - share, float(dt), external,
+                                          has_external)
+        finally:
+            self._batched_seconds = None
+
+    def _external(self, external_forces) -> np.ndarray:
+        """Return the external forces as a C-contiguous (M, 3) float64 array (zeros: None).
+
+        Finite values are checked by the step kernel (explicit path) or here (the others).
+        """
+        if external_forces is None:
+            return self._no_forces
+        if (type(external_forces) is np.ndarray and external_forces.dtype == REAL_DTYPE
+                and external_forces.shape == (self.vertex_count, 3)
+                and external_forces.flags.c_contiguous):
+            if self._buffers.arguments is None and not np.isfinite(external_forces).all():
+                finite_vectors(external_forces, external_forces.shape,
+                               f'{self.name}: external_forces')
+            return external_forces
+        return finite_vectors(external_forces, (self.vertex_count, 3),
+                              f'{self.name}: external_forces')
+
+    def _explicit_outcome(self, began, dt, external, has_external) -> StepReport:
+        """Turn the kernel's ``out`` into the StepReport (or continue in Python)."""
+        out = self._buffers.out
+        code = out[0]
+        if code <= OUTCOME_RECOVERED:
+            return self._explicit_report(began, dt, out)
+        if code == OUTCOME_BAD_EXTERNAL:
+            row = int(out[OUT_BAD_ROW])
+            raise DftcError(f'{self.name}: external_forces: row {row} is not finite '
+                            f'({external[row].tolist()})')
+        return self._general_step(began, dt, external, has_external, out)
 
     def _explicit_report(self, began, dt, out) -> StepReport:
         """Return the StepReport of a step the kernel accepted (out: its ``out``)."""
         (code, attempts, substeps, _, stable, growth, ground_force, integration,
-         history_length) = out[:9].tolist()
+         history_length, kernel_seconds) = out[:10].tolist()
         attempts = int(attempts)
         events = []
         if attempts > 1:
@@ -486,12 +545,18 @@ class DeformableBody:
         kinetic, gravity, ground, speed = self._vertex_stats[:4].tolist()
         energy = EnergyTerms(kinetic, st[0], gravity, ground, kinetic + st[0] + gravity + ground)
         wall = time.perf_counter() - began
+        if self._batched_seconds is not None:
+            # stepped with other bodies in one call: this body's share is its own kernel
+            # time plus the Python around it
+            wall = kernel_seconds + self._batched_seconds
+            self._batched_seconds = None
         monitoring = max(wall - integration, 0.0)
         self.step_seconds += wall
         self.monitoring_seconds += monitoring
         return StepReport(True, 'ok' if code == OUTCOME_OK else 'recovered', dt,
                           self.integrator_name, int(substeps), stable, energy, growth, st[1],
-                          int(st[2]), speed, attempts, tuple(events), ground_force,
+                          int(st[2]), speed, attempts, tuple(events) if events else (),
+                          ground_force,
                           monitoring / wall if wall > 0 else 0.0)
 
     def _attempt_event(self, out, attempt, dt, history_length) -> str:
@@ -536,7 +601,7 @@ class DeformableBody:
         skip = 0
         if out is not None and out[0] == OUTCOME_EXPLICIT_FAILED:
             attempts = skip = 2
-            run_seconds = float(out[7])
+            run_seconds = float(out[OUT_INTEGRATION_SECONDS])
             length = history.history_length()
             events += [self._attempt_event(out, k, dt, length) for k in range(2)]
         free = ~self._driven

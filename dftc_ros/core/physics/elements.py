@@ -37,6 +37,14 @@ def _make_force_kernel(damped: bool, monitored: bool):
     def kernel(first, last, positions, velocities, tets, inv_rest_edges, rest_volumes, lam,
                mu, phi, psi, kappa, j_threshold, forces, gradient_norms, density, stats):
         rest_modulus = 3.0 * lam + 2.0 * mu
+        # monitoring accumulators (locals: the stats array is written once at the end)
+        energy = 0.0
+        min_det = np.inf
+        inverted = 0
+        max_modulus_gradient = 0.0
+        max_stretch_gradient = 0.0
+        max_modulus = 0.0
+        max_stretch = 0.0
         for t in range(first, last):
             i0 = tets[t, 0]
             i1 = tets[t, 1]
@@ -160,21 +168,15 @@ def _make_force_kernel(damped: bool, monitored: bool):
                                      + f11 * f11 + f12 * f12 + f20 * f20 + f21 * f21
                                      + f22 * f22)
                     modulus += kappa * (cof_sq + 2.0 * (j_threshold - det) * f_norm)
-                stats[0] += rest_volumes[t] * energy_density
-                if det < stats[1]:
-                    stats[1] = det
+                energy += rest_volumes[t] * energy_density
+                min_det = min(min_det, det)
                 if det <= 0.0:
-                    stats[2] += 1.0
-                bound = 4.0 * gradient_norms[t] / density
-                if bound * modulus > stats[3]:
-                    stats[3] = bound * modulus
-                rate = bound * (3.0 * phi + 2.0 * psi) * stretch_sq
-                if rate > stats[4]:
-                    stats[4] = rate
-                if modulus > stats[5] * rest_modulus:
-                    stats[5] = modulus / rest_modulus
-                if stretch_sq > stats[6]:
-                    stats[6] = stretch_sq
+                    inverted += 1
+                gradient = gradient_norms[t]
+                max_modulus_gradient = max(max_modulus_gradient, gradient * modulus)
+                max_stretch_gradient = max(max_stretch_gradient, gradient * stretch_sq)
+                max_modulus = max(max_modulus, modulus)
+                max_stretch = max(max_stretch, stretch_sq)
             if det < j_threshold and kappa > 0.0:
                 scale = kappa * (j_threshold - det)
                 p00 -= scale * c00
@@ -209,6 +211,17 @@ def _make_force_kernel(damped: bool, monitored: bool):
             forces[i0, 0] -= h0x + h1x + h2x
             forces[i0, 1] -= h0y + h1y + h2y
             forces[i0, 2] -= h0z + h1z + h2z
+        if monitored and last > first:
+            # element bounds (health.tet_state_bounds): omega^2 <= 4 |G|^2 |A| / rho, damping
+            # rate <= 4 |G|^2 (3 phi + 2 psi) s^2 / rho
+            bound = 4.0 / density
+            stats[0] += energy
+            stats[1] = min(stats[1], min_det)
+            stats[2] += inverted
+            stats[3] = max(stats[3], bound * max_modulus_gradient)
+            stats[4] = max(stats[4], bound * (3.0 * phi + 2.0 * psi) * max_stretch_gradient)
+            stats[5] = max(stats[5], max_modulus / rest_modulus)
+            stats[6] = max(stats[6], max_stretch)
 
     return kernel
 

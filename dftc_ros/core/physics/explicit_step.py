@@ -54,10 +54,11 @@ VECTOR_ROWS = ROW_SCRATCH + 5
 
 # out: what the kernel reports, by index.
 (OUT_OUTCOME, OUT_ATTEMPTS, OUT_SUBSTEPS, OUT_PLANNED_SUBSTEPS, OUT_STABLE_DT, OUT_GROWTH,
- OUT_GROUND_FORCE, OUT_INTEGRATION_SECONDS, OUT_HISTORY_LENGTH, OUT_BAD_ROW) = range(10)
+ OUT_GROUND_FORCE, OUT_INTEGRATION_SECONDS, OUT_HISTORY_LENGTH, OUT_KERNEL_SECONDS,
+ OUT_BAD_ROW) = range(11)
 #: Per failed attempt k (0, 1): OUT_ATTEMPT + k * ATTEMPT_FIELDS + (problem, substeps run,
 #: substeps planned, growth, window growth).
-OUT_ATTEMPT = 10
+OUT_ATTEMPT = 11
 ATTEMPT_FIELDS = 5
 OUT_SIZE = OUT_ATTEMPT + 2 * ATTEMPT_FIELDS
 
@@ -120,9 +121,21 @@ def explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, driv
     the step). The geometry arrays are fem.TetGeometry's; driven_ids (D,) int32;
     vertex_rows, vector_rows, stats, vertex_stats, saved_stats (2, 9), settings, history
     (HISTORY_SIZE, 2), history_state (2,) int64 (oldest slot, length), table and out: see
-    ExplicitStepBuffers and the OUT_* / OUTCOME_* constants. Writes ``out``.
+    ExplicitStepBuffers and the OUT_* / OUTCOME_* constants. Writes ``out``, including
+    its own wall time (OUT_KERNEL_SECONDS).
     """
+    began = monotonic_seconds()
     out[:] = 0.0
+    _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, driven_ids,
+                   vertex_rows, vector_rows, stats, vertex_stats, saved_stats, settings,
+                   history, history_state, table, out, external, dt)
+    out[OUT_KERNEL_SECONDS] = monotonic_seconds() - began
+
+
+@njit(cache=True, nogil=True)
+def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, driven_ids,
+                   vertex_rows, vector_rows, stats, vertex_stats, saved_stats, settings,
+                   history, history_state, table, out, external, dt):
     count = x.shape[0]
     for i in range(count):
         if not (np.isfinite(external[i, 0]) and np.isfinite(external[i, 1])
@@ -284,6 +297,8 @@ class ExplicitStepBuffers:
         self.history = np.zeros((HISTORY_SIZE, 2))
         self.history_state = np.zeros(2, dtype=np.int64)
         self.out = np.zeros(OUT_SIZE)
+        #: (M, 3) float64 N: the external forces of a step run with other bodies.
+        self.external = np.zeros((vertex_count, 3))
         self.table = rk4_limit_table()
         self._arguments = None
 
@@ -329,18 +344,9 @@ class ExplicitStepBuffers:
                            self.out)
 
     @property
-    def bound(self) -> bool:
-        """Whether bind() was called since the last unbind()."""
-        return self._arguments is not None
-
-    def unbind(self) -> None:
-        """Forget the bound arrays (the next step binds again)."""
-        self._arguments = None
-
-    def step(self, dt: float, external: np.ndarray) -> np.ndarray:
-        """Run explicit_step on the bound arrays; return ``out``."""
-        explicit_step(*self._arguments, external, dt)
-        return self.out
+    def arguments(self):
+        """The bound arguments of explicit_step before ``external, dt``, or None."""
+        return self._arguments
 
     # --- history ring (shared with the general path of DeformableBody.step) -------------
 

@@ -1,0 +1,85 @@
+"""Step the deformable bodies of a scene at the same time, one thread per body.
+
+Within one physics cycle the bodies are independent (their contact forces are constant over
+the step), and explicit_step.explicit_step releases the GIL, so :func:`step_bodies` runs the
+bodies' kernels concurrently: the calling thread steps the first body while a persistent
+worker thread steps the others, each thread doing whole bodies, no shared writes.
+(A numba ``prange`` over the bodies does not compile: parfors take no tuples of arrays.)
+It pays when the bodies are large enough for the hand-over to a thread (tens of us) to vanish
+against their steps and the machine has a core to spare: the scene's explicit deformable
+bodies must hold at least PARALLEL_MIN_TETS tets together (bunny_dragon: 2625; the small
+default scenes stay serial, leaving the second core to the collision node and the ROS
+threads), there must be at least two of them and two cores.
+Each body's report is the one DeformableBody.step would give (same kernel, same rules);
+bodies that need the fallback continue in Python afterwards, one by one.
+"""
+
+from concurrent.futures import ThreadPoolExecutor
+import os
+import threading
+import time
+from typing import Dict, Optional, Sequence
+
+from dftc_ros.core.physics.explicit_step import explicit_step
+import numpy as np
+
+#: Fewest tets, summed over the explicit deformable bodies, for the concurrent step.
+PARALLEL_MIN_TETS = 2000
+
+_POOL = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=max(1, (os.cpu_count() or 1) - 1),
+                                       thread_name_prefix='dftc-fem')
+        return _POOL
+
+
+def _run(arguments, external, dt):
+    explicit_step(*arguments, external, dt)
+
+
+def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]]], dt: float,
+                min_tets: Optional[int] = None) -> Dict[int, object]:
+    """Step the explicit deformable bodies among ``bodies`` together; return {index: report}.
+
+    bodies: a scene's bodies (anything; only DeformableBody instances with an explicit
+    integrator take part). forces: per body an (M, 3) float64 array of N or None (as for
+    DeformableBody.step). Returns {} (nothing stepped) when the parallel step does not
+    apply (see the module docstring); the caller then steps every body itself.
+    min_tets: default PARALLEL_MIN_TETS.
+    """
+    from dftc_ros.core.physics.deformable import DeformableBody
+
+    dt = float(dt)
+    chosen = [i for i, body in enumerate(bodies)
+              if isinstance(body, DeformableBody) and body.explicit]
+    if len(chosen) < 2 or (os.cpu_count() or 1) < 2 or not (0.0 < dt < np.inf):
+        return {}
+    if sum(bodies[i].geometry.tets.shape[0] for i in chosen) < (
+            PARALLEL_MIN_TETS if min_tets is None else min_tets):
+        return {}
+    began = time.perf_counter()
+    externals = []
+    for i in chosen:
+        body = bodies[i]
+        body.prepare_step()
+        externals.append(body.batch_external(None if forces is None else forces[i]))
+    batch = [bodies[i].kernel_arguments for i in chosen]
+    share = (time.perf_counter() - began) / len(chosen)  # the Python before the kernels
+    pool = _pool()
+    pending = [pool.submit(_run, arguments, external, dt)
+               for arguments, external in zip(batch[1:], externals[1:])]
+    _run(batch[0], externals[0], dt)
+    for future in pending:
+        future.result()
+    reports = {}
+    for i, external in zip(chosen, externals):
+        body = bodies[i]
+        has_external = forces is not None and forces[i] is not None
+        reports[i] = body.finish_batched_step(share, dt, external, has_external)
+    return reports
