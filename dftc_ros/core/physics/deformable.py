@@ -40,28 +40,22 @@ from typing import Optional
 
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.elements import MONITOR_FIELDS
-from dftc_ros.core.physics.explicit_step import (ATTEMPT_FIELDS, ENERGY_WINDOW,  # noqa: F401
-                                                 explicit_step, ExplicitStepBuffers,
-                                                 OUT_ATTEMPT, OUT_BAD_ROW,
-                                                 OUT_INTEGRATION_SECONDS, OUTCOME_BAD_EXTERNAL,
-                                                 OUTCOME_EXPLICIT_FAILED, OUTCOME_OK,
-                                                 OUTCOME_RECOVERED,
-                                                 PROBLEM_ENERGY_GREW,
-                                                 PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW,
-                                                 ROW_CONSTANT, ROW_GRAVITY_FORCE,
-                                                 ROW_GROUND_DAMPING, ROW_GROUND_STIFFNESS,
-                                                 ROW_IMPULSE, ROW_INTERNAL, ROW_INV_MASS,
-                                                 ROW_MASS, ROW_PUSH)
+from dftc_ros.core.physics.explicit_step import (  # noqa: F401 (ENERGY_WINDOW re-exported)
+    ATTEMPT_FIELDS, ENERGY_WINDOW, explicit_step, ExplicitStepBuffers, OUT_ATTEMPT,
+    OUT_BAD_ROW, OUTCOME_BAD_EXTERNAL, OUTCOME_OK, OUTCOME_RECOVERED, PROBLEM_ENERGY_GREW,
+    PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW, ROW_CONSTANT, ROW_GRAVITY_FORCE,
+    ROW_GROUND_DAMPING, ROW_GROUND_STIFFNESS, ROW_IMPULSE, ROW_INTERNAL, ROW_INV_MASS, ROW_MASS,
+    ROW_PUSH)
 from dftc_ros.core.physics.fem import (elastic_parameters, ElementHealth, lumped_masses,
                                        prepare_tets, REAL_DTYPE, rest_spectrum)
+from dftc_ros.core.physics.general_step import GeneralStepping
 from dftc_ros.core.physics.ground import GroundPlane, vertex_ground_parameters
 from dftc_ros.core.physics.health import VERTEX_FIELDS
-from dftc_ros.core.physics.integrators import (Bounds, EXPLICIT_INTEGRATORS, finish_run,
-                                               ForceModel, INTEGRATORS, make_integrator,
-                                               STATUS_OK, STATUS_TEXT)
+from dftc_ros.core.physics.integrators import (EXPLICIT_INTEGRATORS, finish_run, ForceModel,
+                                               INTEGRATORS, make_integrator, STATUS_TEXT)
 from dftc_ros.core.physics.material import Material
 from dftc_ros.core.physics.step_limit import cached_step_limit
-from dftc_ros.core.physics.step_report import (  # noqa: F401 (re-exported)
+from dftc_ros.core.physics.step_report import (  # noqa: F401 (OUTCOMES re-exported)
     ENERGY_NOTICE, EnergyTerms, finite_vectors, index_array, OUTCOMES, StepReport)
 import numpy as np
 
@@ -75,7 +69,7 @@ _PROBLEM_TEXT = dict(STATUS_TEXT)
 _PROBLEM_TEXT[PROBLEM_ENERGY_NOT_FINITE] = 'energy became non-finite'
 
 
-class DeformableBody:
+class DeformableBody(GeneralStepping):
     """A coarse tetrahedral FEM body (O'Brien & Hodgins elements) with one integrator.
 
     rest_positions: (M, 3) float64, metres. tets: (T, 4) vertex indices. material: Material.
@@ -157,10 +151,10 @@ class DeformableBody:
         count = self.vertex_count
         self._initial_positions = (self.rest_positions.copy() if positions is None else
                                    finite_vectors(positions, (count, 3),
-                                                   f'{name}: positions').copy())
+                                                  f'{name}: positions').copy())
         self._initial_velocities = (np.zeros((count, 3)) if velocities is None else
                                     finite_vectors(velocities, (count, 3),
-                                                    f'{name}: velocities').copy())
+                                                   f'{name}: velocities').copy())
         self.fixed = (np.zeros(0, dtype=np.int64) if fixed is None else
                       np.unique(index_array(fixed, count, f'{name}: fixed')))
         self._no_forces = np.zeros((count, 3))
@@ -236,7 +230,7 @@ class DeformableBody:
         pos = finite_vectors(positions, (ids.size, 3), f'{self.name}: prescribed positions')
         vel = (np.zeros((ids.size, 3)) if velocities is None else
                finite_vectors(velocities, (ids.size, 3),
-                               f'{self.name}: prescribed velocities'))
+                              f'{self.name}: prescribed velocities'))
         self._x[ids] = pos
         self._v[ids] = vel
         self._driven[ids] = True
@@ -252,7 +246,7 @@ class DeformableBody:
             self._driven[self.fixed] = True
         else:
             self._driven[index_array(indices, self.vertex_count,
-                                      f'{self.name}: released indices')] = False
+                                     f'{self.name}: released indices')] = False
         self._buffers.history_clear()
         self._model = None
 
@@ -387,51 +381,6 @@ class DeformableBody:
                                self._stats, self._vertex_stats)
         return self._model
 
-    def _bounds(self, dt, external_max, energy: EnergyTerms) -> Bounds:
-        m_min = self._m_min
-        speed = float(self._vertex_stats[3])
-        force = external_max
-        g = self._gravity_norm
-        available = energy.kinetic + energy.elastic + energy.ground \
-            + self.total_mass * g * (self.rest_radius + speed * dt + g * dt * dt) \
-            + force * (speed * dt + force / m_min * dt * dt) + self._energy_floor
-        speed_limit = 10.0 * (speed + g * dt + force / m_min * dt
-                              + math.sqrt(2.0 * available / m_min))
-        centre = self._vertex_stats[4:7].copy()
-        radius = float(self._vertex_stats[7])
-        radius_limit = self.max_stretch * max(self.rest_radius, radius) \
-            + 2.0 * (speed * dt + 0.5 * g * dt * dt + force / m_min * dt * dt)
-        return Bounds(speed_limit, centre, radius_limit)
-
-    def _implicit_substeps(self, dt):
-        """Return the substeps of the implicit integrator (from implicit_max_dt)."""
-        if self.implicit_max_dt is None:
-            return 1
-        return max(1, math.ceil(dt / self.implicit_max_dt - 1e-9))
-
-    def _plan(self, dt, health):
-        """Return (integrator, substeps, stable_dt, events) for the first attempt."""
-        name = self.integrator_name
-        events = []
-        if name == 'implicit':
-            return name, self._implicit_substeps(dt), math.inf, events
-        stable = self.safety * self._limit(name, health)
-        substeps = max(1, math.ceil(dt / stable - 1e-9)) if math.isfinite(stable) else 1
-        if substeps > self.max_substeps:
-            events.append(f'{name} needs {substeps} substeps of {stable:.3g} s for '
-                          f'dt={dt:.3g} s (max_substeps={self.max_substeps})')
-            if self.fallback is None or self.fallback == name:
-                return None, substeps, stable, events
-            events.append(f'adapted: using {self.fallback} for this step')
-            return self.fallback, self._fallback_substeps(dt, health), stable, events
-        return name, substeps, stable, events
-
-    def _fallback_substeps(self, dt, health):
-        if self.fallback == 'implicit':
-            return self._implicit_substeps(dt)
-        stable = self.safety * self._limit(self.fallback, health)
-        return max(1, math.ceil(dt / stable - 1e-9))
-
     def step(self, dt: float, external_forces: Optional[np.ndarray] = None) -> StepReport:
         """Advance the body by ``dt`` seconds and return a StepReport.
 
@@ -463,7 +412,7 @@ class DeformableBody:
 
     @property
     def explicit(self) -> bool:
-        """Whether the configured integrator is explicit (steps in one kernel call)."""
+        """Say whether the configured integrator is rk4 or symplectic (one kernel call a step)."""
         return self.integrator_name in EXPLICIT_INTEGRATORS
 
     def prepare_step(self) -> None:
@@ -475,7 +424,7 @@ class DeformableBody:
 
     @property
     def kernel_arguments(self):
-        """explicit_step's arguments before ``external, dt`` (after prepare_step)."""
+        """Return explicit_step's arguments before ``external, dt`` (after prepare_step)."""
         return self._buffers.arguments
 
     def batch_external(self, external_forces) -> np.ndarray:
@@ -576,141 +525,3 @@ class DeformableBody:
             text = f'{_PROBLEM_TEXT[problem]} at substep {int(done)}'
         return (f'attempt {attempt + 1} ({self.integrator_name}, {int(substeps)} x '
                 f'{dt / substeps:.3g} s): {text}; state restored')
-
-    def _general_step(self, began, dt, external, has_external, out) -> StepReport:
-        """Step in Python: the implicit integrator, the fallback and refusals.
-
-        out: None, or the ``out`` of an explicit_step call that did not accept the step
-        (OUTCOME_NEEDS_FALLBACK: nothing was run; OUTCOME_EXPLICIT_FAILED: both explicit
-        attempts failed and the state was restored: continue with the fallback).
-        """
-        model = self._force_model()
-        history = self._buffers
-        health = self._cached_health()
-        start_energy = self._cached_energy()
-        name, substeps, stable, events = self._plan(dt, health)
-        if history.history_length() == 0:
-            history.history_append(start_energy.total, 0.0)
-        if name is None:
-            return self._finish(began, 0.0, self._report(
-                False, 'refused', dt, self.integrator_name, 0, stable, start_energy, 0.0,
-                health, 0, events + ['refused: no fallback integrator'], 0.0))
-        adapted = name != self.integrator_name
-        attempts = 0
-        run_seconds = 0.0
-        skip = 0
-        if out is not None and out[0] == OUTCOME_EXPLICIT_FAILED:
-            attempts = skip = 2
-            run_seconds = float(out[OUT_INTEGRATION_SECONDS])
-            length = history.history_length()
-            events += [self._attempt_event(out, k, dt, length) for k in range(2)]
-        free = ~self._driven
-        if not has_external:
-            self._constant[:] = self._gravity_forces
-            external_free = None
-            external_max = 0.0
-        else:
-            np.add(external, self._gravity_forces, out=self._constant)
-            external_free = np.where(free[:, None], external, 0.0)
-            external_max = float(np.sqrt(np.max(np.einsum('ij,ij->i', external, external))))
-        bounds = self._bounds(dt, external_max, start_energy)
-        scale = max(start_energy.kinetic + start_energy.elastic + start_energy.ground
-                    + self.total_mass * self._gravity_norm * self.rest_radius,
-                    self._energy_floor)
-        x0 = self._x.copy()
-        v0 = self._v.copy()
-        saved = (self._internal.copy(), self._stats.copy(), self._vertex_stats.copy(),
-                 self._push.copy())
-        work_total = history.history_work_total()
-        for index, (attempt_name, attempt_substeps) in enumerate(
-                self._attempts(name, substeps, dt, health)):
-            if index < skip:
-                continue
-            attempts += 1
-            integrator = self._integrator(attempt_name)
-            sub_dt = dt / attempt_substeps
-            self._impulses[:] = 0.0
-            run_began = time.perf_counter()
-            result = integrator.run(self._x, self._v, sub_dt, attempt_substeps, model, bounds,
-                                    self.params, reuse=True)
-            run_ended = time.perf_counter()
-            run_seconds += run_ended - run_began
-            label = f'attempt {attempts} ({attempt_name}, {attempt_substeps} x {sub_dt:.3g} s)'
-            problem = None
-            if result.status != STATUS_OK:
-                problem = f'{STATUS_TEXT[result.status]} at substep {result.substeps}'
-            else:
-                # the end monitoring counts as monitoring beyond the plain force evaluation
-                # it replaces in the next step (the reused first stage)
-                monitor = result.monitor_seconds
-                evaluations = attempt_substeps * (4 if attempt_name == 'rk4' else 1) - 1
-                integration = run_ended - run_began - monitor
-                run_seconds -= monitor - min(monitor, integration / max(evaluations, 1))
-                end_energy = self._cached_energy()
-                work = result.driven_work
-                if external_free is not None:
-                    work += float(np.sum(external_free * (self._x - x0)))
-                growth = (end_energy.total - start_energy.total - work) / max(
-                    scale, abs(work))
-                window_energy, window_work = history.history_oldest()
-                window_growth = (end_energy.total - window_energy
-                                 - (work_total + work - window_work)) / max(
-                                     scale, abs(work))
-                if self._vertex_stats[8] == 0.0 or not math.isfinite(end_energy.total):
-                    problem = 'energy became non-finite'
-                elif growth > self.energy_tolerance:
-                    problem = (f'energy grew by {growth:.3g} of its scale '
-                               f'(tolerance {self.energy_tolerance:.3g})')
-                elif window_growth > 4.0 * self.energy_tolerance:
-                    problem = (f'energy grew by {window_growth:.3g} of its scale over the '
-                               f'last {history.history_length()} steps')
-            if problem is None:
-                if growth > ENERGY_NOTICE:
-                    events.append(f'energy grew by {growth:.3g} of its scale (not dissipated; '
-                                  f'tolerance {self.energy_tolerance:.3g})')
-                history.history_append(end_energy.total, work_total + work)
-                self.time += dt
-                outcome = 'recovered' if attempts > 1 else ('adapted' if adapted else 'ok')
-                ground_force = float(self._impulses.sum()) / dt
-                return self._finish(began, run_seconds, self._report(
-                    True, outcome, dt, attempt_name, attempt_substeps, stable, end_energy,
-                    growth, self._cached_health(), attempts, events, ground_force))
-            events.append(f'{label}: {problem}; state restored')
-            self._x[:] = x0
-            self._v[:] = v0
-            self._internal[:], self._stats[:], self._vertex_stats[:], self._push[:] = saved
-        events.append('refused: every attempt failed; state left at the step start')
-        return self._finish(began, run_seconds, self._report(
-            False, 'refused', dt, name, 0, stable, start_energy, 0.0, health, attempts, events,
-            0.0))
-
-
-    def _finish(self, began, run_seconds, report: StepReport) -> StepReport:
-        """Account the step's wall and monitoring time; return the report with its share."""
-        wall = time.perf_counter() - began
-        monitoring = max(wall - run_seconds, 0.0)
-        self.step_seconds += wall
-        self.monitoring_seconds += monitoring
-        return StepReport(*report[:-1], monitoring / wall if wall > 0 else 0.0)
-
-    def _attempts(self, name, substeps, dt, health):
-        """Yield (integrator, substeps) of the first attempt and of the retries."""
-        yield name, substeps
-        if name != 'implicit':
-            yield name, substeps * 4
-        fallback = self.fallback
-        if fallback is not None and fallback != name:
-            base = self._fallback_substeps(dt, health)
-            yield fallback, base
-            yield fallback, base * 8
-        elif name == 'implicit':
-            yield name, substeps * 8
-            yield name, substeps * 64
-
-    def _report(self, ok, outcome, dt, integrator, substeps, stable, energy, growth, health,
-                attempts, events, ground_force) -> StepReport:
-        speed = float(self._vertex_stats[3])
-        return StepReport(ok, outcome, dt, integrator, int(substeps), float(stable), energy,
-                          float(growth), float(health.min_volume_ratio),
-                          int(health.inverted_count), speed, int(attempts), tuple(events),
-                          float(ground_force))

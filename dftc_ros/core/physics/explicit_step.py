@@ -345,7 +345,7 @@ class ExplicitStepBuffers:
 
     @property
     def arguments(self):
-        """The bound arguments of explicit_step before ``external, dt``, or None."""
+        """Return the bound arguments of explicit_step before ``external, dt``, or None."""
         return self._arguments
 
     # --- history ring (shared with the general path of DeformableBody.step) -------------
