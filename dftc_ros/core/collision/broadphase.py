@@ -210,17 +210,26 @@ def candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upp
     count = sweep_and_prune(lower, upper, order, allowed, out)
     if count > out.shape[0]:
         return count
-    for p in range(1, count):   # sort the pairs (i, j) lexicographically
-        a = out[p, 0]
-        b = out[p, 1]
-        q = p - 1
-        while q >= 0 and (out[q, 0] > a or (out[q, 0] == a and out[q, 1] > b)):
-            out[q + 1, 0] = out[q, 0]
-            out[q + 1, 1] = out[q, 1]
-            q -= 1
-        out[q + 1, 0] = a
-        out[q + 1, 1] = b
+    sort_pairs(out, count, n)
     return count
+
+
+@njit(cache=True, nogil=True)
+def sort_pairs(out, count, n):
+    """Sort the first ``count`` rows (i < j < n) of ``out`` (C, 2) int32 lexicographically.
+
+    By the key i n + j (quicksort, O(count log count): the sweep emits pairs in x order, so
+    an insertion sort would be quadratic in a crowd).
+    """
+    if count < 2:
+        return
+    keys = np.empty(count, dtype=np.int64)
+    for p in range(count):
+        keys[p] = np.int64(out[p, 0]) * n + out[p, 1]
+    keys.sort()
+    for p in range(count):
+        out[p, 0] = keys[p] // n
+        out[p, 1] = keys[p] % n
 
 
 class BroadPhase:
@@ -241,7 +250,9 @@ class BroadPhase:
         self.allowed = allowed_matrix(count, allowed_pairs)
         self._lower = np.empty((count, 3))
         self._upper = np.empty((count, 3))
-        self._out = np.zeros((max(4 * count, 16), 2), dtype=np.int32)
+        # room for every allowed pair: the kernel never has to be called twice
+        self._out = np.zeros((max(int(np.count_nonzero(self.allowed)) // 2, 1), 2),
+                             dtype=np.int32)
         self._order = np.zeros(count, dtype=np.int64)
 
     def pairs(self) -> np.ndarray:

@@ -10,7 +10,8 @@ displacement of V_i, radius *= largest distance ratio) of all heuristic objects 
 
 from typing import Sequence
 
-from dftc_ros.core.spheretree.update import heuristic_sphere, HeuristicBinding
+from dftc_ros.core.spheretree.update import (coarse_displacement, heuristic_sphere,
+                                             HeuristicBinding)
 from numba import njit
 import numpy as np
 
@@ -48,19 +49,23 @@ class PackedHeuristic:
             else np.zeros((0, 3))
         self.rest_radii = np.concatenate(radii) if not empty else np.zeros(0)
         self.rest_coarse = rest
+        #: (M, 3) scratch of the update: current minus rest coarse positions
+        self.displacement = np.empty_like(rest)
 
 
 @njit(cache=True, nogil=True, fastmath=True)
 def heuristic_packed(rest_centers, rest_radii, assoc_start, assoc_vertices, weight, inverse_sq,
-                     rest_coarse, sphere_index, coarse, out_centers, out_radii):
+                     rest_coarse, sphere_index, coarse, displacement, out_centers, out_radii):
     """Paper Sec. 4.4 for packed spheres: :func:`heuristic_sphere` per packed sphere.
 
-    coarse: (M, 3) float64 m, global coarse positions; out_centers (S, 3) / out_radii (S,):
-    the TreeSet's sphere arrays, rows ``sphere_index`` written.
+    coarse: (M, 3) float64 m, global coarse positions; displacement: (M, 3) float64 scratch
+    (receives coarse - rest_coarse); out_centers (S, 3) / out_radii (S,): the TreeSet's sphere
+    arrays, rows ``sphere_index`` written.
     """
+    coarse_displacement(coarse, rest_coarse, displacement)
     for p in range(rest_centers.shape[0]):
         cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
-                                         assoc_vertices, weight, inverse_sq, rest_coarse,
+                                         assoc_vertices, weight, inverse_sq, displacement,
                                          coarse)
         s = sphere_index[p]
         out_centers[s, 0] = cx
@@ -74,4 +79,5 @@ def update_packed(packed: PackedHeuristic, coarse: np.ndarray, centers: np.ndarr
     """Update the packed spheres from global coarse positions (M, 3) float64, metres."""
     heuristic_packed(packed.rest_centers, packed.rest_radii, packed.assoc_start,
                      packed.assoc_vertices, packed.assoc_weight, packed.assoc_inverse_sq,
-                     packed.rest_coarse, packed.sphere_index, coarse, centers, radii)
+                     packed.rest_coarse, packed.sphere_index, coarse, packed.displacement,
+                     centers, radii)

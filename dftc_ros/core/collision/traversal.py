@@ -411,11 +411,30 @@ class Traverser:
                     reason = 'queue_limit'
                     break
         finish_start = clock()
+        rows = int(counters[COUNTER_TAIL] - counters[COUNTER_HEAD]
+                   + counters[COUNTER_COLLISIONS])
+        deadline = budget.value if kind == 'seconds' else None
+        result, end = self.hand_over(pairs, self._pair_pushed, self._pair_level, reason,
+                                     chunks, clock_kind, reads, start, clock, deadline)
+        self.finish_reserve.add((end - finish_start) / (1.0 + rows / FINISH_ROWS))
+        return result
+
+    def hand_over(self, pairs: np.ndarray, pair_pushed: np.ndarray, pair_level: np.ndarray,
+                  reason: str, chunks: int, clock_kind: str, reads: int, start: float,
+                  clock: Callable[[], float], deadline: Optional[float]):
+        """Package the lists of the run that just ended, take fresh ones for the next.
+
+        Returns (TraversalResult, the reading of ``clock`` its elapsed time ends at).
+
+        The lists are handed over as they are (no copy: PAIRLIST can hold 10^5 rows).
+        pairs, pair_pushed, pair_level: the run's (P, ...) arrays; reason: why it ended
+        ('complete' whenever PAIRLIST is empty); start: the reading of ``clock`` the
+        elapsed time counts from; deadline: seconds or None.
+        """
+        counters = self._counters
         found = int(counters[COUNTER_COLLISIONS])
         head = int(counters[COUNTER_HEAD])
         tail = int(counters[COUNTER_TAIL])
-        # hand the lists over as they are and take fresh ones for the next run (no copy:
-        # PAIRLIST can hold 10^5 rows)
         collisions = self._collisions[:found]
         pending = self._queue[head:tail]
         queue_capacity = int(self._queue.shape[0])
@@ -425,19 +444,16 @@ class Traverser:
         if tail == head:
             reason = 'complete'
         end = clock()
-        rows = tail - head + found
-        self.finish_reserve.add((end - finish_start) / (1.0 + rows / FINISH_ROWS))
         elapsed = end - start
-        deadline = budget.value if kind == 'seconds' else None
         return TraversalResult(
             pairs=pairs, collisions=collisions, pending=pending,
-            tests=int(counters[COUNTER_TESTS]), pair_pushed=self._pair_pushed,
-            pair_level=self._pair_level, peak_queue=int(counters[COUNTER_PEAK]),
+            tests=int(counters[COUNTER_TESTS]), pair_pushed=pair_pushed,
+            pair_level=pair_level, peak_queue=int(counters[COUNTER_PEAK]),
             queue_capacity=queue_capacity,
             interrupted=tail > head, reason=reason, order=self.order,
             elapsed_s=float(elapsed), deadline_s=deadline,
             overshoot_s=float(max(0.0, elapsed - deadline)) if deadline is not None else 0.0,
-            chunks=chunks, clock=clock_kind, clock_reads=reads)
+            chunks=chunks, clock=clock_kind, clock_reads=reads), end
 
     @property
     def finish_unit_s(self) -> float:

@@ -101,24 +101,36 @@ def bind_heuristic(tree: SphereTree, coarse_rest: np.ndarray,
 
 
 @njit(cache=True, nogil=True, fastmath=True)
+def coarse_displacement(coarse, rest_coarse, out):
+    """Write coarse - rest_coarse into out, (M, 3) float64 metres (once, not per V_i)."""
+    for v in range(coarse.shape[0]):
+        out[v, 0] = coarse[v, 0] - rest_coarse[v, 0]
+        out[v, 1] = coarse[v, 1] - rest_coarse[v, 1]
+        out[v, 2] = coarse[v, 2] - rest_coarse[v, 2]
+
+
+@njit(cache=True, nogil=True, fastmath=True)
 def heuristic_sphere(s, rest_centers, rest_radii, start, vertices, weight, inverse_sq,
-                     rest_coarse, coarse):
+                     displacement, coarse):
     """Return (cx, cy, cz, r) of sphere ``s`` after the paper's Sec. 4.4 update.
 
     c' = c + sum w_j (q'_j - q_j); r' = r * max_j |q'_j - c'| / d_j (inverse_sq = 1 / d_j^2);
     a sphere whose every association sits at its centre keeps its radius.
+    displacement: (M, 3) q' - q (:func:`coarse_displacement`); coarse: (M, 3) q'.
     """
+    first = start[s]
+    stop = start[s + 1]
     cx = rest_centers[s, 0]
     cy = rest_centers[s, 1]
     cz = rest_centers[s, 2]
-    for k in range(start[s], start[s + 1]):
+    for k in range(first, stop):
         j = vertices[k]
         w = weight[k]
-        cx += w * (coarse[j, 0] - rest_coarse[j, 0])
-        cy += w * (coarse[j, 1] - rest_coarse[j, 1])
-        cz += w * (coarse[j, 2] - rest_coarse[j, 2])
+        cx += w * displacement[j, 0]
+        cy += w * displacement[j, 1]
+        cz += w * displacement[j, 2]
     ratio_sq = 0.0
-    for k in range(start[s], start[s + 1]):
+    for k in range(first, stop):
         j = vertices[k]
         d_sq = ((coarse[j, 0] - cx) ** 2 + (coarse[j, 1] - cy) ** 2
                 + (coarse[j, 2] - cz) ** 2)
@@ -134,10 +146,12 @@ def update_heuristic_kernel(b, coarse, out_centers, out_radii):
     b: HeuristicBinding; coarse: (M, 3) float64 m current positions; out_centers (S, 3),
     out_radii (S,) float64 m.
     """
+    displacement = np.empty_like(coarse)
+    coarse_displacement(coarse, b.rest_coarse, displacement)
     for s in range(b.rest_centers.shape[0]):
         cx, cy, cz, r = heuristic_sphere(s, b.rest_centers, b.rest_radii, b.assoc_start,
                                          b.assoc_vertices, b.assoc_weight,
-                                         b.assoc_inverse_sq, b.rest_coarse, coarse)
+                                         b.assoc_inverse_sq, displacement, coarse)
         out_centers[s, 0] = cx
         out_centers[s, 1] = cy
         out_centers[s, 2] = cz

@@ -1,0 +1,253 @@
+"""The Python side of the one-call collision query: scratch kept between queries, packaging.
+
+:class:`FusedQuery` holds everything :func:`~dftc_ros.core.collision.query_kernel.query_kernel`
+needs besides the query's own coarse states: the TreeSet's arrays, the broad phase's and the
+traversal's buffers, and scratch sized for every allowed pair and every list row (grown with
+the lists, never per query). :meth:`FusedQuery.run` makes one kernel call in the common case;
+it splits the query only when a list must grow or when the deadline is on a clock the kernel
+cannot read (then the :class:`~dftc_ros.core.collision.traversal.Traverser`'s chunked driver
+runs the traversal between the front and back stages). The arrays an answer keeps (forces,
+per-pair totals, contacts, the traversal's lists) are its own: a later query never writes
+into them.
+"""
+
+import time
+from typing import NamedTuple, Optional
+
+from dftc_ros.core.collision.clock import CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK
+from dftc_ros.core.collision.query_kernel import (
+    CODE_FORCE_NOT_FINITE, CODE_LISTS_FULL, CODE_OK, CODE_POSITIONS_NOT_FINITE,
+    CODE_SPHERES_NOT_FINITE, CODE_VELOCITIES_NOT_FINITE, query_kernel, RESULT_ACTIVE,
+    RESULT_CODE, RESULT_LENGTH, RESULT_LEVEL, RESULT_PAIRS, RESULT_PROCESSED, RESULT_ROW, RESULT_ROWS, RESULT_SPHERES,
+    RESULT_STATUS, STAGE_BACK, STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH)
+from dftc_ros.core.collision.response import ContactResponse
+from dftc_ros.core.collision.traversal import (Budget, STATUS_BUDGET, STATUS_DEADLINE,
+                                               TraversalResult, Traverser)
+from dftc_ros.core.errors import DftcError
+import numpy as np
+
+_UNLIMITED = np.iinfo(np.int64).max
+_REASONS = {STATUS_DEADLINE: 'deadline', STATUS_BUDGET: 'test_budget'}
+
+
+class FusedAnswer(NamedTuple):
+    """What one fused query produced (traversal and response None: no candidate pair).
+
+    timings: (TIME_LENGTH,) CLOCK_MONOTONIC seconds of the stage boundaries
+    (query_kernel.TIME_*); used, used_centers, used_radii: the spheres of the active contacts
+    (global indices, sorted) on the shown spheres; level: their deepest level (-1: none).
+    """
+
+    traversal: Optional[TraversalResult]
+    response: Optional[ContactResponse]
+    timings: np.ndarray
+    used: np.ndarray
+    used_centers: np.ndarray
+    used_radii: np.ndarray
+    level: int
+
+
+class FusedQuery:
+    """Buffers and driver of the one-call query for a collision world's trees.
+
+    traverser, broad_phase: the world's (their buffers are used in place); packed: the
+    world's PackedHeuristic or None; stiffness, damping: (N, N) per object pair; weights:
+    (A,) association shares; limits: (inverse_mass, limits) or None; depth_centers /
+    depth_radii: spheres the penetration is measured on (None: the trees'); shown spheres
+    are the same ones.
+    """
+
+    def __init__(self, traverser: Traverser, broad_phase, packed, stiffness, damping, weights,
+                 limits, depth_centers=None, depth_radii=None):
+        self.traverser = traverser
+        self.broad_phase = broad_phase
+        self.trees = trees = traverser.trees
+        self.packed = packed
+        self.stiffness = np.ascontiguousarray(stiffness, dtype=np.float64)
+        self.damping = np.ascontiguousarray(damping, dtype=np.float64)
+        self.weights = weights
+        if limits is None:
+            self.inverse_mass, self.limits = np.zeros(0), np.zeros(5)
+        else:
+            self.inverse_mass = np.asarray(limits[0], dtype=np.float64)
+            self.limits = np.asarray(limits[1], dtype=np.float64)
+        self.depth_centers = trees.centers if depth_centers is None else depth_centers
+        self.depth_radii = trees.radii if depth_radii is None else depth_radii
+        vertices = trees.vertex_count
+        self.allowed_count = max(int(np.count_nonzero(broad_phase.allowed)) // 2, 1)
+        if broad_phase._out.shape[0] < self.allowed_count:
+            broad_phase._out = np.zeros((self.allowed_count, 2), dtype=np.int32)
+        if traverser._queue.shape[0] < self.allowed_count:   # room for every root pair
+            size = self.allowed_count
+            traverser._queue = np.zeros((size, 3), dtype=np.int32)
+            traverser._second_descends = np.zeros(size, dtype=np.uint8)
+        self.pair_stiffness = np.zeros(self.allowed_count)
+        self.pair_damping = np.zeros(self.allowed_count)
+        self.uses = np.zeros(vertices)
+        self.mark = np.zeros(trees.sphere_count, dtype=np.bool_)
+        self.timer = new_timer()
+        self.timings = np.zeros(TIME_LENGTH)
+        self.result = np.zeros(RESULT_LENGTH, dtype=np.int64)
+        if packed is not None:
+            self._update = (packed.rest_centers.shape[0], packed.rest_centers,
+                            packed.rest_radii, packed.assoc_start, packed.assoc_vertices,
+                            packed.assoc_weight, packed.assoc_inverse_sq, packed.rest_coarse,
+                            packed.sphere_index, packed.displacement)
+        else:
+            self._update = (0, np.zeros((0, 3)), np.zeros(0), np.zeros(1, np.int64),
+                            np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
+                            np.zeros((vertices, 3)), np.zeros(0, np.int64),
+                            np.zeros((vertices, 3)))
+        self._rows_capacity = 0
+        self._ensure_rows()
+
+    def _ensure_rows(self) -> None:
+        """Scratch for every row the lists can hold (PAIRLIST + COLLISIONLIST)."""
+        t = self.traverser
+        need = t._queue.shape[0] + t._collisions.shape[0]
+        if need <= self._rows_capacity:
+            return
+        self._rows_capacity = need
+        self.rows = np.zeros((need, 3), dtype=np.int32)
+        self.depth = np.zeros(need)
+        self.normal = np.zeros((need, 3))
+        self.magnitude = np.zeros(need)
+        self.active = np.zeros(need, dtype=np.bool_)
+        self.contacts = np.zeros((need, 3), dtype=np.int32)
+        self.from_pending = np.zeros(need, dtype=np.bool_)
+        self.used = np.zeros(2 * need, dtype=np.int64)
+        self.used_centers = np.zeros((2 * need, 3))
+        self.used_radii = np.zeros(2 * need)
+
+    def run(self, positions: np.ndarray, velocities: np.ndarray, budget: Budget,
+            clock_id: int, start: float, reserve_fixed: float, reserve_row: float,
+            answer_reserve: float) -> FusedAnswer:
+        """Answer one query on the TreeSet's coarse rows (M, 3) float64 (checked shapes).
+
+        budget: the query's; clock_id: the kernel clock of its deadline (NO_KERNEL_CLOCK for
+        tests / exhaustive budgets or a clock the kernel cannot read); start: the deadline
+        clock's reading at the query's start; reserve_fixed (s) and reserve_row (s per row):
+        time the traversal leaves for the response and the answer; answer_reserve: time the
+        response leaves for the answer.
+        """
+        t = self.traverser
+        trees = self.trees
+        packed_trees = trees.packed
+        seconds = budget.kind == 'seconds'
+        timed = seconds and clock_id != NO_KERNEL_CLOCK
+        end = start + budget.value if seconds else 0.0
+        read_cost = t.read_cost(clock_id) if clock_id == CLOCK_THREAD_CPUTIME_ID else 0.0
+        max_tests = int(budget.value) if budget.kind == 'tests' else _UNLIMITED
+        pair_pushed = np.empty(self.allowed_count, dtype=np.int64)
+        pair_level = np.empty(self.allowed_count, dtype=np.int32)
+        t._pair_pushed, t._pair_level = pair_pushed, pair_level   # for the chunked driver
+        objects = trees.object_count
+        forces = np.empty((trees.vertex_count, 3))
+        in_contact = np.empty(trees.vertex_count, dtype=np.bool_)
+        net_force = np.empty((objects, 3))
+        net_torque = np.empty((objects, 3))
+        centers_of_mass = np.empty((objects, 3))
+        pair_force = np.empty((self.allowed_count, 3))
+        pair_max_depth = np.empty(self.allowed_count)
+        stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
+        chunks = 0
+        reason = 'complete'
+        while True:
+            self._call(stages, positions, velocities, pair_pushed, pair_level, timed,
+                       max_tests, reserve_fixed, reserve_row, clock_id if timed else
+                       NO_KERNEL_CLOCK, end, read_cost, forces, in_contact, net_force,
+                       net_torque, centers_of_mass, pair_force, pair_max_depth,
+                       answer_reserve)
+            code = int(self.result[RESULT_CODE])
+            if code == CODE_OK and stages & STAGE_TRAVERSE:
+                chunks += 1
+            if code == CODE_LISTS_FULL:
+                chunks += 1
+                if t._grow(int(self.result[RESULT_STATUS])):
+                    self._ensure_rows()
+                    stages = STAGE_TRAVERSE | STAGE_BACK
+                    continue
+                reason = 'queue_limit'
+                stages = STAGE_BACK
+                continue
+            if code != CODE_OK:
+                self._refuse(code)
+            found = int(self.result[RESULT_PAIRS])
+            if found == 0:
+                return FusedAnswer(None, None, self.timings, np.zeros(0, np.int64),
+                                   np.zeros((0, 3)), np.zeros(0), -1)
+            if stages == STAGE_FRONT:   # deadline on a clock only Python can read
+                reason, chunks = t._run_timed(start, budget.value, budget.clock)
+                self._ensure_rows()
+                stages = STAGE_BACK
+                continue
+            break
+        status = int(self.result[RESULT_STATUS])
+        if reason == 'complete':
+            reason = _REASONS.get(status, 'complete')
+        pairs = self.broad_phase._out[:found].copy()
+        traversal, _ = t.hand_over(pairs, pair_pushed[:found], pair_level[:found], reason,
+                                   chunks, 'kernel' if timed else
+                                   ('driver' if seconds else ''),
+                                   int(self.timer[5]) if timed else 0, self.timings[0],
+                                   _monotonic_clock, budget.value if seconds else None)
+        kept = int(self.result[RESULT_ACTIVE])
+        rows = int(self.result[RESULT_ROWS])
+        response = ContactResponse(
+            vertex_forces=forces, net_force=net_force, net_torque=net_torque,
+            centers_of_mass=centers_of_mass, contacts=self.contacts[:kept].copy(),
+            depth=self.depth[:kept].copy(), normal=self.normal[:kept].copy(),
+            magnitude=self.magnitude[:kept].copy(),
+            from_pending=self.from_pending[:kept].copy(), pair_force=pair_force[:found],
+            pair_max_depth=pair_max_depth[:found], vertex_in_contact=in_contact,
+            traversal=traversal, response_s=float(self.timings[4] - self.timings[3]),
+            vertex_offsets=packed_trees.vertex_offsets,
+            sphere_offsets=packed_trees.sphere_offsets, sphere_owner=packed_trees.owner,
+            skipped_rows=rows - int(self.result[RESULT_PROCESSED]))
+        spheres = int(self.result[RESULT_SPHERES])
+        return FusedAnswer(traversal, response, self.timings, self.used[:spheres].copy(),
+                           self.used_centers[:spheres].copy(),
+                           self.used_radii[:spheres].copy(), int(self.result[RESULT_LEVEL]))
+
+    def _call(self, stages, positions, velocities, pair_pushed, pair_level, timed, max_tests,
+              reserve_fixed, reserve_row, clock_id, end, read_cost, forces, in_contact,
+              net_force, net_torque, centers_of_mass, pair_force, pair_max_depth,
+              answer_reserve) -> None:
+        t = self.traverser
+        trees = self.trees
+        p = trees.packed
+        b = self.broad_phase
+        query_kernel(
+            stages, positions, velocities, *self._update,
+            trees.centers, trees.radii, p.first_child, p.child_count, p.level, p.owner,
+            p.sphere_offsets, p.assoc_start, p.assoc_vertices, self.weights,
+            p.vertex_offsets, p.vertex_owner, p.leaf_order, p.leaf_start, p.leaf_stop,
+            b.margin, b.allowed, b._lower, b._upper, b._order, b._out,
+            t._queue, t._second_descends, t._collisions, t._counters, pair_pushed, pair_level,
+            t._max_children, t.order == 'depth_first', timed, max_tests, reserve_fixed,
+            reserve_row, t.check_every, self.timer, clock_id, end, read_cost,
+            self.depth_centers, self.depth_radii, self.stiffness, self.damping,
+            self.inverse_mass, self.limits, self.pair_stiffness, self.pair_damping,
+            self.rows, self.depth, self.normal, self.magnitude, self.active, self.contacts,
+            self.from_pending, self.uses, forces, net_force, net_torque, centers_of_mass,
+            pair_force, pair_max_depth, in_contact, answer_reserve,
+            self.depth_centers, self.depth_radii, self.mark, self.used, self.used_centers,
+            self.used_radii, self.timings, self.result)
+
+    def _refuse(self, code: int) -> None:
+        trees = self.trees
+        if code in (CODE_POSITIONS_NOT_FINITE, CODE_VELOCITIES_NOT_FINITE):
+            row = int(self.result[RESULT_ROW])
+            obj = int(trees.packed.vertex_owner[row])
+            what = 'positions' if code == CODE_POSITIONS_NOT_FINITE else 'velocities'
+            raise DftcError(f'{trees.names[obj]}: coarse {what} are not finite')
+        if code == CODE_SPHERES_NOT_FINITE:
+            raise DftcError('sphere boxes are not finite: check the sphere update')
+        if code == CODE_FORCE_NOT_FINITE:
+            raise DftcError('penalty response produced a non-finite force: check stiffness, '
+                            'damping and sphere state')
+        raise DftcError(f'collision query kernel: unknown result code {code}')
+
+
+def _monotonic_clock() -> float:
+    return time.perf_counter()

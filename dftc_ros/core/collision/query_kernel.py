@@ -1,0 +1,239 @@
+"""One numba call for a whole collision query: update, broad phase, traversal, response.
+
+A query used to be five or six kernel calls with Python between them (argument checks, small
+allocations, named tuples): on two 5000-triangle models that Python was about half of the
+query's floor, the time of a query whose traversal gets no time. :func:`query_kernel` chains
+the same kernels in nopython code, in stages the caller picks:
+
+- ``STAGE_FRONT``: refuse non-finite coarse states, the packed heuristic sphere update of
+  :mod:`~dftc_ros.core.collision.packed_update`, the broad phase of
+  :func:`~dftc_ros.core.collision.broadphase.candidate_kernel`, the root pairs queued
+  (:func:`~dftc_ros.core.collision.traversal_kernels.start_kernel`), and the deadline timer
+  started (:mod:`~dftc_ros.core.collision.clock`);
+- ``STAGE_TRAVERSE``: the time-critical traversal (the timed kernel that reads its own clock,
+  or a test allowance);
+- ``STAGE_BACK``: the penalty response (:func:`~dftc_ros.core.collision.response.
+  response_kernel`, unchanged, under the same timer) and the spheres of the active contacts
+  (:func:`contact_spheres`).
+
+A normal query is one call with every stage. The caller splits it only when it must act in
+between: when PAIRLIST or COLLISIONLIST is full (the driver enlarges it and calls again with
+the remaining stages) or when the deadline is on a clock the kernel cannot read (the chunked
+Python driver of :class:`~dftc_ros.core.collision.traversal.Traverser` runs the traversal).
+Scratch arrays are the caller's, allocated once; every stage writes its clock reading
+(``CLOCK_MONOTONIC``, the clock of ``time.perf_counter``) into ``timings``.
+"""
+
+from dftc_ros.core.collision.broadphase import candidate_kernel
+from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, NO_KERNEL_CLOCK,
+                                           start_timer)
+from dftc_ros.core.collision.packed_update import heuristic_packed
+from dftc_ros.core.collision.response import first_non_finite, response_kernel
+from dftc_ros.core.collision.traversal_kernels import (breadth_first_chunk,
+                                                       breadth_first_timed, depth_first_chunk,
+                                                       depth_first_timed, start_kernel,
+                                                       STATUS_COLLISIONS_FULL,
+                                                       STATUS_QUEUE_FULL)
+from numba import njit
+import numpy as np
+
+STAGE_FRONT = 1
+STAGE_TRAVERSE = 2
+STAGE_BACK = 4
+STAGES_ALL = STAGE_FRONT | STAGE_TRAVERSE | STAGE_BACK
+
+# Slots of the int64 ``result`` array.
+RESULT_CODE = 0        # one of the CODE_* values
+RESULT_ROW = 1         # the global coarse row that is not finite (CODE_*_NOT_FINITE)
+RESULT_PAIRS = 2       # candidate object pairs found by the broad phase
+RESULT_STATUS = 3      # traversal status (traversal_kernels.STATUS_*)
+RESULT_ACTIVE = 4      # active contacts of the response (the first rows of ``contacts``)
+RESULT_PROCESSED = 5   # response rows processed before the timer ran out
+RESULT_ROWS = 6        # COLLISIONLIST + PAIRLIST rows handed to the response
+RESULT_SPHERES = 7     # distinct spheres in the active contacts
+RESULT_LEVEL = 8       # deepest tree level of those spheres (-1: no contact)
+RESULT_LENGTH = 9
+
+CODE_OK = 0
+CODE_POSITIONS_NOT_FINITE = 1
+CODE_VELOCITIES_NOT_FINITE = 2
+CODE_SPHERES_NOT_FINITE = 3
+CODE_FORCE_NOT_FINITE = 4
+CODE_LISTS_FULL = 5    # the traversal needs a larger list: enlarge, call again
+
+# Slots of the float64 ``timings`` array (CLOCK_MONOTONIC seconds).
+TIME_START = 0
+TIME_UPDATED = 1
+TIME_SCREENED = 2
+TIME_TRAVERSED = 3
+TIME_RESPONDED = 4
+TIME_DONE = 5
+TIME_LENGTH = 6
+
+
+@njit(cache=True, nogil=True)
+def contact_spheres(contacts, centers, radii, level, mark, used, used_centers, used_radii):
+    """Copy the spheres of the active contacts, sorted, once each; return (count, deepest level).
+
+    contacts: (A, 3) int32 (sphere a, sphere b, pair); centers (S, 3), radii (S,), level (S,)
+    the spheres; mark: (S,) bool scratch, all False (left all False); used (2A,) int64,
+    used_centers (2A, 3), used_radii (2A,) out. The level is -1 without contacts.
+    """
+    count = 0
+    for k in range(contacts.shape[0]):
+        for side in range(2):
+            s = contacts[k, side]
+            if not mark[s]:
+                mark[s] = True
+                used[count] = s
+                count += 1
+    used[:count] = np.sort(used[:count])
+    deepest = -1
+    for k in range(count):
+        s = used[k]
+        mark[s] = False
+        used_centers[k, 0] = centers[s, 0]
+        used_centers[k, 1] = centers[s, 1]
+        used_centers[k, 2] = centers[s, 2]
+        used_radii[k] = radii[s]
+        if level[s] > deepest:
+            deepest = level[s]
+    return count, deepest
+
+
+@njit(cache=True, nogil=True)
+def query_kernel(stages, positions, velocities,
+                 packed_count, rest_centers, rest_radii, packed_start, packed_vertices,
+                 packed_weight, packed_inverse_sq, rest_coarse, sphere_index, displacement,
+                 centers, radii, first_child, child_count, level, owner, sphere_offsets,
+                 assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
+                 leaf_order, leaf_start, leaf_stop,
+                 margin, allowed, lower, upper, order, candidates,
+                 queue, second_descends, collisions, counters, pair_pushed, pair_level,
+                 max_children, depth_first, timed, max_tests, reserve_fixed, reserve_row,
+                 check_every, timer, clock_id, end, read_cost,
+                 depth_centers, depth_radii, stiffness, damping, inverse_mass, limits,
+                 pair_stiffness, pair_damping, rows, depth, normal, magnitude, active,
+                 contacts, from_pending, uses, forces, net_force, net_torque, centers_of_mass,
+                 pair_force, pair_max_depth, in_contact, answer_reserve,
+                 shown_centers, shown_radii, mark, used, used_centers, used_radii,
+                 timings, result):
+    """Run the ``stages`` of one collision query (see the module docstring); fill ``result``.
+
+    positions, velocities: (M, 3) float64, the TreeSet's coarse rows, metres and m/s.
+    packed_count > 0: run the packed heuristic update with ``rest_centers`` ..
+        ``displacement`` (:class:`~dftc_ros.core.collision.packed_update.PackedHeuristic`).
+    centers .. leaf_stop: the TreeSet's spheres and topology (``TreeSet.packed``), with
+        ``assoc_weights`` the response's share of each association.
+    margin .. candidates: the broad phase (:class:`~dftc_ros.core.collision.broadphase.
+        BroadPhase`); candidates (C, 2) int32 must hold every allowed pair.
+    queue .. pair_level: the traversal lists of
+        :class:`~dftc_ros.core.collision.traversal.Traverser` (pair_pushed, pair_level with
+        room for every candidate pair); depth_first: LIFO order; timed: stop on ``timer``
+        (else after ``max_tests`` tests); reserve_fixed (s), reserve_row (s per row),
+        check_every: as for the timed traversal kernels.
+    timer, clock_id, end, read_cost: the front stage starts ``timer`` for deadline ``end``
+        (absolute, on kernel clock ``clock_id``; NO_KERNEL_CLOCK: no deadline in the kernel).
+    depth_centers, depth_radii: the spheres the penetration is measured on; stiffness,
+        damping: (N, N) per object pair; inverse_mass, limits: the per-contact ceilings;
+        pair_stiffness .. from_pending: scratch with room for every candidate pair and every
+        list row; uses .. in_contact: outputs as for ``response_kernel``; answer_reserve:
+        seconds the response leaves for building the answer.
+    shown_centers, shown_radii, mark, used, used_centers, used_radii: as for
+        :func:`contact_spheres` (room for two spheres per list row).
+    timings: (TIME_LENGTH,) float64; result: (RESULT_LENGTH,) int64 out.
+    """
+    result[RESULT_CODE] = CODE_OK
+    if stages & STAGE_FRONT:
+        timings[TIME_START] = clock_seconds(CLOCK_MONOTONIC)
+        if clock_id != NO_KERNEL_CLOCK:
+            start_timer(timer, clock_id, end, read_cost)
+        else:
+            timer[0] = NO_KERNEL_CLOCK
+        row = first_non_finite(positions)
+        if row >= 0:
+            result[RESULT_CODE] = CODE_POSITIONS_NOT_FINITE
+            result[RESULT_ROW] = row
+            return
+        row = first_non_finite(velocities)
+        if row >= 0:
+            result[RESULT_CODE] = CODE_VELOCITIES_NOT_FINITE
+            result[RESULT_ROW] = row
+            return
+        if packed_count > 0:
+            heuristic_packed(rest_centers, rest_radii, packed_start, packed_vertices,
+                             packed_weight, packed_inverse_sq, rest_coarse, sphere_index,
+                             positions, displacement, centers, radii)
+        timings[TIME_UPDATED] = clock_seconds(CLOCK_MONOTONIC)
+        found = candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upper,
+                                 order, candidates)
+        if found < 0:
+            result[RESULT_CODE] = CODE_SPHERES_NOT_FINITE
+            return
+        result[RESULT_PAIRS] = found
+        result[RESULT_STATUS] = 0
+        if found > 0:
+            start_kernel(candidates[:found], sphere_offsets, queue, second_descends, counters,
+                         pair_pushed[:found], pair_level[:found])
+        timings[TIME_SCREENED] = clock_seconds(CLOCK_MONOTONIC)
+        if found == 0:
+            return
+    found = result[RESULT_PAIRS]
+    if stages & STAGE_TRAVERSE:
+        if timed:
+            if depth_first:
+                status = depth_first_timed(first_child, child_count, level, centers, radii,
+                                           queue, second_descends, collisions, counters,
+                                           pair_pushed, pair_level, max_children, timer,
+                                           reserve_fixed, reserve_row, check_every)
+            else:
+                status = breadth_first_timed(first_child, child_count, level, centers, radii,
+                                             queue, second_descends, collisions, counters,
+                                             pair_pushed, pair_level, max_children, timer,
+                                             reserve_fixed, reserve_row, check_every)
+        else:
+            allowance = max_tests - counters[3]
+            if depth_first:
+                status = depth_first_chunk(first_child, child_count, level, centers, radii,
+                                           queue, second_descends, collisions, counters,
+                                           pair_pushed, pair_level, allowance, max_children)
+            else:
+                status = breadth_first_chunk(first_child, child_count, level, centers, radii,
+                                             queue, second_descends, collisions, counters,
+                                             pair_pushed, pair_level, allowance,
+                                             max_children)
+        result[RESULT_STATUS] = status
+        if status == STATUS_QUEUE_FULL or status == STATUS_COLLISIONS_FULL:
+            result[RESULT_CODE] = CODE_LISTS_FULL
+            return
+    if stages & STAGE_BACK:
+        timings[TIME_TRAVERSED] = clock_seconds(CLOCK_MONOTONIC)
+        head = counters[0]
+        tail = counters[1]
+        collided = counters[4]
+        count = collided + tail - head
+        for p in range(found):
+            a = candidates[p, 0]
+            b = candidates[p, 1]
+            pair_stiffness[p] = stiffness[a, b]
+            pair_damping[p] = damping[a, b]
+        code, kept, processed = response_kernel(
+            collisions[:collided], queue[head:tail], rows[:count], depth_centers, depth_radii,
+            owner, assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
+            positions, velocities, True, pair_stiffness[:found], pair_damping[:found],
+            inverse_mass, limits, centers_of_mass, False, True, depth[:count], normal[:count],
+            magnitude[:count], active[:count], uses, forces, net_force, net_torque,
+            pair_force[:found], pair_max_depth[:found], contacts[:count], from_pending[:count],
+            in_contact, leaf_order, leaf_start, leaf_stop, timer, answer_reserve)
+        timings[TIME_RESPONDED] = clock_seconds(CLOCK_MONOTONIC)
+        if code != 0:
+            result[RESULT_CODE] = CODE_FORCE_NOT_FINITE
+            return
+        result[RESULT_ACTIVE] = kept
+        result[RESULT_PROCESSED] = processed
+        result[RESULT_ROWS] = count
+        spheres, deepest = contact_spheres(contacts[:kept], shown_centers, shown_radii, level,
+                                           mark, used, used_centers, used_radii)
+        result[RESULT_SPHERES] = spheres
+        result[RESULT_LEVEL] = deepest
+        timings[TIME_DONE] = clock_seconds(CLOCK_MONOTONIC)
