@@ -19,7 +19,8 @@ from dftc_ros.core.collision.query_kernel import (
     CODE_FORCE_NOT_FINITE, CODE_LISTS_FULL, CODE_OK, CODE_POSITIONS_NOT_FINITE,
     CODE_SPHERES_NOT_FINITE, CODE_VELOCITIES_NOT_FINITE, query_kernel, RESULT_ACTIVE,
     RESULT_CODE, RESULT_LENGTH, RESULT_LEVEL, RESULT_PAIRS, RESULT_PROCESSED, RESULT_ROW,
-    RESULT_ROWS, RESULT_SPHERES, RESULT_STATUS, STAGE_BACK, STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH)
+    RESULT_ROWS, RESULT_SPHERES, RESULT_STATUS, STAGE_BACK, STAGE_FRONT, STAGE_TRAVERSE,
+    STAGES_ALL, TIME_LENGTH)
 from dftc_ros.core.collision.response import ContactResponse
 from dftc_ros.core.collision.traversal import (Budget, STATUS_BUDGET, STATUS_DEADLINE,
                                                TraversalResult, Traverser)
