@@ -9,7 +9,8 @@ near the surface, so only a thin shell of nodes is ever computed. The final fit 
 
 from typing import NamedTuple
 
-from dftc_ros.core.spheretree.mesh_query import MeshQuery, signed_distance_point
+from dftc_ros.core.spheretree.mesh_query import closest_point_query, MeshQuery, \
+    signed_distance_point
 from numba import njit
 import numpy as np
 
@@ -111,6 +112,43 @@ def _cached(values, frame, dims, slot, x, y, z):
 
 
 @njit(cache=True)
+def _node_value(q, values, frame, dims, slot, i, j, k):
+    """Exact signed distance at grid node (i, j, k), helped by a computed neighbour.
+
+    The distance is 1-Lipschitz: a computed face neighbour v (one spacing h away) with
+    |v| > h bounds the node's distance by |v| + h (so the closest-point search prunes
+    early) and fixes its sign (the segment between them stays |v| - h > 0 away from the
+    surface, so the winding number cannot change) -- the ray cast is skipped. The value is
+    the same as :func:`signed_distance_point`'s.
+    """
+    h = frame[4 * slot + 3]
+    nx = dims[3 * slot]
+    ny = dims[3 * slot + 1]
+    nz = dims[3 * slot + 2]
+    x = frame[4 * slot] + i * h
+    y = frame[4 * slot + 1] + j * h
+    z = frame[4 * slot + 2] + k * h
+    known = 0.0
+    for axis in range(3):
+        for sign in (-1, 1):
+            a = i + sign if axis == 0 else i
+            b = j + sign if axis == 1 else j
+            c = k + sign if axis == 2 else k
+            if a < 0 or b < 0 or c < 0 or a >= nx or b >= ny or c >= nz:
+                continue
+            v = values[(a * ny + b) * nz + c]
+            if v == v and abs(v) > abs(known):
+                known = v
+    if abs(known) > h * (1.0 + 1e-9):
+        bound = (abs(known) + h) ** 2 * (1.0 + 1e-9)
+        d2, _, _, _, t, _ = closest_point_query(q, x, y, z, bound)
+        if t >= 0:
+            d = np.sqrt(d2)
+            return -d if known < 0.0 else d
+    return signed_distance_point(q, x, y, z)
+
+
+@njit(cache=True)
 def _fill_cell(q, values, frame, dims, slot, x, y, z):
     """Compute the missing nodes of the cell holding (x, y, z) (inside the grid)."""
     h = frame[4 * slot + 3]
@@ -124,9 +162,8 @@ def _fill_cell(q, values, frame, dims, slot, x, y, z):
             for dk in range(2):
                 index = ((i + di) * ny + j + dj) * nz + k + dk
                 if values[index] != values[index]:
-                    values[index] = signed_distance_point(
-                        q, frame[4 * slot] + (i + di) * h, frame[4 * slot + 1] + (j + dj) * h,
-                        frame[4 * slot + 2] + (k + dk) * h)
+                    values[index] = _node_value(q, values, frame, dims, slot, i + di, j + dj,
+                                                k + dk)
 
 
 @njit(cache=True)
@@ -171,15 +208,24 @@ def grid_signed_distance(q, g, x, y, z):
 
 
 @njit(cache=True)
-def _worst_sample(q, g, directions, cx, cy, cz, r):
-    """Largest signed distance over the sampled sphere (c, r) and its direction index."""
+def _worst_sample(q, g, directions, cx, cy, cz, r, first, extra, limit):
+    """Largest signed distance over the sampled sphere (c, r) and its direction index.
+
+    Directions are scanned from index ``first`` on (wrapping round), and the scan stops as
+    soon as ``worst + extra >= limit`` (then worst is only a lower bound). Returns
+    (worst, direction, stopped).
+    """
     fine = g.fine
     coarse = g.coarse
     frame = g.frame
     dims = g.dims
     worst = -np.inf
     best = 0
-    for d in range(directions.shape[0]):
+    count = directions.shape[0]
+    for t in range(count):
+        d = first + t
+        if d >= count:
+            d -= count
         x = cx + r * directions[d, 0]
         y = cy + r * directions[d, 1]
         z = cz + r * directions[d, 2]
@@ -189,25 +235,34 @@ def _worst_sample(q, g, directions, cx, cy, cz, r):
         if s > worst:
             worst = s
             best = d
-    return worst, best
+            if worst + extra >= limit:
+                return worst, best, True
+    return worst, best, False
 
 
 @njit(cache=True)
 def grid_sphere_error(q, g, directions, cx, cy, cz, r):
     """Largest outside distance of the sampled sphere (c, r), metres (0 if all inside)."""
-    return max(_worst_sample(q, g, directions, cx, cy, cz, r)[0], 0.0)
+    return max(_worst_sample(q, g, directions, cx, cy, cz, r, 0, 0.0, np.inf)[0], 0.0)
 
 
 @njit(cache=True)
-def grid_sphere_error_refined(q, g, directions, cx, cy, cz, r, step, rounds):
-    """:func:`grid_sphere_error`, then a local search around the worst sample direction.
+def grid_sphere_error_bounded(q, g, directions, cx, cy, cz, r, step, rounds, first, extra,
+                              limit):
+    """:func:`grid_sphere_error_refined` that gives up once the error cannot win.
 
-    Sparse samples miss the peak of a big sphere's protrusion; ``rounds`` hill-climbing
-    rounds on the sphere, starting at angular ``step`` (radians) and halving, find it.
+    A search comparing ``error + extra`` with a best value ``limit`` needs no exact error of
+    a loser: the scan (from direction ``first``, e.g. the peak of a nearby sphere, so a loser
+    is found out after few samples) stops as soon as ``error + extra >= limit``. Returns
+    (error, peak direction index, stopped); when stopped, error is a lower bound only.
+    With ``first = 0`` and ``limit = inf`` the error is that of
+    :func:`grid_sphere_error_refined`.
     """
-    worst, best = _worst_sample(q, g, directions, cx, cy, cz, r)
+    worst, best, stopped = _worst_sample(q, g, directions, cx, cy, cz, r, first, extra, limit)
+    if stopped:
+        return max(worst, 0.0), best, True
     if worst <= 0.0 or rounds == 0:
-        return max(worst, 0.0)
+        return max(worst, 0.0), best, False
     ux, uy, uz = directions[best, 0], directions[best, 1], directions[best, 2]
     for _ in range(rounds):
         # tangent basis at u
@@ -238,11 +293,24 @@ def grid_sphere_error_refined(q, g, directions, cx, cy, cz, r, step, rounds):
                 worst = s
                 nx, ny, nz = vx, vy, vz
                 moved = True
+                if worst + extra >= limit:
+                    return worst, best, True
         if moved:
             ux, uy, uz = nx, ny, nz
         else:
             step *= 0.5
-    return worst
+    return worst, best, False
+
+
+@njit(cache=True)
+def grid_sphere_error_refined(q, g, directions, cx, cy, cz, r, step, rounds):
+    """:func:`grid_sphere_error`, then a local search around the worst sample direction.
+
+    Sparse samples miss the peak of a big sphere's protrusion; ``rounds`` hill-climbing
+    rounds on the sphere, starting at angular ``step`` (radians) and halving, find it.
+    """
+    return grid_sphere_error_bounded(q, g, directions, cx, cy, cz, r, step, rounds, 0, 0.0,
+                                     np.inf)[0]
 
 
 def grid_signed_distances(q: MeshQuery, g: DistanceGrid, points: np.ndarray) -> np.ndarray:

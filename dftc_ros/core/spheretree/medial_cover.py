@@ -17,16 +17,16 @@ from scipy.spatial import cKDTree
 
 
 @njit(cache=True)
-def lazy_greedy_cover(start, members, n, limit):
-    """Greedy set cover of n points by candidate lists (CSR ``start`` / ``members``).
+def lazy_greedy_ranges(first, last, members, n, limit):
+    """Greedy set cover of n points by candidate c's points ``members[first[c]:last[c]]``.
 
     Lazy evaluation: gains only shrink, so a popped candidate whose recomputed gain still
     beats the next one is taken. Returns (chosen (limit,) padded with -1, count); count is
     limit + 1 when more sets are needed or some point is in no set.
     """
     covered = np.zeros(n, dtype=np.bool_)
-    k = start.shape[0] - 1
-    heap = [(-(start[c + 1] - start[c]), c) for c in range(k)]
+    k = first.shape[0]
+    heap = [(-(last[c] - first[c]), c) for c in range(k)]
     heapq.heapify(heap)
     chosen = np.full(limit, -1, dtype=np.int64)
     count = 0
@@ -35,7 +35,7 @@ def lazy_greedy_cover(start, members, n, limit):
         item = heapq.heappop(heap)
         c = item[1]
         gain = 0
-        for t in range(start[c], start[c + 1]):
+        for t in range(first[c], last[c]):
             if not covered[members[t]]:
                 gain += 1
         if gain == 0:
@@ -47,13 +47,64 @@ def lazy_greedy_cover(start, members, n, limit):
             return chosen, limit + 1
         chosen[count] = c
         count += 1
-        for t in range(start[c], start[c + 1]):
+        for t in range(first[c], last[c]):
             if not covered[members[t]]:
                 covered[members[t]] = True
                 left -= 1
     if left > 0:
         return chosen, limit + 1
     return chosen, count
+
+
+@njit(cache=True)
+def lazy_greedy_cover(start, members, n, limit):
+    """Greedy set cover of n points by candidate lists (CSR ``start`` / ``members``).
+
+    See :func:`lazy_greedy_ranges` (candidate c holds ``members[start[c]:start[c + 1]]``).
+    """
+    return lazy_greedy_ranges(start[:-1], start[1:], members, n, limit)
+
+
+@njit(cache=True)
+def sort_by_distance(points, centers, start, members):
+    """Order each candidate's CSR list by squared distance to its centre, in place.
+
+    Returns the sorted squared distances (aligned with ``members``). The points of a
+    smaller ball are then a prefix of every list (:func:`prefix_ends`).
+    """
+    d2 = np.empty(members.shape[0])
+    for c in range(start.shape[0] - 1):
+        a = start[c]
+        b = start[c + 1]
+        if b - a == 0:
+            continue
+        local = np.empty(b - a)
+        for t in range(a, b):
+            p = members[t]
+            local[t - a] = ((points[p, 0] - centers[c, 0]) ** 2
+                            + (points[p, 1] - centers[c, 1]) ** 2
+                            + (points[p, 2] - centers[c, 2]) ** 2)
+        order = np.argsort(local, kind='mergesort')
+        chunk = members[a:b].copy()
+        for t in range(b - a):
+            members[a + t] = chunk[order[t]]
+            d2[a + t] = local[order[t]]
+    return d2
+
+
+@njit(cache=True)
+def prefix_ends(start, d2, radii, out):
+    """out[c] = end of candidate c's points within radii[c] (lists sorted by distance).
+
+    radii[c] <= 0 selects none (out[c] = start[c]), as :func:`ball_members` does.
+    """
+    for c in range(start.shape[0] - 1):
+        r = radii[c]
+        a = start[c]
+        if r <= 0.0:
+            out[c] = a
+            continue
+        out[c] = a + np.searchsorted(d2[a:start[c + 1]], r * r, side='right')
 
 
 @njit(cache=True)
@@ -191,20 +242,33 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     steps = o.bisect_steps if steps < 0 else steps
     pts = ctx.points[point_ids]
     cells = point_cells(pts)
+    cells_points = np.ascontiguousarray(pts)
     radii = np.empty(cand.centers.shape[0])
     n = pts.shape[0]
 
+    sorted_lists = []   # memberships at the smallest feasible budget so far, by distance
+    ends = np.empty(cand.centers.shape[0], dtype=np.int64)
+
     def attempt(budget):
         radius_for_budget(cand.table_r, cand.table_e, budget, radii)
+        if sorted_lists and budget <= sorted_lists[0][0]:
+            # every ball is inside the stored one: its points are a prefix of the list
+            _, start, members, d2, outer = sorted_lists[0]
+            prefix_ends(start, d2, np.minimum(radii, outer), ends)
+            chosen, count = lazy_greedy_ranges(start[:-1], ends, members, n, limit)
+            return chosen, count, members, start[:-1], ends
         start, members = _memberships(cells, cand.centers, radii)
         chosen, count = lazy_greedy_cover(start, members, n, limit)
-        return chosen, count, start, members
+        if count <= limit:   # feasible: later (smaller) budgets read prefixes of these lists
+            d2 = sort_by_distance(cells_points, cand.centers, start, members)
+            sorted_lists[:] = [(budget, start, members, d2, radii.copy())]
+        return chosen, count, members, start[:-1], start[1:]
 
     budget = start_budget if start_budget > 0.0 else 2e-3 * ctx.extent
     lo = 0.0
     best = None
     for _ in range(40):
-        chosen, count, _, _ = attempt(budget)
+        chosen, count, _, _, _ = attempt(budget)
         if count <= limit:
             best = (chosen[:count].copy(), radii.copy(), budget)
             break
@@ -217,7 +281,7 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
         lo = 0.5 * hi
         # the start was feasible: step down while it stays so
         for _ in range(20):
-            chosen, count, _, _ = attempt(lo)
+            chosen, count, _, _, _ = attempt(lo)
             if count > limit:
                 break
             hi = lo
@@ -225,16 +289,17 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
             lo *= 0.5
     for _ in range(steps):
         budget = np.sqrt(lo * hi)
-        chosen, count, _, _ = attempt(budget)
+        chosen, count, _, _, _ = attempt(budget)
         if count <= limit:
             hi = budget
             best = (chosen[:count].copy(), radii.copy(), budget)
         else:
             lo = budget
     ids, r, budget = best
-    _, _, start, members = attempt(budget / o.error_reduction)
+    _, _, members, first, last = attempt(budget / o.error_reduction)
     reached = np.zeros(n, dtype=bool)
-    reached[members] = True
+    for a, b in zip(first, last):
+        reached[members[a:b]] = True
     return CoverResult(cand.centers[ids].copy(), r[ids].copy(), budget,
                        point_ids[~reached])
 

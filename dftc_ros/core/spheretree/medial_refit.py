@@ -5,7 +5,8 @@ Part of the adaptive medial-axis builder (see :mod:`medial`).
 
 import heapq
 
-from dftc_ros.core.spheretree.distance_field import grid_sphere_error_refined
+from dftc_ros.core.spheretree.distance_field import grid_sphere_error_bounded, \
+    grid_sphere_error_refined
 from dftc_ros.core.spheretree.enclosing import enclosing_sphere
 from dftc_ros.core.spheretree.medial_axis import Candidates, Context, REFINE_ROUNDS, \
     REFINE_STEP
@@ -51,12 +52,14 @@ def optimise_center(q, g, directions, points, members, center, max_evals, tie):
     """Pattern search on the centre minimising error(c, cover radius(c)) + tie * radius.
 
     members: (m,) cover points the sphere must contain. Returns centre (3,), radius, error
-    (metres, builder estimate).
+    (metres, builder estimate). A trial is scored only as far as it can still win
+    (:func:`grid_sphere_error_bounded`, scanning from the current peak direction): the
+    search takes the same steps as with every error in full (up to exact ties of the peak).
     """
     c = center.copy()
     r = _cover_radius(points, members, c[0], c[1], c[2])
-    e = grid_sphere_error_refined(q, g, directions, c[0], c[1], c[2], r, REFINE_STEP,
-                                  REFINE_ROUNDS)
+    e, peak, _ = grid_sphere_error_bounded(q, g, directions, c[0], c[1], c[2], r, REFINE_STEP,
+                                           REFINE_ROUNDS, 0, 0.0, np.inf)
     best = e + tie * r
     step = 0.25 * r + 1e-12
     min_step = 2e-3 * r
@@ -68,14 +71,19 @@ def optimise_center(q, g, directions, points, members, center, max_evals, tie):
                 trial = c.copy()
                 trial[axis] += sign * step
                 rr = _cover_radius(points, members, trial[0], trial[1], trial[2])
-                ee = grid_sphere_error_refined(q, g, directions, trial[0], trial[1], trial[2],
-                                               rr, REFINE_STEP, REFINE_ROUNDS)
                 evals += 1
-                if ee + tie * rr < best:
-                    best = ee + tie * rr
+                extra = tie * rr
+                if extra >= best:   # the error is >= 0: this trial cannot win
+                    continue
+                ee, at, stopped = grid_sphere_error_bounded(
+                    q, g, directions, trial[0], trial[1], trial[2], rr, REFINE_STEP,
+                    REFINE_ROUNDS, peak, extra, best)
+                if not stopped and ee + extra < best:
+                    best = ee + extra
                     c = trial
                     r = rr
                     e = ee
+                    peak = at
                     improved = True
         if not improved:
             step *= 0.5

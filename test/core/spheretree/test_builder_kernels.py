@@ -1,0 +1,163 @@
+"""The tree builder's fast kernels against plain numpy / Python references.
+
+Each shortcut (prefix memberships, bounded sphere errors, neighbour-helped distance nodes)
+must give what the plain computation gives.
+"""
+
+from dftc_ros.core.mesh.mesh_io import load_shape
+from dftc_ros.core.spheretree.distance_field import grid_signed_distances, \
+    grid_sphere_error_bounded, grid_sphere_error_refined, make_distance_grid
+from dftc_ros.core.spheretree.medial_axis import REFINE_ROUNDS, REFINE_STEP
+from dftc_ros.core.spheretree.medial_cover import ball_members, lazy_greedy_cover, \
+    lazy_greedy_ranges, point_cells, prefix_ends, sort_by_distance
+from dftc_ros.core.spheretree.medial_refit import _cover_radius, optimise_center
+from dftc_ros.core.spheretree.mesh_query import build_mesh_query, signed_distance
+from dftc_ros.core.spheretree.sampling import sample_surface, sphere_directions
+import numpy as np
+import pytest
+
+
+def _ball_sets(points, centers, radii):
+    d2 = ((points[None, :, :] - centers[:, None, :]) ** 2).sum(axis=2)
+    return [set(np.flatnonzero(row <= r * r)) if r > 0 else set()
+            for row, r in zip(d2, radii)]
+
+
+def _lists(cells, centers, radii):
+    return ball_members(cells.points, cells.cell_start, cells.cell_items, cells.origin,
+                        cells.h, cells.dims, centers, radii)
+
+
+def test_prefixes_of_distance_sorted_lists_are_the_smaller_balls():
+    rng = np.random.default_rng(3)
+    points = rng.random((3000, 3))
+    centers = rng.random((60, 3))
+    outer = rng.uniform(0.05, 0.3, 60)
+    outer[:3] = -1.0   # over budget: no points
+    cells = point_cells(points, 12)
+    start, members = _lists(cells, centers, outer)
+    d2 = sort_by_distance(points, centers, start, members)
+    assert all(np.all(np.diff(d2[a:b]) >= 0) for a, b in zip(start[:-1], start[1:]))
+    inner = outer * rng.uniform(0.0, 1.0, 60)
+    inner[5] = -1.0
+    ends = np.empty(60, dtype=np.int64)
+    prefix_ends(start, d2, inner, ends)
+    expected = _ball_sets(points, centers, inner)
+    for c in range(60):
+        assert set(members[start[c]:ends[c]]) == expected[c], c
+
+
+def _replay_is_greedy(sets, n, chosen, count):
+    """Every pick has the largest gain of all candidates at its step (exact greedy)."""
+    covered = np.zeros(n, dtype=bool)
+    for c in chosen[:count]:
+        gains = [len([p for p in s if not covered[p]]) for s in sets]
+        assert gains[c] == max(gains) > 0
+        covered[list(sets[c])] = True
+    assert covered.all()
+
+
+def test_greedy_cover_over_prefix_ranges_matches_the_full_lists():
+    rng = np.random.default_rng(5)
+    points = rng.random((800, 3))
+    centers = points.copy()   # every point is a candidate centre: a cover exists
+    outer = np.full(800, 0.3)
+    cells = point_cells(points, 8)
+    start, members = _lists(cells, centers, outer)
+    d2 = sort_by_distance(points, centers, start, members)
+    inner = rng.uniform(0.1, 0.3, 800)
+    ends = np.empty(800, dtype=np.int64)
+    prefix_ends(start, d2, inner, ends)
+    chosen, count = lazy_greedy_ranges(start[:-1], ends, members, 800, 800)
+    direct_start, direct_members = _lists(cells, centers, inner)
+    chosen_direct, count_direct = lazy_greedy_cover(direct_start, direct_members, 800, 800)
+    assert count == count_direct < 100
+    np.testing.assert_array_equal(chosen[:count], chosen_direct[:count])
+    _replay_is_greedy(_ball_sets(points, centers, inner), 800, chosen, count)
+    # too small a limit is reported as limit + 1
+    assert lazy_greedy_ranges(start[:-1], ends, members, 800, 5)[1] == 6
+
+
+@pytest.fixture(scope='module')
+def blob():
+    dense = load_shape('blob')
+    q = build_mesh_query(dense.vertices, dense.faces)
+    return dense, q
+
+
+def test_grid_nodes_are_exact_signed_distances(blob):
+    dense, q = blob
+    g = make_distance_grid(dense.vertices, 40)
+    points, _ = sample_surface(dense.vertices, dense.faces, 3000, 0, seed=1)
+    rng = np.random.default_rng(2)
+    extent = float(np.ptp(dense.vertices, axis=0).max())
+    grid_signed_distances(q, g, points + rng.normal(0.0, 0.08 * extent, points.shape))
+    for values, slot in ((g.fine, 0), (g.coarse, 1)):
+        origin, h = g.frame[4 * slot:4 * slot + 3], g.frame[4 * slot + 3]
+        nx, ny, nz = g.dims[3 * slot:3 * slot + 3]
+        done = np.flatnonzero(~np.isnan(values))
+        assert done.size > 100
+        ijk = np.column_stack(np.unravel_index(done, (nx, ny, nz)))
+        exact = signed_distance(q, origin + ijk * h)
+        np.testing.assert_allclose(values[done], exact, rtol=0, atol=1e-12)
+
+
+def _plain_pattern_search(q, g, directions, points, members, center, max_evals, tie):
+    """optimise_center with every trial's error computed in full (the reference)."""
+    c = center.copy()
+    r = _cover_radius(points, members, c[0], c[1], c[2])
+    e = grid_sphere_error_refined(q, g, directions, c[0], c[1], c[2], r, REFINE_STEP,
+                                  REFINE_ROUNDS)
+    best, step, min_step, evals = e + tie * r, 0.25 * r + 1e-12, 2e-3 * r, 1
+    while step > min_step and evals < max_evals:
+        improved = False
+        for axis in range(3):
+            for sign in (-1.0, 1.0):
+                trial = c.copy()
+                trial[axis] += sign * step
+                rr = _cover_radius(points, members, trial[0], trial[1], trial[2])
+                ee = grid_sphere_error_refined(q, g, directions, trial[0], trial[1],
+                                               trial[2], rr, REFINE_STEP, REFINE_ROUNDS)
+                evals += 1
+                if ee + tie * rr < best:
+                    best, c, r, e, improved = ee + tie * rr, trial, rr, ee, True
+        if not improved:
+            step *= 0.5
+    return c, r, e
+
+
+def test_bounded_errors_and_the_pattern_search_agree_with_full_errors(blob):
+    dense, q = blob
+    g = make_distance_grid(dense.vertices, 48)
+    dirs = sphere_directions(2)
+    points, _ = sample_surface(dense.vertices, dense.faces, 4000, 0, seed=4)
+    rng = np.random.default_rng(8)
+    stopped_count = 0
+    for _ in range(40):
+        c = points[rng.integers(points.shape[0])] * rng.uniform(0.5, 1.0)
+        r = rng.uniform(0.05, 0.6)
+        full = grid_sphere_error_refined(q, g, dirs, c[0], c[1], c[2], r, REFINE_STEP,
+                                         REFINE_ROUNDS)
+        same, _, stopped = grid_sphere_error_bounded(q, g, dirs, c[0], c[1], c[2], r,
+                                                     REFINE_STEP, REFINE_ROUNDS, 0, 0.0,
+                                                     np.inf)
+        assert same == full and not stopped
+        limit = full * rng.uniform(0.3, 1.5)
+        bound, _, stopped = grid_sphere_error_bounded(q, g, dirs, c[0], c[1], c[2], r,
+                                                      REFINE_STEP, REFINE_ROUNDS,
+                                                      int(rng.integers(162)), 0.001, limit)
+        if stopped:
+            stopped_count += 1
+            assert full >= bound and bound + 0.001 >= limit
+        else:
+            assert bound + 0.001 < limit
+    assert stopped_count > 5
+    for seed in range(6):
+        members = np.sort(np.random.default_rng(seed).choice(points.shape[0], 60,
+                                                             replace=False))
+        start = points[members].mean(axis=0)
+        fast = optimise_center(q, g, dirs, points, members, start, 60, 1e-3)
+        plain = _plain_pattern_search(q, g, dirs, points, members, start, 60, 1e-3)
+        np.testing.assert_allclose(fast[0], plain[0], atol=1e-12)
+        assert fast[1] == pytest.approx(plain[1], abs=1e-12)
+        assert fast[2] == pytest.approx(plain[2], abs=1e-12)
