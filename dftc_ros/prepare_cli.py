@@ -77,5 +77,8 @@ def run(args) -> int:
     for p in prepared:
         for note in p.dense.repairs + p.coarse.notes:
             print(f'  {p.name}: {note}')
-    print(f'prepared in {time.perf_counter() - start:.2f} s (q = tet radius ratio, 1 = regular)')
+    kernels = sum(p.kernels_s for p in prepared)
+    print(f'prepared in {time.perf_counter() - start:.2f} s (q = tet radius ratio, 1 = regular); '
+          f'of which {kernels:.2f} s compiling or loading the numba kernels (once per process, '
+          'not in the stage times)')
     return 0

@@ -94,13 +94,44 @@ class StageResult:
 
 @dataclass
 class PreparedObject:
-    """Everything offline about one object. ``tree`` is None when no pair needs it."""
+    """Everything offline about one object. ``tree`` is None when no pair needs it.
+
+    kernels_s: seconds this object's preparation spent compiling (or loading from numba's
+    cache) the kernels of the stages it had to build -- once per process, so only the
+    first object that builds a coarse model or a tree pays; not inside ``stages``.
+    """
 
     spec: ObjectSpec
     dense: DenseMesh
     coarse: CoarseModel
     tree: Optional[object] = None
     stages: Dict[str, StageResult] = field(default_factory=dict)
+    kernels_s: float = 0.0
+
+
+_WARM = set()
+
+
+def warm_up_kernels(stage: str, method: str = 'medial') -> float:
+    """Compile or load the numba kernels of a stage ('coarse' or 'tree'); return seconds.
+
+    Runs the stage on a small procedural sphere with the array types of a real build, so
+    the real build compiles nothing. Once per process and stage (later calls return 0).
+    """
+    if (stage, method) in _WARM:
+        return 0.0
+    start = time.perf_counter()
+    if stage == 'coarse':
+        from dftc_ros.core.coarse.coarse import CoarseParams
+        from dftc_ros.core.mesh.mesh_io import load_shape
+
+        build_coarse_model(load_shape('sphere'), CoarseParams(target_faces=60))
+    else:
+        from dftc_ros.core.spheretree.standalone import warm_up
+
+        warm_up(method)
+    _WARM.add((stage, method))
+    return time.perf_counter() - start
 
     @property
     def name(self) -> str:
@@ -108,11 +139,18 @@ class PreparedObject:
 
 
 def _cached(cache: PreparedCache, stage: str, key: str, build: Callable[[], Dict],
-            stages: Dict[str, StageResult]) -> Dict[str, np.ndarray]:
+            stages: Dict[str, StageResult], warm: Optional[Callable[[], float]] = None
+            ) -> Dict[str, np.ndarray]:
+    """Load a stage or build it; ``warm()`` (kernel compile) runs outside the timing."""
     start = time.perf_counter()
     arrays = cache.load(stage, key)
     hit = arrays is not None
     if not hit:
+        if warm is not None:
+            paused = time.perf_counter()
+            stages.setdefault('_kernels', StageResult(0.0, False))
+            stages['_kernels'].seconds += warm()
+            start += time.perf_counter() - paused
         arrays = build()
         cache.store(stage, key, arrays)
     stages[stage] = StageResult(time.perf_counter() - start, hit)
@@ -162,7 +200,7 @@ def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
                                      model.density_scale]),
                 'notes': _text_array(model.notes)}
 
-    a = _cached(cache, 'coarse', key, build, stages)
+    a = _cached(cache, 'coarse', key, build, stages, lambda: warm_up_kernels('coarse'))
     return CoarseModel(a['vertices'], a['tets'], a['surface_vertices'], a['surface_faces'],
                        float(a['quality'][0]), float(a['quality'][1]),
                        tuple(str(n) for n in a['notes']), float(a['quality'][2]))
@@ -187,7 +225,7 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
                                                          progress=progress)
         return dict(tree._asdict())
 
-    a = _cached(cache, 'tree', key, build, stages)
+    a = _cached(cache, 'tree', key, build, stages, lambda: warm_up_kernels('tree', method))
     return SphereTree(**{name: a[name] for name in SphereTree._fields})
 
 
@@ -253,4 +291,5 @@ def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
         tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
                                                                 stages, report))
     report(1.0, 'done')
-    return PreparedObject(spec, dense, coarse, tree, stages)
+    kernels = stages.pop('_kernels', StageResult(0.0, False)).seconds
+    return PreparedObject(spec, dense, coarse, tree, stages, kernels)

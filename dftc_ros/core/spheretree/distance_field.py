@@ -9,8 +9,8 @@ near the surface, so only a thin shell of nodes is ever computed. The final fit 
 
 from typing import NamedTuple
 
-from dftc_ros.core.spheretree.mesh_query import closest_point_query, MeshQuery, \
-    signed_distance_point
+from dftc_ros.core.spheretree.mesh_query import closest_on_triangle, closest_point_query, \
+    MeshQuery, winding_number
 from numba import njit
 import numpy as np
 
@@ -22,12 +22,16 @@ class DistanceGrid(NamedTuple):
         spacing, then the *far* distance beyond which the coarse grid answers (metres).
     dims: (6,) int64 -- nodes along x, y, z of the fine grid, then of the coarse grid.
     fine, coarse: flat float64 node values, metres -- signed distance, NaN until computed.
+    fine_tri, coarse_tri: flat int32, the closest triangle (mesh-query tree order) of each
+        computed node, -1 until computed (it bounds the neighbours' searches).
     """
 
     frame: np.ndarray
     dims: np.ndarray
     fine: np.ndarray
     coarse: np.ndarray
+    fine_tri: np.ndarray
+    coarse_tri: np.ndarray
 
 
 def make_distance_grid(vertices: np.ndarray, cells: int = 128, padding: float = 0.15,
@@ -61,8 +65,10 @@ def make_distance_grid(vertices: np.ndarray, cells: int = 128, padding: float = 
         frame[4 * slot + 3] = h
         dims[3 * slot:3 * slot + 3] = np.floor((b - a) / h).astype(np.int64) + 2
     frame[8] = far_cells * extent / coarse_cells
-    return DistanceGrid(frame, dims, np.full(int(np.prod(dims[:3])), np.nan),
-                        np.full(int(np.prod(dims[3:])), np.nan))
+    fine_n, coarse_n = int(np.prod(dims[:3])), int(np.prod(dims[3:]))
+    return DistanceGrid(frame, dims, np.full(fine_n, np.nan), np.full(coarse_n, np.nan),
+                        np.full(fine_n, -1, dtype=np.int32),
+                        np.full(coarse_n, -1, dtype=np.int32))
 
 
 # Hot paths take plain arrays only: passing the mesh-query tuple into a helper per point costs
@@ -112,14 +118,15 @@ def _cached(values, frame, dims, slot, x, y, z):
 
 
 @njit(cache=True)
-def _node_value(q, values, frame, dims, slot, i, j, k):
-    """Exact signed distance at grid node (i, j, k), helped by a computed neighbour.
+def _node_value(q, values, tri, frame, dims, slot, i, j, k):
+    """Exact signed distance at grid node (i, j, k), helped by its computed neighbours.
 
-    The distance is 1-Lipschitz: a computed face neighbour v (one spacing h away) with
-    |v| > h bounds the node's distance by |v| + h (so the closest-point search prunes
-    early) and fixes its sign (the segment between them stays |v| - h > 0 away from the
-    surface, so the winding number cannot change) -- the ray cast is skipped. The value is
-    the same as :func:`signed_distance_point`'s.
+    A computed face neighbour's closest triangle gives an upper bound of the node's squared
+    distance, so the closest-point search prunes from the start. The distance is
+    1-Lipschitz: a neighbour v (one spacing h away) with |v| > h fixes the node's sign (the
+    segment between them stays |v| - h > 0 away from the surface, so the winding number
+    cannot change) and the ray cast is skipped. The value is
+    :func:`~dftc_ros.core.spheretree.mesh_query.signed_distance_point`'s; tri[node] is set.
     """
     h = frame[4 * slot + 3]
     nx = dims[3 * slot]
@@ -129,6 +136,8 @@ def _node_value(q, values, frame, dims, slot, i, j, k):
     y = frame[4 * slot + 1] + j * h
     z = frame[4 * slot + 2] + k * h
     known = 0.0
+    bound = np.inf
+    corners = q.corners
     for axis in range(3):
         for sign in (-1, 1):
             a = i + sign if axis == 0 else i
@@ -136,20 +145,30 @@ def _node_value(q, values, frame, dims, slot, i, j, k):
             c = k + sign if axis == 2 else k
             if a < 0 or b < 0 or c < 0 or a >= nx or b >= ny or c >= nz:
                 continue
-            v = values[(a * ny + b) * nz + c]
-            if v == v and abs(v) > abs(known):
+            index = (a * ny + b) * nz + c
+            v = values[index]
+            if v != v:
+                continue
+            if abs(v) > abs(known):
                 known = v
+            t = tri[index]
+            if t >= 0:
+                px, py, pz, _ = closest_on_triangle(x, y, z, corners, t)
+                d2 = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
+                if d2 < bound:
+                    bound = d2
+    d2, _, _, _, t, _ = closest_point_query(q, x, y, z, bound * (1.0 + 1e-9) + 1e-300)
+    if t < 0:   # cannot happen (the bound is a triangle's distance); search without it
+        d2, _, _, _, t, _ = closest_point_query(q, x, y, z, np.inf)
+    tri[(i * ny + j) * nz + k] = t
+    d = np.sqrt(d2)
     if abs(known) > h * (1.0 + 1e-9):
-        bound = (abs(known) + h) ** 2 * (1.0 + 1e-9)
-        d2, _, _, _, t, _ = closest_point_query(q, x, y, z, bound)
-        if t >= 0:
-            d = np.sqrt(d2)
-            return -d if known < 0.0 else d
-    return signed_distance_point(q, x, y, z)
+        return -d if known < 0.0 else d
+    return -d if winding_number(q, x, y, z) >= 1 else d
 
 
 @njit(cache=True)
-def _fill_cell(q, values, frame, dims, slot, x, y, z):
+def _fill_cell(q, values, tri, frame, dims, slot, x, y, z):
     """Compute the missing nodes of the cell holding (x, y, z) (inside the grid)."""
     h = frame[4 * slot + 3]
     i = int(np.floor((x - frame[4 * slot]) / h))
@@ -162,28 +181,32 @@ def _fill_cell(q, values, frame, dims, slot, x, y, z):
             for dk in range(2):
                 index = ((i + di) * ny + j + dj) * nz + k + dk
                 if values[index] != values[index]:
-                    values[index] = _node_value(q, values, frame, dims, slot, i + di, j + dj,
-                                                k + dk)
+                    values[index] = _node_value(q, values, tri, frame, dims, slot, i + di,
+                                                j + dj, k + dk)
 
 
 @njit(cache=True)
 def slow_signed_distance(q, g, x, y, z):
-    """Answer a point the cached nodes could not: compute the missing nodes, or go exact."""
+    """Answer a point the cached nodes could not: compute the missing nodes, or go exact.
+
+    Beyond the coarse grid (the surface's box grown by its padding) a point is outside the
+    object, so its exact distance needs no ray cast for the sign.
+    """
     far, status = _cached(g.coarse, g.frame, g.dims, 1, x, y, z)
     if status == 1:
-        _fill_cell(q, g.coarse, g.frame, g.dims, 1, x, y, z)
+        _fill_cell(q, g.coarse, g.coarse_tri, g.frame, g.dims, 1, x, y, z)
         far, status = _cached(g.coarse, g.frame, g.dims, 1, x, y, z)
     if status == 0 and abs(far) > g.frame[8]:
         return far
     v, fine_status = _cached(g.fine, g.frame, g.dims, 0, x, y, z)
     if fine_status == 1:
-        _fill_cell(q, g.fine, g.frame, g.dims, 0, x, y, z)
+        _fill_cell(q, g.fine, g.fine_tri, g.frame, g.dims, 0, x, y, z)
         v, fine_status = _cached(g.fine, g.frame, g.dims, 0, x, y, z)
     if fine_status == 0:
         return v
     if status == 0:
         return far
-    return signed_distance_point(q, x, y, z)
+    return np.sqrt(closest_point_query(q, x, y, z, np.inf)[0])
 
 
 @njit(cache=True, inline='always')

@@ -8,10 +8,10 @@ a table of sphere error against radius (so a budget maps to a radius without new
 from typing import NamedTuple, Tuple
 
 from dftc_ros.core.spheretree.distance_field import DistanceGrid, grid_sphere_error
-from dftc_ros.core.spheretree.mesh_query import MeshQuery, signed_distance
+from dftc_ros.core.spheretree.mesh_query import MeshQuery, signed_distance_point
 from numba import njit
 import numpy as np
-from scipy.spatial import QhullError, Voronoi
+from scipy.spatial import Delaunay, QhullError
 
 REDUCTIONS = ('expand', 'merge', 'burst', 'best')
 REFINE_STEP = 0.15   # radians: first step of the local search for a sphere's error peak
@@ -80,41 +80,79 @@ class Context(NamedTuple):
     options: MedialOptions
 
 
+def circumcenters(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Centres (T, 3) of the spheres through the four corners of each tetrahedron.
+
+    Flat tetrahedra give non-finite or huge centres (callers drop them with a box test).
+    """
+    a = points[tets[:, 0]]
+    u = points[tets[:, 1]] - a
+    v = points[tets[:, 2]] - a
+    w = points[tets[:, 3]] - a
+    vw = np.cross(v, w)
+    den = 2.0 * np.einsum('ij,ij->i', u, vw)
+    num = (np.einsum('ij,ij->i', u, u)[:, None] * vw
+           + np.einsum('ij,ij->i', v, v)[:, None] * np.cross(w, u)
+           + np.einsum('ij,ij->i', w, w)[:, None] * np.cross(u, v))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return a + num / den[:, None]
+
+
+@njit(cache=True)
+def farthest_inside(q, centres, boxed, start, tets, sd):
+    """Per sample, the first centre of its list (farthest first) that lies inside.
+
+    start / tets: CSR lists of each sample's Voronoi vertices (Delaunay tetrahedra), sorted
+    by distance descending. sd: (T,) signed distances, NaN until needed (computed here,
+    only for the vertices actually examined). Returns (S,) tetrahedron index or -1.
+    """
+    count = start.shape[0] - 1
+    pole = np.full(count, -1, dtype=np.int64)
+    for s in range(count):
+        for t in range(start[s], start[s + 1]):
+            k = tets[t]
+            if not boxed[k]:
+                continue
+            if sd[k] != sd[k]:
+                sd[k] = signed_distance_point(q, centres[k, 0], centres[k, 1], centres[k, 2])
+            if sd[k] < 0.0:
+                pole[s] = k
+                break
+    return pole
+
+
 def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Inner Voronoi poles of surface samples (S, 3): centres (C, 3) and medial radii (C,).
 
-    Samples whose Voronoi cell has no vertex inside the object contribute nothing; poles
-    shared by several samples appear once.
+    The Voronoi vertices of a sample's cell are the circumcentres of the Delaunay
+    tetrahedra around it, all as far from the sample as the tetrahedron's circumradius; the
+    pole is the farthest one inside the object (exact signed distances are taken only of
+    the vertices examined, farthest first). Samples whose cell has no vertex inside
+    contribute nothing; poles shared by several samples appear once.
     """
     if samples.shape[0] < 5:
         return np.zeros((0, 3)), np.zeros(0)
     try:
-        vor = Voronoi(samples)
+        tets = Delaunay(samples).simplices
     except QhullError:
-        vor = Voronoi(samples, qhull_options='QJ Qbb Qc')
-    vertices = vor.vertices
+        tets = Delaunay(samples, qhull_options='QJ Qbb Qc').simplices
+    tets = np.ascontiguousarray(tets, dtype=np.int64)
+    centres = circumcenters(samples, tets)
     lo = samples.min(axis=0)
     hi = samples.max(axis=0)
-    boxed = np.all((vertices >= lo) & (vertices <= hi), axis=1)   # outside the box: outside
-    sd = np.full(vertices.shape[0], np.inf)
-    sd[boxed] = signed_distance(q, vertices[boxed])
-    inside = sd < 0.0
-    # flatten the regions once, then take the farthest inside vertex per sample
-    regions = vor.regions
-    region_of = vor.point_region
-    lengths = np.array([len(regions[r]) for r in region_of])
-    flat = np.fromiter((v for r in region_of for v in regions[r]), dtype=np.int64,
-                       count=int(lengths.sum()))
-    owner = np.repeat(np.arange(samples.shape[0]), lengths)
-    ok = flat >= 0
-    ok[ok] = inside[flat[ok]]
-    flat, owner = flat[ok], owner[ok]
-    dist = np.sum((vertices[flat] - samples[owner]) ** 2, axis=1)
-    order = np.lexsort((-dist, owner))
-    first = np.ones(order.shape[0], dtype=bool)
-    first[1:] = owner[order][1:] != owner[order][:-1]
-    poles = np.unique(flat[order][first])
-    return np.ascontiguousarray(vertices[poles]), -sd[poles]
+    boxed = np.all((centres >= lo) & (centres <= hi), axis=1)   # outside the box: outside
+    radius2 = np.sum((centres - samples[tets[:, 0]]) ** 2, axis=1)
+    owner = tets.reshape(-1)
+    tet_of = np.repeat(np.arange(tets.shape[0]), 4)
+    order = np.lexsort((-np.where(boxed, radius2, -1.0)[tet_of], owner))
+    start = np.searchsorted(owner[order], np.arange(samples.shape[0] + 1))
+    sd = np.full(tets.shape[0], np.nan)
+    pole = farthest_inside(q, np.ascontiguousarray(np.where(boxed[:, None], centres, 0.0)),
+                           boxed, start, np.ascontiguousarray(tet_of[order]), sd)
+    poles = np.unique(pole[pole >= 0])
+    _, first = np.unique(centres[poles], axis=0, return_index=True)
+    poles = poles[np.sort(first)]
+    return np.ascontiguousarray(centres[poles]), -sd[poles]
 
 
 @njit(cache=True)

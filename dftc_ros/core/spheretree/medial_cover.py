@@ -66,45 +66,41 @@ def lazy_greedy_cover(start, members, n, limit):
 
 
 @njit(cache=True)
-def sort_by_distance(points, centers, start, members):
-    """Order each candidate's CSR list by squared distance to its centre, in place.
-
-    Returns the sorted squared distances (aligned with ``members``). The points of a
-    smaller ball are then a prefix of every list (:func:`prefix_ends`).
-    """
+def member_distances(points, centers, start, members):
+    """Squared distance of every listed point to its candidate's centre (CSR lists)."""
     d2 = np.empty(members.shape[0])
     for c in range(start.shape[0] - 1):
-        a = start[c]
-        b = start[c + 1]
-        if b - a == 0:
-            continue
-        local = np.empty(b - a)
-        for t in range(a, b):
+        for t in range(start[c], start[c + 1]):
             p = members[t]
-            local[t - a] = ((points[p, 0] - centers[c, 0]) ** 2
-                            + (points[p, 1] - centers[c, 1]) ** 2
-                            + (points[p, 2] - centers[c, 2]) ** 2)
-        order = np.argsort(local, kind='mergesort')
-        chunk = members[a:b].copy()
-        for t in range(b - a):
-            members[a + t] = chunk[order[t]]
-            d2[a + t] = local[order[t]]
+            dx = points[p, 0] - centers[c, 0]
+            dy = points[p, 1] - centers[c, 1]
+            dz = points[p, 2] - centers[c, 2]
+            d2[t] = dx * dx + dy * dy + dz * dz
     return d2
 
 
 @njit(cache=True)
-def prefix_ends(start, d2, radii, out):
-    """out[c] = end of candidate c's points within radii[c] (lists sorted by distance).
+def filter_members(start, members, d2, radii):
+    """CSR lists of the listed points within radii[c] of their centre (r <= 0: none).
 
-    radii[c] <= 0 selects none (out[c] = start[c]), as :func:`ball_members` does.
+    A ball inside a stored bigger one holds exactly the stored points passing this test,
+    in the same order -- the lists :func:`ball_members` would return, without walking the
+    grid again.
     """
-    for c in range(start.shape[0] - 1):
+    k = start.shape[0] - 1
+    out_start = np.zeros(k + 1, dtype=np.int64)
+    out = np.empty(members.shape[0], dtype=np.int64)
+    count = 0
+    for c in range(k):
         r = radii[c]
-        a = start[c]
-        if r <= 0.0:
-            out[c] = a
-            continue
-        out[c] = a + np.searchsorted(d2[a:start[c + 1]], r * r, side='right')
+        if r > 0.0:
+            r2 = r * r
+            for t in range(start[c], start[c + 1]):
+                if d2[t] <= r2:
+                    out[count] = members[t]
+                    count += 1
+        out_start[c + 1] = count
+    return out_start, out[:count]
 
 
 @njit(cache=True)
@@ -241,34 +237,35 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     o = ctx.options
     steps = o.bisect_steps if steps < 0 else steps
     pts = ctx.points[point_ids]
-    cells = point_cells(pts)
+    n = pts.shape[0]
+    # about one cell per ball radius: few points (a sphere being split) get coarse cells,
+    # so a big ball does not walk thousands of empty ones
+    cells = point_cells(pts, int(np.clip(0.8 * np.cbrt(n), 6, 48)))
     cells_points = np.ascontiguousarray(pts)
     radii = np.empty(cand.centers.shape[0])
-    n = pts.shape[0]
 
-    sorted_lists = []   # memberships at the smallest feasible budget so far, by distance
-    ends = np.empty(cand.centers.shape[0], dtype=np.int64)
+    stored = []   # memberships at the smallest feasible budget so far, with distances
 
     def attempt(budget):
         radius_for_budget(cand.table_r, cand.table_e, budget, radii)
-        if sorted_lists and budget <= sorted_lists[0][0]:
-            # every ball is inside the stored one: its points are a prefix of the list
-            _, start, members, d2, outer = sorted_lists[0]
-            prefix_ends(start, d2, np.minimum(radii, outer), ends)
-            chosen, count = lazy_greedy_ranges(start[:-1], ends, members, n, limit)
-            return chosen, count, members, start[:-1], ends
-        start, members = _memberships(cells, cand.centers, radii)
+        if stored and budget <= stored[0][0]:
+            # every ball is inside the stored one: filter its points, no new ball query
+            _, big_start, big_members, d2, outer = stored[0]
+            start, members = filter_members(big_start, big_members, d2,
+                                            np.minimum(radii, outer))
+        else:
+            start, members = _memberships(cells, cand.centers, radii)
         chosen, count = lazy_greedy_cover(start, members, n, limit)
-        if count <= limit:   # feasible: later (smaller) budgets read prefixes of these lists
-            d2 = sort_by_distance(cells_points, cand.centers, start, members)
-            sorted_lists[:] = [(budget, start, members, d2, radii.copy())]
-        return chosen, count, members, start[:-1], start[1:]
+        if count <= limit and not (stored and budget <= stored[0][0]):
+            d2 = member_distances(cells_points, cand.centers, start, members)
+            stored[:] = [(budget, start, members, d2, radii.copy())]
+        return chosen, count, start, members
 
     budget = start_budget if start_budget > 0.0 else 2e-3 * ctx.extent
     lo = 0.0
     best = None
     for _ in range(40):
-        chosen, count, _, _, _ = attempt(budget)
+        chosen, count, _, _ = attempt(budget)
         if count <= limit:
             best = (chosen[:count].copy(), radii.copy(), budget)
             break
@@ -281,7 +278,7 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
         lo = 0.5 * hi
         # the start was feasible: step down while it stays so
         for _ in range(20):
-            chosen, count, _, _, _ = attempt(lo)
+            chosen, count, _, _ = attempt(lo)
             if count > limit:
                 break
             hi = lo
@@ -289,17 +286,16 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
             lo *= 0.5
     for _ in range(steps):
         budget = np.sqrt(lo * hi)
-        chosen, count, _, _, _ = attempt(budget)
+        chosen, count, _, _ = attempt(budget)
         if count <= limit:
             hi = budget
             best = (chosen[:count].copy(), radii.copy(), budget)
         else:
             lo = budget
     ids, r, budget = best
-    _, _, members, first, last = attempt(budget / o.error_reduction)
+    _, _, _, members = attempt(budget / o.error_reduction)
     reached = np.zeros(n, dtype=bool)
-    for a, b in zip(first, last):
-        reached[members[a:b]] = True
+    reached[members] = True
     return CoverResult(cand.centers[ids].copy(), r[ids].copy(), budget,
                        point_ids[~reached])
 

@@ -8,30 +8,74 @@ from typing import List, Tuple
 from dftc_ros.core.spheretree.cover import coverage_gaps
 from dftc_ros.core.spheretree.medial_axis import Context
 from dftc_ros.core.spheretree.medial_refit import optimise_center
+from numba import njit
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import ConvexHull, QhullError
+
+
+@njit(cache=True)
+def growth_matrix(points, child_start, child_members, parent_c, parent_r):
+    """out[j, i] = distance from parent i's centre to child j's farthest point - r_i.
+
+    child_start / child_members: CSR lists of each child's points (indices into points).
+    """
+    m = child_start.shape[0] - 1
+    k = parent_c.shape[0]
+    out = np.empty((m, k))
+    for j in range(m):
+        for i in range(k):
+            far = 0.0
+            for t in range(child_start[j], child_start[j + 1]):
+                p = child_members[t]
+                d = ((points[p, 0] - parent_c[i, 0]) ** 2 + (points[p, 1] - parent_c[i, 1]) ** 2
+                     + (points[p, 2] - parent_c[i, 2]) ** 2)
+                if d > far:
+                    far = d
+            out[j, i] = np.sqrt(far) - parent_r[i]
+    return out
+
+
+def hull_members(points: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """Return the members that are vertices of their convex hull (all of them if it is flat).
+
+    The farthest member from any centre is a hull vertex, so cover radii and growths
+    computed over these are those of all members.
+    """
+    if members.shape[0] <= 16:
+        return members
+    try:
+        return members[np.sort(ConvexHull(points[members]).vertices)]
+    except QhullError:   # flat or degenerate: keep every point
+        return members
+
+
+def _csr(lists: List[np.ndarray]):
+    start = np.zeros(len(lists) + 1, dtype=np.int64)
+    start[1:] = np.cumsum([v.shape[0] for v in lists])
+    flat = np.concatenate(lists) if lists else np.zeros(0, dtype=np.int64)
+    return start, np.ascontiguousarray(flat, dtype=np.int64)
 
 
 def link_children(ctx: Context, parent_c: np.ndarray, parent_r: np.ndarray,
                   child_c: np.ndarray, child_owned: List[np.ndarray],
-                  branching: int) -> np.ndarray:
+                  branching: int, child_lists=None) -> np.ndarray:
     """Give every child sphere to a parent, at most ``branching`` per parent.
 
     A capacitated assignment (each parent offers ``branching`` slots; Hungarian method) that
     minimises the sum over children of the squared growth the parent needs to cover the
     child's points (plus a small pull towards the nearest parent centre, so that children
-    that need no growth still go to the parent around them). Returns (children,) int64.
+    that need no growth still go to the parent around them). child_lists: optional CSR
+    (start, members) of the children's points or of their hull vertices (the same growths).
+    Returns (children,) int64.
     """
-    pts = ctx.points
     m = child_c.shape[0]
     k = parent_c.shape[0]
     if m > k * branching:
         raise ValueError(f'{m} children do not fit into {k} parents of {branching} slots')
-    growth = np.empty((m, k))
-    for j, members in enumerate(child_owned):
-        p = pts[members]
-        d2 = np.max(((p[:, None, :] - parent_c[None, :, :]) ** 2).sum(axis=2), axis=0)
-        growth[j] = np.sqrt(d2) - parent_r
+    start, flat = child_lists if child_lists is not None else _csr(child_owned)
+    growth = growth_matrix(ctx.points, start, flat, np.ascontiguousarray(parent_c),
+                           np.ascontiguousarray(parent_r))
     scale = max(float(np.median(parent_r)), 1e-12)
     pull = ((child_c[:, None, :] - parent_c[None, :, :]) ** 2).sum(axis=2)
     cost = (np.maximum(growth, 0.0) / scale) ** 2 + 1e-3 * pull / scale ** 2
@@ -42,20 +86,25 @@ def link_children(ctx: Context, parent_c: np.ndarray, parent_r: np.ndarray,
 
 
 def fit_parents(ctx: Context, parent_c: np.ndarray, parent_r: np.ndarray, parent: np.ndarray,
-                child_owned: List[np.ndarray]):
+                child_owned: List[np.ndarray], child_hulls=None):
     """Refit each parent to the union of its children's points.
 
     Parents without children keep their sphere (they may get children in a later round);
-    their owned list is empty and their error -1. Returns centres, radii, owned, errors.
+    their owned list is empty and their error -1. child_hulls: optional per child the hull
+    vertices of its points (:func:`hull_members`; the same fit, fewer points to scan).
+    Returns centres, radii, owned, errors.
     """
     o = ctx.options
+    hulls = child_owned if child_hulls is None else child_hulls
     centers = parent_c.copy()
     radii = parent_r.copy()
     owned = [np.zeros(0, dtype=np.int64)] * parent_c.shape[0]
     err = np.full(parent_c.shape[0], -1.0)
     for i in np.unique(parent):
-        members = np.concatenate([child_owned[j] for j in np.nonzero(parent == i)[0]])
-        c, r, e = optimise_center(ctx.q, ctx.g, ctx.fine_dirs, ctx.points, members,
+        kids = np.nonzero(parent == i)[0]
+        members = np.concatenate([child_owned[j] for j in kids])
+        scan = np.concatenate([hulls[j] for j in kids])
+        c, r, e = optimise_center(ctx.q, ctx.g, ctx.fine_dirs, ctx.points, scan,
                                   np.ascontiguousarray(parent_c[i]), 2 * o.refit_evals, o.tie)
         centers[i], radii[i], owned[i], err[i] = c, r, members, e
     return centers, radii, owned, err
@@ -107,10 +156,12 @@ def link_level(ctx: Context, seed_sets: List[Tuple[np.ndarray, np.ndarray]],
     Returns parent centres, radii, owned points, errors and the children's parent index.
     """
     best = None
+    hulls = [hull_members(ctx.points, v) for v in child_owned]
+    lists = _csr(hulls)
     for pc, pr in seed_sets:
         for _ in range(max(1, rounds)):
-            parent = link_children(ctx, pc, pr, child_c, child_owned, branching)
-            pc, pr, powned, perr = fit_parents(ctx, pc, pr, parent, child_owned)
+            parent = link_children(ctx, pc, pr, child_c, child_owned, branching, lists)
+            pc, pr, powned, perr = fit_parents(ctx, pc, pr, parent, child_owned, hulls)
             if best is None or _score(perr) < _score(best[3]):
                 best = (pc, pr, powned, perr, parent)
     pc, pr, powned, perr, parent = _drop_unused(*best)
@@ -136,10 +187,11 @@ def link_level(ctx: Context, seed_sets: List[Tuple[np.ndarray, np.ndarray]],
                     continue
                 fitted = []
                 for parent_id in (w, i):
-                    members = np.concatenate([child_owned[t]
-                                              for t in np.nonzero(trial == parent_id)[0]])
+                    kids = np.nonzero(trial == parent_id)[0]
+                    members = np.concatenate([child_owned[t] for t in kids])
+                    scan = np.concatenate([hulls[t] for t in kids])
                     fitted.append((members,) + optimise_center(
-                        ctx.q, ctx.g, ctx.fine_dirs, ctx.points, members,
+                        ctx.q, ctx.g, ctx.fine_dirs, ctx.points, scan,
                         np.ascontiguousarray(pc[parent_id]), 2 * o.refit_evals, o.tie))
                 if max(fitted[0][3], fitted[1][3]) < perr[w]:
                     for parent_id, (members, c, r, e) in zip((w, i), fitted):

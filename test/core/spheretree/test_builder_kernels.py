@@ -7,9 +7,11 @@ must give what the plain computation gives.
 from dftc_ros.core.mesh.mesh_io import load_shape
 from dftc_ros.core.spheretree.distance_field import grid_signed_distances, \
     grid_sphere_error_bounded, grid_sphere_error_refined, make_distance_grid
-from dftc_ros.core.spheretree.medial_axis import REFINE_ROUNDS, REFINE_STEP
-from dftc_ros.core.spheretree.medial_cover import ball_members, lazy_greedy_cover, \
-    lazy_greedy_ranges, point_cells, prefix_ends, sort_by_distance
+from dftc_ros.core.spheretree.medial_axis import circumcenters, inner_poles, REFINE_ROUNDS, \
+    REFINE_STEP
+from dftc_ros.core.spheretree.medial_cover import ball_members, filter_members, \
+    lazy_greedy_cover, lazy_greedy_ranges, member_distances, point_cells
+from dftc_ros.core.spheretree.medial_link import _csr, growth_matrix, hull_members
 from dftc_ros.core.spheretree.medial_refit import _cover_radius, optimise_center
 from dftc_ros.core.spheretree.mesh_query import build_mesh_query, signed_distance
 from dftc_ros.core.spheretree.sampling import sample_surface, sphere_directions
@@ -28,7 +30,7 @@ def _lists(cells, centers, radii):
                         cells.h, cells.dims, centers, radii)
 
 
-def test_prefixes_of_distance_sorted_lists_are_the_smaller_balls():
+def test_filtered_stored_lists_are_the_smaller_balls():
     rng = np.random.default_rng(3)
     points = rng.random((3000, 3))
     centers = rng.random((60, 3))
@@ -36,15 +38,18 @@ def test_prefixes_of_distance_sorted_lists_are_the_smaller_balls():
     outer[:3] = -1.0   # over budget: no points
     cells = point_cells(points, 12)
     start, members = _lists(cells, centers, outer)
-    d2 = sort_by_distance(points, centers, start, members)
-    assert all(np.all(np.diff(d2[a:b]) >= 0) for a, b in zip(start[:-1], start[1:]))
+    d2 = member_distances(points, centers, start, members)
+    np.testing.assert_allclose(
+        d2, ((points[members] - np.repeat(centers, np.diff(start), axis=0)) ** 2).sum(axis=1))
     inner = outer * rng.uniform(0.0, 1.0, 60)
     inner[5] = -1.0
-    ends = np.empty(60, dtype=np.int64)
-    prefix_ends(start, d2, inner, ends)
+    small_start, small = filter_members(start, members, d2, inner)
+    direct_start, direct = _lists(cells, centers, inner)
+    np.testing.assert_array_equal(small_start, direct_start)
+    np.testing.assert_array_equal(small, direct)   # same points, same order
     expected = _ball_sets(points, centers, inner)
     for c in range(60):
-        assert set(members[start[c]:ends[c]]) == expected[c], c
+        assert set(small[small_start[c]:small_start[c + 1]]) == expected[c], c
 
 
 def _replay_is_greedy(sets, n, chosen, count):
@@ -57,25 +62,20 @@ def _replay_is_greedy(sets, n, chosen, count):
     assert covered.all()
 
 
-def test_greedy_cover_over_prefix_ranges_matches_the_full_lists():
+def test_greedy_cover_is_an_exact_greedy_and_ranges_match_lists():
     rng = np.random.default_rng(5)
     points = rng.random((800, 3))
     centers = points.copy()   # every point is a candidate centre: a cover exists
-    outer = np.full(800, 0.3)
+    radii = rng.uniform(0.1, 0.3, 800)
     cells = point_cells(points, 8)
-    start, members = _lists(cells, centers, outer)
-    d2 = sort_by_distance(points, centers, start, members)
-    inner = rng.uniform(0.1, 0.3, 800)
-    ends = np.empty(800, dtype=np.int64)
-    prefix_ends(start, d2, inner, ends)
-    chosen, count = lazy_greedy_ranges(start[:-1], ends, members, 800, 800)
-    direct_start, direct_members = _lists(cells, centers, inner)
-    chosen_direct, count_direct = lazy_greedy_cover(direct_start, direct_members, 800, 800)
-    assert count == count_direct < 100
-    np.testing.assert_array_equal(chosen[:count], chosen_direct[:count])
-    _replay_is_greedy(_ball_sets(points, centers, inner), 800, chosen, count)
+    start, members = _lists(cells, centers, radii)
+    chosen, count = lazy_greedy_cover(start, members, 800, 800)
+    assert count < 100
+    _replay_is_greedy(_ball_sets(points, centers, radii), 800, chosen, count)
+    same = lazy_greedy_ranges(start[:-1].copy(), start[1:].copy(), members, 800, 800)
+    np.testing.assert_array_equal(same[0], chosen)
     # too small a limit is reported as limit + 1
-    assert lazy_greedy_ranges(start[:-1], ends, members, 800, 5)[1] == 6
+    assert lazy_greedy_cover(start, members, 800, 5)[1] == 6
 
 
 @pytest.fixture(scope='module')
@@ -161,3 +161,61 @@ def test_bounded_errors_and_the_pattern_search_agree_with_full_errors(blob):
         np.testing.assert_allclose(fast[0], plain[0], atol=1e-12)
         assert fast[1] == pytest.approx(plain[1], abs=1e-12)
         assert fast[2] == pytest.approx(plain[2], abs=1e-12)
+
+
+def test_inner_poles_are_the_farthest_inside_voronoi_vertices(blob):
+    from scipy.spatial import Voronoi
+
+    dense, q = blob
+    samples, _ = sample_surface(dense.vertices, dense.faces, 600, 0, seed=6)
+    centres, medial = inner_poles(q, samples)
+    # reference: scipy's Voronoi diagram, every vertex's exact signed distance
+    vor = Voronoi(samples)
+    sd = signed_distance(q, vor.vertices)
+    lo, hi = samples.min(axis=0), samples.max(axis=0)
+    inside = (sd < 0) & np.all((vor.vertices >= lo) & (vor.vertices <= hi), axis=1)
+    expected = []
+    for s, region in enumerate(vor.point_region):
+        cell = [v for v in vor.regions[region] if v >= 0 and inside[v]]
+        if cell:
+            far = max(cell, key=lambda v: np.sum((vor.vertices[v] - samples[s]) ** 2))
+            expected.append(vor.vertices[far])
+    expected = np.unique(np.round(np.asarray(expected), 9), axis=0)
+    got = np.unique(np.round(centres, 9), axis=0)
+    assert got.shape == expected.shape
+    np.testing.assert_allclose(got, expected, atol=1e-8)
+    np.testing.assert_allclose(medial, -signed_distance(q, centres), atol=1e-12)
+    assert np.all(medial > 0)
+
+
+def test_circumcenters_are_equidistant_from_the_corners():
+    rng = np.random.default_rng(11)
+    points = rng.random((50, 3))
+    tets = np.array([rng.choice(50, 4, replace=False) for _ in range(30)])
+    c = circumcenters(points, tets)
+    d = np.linalg.norm(points[tets] - c[:, None, :], axis=2)
+    np.testing.assert_allclose(d, d[:, :1].repeat(4, axis=1), rtol=1e-9)
+
+
+def test_growth_matrix_and_hull_members_match_numpy():
+    rng = np.random.default_rng(12)
+    points = rng.normal(size=(2000, 3))
+    owned = [np.sort(rng.choice(2000, int(rng.integers(3, 200)), replace=False))
+             for _ in range(30)]
+    parent_c = rng.normal(size=(7, 3))
+    parent_r = rng.uniform(0.1, 2.0, 7)
+    expected = np.array([np.sqrt(((points[m][:, None, :] - parent_c[None]) ** 2).sum(axis=2)
+                                 .max(axis=0)) - parent_r for m in owned])
+    start, flat = _csr(owned)
+    np.testing.assert_allclose(growth_matrix(points, start, flat, parent_c, parent_r),
+                               expected, rtol=0, atol=1e-12)
+    hulls = [hull_members(points, m) for m in owned]
+    assert sum(h.size for h in hulls) < sum(m.size for m in owned)
+    start, flat = _csr(hulls)
+    np.testing.assert_allclose(growth_matrix(points, start, flat, parent_c, parent_r),
+                               expected, rtol=0, atol=1e-12)
+    # a flat set keeps every point
+    flat_set = np.arange(40)
+    plane = points.copy()
+    plane[:40, 2] = 0.0
+    np.testing.assert_array_equal(hull_members(plane, flat_set), flat_set)
