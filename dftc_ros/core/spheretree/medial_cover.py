@@ -17,16 +17,16 @@ from scipy.spatial import cKDTree
 
 
 @njit(cache=True)
-def lazy_greedy_cover(start, members, n, limit):
-    """Greedy set cover of n points by candidate lists (CSR ``start`` / ``members``).
+def lazy_greedy_ranges(first, last, members, n, limit):
+    """Greedy set cover of n points by candidate c's points ``members[first[c]:last[c]]``.
 
     Lazy evaluation: gains only shrink, so a popped candidate whose recomputed gain still
     beats the next one is taken. Returns (chosen (limit,) padded with -1, count); count is
     limit + 1 when more sets are needed or some point is in no set.
     """
     covered = np.zeros(n, dtype=np.bool_)
-    k = start.shape[0] - 1
-    heap = [(-(start[c + 1] - start[c]), c) for c in range(k)]
+    k = first.shape[0]
+    heap = [(-(last[c] - first[c]), c) for c in range(k)]
     heapq.heapify(heap)
     chosen = np.full(limit, -1, dtype=np.int64)
     count = 0
@@ -35,7 +35,7 @@ def lazy_greedy_cover(start, members, n, limit):
         item = heapq.heappop(heap)
         c = item[1]
         gain = 0
-        for t in range(start[c], start[c + 1]):
+        for t in range(first[c], last[c]):
             if not covered[members[t]]:
                 gain += 1
         if gain == 0:
@@ -47,13 +47,60 @@ def lazy_greedy_cover(start, members, n, limit):
             return chosen, limit + 1
         chosen[count] = c
         count += 1
-        for t in range(start[c], start[c + 1]):
+        for t in range(first[c], last[c]):
             if not covered[members[t]]:
                 covered[members[t]] = True
                 left -= 1
     if left > 0:
         return chosen, limit + 1
     return chosen, count
+
+
+@njit(cache=True)
+def lazy_greedy_cover(start, members, n, limit):
+    """Greedy set cover of n points by candidate lists (CSR ``start`` / ``members``).
+
+    See :func:`lazy_greedy_ranges` (candidate c holds ``members[start[c]:start[c + 1]]``).
+    """
+    return lazy_greedy_ranges(start[:-1], start[1:], members, n, limit)
+
+
+@njit(cache=True)
+def member_distances(points, centers, start, members):
+    """Squared distance of every listed point to its candidate's centre (CSR lists)."""
+    d2 = np.empty(members.shape[0])
+    for c in range(start.shape[0] - 1):
+        for t in range(start[c], start[c + 1]):
+            p = members[t]
+            dx = points[p, 0] - centers[c, 0]
+            dy = points[p, 1] - centers[c, 1]
+            dz = points[p, 2] - centers[c, 2]
+            d2[t] = dx * dx + dy * dy + dz * dz
+    return d2
+
+
+@njit(cache=True)
+def filter_members(start, members, d2, radii):
+    """CSR lists of the listed points within radii[c] of their centre (r <= 0: none).
+
+    A ball inside a stored bigger one holds exactly the stored points passing this test,
+    in the same order -- the lists :func:`ball_members` would return, without walking the
+    grid again.
+    """
+    k = start.shape[0] - 1
+    out_start = np.zeros(k + 1, dtype=np.int64)
+    out = np.empty(members.shape[0], dtype=np.int64)
+    count = 0
+    for c in range(k):
+        r = radii[c]
+        if r > 0.0:
+            r2 = r * r
+            for t in range(start[c], start[c + 1]):
+                if d2[t] <= r2:
+                    out[count] = members[t]
+                    count += 1
+        out_start[c + 1] = count
+    return out_start, out[:count]
 
 
 @njit(cache=True)
@@ -190,14 +237,28 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     o = ctx.options
     steps = o.bisect_steps if steps < 0 else steps
     pts = ctx.points[point_ids]
-    cells = point_cells(pts)
-    radii = np.empty(cand.centers.shape[0])
     n = pts.shape[0]
+    # about one cell per ball radius: few points (a sphere being split) get coarse cells,
+    # so a big ball does not walk thousands of empty ones
+    cells = point_cells(pts, int(np.clip(0.8 * np.cbrt(n), 6, 48)))
+    cells_points = np.ascontiguousarray(pts)
+    radii = np.empty(cand.centers.shape[0])
+
+    stored = []   # memberships at the smallest feasible budget so far, with distances
 
     def attempt(budget):
         radius_for_budget(cand.table_r, cand.table_e, budget, radii)
-        start, members = _memberships(cells, cand.centers, radii)
+        if stored and budget <= stored[0][0]:
+            # every ball is inside the stored one: filter its points, no new ball query
+            _, big_start, big_members, d2, outer = stored[0]
+            start, members = filter_members(big_start, big_members, d2,
+                                            np.minimum(radii, outer))
+        else:
+            start, members = _memberships(cells, cand.centers, radii)
         chosen, count = lazy_greedy_cover(start, members, n, limit)
+        if count <= limit and not (stored and budget <= stored[0][0]):
+            d2 = member_distances(cells_points, cand.centers, start, members)
+            stored[:] = [(budget, start, members, d2, radii.copy())]
         return chosen, count, start, members
 
     budget = start_budget if start_budget > 0.0 else 2e-3 * ctx.extent
@@ -232,7 +293,7 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
         else:
             lo = budget
     ids, r, budget = best
-    _, _, start, members = attempt(budget / o.error_reduction)
+    _, _, _, members = attempt(budget / o.error_reduction)
     reached = np.zeros(n, dtype=bool)
     reached[members] = True
     return CoverResult(cand.centers[ids].copy(), r[ids].copy(), budget,
