@@ -27,18 +27,21 @@ lint = [
     'pydocstyle',
 ]
 
+# Closing large holes of open meshes (MeshFix); `dftc bench repair` measures it against
+# our fan patch and trimesh's hole filling (which needs networkx).
+repair = ['pymeshfix']
 test = [
     'pytest',
     'python-fcl',  # independent contact oracle, used only in tests and benchmarks
     'hypothesis',  # property-based fuzzing of the message parsers and the scene loader
     'colcon-common-extensions',
     'colcon-ros',
-] + lint
+] + lint + repair
 
 # Peer simulators measured side by side in `dftc bench` (`dftc bench fem` section 4).
 peers = ['pybullet', 'mujoco']
 # Benchmarks: the peers, the contact oracle and a sampling profiler for the step profiles.
-bench = ['python-fcl', 'py-spy'] + peers
+bench = ['python-fcl', 'py-spy', 'networkx'] + peers + repair
 
 setup(
     name=package_name,
@@ -66,6 +69,7 @@ setup(
         'test': test,
         'lint': lint,
         'bench': bench,
+        'repair': repair,
         'peers': peers,
     },
     zip_safe=False,

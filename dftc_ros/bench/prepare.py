@@ -2,11 +2,13 @@
 
 For the shared models (bunny / dragon at 1500 and 5000 faces, when the folder is there) and
 every procedural shape: seconds to load the dense mesh, build the coarse model and build the
-sphere tree (default settings, no cache), the once-per-process kernel compile or cache load
-(measured before the first build, so it is not inside any stage), the leaf level's worst and
-mean fit error in toolkit units (model scaled to largest extent 2000, 42 samples per sphere)
-and the fraction of the surface the leaves leave uncovered. Printed beside the target (tree
-in <= 10 s) and, for the shared models, the toolkit's own leaf errors from ``NAME.sph``.
+sphere tree (default settings, no cache; wall seconds in the file, CPU seconds printed beside
+them), the once-per-process kernel compile or cache load (measured before the first build, so
+it is not inside any stage), the leaf level's worst and mean fit error in toolkit units
+(model scaled to largest extent 2000, 42 samples per sphere) and the fraction of the surface
+the leaves leave uncovered (the upper levels are printed too). Printed beside the target (tree
+in <= 10 s of CPU) and, for the shared models, the toolkit's own errors from ``NAME.sph`` (every
+level, same evaluation).
 
 Writes ``prepare.csv`` with exactly the columns ``mesh, faces, dense_s, coarse_s, tree_s,
 compile_s, leaf_worst, leaf_mean, uncovered``.
@@ -40,14 +42,9 @@ def add_arguments(parser) -> None:
 
 def _warm_up() -> float:
     """Compile or load every preparation kernel once; return the seconds it took."""
-    from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseParams
-    from dftc_ros.core.mesh.mesh_io import load_shape
-    from dftc_ros.core.spheretree.standalone import warm_up
+    from dftc_ros.core.prepare import warm_up_kernels
 
-    start = time.perf_counter()
-    build_coarse_model(load_shape('sphere'), CoarseParams(target_faces=60))
-    warm_up('medial')
-    return time.perf_counter() - start
+    return warm_up_kernels('coarse') + warm_up_kernels('tree')
 
 
 def _inputs(args):
@@ -68,7 +65,7 @@ def _inputs(args):
     return items
 
 
-def _toolkit_leaf(dense, sph_path):
+def _toolkit_levels(dense, sph_path):
     from dftc_ros.core.spheretree.fit_error import evaluate_levels
     from dftc_ros.core.spheretree.sph_format import read_sph, sph_to_tree
 
@@ -76,7 +73,7 @@ def _toolkit_leaf(dense, sph_path):
         return None
     tree = sph_to_tree(read_sph(sph_path))
     return evaluate_levels(dense.vertices, dense.faces, tree.rest_centers, tree.rest_radii,
-                           tree.level_offsets, volume_cells=4)[-1]
+                           tree.level_offsets, volume_cells=4)
 
 
 def run(args) -> int:
@@ -105,24 +102,37 @@ def run(args) -> int:
         coarse = build_coarse_model(dense, coarse_params)
         coarse_s = time.perf_counter() - start
         start = time.perf_counter()
+        cpu = time.process_time()
         tree, _ = build_sphere_tree_with_info(dense.vertices, dense.faces, coarse.vertices,
                                               params, source=name)
         tree_s = time.perf_counter() - start
-        leaf = fit_report(dense, tree, params.budgets())[-1]
+        tree_cpu_s = time.process_time() - cpu
+        fits = fit_report(dense, tree, params.budgets())
+        leaf = fits[-1]
         rows.append({'mesh': name, 'faces': int(dense.faces.shape[0]), 'dense_s': dense_s,
                      'coarse_s': coarse_s, 'tree_s': tree_s, 'compile_s': compile_s,
                      'leaf_worst': leaf.worst, 'leaf_mean': leaf.mean,
                      'uncovered': leaf.uncovered})
         line = (f'{name:16s} {dense.faces.shape[0]:6d} faces: dense {dense_s:6.2f} s, coarse '
-                f'{coarse_s:6.2f} s, tree {tree_s:6.2f} s ({tree_s / TARGET_TREE_S:.2f}x the '
-                f'{TARGET_TREE_S:g} s target); leaves {leaf.spheres}: worst {leaf.worst:.1f}, '
-                f'mean {leaf.mean:.2f}, uncovered {100 * leaf.uncovered:.4f} %')
-        toolkit = _toolkit_leaf(dense, sph_path)
+                f'{coarse_s:6.2f} s, tree {tree_s:6.2f} s ({tree_cpu_s:.2f} s CPU: '
+                f'{tree_cpu_s / TARGET_TREE_S:.2f}x the {TARGET_TREE_S:g} s target); leaves '
+                f'{leaf.spheres}: worst {leaf.worst:.1f}, mean {leaf.mean:.2f}, uncovered '
+                f'{100 * leaf.uncovered:.4f} %')
+        toolkit = _toolkit_levels(dense, sph_path)
         if toolkit is not None:
-            line += (f'; toolkit ({toolkit["spheres"]} leaves) worst '
-                     f'{toolkit["worst_error"]:.1f} ({leaf.worst / toolkit["worst_error"]:.2f}x)'
-                     f', mean {toolkit["mean_error"]:.2f}')
+            line += (f'; toolkit ({toolkit[-1]["spheres"]} leaves) worst '
+                     f'{toolkit[-1]["worst_error"]:.1f} '
+                     f'({leaf.worst / toolkit[-1]["worst_error"]:.2f}x), mean '
+                     f'{toolkit[-1]["mean_error"]:.2f}')
         print(line, flush=True)
+        for fit in fits[1:-1]:
+            text = (f'    level {fit.level}: {fit.spheres} spheres, worst {fit.worst:.1f}, mean '
+                    f'{fit.mean:.2f}, uncovered {100 * fit.uncovered:.4f} %')
+            if toolkit is not None and fit.level < len(toolkit):
+                row = toolkit[fit.level]
+                text += (f'; toolkit {row["spheres"]} spheres, worst {row["worst_error"]:.1f}, '
+                         f'mean {row["mean_error"]:.2f}')
+            print(text, flush=True)
     with open(out / 'prepare.csv', 'w', newline='') as handle:
         writer = csv.DictWriter(handle, fieldnames=COLUMNS)
         writer.writeheader()

@@ -6,10 +6,14 @@ decides, before :func:`mesh_io.validate_surface` runs:
 - *small holes* (each boundary loop shorter than :data:`HOLE_PERIMETER` x the largest
   extent) are closed by a fan of triangles around the loop's centroid, wound to match the
   faces around it. A fan is exact for a planar convex hole and a small cap otherwise; the
-  repair is listed in the mesh's repairs with the holes' count and size. Larger holes are
-  refused with a message saying how to close them; the inside of such a surface is still
-  well defined by generalized winding numbers (:mod:`dftc_ros.core.mesh.winding`), which is
-  what a lattice coarse model needs.
+  repair is listed in the mesh's repairs with the holes' count and size.
+- *larger holes* (an open base of a scan, a cut) are closed by MeshFix (``pymeshfix``, the
+  optional ``repair`` extra; chosen by measurement against trimesh's hole filling and our fan,
+  see ``dftc bench repair``) on a one-shell surface, and listed in the repairs. Without that
+  library, or on several open shells, they are refused with a message saying how to close
+  them. (The inside of an open surface is still defined by generalized winding numbers,
+  :mod:`dftc_ros.core.mesh.winding`, but the sphere-tree builder needs a closed surface's
+  signed distance, so open surfaces are closed rather than used open.)
 - *several closed shells* are kept together for a sphere tree (``dftc tree``) when no shell
   lies partly inside another (then the signed distance the builder needs is the distance to
   the nearest shell). Overlapping shells are refused with what to do (union them in a mesh
@@ -19,6 +23,9 @@ Nothing here is used for a mesh that is already closed and single: those take th
 path of :mod:`mesh_io` unchanged.
 """
 
+import contextlib
+import os
+import sys
 from typing import List, Tuple
 
 from dftc_ros.core.errors import MeshError
@@ -65,13 +72,21 @@ def fill_small_holes(vertices: np.ndarray, faces: np.ndarray, source: str,
 
     Returns vertices (a centroid appended per loop of more than three edges), faces and a
     repair note ('' when the surface had no holes or its boundary is not a set of simple
-    loops -- then validation refuses it). Raises MeshError naming the source, the largest
-    hole and the fix when a hole is too large.
+    loops -- then validation refuses it). When a hole is too large for a fan, the optional
+    MeshFix library (:func:`meshfix_close`) closes every hole of a one-shell surface; without
+    it (or on several shells) a MeshError names the source, the largest hole and the fix.
     """
     try:
         loops = boundary_loops(faces)
-    except ValueError:   # not simple loops: validation names the defect (non-manifold, ...)
-        return vertices, faces, ''
+    except ValueError:   # not simple loops (holes meeting at a vertex, non-manifold edges)
+        if meshfix_available() and _manifold_edges(faces) \
+                and len(_shells(faces, vertices.shape[0])) == 1:
+            new_vertices, new_faces = meshfix_close(vertices, faces)
+            if new_faces.shape[0] >= 4 and not has_boundary(new_faces):
+                return new_vertices, new_faces, (
+                    f'closed the holes of this file (boundary loops meeting at vertices) with '
+                    f'MeshFix: {faces.shape[0]} -> {new_faces.shape[0]} triangles')
+        return vertices, faces, ''   # validation names the defect
     if not loops:
         return vertices, faces, ''
     extent = float(np.ptp(vertices, axis=0).max())
@@ -79,12 +94,8 @@ def fill_small_holes(vertices: np.ndarray, faces: np.ndarray, source: str,
                                        axis=1).sum()) for lp in loops]
     worst = int(np.argmax(perimeters))
     if perimeters[worst] > limit * extent:
-        raise MeshError(source, f'open surface: {len(loops)} holes, the largest with a '
-                        f'perimeter of {perimeters[worst]:.4g} ({perimeters[worst] / extent:.0%}'
-                        f' of the largest extent; holes up to {limit:.0%} are closed '
-                        'automatically)', 'the defect is in this file: close the hole in a '
-                        'mesh editor (MeshLab: Filters > Remeshing > Close Holes) or export '
-                        'the model as a closed solid')
+        return _close_with_meshfix(vertices, faces, source, loops, perimeters[worst] / extent,
+                                   limit)
     new_vertices = [vertices]
     new_faces = [faces]
     count = vertices.shape[0]
@@ -103,6 +114,84 @@ def fill_small_holes(vertices: np.ndarray, faces: np.ndarray, source: str,
             'fan patches')
     return (np.concatenate(new_vertices), np.ascontiguousarray(np.concatenate(new_faces)),
             note)
+
+
+def meshfix_available() -> bool:
+    """Tell whether the optional MeshFix binding (``pip install dftc_ros[repair]``) imports."""
+    try:
+        import pymeshfix  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def meshfix_close(vertices: np.ndarray, faces: np.ndarray):
+    """Close every hole of one open shell with MeshFix (pymeshfix); return vertices, faces.
+
+    MeshFix (Attene 2010) fills each boundary loop with a patch that is refined and faired to
+    the surrounding surface and removes self-intersections it meets. Only the largest
+    connected component is kept (the callers pass one shell).
+    """
+    import pymeshfix
+
+    with _quiet_stdout():   # the library prints progress lines on the C stdout
+        v, f = pymeshfix.clean_from_arrays(np.ascontiguousarray(vertices, dtype=np.float64),
+                                           np.ascontiguousarray(faces, dtype=np.int32))
+    return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send file descriptor 1 to the null device for the duration (restored after)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
+
+
+def _close_with_meshfix(vertices, faces, source, loops, worst, limit):
+    """Large holes: MeshFix when installed, else a refusal saying how to close them."""
+    what = (f'open surface: {len(loops)} holes, the largest with a perimeter of '
+            f'{worst:.0%} of the largest extent (holes up to {limit:.0%} are closed by a fan '
+            'patch)')
+    if not meshfix_available():
+        raise MeshError(source, what, 'the defect is in this file: install the optional '
+                        'repair library (pip install "dftc_ros[repair]", MeshFix) so dftc_ros '
+                        'closes it, close the hole in a mesh editor (MeshLab: Filters > '
+                        'Remeshing > Close Holes) or export the model as a closed solid')
+    if len(_shells(faces, vertices.shape[0])) > 1:
+        raise MeshError(source, what + ' in a file of several shells',
+                        'the defect is in this file: close the holes in a mesh editor (MeshLab:'
+                        ' Filters > Remeshing > Close Holes) or give each shell its own file')
+    new_vertices, new_faces = meshfix_close(vertices, faces)
+    if new_faces.shape[0] < 4 or has_boundary(new_faces):
+        raise MeshError(source, what + '; MeshFix could not close it',
+                        'the defect is in this file: close the hole in a mesh editor (MeshLab:'
+                        ' Filters > Remeshing > Close Holes) or export a closed solid')
+    note = (f'closed {len(loops)} holes of this file (largest perimeter {worst:.1%} of the '
+            f'extent) with MeshFix: {faces.shape[0]} -> {new_faces.shape[0]} triangles, '
+            'patches faired to the surface around them; check the patched region')
+    return new_vertices, new_faces, note
+
+
+def _manifold_edges(faces: np.ndarray) -> bool:
+    """Tell whether no edge is used by more than two triangles."""
+    undirected = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    return bool(np.all(counts <= 2))
+
+
+def has_boundary(faces: np.ndarray) -> bool:
+    """Tell whether the surface has any boundary edge (an edge used by one triangle)."""
+    undirected = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    return bool(np.any(counts == 1))
 
 
 def _shells(faces: np.ndarray, vertex_count: int) -> List[np.ndarray]:

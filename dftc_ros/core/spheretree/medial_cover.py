@@ -26,8 +26,8 @@ def lazy_greedy_ranges(first, last, members, n, limit):
     """
     covered = np.zeros(n, dtype=np.bool_)
     k = first.shape[0]
-    heap = [(-(last[c] - first[c]), c) for c in range(k)]
-    heapq.heapify(heap)
+    heap = [(-(last[c] - first[c]), c) for c in range(k) if last[c] > first[c]]
+    heapq.heapify(heap)   # (empty sets could never be picked: they are left out)
     chosen = np.full(limit, -1, dtype=np.int64)
     count = 0
     left = n

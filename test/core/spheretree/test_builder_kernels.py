@@ -74,8 +74,10 @@ def test_greedy_cover_is_an_exact_greedy_and_ranges_match_lists():
     _replay_is_greedy(_ball_sets(points, centers, radii), 800, chosen, count)
     same = lazy_greedy_ranges(start[:-1].copy(), start[1:].copy(), members, 800, 800)
     np.testing.assert_array_equal(same[0], chosen)
-    # too small a limit is reported as limit + 1
+    # too small a limit is reported as limit + 1, and so are points in no set
     assert lazy_greedy_cover(start, members, 800, 5)[1] == 6
+    empty = np.zeros(4, dtype=np.int64)
+    assert lazy_greedy_cover(empty, np.zeros(0, dtype=np.int64), 5, 3)[1] == 4
 
 
 @pytest.fixture(scope='module')
