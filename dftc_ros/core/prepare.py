@@ -108,6 +108,10 @@ class PreparedObject:
     stages: Dict[str, StageResult] = field(default_factory=dict)
     kernels_s: float = 0.0
 
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
 
 _WARM = set()
 
@@ -132,10 +136,6 @@ def warm_up_kernels(stage: str, method: str = 'medial') -> float:
         warm_up(method)
     _WARM.add((stage, method))
     return time.perf_counter() - start
-
-    @property
-    def name(self) -> str:
-        return self.spec.name
 
 
 def _cached(cache: PreparedCache, stage: str, key: str, build: Callable[[], Dict],

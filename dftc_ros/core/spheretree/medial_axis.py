@@ -22,6 +22,11 @@ class MedialOptions(NamedTuple):
     """Knobs of the medial builder (documented on :class:`build.TreeParams`).
 
     table_cap: leaf error tables stop at this error (fraction of the extent; inf = never).
+    upper_table_cap: the same for the upper levels' tables (radii up to the extent). The
+    first column past the cap is still evaluated, so every budget below the cap maps to
+    the same radius as with a full table; only spheres protruding by more than half the
+    extent (far outside the distance grids, each sample an exact query) are skipped. A
+    budget past the cap that no capped table can meet falls back to full tables.
     Measured on bunny/dragon (CPU, doc/meshes.md): 20 columns, cap 0.1, 5 bisection steps,
     1500 upper-level candidates with 12000 surface / 3000 medial samples and 2 adaptive
     rounds cost about 30 % less than these defaults and keep the leaf worst error below the
@@ -35,6 +40,7 @@ class MedialOptions(NamedTuple):
     error_reduction: float = 2.0
     table_columns: int = 28
     table_cap: float = np.inf
+    upper_table_cap: float = 0.5
     bisect_steps: int = 7
     level_points: int = 6000
     level_candidates: int = 2500
@@ -218,11 +224,11 @@ def make_candidates(ctx: Context, centers: np.ndarray, medial: np.ndarray,
     Radii run from the medial radius + a quarter of the cover spacing to the medial radius +
     ``reach`` x the extent (small for the leaf levels, large for the top levels). Errors
     beyond ``cap`` x the extent are not evaluated (default: options.table_cap for the leaf
-    tables, none for reach >= 1).
+    tables, options.upper_table_cap for reach >= 1).
     """
     o = ctx.options
     if cap < 0.0:
-        cap = o.table_cap if reach < 1.0 else np.inf
+        cap = o.table_cap if reach < 1.0 else o.upper_table_cap
     centers = np.ascontiguousarray(centers, dtype=np.float64).reshape(-1, 3)
     medial = np.ascontiguousarray(medial, dtype=np.float64).reshape(-1)
     r, e = error_table(ctx.q, ctx.g, ctx.coarse_dirs, centers, medial, 0.25 * ctx.spacing,

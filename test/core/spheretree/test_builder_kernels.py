@@ -221,3 +221,25 @@ def test_growth_matrix_and_hull_members_match_numpy():
     plane = points.copy()
     plane[:40, 2] = 0.0
     np.testing.assert_array_equal(hull_members(plane, flat_set), flat_set)
+
+
+def test_capped_error_tables_give_the_same_radius_below_the_cap(blob):
+    from dftc_ros.core.spheretree.medial_axis import error_table, radius_for_budget
+
+    dense, q = blob
+    extent = float(np.ptp(dense.vertices, axis=0).max())
+    g = make_distance_grid(dense.vertices, 40)
+    samples, _ = sample_surface(dense.vertices, dense.faces, 800, 0, seed=7)
+    centres, medial = inner_poles(q, samples)
+    dirs = sphere_directions(1)
+    cap = 0.3 * extent
+    full_r, full_e = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, np.inf)
+    cut_r, cut_e = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, cap)
+    assert np.isinf(cut_e).any() and np.isfinite(full_e).all()
+    finite = np.isfinite(cut_e)
+    np.testing.assert_array_equal(cut_e[finite], full_e[finite])
+    a, b = np.empty(centres.shape[0]), np.empty(centres.shape[0])
+    for budget in np.linspace(0.001, 0.999, 25) * cap:
+        radius_for_budget(full_r, full_e, budget, a)
+        radius_for_budget(cut_r, cut_e, budget, b)
+        np.testing.assert_array_equal(a, b)
