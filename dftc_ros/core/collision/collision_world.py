@@ -164,8 +164,10 @@ class CollisionWorld:
         # seconds the response needs per unit of (1 + rows / RESPONSE_ROWS): p90 of the last
         # 32 responses, at most 200 us (one preempted response cannot inflate it)
         self.response_reserve = RobustReserve(initial=1e-5, cap=2e-4)
-        # seconds to build the answer after the response: p90 of the last 32, at most 50 us
-        self.answer_reserve = RobustReserve(initial=5e-6, cap=5e-5)
+        # seconds to build the answer after the response: 1.5 x the p90 of the last 32, at
+        # most 300 us (a 64-object crowd's answer takes ~100 us on a loaded machine: a 50 us
+        # cap made a third of its 1 ms queries late)
+        self.answer_reserve = RobustReserve(initial=2e-5, cap=3e-4, factor=1.5)
         if self.trees is not None:
             self._fused = FusedQuery(self.traverser, self.broad_phase, self._packed,
                                      self._stiffness, self._damping, self._weights,

@@ -76,8 +76,6 @@ class FusedQuery:
         self.depth_radii = trees.radii if depth_radii is None else depth_radii
         vertices = trees.vertex_count
         self.allowed_count = max(int(np.count_nonzero(broad_phase.allowed)) // 2, 1)
-        if broad_phase._out.shape[0] < self.allowed_count:
-            broad_phase._out = np.zeros((self.allowed_count, 2), dtype=np.int32)
         if traverser._queue.shape[0] < self.allowed_count:   # room for every root pair
             size = self.allowed_count
             traverser._queue = np.zeros((size, 3), dtype=np.int32)
@@ -132,6 +130,8 @@ class FusedQuery:
         response leaves for the answer.
         """
         t = self.traverser
+        t.fresh_lists()
+        self._ensure_rows()
         trees = self.trees
         packed_trees = trees.packed
         seconds = budget.kind == 'seconds'
@@ -148,13 +148,14 @@ class FusedQuery:
         net_force = np.empty((objects, 3))
         net_torque = np.empty((objects, 3))
         centers_of_mass = np.empty((objects, 3))
+        candidates = np.empty((self.allowed_count, 2), dtype=np.int32)
         pair_force = np.empty((self.allowed_count, 3))
         pair_max_depth = np.empty(self.allowed_count)
         stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
         chunks = 0
         reason = 'complete'
         while True:
-            self._call(stages, positions, velocities, pair_pushed, pair_level, timed,
+            self._call(stages, positions, velocities, candidates, pair_pushed, pair_level, timed,
                        max_tests, reserve_fixed, reserve_row, clock_id if timed else
                        NO_KERNEL_CLOCK, end, read_cost, forces, in_contact, net_force,
                        net_torque, centers_of_mass, pair_force, pair_max_depth,
@@ -186,7 +187,7 @@ class FusedQuery:
         status = int(self.result[RESULT_STATUS])
         if reason == 'complete':
             reason = _REASONS.get(status, 'complete')
-        pairs = self.broad_phase._out[:found].copy()
+        pairs = candidates[:found]
         traversal, _ = t.hand_over(pairs, pair_pushed[:found], pair_level[:found], reason,
                                    chunks, 'kernel' if timed else
                                    ('driver' if seconds else ''),
@@ -210,7 +211,8 @@ class FusedQuery:
                            self.used_centers[:spheres].copy(),
                            self.used_radii[:spheres].copy(), int(self.result[RESULT_LEVEL]))
 
-    def _call(self, stages, positions, velocities, pair_pushed, pair_level, timed, max_tests,
+    def _call(self, stages, positions, velocities, candidates, pair_pushed, pair_level, timed,
+              max_tests,
               reserve_fixed, reserve_row, clock_id, end, read_cost, forces, in_contact,
               net_force, net_torque, centers_of_mass, pair_force, pair_max_depth,
               answer_reserve) -> None:
@@ -223,7 +225,7 @@ class FusedQuery:
             trees.centers, trees.radii, p.first_child, p.child_count, p.level, p.owner,
             p.sphere_offsets, p.assoc_start, p.assoc_vertices, self.weights,
             p.vertex_offsets, p.vertex_owner, p.leaf_order, p.leaf_start, p.leaf_stop,
-            b.margin, b.allowed, b._lower, b._upper, b._order, b._out,
+            b.margin, b.allowed, b._lower, b._upper, b._order, candidates,
             t._queue, t._second_descends, t._collisions, t._counters, pair_pushed, pair_level,
             t._max_children, t.order == 'depth_first', timed, max_tests, reserve_fixed,
             reserve_row, t.check_every, self.timer, clock_id, end, read_cost,

@@ -17,21 +17,24 @@ class RobustReserve:
     """Quantile over the last ``window`` samples (seconds per unit of work), capped.
 
     initial: value before any sample; cap: largest value ever returned; quantile in (0, 1];
-    window: samples kept (>= 1). ``value`` is recomputed every ``refresh`` samples.
+    window: samples kept (>= 1); factor >= 1: the quantile is multiplied by it (a margin for
+    work whose overrun makes the deadline late: with the p90 alone one run in ten overruns).
+    ``value`` is recomputed every ``refresh`` samples.
     """
 
     def __init__(self, initial: float, cap: float, quantile: float = 0.9, window: int = 32,
-                 refresh: int = 4):
+                 refresh: int = 4, factor: float = 1.0):
         if not (0.0 <= initial <= cap) or not 0.0 < quantile <= 1.0 or window < 1 \
-                or refresh < 1:
+                or refresh < 1 or not factor >= 1.0:
             raise DftcError(f'RobustReserve: need 0 <= initial <= cap, 0 < quantile <= 1, '
-                            f'window, refresh >= 1; got {initial!r}, {cap!r}, {quantile!r}, '
-                            f'{window!r}, {refresh!r}')
+                            f'window, refresh >= 1, factor >= 1; got {initial!r}, {cap!r}, '
+                            f'{quantile!r}, {window!r}, {refresh!r}, {factor!r}')
         self.initial = float(initial)
         self.cap = float(cap)
         self.quantile = float(quantile)
         self.window = int(window)
         self.refresh = int(refresh)
+        self.factor = float(factor)
         self.value = self.initial
         self._samples: List[float] = []
         self._next = 0
@@ -51,7 +54,7 @@ class RobustReserve:
             self._since = 0
             ordered = sorted(self._samples)
             value = ordered[min(len(ordered) - 1, int(self.quantile * len(ordered)))]
-            self.value = min(value, self.cap)
+            self.value = min(value * self.factor, self.cap)
 
     def reset(self) -> None:
         """Forget every sample (back to ``initial``)."""

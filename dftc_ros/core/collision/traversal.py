@@ -272,6 +272,7 @@ class Traverser:
         self._pair_pushed = np.zeros(0, dtype=np.int64)
         self._pair_level = np.zeros(0, dtype=INDEX_DTYPE)
         self._checked_pairs = None
+        self._handed_over = False
 
     @property
     def tests_done(self) -> int:
@@ -347,8 +348,17 @@ class Traverser:
             self._checked_pairs = (pairs, pairs.tobytes(), checked)
         return checked
 
+    def fresh_lists(self) -> None:
+        """Replace the lists the last result kept by new ones of the same capacity."""
+        if self._handed_over:
+            self._collisions = np.empty_like(self._collisions)
+            self._queue = np.empty_like(self._queue)
+            self._second_descends = np.empty_like(self._second_descends)
+            self._handed_over = False
+
     def _start(self, pairs: np.ndarray) -> None:
         """Take a free queue big enough and queue the root pairs of ``pairs``."""
+        self.fresh_lists()
         count = pairs.shape[0]
         if count > self._queue.shape[0]:
             if count > self.max_queue:
@@ -426,7 +436,9 @@ class Traverser:
 
         Returns (TraversalResult, the reading of ``clock`` its elapsed time ends at).
 
-        The lists are handed over as they are (no copy: PAIRLIST can hold 10^5 rows).
+        The lists are handed over as they are (no copy: PAIRLIST can hold 10^5 rows); the
+        next run takes fresh ones (:meth:`fresh_lists`) before it starts, so the time after
+        a deadline's traversal does not pay for them.
         pairs, pair_pushed, pair_level: the run's (P, ...) arrays; reason: why it ended
         ('complete' whenever PAIRLIST is empty); start: the reading of ``clock`` the
         elapsed time counts from; deadline: seconds or None.
@@ -438,9 +450,7 @@ class Traverser:
         collisions = self._collisions[:found]
         pending = self._queue[head:tail]
         queue_capacity = int(self._queue.shape[0])
-        self._collisions = np.empty_like(self._collisions)
-        self._queue = np.empty_like(self._queue)
-        self._second_descends = np.empty_like(self._second_descends)
+        self._handed_over = True   # fresh lists at the start of the next run, not now
         if tail == head:
             reason = 'complete'
         end = clock()

@@ -1,0 +1,150 @@
+"""The one-call query equals the same pipeline run kernel by kernel, and its pieces hold."""
+
+from dftc_ros.core.collision.broadphase import candidate_pairs, sort_pairs
+from dftc_ros.core.collision.fused_query import FusedQuery
+from dftc_ros.core.collision.reserve import RobustReserve
+from dftc_ros.core.collision.response import penalty_response
+from dftc_ros.core.collision.traversal import Budget, Traverser
+from dftc_ros.core.prepare import PreparedCache
+from dftc_ros.core.scene import scene_from_mapping
+from dftc_ros.core.spheretree.update import bind_heuristic, update_heuristic_kernel
+from dftc_ros.core.world import CollisionWorld, prepare_scene
+import numpy as np
+import pytest
+from reference.naive_spheretree import heuristic_update
+
+
+def blob(name, x, y, seed):
+    return {'name': name, 'kind': 'deformable',
+            'shape': {'type': 'blob', 'radius': 0.03, 'noise': 0.2, 'seed': seed,
+                      'subdivisions': 3},
+            'pose': {'position': [x, y, 0.0]}, 'velocity': {'linear': [0.0, 0.0, 0.0]},
+            'material': {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
+                         'damping_psi': 2.0},
+            'coarse': {'target_faces': 120},
+            'sphere_tree': {'method': 'kmeans', 'branching': 8, 'depth': 2,
+                            'surface_samples': 2000}}
+
+
+@pytest.fixture(scope='module')
+def crowd(tmp_path_factory):
+    """Four blobs on a square, close enough that neighbours press into each other."""
+    scene = scene_from_mapping({
+        'name': 'four', 'time_step': 1e-3, 'gravity': [0, 0, 0],
+        'contact': {'stiffness': 400.0, 'damping': 1.0},
+        'collision': {'budget_mode': 'tests', 'test_budget': 100000, 'pairs': 'all'},
+        'objects': [blob(f'b{k}', 0.05 * (k % 2), 0.05 * (k // 2), k + 1) for k in range(4)]})
+    prepared = prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('cache')))
+    rng = np.random.default_rng(5)
+    positions = [p.coarse.vertices + spec.pose.position
+                 + rng.normal(scale=1e-3, size=p.coarse.vertices.shape)
+                 for p, spec in zip(prepared, scene.objects)]
+    velocities = [rng.normal(scale=0.05, size=x.shape) for x in positions]
+    return scene, prepared, positions, velocities
+
+
+def step_by_step(world, positions, velocities, budget):
+    """Run the query as separate calls: per-object update, broad phase, traversal, response."""
+    trees = world.trees
+    for obj, prep in enumerate(world.prepared):
+        binding = bind_heuristic(prep.tree, prep.coarse.vertices)
+        update_heuristic_kernel(binding, positions[obj], trees.centers_of(obj),
+                                trees.radii_of(obj))
+    pairs = candidate_pairs(trees, world._allowed, 'aabb')
+    traversal = Traverser(trees).run(pairs, budget)
+    first, second = traversal.pairs[:, 0], traversal.pairs[:, 1]
+    return penalty_response(trees, traversal, np.concatenate(positions),
+                            world._stiffness[first, second], world._damping[first, second],
+                            np.concatenate(velocities), association_weights=world._weights,
+                            contact_limits=world._limits)
+
+
+@pytest.mark.parametrize('budget', [Budget.exhaustive(), Budget.tests(40), Budget.tests(0)])
+def test_one_call_equals_the_kernel_by_kernel_pipeline(crowd, budget):
+    scene, prepared, positions, velocities = crowd
+    world = CollisionWorld(scene, prepared)
+    answer = world.answer(positions, velocities, budget)
+    reference = step_by_step(CollisionWorld(scene, prepared), positions, velocities, budget)
+    assert answer.contact_count > 0
+    np.testing.assert_array_equal(answer.traversal.pairs, reference.traversal.pairs)
+    np.testing.assert_array_equal(answer.traversal.collisions, reference.traversal.collisions)
+    np.testing.assert_array_equal(answer.traversal.pending, reference.traversal.pending)
+    np.testing.assert_array_equal(answer.response.contacts, reference.contacts)
+    np.testing.assert_allclose(answer.response.vertex_forces, reference.vertex_forces,
+                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(answer.response.net_torque, reference.net_torque, rtol=1e-12,
+                               atol=1e-15)
+    for obj in range(4):
+        np.testing.assert_array_equal(answer.objects[obj].forces,
+                                      reference.forces_of(obj))
+
+
+def test_lists_that_must_grow_give_the_same_answer_and_kept_answers_survive(crowd):
+    scene, prepared, positions, velocities = crowd
+    roomy = CollisionWorld(scene, prepared)
+    tight = CollisionWorld(scene, prepared)
+    small = Traverser(tight.trees, initial_capacity=2)
+    tight.traverser = small
+    tight._fused = FusedQuery(small, tight.broad_phase, tight._packed, tight._stiffness,
+                              tight._damping, tight._weights, tight._limits)
+    first = tight.answer(positions, velocities, Budget.exhaustive())
+    kept = first.response.vertex_forces.copy(), first.traversal.collisions.copy()
+    expected = roomy.answer(positions, velocities, Budget.exhaustive())
+    np.testing.assert_array_equal(first.traversal.collisions, expected.traversal.collisions)
+    np.testing.assert_array_equal(first.response.vertex_forces,
+                                  expected.response.vertex_forces)
+    assert small._collisions.shape[0] > 2   # it grew
+    moved = [x + 0.002 for x in positions]
+    tight.answer(moved, velocities, Budget.exhaustive())
+    np.testing.assert_array_equal(first.response.vertex_forces, kept[0])
+    np.testing.assert_array_equal(first.traversal.collisions, kept[1])
+
+
+def test_non_finite_states_are_refused_naming_the_object(crowd):
+    scene, prepared, positions, velocities = crowd
+    world = CollisionWorld(scene, prepared)
+    bad = [x.copy() for x in velocities]
+    bad[2][7, 1] = np.inf
+    with pytest.raises(Exception, match='b2: coarse velocities are not finite'):
+        world.answer(positions, bad, Budget.exhaustive())
+
+
+def test_packed_update_in_the_query_equals_the_numpy_reference(crowd):
+    scene, prepared, positions, velocities = crowd
+    world = CollisionWorld(scene, prepared)
+    world.answer(positions, velocities, Budget.tests(0))
+    for obj, prep in enumerate(prepared):
+        tree = prep.tree
+        assoc = [tree.assoc_vertices[tree.assoc_start[s]:tree.assoc_start[s + 1]]
+                 for s in range(tree.sphere_count)]
+        binding = bind_heuristic(tree, prep.coarse.vertices)
+        weights = [binding.assoc_weight[tree.assoc_start[s]:tree.assoc_start[s + 1]]
+                   for s in range(tree.sphere_count)]
+        centers, radii = heuristic_update(tree.rest_centers, tree.rest_radii, assoc, weights,
+                                          prep.coarse.vertices, positions[obj])
+        np.testing.assert_allclose(world.trees.centers_of(obj), centers, rtol=1e-9,
+                                   atol=1e-12)
+        np.testing.assert_allclose(world.trees.radii_of(obj), radii, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_pair_sort_equals_lexsort(seed):
+    rng = np.random.default_rng(seed)
+    n = 40
+    pairs = {tuple(sorted(rng.choice(n, 2, replace=False))) for _ in range(300)}
+    rows = np.array(sorted(pairs, key=lambda _: rng.random()), dtype=np.int32)
+    out = rows.copy()
+    sort_pairs(out, out.shape[0], n)
+    np.testing.assert_array_equal(out, rows[np.lexsort((rows[:, 1], rows[:, 0]))])
+
+
+def test_reserve_factor_scales_the_quantile_and_keeps_the_cap():
+    reserve = RobustReserve(initial=1e-5, cap=1e-4, factor=1.5)
+    for _ in range(40):
+        reserve.add(2e-5)
+    assert reserve.value == pytest.approx(3e-5)
+    for _ in range(40):
+        reserve.add(1e-3)
+    assert reserve.value == pytest.approx(1e-4)
+    with pytest.raises(Exception, match='factor'):
+        RobustReserve(initial=1e-5, cap=1e-4, factor=0.5)
