@@ -1,4 +1,4 @@
-"""``dftc bench scale``: cost of one collision query against the number of objects.
+"""``dftc bench scale``: cost of one collision query against the number of objects and shards.
 
 Crowds of 2 to 64 soft blobs (the shipped ``crowd`` scene's blob, so one preparation serves
 every size) packed on a grid so that neighbours touch, every pair allowed: the broad phase has
@@ -7,13 +7,21 @@ Each blob is deformed a little differently for every query (a random smooth squa
 seed), and the whole query (sphere update, broad phase, traversal, response) is answered under
 a wall-clock deadline. Per crowd size: median / p99 query time, the fraction of queries that
 met the deadline, and the query floor (a query whose traversal gets no time, measured at
-warm-up). Writes ``scale.csv`` (one row per size, ``shards`` = 1: one collision world holds
-every pair) and ``scale.png`` (query cost against objects) into ``--out``.
+warm-up). Writes ``scale.csv`` (one row per size and shard count) and ``scale.png`` (query
+cost against objects) into ``--out``.
 
-A collision world can also hold a subset of the pairs (``CollisionWorld(..., pair_subset=)``),
-which is how sharded collision nodes split a crowd.
+Shards (``--shards 1,2``): with n > 1 the crowd's pairs are split the way ``n`` collision nodes
+with ``shard: [k, n]`` split them (pair i of the scene's pairs to shard i mod n) and every
+shard runs in its own process, as the nodes do: a ``CollisionWorld`` holding that shard's
+pairs (``pair_subset``), answering the same states in lockstep (all shards start a query
+together and the physics node waits for the last one). A query's time is that of its slowest
+shard; it met the deadline when every shard did. ``--shard-split blocks`` splits instead by
+object: the objects in n contiguous blocks of the scene order and a pair to the block of its
+first object, so a shard updates the trees of its own block (and of the neighbours it touches)
+rather than of every object. Only the transport between the nodes is left out.
 """
 
+import multiprocessing
 import os
 from pathlib import Path
 import time
@@ -33,6 +41,7 @@ COLUMNS = ('objects', 'pairs', 'shards', 'query_ms_p50', 'query_ms_p99',
            'deadline_met_fraction', 'floor_ms')
 SIZES = (2, 4, 8, 16, 32, 48, 64)
 SPACING = 0.056   # metres between grid neighbours: the 0.03 m blobs touch and press a little
+SPLITS = ('modulo', 'blocks')
 
 
 def add_arguments(parser) -> None:
@@ -46,6 +55,11 @@ def add_arguments(parser) -> None:
                         help='scene whose first object is copied (default: the shipped crowd)')
     parser.add_argument('--cache-dir', default=None,
                         help='prepared-object cache root (default: the usual one)')
+    parser.add_argument('--shards', default='1,2',
+                        help='comma-separated shard counts (1..4); n > 1 runs n processes')
+    parser.add_argument('--shard-split', default='modulo', choices=SPLITS,
+                        help="'modulo': pair i to shard i mod n, as the collision nodes' "
+                             "shard: [k, n] does; 'blocks': by contiguous blocks of objects")
 
 
 def crowd_scene(count: int, deadline: float, template_scene: str = 'crowd'):
@@ -75,31 +89,128 @@ def squashed(rest, center, rng) -> np.ndarray:
     return center + (rest - center) * scale
 
 
-def measure(count: int, deadline: float, queries: int, cache, template: str = 'crowd') -> dict:
+def shard_pairs(pairs, shard: int, shards: int, split: str, objects: int):
+    """Return the pairs (i < j, scene order) that shard ``shard`` of ``shards`` answers.
+
+    'modulo': pair i of ``pairs`` when i mod shards == shard (the collision node's rule);
+    'blocks': pairs whose first object lies in the shard's block of ``objects // shards``
+    consecutive objects (the last block takes the rest).
+    """
+    if split == 'modulo':
+        return [pair for i, pair in enumerate(pairs) if i % shards == shard]
+    if split == 'blocks':
+        size = max(objects // shards, 1)
+        return [pair for pair in pairs if min(pair[0] // size, shards - 1) == shard]
+    raise DftcError(f'shard split {split!r}: expected one of {SPLITS}')
+
+
+def _world_and_states(count: int, deadline: float, queries: int, cache, template: str,
+                      subset=None):
+    """Return (world warmed up, per-query positions, velocities) of the ``count`` crowd.
+
+    subset: the pairs this world answers (a shard), None: all of them.
+    """
     scene = crowd_scene(count, deadline, template)
     prepared = prepare_scene(scene, cache)
-    world = CollisionWorld(scene, prepared)
+    world = CollisionWorld(scene, prepared, pair_subset=subset)
     world.warm_up()
     rest = [p.coarse.vertices + spec.pose.position
             for p, spec in zip(prepared, scene.objects)]
     centers = [r.mean(axis=0) for r in rest]
     rng = np.random.default_rng(count)
     velocities = [np.zeros_like(r) for r in rest]
+    states = [[squashed(r, c, rng) for r, c in zip(rest, centers)]
+              for _ in range(queries + 10)]
+    return world, states, velocities
+
+
+def _time_states(world, states, velocities, deadline: float, wait=None):
+    """Answer every state under the deadline; return (total_s, candidate pairs) of the timed."""
     budget = Budget.seconds(deadline)
     times, pairs = [], []
-    for k in range(queries + 10):
-        positions = [squashed(r, c, rng) for r, c in zip(rest, centers)]
+    for k, positions in enumerate(states):
+        if wait is not None:
+            wait()
         answer = world.answer(positions, velocities, budget)
         if k >= 10:
             times.append(answer.total_s)
             pairs.append(answer.candidate_pairs.shape[0])
-    times = np.array(times)
-    return {'objects': count, 'pairs': int(np.median(pairs)), 'shards': 1,
+    return np.array(times), np.array(pairs)
+
+
+def _shard_worker(count, deadline, queries, cache_root, template, subset, barrier, results):
+    """Process body of one shard: its world, the same states, lockstep with the others."""
+    from dftc_ros.core.prepare import PreparedCache
+
+    cache = PreparedCache(cache_root) if cache_root else None
+    try:
+        world, states, velocities = _world_and_states(count, deadline, queries, cache,
+                                                      template, subset)
+        barrier.wait()
+        times, pairs = _time_states(world, states, velocities, deadline, barrier.wait)
+        results.put((times, pairs, world.query_floor_s, len(world.pairs), None))
+    except Exception as error:   # reported by the parent, which would otherwise hang
+        barrier.abort()
+        results.put((None, None, 0.0, 0, f'{type(error).__name__}: {error}'))
+
+
+def measure(count: int, deadline: float, queries: int, cache, template: str = 'crowd',
+            shards: int = 1, split: str = 'modulo') -> dict:
+    """Time ``queries`` whole queries of the ``count`` crowd answered by ``shards`` shards.
+
+    Returns the scale.csv row (and 'allowed_pairs'), or None when a shard would get no pair.
+    """
+    if shards == 1:
+        world, states, velocities = _world_and_states(count, deadline, queries, cache,
+                                                      template)
+        times, pairs = _time_states(world, states, velocities, deadline)
+        floor = world.query_floor_s
+    else:
+        measured = _measure_shards(count, deadline, queries, cache, template, shards, split)
+        if measured is None:
+            return None
+        times, pairs, floor = measured
+    return {'objects': count, 'pairs': int(np.median(pairs)), 'shards': shards,
             'query_ms_p50': float(np.percentile(times, 50) * 1e3),
             'query_ms_p99': float(np.percentile(times, 99) * 1e3),
             'deadline_met_fraction': float(np.mean(times <= deadline)),
-            'floor_ms': float(world.query_floor_s * 1e3),
+            'floor_ms': float(floor * 1e3),
             'allowed_pairs': count * (count - 1) // 2}
+
+
+def _measure_shards(count, deadline, queries, cache, template, shards, split):
+    """Run ``shards`` shard processes in lockstep; per query the slowest shard's time.
+
+    Returns (times, candidate pairs of all shards, largest floor), or None when a shard
+    would get no pair.
+    """
+    scene = crowd_scene(count, deadline, template)
+    pairs = CollisionWorld(scene, prepare_scene(scene, cache)).pairs
+    subsets = [shard_pairs(pairs, k, shards, split, count) for k in range(shards)]
+    context = multiprocessing.get_context('spawn')
+    barrier = context.Barrier(shards)
+    results = context.Queue()
+    root = str(cache.root) if cache is not None else None
+    workers = [context.Process(target=_shard_worker, args=(
+        count, deadline, queries, root, template, subset, barrier, results), daemon=True)
+        for subset in subsets if subset]
+    if len(workers) != shards:
+        return None   # a shard without pairs: no such deployment
+    for worker in workers:
+        worker.start()
+    try:
+        answers = [results.get(timeout=900) for _ in workers]
+    finally:
+        for worker in workers:
+            worker.join(timeout=30)
+            if worker.is_alive():
+                worker.terminate()
+    failed = [a[4] for a in answers if a[4] is not None]
+    if failed:
+        raise DftcError(f'shard process failed: {failed[0]}')
+    times = np.max(np.stack([a[0] for a in answers]), axis=0)
+    found = np.sum(np.stack([a[1] for a in answers]), axis=0)
+    return times, found, max(a[2] for a in answers)
 
 
 def plot(path: Path, rows, deadline: float) -> None:
@@ -107,16 +218,20 @@ def plot(path: Path, rows, deadline: float) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    objects = [r['objects'] for r in rows]
-    figure, axes = plt.subplots(figsize=(6.0, 4.0))
-    axes.plot(objects, [r['query_ms_p50'] for r in rows], 'o-', label='query p50')
-    axes.plot(objects, [r['query_ms_p99'] for r in rows], 's-', label='query p99')
-    axes.plot(objects, [r['floor_ms'] for r in rows], '^--', label='floor (no traversal)')
+    figure, axes = plt.subplots(figsize=(7.0, 4.5))
+    for shards in sorted({r['shards'] for r in rows}):
+        mine = [r for r in rows if r['shards'] == shards]
+        objects = [r['objects'] for r in mine]
+        tag = '' if shards == 1 else f', {shards} shards (slowest)'
+        axes.plot(objects, [r['query_ms_p50'] for r in mine], 'o-', label=f'query p50{tag}')
+        axes.plot(objects, [r['query_ms_p99'] for r in mine], 's-', label=f'query p99{tag}')
+        axes.plot(objects, [r['floor_ms'] for r in mine], '^--',
+                  label=f'floor (no traversal){tag}')
     axes.axhline(deadline * 1e3, color='grey', linestyle=':', label='deadline')
-    axes.set_xlabel('objects (1 shard)')
+    axes.set_xlabel('objects')
     axes.set_ylabel('whole collision query (ms)')
     axes.set_title('collision query cost against objects')
-    axes.legend()
+    axes.legend(fontsize='small')
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -132,29 +247,53 @@ def run(args) -> int:
         raise DftcError(f'--deadline {args.deadline!r}: expected seconds in [1e-5, 1]')
     if args.queries < 10:
         raise DftcError(f'--queries {args.queries}: expected at least 10')
+    try:
+        shard_counts = sorted({int(v) for v in args.shards.split(',') if v.strip()})
+    except ValueError:
+        shard_counts = []
+    if not shard_counts or min(shard_counts) < 1 or max(shard_counts) > 4:
+        raise DftcError(f'--shards {args.shards!r}: expected shard counts in 1..4')
     cache = PreparedCache(Path(args.cache_dir) / 'prepared') if args.cache_dir else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
     print(f'dftc bench scale: deadline {args.deadline * 1e3:g} ms, {args.queries} queries per '
-          f'size; load average {load:.2f} on {os.cpu_count()} cores (figures are only '
-          'comparable on a quiet machine)')
-    print(f'{"objects":>7s} {"allowed":>7s} {"pairs":>5s} {"p50 ms":>7s} {"p99 ms":>7s} '
-          f'{"met":>6s} {"floor ms":>8s} {"us/pair p50":>11s}')
+          f'size; shards {shard_counts} (split {args.shard_split}, one process each, the '
+          f'slowest counts); load average {load:.2f} on {os.cpu_count()} cores (figures are '
+          'only comparable on a quiet machine)')
+    print(f'{"objects":>7s} {"shards":>6s} {"allowed":>7s} {"pairs":>5s} {"p50 ms":>7s} '
+          f'{"p99 ms":>7s} {"met":>6s} {"floor ms":>8s} {"us/pair p50":>11s}')
     rows = []
     started = time.perf_counter()
     for count in sizes:
-        row = measure(count, args.deadline, args.queries, cache, args.template)
-        rows.append(row)
-        per_pair = row['query_ms_p50'] * 1e3 / max(row['pairs'], 1)
-        print(f'{count:7d} {row["allowed_pairs"]:7d} {row["pairs"]:5d} '
-              f'{row["query_ms_p50"]:7.3f} {row["query_ms_p99"]:7.3f} '
-              f'{row["deadline_met_fraction"]:6.3f} {row["floor_ms"]:8.3f} {per_pair:11.1f}')
-    largest = rows[-1]
-    print(f'{largest["objects"]} objects: deadline met in '
+        for shards in shard_counts:
+            row = measure(count, args.deadline, args.queries, cache, args.template, shards,
+                          args.shard_split)
+            if row is None:
+                print(f'{count:7d} {shards:6d}   skipped: a shard would get no pair')
+                continue
+            rows.append(row)
+            per_pair = row['query_ms_p50'] * 1e3 / max(row['pairs'], 1)
+            print(f'{count:7d} {shards:6d} {row["allowed_pairs"]:7d} {row["pairs"]:5d} '
+                  f'{row["query_ms_p50"]:7.3f} {row["query_ms_p99"]:7.3f} '
+                  f'{row["deadline_met_fraction"]:6.3f} {row["floor_ms"]:8.3f} '
+                  f'{per_pair:11.1f}')
+    single = [r for r in rows if r['shards'] == shard_counts[0]]
+    largest = single[-1]
+    print(f'{largest["objects"]} objects, {largest["shards"]} shard(s): deadline met in '
           f'{100 * largest["deadline_met_fraction"]:.1f} % of queries (target >= 99 % at 64 '
-          f'objects, 1 ms); floor grows from {rows[0]["floor_ms"]:.3f} to '
+          f'objects, 1 ms); floor grows from {single[0]["floor_ms"]:.3f} to '
           f'{largest["floor_ms"]:.3f} ms')
+    for shards in shard_counts[1:]:
+        mine = [r for r in rows if r['shards'] == shards and r['objects'] == largest['objects']]
+        if not mine:
+            continue
+        ratio = mine[0]['query_ms_p50'] / largest['query_ms_p50']
+        floors = mine[0]['floor_ms'] / largest['floor_ms']
+        print(f'{largest["objects"]} objects, {shards} shards: slowest shard p50 '
+              f'{mine[0]["query_ms_p50"]:.3f} ms = {ratio:.2f} x one shard (target <= 0.6 '
+              f'x for 2 shards), floor {floors:.2f} x (queries cut by the deadline take it '
+              'whole whatever the shards)')
     write_csv(out / 'scale.csv', COLUMNS, rows)
     plot(out / 'scale.png', rows, args.deadline)
     print(f'wrote {out / "scale.csv"} and {out / "scale.png"} in '

@@ -38,18 +38,22 @@ def test_scale_writes_exactly_its_columns_and_a_plot(tmp_path, capsys, monkeypat
     monkeypatch.setenv('DFTC_CACHE_DIR', str(tmp_path / 'cache'))
     scene = tiny_scene(tmp_path)
     args = parse(scale, ['--sizes', '2,4', '--queries', '10', '--template', str(scene),
-                         '--out', str(tmp_path / 'out')])
+                         '--shards', '1,2', '--out', str(tmp_path / 'out')])
     assert scale.run(args) == 0
     lines = (tmp_path / 'out' / 'scale.csv').read_text().splitlines()
     assert lines[0] == ('objects,pairs,shards,query_ms_p50,query_ms_p99,'
                         'deadline_met_fraction,floor_ms')
     rows = [line.split(',') for line in lines[1:]]
-    assert [int(r[0]) for r in rows] == [2, 4] and all(r[2] == '1' for r in rows)
+    # two objects have one pair: no second shard; four have six, split over two processes
+    assert [(int(r[0]), int(r[2])) for r in rows] == [(2, 1), (4, 1), (4, 2)]
+    assert rows[2][1] == rows[1][1]   # the shards together traverse the same pairs
     assert all(float(r[3]) > 0.0 and float(r[4]) >= float(r[3]) for r in rows)
     assert all(0.0 <= float(r[5]) <= 1.0 for r in rows)
     assert int(rows[1][1]) >= int(rows[0][1]) >= 1   # the 2x2 grid has more touching pairs
+    output = capsys.readouterr().out
+    assert 'skipped: a shard would get no pair' in output and '2 shards: slowest shard' in output
     assert (tmp_path / 'out' / 'scale.png').read_bytes().startswith(b'\x89PNG')
-    assert 'deadline met in' in capsys.readouterr().out
+    assert 'deadline met in' in output
 
 
 def test_query_overshoot_writes_exactly_its_columns(tmp_path, capsys, monkeypatch):
@@ -68,3 +72,16 @@ def test_query_overshoot_writes_exactly_its_columns(tmp_path, capsys, monkeypatc
         assert 0.0 <= float(r[3]) <= float(r[4]) <= float(r[5])
         assert 0.0 <= float(r[6]) <= 1.0
     assert 'worst over scenes' in capsys.readouterr().out
+
+
+def test_shard_splits_give_every_pair_to_exactly_one_shard():
+    pairs = [(i, j) for i in range(10) for j in range(i + 1, 10)]
+    for split in scale.SPLITS:
+        for shards in (1, 2, 3):
+            parts = [scale.shard_pairs(pairs, k, shards, split, 10) for k in range(shards)]
+            assert sorted(p for part in parts for p in part) == pairs
+            assert all(parts)
+    # by blocks a shard's pairs start in its own block of objects
+    assert {p[0] for p in scale.shard_pairs(pairs, 1, 2, 'blocks', 10)} == {5, 6, 7, 8}
+    # the node's rule: pair i to shard i mod n
+    assert scale.shard_pairs(pairs, 1, 2, 'modulo', 10) == pairs[1::2]
