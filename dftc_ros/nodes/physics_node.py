@@ -30,6 +30,14 @@ right before each step: no serialization, no executor hop, every answer is fresh
 Everything it leaves out is counted in ``/diagnostics`` (``fem_steps``, ``dense_updates``,
 ``dense_published``, ``states_published``...); bad input messages are dropped with a logged
 reason and counted, never fatal.
+
+The ``physics_node`` executable spins with fast phases (:mod:`dftc_ros.nodes.fast_spin`): in
+lockstep each answer is taken from its own wait set and starts the next step, without an
+executor round. The node is split by what it does: its parameters
+(:mod:`~dftc_ros.nodes.physics_parameters`), the force intake
+(:mod:`~dftc_ros.nodes.physics_forces`), what it publishes per step and its diagnostics
+(:mod:`~dftc_ros.nodes.physics_publishing`), the rate-limited listener topics
+(:mod:`~dftc_ros.nodes.physics_listeners`); this module sets it up and steps.
 """
 
 from collections import OrderedDict
@@ -44,7 +52,8 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import physics_listeners as listeners
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.fast_spin import seconds_to_next_timer, spin_with_fast_phases
+from dftc_ros.nodes.fast_spin import FAST_PHASE_S, seconds_to_next_timer
+from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.fast_spin import SubscriptionWait
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id
@@ -480,9 +489,18 @@ def _without_trees(plan):
 
 def main(args=None) -> int:
     """Run the physics node until Ctrl-C or shutdown (``physics_node`` executable)."""
-    return run_executable('physics_node', PhysicsNode,
-                          lambda node: spin_with_fast_phases(node, node.fast_phase),
+    return run_executable('physics_node', PhysicsNode, _spin_alone,
                           lambda node: node.destroy_node(), args)
+
+
+def _spin_alone(node: PhysicsNode) -> None:
+    """Spin the node of a physics_node process: long bursts, fast phases in lockstep.
+
+    Alone in its process (no collision node on the same executor to starve), a node that
+    steps as fast as it can keeps stepping until a timer is due or for FAST_PHASE_S.
+    """
+    node.burst_s = FAST_PHASE_S
+    spin_with_fast_phases(node, node.fast_phase)
 
 
 if __name__ == '__main__':
