@@ -92,3 +92,65 @@ def test_cache_folder_and_nanoseconds(tmp_path):
     assert make_cache('').root.name == 'prepared'
     assert seconds_to_nanoseconds(0.001) == 1_000_000
     assert seconds_to_nanoseconds(1.5e-9) == 2
+
+
+class FakePublisher:
+    """Counts how often rcl would be asked for its subscribers."""
+
+    def __init__(self, subscribers=0):
+        self.subscribers = subscribers
+        self.asked = 0
+
+    def get_subscription_count(self):
+        self.asked += 1
+        return self.subscribers
+
+
+def test_listener_cache_asks_rcl_at_most_once_per_period_and_sees_changes_after_it():
+    from dftc_ros.nodes.node_support import ListenerCache
+
+    clock = FakeClock()
+    quiet, heard = FakePublisher(0), FakePublisher(2)
+    cache = ListenerCache([quiet, heard], period_s=0.05, clock=clock)
+    assert cache.wanted() == [False, True] and cache.any
+    for _ in range(100):  # many steps within one period: no further question
+        assert cache.wanted() == [False, True]
+    assert quiet.asked == heard.asked == 1
+    quiet.subscribers, heard.subscribers = 1, 0
+    clock.now += 0.049
+    assert cache.wanted() == [False, True]  # not asked again yet
+    clock.now += 0.002
+    assert cache.wanted() == [True, False] and cache.any and quiet.asked == 2
+    quiet.subscribers = 0
+    clock.now += 0.051
+    assert cache.wanted() == [False, False] and not cache.any
+
+
+class FakeTimer:
+    """A timer due in ``due_ns`` (None: canceled)."""
+
+    def __init__(self, due_ns):
+        self.due_ns = due_ns
+
+    def time_until_next_call(self):
+        return self.due_ns
+
+
+class FakeNode:
+    """A node that owns some timers."""
+
+    def __init__(self, *timers):
+        self.timers = list(timers)
+
+
+def test_seconds_to_next_timer_takes_the_first_running_timer_of_every_node():
+    from dftc_ros.nodes.fast_spin import seconds_to_next_timer
+
+    tick = FakeTimer(0)
+    physics = FakeNode(tick, FakeTimer(None), FakeTimer(30_000_000))
+    collision = FakeNode(FakeTimer(20_000_000), FakeTimer(None))
+    assert seconds_to_next_timer([physics, collision], (tick,)) == pytest.approx(0.02)
+    assert seconds_to_next_timer([physics, collision]) == 0.0  # the tick is due now
+    assert seconds_to_next_timer([physics], (tick,)) == pytest.approx(0.03)
+    assert seconds_to_next_timer([FakeNode(FakeTimer(-5_000_000))]) == 0.0  # overdue
+    assert seconds_to_next_timer([FakeNode(FakeTimer(None))]) == float('inf')
