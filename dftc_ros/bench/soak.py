@@ -20,6 +20,9 @@ After each minute it writes one row of ``soak.csv``:
 * ``dropped``: input messages the nodes dropped during the minute;
 * ``internal_errors``: callback failures the nodes logged during the minute.
 
+A node process that ends during the soak stops it within a second: the row of that (partial)
+minute is written, the node's last log lines are printed and the command returns 1.
+
 and at the end ``listeners.csv``, one row per listened topic of every scene:
 
 * ``scene``, ``topic`` (e.g. ``block/coarse_state``);
@@ -251,6 +254,12 @@ class _SceneRun:
                 raise DftcError(f'bench soak: {node.log_path.name} ended early:\n{node.log()}')
         return all('ready:' in node.log() for node in self.nodes)
 
+    def ended(self) -> List[str]:
+        """Describe each node process of this scene that no longer runs (none: all run)."""
+        return [f'{node.log_path.stem} ended with status {node.process.poll()}; its last '
+                'lines:\n' + '\n'.join(node.log().splitlines()[-5:])
+                for node in self.nodes if node.process.poll() is not None]
+
     def spin(self, seconds: float) -> None:
         self.executor.spin_once(timeout_sec=seconds)
 
@@ -305,6 +314,7 @@ def run(args) -> int:
     domains = _claim_domains(len(args.scenes))
     runs: List[_SceneRun] = []
     rows = []
+    ended: List[str] = []
     try:
         for scene, (domain, _) in zip(args.scenes, domains):
             runs.append(_SceneRun(scene, domain, out, args.cache_dir))
@@ -328,15 +338,23 @@ def run(args) -> int:
         mark = time.monotonic()
         for minute in range(1, minutes + 1):
             end = mark + minute_s
-            while time.monotonic() < end:
+            check = mark + 1.0
+            while time.monotonic() < end and not ended:
                 for r in runs:
                     r.spin(0.002)
+                if time.monotonic() > check:  # a node that died ends the soak at once
+                    ended = [line for r in runs for line in r.ended()]
+                    check += 1.0
             after = {r.name: r.sample() for r in runs}
             now = time.monotonic()
             row = _rows(before, after, now - mark, minute)
             rows.append(row)
             print('soak: ' + ', '.join(f'{k} {row[k]}' for k in COLUMNS), flush=True)
             before, mark = after, now
+            if ended:
+                for line in ended:
+                    print(f'soak: stopped in minute {minute}: {line}', flush=True)
+                break
     finally:
         codes = [code for r in runs for code in r.close()]
         for _, handle in domains:
@@ -366,4 +384,4 @@ def run(args) -> int:
           f'{sum(r.commands_sent for r in runs)}, node exit codes {codes} (130 = Ctrl-C)')
     for line in refusals:
         print(f'soak: refused on {line}')
-    return 0
+    return 1 if ended else 0

@@ -2,7 +2,11 @@
 
 import argparse
 import csv
+import os
+import signal
 import struct
+import threading
+import time
 
 import pytest
 
@@ -94,3 +98,40 @@ def test_the_listener_counts_refusals_and_stamps_that_go_back():
     assert (listener.messages, listener.refused) == (4, 2)
     listener(writer.serialize(5_000_000))
     assert (listener.messages, listener.refused, listener.stamps_backwards) == (5, 2, 1)
+
+
+def test_a_node_that_dies_stops_the_soak_with_its_status(tmp_path, capsys, monkeypatch):
+    started = []
+
+    class WatchedRun(soak._SceneRun):
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            started.append(self)
+
+    def kill_physics_once_driving():
+        deadline = time.monotonic() + 300.0
+        while time.monotonic() < deadline and not (started and started[0].driving):
+            time.sleep(0.1)
+        time.sleep(2.0)
+        physics = started[0].nodes[1]
+        os.killpg(physics.process.pid, signal.SIGKILL)
+
+    monkeypatch.setattr(soak, '_SceneRun', WatchedRun)
+    scene = write_scene(tmp_path, stable_tool_scene())
+    parser = argparse.ArgumentParser()
+    soak.add_arguments(parser)
+    out = tmp_path / 'soak'
+    args = parser.parse_args(['--minutes', '2', '--out', str(out), '--scenes', str(scene),
+                              '--cache-dir', str(tmp_path / 'cache')])
+    killer = threading.Thread(target=kill_physics_once_driving, daemon=True)
+    killer.start()
+    begun = time.monotonic()
+    assert soak.run(args) == 1
+    assert time.monotonic() - begun < 100.0  # stopped at once, not after two minutes
+    killer.join(timeout=5.0)
+    text = capsys.readouterr().out
+    assert 'soak: stopped in minute 1: test_tool_physics_node ended with status -9' in text
+    with open(out / 'soak.csv') as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 1  # the partial minute, written
