@@ -187,6 +187,7 @@ def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, ca
             marks.append((world.step_index, time.perf_counter()))
         (first_step, first_time), (last_step, last_time) = marks
         physics_step = simulation.physics.step_wall.percentile(50.0)
+        world_step = simulation.physics.world_step_wall.percentile(50.0)
         query = simulation.collision.query_time.percentile(50.0)
         counters = simulation.collision.world.counters
         prepared = simulation.collision.prepared
@@ -198,6 +199,7 @@ def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, ca
                              if p.dynamics == 'fem' else 0
                              for p in simulation.physics.plan.objects],
                 'physics_step_ms': math.nan if physics_step is None else 1e3 * physics_step,
+                'world_step_ms': math.nan if world_step is None else 1e3 * world_step,
                 'query_ms': math.nan if query is None else 1e3 * query,
                 'deadline_s': simulation.collision.params['deadline'],
                 'budget_mode': simulation.collision.params['budget_mode']}

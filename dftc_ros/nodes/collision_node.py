@@ -228,6 +228,8 @@ class CollisionNode(Node):
                 MarkerArray, topics.object_topic(o.name, topics.SPHERES), qos.markers_qos())
         self.forces_pub = self.create_publisher(PointCloud2, topics.SCENE_FORCES,
                                                 qos.state_qos())
+        # in simulation only a logger reads scene_forces: ask rcl for it every 50 ms only
+        self._forces_listeners = ListenerCache([self.forces_pub])
         self._extras = ListenerCache([p for o in self.objects
                                       for p in (o.force_pub, o.wrench_pub, o.marker_pub)])
         self.state_sub = None
@@ -399,7 +401,8 @@ class CollisionNode(Node):
         try:
             # Forces first: they close the loop (the physics node waits for them in
             # lockstep); the per-object topics follow, each only while someone listens.
-            if self.forces_pub.get_subscription_count() > 0:
+            if (self._forces_listeners.wanted()[0] if self._direct
+                    else self.forces_pub.get_subscription_count() > 0):
                 writer = self._forces_writer
                 if writer is None or writer.frame_id != params['frame_id']:
                     writer = self._forces_writer = SceneForcesWriter(

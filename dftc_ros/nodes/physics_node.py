@@ -122,6 +122,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                          'behind_real_time': 0, 'publish_errors': 0}
         self.latency = Timings(self.params['statistics_window'])
         self.step_wall = Timings(self.params['statistics_window'])
+        #: the physics world's own step (FEM, rigid, kinematic), without query or publishing
+        self.world_step_wall = Timings(self.params['statistics_window'])
         self._published_at: 'OrderedDict[int, float]' = OrderedDict()
         self._local = None  # the collision node called directly (simulation executable)
         #: newest answer of each collision shard: shard -> (stamp ns, forces by scene index)
@@ -462,7 +464,10 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         started = time.perf_counter()
         if self._local is not None and not self._answered(self._stamp_ns):
             self._answer_locally()  # state k answered right before stepping to k+1
-        report = self.world.step(self._forces_for_step())
+        forces = self._forces_for_step()
+        stepping = time.perf_counter()
+        report = self.world.step(forces)
+        self.world_step_wall.add(time.perf_counter() - stepping)
         for event in report.events:
             self.get_logger().warning(f'step {report.step}: {event}',
                                       throttle_duration_sec=1.0)

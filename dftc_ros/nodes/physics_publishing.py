@@ -104,6 +104,8 @@ class StatePublishing:
                     matched=lambda info: self._guarded(self._on_connection_changed)))
             self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
         self._coarse_listeners = ListenerCache([o.state_pub for o in self.objects])
+        # in simulation only a logger reads scene_state: ask rcl for it every 50 ms only
+        self._scene_state_listeners = ListenerCache([self.scene_state_pub])
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
@@ -126,7 +128,8 @@ class StatePublishing:
         try:
             self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
             if self.scene_state_pub is not None and (
-                    self.scene_state_pub.get_subscription_count() > 0):
+                    self._scene_state_listeners.wanted()[0] if self._direct
+                    else self.scene_state_pub.get_subscription_count() > 0):
                 writer = self._state_writer
                 if writer is None or writer.frame_id != self.params['frame_id']:
                     writer = self._state_writer = SceneStateWriter(
@@ -180,6 +183,7 @@ class StatePublishing:
         values.update(self.latency.summary('state_to_forces'))
         values['state_to_forces_samples'] = self.latency.count
         values.update(self.step_wall.summary('step'))
+        values.update(self.world_step_wall.summary('world_step'))
         return values
 
     def object_statistics(self, o: ObjectIO) -> Dict[str, object]:
