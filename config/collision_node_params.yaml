@@ -19,6 +19,8 @@ collision_node:
     test_budget: 100000
     # How spheres follow the coarse mesh: 'heuristic' (the paper's, Sec. 4.4) or 'conservative' (always covers the deformed surface); one of 'heuristic', 'conservative' (read-only)
     tree_update: heuristic
+    # Largest wall-clock rate of <object>/spheres (the contact spheres as RViz markers, from the newest answer, only while someone subscribes) [Hz]; 0.01 .. 10000 Hz
+    marker_rate: 20.0
     # Frame of the published forces and markers; incoming states must be in it
     frame_id: world
     # Wall-clock time between two /diagnostics messages [s]; 0.01 .. 3600 s

@@ -10,10 +10,10 @@ count, ``budget_mode: tests``) and the penalty response. The forces go back as o
 ``scene_forces`` message stamped with the state they answer; per object it publishes, only
 while someone subscribes, ``contact_forces`` (x y z fx fy fz per coarse vertex), ``wrench``
 (net force and torque about the object's centre of mass) and the contact spheres as red
-markers on ``spheres``. Inside the ``simulation`` executable the physics node calls
-:meth:`CollisionNode.answer_state` directly instead. Statistics (time used, interrupted or not,
-PAIRLIST / COLLISIONLIST sizes, level reached, and the counters of what was left out) go to
-``/diagnostics`` every ``diagnostics_period``.
+markers on ``spheres`` (at most at ``marker_rate``). Inside the ``simulation`` executable the
+physics node calls :meth:`CollisionNode.answer_state` directly instead. Statistics (time
+used, interrupted or not, PAIRLIST / COLLISIONLIST sizes, level reached, and the counters of
+what was left out) go to ``/diagnostics`` every ``diagnostics_period``.
 
 ``deadline``, ``budget_mode`` and ``test_budget`` may change at run time; their defaults are
 the scene's ``collision`` section. A bad state message is dropped with a logged reason.
@@ -92,6 +92,11 @@ QUERY_PARAMETERS = (
         "'conservative' (always covers the deformed surface)", choices=TREE_UPDATES,
         read_only=True),
     ParameterSpec(
+        'marker_rate', 20.0,
+        'Largest wall-clock rate of <object>/spheres (the contact spheres as RViz markers, '
+        'from the newest answer, only while someone subscribes)', unit='Hz', minimum=0.01,
+        maximum=10000.0),
+    ParameterSpec(
         'frame_id', 'world',
         'Frame of the published forces and markers; incoming states must be in it',
         constraints='letters, digits, _ . / -; not empty'),
@@ -142,6 +147,8 @@ class _TreeObject:
         self.wrench_pub = None
         self.marker_pub = None
         self.peak_force_n = 0.0
+        #: wall time (monotonic) from which the next spheres marker may go out
+        self.next_marker = 0.0
         self.counts = {'states_received': 0, 'markers_published': 0, 'answers_published': 0,
                        'forces_published': 0, 'clamped_vertices': 0}
 
@@ -488,7 +495,9 @@ class CollisionNode(Node):
                                                      contact.net_torque,
                                                      topic=o.wrench_pub.topic_name))
             o.counts['answers_published'] += 1
-        if want_markers:
+        now = time.monotonic()
+        if want_markers and now >= o.next_marker:
+            o.next_marker = now + 1.0 / self.params['marker_rate']
             header = header or conv.make_header(frame, stamp)
             radii = contact.sphere_radii
             o.marker_pub.publish(conv.sphere_markers(

@@ -197,7 +197,7 @@ PROFILES: Dict[str, ProfileInfo] = {
     'markers': ProfileInfo(
         markers_qos, 'spheres, surface_marker',
         'visualization_msgs/MarkerArray, visualization_msgs/Marker',
-        'every collision cycle / at marker_rate, only while subscribed',
+        'at marker_rate (each node its own), only while subscribed',
         'RViz subscribes RELIABLE; each array starts with DELETEALL and stands alone, and the '
         'surface marker replaces itself (same id), so depth 1 loses nothing'),
 }

@@ -75,7 +75,8 @@ TOPICS: Tuple[TopicInfo, ...] = (
     TopicInfo('<object>/pose_command', 'geometry_msgs/PoseStamped', 'command',
               'as the driver sends (kinematic objects only)', 'robot stacks', 'physics_node'),
     TopicInfo('<object>/spheres', 'visualization_msgs/MarkerArray', 'markers',
-              'every collision query, only while subscribed', 'collision_node', 'RViz'),
+              "at most at the collision node's marker_rate (wall clock), from the newest "
+              'answer, only while subscribed', 'collision_node', 'RViz'),
     TopicInfo('<object>/surface_marker', 'visualization_msgs/Marker (TRIANGLE_LIST)',
               'markers', 'at `marker_rate` (wall clock), only while subscribed; the coarse '
               'surface as the FEM moves it', 'physics_node', 'RViz'),

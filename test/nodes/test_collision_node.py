@@ -230,6 +230,24 @@ def test_leave_out_counters_prove_what_did_not_run(ros, tmp_path, node_cache):
     assert collision.objects[1].counts['markers_published'] == 0
 
 
+def test_contact_spheres_go_out_at_most_at_marker_rate(ros, tmp_path, node_cache):
+    path = write_scene(tmp_path, two_blobs_scene())
+    collision = start_collision(ros, path, node_cache, marker_rate=10.0)
+    physics = start_physics(ros, path, node_cache, mode='lockstep', real_time_factor=0.0)
+    listener = ros.node('spheres_listener')
+    markers = Recorder()
+    listener.create_subscription(MarkerArray, 'left/spheres', markers, qos.markers_qos())
+    assert ros.spin_until(lambda: len(markers) >= 2, timeout_sec=20.0)
+    left = collision.objects[0]
+    queries, published, started = (collision.counters['queries'],
+                                   left.counts['markers_published'], markers.times[-1])
+    ros.spin_for(1.0)
+    elapsed = markers.times[-1] - started
+    assert collision.counters['queries'] - queries > 30  # far more answers than markers
+    assert 1 <= left.counts['markers_published'] - published <= 10.0 * elapsed + 2
+    assert physics.world.step_index > 30
+
+
 def test_a_driven_tool_feels_a_wrench_that_grows_with_depth(ros, tmp_path, node_cache):
     path = write_scene(tmp_path, tool_scene())
     physics, collision = _run_lockstep(ros, path, node_cache, 1)
