@@ -24,9 +24,11 @@ class MedialOptions(NamedTuple):
     table_cap: leaf error tables stop at this error (fraction of the extent; inf = never).
     upper_table_cap: the same for the upper levels' tables (radii up to the extent). The
     first column past the cap is still evaluated, so every budget below the cap maps to
-    the same radius as with a full table; only spheres protruding by more than half the
-    extent (far outside the distance grids, each sample an exact query) are skipped. A
-    budget past the cap that no capped table can meet falls back to full tables.
+    the same radius as with a full table read from the same grid nodes (the lazy grid
+    answers from its coarse or fine nodes by what is filled already, so skipped samples can
+    shift later values by interpolation differences); only spheres protruding by more than
+    half the extent (far outside the distance grids, each sample an exact query) are
+    skipped. A budget past the cap that no capped table can meet falls back to full tables.
     Measured on bunny/dragon (CPU, doc/meshes.md): 20 columns, cap 0.1, 5 bisection steps,
     1500 upper-level candidates with 12000 surface / 3000 medial samples and 2 adaptive
     rounds cost about 30 % less than these defaults and keep the leaf worst error below the

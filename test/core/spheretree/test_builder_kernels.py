@@ -233,6 +233,9 @@ def test_capped_error_tables_give_the_same_radius_below_the_cap(blob):
     centres, medial = inner_poles(q, samples)
     dirs = sphere_directions(1)
     cap = 0.3 * extent
+    # the lazy grid answers a point from the coarse or the fine nodes depending on what is
+    # filled already: fill it with a first full pass, then compare on the same nodes
+    error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, np.inf)
     full_r, full_e = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, np.inf)
     cut_r, cut_e = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, cap)
     assert np.isinf(cut_e).any() and np.isfinite(full_e).all()
