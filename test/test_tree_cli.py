@@ -85,6 +85,7 @@ def test_prepare_builds_trees_outside_collision_pairs_when_asked(tmp_path, capsy
             if line.startswith(('alone', 'keeper'))}
     assert rows['alone'][7] == '-' and rows['keeper'][7] != '-'
     assert 'sphere_tree.build: always' in table
+    assert 's compiling or loading the numba kernels (once per process' in table
     assert main(['prepare', str(path), '--all-trees'] + cache) == 0
     table = capsys.readouterr().out
     rows = {line.split()[0]: line.split() for line in table.splitlines()
