@@ -6,7 +6,8 @@ there) and the procedural blob, each (a) with small holes cut around a few surfa
 
 - ``dftc_ros``: what our loader does (:func:`dftc_ros.core.mesh.repair.fill_small_holes`: a
   centroid fan per small loop, MeshFix for large holes when installed);
-- ``fan``: our fan patch alone, also on large holes (what it would give there);
+- ``fan``: our fan patch alone, also on large holes (what it would give there; loops that
+  are not simple stay open);
 - ``trimesh``: ``trimesh.repair.fill_holes`` (needs networkx);
 - ``meshfix``: ``pymeshfix.clean_from_arrays`` (the optional ``repair`` extra).
 
@@ -79,7 +80,7 @@ def _repairers():
         return v2, f2, note[:60]
 
     def fan(v, f):
-        v2, f2, _ = repair.fill_small_holes(v, f, 'bench', limit=np.inf)
+        v2, f2, _ = repair.fill_small_holes(v, f, 'bench', limit=np.inf, use_meshfix=False)
         return v2, f2, ''
 
     def with_trimesh(v, f):

@@ -67,7 +67,8 @@ def boundary_loops(faces: np.ndarray) -> List[np.ndarray]:
 
 
 def fill_small_holes(vertices: np.ndarray, faces: np.ndarray, source: str,
-                     limit: float = HOLE_PERIMETER) -> Tuple[np.ndarray, np.ndarray, str]:
+                     limit: float = HOLE_PERIMETER, use_meshfix: bool = True
+                     ) -> Tuple[np.ndarray, np.ndarray, str]:
     """Close every boundary loop by a centroid fan if all loops are small.
 
     Returns vertices (a centroid appended per loop of more than three edges), faces and a
@@ -75,11 +76,12 @@ def fill_small_holes(vertices: np.ndarray, faces: np.ndarray, source: str,
     loops -- then validation refuses it). When a hole is too large for a fan, the optional
     MeshFix library (:func:`meshfix_close`) closes every hole of a one-shell surface; without
     it (or on several shells) a MeshError names the source, the largest hole and the fix.
+    use_meshfix=False: the fan alone (loops that are not simple are left to validation).
     """
     try:
         loops = boundary_loops(faces)
     except ValueError:   # not simple loops (holes meeting at a vertex, non-manifold edges)
-        if meshfix_available() and _manifold_edges(faces) \
+        if use_meshfix and meshfix_available() and _manifold_edges(faces) \
                 and len(_shells(faces, vertices.shape[0])) == 1:
             new_vertices, new_faces = meshfix_close(vertices, faces)
             if new_faces.shape[0] >= 4 and not has_boundary(new_faces):
@@ -93,7 +95,7 @@ def fill_small_holes(vertices: np.ndarray, faces: np.ndarray, source: str,
     perimeters = [float(np.linalg.norm(vertices[np.roll(lp, -1)] - vertices[lp],
                                        axis=1).sum()) for lp in loops]
     worst = int(np.argmax(perimeters))
-    if perimeters[worst] > limit * extent:
+    if perimeters[worst] > limit * extent and use_meshfix:
         return _close_with_meshfix(vertices, faces, source, loops, perimeters[worst] / extent,
                                    limit)
     new_vertices = [vertices]
