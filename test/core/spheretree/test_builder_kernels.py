@@ -1,7 +1,7 @@
 """The tree builder's fast kernels against plain numpy / Python references.
 
-Each shortcut (prefix memberships, bounded sphere errors, neighbour-helped distance nodes)
-must give what the plain computation gives.
+Each shortcut (filtered memberships, bounded sphere errors, neighbour-helped distance nodes,
+Delaunay poles, hull-vertex growths, capped tables) must give what the plain computation gives.
 """
 
 from dftc_ros.core.mesh.mesh_io import load_shape
