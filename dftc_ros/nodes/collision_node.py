@@ -377,7 +377,9 @@ class CollisionNode(Node):
             self.counters['time_jumps'] += 1
             self.get_logger().warning(
                 f'{topics.SCENE_STATE}: time went back from {self._last_stamp_ns * 1e-9:.6f} s '
-                f'to {stamp * 1e-9:.6f} s; starting over')
+                f"to {stamp * 1e-9:.6f} s; starting over ({self.counters['time_jumps']} time "
+                'jumps so far: a restarted physics node, or two on this scene and domain?)',
+                throttle_duration_sec=2.0)
             self._last_stamp_ns = -1
         if self._last_stamp_ns >= 0:
             skipped = (stamp - self._last_stamp_ns) // self._dt_ns - 1
@@ -542,13 +544,16 @@ class CollisionNode(Node):
         extra = self.publisher_watch.check()
         values = finite_statistics(self.statistics())
         missed = self.world.counters.deadline_missed
+        # shards of one scene publish side by side: each names itself (shard k of n)
+        prefix = 'dftc collision' + (f' (shard {self.shard}/{self.shards})'
+                                     if self.shards > 1 else '')
         statuses = [conv.diagnostic_status(
-            'dftc collision', values, level=1 if missed or self.guard.total or extra else 0,
+            prefix, values, level=1 if missed or self.guard.total or extra else 0,
             message=self._budget_text() + (f'; shard {self.shard} of {self.shards}'
                                            if self.shards > 1 else ''),
             hardware_id=self.get_fully_qualified_name())]
         for name, counts in zip(self._pair_names, self._pair_counts):
-            statuses.append(conv.diagnostic_status(f'dftc collision: {name}', counts,
+            statuses.append(conv.diagnostic_status(f'{prefix}: {name}', counts,
                                                    message='pair', hardware_id=name))
         tree_updates = self.world.counters.tree_updates
         by_index = {o.index: o for o in self.objects}
@@ -559,7 +564,7 @@ class CollisionNode(Node):
                 values.update({'spheres': o.sphere_count, 'peak_force_n': o.peak_force_n})
                 values.update(o.counts)
             statuses.append(conv.diagnostic_status(
-                f'dftc collision: {p.name}', finite_statistics(values),
+                f'{prefix}: {p.name}', finite_statistics(values),
                 message=f'sphere tree ({p.tree_update} update)' if o else 'no sphere tree',
                 hardware_id=p.name))
         self.diagnostics_pub.publish(conv.diagnostic_array(header, statuses))

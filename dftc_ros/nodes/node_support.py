@@ -23,6 +23,7 @@ import math
 from pathlib import Path
 import re
 import sys
+import tempfile
 import time
 import traceback
 from typing import Callable, Dict, List, Optional, TypeVar
@@ -33,6 +34,7 @@ from dftc_ros.core.scene import find_scene, load_scene, Scene
 from dftc_ros.interrupts import Interrupts
 import numpy as np
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 
 
@@ -83,11 +85,31 @@ def load_node_scene(name_or_path: str) -> Scene:
     return load_scene(find_scene(name_or_path))
 
 
+class CacheDirError(DftcError):
+    """The ``cache_dir`` parameter names a place that cannot hold the prepared-object cache."""
+
+
 def make_cache(cache_dir: str) -> PreparedCache:
-    """Return the prepared-object cache for a ``cache_dir`` parameter ('' = the default)."""
-    if not cache_dir:
-        return PreparedCache()
-    return PreparedCache(Path(cache_dir).expanduser() / 'prepared')
+    """Return the prepared-object cache for a ``cache_dir`` parameter ('' = the default).
+
+    Raises:
+        CacheDirError: naming the parameter and the path, when the cache folder cannot be
+            created or written (a file, /proc, no permission).
+
+    """
+    cache = PreparedCache() if not cache_dir else PreparedCache(
+        Path(cache_dir).expanduser() / 'prepared')
+    if getattr(cache, 'enabled', True):
+        try:
+            cache.root.mkdir(parents=True, exist_ok=True)
+            tempfile.TemporaryFile(dir=cache.root).close()
+        except OSError as error:
+            given = repr(cache_dir) if cache_dir else "'' ($DFTC_CACHE_DIR or ~/.cache/dftc_ros)"
+            raise CacheDirError(
+                f"parameter 'cache_dir': {given} cannot hold the prepared-object cache: "
+                f'{cache.root} is not a writable folder ({error.strerror or error}); '
+                'expected a folder this process may create and write') from None
+    return cache
 
 
 class InputGuard:
@@ -231,7 +253,8 @@ def run_executable(program: str, make: Callable[[], Runnable],
 
     Returns the exit status: 0 after a shutdown from inside, 130 after Ctrl-C (SIGINT) and
     143 after SIGTERM (quietly, no traceback, whenever it comes: start-up included), or 2 when
-    the start-up was refused (a bad scene, parameter or model: the reason is printed on
+    the start-up was refused (a bad scene, parameter or model, an unusable ``cache_dir``, a
+    ROS parameter of the wrong type such as ``use_sim_time:=yes``: the reason is printed on
     stderr, prefixed with ``program``).
     """
     with Interrupts() as interrupts:
@@ -242,7 +265,7 @@ def run_executable(program: str, make: Callable[[], Runnable],
             spin(made)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-        except DftcError as error:
+        except (DftcError, ParameterException) as error:
             if interrupts.status is None:
                 print(f'{program}: error: {error}', file=sys.stderr)
                 return 2

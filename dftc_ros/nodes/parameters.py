@@ -28,6 +28,7 @@ the on-set callback refuses non-finite values itself.
 from dataclasses import dataclass
 import math
 from numbers import Integral, Real
+import re
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from dftc_ros.core.errors import DftcError
@@ -317,7 +318,7 @@ class ParameterTable:
             values[spec.name] = value
         reason = self._cross_check(values)
         if reason:
-            raise ParameterError(node_name, ', '.join(self._specs), reason)
+            raise _cross_field_error(node_name, self._specs, reason)
         for spec in self._specs.values():
             self._node.declare_parameter(spec.name, values[spec.name], spec.descriptor(),
                                          ignore_override=overrides is not None)
@@ -382,6 +383,19 @@ class ParameterTable:
         self._values.update(changed)
         if self._on_change is not None:
             self._on_change(dict(changed), dict(self._values))
+
+
+def _cross_field_error(node_name: str, specs: Mapping[str, ParameterSpec],
+                       reason: str) -> ParameterError:
+    """Return the start-up error of a refused cross-field rule, naming the offending parameter.
+
+    A validator's reason starts with ``parameter 'name'`` when it knows which one is wrong;
+    otherwise every parameter of the table is named.
+    """
+    found = re.match(r"parameter '([^']+)'[:,]? *(.*)$", reason, re.DOTALL)
+    if found and found.group(1) in specs:
+        return ParameterError(node_name, found.group(1), found.group(2))
+    return ParameterError(node_name, ', '.join(specs), reason)
 
 
 def _convert(tables: Sequence[ParameterTable], parameter: Parameter) -> Parameter:

@@ -52,6 +52,13 @@ class ForceIntake:
             self.guard.drop(topic, f'older ({stamp * 1e-9:.6f} s) than the forces already held '
                             f'({held[0] * 1e-9:.6f} s) from shard {shard} of {shards}')
             return None
+        if shards != self._shard_count and self._shard_answers and stamp <= max(
+                s for s, _ in self._shard_answers.values()):
+            self.guard.drop(topic, f'shard {shard} of {shards} answers the state at '
+                            f'{stamp * 1e-9:.6f} s, not later than the answers held from the '
+                            f'current layout of {self._shard_count} shard(s): a late answer of '
+                            'another layout')
+            return None
         by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
         for index, values in zip(self.rows.indices, forces):
             by_index[index] = values
@@ -66,14 +73,16 @@ class ForceIntake:
         """
         now = time.monotonic()
         if shards != self._shard_count:
-            self.get_logger().info(f'contact forces now come from {shards} collision node '
-                                   f'shard(s) (was {self._shard_count}); summing them')
-            self._shard_count = shards
-            self._shard_answers = {k: v for k, v in self._shard_answers.items() if k < shards}
+            self._change_layout(shards, now)
         was_answered = self._answered(stamp)
         self._shard_answers[shard] = (stamp, forces)
         self._force_stamp_ns = min(s for s, _ in self._shard_answers.values())
         self._last_answer_wall = now
+        self._shard_seen[shard] = now
+        if shard in self._lost_shards:
+            self._rejoin_shard(shard, now)
+        elif shards > 1 and self.params['mode'] == 'free_running':
+            self._lose_silent_shards(now)
         for o in self._awaited:
             o.counts['forces_received'] += 1
         if not was_answered and self._answered(stamp):
@@ -95,9 +104,10 @@ class ForceIntake:
         """Whether every collision shard has answered the state at ``stamp_ns``."""
         if not self._awaited:
             return True
-        answers = self._shard_answers
-        return len(answers) == self._shard_count and all(
-            stamp == stamp_ns for stamp, _ in answers.values())
+        lost = self._lost_shards
+        held = [stamp for shard, (stamp, _) in self._shard_answers.items() if shard not in lost]
+        return len(held) == self._shard_count - len(lost) > 0 and all(
+            stamp == stamp_ns for stamp in held)
 
     def _forces_for_step(self) -> List[Optional[np.ndarray]]:
         """Sum the fresh answers of every shard (each at most stale_force_steps old)."""
@@ -125,7 +135,7 @@ class ForceIntake:
                 throttle_duration_sec=2.0)
         if not fresh:
             return forces
-        if len(fresh) == self._shard_count:
+        if len(fresh) == self._shard_count - len(self._lost_shards):
             self.counters['steps_with_forces'] += 1
         for o in self._awaited:
             parts = [answer[o.index] for answer in fresh if answer[o.index] is not None]
@@ -143,3 +153,59 @@ class ForceIntake:
                                           [b.velocities for b in bodies])
         if forces is not None:
             self._keep_answer(self._stamp_ns, list(forces))
+
+    def _change_layout(self, shards: int, now: float) -> None:
+        """Answers now come from ``shards`` shards: forget every answer of the old layout.
+
+        Logged as a warning at most every 2 s (two layouts answering at once would flip it
+        at every answer), counted in ``shard_layout_changes``.
+        """
+        self.counters['shard_layout_changes'] += 1
+        self.get_logger().warning(
+            f'contact forces now come from {shards} collision node shard(s) (was '
+            f'{self._shard_count}); the answers held from the old layout are dropped '
+            f"({self.counters['shard_layout_changes']} layout changes so far: collision "
+            'nodes with different shard parameters on one scene?)', throttle_duration_sec=2.0)
+        self._shard_count = shards
+        self._shard_answers = {}
+        self._force_stamp_ns = None
+        self._lost_shards = set()
+        self._shard_seen = {}
+        self._layout_since = now
+
+    def _lose_silent_shards(self, now: float) -> bool:
+        """Count and log (once) the shards that stopped answering while others still answer.
+
+        Lockstep: the shards without an answer for the current state; free-running: those
+        silent for ``lockstep_timeout``. Their held answers are dropped and steps go on with
+        the live shards. Returns whether some shard is still live (else the whole collision
+        node is lost, see ``_lose``).
+        """
+        live = [k for k in range(self._shard_count) if k not in self._lost_shards]
+        if self.params['mode'] == 'lockstep':
+            silent = [k for k in live if self._shard_answers.get(k, (None,))[0] != self._stamp_ns]
+        else:
+            timeout = 0.999 * self.params['lockstep_timeout']
+            silent = [k for k in live
+                      if now - self._shard_seen.get(k, self._layout_since) >= timeout]
+        if not silent or len(silent) == len(live):
+            return False
+        for k in silent:
+            self._lost_shards.add(k)
+            self._shard_answers.pop(k, None)
+            self.counters['collision_shards_lost'] += 1
+            since = self._shard_seen.get(k)
+            last = 'never answered' if since is None else f'silent for {now - since:.2f} s'
+            self.get_logger().warning(
+                f'collision shard {k} of {self._shard_count} lost ({last}, lockstep_timeout '
+                f"{self.params['lockstep_timeout']:g} s); contact forces come from the other "
+                'shard(s) until it answers again')
+        self._force_stamp_ns = min((s for s, _ in self._shard_answers.values()), default=None)
+        return True
+
+    def _rejoin_shard(self, shard: int, now: float) -> None:
+        """A lost shard answers again: its forces count (and, in lockstep, are awaited) again."""
+        self._lost_shards.discard(shard)
+        self.counters['collision_shards_returned'] += 1
+        self.get_logger().info(f'collision shard {shard} of {self._shard_count} answers again; '
+                               'its contact forces resume')

@@ -69,6 +69,7 @@ from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
 from dftc_ros.nodes.scene_messages import SceneRows
 from geometry_msgs.msg import PoseStamped
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 
@@ -119,7 +120,9 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self.counters = {'steps': 0, 'lockstep_timeouts': 0, 'collision_lost': 0,
                          'collision_returned': 0, 'steps_with_forces': 0,
                          'steps_with_stale_forces': 0, 'steps_without_answer': 0,
-                         'behind_real_time': 0, 'publish_errors': 0}
+                         'behind_real_time': 0, 'publish_errors': 0,
+                         'collision_shards_lost': 0, 'collision_shards_returned': 0,
+                         'shard_layout_changes': 0}
         self.latency = Timings(self.params['statistics_window'])
         self.step_wall = Timings(self.params['statistics_window'])
         self._published_at: 'OrderedDict[int, float]' = OrderedDict()
@@ -127,6 +130,13 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         #: newest answer of each collision shard: shard -> (stamp ns, forces by scene index)
         self._shard_answers: Dict[int, Tuple[int, List[Optional[np.ndarray]]]] = {}
         self._shard_count = 1
+        #: shards of the current layout that stopped answering (lockstep goes on without them)
+        self._lost_shards = set()
+        #: shard -> wall time (monotonic) of its last answer; since when the layout holds
+        self._shard_seen: Dict[int, float] = {}
+        self._layout_since = time.monotonic()
+        #: the node that owns /clock times itself on the steady clock, never on sim time
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         #: oldest stamp among the held answers (None before any)
         self._force_stamp_ns: Optional[int] = None
         self._lost = False
@@ -156,7 +166,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self.publisher_watch = PublisherWatch(
             self, [o.command_sub.topic_name for o in self.objects if o.command_sub is not None],
             [o.state_pub.topic_name for o in self.objects]
-            + ([self.scene_state_pub.topic_name] if self.scene_state_pub is not None else []))
+            + ([self.scene_state_pub.topic_name] if self.scene_state_pub is not None else [])
+            + [self.clock_pub.topic_name])
         self._publish_topology(prepared)
         for p in prepared:
             stages = ', '.join(f'{stage} {result.seconds:.2f} s'
@@ -242,12 +253,15 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                 self.destroy_timer(timer)
         rate = self.params['real_time_factor']
         period = max(self.scene.time_step / rate, 1e-5) if rate > 0.0 else 0.0
-        self._tick_timer = self.create_timer(period, lambda: self._guarded(self._tick))
+        self._tick_timer = self.create_timer(period, lambda: self._guarded(self._tick),
+                                             clock=self._steady_clock)
         self._watchdog = self.create_timer(self.params['lockstep_timeout'],
-                                           lambda: self._guarded(self._on_watchdog))
+                                           lambda: self._guarded(self._on_watchdog),
+                                           clock=self._steady_clock)
         self._set_timer_modes()
         self._diagnostics_timer = self.create_timer(
-            self.params['diagnostics_period'], lambda: self._guarded(self.publish_diagnostics))
+            self.params['diagnostics_period'], lambda: self._guarded(self.publish_diagnostics),
+            clock=self._steady_clock)
         self._listener_timers = {}
         self._listener_periods = {}
         self._listener_publish = {}
@@ -258,7 +272,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             self._listener_periods[key] = period
             self._listener_publish[key] = publish
             self._listener_timers[key] = self.create_timer(
-                period, lambda key=key, publish=publish: self._publish_listener(key, publish))
+                period, lambda key=key, publish=publish: self._publish_listener(key, publish),
+                clock=self._steady_clock)
         self._listener_due = dict.fromkeys(self._listener_timers, 0.0)
         self._listeners_next = 0.0
         self._on_listeners_changed()
@@ -370,6 +385,9 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             if self._answered(self._stamp_ns) or now - self._awaiting_since < 0.999 * timeout:
                 return
             self.counters['lockstep_timeouts'] += 1
+            if self._lose_silent_shards(now):
+                self._advance()  # the live shards answered: step on without the silent ones
+                return
             self._lose(f'no answer for the state at {self._stamp_ns * 1e-9:.6f} s within '
                        f'lockstep_timeout {timeout:g} s')
             self._advance()

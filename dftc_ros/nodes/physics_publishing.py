@@ -172,6 +172,7 @@ class StatePublishing:
         values['direct'] = self._local is not None
         values['collision_lost_now'] = self._lost
         values['collision_shards'] = self._shard_count
+        values['collision_shards_lost_now'] = len(self._lost_shards)
         if self._force_stamp_ns is not None:
             values['forces_age_steps'] = (self._stamp_ns - self._force_stamp_ns) // self._dt_ns
         values['dropped_messages'] = self.guard.total
