@@ -204,7 +204,7 @@ class ForceIntake:
         return True
 
     def _rejoin_shard(self, shard: int, now: float) -> None:
-        """Take back a lost shard that answers again: its forces count (lockstep: awaited) again."""
+        """Take back a lost shard that answers again: its forces count (and are awaited) again."""
         self._lost_shards.discard(shard)
         self.counters['collision_shards_returned'] += 1
         self.get_logger().info(f'collision shard {shard} of {self._shard_count} answers again; '
