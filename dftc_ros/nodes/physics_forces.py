@@ -5,7 +5,9 @@ checked (frame, per-vertex bound, stamp not in the future nor older than the one
 its shard), held per collision shard, and the fresh ones (at most ``stale_force_steps`` steps
 old) are summed for the next step; inside ``simulation`` the attached collision node is
 called directly instead (:meth:`ForceIntake._answer_locally`). Holding an answer also notes
-the state-to-forces latency and brings a lost collision node back.
+the state-to-forces latency and brings a lost collision node (or shard) back. A shard silent
+while the others answer is lost alone (:meth:`ForceIntake._lose_silent_shards`); answers of
+another shard layout replace every held answer, and a late one of another layout is refused.
 """
 
 import time

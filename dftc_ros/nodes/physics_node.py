@@ -23,7 +23,11 @@ Modes (parameter ``mode``):
 
 In both modes a collision node that stays silent for ``lockstep_timeout`` (wall clock) counts
 as lost: logged once, counted (``collision_lost``), the physics goes on without contact forces
-(as fast as ``real_time_factor`` allows) and lockstep resumes with its next answer. Inside the
+(as fast as ``real_time_factor`` allows) and lockstep resumes with its next answer. With
+several collision shards liveness is per shard: one silent while the others answer is lost
+alone (logged once naming it, ``collision_shards_lost``) and the loop goes on with the live
+shards until it answers again (:mod:`~dftc_ros.nodes.physics_forces`). Its timers run on the
+steady clock: it owns ``/clock``, so ``use_sim_time`` cannot hold it up. Inside the
 ``simulation`` executable the collision node is called directly (:meth:`attach_collision`)
 right before each step: no serialization, no executor hop, every answer is fresh.
 
