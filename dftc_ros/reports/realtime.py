@@ -16,6 +16,10 @@ scene's duration after a warm-up, and records
 * ``blowups`` / ``refused_steps``: summed over the objects (core.world.PhysicsCounters);
 * the coarse model: objects, coarse vertices, tets and the worst tet radius ratio.
 
+The FEM step of an explicit body is one numba call (core.physics.explicit_step); scenes whose
+explicit bodies hold at least core.physics.batch_step.PARALLEL_MIN_TETS tets step them on two
+threads unless ``DFTC_FEM_THREADS=1`` (then serial): realtime.md says which applied.
+
 Writes ``DIR/realtime.csv`` (exactly the columns of :data:`COLUMNS`) and ``DIR/realtime.md``.
 Targets (a quiet 2-core machine): core_rtf >= 2 on default and tool_press, >= 1 on bunny_dragon
 with rk4; blowups 0 everywhere.
@@ -31,6 +35,7 @@ from typing import Dict, List, Optional, Tuple
 
 from dftc_ros.core.coarse.coarse import tet_radius_ratio
 from dftc_ros.core.errors import DftcError
+from dftc_ros.core.physics.batch_step import FEM_THREADS, PARALLEL_MIN_TETS
 from dftc_ros.core.physics.deformable import DeformableBody
 from dftc_ros.core.physics.integrators import EXPLICIT_INTEGRATORS
 from dftc_ros.core.prepare import PreparedCache
@@ -243,6 +248,8 @@ def write_markdown(path: Path, rows: List[Dict], skipped: List[str], sources: Di
         lines += [f'Machine load when the report started (1/5/15 min): '
                   f'{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} on {os.cpu_count()} cores; '
                   'the targets are for a quiet machine.', '']
+    lines += [f'FEM threads: up to {FEM_THREADS} (DFTC_FEM_THREADS) for scenes whose explicit '
+              f'deformable bodies hold >= {PARALLEL_MIN_TETS} tets together; serial below.', '']
     lines += ['| ' + ' | '.join(COLUMNS) + ' |', '|' + '---|' * len(COLUMNS)]
     for row in rows:
         lines.append('| ' + ' | '.join(_format(row[k]) for k in COLUMNS) + ' |')

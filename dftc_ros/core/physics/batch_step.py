@@ -9,7 +9,12 @@ It pays when the bodies are large enough for the hand-over to a thread (tens of 
 against their steps and the machine has a core to spare: the scene's explicit deformable
 bodies must hold at least PARALLEL_MIN_TETS tets together (bunny_dragon: 2625; the small
 default scenes stay serial, leaving the second core to the collision node and the ROS
-threads), there must be at least two of them and two cores.
+threads), there must be at least two of them and two cores, and the environment variable
+``DFTC_FEM_THREADS`` (read at import) must not be ``1`` (set it to 1 to keep every step
+serial, e.g. when the collision node runs free on the other core).
+Measured on the shared 2-core machine (bunny_dragon, both bodies' physics step): 0.71x the
+serial time when the second core was free, 1.0-1.2x when other processes held both cores;
+the default scene's cycle was 1.12-1.25x slower with it (hence the threshold).
 Each body's report is the one DeformableBody.step would give (same kernel, same rules);
 bodies that need the fallback continue in Python afterwards, one by one.
 """
@@ -26,6 +31,9 @@ import numpy as np
 #: Fewest tets, summed over the explicit deformable bodies, for the concurrent step.
 PARALLEL_MIN_TETS = 2000
 
+#: Threads the concurrent step may use (DFTC_FEM_THREADS; 1: always serial).
+FEM_THREADS = int(os.environ.get('DFTC_FEM_THREADS', '0') or 0) or (os.cpu_count() or 1)
+
 _POOL = None
 _POOL_LOCK = threading.Lock()
 
@@ -34,7 +42,7 @@ def _pool() -> ThreadPoolExecutor:
     global _POOL
     with _POOL_LOCK:
         if _POOL is None:
-            _POOL = ThreadPoolExecutor(max_workers=max(1, (os.cpu_count() or 1) - 1),
+            _POOL = ThreadPoolExecutor(max_workers=max(1, FEM_THREADS - 1),
                                        thread_name_prefix='dftc-fem')
         return _POOL
 
@@ -58,7 +66,7 @@ def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]
     dt = float(dt)
     chosen = [i for i, body in enumerate(bodies)
               if isinstance(body, DeformableBody) and body.explicit]
-    if len(chosen) < 2 or (os.cpu_count() or 1) < 2 or not (0.0 < dt < np.inf):
+    if len(chosen) < 2 or FEM_THREADS < 2 or not (0.0 < dt < np.inf):
         return {}
     if sum(bodies[i].geometry.tets.shape[0] for i in chosen) < (
             PARALLEL_MIN_TETS if min_tets is None else min_tets):
