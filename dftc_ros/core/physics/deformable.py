@@ -42,8 +42,9 @@ from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.elements import MONITOR_FIELDS
 from dftc_ros.core.physics.explicit_step import (  # noqa: F401 (ENERGY_WINDOW re-exported)
     ATTEMPT_FIELDS, ENERGY_WINDOW, explicit_step, ExplicitStepBuffers, OUT_ATTEMPT,
-    OUT_BAD_ROW, OUTCOME_BAD_EXTERNAL, OUTCOME_OK, OUTCOME_RECOVERED, PROBLEM_ENERGY_GREW,
-    PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW, ROW_CONSTANT, ROW_GRAVITY_FORCE,
+    OUT_BAD_ROW, OUT_KERNEL_SECONDS, OUTCOME_BAD_EXTERNAL, OUTCOME_OK, OUTCOME_RECOVERED,
+    PROBLEM_ENERGY_GREW, PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW, ROW_CONSTANT,
+    ROW_GRAVITY_FORCE,
     ROW_GROUND_DAMPING, ROW_GROUND_STIFFNESS, ROW_IMPULSE, ROW_INTERNAL, ROW_INV_MASS, ROW_MASS,
     ROW_PUSH)
 from dftc_ros.core.physics.fem import (elastic_parameters, ElementHealth, lumped_masses,
@@ -443,9 +444,11 @@ class DeformableBody(GeneralStepping):
     def finish_batched_step(self, share, dt, external, has_external) -> StepReport:
         """Return the report of a step run by batch_step (share: its Python seconds)."""
         self._batched_seconds = share
+        began = time.perf_counter()
+        if self._buffers.out[0] > OUTCOME_RECOVERED:  # the Python path times from its start
+            began -= share + self._buffers.out[OUT_KERNEL_SECONDS]
         try:
-            return self._explicit_outcome(time.perf_counter() - share, float(dt), external,
-                                          has_external)
+            return self._explicit_outcome(began, float(dt), external, has_external)
         finally:
             self._batched_seconds = None
 
@@ -495,9 +498,9 @@ class DeformableBody(GeneralStepping):
         energy = EnergyTerms(kinetic, st[0], gravity, ground, kinetic + st[0] + gravity + ground)
         wall = time.perf_counter() - began
         if self._batched_seconds is not None:
-            # stepped with other bodies in one call: this body's share is its own kernel
-            # time plus the Python around it
-            wall = kernel_seconds + self._batched_seconds
+            # stepped concurrently with other bodies: this body's share is its own kernel
+            # time plus its share of the Python before the kernels and its report (here)
+            wall = kernel_seconds + self._batched_seconds + (time.perf_counter() - began)
             self._batched_seconds = None
         monitoring = max(wall - integration, 0.0)
         self.step_seconds += wall
