@@ -169,8 +169,15 @@ def test_tabulated_rk4_limit_is_within_the_table_spacing_and_never_above():
     assert cached_step_limit('rk4', 0.0, 0.0) == np.inf
 
 
+@pytest.fixture
+def two_threads(monkeypatch):
+    """Switch the concurrent step on (DFTC_FEM_THREADS=2)."""
+    monkeypatch.setattr(batch_step, 'FEM_THREADS', 2)
+
+
 @pytest.mark.parametrize('integrator', ['rk4', 'symplectic'])
-def test_concurrent_step_of_several_bodies_equals_stepping_them_one_by_one(integrator):
+def test_concurrent_step_of_several_bodies_equals_stepping_them_one_by_one(
+        integrator, two_threads):
     first = twin_bodies(integrator, True, seed=4)
     second = twin_bodies(integrator, True, seed=5)
     together = [first[0], 'not a body', second[0]]
@@ -190,7 +197,13 @@ def test_concurrent_step_of_several_bodies_equals_stepping_them_one_by_one(integ
             assert 0.0 <= got.monitoring_fraction <= 1.0
 
 
-def test_concurrent_step_stays_out_of_small_or_single_scenes():
+def test_concurrent_step_is_off_by_default():
+    a, b = twin_bodies('rk4', False, seed=8)
+    assert batch_step.FEM_THREADS == 1
+    assert batch_step.step_bodies([a, b], None, 1e-3, min_tets=0) == {}
+
+
+def test_concurrent_step_stays_out_of_small_or_single_scenes(two_threads):
     a, b = twin_bodies('rk4', False, seed=7)
     implicit = DeformableBody(*box(), SOFT, integrator='implicit')
     assert batch_step.step_bodies([a, b], None, 1e-3) == {}  # 2 x 48 tets < the threshold
