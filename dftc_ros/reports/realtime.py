@@ -16,10 +16,9 @@ scene's duration after a warm-up, and records
 * ``blowups`` / ``refused_steps``: summed over the objects (core.world.PhysicsCounters);
 * the coarse model: objects, coarse vertices, tets and the worst tet radius ratio.
 
-The FEM step of an explicit body is one numba call (core.physics.explicit_step); with
-``DFTC_FEM_THREADS=2`` scenes whose explicit bodies hold at least
-core.physics.batch_step.PARALLEL_MIN_TETS tets step them on two threads (default: serial):
-realtime.md says which applied.
+The FEM step of an explicit body is one numba call (core.physics.explicit_step); scenes whose
+explicit bodies hold at least core.physics.batch_step.PARALLEL_MIN_TETS tets step them on two
+threads unless ``DFTC_FEM_THREADS=1`` (then serial): realtime.md says which applied.
 
 Writes ``DIR/realtime.csv`` (exactly the columns of :data:`COLUMNS`) and ``DIR/realtime.md``.
 Targets (a quiet 2-core machine): core_rtf >= 2 on default and tool_press, >= 1 on bunny_dragon

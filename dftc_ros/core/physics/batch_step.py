@@ -9,13 +9,13 @@ It pays when the bodies are large enough for the hand-over to a thread (tens of 
 against their steps and the machine has a core to spare: the scene's explicit deformable
 bodies must hold at least PARALLEL_MIN_TETS tets together (bunny_dragon: 2625; the small
 default scenes stay serial, leaving the second core to the collision node and the ROS
-threads), there must be at least two of them, and it must be switched on: the environment variable
-``DFTC_FEM_THREADS`` (read at import) set to 2 or more. It is off by default because it did
-not win where it was measured (a shared 2-core machine, other processes on both cores most
-of the time): bunny_dragon's physics step of both bodies took 0.71x the serial time when the
-second core was free but 1.0-1.2x when it was not, and the closed loop (`dftc report
-realtime`) ran at core_rtf 0.43 / 0.49 with it against 0.44 / 0.63 serial; the default
-scene's cycle was 1.12-1.25x slower with it (hence also the tet threshold).
+threads), there must be at least two of them and two threads allowed: ``DFTC_FEM_THREADS`` (read at
+import; default the number of cores, 1 keeps every step serial, e.g. when the collision node
+runs free on the other core). Measured with ``dftc report realtime`` on a 2-core machine,
+bunny_dragon rk4 core_rtf: idle (load 0.3) 0.82 / 0.90 with it against 0.78 / 0.73 serial;
+with other processes holding both cores (load ~3.5) 0.43 / 0.49 against 0.44 / 0.63. The
+default scene's cycle was 1.12-1.25x slower with it, hence the tet threshold (the small
+scenes stay serial and are unaffected).
 Each body's report is the one DeformableBody.step would give (same kernel, same rules);
 bodies that need the fallback continue in Python afterwards, one by one.
 """
@@ -32,8 +32,8 @@ import numpy as np
 #: Fewest tets, summed over the explicit deformable bodies, for the concurrent step.
 PARALLEL_MIN_TETS = 2000
 
-#: Threads the concurrent step may use (DFTC_FEM_THREADS, default 1: always serial).
-FEM_THREADS = max(1, int(os.environ.get('DFTC_FEM_THREADS', '1') or 1))
+#: Threads the concurrent step may use (DFTC_FEM_THREADS, default the cores; 1: serial).
+FEM_THREADS = max(1, int(os.environ.get('DFTC_FEM_THREADS', '0') or 0) or (os.cpu_count() or 1))
 
 _POOL = None
 _POOL_LOCK = threading.Lock()

@@ -197,9 +197,9 @@ def test_concurrent_step_of_several_bodies_equals_stepping_them_one_by_one(
             assert 0.0 <= got.monitoring_fraction <= 1.0
 
 
-def test_concurrent_step_is_off_by_default():
+def test_concurrent_step_is_off_with_one_fem_thread(monkeypatch):
     a, b = twin_bodies('rk4', False, seed=8)
-    assert batch_step.FEM_THREADS == 1
+    monkeypatch.setattr(batch_step, 'FEM_THREADS', 1)  # DFTC_FEM_THREADS=1
     assert batch_step.step_bodies([a, b], None, 1e-3, min_tets=0) == {}
 
 
