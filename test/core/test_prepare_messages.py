@@ -11,11 +11,15 @@ import pytest
 
 
 def test_a_broken_user_file_is_named_with_scene_object_field_and_fix(tmp_path):
+    # a big hole (MeshFix, when installed, would close it) in a file of two bodies: refused
     v, f = make_shape('blob')
-    keep = v[f].mean(axis=1)[:, 2] < 0.3 * v[:, 2].max()     # a big hole: refused
+    keep = v[f].mean(axis=1)[:, 2] < 0.3 * v[:, 2].max()
+    other, other_faces = make_shape('sphere')
+    v = np.vstack([v, 0.2 * other + np.array([5.0, 0.0, 0.0])])
+    f = np.vstack([f[keep], other_faces + (v.shape[0] - other.shape[0])])
     path = tmp_path / 'scan.obj'
     lines = [f'v {x} {y} {z}' for x, y, z in v]
-    lines += [f'f {a + 1} {b + 1} {c + 1}' for a, b, c in f[keep]]
+    lines += [f'f {a + 1} {b + 1} {c + 1}' for a, b, c in f]
     path.write_text('\n'.join(lines) + '\n')
     scene = scene_from_mapping({'objects': [
         {'name': 'ball', 'shape': {'type': 'sphere'}},
