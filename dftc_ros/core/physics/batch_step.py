@@ -26,14 +26,26 @@ import threading
 import time
 from typing import Dict, Optional, Sequence
 
+from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.explicit_step import explicit_step
 import numpy as np
 
 #: Fewest tets, summed over the explicit deformable bodies, for the concurrent step.
 PARALLEL_MIN_TETS = 2000
 
+
+def _fem_threads(raw: str) -> int:
+    try:
+        wanted = int(raw or 0)
+    except ValueError:
+        raise DftcError(f'environment variable DFTC_FEM_THREADS={raw!r} is not a whole '
+                        'number (expected 1 for serial steps, 2 or more for concurrent ones, '
+                        'or unset for the number of cores)') from None
+    return max(1, wanted or (os.cpu_count() or 1))
+
+
 #: Threads the concurrent step may use (DFTC_FEM_THREADS, default the cores; 1: serial).
-FEM_THREADS = max(1, int(os.environ.get('DFTC_FEM_THREADS', '0') or 0) or (os.cpu_count() or 1))
+FEM_THREADS = _fem_threads(os.environ.get('DFTC_FEM_THREADS', ''))
 
 _POOL = None
 _POOL_LOCK = threading.Lock()

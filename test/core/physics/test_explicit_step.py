@@ -209,3 +209,11 @@ def test_concurrent_step_stays_out_of_small_or_single_scenes(two_threads):
     assert batch_step.step_bodies([a, b], None, 1e-3) == {}  # 2 x 48 tets < the threshold
     assert batch_step.step_bodies([a, implicit], None, 1e-3, min_tets=0) == {}
     assert batch_step.step_bodies([a, b], None, 1e-3, min_tets=0).keys() == {0, 1}
+
+
+def test_fem_threads_setting_is_read_or_refused_naming_the_variable():
+    assert batch_step._fem_threads('1') == 1
+    assert batch_step._fem_threads('3') == 3
+    assert batch_step._fem_threads('') >= 1  # unset: the number of cores
+    with pytest.raises(DftcError, match="DFTC_FEM_THREADS='two'"):
+        batch_step._fem_threads('two')
