@@ -62,8 +62,13 @@ def test_dense_points_flow_only_while_subscribed(ros, tmp_path, node_cache):
     points = conv.cloud_to_points(clouds.last, expected_count=count)  # refuses NaN/inf
     assert points.shape == (count, 3)
     coarse = physics.world.coarse_positions(0)
-    assert np.all(points.min(axis=0) > coarse.min(axis=0) - 0.01)
-    assert np.all(points.max(axis=0) < coarse.max(axis=0) + 0.01)
+    # the dense surface has the coarse model's size; the cloud is from a few steps before
+    # the state read now (the sim runs on at full speed), so its place may trail by the
+    # distance the blob travelled meanwhile (it flies at 0.5 m/s, slower after contact)
+    np.testing.assert_allclose(np.ptp(points, axis=0), np.ptp(coarse, axis=0), atol=0.01)
+    travelled = 0.5 * max(0.0, physics.world.step_index * 1e-3
+                          - conv.time_to_nanoseconds(clouds.last.header.stamp) * 1e-9)
+    assert np.linalg.norm(points.mean(axis=0) - coarse.mean(axis=0)) < 0.01 + travelled
     left = physics.objects[0]
     assert counters.dense_updates[1] == 0  # nobody asked for the right blob's dense mesh
     assert counters.dense_updates[0] == left.counts['dense_published'] >= 5
