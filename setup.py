@@ -32,6 +32,7 @@ lint = [
 repair = ['pymeshfix']
 test = [
     'pytest',
+    'pytest-rerunfailures',  # one rerun for the node-restart test whose cause is still open
     'python-fcl',  # independent contact oracle, used only in tests and benchmarks
     'hypothesis',  # property-based fuzzing of the message parsers and the scene loader
     'colcon-common-extensions',
