@@ -45,13 +45,18 @@ def stable_tool_scene():
     return scene
 
 
-def test_a_short_soak_writes_soak_csv(tmp_path, capsys):
-    scene = write_scene(tmp_path, stable_tool_scene())
+def soak_arguments(tmp_path, scene, minutes, out):
+    """Return parsed ``dftc bench soak`` options for one scene file, written to ``out``."""
     parser = argparse.ArgumentParser()
     soak.add_arguments(parser)
-    out = tmp_path / 'soak'
-    args = parser.parse_args(['--minutes', '0.1', '--out', str(out), '--scenes', str(scene),
+    return parser.parse_args(['--minutes', minutes, '--out', str(out), '--scenes', str(scene),
                               '--cache-dir', str(tmp_path / 'cache')])
+
+
+def test_a_short_soak_writes_soak_csv(tmp_path, capsys):
+    scene = write_scene(tmp_path, stable_tool_scene())
+    out = tmp_path / 'soak'
+    args = soak_arguments(tmp_path, scene, '0.1', out)
     assert soak.run(args) == 0
     with open(out / 'soak.csv') as handle:
         rows = list(csv.DictReader(handle))
@@ -119,11 +124,8 @@ def test_a_node_that_dies_stops_the_soak_with_its_status(tmp_path, capsys, monke
 
     monkeypatch.setattr(soak, '_SceneRun', WatchedRun)
     scene = write_scene(tmp_path, stable_tool_scene())
-    parser = argparse.ArgumentParser()
-    soak.add_arguments(parser)
     out = tmp_path / 'soak'
-    args = parser.parse_args(['--minutes', '2', '--out', str(out), '--scenes', str(scene),
-                              '--cache-dir', str(tmp_path / 'cache')])
+    args = soak_arguments(tmp_path, scene, '2', out)
     killer = threading.Thread(target=kill_physics_once_driving, daemon=True)
     killer.start()
     begun = time.monotonic()
