@@ -72,20 +72,37 @@ class PosedBody:
         #: Bounds on pose commands (speed, acceleration, stamps), see CommandLimits.
         self.limits = CommandLimits()
         self.time = 0.0
+        self._arm_orientation: Optional[bytes] = None
+        self._arm = None
 
     def rotation(self) -> np.ndarray:
         return pose_matrix(self.orientation)
 
+    def _rotated_rest(self) -> np.ndarray:
+        """(M, 3) rest positions turned by the current orientation (recomputed on a turn)."""
+        key = self.orientation.tobytes()
+        if key != self._arm_orientation:
+            self._arm = self.rest_positions @ self.rotation().T
+            self._arm_orientation = key
+        return self._arm
+
     @property
     def positions(self) -> np.ndarray:
-        """(M, 3) float64 world positions of the coarse vertices, metres."""
-        return self.rest_positions @ self.rotation().T + self.position
+        """(M, 3) float64 world positions of the coarse vertices, metres (a new array)."""
+        return self._rotated_rest() + self.position
 
     @property
     def velocities(self) -> np.ndarray:
-        """(M, 3) float64 world velocities of the coarse vertices, m/s."""
-        arm = self.rest_positions @ self.rotation().T
-        return self.linear + np.cross(self.angular, arm)
+        """(M, 3) float64 world velocities of the coarse vertices, m/s (a new array)."""
+        arm = self._rotated_rest()
+        out = np.empty_like(arm)
+        out[...] = self.linear
+        w = self.angular
+        if w.any():   # + w x arm, written out (np.cross costs ~20 us a call)
+            out[:, 0] += w[1] * arm[:, 2] - w[2] * arm[:, 1]
+            out[:, 1] += w[2] * arm[:, 0] - w[0] * arm[:, 2]
+            out[:, 2] += w[0] * arm[:, 1] - w[1] * arm[:, 0]
+        return out
 
     def command(self, position, orientation, stamp: Optional[float] = None) -> None:
         """Set the pose (position (3,) m, unit quaternion xyzw); twist from the last commands.
@@ -263,8 +280,11 @@ class PhysicsWorld:
 
     def coarse_states(self) -> Tuple[List[np.ndarray], List[np.ndarray]]:
         """Positions and velocities of every object (scene order)."""
-        return ([np.array(b.positions) for b in self.bodies],
-                [np.array(b.velocities) for b in self.bodies])
+        # a posed body's properties build new arrays already; the others are views (copied)
+        return ([b.positions if isinstance(b, PosedBody) else np.array(b.positions)
+                 for b in self.bodies],
+                [b.velocities if isinstance(b, PosedBody) else np.array(b.velocities)
+                 for b in self.bodies])
 
     def object_pose(self, index: int) -> Tuple[np.ndarray, np.ndarray]:
         """World (position (3,), quaternion xyzw) of object ``index``'s frame.

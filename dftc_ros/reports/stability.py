@@ -19,7 +19,7 @@ import time
 from typing import Callable, Dict, List, NamedTuple, Optional
 
 from dftc_ros.core.coarse.tet_grid import box_tet_mesh
-from dftc_ros.core.physics.deformable import DeformableBody
+from dftc_ros.core.physics.deformable import DEFAULT_SAFETY, DeformableBody
 from dftc_ros.core.physics.fem import prepare_tets, volume_ratios
 from dftc_ros.core.physics.ground import GroundPlane
 from dftc_ros.core.physics.integrators import INTEGRATORS
@@ -260,7 +260,8 @@ def write_markdown(rows: List[Dict], path: Path, duration: float, cases: List[Ca
              'tets (Kuhn cells), density 1000 kg/m^3, shear viscosity psi 2 Pa s (20 rubber, '
              '200 stiff); ground k=2e4 N/m, c=20 N s/m where present, 5 mm below the cube '
              '(contact after 32 ms). predicted_stable_dt is the stable substep the body '
-             "planned for its first step (the row's integrator, with the safety factor 0.8; "
+             "planned for its first step (the row's integrator, with the safety factor "
+             f'{DEFAULT_SAFETY:g}; '
              'inf for implicit; the ground is implicit and does not limit it). '
              'max_penetration_m is the deepest vertex below the ground. '
              'max_rel_energy_growth is the '

@@ -63,6 +63,14 @@ import numpy as np
 #: Largest fraction of its stable step the symplectic leapfrog plans with (DeformableBody._limit).
 SYMPLECTIC_ACCURACY = 0.2
 
+#: Default share of the predicted stable substep the explicit integrators use. The prediction
+#: is tight, not conservative: the exact rest spectrum (lumped masses) times the stiffening
+#: of the worst element, with the exact RK4 / leapfrog limit of the damped mode. RK4 at
+#: 1.0 / 1.05 / 1.1 / 1.2 times it on the bunny-5000 and dragon-5000 coarse models: stable /
+#: slow growth / growth / blow-up. 0.9 keeps a 10 % margin (it was 0.8: the dragon needed
+#: 3 substeps per 1 ms step for 2.05 of them, now 2).
+DEFAULT_SAFETY = 0.9
+
 #: Poisson ratio from which a warning about volumetric locking of linear tets is given.
 LOCKING_POISSON = 0.45
 
@@ -90,7 +98,7 @@ class DeformableBody(GeneralStepping):
 
     def __init__(self, rest_positions, tets, material: Material, integrator: str = 'rk4',
                  gravity=(0.0, 0.0, -9.81), ground=None, fixed=None, positions=None,
-                 velocities=None, safety: float = 0.8, max_substeps: int = 1000,
+                 velocities=None, safety: float = DEFAULT_SAFETY, max_substeps: int = 1000,
                  fallback: Optional[str] = 'implicit', implicit_max_dt: Optional[float] = None,
                  energy_tolerance: float = 0.25, max_stretch: float = 10.0,
                  inversion_stiffness: Optional[float] = None,
