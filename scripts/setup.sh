@@ -3,6 +3,7 @@
 #
 #   scripts/setup.sh             # environment in .venv, then `dftc demo`
 #   scripts/setup.sh --no-demo   # environment only (what scripts/test.sh and CI use)
+#   scripts/setup.sh --bench     # also the benchmarks' extra (PyBullet, MuJoCo, py-spy, ...)
 #
 # Without ROS: rclpy and the standard messages come from the PyPI wheels
 # (ros-jazzy-rclpy[fastrtps], ros-jazzy-common-interfaces). With ROS 2 Jazzy sourced
@@ -13,10 +14,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 run_demo=1
+bench=0
 for arg in "$@"; do
   case "$arg" in
     --no-demo) run_demo=0 ;;
-    *) echo "usage: scripts/setup.sh [--no-demo]" >&2; exit 2 ;;
+    --bench) bench=1 ;;
+    *) echo "usage: scripts/setup.sh [--no-demo] [--bench]" >&2; exit 2 ;;
   esac
 done
 
@@ -37,6 +40,10 @@ else
   echo "No sourced ROS 2: rclpy and the messages come from the PyPI wheels."
   venv_flags=()
   extras="ros-wheels,test"
+fi
+if [ "$bench" = 1 ]; then
+  # the peers of `dftc bench fem` (PyBullet, MuJoCo) and the profiler: setup.py's bench extra
+  extras="${extras},bench"
 fi
 
 if [ ! -x "$venv/bin/python" ]; then

@@ -306,12 +306,14 @@ def peers(models, ours, seconds):
             ms, ratio, ok = pybullet_speed(model, seconds)
             rows.append(('PyBullet deformable 1/240 s', ms, ratio, ok))
         except ImportError:
-            print('   (pybullet not installed: pip install pybullet)')
+            print('   (pybullet not installed: scripts/setup.sh --bench, or '
+                  'pip install -e ".[bench]")')
         try:
             dt, ms, ratio, ok = mujoco_speed(model, seconds)
             rows.append((f'MuJoCo flexcomp Euler {dt * 1e3:g} ms', ms, ratio, ok))
         except ImportError:
-            print('   (mujoco not installed: pip install mujoco)')
+            print('   (mujoco not installed: scripts/setup.sh --bench, or '
+                  'pip install -e ".[bench]")')
         for name, ms, ratio, ok in rows:
             print(f'{model.name:>8} {len(model.tets):>6} {name:>28} {ms:>8.2f} {ratio:>13.2f} '
                   f'{ours[(model.name, "rk4")] / ratio:>13.2f}x '
