@@ -98,6 +98,32 @@ def test_stable_time_step_accounts_for_stiffness_and_integrator():
     assert stretched.stable_time_step() < 0.5 * free.stable_time_step()
 
 
+@pytest.mark.parametrize('material', [SOFT, UNDAMPED])
+def test_the_predicted_stable_step_is_tight_and_the_default_keeps_a_margin(material):
+    """RK4 at the predicted limit stays bounded, at 1.3x it grows: the prediction is tight.
+
+    So DEFAULT_SAFETY (0.9) is a real 10 % margin on the exact limit, not on a loose bound.
+    """
+    from dftc_ros.core.physics.deformable import DEFAULT_SAFETY
+    from dftc_ros.core.physics.integrators import Bounds, RungeKutta4
+
+    rest, tets = box(cells=(3, 2, 2))
+    body = DeformableBody(rest, tets, material, gravity=(0.0, 0.0, 0.0))
+    assert body.safety == DEFAULT_SAFETY == 0.9
+    limit = body.stable_time_step() / body.safety
+    model = body._force_model()
+    model.constant_forces[:] = 0.0
+    growth = {}
+    for factor in (1.0, 1.3):
+        x = rest + np.random.default_rng(3).normal(0.0, 1e-7, rest.shape)
+        v = np.zeros_like(x)
+        result = RungeKutta4(len(rest)).run(x, v, factor * limit, 1500, model,
+                                            Bounds(1e9, x.mean(axis=0), 1e9))
+        growth[factor] = (np.abs(x - rest).max() / 1e-7 if result.status == 0 else np.inf)
+    assert growth[1.0] < 10.0
+    assert growth[1.3] > 1e3
+
+
 def mislead_planner(body, monkeypatch, factor):
     """Make both step paths plan ``factor`` times the stable step (a wrong prediction)."""
     from dftc_ros.core.physics.explicit_step import SET_PLAN_FACTOR
