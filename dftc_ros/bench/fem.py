@@ -16,7 +16,9 @@ N/m, c 20 N s/m). Measured in one run, medians of repeated timings:
    (Neo-Hookean, our tets written as a .vtk file, dt 1/240 s) and MuJoCo's flexcomp
    (``type="direct"`` with our tets, Euler, at the largest of 2, 1, 0.5, 0.25, 0.1 ms that
    it runs stably for the whole run), as
-   simulated seconds per wall second and our ratio to them.
+   simulated seconds per wall second and our ratio to them; ours (rk4 and implicit) and the
+   peers are timed in turn, PEER_ROUNDS rounds, and their medians compared, so a change of
+   the machine's load during the run hits all of them alike.
 """
 
 import math
@@ -263,8 +265,15 @@ def pybullet_speed(model, seconds):
     return wall * 1e3, dt / wall, ok
 
 
-def mujoco_speed(model, seconds):
-    """Return (dt, ms per step, sim s per wall s, ok) of MuJoCo's flexcomp on our tets."""
+MUJOCO_STEPS = (0.002, 0.001, 0.0005, 0.00025, 0.0001)
+
+
+def mujoco_speed(model, seconds, steps_to_try=MUJOCO_STEPS):
+    """Return (dt, ms per step, sim s per wall s, ok) of MuJoCo's flexcomp on our tets.
+
+    Tries the time steps ``steps_to_try`` (s) in order and returns the first that runs the
+    whole run stably (else the last).
+    """
     import mujoco
 
     mass = MATERIAL.density * float(prepare_tets(model.vertices, model.tets).rest_volumes.sum())
@@ -272,7 +281,7 @@ def mujoco_speed(model, seconds):
     points = ' '.join(f'{c:.7g}' for c in lifted.ravel())
     elements = ' '.join(str(int(i)) for i in model.tets.ravel())
     last = None
-    for dt in (0.002, 0.001, 0.0005, 0.00025, 0.0001):
+    for dt in steps_to_try:
         xml = (f'<mujoco><option timestep="{dt}" integrator="Euler"/>'
                '<worldbody><geom type="plane" size="2 2 0.1"/>'
                f'<flexcomp name="body" type="direct" dim="3" point="{points}" '
@@ -296,28 +305,58 @@ def mujoco_speed(model, seconds):
     return last
 
 
-def peers(models, ours, seconds):
-    print('\n4. peers on the same tets, material and ground (simulated s per wall s)')
+#: Rounds of the peer section: ours and each peer timed in turn, medians compared.
+PEER_ROUNDS = 3
+
+
+def peers(models, seconds, rounds=PEER_ROUNDS):
+    """Time ours (rk4, implicit) and the peers in turn, ``rounds`` times; print medians.
+
+    Interleaved so that a change of the machine's load hits every simulator alike: each
+    round runs our body with both integrators, PyBullet and MuJoCo (at the time step chosen
+    in the first round) for ``seconds`` simulated seconds each.
+    """
+    print(f'\n4. peers on the same tets, material and ground (simulated s per wall s; medians '
+          f'of {rounds} interleaved rounds)')
     print(f'{"model":>8} {"tets":>6} {"simulator":>28} {"ms/step":>8} {"sim s/wall s":>13} '
           f'{"ours rk4 / it":>14} {"ours impl / it":>15}')
+    have_pybullet = have_mujoco = True
     for model in models:
-        rows = []
-        try:
-            ms, ratio, ok = pybullet_speed(model, seconds)
-            rows.append(('PyBullet deformable 1/240 s', ms, ratio, ok))
-        except ImportError:
-            print('   (pybullet not installed: scripts/setup.sh --bench, or '
-                  'pip install -e ".[bench]")')
-        try:
-            dt, ms, ratio, ok = mujoco_speed(model, seconds)
-            rows.append((f'MuJoCo flexcomp Euler {dt * 1e3:g} ms', ms, ratio, ok))
-        except ImportError:
-            print('   (mujoco not installed: scripts/setup.sh --bench, or '
-                  'pip install -e ".[bench]")')
-        for name, ms, ratio, ok in rows:
+        samples = {}   # simulator name -> list of (ms, ratio, ok)
+        mujoco_step = None
+        for _ in range(rounds):
+            for integrator in ('rk4', 'implicit'):
+                ms, _, ratio, ok, _ = ours_realtime(model, integrator, seconds)
+                samples.setdefault(f'ours {integrator}', []).append((ms, ratio, ok))
+            if have_pybullet:
+                try:
+                    samples.setdefault('PyBullet deformable 1/240 s', []).append(
+                        pybullet_speed(model, seconds))
+                except ImportError:
+                    have_pybullet = False
+                    print('   (pybullet not installed: scripts/setup.sh --bench, or '
+                          'pip install -e ".[bench]")')
+            if have_mujoco:
+                try:
+                    dt, ms, ratio, ok = mujoco_speed(
+                        model, seconds, MUJOCO_STEPS if mujoco_step is None else (mujoco_step,))
+                    mujoco_step = dt
+                    samples.setdefault(f'MuJoCo flexcomp Euler {dt * 1e3:g} ms', []).append(
+                        (ms, ratio, ok))
+                except ImportError:
+                    have_mujoco = False
+                    print('   (mujoco not installed: scripts/setup.sh --bench, or '
+                          'pip install -e ".[bench]")')
+        medians = {name: (float(np.median([r[0] for r in rows])),
+                          float(np.median([r[1] for r in rows])), all(r[2] for r in rows))
+                   for name, rows in samples.items()}
+        ours_rk4 = medians.pop('ours rk4')[1]
+        ours_implicit = medians.pop('ours implicit')[1]
+        print(f'{model.name:>8} {len(model.tets):>6} {"ours rk4 / implicit":>28} '
+              f'{"":>8} {ours_rk4:>6.2f} / {ours_implicit:<4.2f}')
+        for name, (ms, ratio, ok) in medians.items():
             print(f'{model.name:>8} {len(model.tets):>6} {name:>28} {ms:>8.2f} {ratio:>13.2f} '
-                  f'{ours[(model.name, "rk4")] / ratio:>13.2f}x '
-                  f'{ours[(model.name, "implicit")] / ratio:>14.2f}x'
+                  f'{ours_rk4 / ratio:>13.2f}x {ours_implicit / ratio:>14.2f}x'
                   + ('' if ok else '  (blew up)'))
 
 
@@ -338,9 +377,9 @@ def run(args) -> int:
               f'{len(model.vertices)} coarse vertices ({len(model.surface)} on the surface), '
               f'{len(model.tets)} tets, extent {np.ptp(model.vertices, axis=0).max():.3f} m')
     force_throughput(models, args.repeats)
-    ours = integrator_speed(models, args.seconds)
+    integrator_speed(models, args.seconds)
     steering_speed(models, args.repeats)
     if not args.no_peers:
-        peers(models, ours, args.seconds)
+        peers(models, args.seconds)
     print(f'\nbench took {time.perf_counter() - started:.1f} s')
     return 0
