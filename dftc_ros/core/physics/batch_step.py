@@ -2,8 +2,15 @@
 
 Within one physics cycle the bodies are independent (their contact forces are constant over
 the step), and explicit_step.explicit_step releases the GIL, so :func:`step_bodies` runs the
-bodies' kernels concurrently: the calling thread steps the first body while a persistent
-worker thread steps the others, each thread doing whole bodies, no shared writes.
+bodies' kernels concurrently: the calling thread and persistent worker threads take whole
+bodies, no shared writes. Bodies are claimed, not assigned (:class:`_Claims`): the calling
+thread steps bodies from the first on, each worker from the last back, and every thread
+takes the next body nobody has claimed. So the work balances itself (a scene of many
+bodies no longer leaves the calling thread idle after its one body), and a worker that has
+not started yet (other processes hold the cores) costs nothing: the calling thread steps its
+bodies too and waits only for bodies a worker is actually stepping, so the step is never
+much slower than the serial one. A worker that starts after the step is over finds every
+body claimed and returns at once.
 (A numba ``prange`` over the bodies does not compile: parfors take no tuples of arrays.)
 It pays when the bodies are large enough for the hand-over to a thread (tens of us) to vanish
 against their steps and the machine has a core to spare: the scene's explicit deformable
@@ -60,8 +67,43 @@ def _pool() -> ThreadPoolExecutor:
         return _POOL
 
 
-def _run(arguments, external, dt):
-    explicit_step(*arguments, external, dt)
+class _Claims:
+    """The bodies of one concurrent step, each stepped by the first thread that claims it.
+
+    jobs: per body (explicit_step arguments before ``external, dt``, external). ``claimed``
+    locks are taken once, without blocking, by the thread that steps the body; ``running``
+    locks are held from the start until that body's kernel returned.
+    """
+
+    def __init__(self, jobs, dt):
+        self.jobs = jobs
+        self.dt = dt
+        self.claimed = [threading.Lock() for _ in jobs]
+        self.running = [threading.Lock() for _ in jobs]
+        for lock in self.running:
+            lock.acquire()
+        self.errors = [None] * len(jobs)
+
+    def run(self, order):
+        """Step every body of ``order`` (indices) that no other thread claimed first."""
+        for k in order:
+            if not self.claimed[k].acquire(blocking=False):
+                continue
+            try:
+                arguments, external = self.jobs[k]
+                explicit_step(*arguments, external, self.dt)
+            except BaseException as error:  # re-raised by the calling thread
+                self.errors[k] = error
+            finally:
+                self.running[k].release()
+
+    def wait(self) -> None:
+        """Wait until every body was stepped; then re-raise the first error of a kernel."""
+        for lock in self.running:
+            lock.acquire()
+        for error in self.errors:
+            if error is not None:
+                raise error
 
 
 def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]]], dt: float,
@@ -90,14 +132,15 @@ def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]
         body = bodies[i]
         body.prepare_step()
         externals.append(body.batch_external(None if forces is None else forces[i]))
-    batch = [bodies[i].kernel_arguments for i in chosen]
+    claims = _Claims([(bodies[i].kernel_arguments, external)
+                      for i, external in zip(chosen, externals)], dt)
     share = (time.perf_counter() - began) / len(chosen)  # the Python before the kernels
     pool = _pool()
-    pending = [pool.submit(_run, arguments, external, dt)
-               for arguments, external in zip(batch[1:], externals[1:])]
-    _run(batch[0], externals[0], dt)
-    for future in pending:
-        future.result()
+    backwards = range(len(chosen) - 1, -1, -1)
+    for _ in range(min(FEM_THREADS - 1, len(chosen) - 1)):
+        pool.submit(claims.run, backwards)
+    claims.run(range(len(chosen)))
+    claims.wait()
     reports = {}
     for i, external in zip(chosen, externals):
         body = bodies[i]

@@ -197,6 +197,34 @@ def test_concurrent_step_of_several_bodies_equals_stepping_them_one_by_one(
             assert 0.0 <= got.monitoring_fraction <= 1.0
 
 
+class _IdlePool:
+    """A pool whose worker never starts during the step (other processes hold the cores)."""
+
+    def __init__(self):
+        self.tasks = []
+
+    def submit(self, function, *args):
+        self.tasks.append((function, args))
+
+
+def test_the_calling_thread_steps_the_bodies_a_late_worker_did_not_claim(monkeypatch):
+    monkeypatch.setattr(batch_step, 'FEM_THREADS', 2)
+    pool = _IdlePool()
+    monkeypatch.setattr(batch_step, '_pool', lambda: pool)
+    bodies = [twin_bodies('rk4', True, seed=seed) for seed in (9, 10, 11)]
+    together = [pair[0] for pair in bodies]
+    reports = batch_step.step_bodies(together, None, 2e-3, min_tets=0)  # returns: no deadlock
+    assert sorted(reports) == [0, 1, 2] and len(pool.tasks) == 1
+    for body, (_, alone) in zip(together, bodies):
+        assert reports[together.index(body)].outcome == alone.step(2e-3).outcome
+        np.testing.assert_array_equal(body.positions, alone.positions)
+    before = [body.positions.copy() for body in together]
+    function, args = pool.tasks[0]
+    function(*args)  # the worker starts after the step: every body is claimed already
+    for body, positions in zip(together, before):
+        np.testing.assert_array_equal(body.positions, positions)
+
+
 def test_concurrent_step_is_off_with_one_fem_thread(monkeypatch):
     a, b = twin_bodies('rk4', False, seed=8)
     monkeypatch.setattr(batch_step, 'FEM_THREADS', 1)  # DFTC_FEM_THREADS=1
