@@ -26,9 +26,12 @@ an accepted step that gained more than ENERGY_NOTICE of the energy scale says so
 Cheap steps: with an explicit integrator, points 1-4 up to the fallback are one numba call
 (explicit_step.explicit_step) on preallocated buffers; the energy, health and stable-step
 bounds of a step's start are those of the previous step's end, computed in the same pass as a
-force evaluation the next step reuses (integrators.finish_run). Python only checks the input,
-reads the kernel's ``out`` and builds the report; the fallback, refusals and the implicit
-integrator take the general Python path (:meth:`DeformableBody._general_step`), which applies
+force evaluation the next step reuses (integrators.finish_run). The energy, min J, inverted
+tets and the vertex bounds are recomputed every step; the stable-step bounds every
+integrators.HEALTH_INTERVAL steps or at once when the stretch, min J or inverted count moved
+past integrators.STRETCH_TRIGGER / VOLUME_TRIGGER (health() always recomputes them). Python
+only checks the input, reads the kernel's ``out`` and builds the report; the fallback,
+refusals and the implicit integrator take the general Python path (:meth:`DeformableBody._general_step`), which applies
 the same rules. ``monitoring_seconds`` / ``step_seconds`` (and
 :attr:`DeformableBody.monitoring_fraction`) accumulate the wall time of a step minus its
 integration (measured inside the kernels).
@@ -39,7 +42,6 @@ import time
 from typing import Optional
 
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.physics.elements import MONITOR_FIELDS
 from dftc_ros.core.physics.explicit_step import (  # noqa: F401 (ENERGY_WINDOW re-exported)
     ATTEMPT_FIELDS, ENERGY_WINDOW, explicit_step, ExplicitStepBuffers, OUT_ATTEMPT,
     OUT_BAD_ROW, OUT_KERNEL_SECONDS, OUTCOME_BAD_EXTERNAL, OUTCOME_OK, OUTCOME_RECOVERED,
@@ -53,7 +55,8 @@ from dftc_ros.core.physics.general_step import GeneralStepping
 from dftc_ros.core.physics.ground import GroundPlane, vertex_ground_parameters
 from dftc_ros.core.physics.health import VERTEX_FIELDS
 from dftc_ros.core.physics.integrators import (EXPLICIT_INTEGRATORS, finish_run, ForceModel,
-                                               INTEGRATORS, make_integrator, STATUS_TEXT)
+                                               HEALTH_AGE, INTEGRATORS, make_integrator,
+                                               STATS_SIZE, STATUS_TEXT)
 from dftc_ros.core.physics.material import Material
 from dftc_ros.core.physics.step_limit import cached_step_limit
 from dftc_ros.core.physics.step_report import (  # noqa: F401 (OUTCOMES re-exported)
@@ -167,8 +170,9 @@ class DeformableBody(GeneralStepping):
         self.fixed = (np.zeros(0, dtype=np.int64) if fixed is None else
                       np.unique(index_array(fixed, count, f'{name}: fixed')))
         self._no_forces = np.zeros((count, 3))
+        self._real_dtype = self._no_forces.dtype
         self._internal = vectors[ROW_INTERNAL]
-        self._stats = np.zeros(len(MONITOR_FIELDS))
+        self._stats = np.zeros(STATS_SIZE)
         self._vertex_stats = np.zeros(len(VERTEX_FIELDS))
         self._impulses = rows[ROW_IMPULSE]
         self._push = rows[ROW_PUSH]
@@ -269,6 +273,7 @@ class DeformableBody(GeneralStepping):
         reset does this run an evaluation of its own.
         """
         if not self._monitor_valid:
+            self._stats[HEALTH_AGE] = -1.0
             finish_run(self._x, self._v, self._force_model())
             self._monitor_valid = True
 
@@ -292,8 +297,11 @@ class DeformableBody(GeneralStepping):
         return self._cached_energy()
 
     def health(self) -> ElementHealth:
-        """Return fem.ElementHealth of the current state."""
+        """Return fem.ElementHealth of the current state (bounds recomputed if not fresh)."""
         self._ensure_monitor()
+        if self._stats[HEALTH_AGE] != 0.0:
+            self._stats[HEALTH_AGE] = -1.0
+            finish_run(self._x, self._v, self._force_model())
         return self._cached_health()
 
     @property
@@ -411,10 +419,13 @@ class DeformableBody(GeneralStepping):
             self._force_model()
         if not self._monitor_valid:
             self._ensure_monitor()
-        arguments = self._buffers.arguments
+        arguments = self._buffers._arguments
         if arguments is None:
             return self._general_step(began, dt, external, external_forces is not None, None)
         explicit_step(*arguments, external, dt)
+        out = self._buffers.out
+        if out[0] <= OUTCOME_RECOVERED:
+            return self._explicit_report(began, dt, out)
         return self._explicit_outcome(began, dt, external, external_forces is not None)
 
     # --- stepping with other bodies (batch_step.step_bodies) ------------------------------
@@ -467,8 +478,8 @@ class DeformableBody(GeneralStepping):
         """
         if external_forces is None:
             return self._no_forces
-        if (type(external_forces) is np.ndarray and external_forces.dtype == REAL_DTYPE
-                and external_forces.shape == (self.vertex_count, 3)
+        if (type(external_forces) is np.ndarray and external_forces.dtype is self._real_dtype
+                and external_forces.shape == self._no_forces.shape
                 and external_forces.flags.c_contiguous):
             if self._buffers.arguments is None and not np.isfinite(external_forces).all():
                 finite_vectors(external_forces, external_forces.shape,
@@ -494,16 +505,20 @@ class DeformableBody(GeneralStepping):
         (code, attempts, substeps, _, stable, growth, ground_force, integration,
          history_length, kernel_seconds) = out[:10].tolist()
         attempts = int(attempts)
-        events = []
-        if attempts > 1:
-            events.append(self._attempt_event(out, 0, dt, history_length))
-        if growth > ENERGY_NOTICE:
-            events.append(f'energy grew by {growth:.3g} of its scale (not dissipated; '
-                          f'tolerance {self.energy_tolerance:.3g})')
+        events = ()
+        if attempts > 1 or growth > ENERGY_NOTICE:
+            events = []
+            if attempts > 1:
+                events.append(self._attempt_event(out, 0, dt, history_length))
+            if growth > ENERGY_NOTICE:
+                events.append(f'energy grew by {growth:.3g} of its scale (not dissipated; '
+                              f'tolerance {self.energy_tolerance:.3g})')
+            events = tuple(events)
         self.time += dt
-        st = self._stats.tolist()
+        elastic, min_ratio, inverted = self._stats[:3].tolist()
         kinetic, gravity, ground, speed = self._vertex_stats[:4].tolist()
-        energy = EnergyTerms(kinetic, st[0], gravity, ground, kinetic + st[0] + gravity + ground)
+        energy = EnergyTerms(kinetic, elastic, gravity, ground,
+                             kinetic + elastic + gravity + ground)
         wall = time.perf_counter() - began
         if self._batched_seconds is not None:
             # stepped concurrently with other bodies: this body's share is its own kernel
@@ -514,9 +529,8 @@ class DeformableBody(GeneralStepping):
         self.step_seconds += wall
         self.monitoring_seconds += monitoring
         return StepReport(True, 'ok' if code == OUTCOME_OK else 'recovered', dt,
-                          self.integrator_name, int(substeps), stable, energy, growth, st[1],
-                          int(st[2]), speed, attempts, tuple(events) if events else (),
-                          ground_force,
+                          self.integrator_name, int(substeps), stable, energy, growth,
+                          min_ratio, int(inverted), speed, attempts, events, ground_force,
                           monitoring / wall if wall > 0 else 0.0)
 
     def _attempt_event(self, out, attempt, dt, history_length) -> str:

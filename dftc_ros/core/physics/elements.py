@@ -1,10 +1,13 @@
 """Element kernels of the linear-tetrahedron FEM (see fem.py for the model and its formulas).
 
-The force kernel is compiled four times: viscous terms in or out and monitoring in or out
-(compile-time constants). The monitored variant folds the state's elastic energy, element
-health and stable-step bounds into the same pass over the tets (health.py documents the
-bounds), so a step can monitor its end state at the cost of a force evaluation it reuses
-as the first stage of the next step. Plain numpy references in ``test/reference/naive_fem.py``.
+The force kernel is compiled six times: viscous terms in or out and monitoring off, light or
+full (compile-time constants). The fully monitored variant folds the state's elastic energy,
+element health and stable-step bounds into the same pass over the tets (health.py documents
+the bounds), so a step can monitor its end state at the cost of a force evaluation it reuses
+as the first stage of the next step. The light variant folds in only what the blow-up checks
+need every step and the scalars that say when the bounds must be recomputed: elastic energy,
+min J, inverted count and the largest squared stretch (integrators.finish_run decides).
+Plain numpy references in ``test/reference/naive_fem.py``.
 """
 
 from numba import njit
@@ -23,14 +26,18 @@ FASTMATH = {'nsz', 'arcp', 'contract', 'afn', 'reassoc'}
 MONITOR_FIELDS = ('elastic_energy', 'min_volume_ratio', 'inverted_count',
                   'omega_squared_bound', 'damping_rate_bound', 'stiffness_factor',
                   'stretch_factor')
+MONITOR_SIZE = len(MONITOR_FIELDS)
+#: The fields a light pass writes (the others keep the values of the last full pass).
+LIGHT_FIELDS = (0, 1, 2, 6)
 
 
-def _make_force_kernel(damped: bool, monitored: bool):
+def _make_force_kernel(damped: bool, monitored: bool, full: bool = True):
     """Return the range kernel; viscous terms and monitoring compiled in or out (constants).
 
     With ``monitored`` the kernel also folds every tet into ``stats`` (see MONITOR_FIELDS):
-    elastic energy, min J, inverted count and the stable-step bounds of health.tet_state_bounds
-    (same formulas), from the F, E and S it computes anyway.
+    elastic energy, min J, inverted count, the largest squared stretch and, when ``full``,
+    the stable-step bounds of health.tet_state_bounds (same formulas), from the F, E and S it
+    computes anyway. A light pass (``full`` false) leaves stats[3:6] as they were.
     """
 
     @njit(cache=True, nogil=True, fastmath=FASTMATH)
@@ -93,13 +100,14 @@ def _make_force_kernel(damped: bool, monitored: bool):
             s02 = 2.0 * mu * e02
             s12 = 2.0 * mu * e12
             if monitored:
-                # Elastic S = 2 mu E + lam tr(E) I, before the viscous part is added.
                 tr_e = e00 + e11 + e22
-                m00 = s00 + trace
-                m11 = s11 + trace
-                m22 = s22 + trace
-                s_norm = np.sqrt(m00 * m00 + m11 * m11 + m22 * m22
-                                 + 2.0 * (s01 * s01 + s02 * s02 + s12 * s12))
+                if full:
+                    # Elastic S = 2 mu E + lam tr(E) I, before the viscous part is added.
+                    m00 = s00 + trace
+                    m11 = s11 + trace
+                    m22 = s22 + trace
+                    s_norm = np.sqrt(m00 * m00 + m11 * m11 + m22 * m22
+                                     + 2.0 * (s01 * s01 + s02 * s02 + s12 * s12))
                 energy_density = mu * (e00 * e00 + e11 * e11 + e22 * e22 + 2.0 * (
                     e01 * e01 + e02 * e02 + e12 * e12)) + 0.5 * lam * tr_e * tr_e
                 # Gershgorin bound of the largest eigenvalue of C = F^T F = 2 E + I.
@@ -156,7 +164,15 @@ def _make_force_kernel(damped: bool, monitored: bool):
             c01 = f12 * f20 - f10 * f22
             c02 = f10 * f21 - f11 * f20
             det = f00 * c00 + f01 * c01 + f02 * c02
-            if monitored:
+            if monitored and not full:
+                if det < j_threshold and kappa > 0.0:
+                    energy_density += 0.5 * kappa * (j_threshold - det) ** 2
+                energy += rest_volumes[t] * energy_density
+                min_det = min(min_det, det)
+                if det <= 0.0:
+                    inverted += 1
+                max_stretch = max(max_stretch, stretch_sq)
+            if monitored and full:
                 modulus = s_norm + rest_modulus * stretch_sq
                 if det < j_threshold and kappa > 0.0:
                     energy_density += 0.5 * kappa * (j_threshold - det) ** 2
@@ -218,9 +234,11 @@ def _make_force_kernel(damped: bool, monitored: bool):
             stats[0] += energy
             stats[1] = min(stats[1], min_det)
             stats[2] += inverted
-            stats[3] = max(stats[3], bound * max_modulus_gradient)
-            stats[4] = max(stats[4], bound * (3.0 * phi + 2.0 * psi) * max_stretch_gradient)
-            stats[5] = max(stats[5], max_modulus / rest_modulus)
+            if full:
+                stats[3] = max(stats[3], bound * max_modulus_gradient)
+                stats[4] = max(stats[4],
+                               bound * (3.0 * phi + 2.0 * psi) * max_stretch_gradient)
+                stats[5] = max(stats[5], max_modulus / rest_modulus)
             stats[6] = max(stats[6], max_stretch)
 
     return kernel
@@ -230,6 +248,8 @@ _forces_damped = _make_force_kernel(True, False)
 _forces_undamped = _make_force_kernel(False, False)
 _forces_damped_monitored = _make_force_kernel(True, True)
 _forces_undamped_monitored = _make_force_kernel(False, True)
+_forces_damped_light = _make_force_kernel(True, True, False)
+_forces_undamped_light = _make_force_kernel(False, True, False)
 _NO_GRADIENTS = np.zeros(1)
 _NO_STATS = np.zeros(len(MONITOR_FIELDS))
 
@@ -272,24 +292,40 @@ def accumulate_tet_forces(positions, velocities, tets, inv_rest_edges, rest_volu
 @njit(cache=True, nogil=True)
 def accumulate_tet_forces_monitored(positions, velocities, tets, inv_rest_edges, rest_volumes,
                                     gradient_norms, density, lam, mu, phi, psi, kappa,
-                                    j_threshold, damped, forces, stats):
+                                    j_threshold, damped, forces, stats, full=True):
     """Add every tet's forces to ``forces`` and write the MONITOR_FIELDS into ``stats``.
 
     Same forces as accumulate_tet_forces. gradient_norms: (T,) 1/m^2 (TetGeometry);
-    density: kg/m^3; stats: (len(MONITOR_FIELDS),) float64, overwritten. One pass gives the
-    forces and the monitoring (energy, health, stable-step bounds) of the state.
+    density: kg/m^3; stats: (>= len(MONITOR_FIELDS),) float64, its MONITOR_FIELDS
+    overwritten (only LIGHT_FIELDS unless ``full``). One pass gives the forces and the
+    monitoring (energy, health, stable-step bounds) of the state.
     """
-    stats[:] = 0.0
+    if full:
+        for k in range(MONITOR_SIZE):
+            stats[k] = 0.0
+    else:
+        stats[0] = 0.0
+        stats[2] = 0.0
+        stats[6] = 0.0
     stats[1] = np.inf
     count = tets.shape[0]
-    if damped:
-        _forces_damped_monitored(0, count, positions, velocities, tets, inv_rest_edges,
-                                 rest_volumes, lam, mu, phi, psi, kappa, j_threshold, forces,
-                                 gradient_norms, density, stats)
+    if full:
+        if damped:
+            _forces_damped_monitored(0, count, positions, velocities, tets, inv_rest_edges,
+                                     rest_volumes, lam, mu, phi, psi, kappa, j_threshold,
+                                     forces, gradient_norms, density, stats)
+        else:
+            _forces_undamped_monitored(0, count, positions, velocities, tets, inv_rest_edges,
+                                       rest_volumes, lam, mu, phi, psi, kappa, j_threshold,
+                                       forces, gradient_norms, density, stats)
+    elif damped:
+        _forces_damped_light(0, count, positions, velocities, tets, inv_rest_edges,
+                             rest_volumes, lam, mu, phi, psi, kappa, j_threshold, forces,
+                             gradient_norms, density, stats)
     else:
-        _forces_undamped_monitored(0, count, positions, velocities, tets, inv_rest_edges,
-                                   rest_volumes, lam, mu, phi, psi, kappa, j_threshold, forces,
-                                   gradient_norms, density, stats)
+        _forces_undamped_light(0, count, positions, velocities, tets, inv_rest_edges,
+                               rest_volumes, lam, mu, phi, psi, kappa, j_threshold, forces,
+                               gradient_norms, density, stats)
 
 
 @njit(cache=True, nogil=True)

@@ -25,8 +25,9 @@ A plain Python reference of the same step is test/reference/naive_step.py.
 import math
 
 from dftc_ros.core.physics.clock import monotonic_seconds
-from dftc_ros.core.physics.integrators import (Bounds, ForceModel, rk4_run, STATUS_OK,
-                                               symplectic_euler_run)
+from dftc_ros.core.physics.health import VERTEX_FIELDS
+from dftc_ros.core.physics.integrators import (Bounds, ForceModel, HEALTH_AGE, rk4_run,
+                                               STATS_SIZE, STATUS_OK, symplectic_euler_run)
 from dftc_ros.core.physics.step_limit import (INTEGRATOR_CODES, rk4_limit_table,
                                               SYMPLECTIC_CODE, tabulated_step_limit)
 from numba import njit
@@ -119,7 +120,7 @@ def explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, driv
 
     x, v: (M, 3) float64 state, changed in place. external: (M, 3) float64 N (constant over
     the step). The geometry arrays are fem.TetGeometry's; driven_ids (D,) int32;
-    vertex_rows, vector_rows, stats, vertex_stats, saved_stats (2, 9), settings, history
+    vertex_rows, vector_rows, stats, vertex_stats, saved_stats (2, >= 11), settings, history
     (HISTORY_SIZE, 2), history_state (2,) int64 (oldest slot, length), table and out: see
     ExplicitStepBuffers and the OUT_* / OUTCOME_* constants. Writes ``out``, including
     its own wall time (OUT_KERNEL_SECONDS).
@@ -275,6 +276,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         push[:] = saved_push
         stats[:] = saved_stats[0, :stats.shape[0]]
         vertex_stats[:] = saved_stats[1, :vertex_stats.shape[0]]
+        if stats.shape[0] > HEALTH_AGE:
+            stats[HEALTH_AGE] = -1.0  # the retry ends with a full health pass
     out[OUT_OUTCOME] = OUTCOME_EXPLICIT_FAILED
     out[OUT_ATTEMPTS] = 2
     out[OUT_INTEGRATION_SECONDS] = integration
@@ -293,7 +296,7 @@ class ExplicitStepBuffers:
         self.vertex_rows = np.zeros((VERTEX_ROWS, vertex_count))
         self.vector_rows = np.zeros((VECTOR_ROWS, vertex_count, 3))
         self.settings = np.zeros(SETTINGS_SIZE)
-        self.saved_stats = np.zeros((2, 9))
+        self.saved_stats = np.zeros((2, max(STATS_SIZE, len(VERTEX_FIELDS))))
         self.history = np.zeros((HISTORY_SIZE, 2))
         self.history_state = np.zeros(2, dtype=np.int64)
         self.out = np.zeros(OUT_SIZE)

@@ -12,7 +12,7 @@ import math
 import time
 
 from dftc_ros.core.physics.explicit_step import OUT_INTEGRATION_SECONDS, OUTCOME_EXPLICIT_FAILED
-from dftc_ros.core.physics.integrators import Bounds, STATUS_OK, STATUS_TEXT
+from dftc_ros.core.physics.integrators import Bounds, HEALTH_AGE, STATUS_OK, STATUS_TEXT
 from dftc_ros.core.physics.step_report import ENERGY_NOTICE, EnergyTerms, StepReport
 import numpy as np
 
@@ -167,6 +167,7 @@ class GeneralStepping:
             self._x[:] = x0
             self._v[:] = v0
             self._internal[:], self._stats[:], self._vertex_stats[:], self._push[:] = saved
+            self._stats[HEALTH_AGE] = -1.0  # the retry ends with a full health pass
         events.append('refused: every attempt failed; state left at the step start')
         return self._finish(began, run_seconds, self._report(
             False, 'refused', dt, name, 0, stable, start_energy, 0.0, health, attempts, events,

@@ -35,10 +35,17 @@ that set. Either way the ground's stiffness and damping never limit the step and
 never tunnels.
 
 Monitoring. Every successful run ends with finish_run: one monitored tet-force evaluation
-(elements.accumulate_tet_forces_monitored: energy, element health and stable-step bounds in
-the same pass) whose forces the next run reuses as its first stage (``reuse``), and one pass
-over the vertices (health.vertex_monitor); its wall time is measured inside the kernel
-(clock.monotonic_seconds) and returned in RunResult.monitor_seconds.
+(elements.accumulate_tet_forces_monitored) whose forces the next run reuses as its first stage
+(``reuse``), and one pass over the vertices (health.vertex_monitor); its wall time is measured
+inside the kernel (clock.monotonic_seconds) and returned in RunResult.monitor_seconds. What the
+blow-up checks need (energy, min J, inverted tets, finite state, speeds, extent) is recomputed
+at the end of every run; the stable-step bounds (element frequency and damping bounds,
+stiffness factor) only in a full pass: every HEALTH_INTERVAL runs, or at once when the state
+moved since the last full pass (largest squared stretch up by STRETCH_TRIGGER, min J down by
+VOLUME_TRIGGER, a tet more inverted), or when the caller asks (stats[HEALTH_AGE] < 0: after a
+teleport, a failed attempt, or a health() query). Between full passes the plan uses bounds at
+most STRETCH_TRIGGER in squared stretch behind the state, inside the 10 % margin of
+deformable.DEFAULT_SAFETY.
 
 Driven vertices (fixed or prescribed) have zero inverse mass: they keep their velocity and move
 ``x += dt v`` exactly. Each run stops at the first substep whose state is not finite, exceeds
@@ -56,7 +63,8 @@ import math
 from typing import NamedTuple
 
 from dftc_ros.core.physics.clock import monotonic_seconds
-from dftc_ros.core.physics.elements import accumulate_tet_forces, accumulate_tet_forces_monitored
+from dftc_ros.core.physics.elements import (accumulate_tet_forces,
+                                            accumulate_tet_forces_monitored, MONITOR_SIZE)
 from dftc_ros.core.physics.ground import vertex_ground_correction
 from dftc_ros.core.physics.health import vertex_monitor
 from numba import njit
@@ -64,6 +72,23 @@ import numpy as np
 
 INTEGRATORS = ('rk4', 'symplectic', 'implicit')
 EXPLICIT_INTEGRATORS = ('rk4', 'symplectic')
+
+#: Health memory kept after the MONITOR_FIELDS in a model's ``stats`` (STATS_SIZE in all):
+#: light passes since the last full one (negative: the next pass is full), and the largest
+#: squared stretch, min J and inverted count of that full pass.
+HEALTH_AGE = MONITOR_SIZE
+HEALTH_STRETCH = MONITOR_SIZE + 1
+HEALTH_MIN_J = MONITOR_SIZE + 2
+HEALTH_INVERTED = MONITOR_SIZE + 3
+STATS_SIZE = MONITOR_SIZE + 4
+#: Most end-of-run passes between two full recomputations of the stable-step bounds.
+HEALTH_INTERVAL = 8
+#: Relative rise of the largest squared stretch that makes a light pass a full one at once
+#: (the tangent modulus, hence omega^2, grows about as fast: the planned substep is then at
+#: most ~2.5 % too long, inside the 10 % margin of DEFAULT_SAFETY).
+STRETCH_TRIGGER = 0.05
+#: Fall of min J (volume ratio) that makes a light pass a full one at once.
+VOLUME_TRIGGER = 0.02
 
 STATUS_OK = 0
 STATUS_NOT_FINITE = 1
@@ -92,7 +117,8 @@ class ForceModel(NamedTuple):
     gradient_norms: (T,) 1/m^2 and density kg/m^3, for the monitoring of the end state.
     internal: (M, 3) float64 N, the tet forces at the current state: read as the first
     stage when a run is told to reuse it, rewritten at the end of every successful run.
-    stats: (len(elements.MONITOR_FIELDS),) float64, the monitoring of the end state.
+    stats: (STATS_SIZE,) float64, the monitoring of the end state and the health memory
+    (HEALTH_AGE ...; a (len(elements.MONITOR_FIELDS),) array: every pass full).
     ground_impulses: (M,) float64 N s, normal ground impulses, added to by every run.
     masses (M,) kg, gravity (3,) m/s^2, vertex_stats (len(health.VERTEX_FIELDS),): for the
     per-vertex monitoring of the end state (health.vertex_monitor).
@@ -198,20 +224,56 @@ def _first_forces(x, v, model, forces, reuse):
 
 
 @njit(cache=True, nogil=True)
-def monitor_end_state(x, v, model):
-    """Write the tet forces at (x, v) into model.internal and their monitoring into stats."""
+def monitor_end_state(x, v, model, full=True):
+    """Write the tet forces at (x, v) into model.internal and their monitoring into stats.
+
+    full: also the stable-step bounds (else elements.LIGHT_FIELDS only).
+    """
     model.internal[:] = 0.0
     accumulate_tet_forces_monitored(x, v, model.tets, model.inv_rest_edges, model.rest_volumes,
                                     model.gradient_norms, model.density, model.lam, model.mu,
                                     model.phi, model.psi, model.kappa, model.j_threshold,
-                                    model.damped, model.internal, model.stats)
+                                    model.damped, model.internal, model.stats, full)
+
+
+@njit(cache=True, nogil=True)
+def _health_moved(stats):
+    """Say whether a light pass's state moved past the triggers since the last full pass."""
+    return (stats[6] > stats[HEALTH_STRETCH] * (1.0 + STRETCH_TRIGGER)
+            or stats[1] < stats[HEALTH_MIN_J] - VOLUME_TRIGGER
+            or stats[2] > stats[HEALTH_INVERTED])
+
+
+@njit(cache=True, nogil=True)
+def monitor_tets(x, v, model):
+    """Monitor the tets of the end state: a light pass, or a full one when due or triggered.
+
+    Without the health memory (stats shorter than STATS_SIZE) every pass is full.
+    """
+    stats = model.stats
+    if stats.shape[0] < STATS_SIZE:
+        monitor_end_state(x, v, model, True)
+        return
+    age = stats[HEALTH_AGE]
+    full = age < 0.0 or age + 1.0 >= HEALTH_INTERVAL
+    if not full:
+        monitor_end_state(x, v, model, False)
+        full = _health_moved(stats)
+    if full:
+        monitor_end_state(x, v, model, True)
+        stats[HEALTH_AGE] = 0.0
+        stats[HEALTH_STRETCH] = stats[6]
+        stats[HEALTH_MIN_J] = stats[1]
+        stats[HEALTH_INVERTED] = stats[2]
+    else:
+        stats[HEALTH_AGE] = age + 1.0
 
 
 @njit(cache=True, nogil=True)
 def finish_run(x, v, model):
     """Monitor the end state (tets and vertices) into the model's buffers; return its seconds."""
     began = monotonic_seconds()
-    monitor_end_state(x, v, model)
+    monitor_tets(x, v, model)
     vertex_monitor(x, v, model.masses, model.gravity, model.has_ground, model.ground_normal,
                    model.ground_height, model.ground_stiffness, model.vertex_stats)
     return monotonic_seconds() - began
