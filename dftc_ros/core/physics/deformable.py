@@ -32,8 +32,9 @@ integrators.HEALTH_INTERVAL steps or at once when the stretch, min J or inverted
 past integrators.STRETCH_TRIGGER / VOLUME_TRIGGER (health() always recomputes them). Python
 only checks the input, reads the kernel's ``out`` and builds the report; the fallback,
 refusals and the implicit integrator take the general Python path
-(:meth:`DeformableBody._general_step`), which applies the same rules. ``monitoring_seconds`` / ``step_seconds`` (and
-:attr:`DeformableBody.monitoring_fraction`) accumulate the wall time of a step minus its
+(:meth:`DeformableBody._general_step`), which applies the same rules.
+``monitoring_seconds`` / ``step_seconds`` (and :attr:`DeformableBody.monitoring_fraction`)
+accumulate the wall time of a step minus its
 integration (measured inside the kernels).
 """
 
