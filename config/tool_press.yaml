@@ -7,7 +7,7 @@ time_step: 0.001
 duration: 2.0
 gravity: [0.0, 0.0, -9.81]
 ground: {height: 0.0, stiffness: 2.0e3, damping: 0.5}   # per coarse vertex: soft enough for 1 ms steps
-contact: {stiffness: 800.0, damping: 2.0}
+contact: {stiffness: auto, damping: auto}   # from the materials and masses (was 800 N/m)
 collision: {deadline: 0.001, budget_mode: wall, tree_update: heuristic, pairs: [[tool, block]]}
 # Sphere trees with fewer samples than the builder's defaults: the smooth capsule and the box
 # build in about 15 s each instead of 30-80 s (see config/default.yaml).

@@ -334,3 +334,31 @@ def test_a_pressing_tool_reaches_a_steady_force(tmp_path_factory):
     assert abs(late - early) < 0.03 * early, 'the pressing force drifts'
     c = sim.physics.counters
     assert c.blowups == [0, 0] and c.refused_steps == [0, 0]
+
+
+def hertz_force(youngs_modulus, poisson_ratio, radius, depth):
+    """Return the Hertz force (N) of a rigid sphere ``depth`` deep in an elastic half-space."""
+    e_star = youngs_modulus / (1.0 - poisson_ratio ** 2)
+    return 4.0 / 3.0 * e_star * np.sqrt(radius) * depth ** 1.5
+
+
+def test_auto_contact_presses_the_shipped_block_with_the_hertz_force(tmp_path_factory):
+    # config/tool_press.yaml with contact auto: the capsule's 1 cm tip ends 19 mm deep in the
+    # block (E 2e4 Pa, nu 0.35) at 1.4 s. The held force is the block's, within 1.5x of
+    # Hertz; the former auto (a Hertz-like penalty in series with the FEM) held 2.5 N.
+    from dataclasses import replace
+
+    from dftc_ros.core.scene import find_scene, load_scene
+
+    shipped = load_scene(find_scene('tool_press'))
+    scene = replace(shipped, contact=replace(shipped.contact, stiffness='auto',
+                                             damping='auto'))
+    sim = Simulation(scene, prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('h'))))
+    assert [c.stiffness_source for c in sim.collision.contacts] == ['auto']
+    tool = [o.name for o in scene.objects].index('tool')
+    force = np.array([sim.cycle().answer.objects[tool].net_force[2] for _ in range(1600)])
+    held = float(force[1500:].mean())
+    expected = hertz_force(2.0e4, 0.35, 0.01, 0.019)
+    assert 1.0 / 1.5 < held / expected < 1.5, f'{held:.3g} N against Hertz {expected:.3g} N'
+    c = sim.physics.counters
+    assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0

@@ -23,11 +23,20 @@ at the rim also turns it) or infinity (kinematic and static); the two sides comb
 reduced mass. Heavy V_i pairs get the material stiffness, light ones only what they can carry
 over one cycle.
 
-``stiffness: auto`` (the default) derives the stiffness from the materials and the sphere sizes,
-like a Hertz / flat-punch estimate ``k = PUNCH E* r*`` with ``1/E* = sum (1 - nu^2) / E`` over
+``stiffness: auto`` (the default) derives the stiffness from the materials and the sphere sizes:
+a Hertz / flat-punch estimate ``k_body = PUNCH E* r*`` with ``1/E* = sum (1 - nu^2) / E`` over
 the deformable sides (kinematic, static and rigid bodies count as rigid) and ``r*`` the
-effective radius of the two trees' median leaf spheres; each contact then takes the
-mass-aware ceiling of its own V_i pair.
+effective radius of the two trees' median leaf spheres is how stiff the *bodies* are against
+one sphere pair. When a side is an FEM body its mesh already supplies that compliance, so the
+penalty spring only has to keep the spheres from sinking into each other: it acts in series
+with the body, and a spring of ``k_body`` left a third of the force (tool_press: 2.5 N held
+against the 8.0 N of Hertz for its 1 cm capsule 1.9 cm deep in the E 2e4 Pa block). Such a
+pair takes ``SERIES_FACTOR k_body``; a pair of two rigid kinds takes ``k_body`` itself
+(nothing else is compliant). Each contact then takes the mass-aware ceiling of its own V_i
+pair. SERIES_FACTOR is measured, not derived: the coarse linear tets are themselves stiffer
+than the continuum (validation report), so a near-rigid penalty over-shoots Hertz (factor 10:
+16 N held on tool_press, 2.0x), 4 holds 8.9 N (1.1x, peak 9.0 N, no blow-ups; the scene's
+former explicit 800 N/m: 9.3 N, peak 20 N) and is tested against Hertz in test_world.
 Both scale with the object's size the same way as its own FEM (E r against rho r^3 / dt^2), so
 the default carries over from 1 cm to 1 m objects. ``damping: auto`` is the lower bound above,
 clipped to the ceiling, per contact. A number for either is used as given (an explicit
@@ -41,6 +50,9 @@ import numpy as np
 
 #: Flat-punch factor: a patch of radius a pressed d into an elastic half-space takes 2 a E* d.
 PUNCH = 2.0
+#: How much stiffer than the body's own punch stiffness the penalty spring of a pair with an
+#: FEM side is (in series with the body; measured on tool_press, see the module docstring).
+SERIES_FACTOR = 4.0
 #: Stiffness ceiling as a fraction of m / dt^2. One held spring is stable up to 4 with enough
 #: damping, but overlapping V_i add up on shared vertices: on TetGen coarse models 1 cm blobs
 #: gained 23 % energy at 0.25 and lost energy at 0.1 (with the damping floor below). On
@@ -138,6 +150,8 @@ def pair_contact(pair, dynamics: Sequence[str], materials: Sequence, trees: Sequ
                    for m in (materials[a], materials[b]))
     ra, rb = leaf_radius(trees[a]), leaf_radius(trees[b])
     material_k = PUNCH * (ra * rb / (ra + rb)) / soft
+    if 'fem' in (dynamics[a], dynamics[b]):
+        material_k *= SERIES_FACTOR  # the FEM body supplies the compliance itself
     inverse = sum(0.0 if dynamics[o] in ('kinematic', 'static') or math.isinf(masses[o])
                   else 1.0 / masses[o] for o in (a, b))
     mass = math.inf if inverse == 0.0 else 1.0 / inverse

@@ -64,7 +64,7 @@ def pair(scale, stiffness='auto', damping='auto', dt=1e-3, dynamics=('fem', 'fem
 def test_auto_stiffness_follows_the_material_and_sphere_size():
     c = pair(1.0)
     e_star = 3e4 / (2 * (1 - 0.3 ** 2))
-    assert c.material_stiffness == pytest.approx(cm.PUNCH * e_star * 0.0025)
+    assert c.material_stiffness == pytest.approx(cm.SERIES_FACTOR * cm.PUNCH * e_star * 0.0025)
     assert c.stiffness == pytest.approx(c.material_stiffness)
     assert (c.stiffness_source, c.damping_source) == ('auto', 'auto')
     assert pair(10.0).material_stiffness == pytest.approx(10.0 * c.material_stiffness)
@@ -72,6 +72,11 @@ def test_auto_stiffness_follows_the_material_and_sphere_size():
     tool = pair(1.0, dynamics=('fem', 'kinematic'))
     assert tool.material_stiffness == pytest.approx(2.0 * c.material_stiffness)
     assert tool.mass == pytest.approx(0.1)
+    # with an FEM side the mesh is the compliance, the penalty is SERIES_FACTOR stiffer; two
+    # rigid kinds have no mesh to deform: they take the punch estimate itself
+    rigid = pair(1.0, dynamics=('rigid', 'kinematic'))
+    assert rigid.material_stiffness == pytest.approx(
+        tool.material_stiffness / cm.SERIES_FACTOR)
 
 
 @pytest.mark.parametrize('scale', [0.01, 0.1, 1.0, 10.0])
