@@ -12,7 +12,7 @@ scene's duration after a warm-up, and records
 * ``monitoring_fraction``: share of the FEM step time spent monitoring (energy, element health,
   stable-step prediction, blow-up bounds): the body's own account when it keeps one
   (``monitoring_seconds`` / ``step_seconds``), else timed here around those passes; NaN when
-  neither is possible;
+  neither is possible (realtime.md adds the median of the steps' own shares);
 * ``blowups`` / ``refused_steps``: summed over the objects (core.world.PhysicsCounters);
 * the coarse model: objects, coarse vertices, tets and the worst tet radius ratio.
 
@@ -198,9 +198,11 @@ def measure(scene: Scene, integrator: str, cache: PreparedCache, duration: Optio
         clock.monitoring_s = clock.step_s = 0.0
     cycles = max(1, int(round((scene.duration if duration is None else duration)
                               / scene.time_step)))
+    shares = []
     started = time.perf_counter()
     for _ in range(cycles):
-        simulation.cycle()
+        reports = simulation.cycle().physics.reports
+        shares.extend(reports[i].monitoring_fraction for i in fem)
     wall = time.perf_counter() - started
     substeps = [(c.substeps[i] - s) / max(c.fem_steps[i] - n, 1)
                 for i, s, n in zip(fem, start_substeps, start_steps)]
@@ -225,7 +227,8 @@ def measure(scene: Scene, integrator: str, cache: PreparedCache, duration: Optio
            'monitoring_fraction': fraction,
            'core_rtf': cycles * scene.time_step / wall,
            'blowups': int(sum(c.blowups) - start_blowups),
-           'refused_steps': int(sum(c.refused_steps) - start_refused)}
+           'refused_steps': int(sum(c.refused_steps) - start_refused),
+           'monitoring_median': float(np.median(shares)) if shares else math.nan}
     return row, source
 
 
@@ -280,6 +283,12 @@ def write_markdown(path: Path, rows: List[Dict], skipped: List[str], sources: Di
                      'report can time.')
     for key, source in sources.items():
         lines.append(f'  - {key}: {source}')
+    lines += ['', 'monitoring_fraction is the total monitoring time over the total step time, '
+              'so a step delayed by another process while outside the integrator counts in '
+              'full; the median over the steps of their own share (StepReport.'
+              'monitoring_fraction, same accounting) is less sensitive to that:', '']
+    lines += [f'- {r["scene"]} {r["integrator"]}: {_format(r.get("monitoring_median", math.nan))}'
+              for r in rows]
     if skipped:
         lines += ['', '## Skipped', ''] + [f'- {line}' for line in skipped]
     path.write_text('\n'.join(lines) + '\n')

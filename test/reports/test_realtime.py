@@ -46,6 +46,10 @@ def test_markdown_has_the_table_targets_and_the_skipped_scene(report):
     assert 'blowups 0 everywhere: met' in text
     assert 'default rk4: core_rtf >= 2: not measured' in text
     assert 'no_such_scene_here: skipped' in text
+    medians = [line for line in text.splitlines() if line.startswith('- tiny_blobs ')
+               and line.count(':') == 1]
+    assert len(medians) == len(realtime.EXPLICIT_INTEGRATORS)
+    assert all(0.0 < float(line.split(': ')[1]) < 1.0 for line in medians)
 
 
 def test_procedural_scenes_scale_the_blobs():
