@@ -28,6 +28,7 @@ class CollisionCounters:
     deadline_missed: int = 0
     root_level: int = 0          # answers whose contacts all came from root spheres
     response_skipped_rows: int = 0   # rows the response left out because time was out
+    spheres_updated: int = 0     # spheres the (lazy) packed update computed
 
 
 @dataclass

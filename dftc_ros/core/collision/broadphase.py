@@ -15,6 +15,7 @@ by the exact sphere test. The result is sorted (i < j, lexicographic) whatever t
 
 from typing import Optional
 
+from dftc_ros.core.collision.packed_update import ensure_sphere
 from dftc_ros.core.collision.traversal import TreeSet
 from dftc_ros.core.errors import DftcError
 from numba import njit
@@ -212,6 +213,60 @@ def candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upp
         return count
     sort_pairs(out, count, n)
     return count
+
+
+@njit(cache=True, nogil=True)
+def root_candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upper, order,
+                          out, lazy):
+    """Candidate pairs of the root spheres in one call: what ``'root_spheres'`` returns.
+
+    The traversal tests every candidate's root pair first and stops there when the roots do
+    not overlap, so these candidates give the traversal and the response exactly what the
+    ``'aabb'`` candidates give (a superset: its boxes contain the roots), while only the root
+    spheres have to be current (``lazy``, :mod:`~dftc_ros.core.collision.packed_update`:
+    the roots are made current here). Arguments and result as for :func:`candidate_kernel`
+    (-1 when a root sphere is not finite); pairs whose root spheres, grown by ``margin``, do
+    not overlap are left out.
+    """
+    n = sphere_offsets.shape[0] - 1
+    for o in range(n):
+        s = sphere_offsets[o]
+        ensure_sphere(s, lazy, centers, radii)
+        r = radii[s] + margin
+        if not np.isfinite(r):
+            return -1
+        for axis in range(3):
+            c = centers[s, axis]
+            if not np.isfinite(c):
+                return -1
+            lower[o, axis] = c - r
+            upper[o, axis] = c + r
+    for o in range(n):   # insertion sort by lower x: nearly sorted from one cycle to the next
+        order[o] = o
+    for p in range(1, n):
+        item = order[p]
+        q = p - 1
+        while q >= 0 and lower[order[q], 0] > lower[item, 0]:
+            order[q + 1] = order[q]
+            q -= 1
+        order[q + 1] = item
+    count = sweep_and_prune(lower, upper, order, allowed, out)
+    if count > out.shape[0]:
+        return count
+    kept = 0
+    for p in range(count):
+        a = sphere_offsets[out[p, 0]]
+        b = sphere_offsets[out[p, 1]]
+        dx = centers[a, 0] - centers[b, 0]
+        dy = centers[a, 1] - centers[b, 1]
+        dz = centers[a, 2] - centers[b, 2]
+        reach = radii[a] + radii[b] + 2.0 * margin
+        if dx * dx + dy * dy + dz * dz <= reach * reach:
+            out[kept, 0] = out[p, 0]
+            out[kept, 1] = out[p, 1]
+            kept += 1
+    sort_pairs(out, kept, n)
+    return kept
 
 
 @njit(cache=True, nogil=True)

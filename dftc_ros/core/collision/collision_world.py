@@ -58,7 +58,10 @@ class CollisionWorld:
     """
 
     #: rows per unit of the response cost model: cost = unit * (1 + rows / RESPONSE_ROWS)
+    #: (PAIRLIST rows also cost their leaves: leaf_reserve)
     RESPONSE_ROWS = 256
+    #: fewest leaves beneath PAIRLIST rows for a sample of the response's cost per leaf
+    LEAF_SAMPLE = 256
 
     def __init__(self, scene: Scene, prepared: Sequence[PreparedObject],
                  plan: Optional[ScenePlan] = None, tree_update: Optional[str] = None,
@@ -168,6 +171,9 @@ class CollisionWorld:
         # most 300 us (a 64-object crowd's answer takes ~100 us on a loaded machine: a 50 us
         # cap made a third of its 1 ms queries late)
         self.answer_reserve = RobustReserve(initial=2e-5, cap=3e-4, factor=1.5)
+        # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
+        # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
+        self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
         if self.trees is not None:
             self._fused = FusedQuery(self.traverser, self.broad_phase, self._packed,
                                      self._stiffness, self._damping, self._weights,
@@ -241,6 +247,7 @@ class CollisionWorld:
         # guide to what later responses need, so do not reserve them from later deadlines.
         self.response_reserve.reset()
         self.answer_reserve.reset()
+        self.leaf_reserve.reset()
 
     def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
         """Median time (s) of a query that gets no time for its traversal.
@@ -335,7 +342,9 @@ class CollisionWorld:
         if clock_id == CLOCK_THREAD_CPUTIME_ID:
             after += self.traverser.read_cost(clock_id)   # the final reading of the clock
         fused = self._fused.run(coarse, coarse_velocities, budget, clock_id, start,
-                                unit + after, unit / self.RESPONSE_ROWS, after)
+                                unit + after, unit / self.RESPONSE_ROWS, after,
+                                self.leaf_reserve.value)
+        self.counters.spheres_updated += fused.spheres_updated
         t = fused.timings
         before = max(0.0, t[TIME_START] - began) if clock is time.perf_counter else 0.0
         update_s = before + t[TIME_UPDATED] - t[TIME_START]
@@ -352,7 +361,12 @@ class CollisionWorld:
         self.counters.pairs_traversed += pairs
         rows = traversal.collisions.shape[0] + traversal.pending.shape[0] \
             - response.skipped_rows
-        self.response_reserve.add(response.response_s / (1.0 + rows / self.RESPONSE_ROWS))
+        if fused.pending_leaves >= self.LEAF_SAMPLE:
+            self.leaf_reserve.add(fused.pending_s / fused.pending_leaves)
+            response_s = max(0.0, response.response_s - fused.pending_s)
+        else:
+            response_s = response.response_s
+        self.response_reserve.add(response_s / (1.0 + rows / self.RESPONSE_ROWS))
         if traversal.interrupted:
             self.counters.interrupted += 1
         self.counters.response_skipped_rows += response.skipped_rows

@@ -15,12 +15,13 @@ import time
 from typing import NamedTuple, Optional
 
 from dftc_ros.core.collision.clock import CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK
+from dftc_ros.core.collision.packed_update import packed_rows, update_packed
 from dftc_ros.core.collision.query_kernel import (
     CODE_FORCE_NOT_FINITE, CODE_LISTS_FULL, CODE_OK, CODE_POSITIONS_NOT_FINITE,
     CODE_SPHERES_NOT_FINITE, CODE_VELOCITIES_NOT_FINITE, query_kernel, RESULT_ACTIVE,
-    RESULT_CODE, RESULT_LENGTH, RESULT_LEVEL, RESULT_PAIRS, RESULT_PROCESSED, RESULT_ROW,
-    RESULT_ROWS, RESULT_SPHERES, RESULT_STATUS, STAGE_BACK, STAGE_FRONT, STAGE_TRAVERSE,
-    STAGES_ALL, TIME_LENGTH)
+    RESULT_CODE, RESULT_LEAVES, RESULT_LENGTH, RESULT_LEVEL, RESULT_PAIRS, RESULT_PROCESSED,
+    RESULT_ROW, RESULT_ROWS, RESULT_SPHERES, RESULT_STATUS, RESULT_UPDATED, STAGE_BACK,
+    STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH, TIME_PENDING)
 from dftc_ros.core.collision.response import ContactResponse
 from dftc_ros.core.collision.traversal import (Budget, STATUS_BUDGET, STATUS_DEADLINE,
                                                TraversalResult, Traverser)
@@ -36,7 +37,10 @@ class FusedAnswer(NamedTuple):
 
     timings: (TIME_LENGTH,) CLOCK_MONOTONIC seconds of the stage boundaries
     (query_kernel.TIME_*); used, used_centers, used_radii: the spheres of the active contacts
-    (global indices, sorted) on the shown spheres; level: their deepest level (-1: none).
+    (global indices, sorted) on the shown spheres; level: their deepest level (-1: none);
+    spheres_updated: packed spheres the query moved; pending_leaves, pending_s: leaves
+    beneath the PAIRLIST rows the response took and the seconds those rows took (the
+    response's cost model learns from them).
     """
 
     traversal: Optional[TraversalResult]
@@ -46,6 +50,9 @@ class FusedAnswer(NamedTuple):
     used_centers: np.ndarray
     used_radii: np.ndarray
     level: int
+    spheres_updated: int = 0
+    pending_leaves: int = 0
+    pending_s: float = 0.0
 
 
 class FusedQuery:
@@ -87,6 +94,17 @@ class FusedQuery:
         self.timer = new_timer()
         self.timings = np.zeros(TIME_LENGTH)
         self.result = np.zeros(RESULT_LENGTH, dtype=np.int64)
+        # the lazy sphere update (packed_update): on when the penetration is measured on the
+        # trees' own spheres (not the conservative update's heuristic copies)
+        spheres = trees.sphere_count
+        self.stamp = np.zeros(spheres, dtype=np.int64)
+        self.epoch = np.zeros(2, dtype=np.int64)
+        self.packed_row = packed_rows(packed, spheres) if packed is not None \
+            else np.full(spheres, -1, dtype=np.int64)
+        self.lazy = packed is not None and self.depth_centers is trees.centers \
+            and self.depth_radii is trees.radii
+        self._lazy_now = False
+        self._leaf_cost = 0.0
         if packed is not None:
             self._update = (packed.rest_centers.shape[0], packed.rest_centers,
                             packed.rest_radii, packed.assoc_start, packed.assoc_vertices,
@@ -118,16 +136,25 @@ class FusedQuery:
         self.used_centers = np.zeros((2 * need, 3))
         self.used_radii = np.zeros(2 * need)
 
+    def update_all(self, positions: np.ndarray) -> None:
+        """Move every packed sphere now (a query moves only the spheres it reads)."""
+        if self.packed is not None:
+            update_packed(self.packed, positions, self.trees.centers, self.trees.radii)
+            self.epoch[0] += 1
+            self.stamp[:] = self.epoch[0]
+
     def run(self, positions: np.ndarray, velocities: np.ndarray, budget: Budget,
             clock_id: int, start: float, reserve_fixed: float, reserve_row: float,
-            answer_reserve: float) -> FusedAnswer:
+            answer_reserve: float, leaf_cost: float = 0.0) -> FusedAnswer:
         """Answer one query on the TreeSet's coarse rows (M, 3) float64 (checked shapes).
 
         budget: the query's; clock_id: the kernel clock of its deadline (NO_KERNEL_CLOCK for
         tests / exhaustive budgets or a clock the kernel cannot read); start: the deadline
         clock's reading at the query's start; reserve_fixed (s) and reserve_row (s per row):
         time the traversal leaves for the response and the answer; answer_reserve: time the
-        response leaves for the answer.
+        response leaves for the answer; leaf_cost: the response's estimate, seconds per leaf
+        beneath a PAIRLIST row. The packed spheres are updated lazily (only those the query
+        reads) unless the traversal runs in the Python driver.
         """
         t = self.traverser
         t.fresh_lists()
@@ -152,6 +179,8 @@ class FusedQuery:
         pair_force = np.empty((self.allowed_count, 3))
         pair_max_depth = np.empty(self.allowed_count)
         stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
+        self._lazy_now = self.lazy and stages == STAGES_ALL
+        self._leaf_cost = float(leaf_cost)
         chunks = 0
         reason = 'complete'
         while True:
@@ -177,7 +206,8 @@ class FusedQuery:
             found = int(self.result[RESULT_PAIRS])
             if found == 0:
                 return FusedAnswer(None, None, self.timings, np.zeros(0, np.int64),
-                                   np.zeros((0, 3)), np.zeros(0), -1)
+                                   np.zeros((0, 3)), np.zeros(0), -1,
+                                   int(self.result[RESULT_UPDATED]))
             if stages == STAGE_FRONT:   # deadline on a clock only Python can read
                 reason, chunks = t._run_timed(start, budget.value, budget.clock)
                 self._ensure_rows()
@@ -209,7 +239,9 @@ class FusedQuery:
         spheres = int(self.result[RESULT_SPHERES])
         return FusedAnswer(traversal, response, self.timings, self.used[:spheres].copy(),
                            self.used_centers[:spheres].copy(),
-                           self.used_radii[:spheres].copy(), int(self.result[RESULT_LEVEL]))
+                           self.used_radii[:spheres].copy(), int(self.result[RESULT_LEVEL]),
+                           int(self.result[RESULT_UPDATED]), int(self.result[RESULT_LEAVES]),
+                           float(self.timings[TIME_PENDING]))
 
     def _call(self, stages, positions, velocities, candidates, pair_pushed, pair_level, timed,
               max_tests,
@@ -221,8 +253,9 @@ class FusedQuery:
         p = trees.packed
         b = self.broad_phase
         query_kernel(
-            stages, positions, velocities, *self._update,
-            trees.centers, trees.radii, p.first_child, p.child_count, p.level, p.owner,
+            stages, positions, velocities, *self._update, self.stamp, self.epoch,
+            self.packed_row, self._lazy_now, trees.centers, trees.radii, p.first_child,
+            p.child_count, p.level, p.owner,
             p.sphere_offsets, p.assoc_start, p.assoc_vertices, self.weights,
             p.vertex_offsets, p.vertex_owner, p.leaf_order, p.leaf_start, p.leaf_stop,
             b.margin, b.allowed, b._lower, b._upper, b._order, candidates,
@@ -233,7 +266,7 @@ class FusedQuery:
             self.inverse_mass, self.limits, self.pair_stiffness, self.pair_damping,
             self.rows, self.depth, self.normal, self.magnitude, self.active, self.contacts,
             self.from_pending, self.uses, forces, net_force, net_torque, centers_of_mass,
-            pair_force, pair_max_depth, in_contact, answer_reserve,
+            pair_force, pair_max_depth, in_contact, answer_reserve, self._leaf_cost,
             self.depth_centers, self.depth_radii, self.mark, self.used, self.used_centers,
             self.used_radii, self.timings, self.result)
 

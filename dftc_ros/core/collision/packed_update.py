@@ -81,3 +81,66 @@ def update_packed(packed: PackedHeuristic, coarse: np.ndarray, centers: np.ndarr
                      packed.assoc_vertices, packed.assoc_weight, packed.assoc_inverse_sq,
                      packed.rest_coarse, packed.sphere_index, coarse, packed.displacement,
                      centers, radii)
+
+
+# --------------------------------------------------------------------------------------------
+# The lazy update: a sphere is moved when a kernel first reads it in a query.
+#
+# The heuristic update of a sphere depends only on its own V_i, so a query can move a sphere
+# the first time it needs it (the broad phase reads the roots, the traversal the spheres of
+# the pairs it pops, the response the spheres and leaves of the rows it answers) and get
+# exactly what the eager update gives, for every sphere it reads. A query whose traversal is
+# cut early then pays only for the spheres it read, and a shard only for its pairs' spheres.
+# The state is a plain tuple (numba types it once):
+#   (stamp (S,) int64, epoch (2,) int64, packed_row (S,) int64, rest_centers, rest_radii,
+#    assoc_start, assoc_vertices, weight, inverse_sq, displacement, coarse)
+# stamp[s] == epoch[0]: sphere s is current in this query (epoch[1] counts the spheres
+# computed in it); displacement: coarse - rest_coarse; packed_row[s]: its row of the
+# PackedHeuristic arrays (-1: moved by someone else, e.g. a rigid or conservative object);
+# an empty stamp switches the lazy update off (every sphere is current).
+
+@njit(cache=True, nogil=True)
+def no_lazy():
+    """Return the lazy-update tuple that switches it off (empty stamp)."""
+    return (np.zeros(0, np.int64), np.zeros(2, np.int64), np.zeros(0, np.int64),
+            np.zeros((0, 3)), np.zeros(0), np.zeros(1, np.int64), np.zeros(0, np.int64),
+            np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+#: The same, built once in Python (for the per-call response of penalty_response).
+NO_LAZY = (np.zeros(0, np.int64), np.zeros(2, np.int64), np.zeros(0, np.int64),
+           np.zeros((0, 3)), np.zeros(0), np.zeros(1, np.int64), np.zeros(0, np.int64),
+           np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+@njit(cache=True, nogil=True, fastmath=True, inline='always')
+def ensure_sphere(s, lazy, centers, radii):
+    """Move global sphere ``s`` into ``centers`` / ``radii`` if this query has not yet.
+
+    lazy: the tuple described above. Returns 1 when the sphere was computed now, else 0.
+    """
+    stamp = lazy[0]
+    if stamp.shape[0] == 0:
+        return 0
+    epoch = lazy[1][0]
+    if stamp[s] == epoch:
+        return 0
+    stamp[s] = epoch
+    p = lazy[2][s]
+    if p < 0:
+        return 0
+    lazy[1][1] += 1
+    cx, cy, cz, r = heuristic_sphere(p, lazy[3], lazy[4], lazy[5], lazy[6], lazy[7], lazy[8],
+                                     lazy[9], lazy[10])
+    centers[s, 0] = cx
+    centers[s, 1] = cy
+    centers[s, 2] = cz
+    radii[s] = r
+    return 1
+
+
+def packed_rows(packed: PackedHeuristic, sphere_count: int) -> np.ndarray:
+    """Return (S,) int64: the PackedHeuristic row of every global sphere (-1: not packed)."""
+    rows = np.full(sphere_count, -1, dtype=np.int64)
+    rows[packed.sphere_index] = np.arange(packed.sphere_index.shape[0], dtype=np.int64)
+    return rows

@@ -6,8 +6,10 @@ query's floor, the time of a query whose traversal gets no time. :func:`query_ke
 the same kernels in nopython code, in stages the caller picks:
 
 - ``STAGE_FRONT``: refuse non-finite coarse states, the packed heuristic sphere update of
-  :mod:`~dftc_ros.core.collision.packed_update`, the broad phase of
-  :func:`~dftc_ros.core.collision.broadphase.candidate_kernel`, the root pairs queued
+  :mod:`~dftc_ros.core.collision.packed_update` (lazy: each sphere is computed when a later
+  stage first reads it, so a cut query pays only for the spheres it read; eager when the
+  traversal runs outside the kernel), the broad phase on the root spheres
+  (:func:`~dftc_ros.core.collision.broadphase.root_candidate_kernel`), the root pairs queued
   (:func:`~dftc_ros.core.collision.traversal_kernels.start_kernel`), and the deadline timer
   started (:mod:`~dftc_ros.core.collision.clock`);
 - ``STAGE_TRAVERSE``: the time-critical traversal (the timed kernel that reads its own clock,
@@ -24,16 +26,14 @@ Scratch arrays are the caller's, allocated once; every stage writes its clock re
 (``CLOCK_MONOTONIC``, the clock of ``time.perf_counter``) into ``timings``.
 """
 
-from dftc_ros.core.collision.broadphase import candidate_kernel
+from dftc_ros.core.collision.broadphase import root_candidate_kernel
 from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, NO_KERNEL_CLOCK,
                                            start_timer)
 from dftc_ros.core.collision.packed_update import heuristic_packed
 from dftc_ros.core.collision.response import first_non_finite, response_kernel
-from dftc_ros.core.collision.traversal_kernels import (breadth_first_chunk,
-                                                       breadth_first_timed, depth_first_chunk,
-                                                       depth_first_timed, start_kernel,
-                                                       STATUS_COLLISIONS_FULL,
-                                                       STATUS_QUEUE_FULL)
+from dftc_ros.core.collision.traversal_kernels import (start_kernel, STATUS_COLLISIONS_FULL,
+                                                       STATUS_QUEUE_FULL, traverse_pairs)
+from dftc_ros.core.spheretree.update import coarse_displacement
 from numba import njit
 import numpy as np
 
@@ -52,7 +52,9 @@ RESULT_PROCESSED = 5   # response rows processed before the timer ran out
 RESULT_ROWS = 6        # COLLISIONLIST + PAIRLIST rows handed to the response
 RESULT_SPHERES = 7     # distinct spheres in the active contacts
 RESULT_LEVEL = 8       # deepest tree level of those spheres (-1: no contact)
-RESULT_LENGTH = 9
+RESULT_LEAVES = 9      # leaves beneath the PAIRLIST rows the response processed
+RESULT_UPDATED = 10    # spheres the lazy update computed (every packed one when eager)
+RESULT_LENGTH = 11
 
 CODE_OK = 0
 CODE_POSITIONS_NOT_FINITE = 1
@@ -68,7 +70,8 @@ TIME_SCREENED = 2
 TIME_TRAVERSED = 3
 TIME_RESPONDED = 4
 TIME_DONE = 5
-TIME_LENGTH = 6
+TIME_PENDING = 6       # seconds (not a clock reading) the response spent on PAIRLIST rows
+TIME_LENGTH = 7
 
 
 @njit(cache=True, nogil=True)
@@ -105,6 +108,7 @@ def contact_spheres(contacts, centers, radii, level, mark, used, used_centers, u
 def query_kernel(stages, positions, velocities,
                  packed_count, rest_centers, rest_radii, packed_start, packed_vertices,
                  packed_weight, packed_inverse_sq, rest_coarse, sphere_index, displacement,
+                 stamp, epoch, packed_row, lazy_update,
                  centers, radii, first_child, child_count, level, owner, sphere_offsets,
                  assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
                  leaf_order, leaf_start, leaf_stop,
@@ -115,7 +119,7 @@ def query_kernel(stages, positions, velocities,
                  depth_centers, depth_radii, stiffness, damping, inverse_mass, limits,
                  pair_stiffness, pair_damping, rows, depth, normal, magnitude, active,
                  contacts, from_pending, uses, forces, net_force, net_torque, centers_of_mass,
-                 pair_force, pair_max_depth, in_contact, answer_reserve,
+                 pair_force, pair_max_depth, in_contact, answer_reserve, leaf_cost,
                  shown_centers, shown_radii, mark, used, used_centers, used_radii,
                  timings, result):
     """Run the ``stages`` of one collision query (see the module docstring); fill ``result``.
@@ -123,6 +127,10 @@ def query_kernel(stages, positions, velocities,
     positions, velocities: (M, 3) float64, the TreeSet's coarse rows, metres and m/s.
     packed_count > 0: run the packed heuristic update with ``rest_centers`` ..
         ``displacement`` (:class:`~dftc_ros.core.collision.packed_update.PackedHeuristic`).
+    stamp (S,) int64, epoch (2,) int64, packed_row (S,) int64: the lazy update's state
+        (:mod:`~dftc_ros.core.collision.packed_update`); lazy_update: compute each packed
+        sphere when first read (else all of them in the front stage). The front stage starts
+        a new epoch.
     centers .. leaf_stop: the TreeSet's spheres and topology (``TreeSet.packed``), with
         ``assoc_weights`` the response's share of each association.
     margin .. candidates: the broad phase (:class:`~dftc_ros.core.collision.broadphase.
@@ -134,18 +142,25 @@ def query_kernel(stages, positions, velocities,
         check_every: as for the timed traversal kernels.
     timer, clock_id, end, read_cost: the front stage starts ``timer`` for deadline ``end``
         (absolute, on kernel clock ``clock_id``; NO_KERNEL_CLOCK: no deadline in the kernel).
-    depth_centers, depth_radii: the spheres the penetration is measured on; stiffness,
-        damping: (N, N) per object pair; inverse_mass, limits: the per-contact ceilings;
-        pair_stiffness .. from_pending: scratch with room for every candidate pair and every
-        list row; uses .. in_contact: outputs as for ``response_kernel``; answer_reserve:
-        seconds the response leaves for building the answer.
+    depth_centers, depth_radii: the spheres the penetration is measured on (the TreeSet's
+        when lazy_update); stiffness, damping: (N, N) per object pair; inverse_mass, limits:
+        the per-contact ceilings; pair_stiffness .. from_pending: scratch with room for every
+        candidate pair and every list row; uses .. in_contact: outputs as for
+        ``response_kernel``; answer_reserve: seconds the response leaves for building the
+        answer; leaf_cost: the response's estimate, seconds per leaf beneath a PAIRLIST row.
     shown_centers, shown_radii, mark, used, used_centers, used_radii: as for
         :func:`contact_spheres` (room for two spheres per list row).
     timings: (TIME_LENGTH,) float64; result: (RESULT_LENGTH,) int64 out.
     """
+    lazy_on = lazy_update and packed_count > 0
+    lazy = (stamp if lazy_on else stamp[:0], epoch, packed_row, rest_centers, rest_radii,
+            packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
+            positions)
     result[RESULT_CODE] = CODE_OK
     if stages & STAGE_FRONT:
         timings[TIME_START] = clock_seconds(CLOCK_MONOTONIC)
+        timings[TIME_PENDING] = 0.0
+        result[RESULT_LEAVES] = 0
         if clock_id != NO_KERNEL_CLOCK:
             start_timer(timer, clock_id, end, read_cost)
         else:
@@ -160,13 +175,17 @@ def query_kernel(stages, positions, velocities,
             result[RESULT_CODE] = CODE_VELOCITIES_NOT_FINITE
             result[RESULT_ROW] = row
             return
-        if packed_count > 0:
+        epoch[0] += 1
+        epoch[1] = 0
+        if lazy_on:
+            coarse_displacement(positions, rest_coarse, displacement)
+        elif packed_count > 0:
             heuristic_packed(rest_centers, rest_radii, packed_start, packed_vertices,
                              packed_weight, packed_inverse_sq, rest_coarse, sphere_index,
                              positions, displacement, centers, radii)
         timings[TIME_UPDATED] = clock_seconds(CLOCK_MONOTONIC)
-        found = candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upper,
-                                 order, candidates)
+        found = root_candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower,
+                                      upper, order, candidates, lazy)
         if found < 0:
             result[RESULT_CODE] = CODE_SPHERES_NOT_FINITE
             return
@@ -177,31 +196,15 @@ def query_kernel(stages, positions, velocities,
                          pair_pushed[:found], pair_level[:found])
         timings[TIME_SCREENED] = clock_seconds(CLOCK_MONOTONIC)
         if found == 0:
+            result[RESULT_UPDATED] = epoch[1] if lazy_on else packed_count
             return
     found = result[RESULT_PAIRS]
     if stages & STAGE_TRAVERSE:
-        if timed:
-            if depth_first:
-                status = depth_first_timed(first_child, child_count, level, centers, radii,
-                                           queue, second_descends, collisions, counters,
-                                           pair_pushed, pair_level, max_children, timer,
-                                           reserve_fixed, reserve_row, check_every)
-            else:
-                status = breadth_first_timed(first_child, child_count, level, centers, radii,
-                                             queue, second_descends, collisions, counters,
-                                             pair_pushed, pair_level, max_children, timer,
-                                             reserve_fixed, reserve_row, check_every)
-        else:
-            allowance = max_tests - counters[3]
-            if depth_first:
-                status = depth_first_chunk(first_child, child_count, level, centers, radii,
-                                           queue, second_descends, collisions, counters,
-                                           pair_pushed, pair_level, allowance, max_children)
-            else:
-                status = breadth_first_chunk(first_child, child_count, level, centers, radii,
-                                             queue, second_descends, collisions, counters,
-                                             pair_pushed, pair_level, allowance,
-                                             max_children)
+        status = traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                                second_descends, collisions, counters, pair_pushed,
+                                pair_level, np.iinfo(np.int64).max if timed
+                                else max_tests - counters[3], max_children, depth_first,
+                                timed, timer, reserve_fixed, reserve_row, check_every, lazy)
         result[RESULT_STATUS] = status
         if status == STATUS_QUEUE_FULL or status == STATUS_COLLISIONS_FULL:
             result[RESULT_CODE] = CODE_LISTS_FULL
@@ -217,15 +220,18 @@ def query_kernel(stages, positions, velocities,
             b = candidates[p, 1]
             pair_stiffness[p] = stiffness[a, b]
             pair_damping[p] = damping[a, b]
-        code, kept, processed = response_kernel(
+        code, kept, processed, leaves, seconds = response_kernel(
             collisions[:collided], queue[head:tail], rows[:count], depth_centers, depth_radii,
             owner, assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
             positions, velocities, True, pair_stiffness[:found], pair_damping[:found],
             inverse_mass, limits, centers_of_mass, False, True, depth[:count], normal[:count],
             magnitude[:count], active[:count], uses, forces, net_force, net_torque,
             pair_force[:found], pair_max_depth[:found], contacts[:count], from_pending[:count],
-            in_contact, leaf_order, leaf_start, leaf_stop, timer, answer_reserve)
+            in_contact, leaf_order, leaf_start, leaf_stop, timer, answer_reserve, leaf_cost,
+            lazy)
         timings[TIME_RESPONDED] = clock_seconds(CLOCK_MONOTONIC)
+        timings[TIME_PENDING] = seconds
+        result[RESULT_LEAVES] = leaves
         if code != 0:
             result[RESULT_CODE] = CODE_FORCE_NOT_FINITE
             return
@@ -236,4 +242,5 @@ def query_kernel(stages, positions, velocities,
                                            mark, used, used_centers, used_radii)
         result[RESULT_SPHERES] = spheres
         result[RESULT_LEVEL] = deepest
+        result[RESULT_UPDATED] = epoch[1] if lazy_on else packed_count
         timings[TIME_DONE] = clock_seconds(CLOCK_MONOTONIC)

@@ -33,7 +33,9 @@ import math
 import time
 from typing import NamedTuple, Optional
 
-from dftc_ros.core.collision.clock import new_timer, time_left
+from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, new_timer,
+                                           time_left)
+from dftc_ros.core.collision.packed_update import ensure_sphere, NO_LAZY
 from dftc_ros.core.collision.pending_bound import pending_depth_bound
 from dftc_ros.core.collision.traversal import TraversalResult, TreeSet
 from dftc_ros.core.errors import DftcError
@@ -45,7 +47,8 @@ import numpy as np
 def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
                    assoc_vertices, assoc_weights, velocities, use_velocity, stiffness, damping,
                    inverse_mass, limits, centers_of_mass, averaging, depth, normal, magnitude,
-                   active, uses, forces, leaf_order, leaf_start, leaf_stop, timer, reserve):
+                   active, uses, forces, leaf_order, leaf_start, leaf_stop, timer, reserve,
+                   leaf_cost, lazy):
     """Compute Eq. 11 penalty forces of sphere-pair contacts and spread them on coarse vertices.
 
     collisions: (C, 3) int32 -- COLLISIONLIST; pending: (Q, 3) int32 -- PAIRLIST rows used
@@ -55,8 +58,15 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     rows: (C + Q, 3) int32 out -- the rows in processing order.
     leaf_order, leaf_start, leaf_stop: the TreeSet's leaf ranges: a pending row's depth is
         capped by :func:`~dftc_ros.core.collision.pending_bound.pending_depth_bound`.
-    timer: clock timer (:mod:`dftc_ros.core.collision.clock`); every 32 rows the kernel
-        stops when less than ``reserve`` seconds are left: later rows are skipped.
+    timer: clock timer (:mod:`dftc_ros.core.collision.clock`); the kernel stops when less
+        than ``reserve`` seconds plus the next row's estimated cost are left (later rows are
+        skipped): it reads the clock every 32 rows and whenever the estimated cost of the
+        rows since the last reading uses up the time that reading left. A PAIRLIST row is
+        estimated at ``leaf_cost`` seconds per leaf beneath its two spheres (a root row
+        costs a pass over both trees' leaves), a COLLISIONLIST row at nothing extra.
+    lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`): the
+        spheres of PAIRLIST rows and their leaves are made current before they are read
+        (COLLISIONLIST spheres were read, hence made current, by the traversal).
     centers: (S, 3) float64, metres; radii: (S,) float64, metres.
     owner: (S,) int32 -- object of each sphere.
     assoc_start: (S + 1,) int64; assoc_vertices: (A,) int32 -- V_i, global vertex indices.
@@ -77,7 +87,8 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     uses: (M,) float64 scratch out -- active contacts using each vertex.
     forces: (M, 3) float64 out, N -- force on every coarse vertex.
 
-    Returns the number of rows processed (the first ones of ``rows``).
+    Returns (rows processed (the first ones of ``rows``), leaves beneath the PAIRLIST rows
+    processed, seconds those rows took on CLOCK_MONOTONIC).
     """
     collision_count = collisions.shape[0]
     pending_count = pending.shape[0]
@@ -88,10 +99,12 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         forces[v, 1] = 0.0
         forces[v, 2] = 0.0
     processed = count
+    credit = 0.0        # seconds the last clock reading left, less the rows' estimates since
+    leaves = 0
+    pending_start = 0.0
     for k in range(count):
-        if (k & 31) == 0 and k > 0 and time_left(timer, reserve) < reserve:
-            processed = k
-            break
+        cost = 0.0
+        span = 0
         if k < collision_count:
             a = collisions[k, 0]
             b = collisions[k, 1]
@@ -101,6 +114,21 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
             a = pending[q, 0]
             b = pending[q, 1]
             pair = pending[q, 2]
+            span = leaf_stop[a] - leaf_start[a] + leaf_stop[b] - leaf_start[b]
+            cost = leaf_cost * span
+        if (k & 31) == 0 or cost > credit:
+            credit = time_left(timer, reserve + cost) - reserve
+            if k > 0 or cost > 0.0:
+                if credit < cost:
+                    processed = k
+                    break
+        credit -= cost
+        if k >= collision_count:
+            if k == collision_count:
+                pending_start = clock_seconds(CLOCK_MONOTONIC)
+            leaves += span
+            ensure_sphere(a, lazy, centers, radii)
+            ensure_sphere(b, lazy, centers, radii)
         rows[k, 0] = a
         rows[k, 1] = b
         rows[k, 2] = pair
@@ -138,7 +166,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
             # untested pair: no deeper than its leaves could be (pending_bound)
             bound = pending_depth_bound(a, b, normal[k, 0], normal[k, 1], normal[k, 2],
                                         distance, centers, radii, leaf_order, leaf_start,
-                                        leaf_stop)
+                                        leaf_stop, lazy)
             if bound < d:
                 d = bound
                 depth[k] = d
@@ -176,6 +204,9 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         for s in (a, b):
             for j in range(assoc_start[s], assoc_start[s + 1]):
                 uses[assoc_vertices[j]] += 1.0
+    pending_seconds = 0.0
+    if processed > collision_count:
+        pending_seconds = clock_seconds(CLOCK_MONOTONIC) - pending_start
     for k in range(processed, count):
         active[k] = False
     for k in range(processed):
@@ -204,7 +235,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                 forces[v, 0] += share * normal[k, 0]
                 forces[v, 1] += share * normal[k, 1]
                 forces[v, 2] += share * normal[k, 2]
-    return processed
+    return processed, leaves, pending_seconds
 
 
 @njit(cache=True, nogil=True)
@@ -290,34 +321,35 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
                     centers_of_mass, com_given, averaging,
                     depth, normal, magnitude, active, uses, forces, net_force, net_torque,
                     pair_force, pair_max_depth, contacts, from_pending, in_contact,
-                    leaf_order, leaf_start, leaf_stop, timer, reserve):
+                    leaf_order, leaf_start, leaf_stop, timer, reserve, leaf_cost, lazy):
     """Run the whole response in one call (see the three kernels it chains).
 
-    Returns (code, value, processed): (0, active rows, rows processed) on success; (1, row,
-    0) when positions row is not finite, (2, row, 0) for velocities, (3, -1, 0) when a force
-    came out non-finite. Rows past ``processed`` were skipped: the timer ran out.
+    Returns (code, value, processed, leaves, seconds): (0, active rows, rows processed, ...)
+    on success; (1, row, 0, ...) when positions row is not finite, (2, row, 0, ...) for
+    velocities, (3, -1, 0, ...) when a force came out non-finite. Rows past ``processed``
+    were skipped: the timer ran out. leaves, seconds: as :func:`penalty_kernel` returns.
     """
     row = first_non_finite(positions)
     if row >= 0:
-        return 1, row, 0
+        return 1, row, 0, 0, 0.0
     if use_velocity:
         row = first_non_finite(velocities)
         if row >= 0:
-            return 2, row, 0
+            return 2, row, 0, 0, 0.0
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
-    processed = penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
-                               assoc_vertices, assoc_weights, velocities, use_velocity,
-                               stiffness, damping, inverse_mass, limits, centers_of_mass,
-                               averaging, depth, normal, magnitude, active, uses, forces,
-                               leaf_order, leaf_start, leaf_stop, timer, reserve)
+    processed, leaves, seconds = penalty_kernel(
+        collisions, pending, rows, centers, radii, owner, assoc_start, assoc_vertices,
+        assoc_weights, velocities, use_velocity, stiffness, damping, inverse_mass, limits,
+        centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces, leaf_order,
+        leaf_start, leaf_stop, timer, reserve, leaf_cost, lazy)
     kept = summary_kernel(rows, depth, normal, magnitude, active, forces, positions,
                           vertex_owner, centers_of_mass, collisions.shape[0], uses, net_force,
                           net_torque, pair_force, pair_max_depth, contacts, from_pending,
                           in_contact)
     if first_non_finite(forces) >= 0 or first_non_finite(net_torque) >= 0:
-        return 3, -1, 0
-    return 0, kept, processed
+        return 3, -1, 0, leaves, seconds
+    return 0, kept, processed, leaves, seconds
 
 
 class ContactResponse(NamedTuple):
@@ -470,7 +502,8 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
                      timer: Optional[np.ndarray] = None,
                      reserve_s: float = 0.0,
                      association_weights: Optional[np.ndarray] = None,
-                     contact_limits: Optional[tuple] = None) -> ContactResponse:
+                     contact_limits: Optional[tuple] = None,
+                     leaf_cost_s: float = 0.0) -> ContactResponse:
     """Turn a traversal answer into per-coarse-vertex penalty forces (Eq. 11).
 
     trees: the TreeSet the traversal ran on (its current spheres are used unless
@@ -488,8 +521,9 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     averaging: see the module docstring; False sums the contacts.
     timer: a running deadline (:func:`dftc_ros.core.collision.clock.start_timer`): rows are
         processed leaf pairs first, then PAIRLIST deepest first, and the rest is skipped
-        (counted in ``skipped_rows``) once less than ``reserve_s`` seconds are left. None:
-        every row.
+        (counted in ``skipped_rows``) once less than ``reserve_s`` seconds plus the next
+        row's estimate (``leaf_cost_s`` seconds per leaf beneath a PAIRLIST row) are left.
+        None: every row.
     association_weights: (A,) float64 in the TreeSet's association order, each sphere's
         shares summing to 1 (:func:`mass_weights` spreads by vertex mass, so every vertex of
         V_i gets the same acceleration); default the paper's even split 1 / |V_i|.
@@ -555,7 +589,7 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     net_torque = np.empty((objects, 3))
     pair_force = np.empty((pair_count, 3))
     pair_max_depth = np.empty(pair_count)
-    code, kept, processed = response_kernel(
+    code, kept, processed, _, _ = response_kernel(
         collisions, pending, rows, centers, radii, packed.owner, packed.assoc_start,
         packed.assoc_vertices, weights, packed.vertex_offsets, packed.vertex_owner, positions,
         velocities, use_velocity, stiffness, damping, inverse_mass, limits, centers_of_mass,
@@ -563,7 +597,7 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
         depth, normal, magnitude, active, uses, forces, net_force, net_torque, pair_force,
         pair_max_depth, contacts, from_pending, in_contact, packed.leaf_order,
         packed.leaf_start, packed.leaf_stop, _NO_TIMER if timer is None else timer,
-        float(reserve_s))
+        float(reserve_s), float(leaf_cost_s), NO_LAZY)
     if code == 1:
         raise _not_finite(trees, kept, 'coarse positions')
     if code == 2:

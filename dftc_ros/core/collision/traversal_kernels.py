@@ -1,14 +1,18 @@
 """Numba kernels of the time-critical traversal (paper Fig. 7); the driver is in traversal.py.
 
-One kernel, :func:`_traverse`, pops and tests queued sphere pairs FIFO (breadth-first) or LIFO
+One kernel, :func:`traverse_pairs`, pops and tests queued sphere pairs FIFO (breadth-first) or LIFO
 (depth-first, the counter-example), until the queue is empty, a test allowance is used up,
 a list is full, or -- for the timed kernels -- the deadline comes closer than the reserve
 the caller needs to package and answer: the kernel reads its clock itself
 (:mod:`dftc_ros.core.collision.clock`) every ``check_every`` tests, so it stops within one
-check interval plus one expansion of the moment it should.
+check interval plus one expansion of the moment it should. With the lazy sphere update
+(:mod:`~dftc_ros.core.collision.packed_update`, the one-call query) a popped pair's spheres
+are made current before the test, and each sphere computed counts as ``UPDATE_TESTS`` tests
+towards the next clock reading.
 """
 
 from dftc_ros.core.collision.clock import time_left
+from dftc_ros.core.collision.packed_update import ensure_sphere, no_lazy
 from numba import njit
 import numpy as np
 
@@ -36,12 +40,14 @@ REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
 _UNLIMITED = np.iinfo(np.int64).max
 FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + rows copied / FINISH_ROWS)
 CHECK_EVERY = 64    # sphere tests between two clock reads of the timed kernels
+UPDATE_TESTS = 8    # a lazy sphere update costs about this many sphere tests
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-              collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-              depth_first, timed, timer, reserve_fixed, reserve_row, check_every):
+def traverse_pairs(first_child, child_count, level, centers, radii, queue, second_descends,
+                   collisions, counters, pair_pushed, pair_level, max_tests, max_children,
+                   depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
+    """Pop and test queued pairs (arguments as for the kernels below; lazy: packed_update)."""
     capacity = queue.shape[0]
     collision_capacity = collisions.shape[0]
     head = counters[0]
@@ -89,6 +95,11 @@ def _traverse(first_child, child_count, level, centers, radii, queue, second_des
             sa = queue[slot, 0]
             sb = queue[slot, 1]
             done += 1
+            computed = ensure_sphere(sa, lazy, centers, radii) \
+                + ensure_sphere(sb, lazy, centers, radii)
+            if computed > 0:   # the work of the updates brings the next clock reading closer
+                stop -= UPDATE_TESTS * computed
+                next_check -= UPDATE_TESTS * computed
             dx = centers[sa, 0] - centers[sb, 0]
             dy = centers[sa, 1] - centers[sb, 1]
             dz = centers[sa, 2] - centers[sb, 2]
@@ -185,9 +196,10 @@ def breadth_first_chunk(first_child, child_count, level, centers, radii, queue,
     room that is not there is put back untested, so the sequence of tests never depends on
     the capacities.
     """
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                     False, False, np.zeros(1), 0.0, 0.0, 1)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          max_tests, max_children, False, False, np.zeros(1), 0.0, 0.0, 1,
+                          no_lazy())
 
 
 @njit(cache=True, nogil=True)
@@ -195,9 +207,10 @@ def depth_first_chunk(first_child, child_count, level, centers, radii, queue,
                       second_descends, collisions, counters, pair_pushed, pair_level,
                       max_tests, max_children):
     """Do what :func:`breadth_first_chunk` does with a LIFO stack (the counter-example)."""
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                     True, False, np.zeros(1), 0.0, 0.0, 1)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          max_tests, max_children, True, False, np.zeros(1), 0.0, 0.0, 1,
+                          no_lazy())
 
 
 @njit(cache=True, nogil=True)
@@ -211,10 +224,10 @@ def breadth_first_timed(first_child, child_count, level, centers, radii, queue,
         kernel stops (STATUS_DEADLINE) when less than ``reserve_fixed + reserve_row * rows``
         is left, checked before the first test and then every ``check_every`` tests.
     """
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, np.iinfo(np.int64).max,
-                     max_children, False, True, timer, reserve_fixed, reserve_row,
-                     check_every)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          np.iinfo(np.int64).max, max_children, False, True, timer,
+                          reserve_fixed, reserve_row, check_every, no_lazy())
 
 
 @njit(cache=True, nogil=True)
@@ -222,10 +235,10 @@ def depth_first_timed(first_child, child_count, level, centers, radii, queue,
                       second_descends, collisions, counters, pair_pushed, pair_level,
                       max_children, timer, reserve_fixed, reserve_row, check_every):
     """Do what :func:`breadth_first_timed` does with a LIFO stack (the counter-example)."""
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, np.iinfo(np.int64).max,
-                     max_children, True, True, timer, reserve_fixed, reserve_row,
-                     check_every)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          np.iinfo(np.int64).max, max_children, True, True, timer,
+                          reserve_fixed, reserve_row, check_every, no_lazy())
 
 
 @njit(cache=True)

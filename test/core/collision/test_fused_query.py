@@ -44,13 +44,17 @@ def crowd(tmp_path_factory):
 
 
 def step_by_step(world, positions, velocities, budget):
-    """Run the query as separate calls: per-object update, broad phase, traversal, response."""
+    """Run the query as separate calls: per-object update, broad phase, traversal, response.
+
+    The one-call query screens on the root spheres: the traversal would stop after the root
+    test of any other pair the boxes around all spheres let through.
+    """
     trees = world.trees
     for obj, prep in enumerate(world.prepared):
         binding = bind_heuristic(prep.tree, prep.coarse.vertices)
         update_heuristic_kernel(binding, positions[obj], trees.centers_of(obj),
                                 trees.radii_of(obj))
-    pairs = candidate_pairs(trees, world._allowed, 'aabb')
+    pairs = candidate_pairs(trees, world._allowed, 'root_spheres')
     traversal = Traverser(trees).run(pairs, budget)
     first, second = traversal.pairs[:, 0], traversal.pairs[:, 1]
     return penalty_response(trees, traversal, np.concatenate(positions),
@@ -109,10 +113,22 @@ def test_non_finite_states_are_refused_naming_the_object(crowd):
         world.answer(positions, bad, Budget.exhaustive())
 
 
-def test_packed_update_in_the_query_equals_the_numpy_reference(crowd):
+@pytest.mark.parametrize('budget', [Budget.tests(0), Budget.tests(60), Budget.exhaustive()])
+def test_packed_update_in_the_query_equals_the_numpy_reference(crowd, budget):
+    """Every sphere the lazy query read is the reference's; update_all moves the others."""
     scene, prepared, positions, velocities = crowd
     world = CollisionWorld(scene, prepared)
-    world.answer(positions, velocities, Budget.tests(0))
+    world.trees.centers[:] = np.nan   # what the query did not read stays untouched
+    world.trees.radii[:] = np.nan
+    answer = world.answer(positions, velocities, budget)
+    fused = world._fused
+    read = fused.stamp == fused.epoch[0]
+    assert answer.contact_count > 0
+    assert np.count_nonzero(read) == world.counters.spheres_updated
+    if budget.kind == 'tests' and budget.value == 0:
+        assert not read.all()   # the root pairs' leaves (their bound), not the levels between
+    assert np.isnan(world.trees.radii[~read]).all()
+    expected_centers, expected_radii = [], []
     for obj, prep in enumerate(prepared):
         tree = prep.tree
         assoc = [tree.assoc_vertices[tree.assoc_start[s]:tree.assoc_start[s + 1]]
@@ -122,9 +138,17 @@ def test_packed_update_in_the_query_equals_the_numpy_reference(crowd):
                    for s in range(tree.sphere_count)]
         centers, radii = heuristic_update(tree.rest_centers, tree.rest_radii, assoc, weights,
                                           prep.coarse.vertices, positions[obj])
-        np.testing.assert_allclose(world.trees.centers_of(obj), centers, rtol=1e-9,
-                                   atol=1e-12)
-        np.testing.assert_allclose(world.trees.radii_of(obj), radii, rtol=1e-9, atol=1e-12)
+        expected_centers.append(centers)
+        expected_radii.append(radii)
+    expected_centers = np.concatenate(expected_centers)
+    expected_radii = np.concatenate(expected_radii)
+    np.testing.assert_allclose(world.trees.centers[read], expected_centers[read], rtol=1e-9,
+                               atol=1e-12)
+    np.testing.assert_allclose(world.trees.radii[read], expected_radii[read], rtol=1e-9,
+                               atol=1e-12)
+    fused.update_all(np.concatenate(positions))
+    np.testing.assert_allclose(world.trees.centers, expected_centers, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(world.trees.radii, expected_radii, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize('seed', range(4))

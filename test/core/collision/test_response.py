@@ -1,5 +1,7 @@
 """Tests of the Eq. 11 penalty response against the reference and physical invariants."""
 
+import time
+
 from dftc_ros.core.collision.clock import CLOCK_MONOTONIC, new_timer, start_timer
 from dftc_ros.core.collision.response import penalty_response
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
@@ -262,10 +264,11 @@ def test_a_response_out_of_time_takes_leaf_pairs_first_and_counts_what_it_skippe
     timer = new_timer()
     start_timer(timer, CLOCK_MONOTONIC, 0.0, 0.0)   # a deadline long past
     late = penalty_response(trees, traversal, coarse, 1000.0, timer=timer, reserve_s=0.0)
-    assert late.skipped_rows == rows - 32   # the first clock check comes after 32 rows
+    # the first leaf pair is taken; the next row finds the time that reading left used up
+    assert late.skipped_rows == rows - 1
     full = penalty_response(trees, traversal, coarse, 1000.0)
     assert full.skipped_rows == 0
-    used = min(32, traversal.collisions.shape[0])
+    used = 1
     np.testing.assert_array_equal(late.contacts[:used], full.contacts[:used])
     assert not late.from_pending[:used].any()
 
@@ -294,3 +297,21 @@ def test_contact_limits_cap_stiffness_and_set_damping_from_the_sphere_masses():
     np.testing.assert_allclose(forces(100.0, 0.0, True), forces(100.0, 3.0, False), rtol=1e-12)
     with pytest.raises(DftcError, match='contact_limits'):
         penalty_response(trees, traversal, coarse, 1.0, contact_limits=(inverse[:3], limits))
+
+
+def test_a_pending_row_whose_leaves_would_not_fit_into_the_time_left_is_skipped():
+    """A root PAIRLIST row costs a pass over both trees' leaves: taken only if that fits."""
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.05, 0.0, 0.0)])
+    starved = Traverser(trees).run([[0, 1]], Budget.tests(0))
+    assert starved.pending.shape[0] == 1 and starved.collisions.shape[0] == 0
+    leaves = int(np.count_nonzero(trees.packed.child_count == 0))
+    timer = new_timer()
+    start_timer(timer, CLOCK_MONOTONIC, time.perf_counter() + 0.5, 0.0)   # 0.5 s left
+    fits = penalty_response(trees, starved, coarse, 1000.0, timer=timer,
+                            leaf_cost_s=0.1 / leaves)
+    assert fits.skipped_rows == 0 and fits.contacts.shape[0] == 1
+    start_timer(timer, CLOCK_MONOTONIC, time.perf_counter() + 0.5, 0.0)
+    too_big = penalty_response(trees, starved, coarse, 1000.0, timer=timer,
+                               leaf_cost_s=1.0 / leaves)
+    assert too_big.skipped_rows == 1 and too_big.contacts.shape[0] == 0
+    assert not np.any(too_big.vertex_forces)
