@@ -1,5 +1,7 @@
 """The ROS-free loop: what the plan leaves out, pose handling, and a closed-loop collision."""
 
+import gc
+
 from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.rigid import quaternion_to_matrix
@@ -167,6 +169,42 @@ def test_a_short_wall_clock_deadline_interrupts_and_still_answers(prepared_two_b
     assert quick.interrupted and quick.traversal.pending.shape[0] > 0
     # the interrupted answer works from inner spheres: it still pushes the right way
     assert quick.objects[0].net_force[0] < 0 < quick.objects[1].net_force[0]
+
+
+def test_the_garbage_collector_waits_until_the_query_has_answered(prepared_two_blobs):
+    """A collection triggered inside a query would count against its deadline."""
+    world = Simulation(two_blobs(), prepared_two_blobs).collision
+    positions = [p.coarse.vertices + [x, 0.0, 0.0]
+                 for p, x in zip(prepared_two_blobs, (-0.04, 0.04))]
+    velocities = [np.zeros_like(x) for x in positions]
+    inside = []
+    collected = []
+    run = world._fused.run
+
+    def traced_run(*args, **kwargs):
+        inside.append(True)
+        try:
+            return run(*args, **kwargs)
+        finally:
+            inside.pop()
+
+    def on_collect(phase, info):
+        if phase == 'start':
+            collected.append(bool(inside))
+
+    world._fused.run = traced_run
+    threshold = gc.get_threshold()
+    gc.callbacks.append(on_collect)
+    try:
+        gc.set_threshold(1, 1, 1)   # collect at every allocation of a container
+        for _ in range(5):
+            answer = world.answer(positions, velocities, Budget.seconds(1e-3))
+            [[] for _ in range(3)]   # the caller's allocations: the deferred collection
+    finally:
+        gc.set_threshold(*threshold)
+        gc.callbacks.remove(on_collect)
+    assert answer.contact_count > 0 and gc.isenabled()
+    assert collected and not any(collected)
 
 
 def test_warm_up_measures_the_query_floor_with_an_injected_clock(prepared_two_blobs):

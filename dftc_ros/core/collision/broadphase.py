@@ -15,7 +15,7 @@ by the exact sphere test. The result is sorted (i < j, lexicographic) whatever t
 
 from typing import Optional
 
-from dftc_ros.core.collision.packed_update import ensure_sphere
+from dftc_ros.core.collision.packed_update import move_rows
 from dftc_ros.core.collision.traversal import TreeSet
 from dftc_ros.core.errors import DftcError
 from numba import njit
@@ -229,9 +229,19 @@ def root_candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower
     not overlap are left out.
     """
     n = sphere_offsets.shape[0] - 1
+    (object_stamp, epochs, object_start, object_stop, sphere_owner, sphere_index, rest_centers,
+     rest_radii, packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
+     coarse) = lazy
+    epoch = epochs[0]
+    lazy_on = object_stamp.shape[0] > 0
     for o in range(n):
         s = sphere_offsets[o]
-        ensure_sphere(s, lazy, centers, radii)
+        if lazy_on and object_stamp[o] != epoch and object_stop[o] > object_start[o]:
+            # the root is the object's first packed row
+            epochs[1] += move_rows(
+                object_start[o], object_start[o] + 1, sphere_index, rest_centers, rest_radii,
+                packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
+                coarse, centers, radii)
         r = radii[s] + margin
         if not np.isfinite(r):
             return -1

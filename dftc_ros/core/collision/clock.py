@@ -35,7 +35,8 @@ TIMER_WALL_BASE = 2   # CPU clock only: wall reading of the last CPU read
 TIMER_CPU_BASE = 3    # CPU clock only: the last CPU read
 TIMER_READ_COST = 4   # CPU clock only: seconds one CPU read costs (learned)
 TIMER_READS = 5       # clock reads made (statistics)
-TIMER_LENGTH = 6
+TIMER_SPHERE_COST = 6  # seconds the lazy sphere update takes per sphere (set by the caller)
+TIMER_LENGTH = 7
 
 
 @intrinsic

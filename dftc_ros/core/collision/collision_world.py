@@ -18,6 +18,7 @@ preempted query cannot inflate it (:class:`~dftc_ros.core.collision.reserve.Robu
 crowd): the other pairs are never traversed.
 """
 
+import gc
 import time
 from typing import Callable, Dict, Optional, Sequence
 
@@ -83,6 +84,7 @@ class CollisionWorld:
         self._vertex_starts = np.concatenate([[0], np.cumsum(self._vertex_counts)]).astype(
             np.int64)
         self._shapes = [(count, 3) for count in self._vertex_counts]
+        self._joined: Dict[str, np.ndarray] = {}
         self.trees: Optional[TreeSet] = None
         self.traverser: Optional[Traverser] = None
         self._allowed = np.array([[self.slot_of[a], self.slot_of[b]] for a, b in self.pairs],
@@ -315,7 +317,20 @@ class CollisionWorld:
         (:class:`~dftc_ros.core.collision.fused_query.FusedQuery`); the section times of
         the answer are that kernel's (perf_counter seconds; the Python before it counts to
         the update when the world's clock is perf_counter).
+
+        Python's cyclic garbage collector is held off during the query: a collection its
+        allocations trigger (hundreds of microseconds to milliseconds in a big process) runs
+        at the caller's next allocation, after the query, instead of inside its deadline.
         """
+        if not gc.isenabled():
+            return self._answer(positions, velocities, budget)
+        gc.disable()
+        try:
+            return self._answer(positions, velocities, budget)
+        finally:
+            gc.enable()
+
+    def _answer(self, positions, velocities, budget) -> CollisionAnswer:
         budget = budget or self.budget()
         seconds = budget.kind == 'seconds'
         deadline = budget.value if seconds else None
@@ -402,8 +417,14 @@ class CollisionWorld:
                 if np.shape(array) != self._shapes[obj]:
                     raise DftcError(f'{self.names[obj]}: coarse {what} must be '
                                     f'{self._shapes[obj]}, got {np.shape(array)}')
-        joined = np.concatenate(arrays).astype(np.float64, copy=False) if len(arrays) > 1 \
-            else np.ascontiguousarray(arrays[0], dtype=np.float64)
+        if len(arrays) > 1:
+            # one buffer per kind, kept across queries (no answer keeps it)
+            joined = self._joined.get(what)
+            if joined is None:
+                joined = self._joined[what] = np.empty((int(self._vertex_starts[-1]), 3))
+            np.concatenate(arrays, out=joined)
+        else:
+            joined = np.ascontiguousarray(arrays[0], dtype=np.float64)
         if not self._finite_in_kernel and not np.isfinite(joined).all():
             for obj, array in enumerate(arrays):
                 if not np.isfinite(array).all():

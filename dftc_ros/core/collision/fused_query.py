@@ -14,8 +14,9 @@ into them.
 import time
 from typing import NamedTuple, Optional
 
-from dftc_ros.core.collision.clock import CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK
-from dftc_ros.core.collision.packed_update import packed_rows, update_packed
+from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK,
+                                           TIMER_SPHERE_COST)
+from dftc_ros.core.collision.packed_update import object_rows, update_packed
 from dftc_ros.core.collision.query_kernel import (
     CODE_FORCE_NOT_FINITE, CODE_LISTS_FULL, CODE_OK, CODE_POSITIONS_NOT_FINITE,
     CODE_SPHERES_NOT_FINITE, CODE_VELOCITIES_NOT_FINITE, query_kernel, RESULT_ACTIVE,
@@ -96,11 +97,13 @@ class FusedQuery:
         self.result = np.zeros(RESULT_LENGTH, dtype=np.int64)
         # the lazy sphere update (packed_update): on when the penetration is measured on the
         # trees' own spheres (not the conservative update's heuristic copies)
-        spheres = trees.sphere_count
-        self.stamp = np.zeros(spheres, dtype=np.int64)
+        objects = trees.object_count
+        self.object_stamp = np.zeros(objects, dtype=np.int64)
         self.epoch = np.zeros(2, dtype=np.int64)
-        self.packed_row = packed_rows(packed, spheres) if packed is not None \
-            else np.full(spheres, -1, dtype=np.int64)
+        if packed is not None:
+            self.object_start, self.object_stop = object_rows(packed, objects)
+        else:
+            self.object_start = self.object_stop = np.zeros(objects, dtype=np.int64)
         self.lazy = packed is not None and self.depth_centers is trees.centers \
             and self.depth_radii is trees.radii
         self._lazy_now = False
@@ -141,7 +144,7 @@ class FusedQuery:
         if self.packed is not None:
             update_packed(self.packed, positions, self.trees.centers, self.trees.radii)
             self.epoch[0] += 1
-            self.stamp[:] = self.epoch[0]
+            self.object_stamp[:] = self.epoch[0]
 
     def run(self, positions: np.ndarray, velocities: np.ndarray, budget: Budget,
             clock_id: int, start: float, reserve_fixed: float, reserve_row: float,
@@ -181,6 +184,7 @@ class FusedQuery:
         stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
         self._lazy_now = self.lazy and stages == STAGES_ALL
         self._leaf_cost = float(leaf_cost)
+        self.timer[TIMER_SPHERE_COST] = self._leaf_cost
         chunks = 0
         reason = 'complete'
         while True:
@@ -253,9 +257,9 @@ class FusedQuery:
         p = trees.packed
         b = self.broad_phase
         query_kernel(
-            stages, positions, velocities, *self._update, self.stamp, self.epoch,
-            self.packed_row, self._lazy_now, trees.centers, trees.radii, p.first_child,
-            p.child_count, p.level, p.owner,
+            stages, positions, velocities, *self._update, self.object_stamp, self.epoch,
+            self.object_start, self.object_stop, self._lazy_now, trees.centers, trees.radii,
+            p.first_child, p.child_count, p.level, p.owner,
             p.sphere_offsets, p.assoc_start, p.assoc_vertices, self.weights,
             p.vertex_offsets, p.vertex_owner, p.leaf_order, p.leaf_start, p.leaf_stop,
             b.margin, b.allowed, b._lower, b._upper, b._order, candidates,

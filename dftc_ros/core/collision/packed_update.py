@@ -49,6 +49,9 @@ class PackedHeuristic:
             else np.zeros((0, 3))
         self.rest_radii = np.concatenate(radii) if not empty else np.zeros(0)
         self.rest_coarse = rest
+        #: spheres of each binding (its rows are contiguous, in binding order)
+        self.binding_sizes = [int(b.rest_radii.shape[0]) for b in bindings]
+        self.slots = [int(slot) for slot in slots]
         #: (M, 3) scratch of the update: current minus rest coarse positions
         self.displacement = np.empty_like(rest)
 
@@ -84,63 +87,69 @@ def update_packed(packed: PackedHeuristic, coarse: np.ndarray, centers: np.ndarr
 
 
 # --------------------------------------------------------------------------------------------
-# The lazy update: a sphere is moved when a kernel first reads it in a query.
+# The lazy update: an object's spheres are moved when a kernel first needs them in a query.
 #
-# The heuristic update of a sphere depends only on its own V_i, so a query can move a sphere
-# the first time it needs it (the broad phase reads the roots, the traversal the spheres of
-# the pairs it pops, the response the spheres and leaves of the rows it answers) and get
-# exactly what the eager update gives, for every sphere it reads. A query whose traversal is
-# cut early then pays only for the spheres it read, and a shard only for its pairs' spheres.
-# The state is a plain tuple (numba types it once):
-#   (stamp (S,) int64, epoch (2,) int64, packed_row (S,) int64, rest_centers, rest_radii,
-#    assoc_start, assoc_vertices, weight, inverse_sq, displacement, coarse)
-# stamp[s] == epoch[0]: sphere s is current in this query (epoch[1] counts the spheres
-# computed in it); displacement: coarse - rest_coarse; packed_row[s]: its row of the
-# PackedHeuristic arrays (-1: moved by someone else, e.g. a rigid or conservative object);
-# an empty stamp switches the lazy update off (every sphere is current).
+# The heuristic update of a sphere depends only on its own V_i, so a query can move an
+# object's spheres when it first needs them and get exactly what the eager update gives: the
+# broad phase moves every root, the traversal moves an object's whole tree the first time it
+# descends into it (one call per object: a kernel call with this many arrays costs far more
+# than a sphere test, so it is made per object, not per sphere), the response the trees
+# beneath the PAIRLIST rows it bounds. Objects whose roots touch nothing are never moved
+# beyond their root: a cut query pays for less, a shard only for its pairs' objects.
+# The state is a plain tuple (numba types it once), unpacked once per kernel call:
+#   (object_stamp (N,) int64, epochs (2,) int64, object_start (N,) int64, object_stop (N,)
+#    int64, owner (S,) int32, sphere_index, rest_centers, rest_radii, assoc_start,
+#    assoc_vertices, weight, inverse_sq, displacement, coarse)
+# object_stamp[o] == epochs[0]: every sphere of object o is current in this query (epochs[1]
+# counts the spheres computed in it); rows object_start[o] .. object_stop[o] - 1 of the
+# PackedHeuristic arrays are object o's (empty: moved by someone else, e.g. a rigid or
+# conservative object); displacement: coarse - rest_coarse. An empty object_stamp switches
+# the lazy update off (every sphere is current).
+
 
 @njit(cache=True, nogil=True)
 def no_lazy():
-    """Return the lazy-update tuple that switches it off (empty stamp)."""
+    """Return the lazy-update tuple that switches it off (empty object_stamp)."""
     return (np.zeros(0, np.int64), np.zeros(2, np.int64), np.zeros(0, np.int64),
+            np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int64),
             np.zeros((0, 3)), np.zeros(0), np.zeros(1, np.int64), np.zeros(0, np.int64),
             np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
 
 
 #: The same, built once in Python (for the per-call response of penalty_response).
 NO_LAZY = (np.zeros(0, np.int64), np.zeros(2, np.int64), np.zeros(0, np.int64),
+           np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int64),
            np.zeros((0, 3)), np.zeros(0), np.zeros(1, np.int64), np.zeros(0, np.int64),
            np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
 
 
-@njit(cache=True, nogil=True, fastmath=True, inline='always')
-def ensure_sphere(s, lazy, centers, radii):
-    """Move global sphere ``s`` into ``centers`` / ``radii`` if this query has not yet.
+@njit(cache=True, nogil=True, fastmath=True)
+def move_rows(first, stop, sphere_index, rest_centers, rest_radii, assoc_start,
+              assoc_vertices, weight, inverse_sq, displacement, coarse, centers, radii):
+    """Compute packed rows first .. stop - 1 into their global spheres; return how many."""
+    for p in range(first, stop):
+        cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
+                                         assoc_vertices, weight, inverse_sq, displacement,
+                                         coarse)
+        s = sphere_index[p]
+        centers[s, 0] = cx
+        centers[s, 1] = cy
+        centers[s, 2] = cz
+        radii[s] = r
+    return max(stop - first, 0)
 
-    lazy: the tuple described above. Returns 1 when the sphere was computed now, else 0.
+
+def object_rows(packed: PackedHeuristic, object_count: int):
+    """Return (start, stop) (N,) int64: each object's rows of the PackedHeuristic arrays.
+
+    The rows of each binding are contiguous, in binding order; objects not packed get an
+    empty range.
     """
-    stamp = lazy[0]
-    if stamp.shape[0] == 0:
-        return 0
-    epoch = lazy[1][0]
-    if stamp[s] == epoch:
-        return 0
-    stamp[s] = epoch
-    p = lazy[2][s]
-    if p < 0:
-        return 0
-    lazy[1][1] += 1
-    cx, cy, cz, r = heuristic_sphere(p, lazy[3], lazy[4], lazy[5], lazy[6], lazy[7], lazy[8],
-                                     lazy[9], lazy[10])
-    centers[s, 0] = cx
-    centers[s, 1] = cy
-    centers[s, 2] = cz
-    radii[s] = r
-    return 1
-
-
-def packed_rows(packed: PackedHeuristic, sphere_count: int) -> np.ndarray:
-    """Return (S,) int64: the PackedHeuristic row of every global sphere (-1: not packed)."""
-    rows = np.full(sphere_count, -1, dtype=np.int64)
-    rows[packed.sphere_index] = np.arange(packed.sphere_index.shape[0], dtype=np.int64)
-    return rows
+    start = np.zeros(object_count, dtype=np.int64)
+    stop = np.zeros(object_count, dtype=np.int64)
+    row = 0
+    for slot, size in zip(packed.slots, packed.binding_sizes):
+        start[slot] = row
+        stop[slot] = row + size
+        row += size
+    return start, stop

@@ -17,20 +17,15 @@ sides are separated along the centre line: objects that do not touch there get n
 a starved traversal. A pending leaf pair's bound is its own overlap. The cost is one pass
 over the leaves beneath each sphere (``TreeSet.packed``:
 ``leaf_order[leaf_start[s]:leaf_stop[s]]``), so deep pending pairs are cheap and root pairs
-cost one pass over the trees' leaves (and, with the lazy sphere update of
-:mod:`~dftc_ros.core.collision.packed_update`, the update of those leaves).
+cost one pass over the trees' leaves.
 """
 
-from dftc_ros.core.collision.packed_update import ensure_sphere
 from numba import njit
 
 
 @njit(cache=True, nogil=True, inline='always')
-def leaf_support(s, nx, ny, nz, centers, radii, leaf_order, leaf_start, leaf_stop, lazy):
-    """Return (max over the leaves u beneath s of n.(O_u - O_s) + r_u, max r_u), metres.
-
-    lazy: the lazy sphere update (packed_update): each leaf is made current before it is read.
-    """
+def leaf_support(s, nx, ny, nz, centers, radii, leaf_order, leaf_start, leaf_stop):
+    """Return (max over the leaves u beneath s of n.(O_u - O_s) + r_u, max r_u), metres."""
     ox = centers[s, 0]
     oy = centers[s, 1]
     oz = centers[s, 2]
@@ -38,7 +33,6 @@ def leaf_support(s, nx, ny, nz, centers, radii, leaf_order, leaf_start, leaf_sto
     largest = 0.0
     for k in range(leaf_start[s], leaf_stop[s]):
         u = leaf_order[k]
-        ensure_sphere(u, lazy, centers, radii)
         r = radii[u]
         h = (nx * (centers[u, 0] - ox) + ny * (centers[u, 1] - oy)
              + nz * (centers[u, 2] - oz) + r)
@@ -51,14 +45,13 @@ def leaf_support(s, nx, ny, nz, centers, radii, leaf_order, leaf_start, leaf_sto
 
 @njit(cache=True, nogil=True)
 def pending_depth_bound(a, b, nx, ny, nz, distance, centers, radii, leaf_order, leaf_start,
-                        leaf_stop, lazy):
+                        leaf_stop):
     """Return the deepest any leaf pair beneath (a, b) could penetrate, metres (may be < 0).
 
     a, b: global spheres; (nx, ny, nz): unit direction from a's centre to b's; distance:
-    |O_b - O_a|, metres; lazy: as for :func:`leaf_support`.
+    |O_b - O_a|, metres.
     """
-    h_a, r_a = leaf_support(a, nx, ny, nz, centers, radii, leaf_order, leaf_start, leaf_stop,
-                            lazy)
+    h_a, r_a = leaf_support(a, nx, ny, nz, centers, radii, leaf_order, leaf_start, leaf_stop)
     h_b, r_b = leaf_support(b, -nx, -ny, -nz, centers, radii, leaf_order, leaf_start,
-                            leaf_stop, lazy)
+                            leaf_stop)
     return min(h_a + h_b - distance, r_a + r_b)

@@ -32,7 +32,7 @@ from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, NO_KE
 from dftc_ros.core.collision.packed_update import heuristic_packed
 from dftc_ros.core.collision.response import first_non_finite, response_kernel
 from dftc_ros.core.collision.traversal_kernels import (start_kernel, STATUS_COLLISIONS_FULL,
-                                                       STATUS_QUEUE_FULL, traverse_pairs)
+                                                       STATUS_QUEUE_FULL, traverse_lazy)
 from dftc_ros.core.spheretree.update import coarse_displacement
 from numba import njit
 import numpy as np
@@ -108,7 +108,7 @@ def contact_spheres(contacts, centers, radii, level, mark, used, used_centers, u
 def query_kernel(stages, positions, velocities,
                  packed_count, rest_centers, rest_radii, packed_start, packed_vertices,
                  packed_weight, packed_inverse_sq, rest_coarse, sphere_index, displacement,
-                 stamp, epoch, packed_row, lazy_update,
+                 object_stamp, epoch, object_start, object_stop, lazy_update,
                  centers, radii, first_child, child_count, level, owner, sphere_offsets,
                  assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
                  leaf_order, leaf_start, leaf_stop,
@@ -127,10 +127,10 @@ def query_kernel(stages, positions, velocities,
     positions, velocities: (M, 3) float64, the TreeSet's coarse rows, metres and m/s.
     packed_count > 0: run the packed heuristic update with ``rest_centers`` ..
         ``displacement`` (:class:`~dftc_ros.core.collision.packed_update.PackedHeuristic`).
-    stamp (S,) int64, epoch (2,) int64, packed_row (S,) int64: the lazy update's state
-        (:mod:`~dftc_ros.core.collision.packed_update`); lazy_update: compute each packed
-        sphere when first read (else all of them in the front stage). The front stage starts
-        a new epoch.
+    object_stamp (N,) int64, epoch (2,) int64, object_start, object_stop (N,) int64: the
+        lazy update's state (:mod:`~dftc_ros.core.collision.packed_update`); lazy_update:
+        move an object's spheres when first needed (else all of them in the front stage).
+        The front stage starts a new epoch.
     centers .. leaf_stop: the TreeSet's spheres and topology (``TreeSet.packed``), with
         ``assoc_weights`` the response's share of each association.
     margin .. candidates: the broad phase (:class:`~dftc_ros.core.collision.broadphase.
@@ -153,9 +153,9 @@ def query_kernel(stages, positions, velocities,
     timings: (TIME_LENGTH,) float64; result: (RESULT_LENGTH,) int64 out.
     """
     lazy_on = lazy_update and packed_count > 0
-    lazy = (stamp if lazy_on else stamp[:0], epoch, packed_row, rest_centers, rest_radii,
-            packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
-            positions)
+    lazy = (object_stamp if lazy_on else object_stamp[:0], epoch, object_start, object_stop,
+            owner, sphere_index, rest_centers, rest_radii, packed_start, packed_vertices,
+            packed_weight, packed_inverse_sq, displacement, positions)
     result[RESULT_CODE] = CODE_OK
     if stages & STAGE_FRONT:
         timings[TIME_START] = clock_seconds(CLOCK_MONOTONIC)
@@ -200,11 +200,11 @@ def query_kernel(stages, positions, velocities,
             return
     found = result[RESULT_PAIRS]
     if stages & STAGE_TRAVERSE:
-        status = traverse_pairs(first_child, child_count, level, centers, radii, queue,
-                                second_descends, collisions, counters, pair_pushed,
-                                pair_level, np.iinfo(np.int64).max if timed
-                                else max_tests - counters[3], max_children, depth_first,
-                                timed, timer, reserve_fixed, reserve_row, check_every, lazy)
+        allowance = np.iinfo(np.int64).max if timed else max_tests - counters[3]
+        status = traverse_lazy(first_child, child_count, level, centers, radii, queue,
+                               second_descends, collisions, counters, pair_pushed, pair_level,
+                               allowance, max_children, depth_first, timed, timer,
+                               reserve_fixed, reserve_row, check_every, lazy)
         result[RESULT_STATUS] = status
         if status == STATUS_QUEUE_FULL or status == STATUS_COLLISIONS_FULL:
             result[RESULT_CODE] = CODE_LISTS_FULL

@@ -35,7 +35,7 @@ from typing import NamedTuple, Optional
 
 from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, new_timer,
                                            time_left)
-from dftc_ros.core.collision.packed_update import ensure_sphere, NO_LAZY
+from dftc_ros.core.collision.packed_update import move_rows, NO_LAZY
 from dftc_ros.core.collision.pending_bound import pending_depth_bound
 from dftc_ros.core.collision.traversal import TraversalResult, TreeSet
 from dftc_ros.core.errors import DftcError
@@ -98,6 +98,12 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         forces[v, 0] = 0.0
         forces[v, 1] = 0.0
         forces[v, 2] = 0.0
+    (object_stamp, epochs, object_start, object_stop, sphere_owner, sphere_index, rest_centers,
+     rest_radii, packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
+     coarse) = lazy
+    epoch = epochs[0]
+    lazy_on = object_stamp.shape[0] > 0
+    computed = 0
     processed = count
     credit = 0.0        # seconds the last clock reading left, less the rows' estimates since
     leaves = 0
@@ -127,8 +133,15 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
             if k == collision_count:
                 pending_start = clock_seconds(CLOCK_MONOTONIC)
             leaves += span
-            ensure_sphere(a, lazy, centers, radii)
-            ensure_sphere(b, lazy, centers, radii)
+            if lazy_on:   # the bound reads the leaves: their objects must be current
+                for s in (a, b):
+                    o = sphere_owner[s]
+                    if object_stamp[o] != epoch:
+                        object_stamp[o] = epoch
+                        computed += move_rows(
+                            object_start[o], object_stop[o], sphere_index, rest_centers,
+                            rest_radii, packed_start, packed_vertices, packed_weight,
+                            packed_inverse_sq, displacement, coarse, centers, radii)
         rows[k, 0] = a
         rows[k, 1] = b
         rows[k, 2] = pair
@@ -166,7 +179,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
             # untested pair: no deeper than its leaves could be (pending_bound)
             bound = pending_depth_bound(a, b, normal[k, 0], normal[k, 1], normal[k, 2],
                                         distance, centers, radii, leaf_order, leaf_start,
-                                        leaf_stop, lazy)
+                                        leaf_stop)
             if bound < d:
                 d = bound
                 depth[k] = d
@@ -204,6 +217,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         for s in (a, b):
             for j in range(assoc_start[s], assoc_start[s + 1]):
                 uses[assoc_vertices[j]] += 1.0
+    epochs[1] += computed
     pending_seconds = 0.0
     if processed > collision_count:
         pending_seconds = clock_seconds(CLOCK_MONOTONIC) - pending_start

@@ -7,12 +7,13 @@ the caller needs to package and answer: the kernel reads its clock itself
 (:mod:`dftc_ros.core.collision.clock`) every ``check_every`` tests, so it stops within one
 check interval plus one expansion of the moment it should. With the lazy sphere update
 (:mod:`~dftc_ros.core.collision.packed_update`, the one-call query) a popped pair's spheres
-are made current before the test, and each sphere computed counts as ``UPDATE_TESTS`` tests
-towards the next clock reading.
+are current: the broad phase moves the roots, the first descent into an object its whole tree
+(when the time left allows it: ``timer[TIMER_SPHERE_COST]`` seconds per sphere), and each
+sphere computed counts as ``UPDATE_TESTS`` tests towards the next clock reading.
 """
 
-from dftc_ros.core.collision.clock import time_left
-from dftc_ros.core.collision.packed_update import ensure_sphere, no_lazy
+from dftc_ros.core.collision.clock import time_left, TIMER_SPHERE_COST
+from dftc_ros.core.collision.packed_update import move_rows, no_lazy
 from numba import njit
 import numpy as np
 
@@ -48,6 +49,12 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
                    collisions, counters, pair_pushed, pair_level, max_tests, max_children,
                    depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
     """Pop and test queued pairs (arguments as for the kernels below; lazy: packed_update)."""
+    (object_stamp, epochs, object_start, object_stop, sphere_owner, sphere_index, rest_centers,
+     rest_radii, packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
+     coarse) = lazy
+    epoch = epochs[0]
+    lazy_on = object_stamp.shape[0] > 0
+    computed_all = 0
     capacity = queue.shape[0]
     collision_capacity = collisions.shape[0]
     head = counters[0]
@@ -95,11 +102,6 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
             sa = queue[slot, 0]
             sb = queue[slot, 1]
             done += 1
-            computed = ensure_sphere(sa, lazy, centers, radii) \
-                + ensure_sphere(sb, lazy, centers, radii)
-            if computed > 0:   # the work of the updates brings the next clock reading closer
-                stop -= UPDATE_TESTS * computed
-                next_check -= UPDATE_TESTS * computed
             dx = centers[sa, 0] - centers[sb, 0]
             dy = centers[sa, 1] - centers[sb, 1]
             dz = centers[sa, 2] - centers[sb, 2]
@@ -136,6 +138,27 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
                 if checked and tail + count > capacity:
                     status = STATUS_QUEUE_FULL
                     break
+                if lazy_on:
+                    o = sphere_owner[first]
+                    if object_stamp[o] != epoch:
+                        # the first descent into object o: move its whole tree now, if the
+                        # time left allows it (else the pair goes back untested)
+                        spheres = object_stop[o] - object_start[o]
+                        if timed:
+                            needed = (reserve_fixed + reserve_row * (tail - head + found)
+                                      + timer[TIMER_SPHERE_COST] * spheres)
+                            if time_left(timer, needed) < needed:
+                                status = STATUS_DEADLINE
+                                break
+                        object_stamp[o] = epoch
+                        computed = move_rows(
+                            object_start[o], object_stop[o], sphere_index, rest_centers,
+                            rest_radii, packed_start, packed_vertices, packed_weight,
+                            packed_inverse_sq, displacement, coarse, centers, radii)
+                        # the updates' work brings the next clock reading closer
+                        stop -= UPDATE_TESTS * computed
+                        next_check -= UPDATE_TESTS * computed
+                        computed_all += computed
                 for k in range(count):
                     # depth-first pushes the last child first: the first child pops first
                     child = first + (count - 1 - k if depth_first else k)
@@ -167,6 +190,7 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
     counters[2] = peak
     counters[3] += done
     counters[4] = found
+    epochs[1] += computed_all
     return status
 
 
@@ -239,6 +263,27 @@ def depth_first_timed(first_child, child_count, level, centers, radii, queue,
                           second_descends, collisions, counters, pair_pushed, pair_level,
                           np.iinfo(np.int64).max, max_children, True, True, timer,
                           reserve_fixed, reserve_row, check_every, no_lazy())
+
+
+@njit(cache=True, nogil=True)
+def traverse_lazy(first_child, child_count, level, centers, radii, queue, second_descends,
+                  collisions, counters, pair_pushed, pair_level, max_tests, max_children,
+                  depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
+    """Run the traversal of the one-call query: either order, timed or by test allowance.
+
+    Arguments as for :func:`breadth_first_timed` (max_tests: the test allowance when not
+    timed); lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`):
+    an object's tree is moved at the first descent into it.
+    """
+    if depth_first:
+        return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                              second_descends, collisions, counters, pair_pushed, pair_level,
+                              max_tests, max_children, True, timed, timer, reserve_fixed,
+                              reserve_row, check_every, lazy)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          max_tests, max_children, False, timed, timer, reserve_fixed,
+                          reserve_row, check_every, lazy)
 
 
 @njit(cache=True)

@@ -115,18 +115,24 @@ def test_non_finite_states_are_refused_naming_the_object(crowd):
 
 @pytest.mark.parametrize('budget', [Budget.tests(0), Budget.tests(60), Budget.exhaustive()])
 def test_packed_update_in_the_query_equals_the_numpy_reference(crowd, budget):
-    """Every sphere the lazy query read is the reference's; update_all moves the others."""
+    """Every sphere the lazy query moved is the reference's; update_all moves the others.
+
+    The query moves every root (broad phase) and the whole tree of each object it needs
+    deeper (traversal, PAIRLIST bound); the other spheres stay as they were.
+    """
     scene, prepared, positions, velocities = crowd
     world = CollisionWorld(scene, prepared)
-    world.trees.centers[:] = np.nan   # what the query did not read stays untouched
+    world.trees.centers[:] = np.nan   # what the query did not move stays untouched
     world.trees.radii[:] = np.nan
     answer = world.answer(positions, velocities, budget)
     fused = world._fused
-    read = fused.stamp == fused.epoch[0]
+    offsets = world.trees.packed.sphere_offsets
+    whole = fused.object_stamp == fused.epoch[0]
+    read = np.repeat(whole, np.diff(offsets))
+    read[offsets[:-1]] = True   # the roots
     assert answer.contact_count > 0
-    assert np.count_nonzero(read) == world.counters.spheres_updated
-    if budget.kind == 'tests' and budget.value == 0:
-        assert not read.all()   # the root pairs' leaves (their bound), not the levels between
+    assert world.counters.spheres_updated == np.count_nonzero(read) + np.count_nonzero(whole)
+    assert np.isnan(world.trees.radii[~read]).all()
     assert np.isnan(world.trees.radii[~read]).all()
     expected_centers, expected_radii = [], []
     for obj, prep in enumerate(prepared):
