@@ -18,7 +18,9 @@ together and the physics node waits for the last one). A query's time is that of
 shard; it met the deadline when every shard did. ``--shard-split blocks`` splits instead by
 object: the objects in n contiguous blocks of the scene order and a pair to the block of its
 first object, so a shard updates the trees of its own block (and of the neighbours it touches)
-rather than of every object. Only the transport between the nodes is left out.
+rather than of every object. Only the transport between the nodes is left out. ``--clock
+cpu`` puts the deadline on each process's thread CPU clock instead of the wall clock (for a
+shared machine, where preemption would otherwise decide the deadline-met fraction).
 """
 
 import multiprocessing
@@ -26,7 +28,7 @@ import os
 from pathlib import Path
 import time
 
-from dftc_ros.bench._states import write_csv
+from dftc_ros.bench._states import CLOCKS, write_csv
 from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.scene import find_scene, scene_from_mapping
@@ -57,6 +59,10 @@ def add_arguments(parser) -> None:
                         help='prepared-object cache root (default: the usual one)')
     parser.add_argument('--shards', default='1,2',
                         help='comma-separated shard counts (1..4); n > 1 runs n processes')
+    parser.add_argument('--clock', default='wall', choices=tuple(CLOCKS),
+                        help="the deadline's clock: 'wall' (what a caller gets) or 'cpu' (the "
+                             "thread's CPU time: preemption by other processes not counted, "
+                             'for a shared machine)')
     parser.add_argument('--shard-split', default='modulo', choices=SPLITS,
                         help="'modulo': pair i to shard i mod n, as the collision nodes' "
                              "shard: [k, n] does; 'blocks': by contiguous blocks of objects")
@@ -124,9 +130,12 @@ def _world_and_states(count: int, deadline: float, queries: int, cache, template
     return world, states, velocities
 
 
-def _time_states(world, states, velocities, deadline: float, wait=None):
-    """Answer every state under the deadline; return (total_s, candidate pairs) of the timed."""
-    budget = Budget.seconds(deadline)
+def _time_states(world, states, velocities, deadline: float, wait=None, clock='wall'):
+    """Answer every state under the deadline; return (total_s, candidate pairs) of the timed.
+
+    clock: 'wall' or 'cpu' (bench._states.CLOCKS), the deadline's and total_s's clock.
+    """
+    budget = Budget.seconds(deadline, CLOCKS[clock])
     times, pairs = [], []
     for k, positions in enumerate(states):
         if wait is not None:
@@ -138,7 +147,8 @@ def _time_states(world, states, velocities, deadline: float, wait=None):
     return np.array(times), np.array(pairs)
 
 
-def _shard_worker(count, deadline, queries, cache_root, template, subset, barrier, results):
+def _shard_worker(count, deadline, queries, cache_root, template, subset, barrier, results,
+                  clock='wall'):
     """Process body of one shard: its world, the same states, lockstep with the others."""
     from dftc_ros.core.prepare import PreparedCache
 
@@ -147,7 +157,7 @@ def _shard_worker(count, deadline, queries, cache_root, template, subset, barrie
         world, states, velocities = _world_and_states(count, deadline, queries, cache,
                                                       template, subset)
         barrier.wait()
-        times, pairs = _time_states(world, states, velocities, deadline, barrier.wait)
+        times, pairs = _time_states(world, states, velocities, deadline, barrier.wait, clock)
         results.put((times, pairs, world.query_floor_s, len(world.pairs), None))
     except Exception as error:   # reported by the parent, which would otherwise hang
         barrier.abort()
@@ -155,7 +165,7 @@ def _shard_worker(count, deadline, queries, cache_root, template, subset, barrie
 
 
 def measure(count: int, deadline: float, queries: int, cache, template: str = 'crowd',
-            shards: int = 1, split: str = 'modulo') -> dict:
+            shards: int = 1, split: str = 'modulo', clock: str = 'wall') -> dict:
     """Time ``queries`` whole queries of the ``count`` crowd answered by ``shards`` shards.
 
     Returns the scale.csv row (and 'allowed_pairs'), or None when a shard would get no pair.
@@ -163,10 +173,11 @@ def measure(count: int, deadline: float, queries: int, cache, template: str = 'c
     if shards == 1:
         world, states, velocities = _world_and_states(count, deadline, queries, cache,
                                                       template)
-        times, pairs = _time_states(world, states, velocities, deadline)
+        times, pairs = _time_states(world, states, velocities, deadline, clock=clock)
         floor = world.query_floor_s
     else:
-        measured = _measure_shards(count, deadline, queries, cache, template, shards, split)
+        measured = _measure_shards(count, deadline, queries, cache, template, shards, split,
+                                   clock)
         if measured is None:
             return None
         times, pairs, floor = measured
@@ -178,7 +189,7 @@ def measure(count: int, deadline: float, queries: int, cache, template: str = 'c
             'allowed_pairs': count * (count - 1) // 2}
 
 
-def _measure_shards(count, deadline, queries, cache, template, shards, split):
+def _measure_shards(count, deadline, queries, cache, template, shards, split, clock='wall'):
     """Run ``shards`` shard processes in lockstep; per query the slowest shard's time.
 
     Returns (times, candidate pairs of all shards, largest floor), or None when a shard
@@ -192,7 +203,8 @@ def _measure_shards(count, deadline, queries, cache, template, shards, split):
     results = context.Queue()
     root = str(cache.root) if cache is not None else None
     workers = [context.Process(target=_shard_worker, args=(
-        count, deadline, queries, root, template, subset, barrier, results), daemon=True)
+        count, deadline, queries, root, template, subset, barrier, results, clock),
+        daemon=True)
         for subset in subsets if subset]
     if len(workers) != shards:
         return None   # a shard without pairs: no such deployment
@@ -257,7 +269,8 @@ def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
-    print(f'dftc bench scale: deadline {args.deadline * 1e3:g} ms, {args.queries} queries per '
+    print(f'dftc bench scale: deadline {args.deadline * 1e3:g} ms ({args.clock} clock), '
+          f'{args.queries} queries per '
           f'size; shards {shard_counts} (split {args.shard_split}, one process each, the '
           f'slowest counts); load average {load:.2f} on {os.cpu_count()} cores (figures are '
           'only comparable on a quiet machine)')
@@ -268,7 +281,7 @@ def run(args) -> int:
     for count in sizes:
         for shards in shard_counts:
             row = measure(count, args.deadline, args.queries, cache, args.template, shards,
-                          args.shard_split)
+                          args.shard_split, args.clock)
             if row is None:
                 print(f'{count:7d} {shards:6d}   skipped: a shard would get no pair')
                 continue

@@ -38,7 +38,7 @@ def test_scale_writes_exactly_its_columns_and_a_plot(tmp_path, capsys, monkeypat
     monkeypatch.setenv('DFTC_CACHE_DIR', str(tmp_path / 'cache'))
     scene = tiny_scene(tmp_path)
     args = parse(scale, ['--sizes', '2,4', '--queries', '10', '--template', str(scene),
-                         '--shards', '1,2', '--out', str(tmp_path / 'out')])
+                         '--shards', '1,2', '--clock', 'cpu', '--out', str(tmp_path / 'out')])
     assert scale.run(args) == 0
     lines = (tmp_path / 'out' / 'scale.csv').read_text().splitlines()
     assert lines[0] == ('objects,pairs,shards,query_ms_p50,query_ms_p99,'
@@ -53,7 +53,7 @@ def test_scale_writes_exactly_its_columns_and_a_plot(tmp_path, capsys, monkeypat
     output = capsys.readouterr().out
     assert 'skipped: a shard would get no pair' in output and '2 shards: slowest shard' in output
     assert (tmp_path / 'out' / 'scale.png').read_bytes().startswith(b'\x89PNG')
-    assert 'deadline met in' in output
+    assert 'deadline met in' in output and '(cpu clock)' in output
 
 
 def test_query_overshoot_writes_exactly_its_columns(tmp_path, capsys, monkeypatch):
