@@ -33,7 +33,7 @@ from dftc_ros.core.collision.contact_model import (contact_limits, contact_warni
                                                    scaled_density)
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
-from dftc_ros.core.collision.query_kernel import (TIME_RESPONDED, TIME_SCREENED, TIME_START,
+from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_START, TIME_STOPPED,
                                                   TIME_TRAVERSED, TIME_UPDATED)
 from dftc_ros.core.collision.reserve import RobustReserve
 from dftc_ros.core.collision.response import mass_weights
@@ -169,10 +169,11 @@ class CollisionWorld:
         # seconds the response needs per unit of (1 + rows / RESPONSE_ROWS): p90 of the last
         # 32 responses, at most 200 us (one preempted response cannot inflate it)
         self.response_reserve = RobustReserve(initial=1e-5, cap=2e-4)
-        # seconds to build the answer after the response: 1.5 x the p90 of the last 32, at
-        # most 300 us (a 64-object crowd's answer takes ~100 us on a loaded machine: a 50 us
-        # cap made a third of its 1 ms queries late)
-        self.answer_reserve = RobustReserve(initial=2e-5, cap=3e-4, factor=1.5)
+        # seconds from the response's last row to the answer handed back (spreading the
+        # forces, summary, shown spheres, packaging): 1.5 x the p90 of the last 32, at most
+        # 500 us (a 64-object crowd takes 250-330 us on the loaded 2-core machine: a 300 us
+        # cap left a quarter of its 1 ms CPU-clock queries late)
+        self.answer_reserve = RobustReserve(initial=2e-5, cap=5e-4, factor=1.5)
         # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
         # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
         self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
@@ -391,7 +392,9 @@ class CollisionWorld:
                                 fused.used_radii)
         scene_pairs = self._slot_array[traversal.pairs]
         done = time.perf_counter()
-        self.answer_reserve.add(done - t[TIME_RESPONDED])
+        # from the response's rows done: spreading their forces, the summary, the spheres
+        # shown and this packaging all come after the response's stop
+        self.answer_reserve.add(done - t[TIME_STOPPED])
         end = done if deadline_clock is time.perf_counter else deadline_clock()
         if deadline is not None and end - start > deadline:
             self.counters.deadline_missed += 1

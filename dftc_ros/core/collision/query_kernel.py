@@ -71,7 +71,8 @@ TIME_TRAVERSED = 3
 TIME_RESPONDED = 4
 TIME_DONE = 5
 TIME_PENDING = 6       # seconds (not a clock reading) the response spent on PAIRLIST rows
-TIME_LENGTH = 7
+TIME_STOPPED = 7       # the response's rows done (what follows grows with them)
+TIME_LENGTH = 8
 
 
 @njit(cache=True, nogil=True)
@@ -220,7 +221,7 @@ def query_kernel(stages, positions, velocities,
             b = candidates[p, 1]
             pair_stiffness[p] = stiffness[a, b]
             pair_damping[p] = damping[a, b]
-        code, kept, processed, leaves, seconds = response_kernel(
+        code, kept, processed, leaves, seconds, stopped = response_kernel(
             collisions[:collided], queue[head:tail], rows[:count], depth_centers, depth_radii,
             owner, assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
             positions, velocities, True, pair_stiffness[:found], pair_damping[:found],
@@ -231,6 +232,7 @@ def query_kernel(stages, positions, velocities,
             lazy)
         timings[TIME_RESPONDED] = clock_seconds(CLOCK_MONOTONIC)
         timings[TIME_PENDING] = seconds
+        timings[TIME_STOPPED] = stopped
         result[RESULT_LEAVES] = leaves
         if code != 0:
             result[RESULT_CODE] = CODE_FORCE_NOT_FINITE

@@ -88,7 +88,9 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     forces: (M, 3) float64 out, N -- force on every coarse vertex.
 
     Returns (rows processed (the first ones of ``rows``), leaves beneath the PAIRLIST rows
-    processed, seconds those rows took on CLOCK_MONOTONIC).
+    processed, seconds those rows took on CLOCK_MONOTONIC, the CLOCK_MONOTONIC reading when
+    the rows were done: what follows, the spreading of the forces, grows with the rows
+    processed and belongs to the time reserved after the response's stop).
     """
     collision_count = collisions.shape[0]
     pending_count = pending.shape[0]
@@ -218,9 +220,10 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
             for j in range(assoc_start[s], assoc_start[s + 1]):
                 uses[assoc_vertices[j]] += 1.0
     epochs[1] += computed
+    stopped = clock_seconds(CLOCK_MONOTONIC)
     pending_seconds = 0.0
     if processed > collision_count:
-        pending_seconds = clock_seconds(CLOCK_MONOTONIC) - pending_start
+        pending_seconds = stopped - pending_start
     for k in range(processed, count):
         active[k] = False
     for k in range(processed):
@@ -249,7 +252,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                 forces[v, 0] += share * normal[k, 0]
                 forces[v, 1] += share * normal[k, 1]
                 forces[v, 2] += share * normal[k, 2]
-    return processed, leaves, pending_seconds
+    return processed, leaves, pending_seconds, stopped
 
 
 @njit(cache=True, nogil=True)
@@ -338,21 +341,22 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
                     leaf_order, leaf_start, leaf_stop, timer, reserve, leaf_cost, lazy):
     """Run the whole response in one call (see the three kernels it chains).
 
-    Returns (code, value, processed, leaves, seconds): (0, active rows, rows processed, ...)
-    on success; (1, row, 0, ...) when positions row is not finite, (2, row, 0, ...) for
-    velocities, (3, -1, 0, ...) when a force came out non-finite. Rows past ``processed``
-    were skipped: the timer ran out. leaves, seconds: as :func:`penalty_kernel` returns.
+    Returns (code, value, processed, leaves, seconds, stopped): (0, active rows, rows
+    processed, ...) on success; (1, row, 0, ...) when positions row is not finite, (2, row, 0,
+    ...) for velocities, (3, -1, 0, ...) when a force came out non-finite. Rows past
+    ``processed`` were skipped: the timer ran out. leaves, seconds, stopped: as
+    :func:`penalty_kernel` returns.
     """
     row = first_non_finite(positions)
     if row >= 0:
-        return 1, row, 0, 0, 0.0
+        return 1, row, 0, 0, 0.0, 0.0
     if use_velocity:
         row = first_non_finite(velocities)
         if row >= 0:
-            return 2, row, 0, 0, 0.0
+            return 2, row, 0, 0, 0.0, 0.0
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
-    processed, leaves, seconds = penalty_kernel(
+    processed, leaves, seconds, stopped = penalty_kernel(
         collisions, pending, rows, centers, radii, owner, assoc_start, assoc_vertices,
         assoc_weights, velocities, use_velocity, stiffness, damping, inverse_mass, limits,
         centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces, leaf_order,
@@ -362,8 +366,8 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
                           net_torque, pair_force, pair_max_depth, contacts, from_pending,
                           in_contact)
     if first_non_finite(forces) >= 0 or first_non_finite(net_torque) >= 0:
-        return 3, -1, 0, leaves, seconds
-    return 0, kept, processed, leaves, seconds
+        return 3, -1, 0, leaves, seconds, stopped
+    return 0, kept, processed, leaves, seconds, stopped
 
 
 class ContactResponse(NamedTuple):
@@ -603,7 +607,7 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     net_torque = np.empty((objects, 3))
     pair_force = np.empty((pair_count, 3))
     pair_max_depth = np.empty(pair_count)
-    code, kept, processed, _, _ = response_kernel(
+    code, kept, processed, _, _, _ = response_kernel(
         collisions, pending, rows, centers, radii, packed.owner, packed.assoc_start,
         packed.assoc_vertices, weights, packed.vertex_offsets, packed.vertex_owner, positions,
         velocities, use_velocity, stiffness, damping, inverse_mass, limits, centers_of_mass,

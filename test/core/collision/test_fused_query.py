@@ -78,9 +78,9 @@ def test_one_call_equals_the_kernel_by_kernel_pipeline(crowd, budget):
                                rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(answer.response.net_torque, reference.net_torque, rtol=1e-12,
                                atol=1e-15)
-    for obj in range(4):
-        np.testing.assert_array_equal(answer.objects[obj].forces,
-                                      reference.forces_of(obj))
+    for obj in range(4):   # the same sums, up to the last bit (fastmath sphere update)
+        np.testing.assert_allclose(answer.objects[obj].forces, reference.forces_of(obj),
+                                   rtol=1e-12, atol=1e-15)
 
 
 def test_lists_that_must_grow_give_the_same_answer_and_kept_answers_survive(crowd):
