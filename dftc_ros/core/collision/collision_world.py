@@ -18,6 +18,7 @@ preempted query cannot inflate it (:class:`~dftc_ros.core.collision.reserve.Robu
 crowd): the other pairs are never traversed.
 """
 
+import gc
 import time
 from typing import Callable, Dict, Optional, Sequence
 
@@ -32,7 +33,7 @@ from dftc_ros.core.collision.contact_model import (contact_limits, contact_warni
                                                    scaled_density)
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
-from dftc_ros.core.collision.query_kernel import (TIME_RESPONDED, TIME_SCREENED, TIME_START,
+from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_START, TIME_STOPPED,
                                                   TIME_TRAVERSED, TIME_UPDATED)
 from dftc_ros.core.collision.reserve import RobustReserve
 from dftc_ros.core.collision.response import mass_weights
@@ -58,7 +59,10 @@ class CollisionWorld:
     """
 
     #: rows per unit of the response cost model: cost = unit * (1 + rows / RESPONSE_ROWS)
+    #: (PAIRLIST rows also cost their leaves: leaf_reserve)
     RESPONSE_ROWS = 256
+    #: fewest leaves beneath PAIRLIST rows for a sample of the response's cost per leaf
+    LEAF_SAMPLE = 256
 
     def __init__(self, scene: Scene, prepared: Sequence[PreparedObject],
                  plan: Optional[ScenePlan] = None, tree_update: Optional[str] = None,
@@ -80,6 +84,7 @@ class CollisionWorld:
         self._vertex_starts = np.concatenate([[0], np.cumsum(self._vertex_counts)]).astype(
             np.int64)
         self._shapes = [(count, 3) for count in self._vertex_counts]
+        self._joined: Dict[str, np.ndarray] = {}
         self.trees: Optional[TreeSet] = None
         self.traverser: Optional[Traverser] = None
         self._allowed = np.array([[self.slot_of[a], self.slot_of[b]] for a, b in self.pairs],
@@ -164,10 +169,14 @@ class CollisionWorld:
         # seconds the response needs per unit of (1 + rows / RESPONSE_ROWS): p90 of the last
         # 32 responses, at most 200 us (one preempted response cannot inflate it)
         self.response_reserve = RobustReserve(initial=1e-5, cap=2e-4)
-        # seconds to build the answer after the response: 1.5 x the p90 of the last 32, at
-        # most 300 us (a 64-object crowd's answer takes ~100 us on a loaded machine: a 50 us
-        # cap made a third of its 1 ms queries late)
-        self.answer_reserve = RobustReserve(initial=2e-5, cap=3e-4, factor=1.5)
+        # seconds from the response's last row to the answer handed back (spreading the
+        # forces, summary, shown spheres, packaging): 1.5 x the p90 of the last 32, at most
+        # 500 us (a 64-object crowd takes 250-330 us on the loaded 2-core machine: a 300 us
+        # cap left a quarter of its 1 ms CPU-clock queries late)
+        self.answer_reserve = RobustReserve(initial=2e-5, cap=5e-4, factor=1.5)
+        # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
+        # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
+        self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
         if self.trees is not None:
             self._fused = FusedQuery(self.traverser, self.broad_phase, self._packed,
                                      self._stiffness, self._damping, self._weights,
@@ -241,6 +250,7 @@ class CollisionWorld:
         # guide to what later responses need, so do not reserve them from later deadlines.
         self.response_reserve.reset()
         self.answer_reserve.reset()
+        self.leaf_reserve.reset()
 
     def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
         """Median time (s) of a query that gets no time for its traversal.
@@ -308,7 +318,20 @@ class CollisionWorld:
         (:class:`~dftc_ros.core.collision.fused_query.FusedQuery`); the section times of
         the answer are that kernel's (perf_counter seconds; the Python before it counts to
         the update when the world's clock is perf_counter).
+
+        Python's cyclic garbage collector is held off during the query: a collection its
+        allocations trigger (hundreds of microseconds to milliseconds in a big process) runs
+        at the caller's next allocation, after the query, instead of inside its deadline.
         """
+        if not gc.isenabled():
+            return self._answer(positions, velocities, budget)
+        gc.disable()
+        try:
+            return self._answer(positions, velocities, budget)
+        finally:
+            gc.enable()
+
+    def _answer(self, positions, velocities, budget) -> CollisionAnswer:
         budget = budget or self.budget()
         seconds = budget.kind == 'seconds'
         deadline = budget.value if seconds else None
@@ -335,7 +358,9 @@ class CollisionWorld:
         if clock_id == CLOCK_THREAD_CPUTIME_ID:
             after += self.traverser.read_cost(clock_id)   # the final reading of the clock
         fused = self._fused.run(coarse, coarse_velocities, budget, clock_id, start,
-                                unit + after, unit / self.RESPONSE_ROWS, after)
+                                unit + after, unit / self.RESPONSE_ROWS, after,
+                                self.leaf_reserve.value)
+        self.counters.spheres_updated += fused.spheres_updated
         t = fused.timings
         before = max(0.0, t[TIME_START] - began) if clock is time.perf_counter else 0.0
         update_s = before + t[TIME_UPDATED] - t[TIME_START]
@@ -352,7 +377,12 @@ class CollisionWorld:
         self.counters.pairs_traversed += pairs
         rows = traversal.collisions.shape[0] + traversal.pending.shape[0] \
             - response.skipped_rows
-        self.response_reserve.add(response.response_s / (1.0 + rows / self.RESPONSE_ROWS))
+        if fused.pending_leaves >= self.LEAF_SAMPLE:
+            self.leaf_reserve.add(fused.pending_s / fused.pending_leaves)
+            response_s = max(0.0, response.response_s - fused.pending_s)
+        else:
+            response_s = response.response_s
+        self.response_reserve.add(response_s / (1.0 + rows / self.RESPONSE_ROWS))
         if traversal.interrupted:
             self.counters.interrupted += 1
         self.counters.response_skipped_rows += response.skipped_rows
@@ -362,7 +392,9 @@ class CollisionWorld:
                                 fused.used_radii)
         scene_pairs = self._slot_array[traversal.pairs]
         done = time.perf_counter()
-        self.answer_reserve.add(done - t[TIME_RESPONDED])
+        # from the response's rows done: spreading their forces, the summary, the spheres
+        # shown and this packaging all come after the response's stop
+        self.answer_reserve.add(done - t[TIME_STOPPED])
         end = done if deadline_clock is time.perf_counter else deadline_clock()
         if deadline is not None and end - start > deadline:
             self.counters.deadline_missed += 1
@@ -388,8 +420,14 @@ class CollisionWorld:
                 if np.shape(array) != self._shapes[obj]:
                     raise DftcError(f'{self.names[obj]}: coarse {what} must be '
                                     f'{self._shapes[obj]}, got {np.shape(array)}')
-        joined = np.concatenate(arrays).astype(np.float64, copy=False) if len(arrays) > 1 \
-            else np.ascontiguousarray(arrays[0], dtype=np.float64)
+        if len(arrays) > 1:
+            # one buffer per kind, kept across queries (no answer keeps it)
+            joined = self._joined.get(what)
+            if joined is None:
+                joined = self._joined[what] = np.empty((int(self._vertex_starts[-1]), 3))
+            np.concatenate(arrays, out=joined)
+        else:
+            joined = np.ascontiguousarray(arrays[0], dtype=np.float64)
         if not self._finite_in_kernel and not np.isfinite(joined).all():
             for obj, array in enumerate(arrays):
                 if not np.isfinite(array).all():

@@ -1,14 +1,19 @@
 """Numba kernels of the time-critical traversal (paper Fig. 7); the driver is in traversal.py.
 
-One kernel, :func:`_traverse`, pops and tests queued sphere pairs FIFO (breadth-first) or LIFO
+One kernel, :func:`traverse_pairs`, pops and tests queued sphere pairs FIFO (breadth-first) or LIFO
 (depth-first, the counter-example), until the queue is empty, a test allowance is used up,
 a list is full, or -- for the timed kernels -- the deadline comes closer than the reserve
 the caller needs to package and answer: the kernel reads its clock itself
 (:mod:`dftc_ros.core.collision.clock`) every ``check_every`` tests, so it stops within one
-check interval plus one expansion of the moment it should.
+check interval plus one expansion of the moment it should. With the lazy sphere update
+(:mod:`~dftc_ros.core.collision.packed_update`, the one-call query) a popped pair's spheres
+are current: the broad phase moves the roots, the first descent into an object its whole tree
+(when the time left allows it: ``timer[TIMER_SPHERE_COST]`` seconds per sphere), and each
+sphere computed counts as ``UPDATE_TESTS`` tests towards the next clock reading.
 """
 
-from dftc_ros.core.collision.clock import time_left
+from dftc_ros.core.collision.clock import time_left, TIMER_SPHERE_COST
+from dftc_ros.core.collision.packed_update import move_rows, no_lazy
 from numba import njit
 import numpy as np
 
@@ -36,12 +41,20 @@ REASONS = ('complete', 'deadline', 'test_budget', 'queue_limit')
 _UNLIMITED = np.iinfo(np.int64).max
 FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + rows copied / FINISH_ROWS)
 CHECK_EVERY = 64    # sphere tests between two clock reads of the timed kernels
+UPDATE_TESTS = 8    # a lazy sphere update costs about this many sphere tests
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-              collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-              depth_first, timed, timer, reserve_fixed, reserve_row, check_every):
+def traverse_pairs(first_child, child_count, level, centers, radii, queue, second_descends,
+                   collisions, counters, pair_pushed, pair_level, max_tests, max_children,
+                   depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
+    """Pop and test queued pairs (arguments as for the kernels below; lazy: packed_update)."""
+    (object_stamp, epochs, object_start, object_stop, sphere_owner, sphere_index, rest_centers,
+     rest_radii, packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
+     coarse) = lazy
+    epoch = epochs[0]
+    lazy_on = object_stamp.shape[0] > 0
+    computed_all = 0
     capacity = queue.shape[0]
     collision_capacity = collisions.shape[0]
     head = counters[0]
@@ -125,6 +138,27 @@ def _traverse(first_child, child_count, level, centers, radii, queue, second_des
                 if checked and tail + count > capacity:
                     status = STATUS_QUEUE_FULL
                     break
+                if lazy_on:
+                    o = sphere_owner[first]
+                    if object_stamp[o] != epoch:
+                        # the first descent into object o: move its whole tree now, if the
+                        # time left allows it (else the pair goes back untested)
+                        spheres = object_stop[o] - object_start[o]
+                        if timed:
+                            needed = (reserve_fixed + reserve_row * (tail - head + found)
+                                      + timer[TIMER_SPHERE_COST] * spheres)
+                            if time_left(timer, needed) < needed:
+                                status = STATUS_DEADLINE
+                                break
+                        object_stamp[o] = epoch
+                        computed = move_rows(
+                            object_start[o], object_stop[o], sphere_index, rest_centers,
+                            rest_radii, packed_start, packed_vertices, packed_weight,
+                            packed_inverse_sq, displacement, coarse, centers, radii)
+                        # the updates' work brings the next clock reading closer
+                        stop -= UPDATE_TESTS * computed
+                        next_check -= UPDATE_TESTS * computed
+                        computed_all += computed
                 for k in range(count):
                     # depth-first pushes the last child first: the first child pops first
                     child = first + (count - 1 - k if depth_first else k)
@@ -156,6 +190,7 @@ def _traverse(first_child, child_count, level, centers, radii, queue, second_des
     counters[2] = peak
     counters[3] += done
     counters[4] = found
+    epochs[1] += computed_all
     return status
 
 
@@ -185,9 +220,10 @@ def breadth_first_chunk(first_child, child_count, level, centers, radii, queue,
     room that is not there is put back untested, so the sequence of tests never depends on
     the capacities.
     """
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                     False, False, np.zeros(1), 0.0, 0.0, 1)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          max_tests, max_children, False, False, np.zeros(1), 0.0, 0.0, 1,
+                          no_lazy())
 
 
 @njit(cache=True, nogil=True)
@@ -195,9 +231,10 @@ def depth_first_chunk(first_child, child_count, level, centers, radii, queue,
                       second_descends, collisions, counters, pair_pushed, pair_level,
                       max_tests, max_children):
     """Do what :func:`breadth_first_chunk` does with a LIFO stack (the counter-example)."""
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                     True, False, np.zeros(1), 0.0, 0.0, 1)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          max_tests, max_children, True, False, np.zeros(1), 0.0, 0.0, 1,
+                          no_lazy())
 
 
 @njit(cache=True, nogil=True)
@@ -211,10 +248,10 @@ def breadth_first_timed(first_child, child_count, level, centers, radii, queue,
         kernel stops (STATUS_DEADLINE) when less than ``reserve_fixed + reserve_row * rows``
         is left, checked before the first test and then every ``check_every`` tests.
     """
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, np.iinfo(np.int64).max,
-                     max_children, False, True, timer, reserve_fixed, reserve_row,
-                     check_every)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          np.iinfo(np.int64).max, max_children, False, True, timer,
+                          reserve_fixed, reserve_row, check_every, no_lazy())
 
 
 @njit(cache=True, nogil=True)
@@ -222,10 +259,31 @@ def depth_first_timed(first_child, child_count, level, centers, radii, queue,
                       second_descends, collisions, counters, pair_pushed, pair_level,
                       max_children, timer, reserve_fixed, reserve_row, check_every):
     """Do what :func:`breadth_first_timed` does with a LIFO stack (the counter-example)."""
-    return _traverse(first_child, child_count, level, centers, radii, queue, second_descends,
-                     collisions, counters, pair_pushed, pair_level, np.iinfo(np.int64).max,
-                     max_children, True, True, timer, reserve_fixed, reserve_row,
-                     check_every)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          np.iinfo(np.int64).max, max_children, True, True, timer,
+                          reserve_fixed, reserve_row, check_every, no_lazy())
+
+
+@njit(cache=True, nogil=True)
+def traverse_lazy(first_child, child_count, level, centers, radii, queue, second_descends,
+                  collisions, counters, pair_pushed, pair_level, max_tests, max_children,
+                  depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
+    """Run the traversal of the one-call query: either order, timed or by test allowance.
+
+    Arguments as for :func:`breadth_first_timed` (max_tests: the test allowance when not
+    timed); lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`):
+    an object's tree is moved at the first descent into it.
+    """
+    if depth_first:
+        return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                              second_descends, collisions, counters, pair_pushed, pair_level,
+                              max_tests, max_children, True, timed, timer, reserve_fixed,
+                              reserve_row, check_every, lazy)
+    return traverse_pairs(first_child, child_count, level, centers, radii, queue,
+                          second_descends, collisions, counters, pair_pushed, pair_level,
+                          max_tests, max_children, False, timed, timer, reserve_fixed,
+                          reserve_row, check_every, lazy)
 
 
 @njit(cache=True)

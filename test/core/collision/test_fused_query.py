@@ -44,13 +44,17 @@ def crowd(tmp_path_factory):
 
 
 def step_by_step(world, positions, velocities, budget):
-    """Run the query as separate calls: per-object update, broad phase, traversal, response."""
+    """Run the query as separate calls: per-object update, broad phase, traversal, response.
+
+    The one-call query screens on the root spheres: the traversal would stop after the root
+    test of any other pair the boxes around all spheres let through.
+    """
     trees = world.trees
     for obj, prep in enumerate(world.prepared):
         binding = bind_heuristic(prep.tree, prep.coarse.vertices)
         update_heuristic_kernel(binding, positions[obj], trees.centers_of(obj),
                                 trees.radii_of(obj))
-    pairs = candidate_pairs(trees, world._allowed, 'aabb')
+    pairs = candidate_pairs(trees, world._allowed, 'root_spheres')
     traversal = Traverser(trees).run(pairs, budget)
     first, second = traversal.pairs[:, 0], traversal.pairs[:, 1]
     return penalty_response(trees, traversal, np.concatenate(positions),
@@ -74,9 +78,9 @@ def test_one_call_equals_the_kernel_by_kernel_pipeline(crowd, budget):
                                rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(answer.response.net_torque, reference.net_torque, rtol=1e-12,
                                atol=1e-15)
-    for obj in range(4):
-        np.testing.assert_array_equal(answer.objects[obj].forces,
-                                      reference.forces_of(obj))
+    for obj in range(4):   # the same sums, up to the last bit (fastmath sphere update)
+        np.testing.assert_allclose(answer.objects[obj].forces, reference.forces_of(obj),
+                                   rtol=1e-12, atol=1e-15)
 
 
 def test_lists_that_must_grow_give_the_same_answer_and_kept_answers_survive(crowd):
@@ -109,10 +113,28 @@ def test_non_finite_states_are_refused_naming_the_object(crowd):
         world.answer(positions, bad, Budget.exhaustive())
 
 
-def test_packed_update_in_the_query_equals_the_numpy_reference(crowd):
+@pytest.mark.parametrize('budget', [Budget.tests(0), Budget.tests(60), Budget.exhaustive()])
+def test_packed_update_in_the_query_equals_the_numpy_reference(crowd, budget):
+    """Every sphere the lazy query moved is the reference's; update_all moves the others.
+
+    The query moves every root (broad phase) and the whole tree of each object it needs
+    deeper (traversal, PAIRLIST bound); the other spheres stay as they were.
+    """
     scene, prepared, positions, velocities = crowd
     world = CollisionWorld(scene, prepared)
-    world.answer(positions, velocities, Budget.tests(0))
+    world.trees.centers[:] = np.nan   # what the query did not move stays untouched
+    world.trees.radii[:] = np.nan
+    answer = world.answer(positions, velocities, budget)
+    fused = world._fused
+    offsets = world.trees.packed.sphere_offsets
+    whole = fused.object_stamp == fused.epoch[0]
+    read = np.repeat(whole, np.diff(offsets))
+    read[offsets[:-1]] = True   # the roots
+    assert answer.contact_count > 0
+    assert world.counters.spheres_updated == np.count_nonzero(read) + np.count_nonzero(whole)
+    assert np.isnan(world.trees.radii[~read]).all()
+    assert np.isnan(world.trees.radii[~read]).all()
+    expected_centers, expected_radii = [], []
     for obj, prep in enumerate(prepared):
         tree = prep.tree
         assoc = [tree.assoc_vertices[tree.assoc_start[s]:tree.assoc_start[s + 1]]
@@ -122,9 +144,17 @@ def test_packed_update_in_the_query_equals_the_numpy_reference(crowd):
                    for s in range(tree.sphere_count)]
         centers, radii = heuristic_update(tree.rest_centers, tree.rest_radii, assoc, weights,
                                           prep.coarse.vertices, positions[obj])
-        np.testing.assert_allclose(world.trees.centers_of(obj), centers, rtol=1e-9,
-                                   atol=1e-12)
-        np.testing.assert_allclose(world.trees.radii_of(obj), radii, rtol=1e-9, atol=1e-12)
+        expected_centers.append(centers)
+        expected_radii.append(radii)
+    expected_centers = np.concatenate(expected_centers)
+    expected_radii = np.concatenate(expected_radii)
+    np.testing.assert_allclose(world.trees.centers[read], expected_centers[read], rtol=1e-9,
+                               atol=1e-12)
+    np.testing.assert_allclose(world.trees.radii[read], expected_radii[read], rtol=1e-9,
+                               atol=1e-12)
+    fused.update_all(np.concatenate(positions))
+    np.testing.assert_allclose(world.trees.centers, expected_centers, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(world.trees.radii, expected_radii, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize('seed', range(4))
