@@ -8,7 +8,8 @@ a table of sphere error against radius (so a budget maps to a radius without new
 from typing import NamedTuple, Tuple
 
 from dftc_ros.core.spheretree.distance_field import DistanceGrid, grid_sphere_error
-from dftc_ros.core.spheretree.mesh_query import MeshQuery, signed_distance_point
+from dftc_ros.core.spheretree.mesh_query import closest_point_query, MeshQuery, \
+    winding_number
 from numba import njit
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
@@ -33,12 +34,17 @@ class MedialOptions(NamedTuple):
     1500 upper-level candidates with 12000 surface / 3000 medial samples and 2 adaptive
     rounds cost about 30 % less than these defaults and keep the leaf worst error below the
     toolkit's, but raise the level-2 worst error up to 2.4x on bunny-1500: not the default.
+    fresh_table_cap: the tables of poles an adaptive round adds stop at this multiple of the
+    level's current error budget (the round then searches budgets below it). The trees of
+    the procedural shapes and their fits were unchanged by it; on smooth shapes (tiny
+    budgets, thousands of new poles per round) it cut those tables about 4x.
     """
 
     reduction: str = 'expand'
     initial_samples: int = 4000
     adaptive_rounds: int = 3
     adaptive_samples: int = 4000
+    fresh_table_cap: float = 8.0
     error_reduction: float = 2.0
     table_columns: int = 28
     table_cap: float = np.inf
@@ -107,12 +113,15 @@ def circumcenters(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def farthest_inside(q, centres, boxed, start, tets, sd):
+def farthest_inside(q, centres, boxed, start, tets, sd, radius2):
     """Per sample, the first centre of its list (farthest first) that lies inside.
 
     start / tets: CSR lists of each sample's Voronoi vertices (Delaunay tetrahedra), sorted
-    by distance descending. sd: (T,) signed distances, NaN until needed (computed here,
-    only for the vertices actually examined). Returns (S,) tetrahedron index or -1.
+    by distance descending. sd: (T,) signed distances, NaN until needed: +inf marks a
+    vertex found outside (only its sign is needed, so no distance is computed), an inside
+    vertex gets its exact negative distance -- searched within its circumradius
+    (radius2, squared), which bounds it: the tetrahedron's corners are surface samples.
+    Returns (S,) tetrahedron index or -1.
     """
     count = start.shape[0] - 1
     pole = np.full(count, -1, dtype=np.int64)
@@ -122,7 +131,17 @@ def farthest_inside(q, centres, boxed, start, tets, sd):
             if not boxed[k]:
                 continue
             if sd[k] != sd[k]:
-                sd[k] = signed_distance_point(q, centres[k, 0], centres[k, 1], centres[k, 2])
+                x = centres[k, 0]
+                y = centres[k, 1]
+                z = centres[k, 2]
+                if winding_number(q, x, y, z) >= 1:
+                    found = closest_point_query(q, x, y, z, radius2[k] * (1.0 + 1e-6) + 1e-300)
+                    d2 = found[0]
+                    if found[4] < 0:   # round-off put every triangle past the bound
+                        d2 = closest_point_query(q, x, y, z, np.inf)[0]
+                    sd[k] = -np.sqrt(d2)
+                else:
+                    sd[k] = np.inf
             if sd[k] < 0.0:
                 pole[s] = k
                 break
@@ -156,7 +175,7 @@ def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarr
     start = np.searchsorted(owner[order], np.arange(samples.shape[0] + 1))
     sd = np.full(tets.shape[0], np.nan)
     pole = farthest_inside(q, np.ascontiguousarray(np.where(boxed[:, None], centres, 0.0)),
-                           boxed, start, np.ascontiguousarray(tet_of[order]), sd)
+                           boxed, start, np.ascontiguousarray(tet_of[order]), sd, radius2)
     poles = np.unique(pole[pole >= 0])
     _, first = np.unique(centres[poles], axis=0, return_index=True)
     poles = poles[np.sort(first)]

@@ -328,7 +328,12 @@ def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_id
         fresh = _new_rows(cand.centers, centers, 1e-9 * ctx.extent)
         if not np.any(fresh):
             break
-        cand = join_candidates(cand, make_candidates(ctx, centers[fresh], medial[fresh]))
+        # this level's budgets stay near result.budget: errors far past it select nothing,
+        # so the new rows stop at fresh_table_cap x the budget (a cheap table on smooth
+        # shapes, whose budgets are tiny and whose refinements add thousands of poles)
+        cap = min(o.fresh_table_cap * result.budget / ctx.extent, o.table_cap)
+        cand = join_candidates(cand, make_candidates(ctx, centers[fresh], medial[fresh], 0.25,
+                                                     cap))
         trial = expand_cover(ctx, cand, point_ids, limit, 0.5 * result.budget)
         if trial.budget >= result.budget:
             result = trial._replace(hard_points=np.zeros(0, dtype=np.int64))

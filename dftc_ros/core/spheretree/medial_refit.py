@@ -246,8 +246,10 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
             split(s, c2, r2, o2, e2)
             order = [int(v) for v in np.argsort([-len(v) for v in owned])]
             continue
-        near = cand_tree.query_ball_point(centers[s], 1.5 * radii[s])
-        if len(near) < 2:
+        # one index array (a list would be converted again for each of the four columns)
+        near = np.asarray(cand_tree.query_ball_point(centers[s], 1.5 * radii[s]),
+                          dtype=np.int64)
+        if near.shape[0] < 2:
             continue
         sub = Candidates(*(x[near] for x in cand))
         chosen = members
