@@ -215,27 +215,31 @@ def error_table(q, g, directions, centers, medial, step_low, step_high, columns,
     return radii, errors
 
 
-@njit(cache=True)
-def radius_for_budget(radii, errors, budget, out):
-    """out[c] = largest radius whose tabulated error is within budget.
+@njit(cache=True, inline='always')
+def row_radius_for_budget(radii, errors, c, budget):
+    """Largest radius of table row c whose tabulated error is within budget.
 
     Linear between table columns; -1 when even the smallest tabulated radius is over budget.
     """
-    k, columns = radii.shape
-    for c in range(k):
-        if errors[c, 0] > budget:
-            out[c] = -1.0
-            continue
-        j = 0
-        while j + 1 < columns and errors[c, j + 1] <= budget:
-            j += 1
-        if j + 1 == columns:
-            out[c] = radii[c, j]
-            continue
-        e0 = errors[c, j]
-        e1 = errors[c, j + 1]
-        t = (budget - e0) / (e1 - e0) if e1 > e0 else 0.0
-        out[c] = radii[c, j] + t * (radii[c, j + 1] - radii[c, j])
+    columns = radii.shape[1]
+    if errors[c, 0] > budget:
+        return -1.0
+    j = 0
+    while j + 1 < columns and errors[c, j + 1] <= budget:
+        j += 1
+    if j + 1 == columns:
+        return radii[c, j]
+    e0 = errors[c, j]
+    e1 = errors[c, j + 1]
+    t = (budget - e0) / (e1 - e0) if e1 > e0 else 0.0
+    return radii[c, j] + t * (radii[c, j + 1] - radii[c, j])
+
+
+@njit(cache=True)
+def radius_for_budget(radii, errors, budget, out):
+    """out[c] = :func:`row_radius_for_budget` of every row c."""
+    for c in range(radii.shape[0]):
+        out[c] = row_radius_for_budget(radii, errors, c, budget)
 
 
 def make_candidates(ctx: Context, centers: np.ndarray, medial: np.ndarray,

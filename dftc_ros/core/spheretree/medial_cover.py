@@ -10,7 +10,7 @@ import heapq
 from typing import NamedTuple
 
 from dftc_ros.core.spheretree.medial_axis import Candidates, Context, inner_poles, \
-    join_candidates, make_candidates, radius_for_budget
+    join_candidates, make_candidates, radius_for_budget, row_radius_for_budget
 from numba import njit
 import numpy as np
 from scipy.spatial import cKDTree
@@ -224,40 +224,53 @@ class CoverResult(NamedTuple):
     hard_points: np.ndarray
 
 
+@njit(cache=True)
+def radius_for_budget_rows(radii, errors, rows, budget, out):
+    """:func:`radius_for_budget` of the table rows ``rows`` only (out[i] for row rows[i])."""
+    for i in range(rows.shape[0]):
+        out[i] = row_radius_for_budget(radii, errors, rows[i], budget)
+
+
 def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: int,
-                 start_budget: float = 0.0, steps: int = -1) -> CoverResult:
+                 start_budget: float = 0.0, steps: int = -1, rows=None) -> CoverResult:
     """Smallest error budget whose greedy cover of ``point_ids`` needs <= limit spheres.
 
     The budget is bracketed upwards from ``start_budget`` (default 0.2 % of the extent) by
     doubling -- cheap, since memberships grow with the budget -- then bisected ``steps``
     times (default: options.bisect_steps). hard_points: the points (indices into
     ctx.points) that no candidate covers within budget / error_reduction, where the medial
-    approximation should be refined.
+    approximation should be refined. rows: optional candidate indices to select from (the
+    tables are read in place; the result is that of the candidates ``cand[rows]``).
     """
     o = ctx.options
     steps = o.bisect_steps if steps < 0 else steps
+    centres = cand.centers if rows is None else np.ascontiguousarray(cand.centers[rows])
+    rows = None if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
     pts = ctx.points[point_ids]
     n = pts.shape[0]
     # about one cell per ball radius: few points (a sphere being split) get coarse cells,
     # so a big ball does not walk thousands of empty ones
     cells = point_cells(pts, int(np.clip(0.8 * np.cbrt(n), 6, 48)))
     cells_points = np.ascontiguousarray(pts)
-    radii = np.empty(cand.centers.shape[0])
+    radii = np.empty(centres.shape[0])
 
     stored = []   # memberships at the smallest feasible budget so far, with distances
 
     def attempt(budget):
-        radius_for_budget(cand.table_r, cand.table_e, budget, radii)
+        if rows is None:
+            radius_for_budget(cand.table_r, cand.table_e, budget, radii)
+        else:
+            radius_for_budget_rows(cand.table_r, cand.table_e, rows, budget, radii)
         if stored and budget <= stored[0][0]:
             # every ball is inside the stored one: filter its points, no new ball query
             _, big_start, big_members, d2, outer = stored[0]
             start, members = filter_members(big_start, big_members, d2,
                                             np.minimum(radii, outer))
         else:
-            start, members = _memberships(cells, cand.centers, radii)
+            start, members = _memberships(cells, centres, radii)
         chosen, count = lazy_greedy_cover(start, members, n, limit)
         if count <= limit and not (stored and budget <= stored[0][0]):
-            d2 = member_distances(cells_points, cand.centers, start, members)
+            d2 = member_distances(cells_points, centres, start, members)
             stored[:] = [(budget, start, members, d2, radii.copy())]
         return chosen, count, start, members
 
@@ -296,7 +309,7 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     _, _, _, members = attempt(budget / o.error_reduction)
     reached = np.zeros(n, dtype=bool)
     reached[members] = True
-    return CoverResult(cand.centers[ids].copy(), r[ids].copy(), budget,
+    return CoverResult(centres[ids].copy(), r[ids].copy(), budget,
                        point_ids[~reached])
 
 

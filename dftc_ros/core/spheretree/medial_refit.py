@@ -246,17 +246,16 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
             split(s, c2, r2, o2, e2)
             order = [int(v) for v in np.argsort([-len(v) for v in owned])]
             continue
-        # one index array (a list would be converted again for each of the four columns)
         near = np.asarray(cand_tree.query_ball_point(centers[s], 1.5 * radii[s]),
                           dtype=np.int64)
         if near.shape[0] < 2:
             continue
-        sub = Candidates(*(x[near] for x in cand))
         chosen = members
         if chosen.shape[0] > 800:
             chosen = np.sort(chosen[np.argsort(ctx.key[chosen])[:800]])
         try:
-            cover = expand_cover(ctx, sub, chosen, 2, 0.25 * float(err[s]), 5)
+            # the candidates near the sphere, their tables read in place (no copy)
+            cover = expand_cover(ctx, cand, chosen, 2, 0.25 * float(err[s]), 5, near)
         except RuntimeError:
             continue
         if cover.centers.shape[0] < 2:

@@ -49,3 +49,24 @@ def test_added_poles_tables_stop_past_the_cap_and_the_cover_is_the_same():
     assert capped.budget == full.budget
     np.testing.assert_array_equal(capped.centers, full.centers)
     np.testing.assert_array_equal(capped.radii, full.radii)
+
+
+def test_cover_of_candidate_rows_is_the_cover_of_the_copied_rows():
+    from dftc_ros.core.spheretree.medial_axis import Candidates
+    from dftc_ros.core.spheretree.medial_cover import expand_cover
+
+    dense = load_shape('capsule')
+    q = build_mesh_query(dense.vertices, dense.faces, 'capsule')
+    ctx = _context(dense, q, MedialOptions())
+    samples = np.sort(np.argsort(ctx.key)[:500])
+    cand = make_candidates(ctx, *inner_poles(q, ctx.points[samples]))
+    rows = np.random.default_rng(2).permutation(cand.centers.shape[0])[:200]
+    ids = np.sort(np.argsort(ctx.key)[:800])
+    for limit in (2, 8):
+        copied = expand_cover(ctx, Candidates(*(x[rows] for x in cand)), ids, limit, 0.0, 5)
+        read = expand_cover(ctx, cand, ids, limit, 0.0, 5, rows)
+        assert read.budget == copied.budget
+        assert read.centers.shape[0] <= limit
+        np.testing.assert_array_equal(read.centers, copied.centers)
+        np.testing.assert_array_equal(read.radii, copied.radii)
+        np.testing.assert_array_equal(read.hard_points, copied.hard_points)
