@@ -30,7 +30,7 @@ from dftc_ros.core.collision.broadphase import root_candidate_kernel
 from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, NO_KERNEL_CLOCK,
                                            start_timer)
 from dftc_ros.core.collision.packed_update import heuristic_packed
-from dftc_ros.core.collision.response import first_non_finite, response_kernel
+from dftc_ros.core.collision.response_kernels import first_non_finite, response_kernel
 from dftc_ros.core.collision.traversal_kernels import (start_kernel, STATUS_COLLISIONS_FULL,
                                                        STATUS_QUEUE_FULL, traverse_lazy)
 from dftc_ros.core.spheretree.update import coarse_displacement

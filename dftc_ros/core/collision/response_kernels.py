@@ -1,0 +1,340 @@
+"""Numba kernels of the penalty contact response (see :mod:`dftc_ros.core.collision.response`).
+
+``response_kernel`` takes the leaf pairs, then PAIRLIST from its end, under the query's timer;
+``penalty_kernel`` computes each contact's depth, normal and force (Eq. 11) and spreads it over
+the spheres' associated coarse vertices; ``summary_kernel`` sums the net force and torque per
+object. The Python entry point and the answer type are in ``response.py``.
+"""
+
+from dftc_ros.core.collision.clock import CLOCK_MONOTONIC, clock_seconds, time_left
+from dftc_ros.core.collision.packed_update import move_rows
+from dftc_ros.core.collision.pending_bound import pending_depth_bound
+from numba import njit
+import numpy as np
+
+
+@njit(cache=True, nogil=True)
+def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
+                   assoc_vertices, assoc_weights, velocities, use_velocity, stiffness, damping,
+                   inverse_mass, limits, centers_of_mass, averaging, depth, normal, magnitude,
+                   active, uses, forces, leaf_order, leaf_start, leaf_stop, timer, reserve,
+                   leaf_cost, lazy):
+    """Compute Eq. 11 penalty forces of sphere-pair contacts and spread them on coarse vertices.
+
+    collisions: (C, 3) int32 -- COLLISIONLIST; pending: (Q, 3) int32 -- PAIRLIST rows used
+        (assumed colliding); both (sphere a, sphere b, object pair), global sphere indices.
+        Processed in this order: every COLLISIONLIST row (leaf level), then PAIRLIST from
+        its end (the deepest, most refined generation) to its start.
+    rows: (C + Q, 3) int32 out -- the rows in processing order.
+    leaf_order, leaf_start, leaf_stop: the TreeSet's leaf ranges: a pending row's depth is
+        capped by :func:`~dftc_ros.core.collision.pending_bound.pending_depth_bound`.
+    timer: clock timer (:mod:`dftc_ros.core.collision.clock`); the kernel stops when less
+        than ``reserve`` seconds plus the next row's estimated cost are left (later rows are
+        skipped): it reads the clock every 32 rows and whenever the estimated cost of the
+        rows since the last reading uses up the time that reading left. A PAIRLIST row is
+        estimated at ``leaf_cost`` seconds per leaf beneath its two spheres (a root row
+        costs a pass over both trees' leaves), a COLLISIONLIST row at nothing extra.
+    lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`): the
+        spheres of PAIRLIST rows and their leaves are made current before they are read
+        (COLLISIONLIST spheres were read, hence made current, by the traversal).
+    centers: (S, 3) float64, metres; radii: (S,) float64, metres.
+    owner: (S,) int32 -- object of each sphere.
+    assoc_start: (S + 1,) int64; assoc_vertices: (A,) int32 -- V_i, global vertex indices.
+    assoc_weights: (A,) float64 -- share of sphere i's force on each vertex of V_i (sums to 1
+        over V_i; 1 / |V_i| is the paper's even split); also weighs V_i's mean velocity.
+    velocities: (M, 3) float64, m/s -- coarse vertex velocities, read only when use_velocity.
+    stiffness, damping: (P,) float64 -- N/m and N s/m per object pair.
+    inverse_mass: (S,) float64, 1/kg -- 1 / mass of each sphere's V_i (0: cannot move), or
+        empty for no per-contact limits; limits: (5,) float64 -- (k per kg, c per kg, floor of
+        c per unit k, 2 zeta, damping auto 1/0): a contact of spheres with inverse masses
+        summing to w > 0 uses k = min(stiffness, limits[0] / w) and, when damping is auto,
+        c = min(max(limits[2] k, limits[3] sqrt(k / w)), limits[1] / w) (contact_model).
+    centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
+    averaging: divide each contact by its vertex sharing (see module docstring).
+    depth: (K,) float64 out, metres; normal: (K, 3) float64 out, unit, a -> b.
+    magnitude: (K,) float64 out, N -- force on b along normal after sharing.
+    active: (K,) bool out -- spheres overlap (depth > 0).
+    uses: (M,) float64 scratch out -- active contacts using each vertex.
+    forces: (M, 3) float64 out, N -- force on every coarse vertex.
+
+    Returns (rows processed (the first ones of ``rows``), leaves beneath the PAIRLIST rows
+    processed, seconds those rows took on CLOCK_MONOTONIC, the CLOCK_MONOTONIC reading when
+    the rows were done: what follows, the spreading of the forces, grows with the rows
+    processed and belongs to the time reserved after the response's stop).
+    """
+    collision_count = collisions.shape[0]
+    pending_count = pending.shape[0]
+    count = collision_count + pending_count
+    for v in range(forces.shape[0]):
+        uses[v] = 0.0
+        forces[v, 0] = 0.0
+        forces[v, 1] = 0.0
+        forces[v, 2] = 0.0
+    (object_stamp, epochs, object_start, object_stop, sphere_owner, sphere_index, rest_centers,
+     rest_radii, packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
+     coarse) = lazy
+    epoch = epochs[0]
+    lazy_on = object_stamp.shape[0] > 0
+    computed = 0
+    processed = count
+    credit = 0.0        # seconds the last clock reading left, less the rows' estimates since
+    leaves = 0
+    pending_start = 0.0
+    for k in range(count):
+        cost = 0.0
+        span = 0
+        if k < collision_count:
+            a = collisions[k, 0]
+            b = collisions[k, 1]
+            pair = collisions[k, 2]
+        else:
+            q = pending_count - 1 - (k - collision_count)
+            a = pending[q, 0]
+            b = pending[q, 1]
+            pair = pending[q, 2]
+            span = leaf_stop[a] - leaf_start[a] + leaf_stop[b] - leaf_start[b]
+            cost = leaf_cost * span
+        if (k & 31) == 0 or cost > credit:
+            credit = time_left(timer, reserve + cost) - reserve
+            if k > 0 or cost > 0.0:
+                if credit < cost:
+                    processed = k
+                    break
+        credit -= cost
+        if k >= collision_count:
+            if k == collision_count:
+                pending_start = clock_seconds(CLOCK_MONOTONIC)
+            leaves += span
+            if lazy_on:   # the bound reads the leaves: their objects must be current
+                for s in (a, b):
+                    o = sphere_owner[s]
+                    if object_stamp[o] != epoch:
+                        object_stamp[o] = epoch
+                        computed += move_rows(
+                            object_start[o], object_stop[o], sphere_index, rest_centers,
+                            rest_radii, packed_start, packed_vertices, packed_weight,
+                            packed_inverse_sq, displacement, coarse, centers, radii)
+        rows[k, 0] = a
+        rows[k, 1] = b
+        rows[k, 2] = pair
+        dx = centers[b, 0] - centers[a, 0]
+        dy = centers[b, 1] - centers[a, 1]
+        dz = centers[b, 2] - centers[a, 2]
+        distance = np.sqrt(dx * dx + dy * dy + dz * dz)
+        d = radii[a] + radii[b] - distance
+        depth[k] = d
+        active[k] = d > 0.0
+        if d <= 0.0:
+            normal[k, 0] = 0.0
+            normal[k, 1] = 0.0
+            normal[k, 2] = 0.0
+            magnitude[k] = 0.0
+            continue
+        if distance > 0.0:
+            normal[k, 0] = dx / distance
+            normal[k, 1] = dy / distance
+            normal[k, 2] = dz / distance
+        else:
+            ox = centers_of_mass[owner[b], 0] - centers_of_mass[owner[a], 0]
+            oy = centers_of_mass[owner[b], 1] - centers_of_mass[owner[a], 1]
+            oz = centers_of_mass[owner[b], 2] - centers_of_mass[owner[a], 2]
+            length = np.sqrt(ox * ox + oy * oy + oz * oz)
+            if length > 0.0:
+                normal[k, 0] = ox / length
+                normal[k, 1] = oy / length
+                normal[k, 2] = oz / length
+            else:
+                normal[k, 0] = 0.0
+                normal[k, 1] = 0.0
+                normal[k, 2] = 1.0
+        if k >= collision_count:
+            # untested pair: no deeper than its leaves could be (pending_bound)
+            bound = pending_depth_bound(a, b, normal[k, 0], normal[k, 1], normal[k, 2],
+                                        distance, centers, radii, leaf_order, leaf_start,
+                                        leaf_stop)
+            if bound < d:
+                d = bound
+                depth[k] = d
+            if d <= 0.0:
+                active[k] = False
+                normal[k, 0] = 0.0
+                normal[k, 1] = 0.0
+                normal[k, 2] = 0.0
+                magnitude[k] = 0.0
+                continue
+        k_c = stiffness[pair]
+        c_c = damping[pair]
+        if inverse_mass.shape[0] > 0:
+            w = inverse_mass[a] + inverse_mass[b]
+            if w > 0.0:
+                k_c = min(k_c, limits[0] / w)
+                if limits[4] > 0.0:
+                    c_c = min(max(limits[2] * k_c, limits[3] * np.sqrt(k_c / w)),
+                              limits[1] / w)
+        f = k_c * d
+        if use_velocity and c_c > 0.0:
+            closing = 0.0
+            for side in range(2):
+                s = a if side == 0 else b
+                sign = -1.0 if side == 0 else 1.0
+                start = assoc_start[s]
+                stop = assoc_start[s + 1]
+                for j in range(start, stop):
+                    v = assoc_vertices[j]
+                    closing += sign * assoc_weights[j] * (
+                        velocities[v, 0] * normal[k, 0] + velocities[v, 1] * normal[k, 1]
+                        + velocities[v, 2] * normal[k, 2])
+            f -= c_c * closing
+        magnitude[k] = f if f > 0.0 else 0.0
+        for s in (a, b):
+            for j in range(assoc_start[s], assoc_start[s + 1]):
+                uses[assoc_vertices[j]] += 1.0
+    epochs[1] += computed
+    stopped = clock_seconds(CLOCK_MONOTONIC)
+    pending_seconds = 0.0
+    if processed > collision_count:
+        pending_seconds = stopped - pending_start
+    for k in range(processed, count):
+        active[k] = False
+    for k in range(processed):
+        if not active[k]:
+            continue
+        a = rows[k, 0]
+        b = rows[k, 1]
+        f = magnitude[k]
+        if averaging:
+            sharing = 0.0
+            for s in (a, b):
+                start = assoc_start[s]
+                stop = assoc_start[s + 1]
+                total = 0.0
+                for j in range(start, stop):
+                    total += uses[assoc_vertices[j]]
+                sharing += 0.5 * total / (stop - start)
+            f = f / sharing
+            magnitude[k] = f
+        for s in (a, b):
+            start = assoc_start[s]
+            stop = assoc_start[s + 1]
+            for j in range(start, stop):
+                v = assoc_vertices[j]
+                share = (f if s == b else -f) * assoc_weights[j]
+                forces[v, 0] += share * normal[k, 0]
+                forces[v, 1] += share * normal[k, 1]
+                forces[v, 2] += share * normal[k, 2]
+    return processed, leaves, pending_seconds, stopped
+
+
+@njit(cache=True, nogil=True)
+def first_non_finite(values):
+    """Return the first row of an (M, 3) array holding a NaN or inf, or -1."""
+    for i in range(values.shape[0]):
+        for k in range(3):
+            if not np.isfinite(values[i, k]):
+                return i
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def mean_positions(positions, vertex_offsets, out):
+    """Mean of each object's coarse vertices: positions (M, 3), offsets (N + 1,), out (N, 3)."""
+    for o in range(vertex_offsets.shape[0] - 1):
+        start = vertex_offsets[o]
+        stop = vertex_offsets[o + 1]
+        for k in range(3):
+            total = 0.0
+            for v in range(start, stop):
+                total += positions[v, k]
+            out[o, k] = total / max(stop - start, 1)
+
+
+@njit(cache=True, nogil=True)
+def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, vertex_owner,
+                   centers_of_mass, collision_count, uses, net_force, net_torque, pair_force,
+                   pair_max_depth, contacts, from_pending, in_contact):
+    """Net wrenches, per-pair totals, and the active contacts moved to the front.
+
+    rows (K, 3) int32; depth, magnitude (K,); normal (K, 3); active (K,) bool -- from
+    :func:`penalty_kernel` (depth, normal and magnitude are compacted in place: the first
+    ``return value`` entries are the active contacts). forces, positions: (M, 3);
+    vertex_owner: (M,) int32; centers_of_mass: (N, 3); collision_count: rows below it came
+    from COLLISIONLIST; uses: (M,) from penalty_kernel. Outputs: net_force, net_torque (N, 3)
+    N and N m; pair_force (P, 3) N (on pairs[p, 1]); pair_max_depth (P,) metres; contacts
+    (K, 3) int32 and from_pending (K,) bool (first entries); in_contact (M,) bool.
+    """
+    net_force[:] = 0.0
+    net_torque[:] = 0.0
+    pair_force[:] = 0.0
+    pair_max_depth[:] = 0.0
+    for v in range(forces.shape[0]):
+        in_contact[v] = uses[v] > 0.0
+        fx = forces[v, 0]
+        fy = forces[v, 1]
+        fz = forces[v, 2]
+        if fx == 0.0 and fy == 0.0 and fz == 0.0:
+            continue
+        o = vertex_owner[v]
+        rx = positions[v, 0] - centers_of_mass[o, 0]
+        ry = positions[v, 1] - centers_of_mass[o, 1]
+        rz = positions[v, 2] - centers_of_mass[o, 2]
+        net_force[o, 0] += fx
+        net_force[o, 1] += fy
+        net_force[o, 2] += fz
+        net_torque[o, 0] += ry * fz - rz * fy
+        net_torque[o, 1] += rz * fx - rx * fz
+        net_torque[o, 2] += rx * fy - ry * fx
+    count = 0
+    for k in range(rows.shape[0]):
+        if not active[k]:
+            continue
+        pair = rows[k, 2]
+        for axis in range(3):
+            pair_force[pair, axis] += magnitude[k] * normal[k, axis]
+            normal[count, axis] = normal[k, axis]
+            contacts[count, axis] = rows[k, axis]
+        if depth[k] > pair_max_depth[pair]:
+            pair_max_depth[pair] = depth[k]
+        depth[count] = depth[k]
+        magnitude[count] = magnitude[k]
+        from_pending[count] = k >= collision_count
+        count += 1
+    return count
+
+
+@njit(cache=True, nogil=True)
+def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
+                    assoc_vertices, assoc_weights, vertex_offsets, vertex_owner, positions,
+                    velocities, use_velocity, stiffness, damping, inverse_mass, limits,
+                    centers_of_mass, com_given, averaging,
+                    depth, normal, magnitude, active, uses, forces, net_force, net_torque,
+                    pair_force, pair_max_depth, contacts, from_pending, in_contact,
+                    leaf_order, leaf_start, leaf_stop, timer, reserve, leaf_cost, lazy):
+    """Run the whole response in one call (see the three kernels it chains).
+
+    Returns (code, value, processed, leaves, seconds, stopped): (0, active rows, rows
+    processed, ...) on success; (1, row, 0, ...) when positions row is not finite, (2, row, 0,
+    ...) for velocities, (3, -1, 0, ...) when a force came out non-finite. Rows past
+    ``processed`` were skipped: the timer ran out. leaves, seconds, stopped: as
+    :func:`penalty_kernel` returns.
+    """
+    row = first_non_finite(positions)
+    if row >= 0:
+        return 1, row, 0, 0, 0.0, 0.0
+    if use_velocity:
+        row = first_non_finite(velocities)
+        if row >= 0:
+            return 2, row, 0, 0, 0.0, 0.0
+    if not com_given:
+        mean_positions(positions, vertex_offsets, centers_of_mass)
+    processed, leaves, seconds, stopped = penalty_kernel(
+        collisions, pending, rows, centers, radii, owner, assoc_start, assoc_vertices,
+        assoc_weights, velocities, use_velocity, stiffness, damping, inverse_mass, limits,
+        centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces, leaf_order,
+        leaf_start, leaf_stop, timer, reserve, leaf_cost, lazy)
+    kept = summary_kernel(rows, depth, normal, magnitude, active, forces, positions,
+                          vertex_owner, centers_of_mass, collisions.shape[0], uses, net_force,
+                          net_torque, pair_force, pair_max_depth, contacts, from_pending,
+                          in_contact)
+    if first_non_finite(forces) >= 0 or first_non_finite(net_torque) >= 0:
+        return 3, -1, 0, leaves, seconds, stopped
+    return 0, kept, processed, leaves, seconds, stopped
