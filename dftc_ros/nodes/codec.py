@@ -235,6 +235,9 @@ class CloudReader:
         self.topic = topic
         self.max_points = int(max_points)
         self._tails: Dict[Tuple[int, int], Tuple[np.ndarray, np.ndarray]] = {}
+        #: the last accepted message: (its length, its bytes from the frame_id to the
+        #: points, frame_id, width, offset of the points); see :meth:`parse`
+        self._known: Optional[Tuple[int, bytes, str, int, int]] = None
 
     def _error(self, field: str, problem: str, value=None, expected: str = ''):
         return MessageError(self.topic, field, problem, value, expected)
@@ -273,6 +276,11 @@ class CloudReader:
     def parse(self, data: bytes) -> Tuple[int, str, np.ndarray, Optional[np.ndarray]]:
         """Decode one serialized cloud after checking its whole layout.
 
+        A message as long as the last one whose layout passed, with the same bytes from the
+        frame_id to the points (a stream from one writer: only the stamp and the points
+        change), skips the header and field checks: they read nothing else, so they would
+        pass again.
+
         Returns:
             ``(stamp_ns, frame_id, floats, index)``: floats (N, F) float64, C-contiguous and
             owning its memory (F float fields in layout order, all finite); index (N,) int64
@@ -282,6 +290,13 @@ class CloudReader:
             MessageError: naming the first defect found.
 
         """
+        known = self._known
+        if known is not None and isinstance(data, bytes) and len(data) == known[0] and (
+                data.startswith(known[1], 12)):
+            sec, nanosec = struct.unpack_from('<iI', data, 4)
+            if sec >= 0 and nanosec < _NANOSECONDS:
+                return self._points(data, sec * _NANOSECONDS + nanosec, known[2], known[3],
+                                    known[4])
         stamp, frame, start = self.header(data)
         if start + 8 > len(data):
             raise self._error('width', 'message too short', len(data))
@@ -313,6 +328,13 @@ class CloudReader:
         if not end + size + 1 <= len(data) <= end + size + 4:
             raise self._error('data', 'data length does not match the message size', len(data),
                               f'{end + size + 1} bytes')
+        if isinstance(data, bytes):
+            self._known = (len(data), data[12:end], frame, width, end)
+        return self._points(data, stamp, frame, width, end)
+
+    def _points(self, data: bytes, stamp: int, frame: str, width: int,
+                end: int) -> Tuple[int, str, np.ndarray, Optional[np.ndarray]]:
+        """Decode the ``width`` points at offset ``end`` of a checked message (see parse)."""
         layout = self.layout
         block = np.frombuffer(data, dtype=layout.float_dtype, count=width * layout.stride,
                               offset=end).reshape(width, layout.stride)
@@ -325,9 +347,8 @@ class CloudReader:
         if layout.indices:
             words = np.frombuffer(data, dtype='<u4', count=width * layout.point_step // 4,
                                   offset=end).reshape(width, -1)
-            first = len(layout.floats)
-            columns = [layout.fields[first + k][1] // 4 for k in range(len(layout.indices))]
-            index = words[:, columns].astype(np.int64)
+            first = len(layout.floats) * layout.float_dtype.itemsize // 4
+            index = words[:, first:first + len(layout.indices)].astype(np.int64)
             if index.shape[1] == 1:
                 index = index[:, 0]
         return stamp, frame, floats, index

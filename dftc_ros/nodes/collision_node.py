@@ -350,16 +350,21 @@ class CollisionNode(Node):
         """Check one scene_state; return (stamp, positions, velocities) or None if dropped."""
         topic = self.state_sub.topic_name
         try:
-            stamp, frame, tree_positions, tree_velocities = self._state_reader.parse(data)
+            stamp, frame, all_positions, all_velocities = self._state_reader.parse_blocks(data)
             limits.check_frame(frame, self.params['frame_id'], self.params, topic, 'state')
-            for p, v in zip(tree_positions, tree_velocities):
-                limits.check_state(p, v, self.params, topic)
+            try:  # one check of every row; a refusal names the object's own vertex
+                limits.check_state(all_positions, all_velocities, self.params, topic)
+            except conv.MessageError:
+                for p, v in zip(self.rows.split(all_positions), self.rows.split(all_velocities)):
+                    limits.check_state(p, v, self.params, topic)
+                raise
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None
         positions = list(self._rest)
         velocities = list(self._zero)
-        for o, p, v in zip(self.objects, tree_positions, tree_velocities):
+        for o, p, v in zip(self.objects, self.rows.split(all_positions),
+                           self.rows.split(all_velocities)):
             positions[o.index] = p
             velocities[o.index] = v
             o.counts['states_received'] += 1

@@ -38,10 +38,14 @@ class ForceIntake:
         """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
         topic = self.forces_sub.topic_name
         try:
-            stamp, frame, forces, shard, shards = self._forces_reader.parse(data)
+            stamp, frame, block, shard, shards = self._forces_reader.parse_block(data)
             limits.check_frame(frame, self.params['frame_id'], self.params, topic, 'forces')
-            for values in forces:
-                limits.check_forces(values, self.params, topic)
+            try:  # one check of every row; a refusal names the object's own vertex
+                limits.check_forces(block, self.params, topic)
+            except conv.MessageError:
+                for values in self.rows.split(block):
+                    limits.check_forces(values, self.params, topic)
+                raise
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None
@@ -62,7 +66,7 @@ class ForceIntake:
                             'another layout')
             return None
         by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
-        for index, values in zip(self.rows.indices, forces):
+        for index, values in zip(self.rows.indices, self.rows.split(block)):
             by_index[index] = values
         self._keep_answer(stamp, by_index, shard, shards)
         return stamp

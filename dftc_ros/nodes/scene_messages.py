@@ -43,6 +43,10 @@ class SceneRows:
         self.object_column = np.repeat(np.asarray(self.indices, dtype=np.int64),
                                        np.asarray(self.counts, dtype=np.int64))
 
+    def split(self, block: np.ndarray) -> List[np.ndarray]:
+        """Return the rows of each object of ``block`` ((total, ...) array) as views."""
+        return [block[rows] for rows in self.slices]
+
     def describe(self) -> str:
         """Return ``index:count`` per object, for error messages."""
         return ', '.join(f'{i}:{c}' for i, c in zip(self.indices, self.counts))
@@ -94,8 +98,11 @@ class SceneStateReader:
         self.topic = topic
         self._reader = CloudReader(SCENE_STATE_LAYOUT, rows.total, topic)
 
-    def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray], List[np.ndarray]]:
-        """Return ``(stamp_ns, frame_id, positions, velocities)``, one (M, 3) array per object.
+    def parse_blocks(self, data: bytes) -> Tuple[int, str, np.ndarray, np.ndarray]:
+        """Return ``(stamp_ns, frame_id, positions, velocities)`` of every row at once.
+
+        positions / velocities: (rows.total, 3) float64, C-contiguous, objects in the order
+        of ``rows`` (:meth:`SceneRows.split` cuts them per object without a copy).
 
         Raises:
             MessageError: on any defect (layout, count, objects, non-finite values).
@@ -103,9 +110,18 @@ class SceneStateReader:
         """
         stamp, frame, floats, column = self._reader.parse(data)
         self.rows.check_objects(column, self.topic)
-        positions = [np.ascontiguousarray(floats[rows, 0:3]) for rows in self.rows.slices]
-        velocities = [np.ascontiguousarray(floats[rows, 3:6]) for rows in self.rows.slices]
-        return stamp, frame, positions, velocities
+        return (stamp, frame, np.ascontiguousarray(floats[:, 0:3]),
+                np.ascontiguousarray(floats[:, 3:6]))
+
+    def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray], List[np.ndarray]]:
+        """Return ``(stamp_ns, frame_id, positions, velocities)``, one (M, 3) array per object.
+
+        Raises:
+            MessageError: on any defect (layout, count, objects, non-finite values).
+
+        """
+        stamp, frame, positions, velocities = self.parse_blocks(data)
+        return stamp, frame, self.rows.split(positions), self.rows.split(velocities)
 
 
 class SceneForcesWriter:
@@ -142,6 +158,33 @@ class SceneForcesReader:
         self.rows = rows
         self.topic = topic
         self._reader = CloudReader(SCENE_FORCES_LAYOUT, rows.total, topic)
+        #: (shard, shards) -> the index columns of a well-formed answer from that shard
+        self._columns = {}
+
+    def parse_block(self, data: bytes) -> Tuple[int, str, np.ndarray, int, int]:
+        """Return ``(stamp_ns, frame_id, forces, shard, shards)`` with the forces of every row.
+
+        forces: (rows.total, 3) float64 (N), C-contiguous, objects in the order of ``rows``
+        (:meth:`SceneRows.split` cuts them per object); shard / shards: which of how many
+        collision nodes answered.
+
+        Raises:
+            MessageError: on any defect (layout, count, objects, shard, non-finite values).
+
+        """
+        stamp, frame, floats, columns = self._reader.parse(data)
+        shard, shards = (int(columns[0, 1]), int(columns[0, 2])) if len(columns) else (0, 1)
+        expected = self._columns.get((shard, shards))
+        if expected is None or not np.array_equal(columns, expected):
+            self.rows.check_objects(columns[:, 0], self.topic)
+            if not (0 <= shard < shards <= MAX_SHARDS) or not (
+                    np.all(columns[:, 1] == shard) and np.all(columns[:, 2] == shards)):
+                raise MessageError(self.topic, 'data.shard', 'malformed shard columns',
+                                   (shard, shards),
+                                   f'one shard k < n <= {MAX_SHARDS} per message')
+            if len(self._columns) < MAX_SHARDS:
+                self._columns[(shard, shards)] = columns
+        return stamp, frame, floats, shard, shards
 
     def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray], int, int]:
         """Return ``(stamp_ns, frame_id, forces, shard, shards)``.
@@ -153,12 +196,5 @@ class SceneForcesReader:
             MessageError: on any defect (layout, count, objects, shard, non-finite values).
 
         """
-        stamp, frame, floats, columns = self._reader.parse(data)
-        self.rows.check_objects(columns[:, 0], self.topic)
-        shard, shards = (int(columns[0, 1]), int(columns[0, 2])) if len(columns) else (0, 1)
-        if not (0 <= shard < shards <= MAX_SHARDS) or not (
-                np.all(columns[:, 1] == shard) and np.all(columns[:, 2] == shards)):
-            raise MessageError(self.topic, 'data.shard', 'malformed shard columns',
-                               (shard, shards), f'one shard k < n <= {MAX_SHARDS} per message')
-        return (stamp, frame, [np.ascontiguousarray(floats[rows]) for rows in self.rows.slices],
-                shard, shards)
+        stamp, frame, forces, shard, shards = self.parse_block(data)
+        return stamp, frame, self.rows.split(forces), shard, shards

@@ -64,7 +64,7 @@ def _bad(message):
     return serialize_message(message)
 
 
-@pytest.mark.parametrize('data, reason', [
+BAD_MESSAGES = [
     (b'\x00\x01', 'message too short'),
     (b'\x01\x00\x00\x00' + bytes(40), 'not little-endian CDR'),
     (_bad(conv.points_to_cloud(np.zeros((4, 3)), conv.make_header('world', 0))),
@@ -77,11 +77,46 @@ def _bad(message):
                                np.zeros((4, 7)), dtype=np.float64)), "unexpected field(s) ['q']"),
     (_bad(conv.arrays_to_cloud(conv.make_header('w', 0), ('y', 'x', 'z', 'vx', 'vy', 'vz'),
                                np.zeros((4, 6)), dtype=np.float64)), "fields['x'].offset"),
-])
+]
+
+
+@pytest.mark.parametrize('data, reason', BAD_MESSAGES)
 def test_reader_names_what_is_wrong(data, reason):
     with pytest.raises(conv.MessageError) as error:
         codec.CloudReader(codec.STATE_LAYOUT, 4, topic='/left/coarse_state').parse(data)
     assert reason in str(error.value) and '/left/coarse_state' in str(error.value)
+
+
+@pytest.mark.parametrize('frame', ['w', 'world'])
+def test_a_reader_that_took_good_messages_still_names_what_is_wrong_in_the_next(frame):
+    # The reader skips the layout checks for a message whose layout bytes equal those of the
+    # last good one; every defect of the cases above must still be found after good ones.
+    reader = codec.CloudReader(codec.STATE_LAYOUT, 4, topic='/left/coarse_state')
+    good = codec.CloudWriter(codec.STATE_LAYOUT, 4, frame)
+    good.floats[:] = 0.5
+    for stamp in (1, 2):
+        assert reader.parse(good.serialize(stamp))[:2] == (stamp, frame)
+    for data, reason in BAD_MESSAGES:
+        with pytest.raises(conv.MessageError) as error:
+            reader.parse(data)
+        assert reason in str(error.value)
+        assert reader.parse(good.serialize(3))[0] == 3  # and the stream goes on
+    # same length, one layout byte changed (point_step): refused, not taken as known
+    data = bytearray(good.serialize(4))
+    offset = len(data) - 1 - 4 * 48 - 12  # point_step, row_step, data length, points
+    assert data[offset:offset + 4] == (48).to_bytes(4, 'little')
+    data[offset:offset + 4] = (40).to_bytes(4, 'little')
+    with pytest.raises(conv.MessageError, match='point_step'):
+        reader.parse(bytes(data))
+    # a message of another frame (same length when the frame has the same size)
+    other = codec.CloudWriter(codec.STATE_LAYOUT, 4, frame[::-1].upper())
+    assert reader.parse(other.serialize(5))[1] == frame[::-1].upper()
+    # non-finite points are refused on the known-layout path too
+    raw = bytearray(other.serialize(7))
+    start = len(raw) - 1 - 4 * 48
+    raw[start + 48 * 2 + 8 * 4:start + 48 * 2 + 8 * 5] = np.array([np.inf]).tobytes()
+    with pytest.raises(conv.MessageError, match=r'data\[2\]\.vy: value is not finite'):
+        reader.parse(bytes(raw))
 
 
 def test_reader_refuses_truncated_non_finite_and_bad_stamps():
@@ -161,3 +196,23 @@ def test_clock_bytes_equal_rclpy_serializing_the_clock_message(stamp):
 def test_clock_bytes_refuse_a_time_out_of_range(stamp):
     with pytest.raises(conv.MessageError, match='time out of range'):
         codec.clock_bytes(stamp)
+
+
+def test_a_forces_reader_checks_the_shard_columns_of_every_answer():
+    rows = SceneRows([0, 3], [4, 2])
+    reader = SceneForcesReader(rows)
+    forces = [np.ones((4, 3)), None, None, np.full((2, 3), 2.0)]
+    for shard in (0, 1, 0):  # two shards of one layout, alternating
+        data = SceneForcesWriter(rows, 'world', shard=shard, shards=2).serialize(1, forces)
+        _, _, block, got_shard, shards = reader.parse_block(data)
+        assert (got_shard, shards) == (shard, 2)
+        np.testing.assert_array_equal(rows.split(block)[1], forces[3])
+    data = bytearray(SceneForcesWriter(rows, 'world', shard=0, shards=2).serialize(2, forces))
+    start = len(data) - 1 - 40 * 6
+    data[start + 40 * 5 + 28:start + 40 * 5 + 32] = (1).to_bytes(4, 'little')  # last row
+    with pytest.raises(conv.MessageError, match='malformed shard columns'):
+        reader.parse_block(bytes(data))
+    data[start + 40 * 5 + 28:start + 40 * 5 + 32] = (0).to_bytes(4, 'little')
+    data[start + 40 * 5 + 24:start + 40 * 5 + 28] = (0).to_bytes(4, 'little')  # object 3 -> 0
+    with pytest.raises(conv.MessageError, match="differ from this node's scene"):
+        reader.parse_block(bytes(data))
