@@ -32,7 +32,7 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.fast_spin import spin_with_fast_phases, SubscriptionWait
+from dftc_ros.nodes.fast_spin import OVERRUN_S, spin_with_fast_phases, SubscriptionWait
 from dftc_ros.nodes.force_bound import bounded_contact
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
@@ -235,8 +235,10 @@ class CollisionNode(Node):
                 MarkerArray, topics.object_topic(o.name, topics.SPHERES), qos.markers_qos())
         self.forces_pub = self.create_publisher(PointCloud2, topics.SCENE_FORCES,
                                                 qos.state_qos())
-        # in simulation only a logger reads scene_forces: ask rcl for it every 50 ms only
-        self._forces_listeners = ListenerCache([self.forces_pub])
+        # in simulation only a logger reads scene_forces: ask rcl for it every 50 ms only;
+        # over topics the physics node waits for it: sent from its first match on
+        self._forces_listeners = ListenerCache([self.forces_pub],
+                                               ask_while_absent=not self._direct)
         self._extras = ListenerCache([p for o in self.objects
                                       for p in (o.force_pub, o.wrench_pub, o.marker_pub)])
         self.state_sub = None
@@ -330,21 +332,24 @@ class CollisionNode(Node):
             return  # answered already (a repeated sample)
         self._answer(stamp, received, positions, velocities)
 
-    def fast_phase(self, until: float) -> None:
+    def fast_phase(self, until: float) -> bool:
         """Answer each state as it arrives, until the monotonic time ``until``.
 
         Waits on the states' own wait set, no executor round (see
-        :mod:`dftc_ros.nodes.fast_spin`); returns at once without a state subscription.
+        :mod:`dftc_ros.nodes.fast_spin`), and returns True after the first answer published
+        past ``until`` (or once no state came for ``OVERRUN_S`` more); returns False at once
+        without a state subscription.
         """
         if self._state_wait is None:
-            return
+            return False
         while self.context.ok():
             remaining = until - time.monotonic()
-            if remaining <= 0.0 or not self._state_wait.wait(remaining):
-                return
+            if remaining <= 0.0 or not self._state_wait.wait(remaining + OVERRUN_S):
+                return True
             data = take_pending(self.state_sub)
             if data is not None:
                 self._guarded(self._on_state, data)
+        return True
 
     def _parse_state(self, data: bytes):
         """Check one scene_state; return (stamp, positions, velocities) or None if dropped."""
@@ -415,8 +420,7 @@ class CollisionNode(Node):
         try:
             # Forces first: they close the loop (the physics node waits for them in
             # lockstep); the per-object topics follow, each only while someone listens.
-            if (self._forces_listeners.wanted()[0] if self._direct
-                    else self.forces_pub.get_subscription_count() > 0):
+            if self._forces_listeners.wanted()[0]:
                 writer = self._forces_writer
                 if writer is None or writer.frame_id != params['frame_id']:
                     writer = self._forces_writer = SceneForcesWriter(

@@ -9,7 +9,11 @@ between executor rounds the node runs a *fast phase* that waits for the loop's o
 handles each message as it arrives. A fast phase ends when one of the node's timers is due or
 after :data:`FAST_PHASE_S`, whichever comes first, so everything else (timers, parameter
 services, graph events, pose-command callbacks) still gets an executor round at least that
-often. The one-process ``simulation`` has no loop messages; there the physics node's bursts
+often. It ends right after the node's own publication (the peer is busy answering it), not
+while the peer's message is on its way: a wait that reaches the end goes on for up to
+:data:`OVERRUN_S` more, so an executor round (0.3-2 ms) overlaps the peer's work instead of
+delaying the loop. The round that follows a fast phase runs only what is ready, without
+waiting. The one-process ``simulation`` has no loop messages; there the physics node's bursts
 end at the next due timer of either node (:func:`seconds_to_next_timer`).
 """
 
@@ -24,6 +28,9 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 #: 0.5-2 ms here (rclpy walks every publisher's QoS event handlers, services and timers in
 #: Python), so it should come rarely; parameter requests and graph events wait at most this.
 FAST_PHASE_S = 0.1
+#: How long (wall seconds) a fast phase that reached its end still waits for the peer's
+#: message, so that it ends after the node's own next publication (see the module docstring).
+OVERRUN_S = 0.05
 
 
 class SubscriptionWait:
@@ -59,19 +66,21 @@ def seconds_to_next_timer(nodes: Iterable, skip=()) -> float:
     return due
 
 
-def spin_with_fast_phases(node, fast_phase: Callable[[float], None]) -> None:
+def spin_with_fast_phases(node, fast_phase: Callable[[float], bool]) -> None:
     """Spin ``node`` until shutdown: one executor round, then ``fast_phase(until)``, again.
 
-    fast_phase: handles the loop's own messages until the monotonic time ``until`` (or
-    earlier when it has nothing to wait for) and returns.
+    fast_phase: handles the loop's own messages until the monotonic time ``until`` (see
+    :data:`OVERRUN_S`) and returns True, or returns False at once when the node waits for
+    no loop message now (then the executor round waits for whatever comes next).
     """
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
+    fast = False
     try:
         while node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.0 if fast else 0.1)
             now = time.monotonic()
-            fast_phase(now + min(FAST_PHASE_S, seconds_to_next_timer([node])))
+            fast = fast_phase(now + min(FAST_PHASE_S, seconds_to_next_timer([node])))
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)

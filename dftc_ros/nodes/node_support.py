@@ -185,23 +185,31 @@ class ListenerCache:
 
     A per-step publication that goes out only while someone listens would otherwise ask rcl
     once per publisher and step (a few microseconds each, for topics nobody reads).
+    ask_while_absent: ask rcl at every call while some publisher had no subscriber, so a
+    subscriber is served from its first message on (the loop's own streams: a lockstep
+    answer must not be left out because a cached answer predates its subscriber); only the
+    presence is cached then (a publication to a subscriber that just left is harmless).
     """
 
     def __init__(self, publishers, period_s: float = LISTENER_REFRESH_S,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, ask_while_absent: bool = False):
         self._publishers = list(publishers)
         self._period_s = float(period_s)
         self._clock = clock
+        self._ask_while_absent = bool(ask_while_absent)
         self._checked = -math.inf
         self._wanted = [False] * len(self._publishers)
         self.any = False
+        self._all = False
 
     def wanted(self) -> List[bool]:
         """Return one bool per publisher: it had a subscriber when last asked."""
         now = self._clock()
-        if now - self._checked >= self._period_s:
+        if now - self._checked >= self._period_s or (self._ask_while_absent
+                                                     and not self._all):
             self._wanted = [p.get_subscription_count() > 0 for p in self._publishers]
             self.any = any(self._wanted)
+            self._all = all(self._wanted)
             self._checked = now
         return self._wanted
 
@@ -292,10 +300,13 @@ def start_or_destroy(node, start: Callable[[], None]) -> None:
         raise
 
 
-def call_guarded(node, guard: InputGuard, callback, *args) -> None:
-    """Run a callback of ``node``; an unexpected error is logged and counted, never fatal."""
+def call_guarded(node, guard: InputGuard, callback, *args):
+    """Run a callback of ``node``, return its result; an error is logged, counted, not fatal.
+
+    After an unexpected error the result is None.
+    """
     try:
-        callback(*args)
+        return callback(*args)
     except Exception as error:  # noqa: B902 -- a node must survive its own bugs too
         if not node.context.ok():
             return  # shutting down (Ctrl-C) in the middle of a callback: nothing to report

@@ -56,7 +56,7 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import physics_listeners as listeners
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.fast_spin import FAST_PHASE_S, seconds_to_next_timer
+from dftc_ros.nodes.fast_spin import FAST_PHASE_S, OVERRUN_S, seconds_to_next_timer
 from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.fast_spin import SubscriptionWait
 from dftc_ros.nodes.graph_watch import PublisherWatch
@@ -162,6 +162,9 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self.burst_s = BURST_S
         #: Stop a burst at this step index (None: no limit), for runs of a set length.
         self.step_limit: Optional[int] = None
+        #: True in the physics_node executable: at a real_time_factor > 0 its fast phases
+        #: step on time and take the answers in between (no tick-timer round per step).
+        self.paces_itself = False
         self._warm_up(prepared)
         warmed = time.perf_counter()
         self._create_endpoints(prepared)
@@ -284,10 +287,16 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._listeners_next = 0.0
         self._on_listeners_changed()
 
+    def _paced_in_fast_phases(self) -> bool:
+        """Whether the fast phases step on time (see :meth:`fast_phase`)."""
+        return (self.paces_itself and self._answer_wait is not None
+                and self.params['real_time_factor'] > 0.0)
+
     def _set_timer_modes(self) -> None:
         """Run the tick timer unless the steps start from answers; watch only when needed."""
-        if self._waits_for_answers() and self.params['real_time_factor'] == 0.0:
-            self._tick_timer.cancel()  # lockstep: each answer starts the next step
+        if (self._waits_for_answers() and self.params['real_time_factor'] == 0.0) or (
+                self._paced_in_fast_phases()):
+            self._tick_timer.cancel()  # each answer (or the fast phase) starts the next step
         elif self._tick_timer.is_canceled():
             self._tick_timer.reset()
         if self._local is not None or not self._awaited or self._lost:
@@ -347,8 +356,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
 
     # --- callbacks --------------------------------------------------------------------------
 
-    def _guarded(self, callback, *args) -> None:
-        call_guarded(self, self.guard, callback, *args)
+    def _guarded(self, callback, *args):
+        return call_guarded(self, self.guard, callback, *args)
 
     def _on_command(self, message: PoseStamped, o: ObjectIO) -> None:
         topic = o.command_sub.topic_name
@@ -432,24 +441,56 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                 self.step_limit is None or self.world.step_index < self.step_limit):
             self._take_inputs()
 
-    def fast_phase(self, until: float) -> None:
+    def fast_phase(self, until: float) -> bool:
         """Lockstep over topics: take each answer as it arrives and step, until ``until``.
 
         Waits on the answers' own wait set (no executor round, see
-        :mod:`dftc_ros.nodes.fast_spin`); returns at the monotonic time ``until``, or at once
-        when the node does not wait for answers (free-running, lost, direct).
+        :mod:`dftc_ros.nodes.fast_spin`) and returns True after the first step that ends
+        past the monotonic time ``until`` (or once no answer came for ``OVERRUN_S`` more);
+        returns False at once when the node does not wait for answers (free-running, lost,
+        direct, no state out yet).
         """
         if self._answer_wait is None:
-            return
+            return False
+        if self._paced_in_fast_phases():
+            return self._paced_phase(until)
+        waited = False
         while self._waits_for_answers() and self._state_out and self.context.ok() and (
                 self.step_limit is None or self.world.step_index < self.step_limit):
+            waited = True
             remaining = until - time.monotonic()
-            if remaining <= 0.0 or not self._answer_wait.wait(remaining):
-                return
+            if remaining <= 0.0 or not self._answer_wait.wait(remaining + OVERRUN_S):
+                return True
             data = take_pending(self.forces_sub)
             if data is not None:
                 self._take_inputs(forces=False)
                 self._guarded(self._on_forces, data)
+        return waited
+
+    def _paced_phase(self, until: float) -> bool:
+        """At a real_time_factor > 0: step when a step is due, take answers in between.
+
+        One wait on the answers' own wait set until the next step is due (or an answer
+        comes), no executor round per step; in lockstep a due step also waits for its
+        answer. Returns True at the monotonic time ``until``.
+        """
+        rate = self.params['real_time_factor']
+        while self.context.ok() and self._paced_in_fast_phases() and (
+                self.step_limit is None or self.world.step_index < self.step_limit):
+            now = time.monotonic()
+            if now >= until:
+                break
+            due_in = (self.world.time - self._pace_sim) / rate - (now - self._pace_wall)
+            if due_in <= 0.0:
+                self._take_inputs(forces=False)
+                if self._guarded(self._advance):
+                    continue
+                due_in = until - now  # not now (lockstep: its answer is awaited)
+            if self._answer_wait.wait(min(due_in, until - now)):
+                data = take_pending(self.forces_sub)
+                if data is not None:
+                    self._guarded(self._on_forces, data)
+        return True
 
     def _advance(self) -> bool:
         """Step once if the mode allows it now; return whether it stepped."""
@@ -524,9 +565,12 @@ def _spin_alone(node: PhysicsNode) -> None:
     """Spin the node of a physics_node process: long bursts, fast phases in lockstep.
 
     Alone in its process (no collision node on the same executor to starve), a node that
-    steps as fast as it can keeps stepping until a timer is due or for FAST_PHASE_S.
+    steps as fast as it can keeps stepping until a timer is due or for FAST_PHASE_S; at a
+    real_time_factor > 0 the fast phases step on time (no executor round per step).
     """
     node.burst_s = FAST_PHASE_S
+    node.paces_itself = True
+    node._set_timer_modes()
     spin_with_fast_phases(node, node.fast_phase)
 
 

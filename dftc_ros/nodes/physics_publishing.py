@@ -104,8 +104,10 @@ class StatePublishing:
                     matched=lambda info: self._guarded(self._on_connection_changed)))
             self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
         self._coarse_listeners = ListenerCache([o.state_pub for o in self.objects])
-        # in simulation only a logger reads scene_state: ask rcl for it every 50 ms only
-        self._scene_state_listeners = ListenerCache([self.scene_state_pub])
+        # in simulation only a logger reads scene_state: ask rcl for it every 50 ms only;
+        # over topics the collision node reads it: it is sent from its first match on
+        self._scene_state_listeners = ListenerCache([self.scene_state_pub],
+                                                    ask_while_absent=not self._direct)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
@@ -127,9 +129,7 @@ class StatePublishing:
         world = self.world
         try:
             self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
-            if self.scene_state_pub is not None and (
-                    self._scene_state_listeners.wanted()[0] if self._direct
-                    else self.scene_state_pub.get_subscription_count() > 0):
+            if self.scene_state_pub is not None and self._scene_state_listeners.wanted()[0]:
                 writer = self._state_writer
                 if writer is None or writer.frame_id != self.params['frame_id']:
                     writer = self._state_writer = SceneStateWriter(

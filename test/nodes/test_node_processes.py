@@ -172,10 +172,21 @@ def test_a_killed_collision_node_is_noticed_and_the_loop_resumes_when_it_returns
     assert physics_value('steps_with_forces') == with_forces  # no stale forces applied
     assert physics_value('steps_with_stale_forces') > 0
     assert physics.log().count('collision node lost') == 1
-    restarted = ros_process.start('collision_node', parameters=common, name='collision_b')
+    restarted = ros_process.start('collision_node', parameters={
+        **common, 'diagnostics_period': 0.1}, name='collision_b')
     assert restarted.wait_for_log(r'\bready\b', START_TIMEOUT_S), restarted.log()
+
+    def what_both_saw():
+        return (f"physics: {_latest(diagnostics, 'dftc physics')}\n"
+                f"collision: {_latest(diagnostics, 'dftc collision')}\n"
+                f"graph: scene_state {listener.count_publishers('/scene_state')} publishers "
+                f"{listener.count_subscribers('/scene_state')} subscribers, scene_forces "
+                f"{listener.count_publishers('/scene_forces')} publishers "
+                f"{listener.count_subscribers('/scene_forces')} subscribers\n"
+                f'{physics.log()}\n{restarted.log()}')
+
     assert ros.spin_until(lambda: physics_value('collision_returned') == 1, 60.0), (
-        physics.log())
+        what_both_saw())
     assert ros.spin_until(lambda: physics_value('steps_with_forces') >= with_forces + 20,
                           60.0), physics.log()
     assert 'collision node answers again' in physics.log()
@@ -238,3 +249,47 @@ def test_simulation_publishes_every_topic_exactly_as_the_two_nodes(
     topics_seen = {row[0] for row in one}
     assert {'/scene_state', '/scene_forces', '/left/contact_forces', '/left/dense_points',
             '/clock', '/diagnostics', '/right/wrench'} <= topics_seen
+
+
+def test_free_running_processes_step_on_real_time_and_apply_fresh_answers(
+        ros, ros_process, tmp_path, node_cache):
+    # The physics_node executable steps on time in its fast phases (no executor round per
+    # step) and takes the answers between steps: sim time keeps pace with the wall clock and
+    # the answers are applied fresh.
+    scene = write_scene(tmp_path, two_blobs_scene(gap=0.0, speed=0.05))  # touching
+    common = {'scene': str(scene), 'cache_dir': node_cache}
+    listener = ros.node('free_running_listener')
+    diagnostics = Recorder()
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
+                                 qos.diagnostics_qos())
+    collision = ros_process.start('collision_node', parameters=common)
+    assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
+    physics = ros_process.start('physics_node', parameters={
+        **common, 'mode': 'free_running', 'real_time_factor': 1.0, 'diagnostics_period': 0.1})
+    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
+
+    def physics_values():
+        """Return the newest physics status and when it arrived (monotonic s)."""
+        for message, arrived in zip(reversed(diagnostics.messages),
+                                    reversed(diagnostics.times)):
+            values = diagnostics_values(message, 'dftc physics')
+            if values is not None:
+                return values, arrived
+        return {}, None
+
+    assert ros.spin_until(
+        lambda: int(physics_values()[0].get('steps_with_forces', 0)) > 100, 60.0), (
+        physics.log())
+    first, first_wall = physics_values()
+    ros.spin_for(2.0)
+    last, last_wall = physics_values()
+    sim_s = float(last['sim_time_s']) - float(first['sim_time_s'])
+    wall_s = last_wall - first_wall
+    # bounds loose enough for a loaded 2-core machine; stepping as fast as it can (this
+    # scene steps in ~0.3 ms) or never taking an answer would fail them
+    assert 0.2 * wall_s < sim_s < 1.1 * wall_s, (sim_s, wall_s, physics.log())
+    steps = int(last['steps']) - int(first['steps'])
+    fresh = int(last['steps_with_forces']) - int(first['steps_with_forces'])
+    assert fresh > 0.2 * steps, (fresh, steps, last)
+    assert last['internal_errors'] == '0' and last['dropped_messages'] == '0'
+    assert physics.stop() == 130 and collision.stop() == 130  # Ctrl-C: 128 + SIGINT

@@ -126,6 +126,23 @@ def test_listener_cache_asks_rcl_at_most_once_per_period_and_sees_changes_after_
     assert cache.wanted() == [False, False] and not cache.any
 
 
+def test_a_loop_stream_cache_sees_its_first_subscriber_at_once_and_caches_only_presence():
+    from dftc_ros.nodes.node_support import ListenerCache
+
+    clock = FakeClock()
+    stream = FakePublisher(0)
+    cache = ListenerCache([stream], period_s=0.05, clock=clock, ask_while_absent=True)
+    assert cache.wanted() == [False] and cache.wanted() == [False] and stream.asked == 2
+    stream.subscribers = 1  # the peer matched: its first message goes out, no 50 ms delay
+    assert cache.wanted() == [True] and stream.asked == 3
+    for _ in range(100):  # while present: asked once per period only
+        assert cache.wanted() == [True]
+    assert stream.asked == 3
+    stream.subscribers = 0
+    clock.now += 0.051
+    assert cache.wanted() == [False] and stream.asked == 4
+
+
 class FakeTimer:
     """A timer due in ``due_ns`` (None: canceled)."""
 
