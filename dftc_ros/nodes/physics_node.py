@@ -482,7 +482,12 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                 break
             due_in = (self.world.time - self._pace_sim) / rate - (now - self._pace_wall)
             if due_in <= 0.0:
+                # behind real time the steps follow each other without a wait: take the
+                # commands and every answer that arrived meanwhile before each one
                 self._take_inputs(forces=False)
+                data = take_pending(self.forces_sub)
+                if data is not None:
+                    self._guarded(self._on_forces, data)
                 if self._guarded(self._advance):
                     continue
                 due_in = until - now  # not now (lockstep: its answer is awaited)

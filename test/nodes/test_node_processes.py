@@ -251,11 +251,14 @@ def test_simulation_publishes_every_topic_exactly_as_the_two_nodes(
             '/clock', '/diagnostics', '/right/wrench'} <= topics_seen
 
 
+@pytest.mark.parametrize('real_time_factor', [1.0, 50.0])
 def test_free_running_processes_step_on_real_time_and_apply_fresh_answers(
-        ros, ros_process, tmp_path, node_cache):
+        ros, ros_process, tmp_path, node_cache, real_time_factor):
     # The physics_node executable steps on time in its fast phases (no executor round per
     # step) and takes the answers between steps: sim time keeps pace with the wall clock and
-    # the answers are applied fresh.
+    # the answers are applied fresh. At 50x real time it is always behind and steps back to
+    # back: the answers must still be taken before each step (not only at executor rounds,
+    # 0.1 s apart, when they would be hundreds of steps old).
     scene = write_scene(tmp_path, two_blobs_scene(gap=0.0, speed=0.05))  # touching
     common = {'scene': str(scene), 'cache_dir': node_cache}
     listener = ros.node('free_running_listener')
@@ -265,7 +268,8 @@ def test_free_running_processes_step_on_real_time_and_apply_fresh_answers(
     collision = ros_process.start('collision_node', parameters=common)
     assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
     physics = ros_process.start('physics_node', parameters={
-        **common, 'mode': 'free_running', 'real_time_factor': 1.0, 'diagnostics_period': 0.1})
+        **common, 'mode': 'free_running', 'real_time_factor': real_time_factor,
+        'stale_force_steps': 20, 'diagnostics_period': 0.1})
     assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
 
     def physics_values():
@@ -287,9 +291,10 @@ def test_free_running_processes_step_on_real_time_and_apply_fresh_answers(
     wall_s = last_wall - first_wall
     # bounds loose enough for a loaded 2-core machine; stepping as fast as it can (this
     # scene steps in ~0.3 ms) or never taking an answer would fail them
-    assert 0.2 * wall_s < sim_s < 1.1 * wall_s, (sim_s, wall_s, physics.log())
+    assert 0.2 * wall_s < sim_s < 1.1 * real_time_factor * wall_s, (sim_s, wall_s,
+                                                                   physics.log())
     steps = int(last['steps']) - int(first['steps'])
     fresh = int(last['steps_with_forces']) - int(first['steps_with_forces'])
-    assert fresh > 0.2 * steps, (fresh, steps, last)
+    assert fresh > 0.5 * steps, (fresh, steps, last)
     assert last['internal_errors'] == '0' and last['dropped_messages'] == '0'
     assert physics.stop() == 130 and collision.stop() == 130  # Ctrl-C: 128 + SIGINT
