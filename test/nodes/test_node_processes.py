@@ -291,8 +291,8 @@ def test_free_running_processes_step_on_real_time_and_apply_fresh_answers(
     wall_s = last_wall - first_wall
     # bounds loose enough for a loaded 2-core machine; stepping as fast as it can (this
     # scene steps in ~0.3 ms) or never taking an answer would fail them
-    assert 0.2 * wall_s < sim_s < 1.1 * real_time_factor * wall_s, (sim_s, wall_s,
-                                                                   physics.log())
+    fastest_s = 1.1 * real_time_factor * wall_s
+    assert 0.2 * wall_s < sim_s < fastest_s, (sim_s, wall_s, physics.log())
     steps = int(last['steps']) - int(first['steps'])
     fresh = int(last['steps_with_forces']) - int(first['steps_with_forces'])
     assert fresh > 0.5 * steps, (fresh, steps, last)
