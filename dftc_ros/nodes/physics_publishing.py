@@ -128,15 +128,20 @@ class StatePublishing:
         stamp = self._stamp_ns
         world = self.world
         try:
-            self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
-            if self.scene_state_pub is not None and self._scene_state_listeners.wanted()[0]:
-                writer = self._state_writer
-                if writer is None or writer.frame_id != self.params['frame_id']:
-                    writer = self._state_writer = SceneStateWriter(
-                        self.rows, self.params['frame_id'], self.scene_state_pub.topic_name)
-                bodies = world.bodies
-                self.scene_state_pub.publish(writer.serialize(
-                    stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
+            # scene_state first: the collision node's answer closes the loop (the clock and
+            # the per-object topics follow while it works on it)
+            try:
+                if self.scene_state_pub is not None and (
+                        self._scene_state_listeners.wanted()[0]):
+                    writer = self._state_writer
+                    if writer is None or writer.frame_id != self.params['frame_id']:
+                        writer = self._state_writer = SceneStateWriter(
+                            self.rows, self.params['frame_id'], self.scene_state_pub.topic_name)
+                    bodies = world.bodies
+                    self.scene_state_pub.publish(writer.serialize(
+                        stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
+            finally:  # the clock goes out even for a state that is refused
+                self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
             for o, wanted in zip(self.objects, self._coarse_listeners.wanted()):
                 if wanted:
                     writer = o.state_writer
