@@ -357,12 +357,8 @@ class CollisionNode(Node):
         try:
             stamp, frame, all_positions, all_velocities = self._state_reader.parse_blocks(data)
             limits.check_frame(frame, self.params['frame_id'], self.params, topic, 'state')
-            try:  # one check of every row; a refusal names the object's own vertex
-                limits.check_state(all_positions, all_velocities, self.params, topic)
-            except conv.MessageError:
-                for p, v in zip(self.rows.split(all_positions), self.rows.split(all_velocities)):
-                    limits.check_state(p, v, self.params, topic)
-                raise
+            limits.check_scene_state(all_positions, all_velocities, self.rows, self.params,
+                                     topic)
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None

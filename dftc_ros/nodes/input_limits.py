@@ -133,6 +133,34 @@ def check_forces(forces: np.ndarray, params: Mapping, topic: str) -> None:
         raise MessageError(topic, 'forces', reason)
 
 
+def check_scene_state(positions: np.ndarray, velocities: np.ndarray, rows, params: Mapping,
+                      topic: str) -> None:
+    """:func:`check_state` on every row of a scene state at once ((total, 3) arrays).
+
+    rows: the :class:`~dftc_ros.nodes.scene_messages.SceneRows` of the message; a refusal
+    names the vertex within its object, as a check per object would.
+    """
+    try:
+        check_state(positions, velocities, params, topic)
+    except MessageError:
+        for p, v in zip(rows.split(positions), rows.split(velocities)):
+            check_state(p, v, params, topic)
+        raise
+
+
+def check_scene_forces(forces: np.ndarray, rows, params: Mapping, topic: str) -> None:
+    """:func:`check_forces` on every row of a scene answer at once ((total, 3) newtons).
+
+    rows: as for :func:`check_scene_state`.
+    """
+    try:
+        check_forces(forces, params, topic)
+    except MessageError:
+        for values in rows.split(forces):
+            check_forces(values, params, topic)
+        raise
+
+
 def check_frame_id_length(values) -> Optional[str]:
     """Cross-field validator: the ``frame_id`` parameter within ``max_frame_id_length``."""
     frame = values.get('frame_id')

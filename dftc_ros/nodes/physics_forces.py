@@ -40,12 +40,7 @@ class ForceIntake:
         try:
             stamp, frame, block, shard, shards = self._forces_reader.parse_block(data)
             limits.check_frame(frame, self.params['frame_id'], self.params, topic, 'forces')
-            try:  # one check of every row; a refusal names the object's own vertex
-                limits.check_forces(block, self.params, topic)
-            except conv.MessageError:
-                for values in self.rows.split(block):
-                    limits.check_forces(values, self.params, topic)
-                raise
+            limits.check_scene_forces(block, self.rows, self.params, topic)
         except conv.MessageError as error:
             self.guard.drop(topic, str(error))
             return None

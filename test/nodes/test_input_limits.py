@@ -213,3 +213,24 @@ def test_a_second_source_on_a_single_source_topic_is_reported(ros, tmp_path, nod
     status = next(s for s in diagnostics.last.status if s.name == 'dftc collision')
     assert conv.status_level(status) == 1
     assert '/scene_state has 2 publishers' in capfd.readouterr().err
+
+
+def test_scene_checks_take_every_row_at_once_and_name_the_vertex_within_its_object():
+    from dftc_ros.nodes import input_limits as limits
+    from dftc_ros.nodes.scene_messages import SceneRows
+
+    rows = SceneRows([0, 2], [3, 4])
+    params = {'max_coordinate': 1.0, 'max_state_speed': 2.0, 'max_force_per_vertex': 5.0}
+    positions, velocities, forces = np.zeros((7, 3)), np.zeros((7, 3)), np.ones((7, 3))
+    limits.check_scene_state(positions, velocities, rows, params, '/scene_state')
+    limits.check_scene_forces(forces, rows, params, '/scene_forces')
+    velocities[4, 1] = 3.0  # second object, its vertex 1
+    with pytest.raises(conv.MessageError, match=r'velocities\[1, 1\] = 3 m/s is beyond '
+                       'max_state_speed'):
+        limits.check_scene_state(positions, velocities, rows, params, '/scene_state')
+    forces[5] = [0.0, 0.0, 6.0]  # second object, its vertex 2
+    with pytest.raises(conv.MessageError, match='force on vertex 2 is 6 N'):
+        limits.check_scene_forces(forces, rows, params, '/scene_forces')
+    positions[0, 0] = np.nan
+    with pytest.raises(conv.MessageError, match=r'positions\[0, 0\]'):
+        limits.check_scene_state(positions, np.zeros((7, 3)), rows, params, '/scene_state')
