@@ -139,7 +139,12 @@ def _latest(diagnostics, name):
 
 # Once in about seven full-suite runs (2026-12-18, fresh clone) the restarted collision node
 # logged ready and the physics node never heard from it in 60 s (no answer taken, nothing
-# dropped); alone it passed 5 of 5. Rerun once while the cause is open (closing note).
+# dropped); alone it passed 5 of 5. Repeated with one core busy (2026-12-18, second
+# session): 1 failure in 18 runs of main, none in 18 of the fast-phase branch; no answer
+# reached the physics node's intake at all (a refused one is logged), so the suspect is
+# DDS delivery to a restarted participant (Fast DDS shared memory after a SIGKILL). On a
+# failure the message now shows both nodes' diagnostics and the graph. Rerun once while the
+# cause is open (closing note).
 @pytest.mark.flaky(reruns=1)
 def test_a_killed_collision_node_is_noticed_and_the_loop_resumes_when_it_returns(
         ros, ros_process, tmp_path, node_cache):
