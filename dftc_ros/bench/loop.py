@@ -280,6 +280,34 @@ class _Load:
         self.node.destroy_node()
 
 
+def seconds_per_step(first: Dict[str, str], last: Dict[str, str], min_steps: int) -> float:
+    """Wall seconds per physics step between two ``dftc physics`` diagnostics samples.
+
+    Both ends are the physics node's own readings (``step`` and ``wall_s``, taken together),
+    never the time this process received them: a reader starved by the machine's load takes
+    queued samples (depth 10) microseconds apart, which once gave 0.006 ms per cycle.
+
+    Raises:
+        DftcError: when a sample lacks ``step`` or ``wall_s``, the window holds fewer than
+            ``min_steps`` steps, or its wall time is not positive.
+
+    """
+    try:
+        first_step, last_step = int(first['step']), int(last['step'])
+        first_wall, last_wall = float(first['wall_s']), float(last['wall_s'])
+    except (KeyError, ValueError) as error:
+        raise DftcError(f'physics diagnostics sample without a usable step / wall_s: '
+                        f'{error!r}') from None
+    steps = last_step - first_step
+    if steps < min_steps:
+        raise DftcError(f'measurement window holds {steps} physics steps '
+                        f'({first_step} -> {last_step}), expected at least {min_steps}')
+    if not last_wall > first_wall:
+        raise DftcError(f'measurement window of {steps} steps has wall time '
+                        f'{last_wall - first_wall:g} s, expected > 0')
+    return (last_wall - first_wall) / steps
+
+
 def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
                       cache_dir: str, log_dir: Path, loaded: bool = False) -> Dict:
     """Lockstep with physics_node and collision_node as two processes over DDS.
@@ -288,7 +316,7 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
     """
     common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 0.2,
               'statistics_window': max(10, steps)}
-    node, executor, latest, arrivals = _diagnostics_listener(ros, 'bench_two_process')
+    node, executor, latest, _ = _diagnostics_listener(ros, 'bench_two_process')
     load = _Load(ros, scene_path) if loaded else None
     if load is not None:
         executor.add_node(load.node)  # one executor: it sleeps until a timer or a message
@@ -303,22 +331,21 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
         def step_now() -> int:
             return int(latest.get('dftc physics', {}).get('step', -1))
 
-        marks = []
+        marks: List[Dict[str, str]] = []
         for target in (warmup, warmup + steps):
             deadline = time.monotonic() + START_TIMEOUT_S
             # the second mark must come from a later diagnostics message than the first
             # (a short run can pass both targets within one diagnostics period)
-            while step_now() < target or (marks and arrivals['dftc physics'] <= marks[0][1]):
+            while step_now() < target or (marks and latest['dftc physics'] is marks[0]):
                 executor.spin_once(timeout_sec=0.1)
                 if time.monotonic() > deadline or physics.process.poll() is not None:
                     raise DftcError(f'two-process loop stalled at step {step_now()}:\n'
                                     f'{physics.log()}')
-            marks.append((step_now(), arrivals['dftc physics']))
+            marks.append(latest['dftc physics'])
         values = latest['dftc physics']
         collision_values = latest.get('dftc collision', {})
-        (first_step, first_time), (last_step, last_time) = marks
         return {
-            'cycle_ms': 1e3 * (last_time - first_time) / max(1, last_step - first_step),
+            'cycle_ms': 1e3 * seconds_per_step(marks[0], marks[1], steps),
             'latency_p50_ms': 1e3 * float(values.get('state_to_forces_p50_s', 'nan')),
             'latency_p99_ms': 1e3 * float(values.get('state_to_forces_p99_s', 'nan')),
             'physics_step_ms': 1e3 * float(values.get('step_p50_s', 'nan')),

@@ -169,7 +169,9 @@ class StatePublishing:
         now = time.monotonic()
         values: Dict[str, object] = {
             'mode': self.params['mode'], 'sim_time_s': self.world.time,
-            'step': self.world.step_index}
+            'step': self.world.step_index,
+            # the steady clock read with `step`: rates over two samples need no receive time
+            'wall_s': now}
         if self._started_wall is not None and now > self._started_wall:
             values['real_time_factor'] = ((self.world.time - self._started_sim)
                                           / (now - self._started_wall))
