@@ -438,6 +438,17 @@ def pose_to_arrays(message: PoseStamped, topic: str = '',
     position = np.array([pose.position.x, pose.position.y, pose.position.z])
     orientation = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z,
                             pose.orientation.w])
+    return checked_pose_arrays(position, orientation, topic, quaternion_tolerance)
+
+
+def checked_pose_arrays(position: np.ndarray, orientation: np.ndarray, topic: str = '',
+                        quaternion_tolerance: float = 1e-3) -> Tuple[np.ndarray, np.ndarray]:
+    """Check a decoded pose as :func:`pose_to_arrays` does; return it with a unit quaternion.
+
+    Raises:
+        MessageError: on non-finite values or a non-unit quaternion.
+
+    """
     _require_finite(position, topic, 'pose.position')
     _require_finite(orientation, topic, 'pose.orientation')
     return position, _unit_quaternion(orientation, quaternion_tolerance, topic,

@@ -70,8 +70,8 @@ from dftc_ros.nodes.physics_forces import ForceIntake
 from dftc_ros.nodes.physics_parameters import BURST_S, PHYSICS_PARAMETERS
 from dftc_ros.nodes.physics_parameters import parameters_file  # noqa: F401 (re-exported)
 from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
+from dftc_ros.nodes.pose_codec import decode_pose_stamped
 from dftc_ros.nodes.scene_messages import SceneRows
-from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -359,13 +359,14 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
     def _guarded(self, callback, *args):
         return call_guarded(self, self.guard, callback, *args)
 
-    def _on_command(self, message: PoseStamped, o: ObjectIO) -> None:
+    def _on_command(self, data: bytes, o: ObjectIO) -> None:
+        """Hold one serialized PoseStamped command (decoded without a message object)."""
         topic = o.command_sub.topic_name
         try:
-            limits.check_frame(message.header.frame_id, self.params['frame_id'], self.params,
-                               topic, 'pose')
-            position, orientation = conv.pose_to_arrays(message, topic)
-            stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
+            frame_id, header_stamp, position, orientation = decode_pose_stamped(data, topic)
+            limits.check_frame(frame_id, self.params['frame_id'], self.params, topic, 'pose')
+            position, orientation = conv.checked_pose_arrays(position, orientation, topic)
+            stamp = conv.time_to_nanoseconds(header_stamp, topic)
             limits.check_positions(position, self.params, topic, 'pose.position')
             self.world.command_pose(o.index, position, orientation,
                                     stamp * 1e-9 if stamp > 0 else None)

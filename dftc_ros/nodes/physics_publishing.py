@@ -81,7 +81,7 @@ class StatePublishing:
                 o.command_sub = self.create_subscription(
                     PoseStamped, topics.object_topic(name, topics.POSE_COMMAND),
                     lambda message, o=o: self._guarded(self._on_command, message, o),
-                    qos.command_qos(), qos_overriding_options=qos.overridable())
+                    qos.command_qos(), qos_overriding_options=qos.overridable(), raw=True)
         self.scene_state_pub = None
         self.forces_sub = None
         self._forces_reader = None

@@ -19,7 +19,7 @@ from node_scenes import diagnostics_values, Recorder  # noqa: E402
 from node_scenes import set_remote_parameters, start_collision, start_physics  # noqa: E402
 from node_scenes import tool_scene, two_blobs_scene, write_scene  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -234,3 +234,26 @@ def test_scene_checks_take_every_row_at_once_and_name_the_vertex_within_its_obje
     positions[0, 0] = np.nan
     with pytest.raises(conv.MessageError, match=r'positions\[0, 0\]'):
         limits.check_scene_state(positions, np.zeros((7, 3)), rows, params, '/scene_state')
+
+
+def test_pose_commands_are_taken_as_bytes_broken_ones_dropped_good_ones_move_the_tool(
+        ros, tmp_path, node_cache):
+    # the node decodes the serialized command itself (no message object): broken bytes are
+    # dropped naming the field, a good command still moves the tool
+    physics = start_physics(ros, write_scene(tmp_path, tool_scene()), node_cache,
+                            real_time_factor=0.0)
+    block, tool = physics.objects
+    assert tool.command_sub.raw
+    driver = ros.node('byte_driver')
+    commands = driver.create_publisher(PoseStamped, 'tool/pose_command', qos.command_qos())
+    assert ros.wait_for_subscribers(commands)
+    good = serialize_message(_pose(0.004, -0.002, 0.07, 0))
+    _send(ros, physics, commands, tool.command_sub, good[:-8], 'wrong size for a PoseStamped')
+    _send(ros, physics, commands, tool.command_sub, b'\x00\x00\x00\x00' + good[4:],
+          'not a little-endian CDR PoseStamped')
+    assert tool.counts['commands_received'] == 0
+    commands.publish(good)
+    assert ros.spin_until(lambda: tool.counts['commands_received'] == 1, 10.0)
+    body = physics.world.bodies[tool.index]
+    np.testing.assert_allclose(body.position, [0.004, -0.002, 0.07])
+    assert physics.guard.internal_errors == 0
