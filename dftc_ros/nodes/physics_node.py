@@ -45,7 +45,6 @@ executor round. The node is split by what it does: its parameters
 """
 
 from collections import OrderedDict
-import copy
 import sys
 import time
 from typing import Dict, List, Optional, Tuple
@@ -72,6 +71,7 @@ from dftc_ros.nodes.physics_parameters import parameters_file  # noqa: F401 (re-
 from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
 from dftc_ros.nodes.pose_codec import decode_pose_stamped
 from dftc_ros.nodes.scene_messages import SceneRows
+from dftc_ros.nodes.warm_up import warm_up_physics
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -165,7 +165,7 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         #: True in the physics_node executable: at a real_time_factor > 0 its fast phases
         #: step on time and take the answers in between (no tick-timer round per step).
         self.paces_itself = False
-        self._warm_up(prepared)
+        warm_up_physics(self.world, self.scene, self.objects, prepared)
         warmed = time.perf_counter()
         self._create_endpoints(prepared)
         self._answer_wait = (SubscriptionWait(self.forces_sub, self.context)
@@ -206,35 +206,6 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             self._publish_state()
 
     # --- set-up ---------------------------------------------------------------------------
-
-    def _warm_up(self, prepared) -> None:
-        """Compile the stepping and steering kernels on a throwaway copy of the world.
-
-        The steering kernels are compiled on a few dense vertices: binding a whole dense mesh
-        waits until someone subscribes to it.
-        """
-        from dftc_ros.core.coarse import steering
-
-        scratch = copy.deepcopy(self.world)
-        scratch.step()
-        done = set()
-        for o in self.objects:
-            method = getattr(self.scene.objects[o.index], 'steering', 'rigid_links')
-            if o.dynamics != 'fem' or method in done:
-                continue
-            done.add(method)
-            prep = prepared[o.index]
-            sample = prep.dense.vertices[:min(8, prep.dense.vertices.shape[0])]
-            positions = scratch.coarse_positions(o.index)
-            if method == 'barycentric':
-                embedding = steering.bind_barycentric(sample, prep.coarse.vertices,
-                                                      prep.coarse.tets)
-                steering.steer_embedded(embedding, positions)
-            else:
-                links = steering.bind_rigid_links(sample, prep.coarse.vertices,
-                                                  prep.coarse.surface_vertices,
-                                                  source=prep.name)
-                steering.steer_rigid_links(links, positions)
 
     # --- parameters -----------------------------------------------------------------------
 
