@@ -332,7 +332,9 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
             return int(latest.get('dftc physics', {}).get('step', -1))
 
         marks: List[Dict[str, str]] = []
-        for target in (warmup, warmup + steps):
+        for _ in range(2):
+            # the window starts at the first sample after the warm-up and holds >= steps
+            target = warmup if not marks else int(marks[0]['step']) + steps
             deadline = time.monotonic() + START_TIMEOUT_S
             # the second mark must come from a later diagnostics message than the first
             # (a short run can pass both targets within one diagnostics period)
