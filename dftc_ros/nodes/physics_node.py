@@ -45,7 +45,6 @@ executor round. The node is split by what it does: its parameters
 """
 
 from collections import OrderedDict
-import copy
 import sys
 import time
 from typing import Dict, List, Optional, Tuple
@@ -56,7 +55,7 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import physics_listeners as listeners
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.fast_spin import FAST_PHASE_S, seconds_to_next_timer
+from dftc_ros.nodes.fast_spin import FAST_PHASE_S, OVERRUN_S, seconds_to_next_timer
 from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.fast_spin import SubscriptionWait
 from dftc_ros.nodes.graph_watch import PublisherWatch
@@ -70,8 +69,9 @@ from dftc_ros.nodes.physics_forces import ForceIntake
 from dftc_ros.nodes.physics_parameters import BURST_S, PHYSICS_PARAMETERS
 from dftc_ros.nodes.physics_parameters import parameters_file  # noqa: F401 (re-exported)
 from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
+from dftc_ros.nodes.pose_codec import decode_pose_stamped
 from dftc_ros.nodes.scene_messages import SceneRows
-from geometry_msgs.msg import PoseStamped
+from dftc_ros.nodes.warm_up import warm_up_physics
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -162,7 +162,10 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self.burst_s = BURST_S
         #: Stop a burst at this step index (None: no limit), for runs of a set length.
         self.step_limit: Optional[int] = None
-        self._warm_up(prepared)
+        #: True in the physics_node executable: at a real_time_factor > 0 its fast phases
+        #: step on time and take the answers in between (no tick-timer round per step).
+        self.paces_itself = False
+        warm_up_physics(self.world, self.scene, self.objects, prepared)
         warmed = time.perf_counter()
         self._create_endpoints(prepared)
         self._answer_wait = (SubscriptionWait(self.forces_sub, self.context)
@@ -203,35 +206,6 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             self._publish_state()
 
     # --- set-up ---------------------------------------------------------------------------
-
-    def _warm_up(self, prepared) -> None:
-        """Compile the stepping and steering kernels on a throwaway copy of the world.
-
-        The steering kernels are compiled on a few dense vertices: binding a whole dense mesh
-        waits until someone subscribes to it.
-        """
-        from dftc_ros.core.coarse import steering
-
-        scratch = copy.deepcopy(self.world)
-        scratch.step()
-        done = set()
-        for o in self.objects:
-            method = getattr(self.scene.objects[o.index], 'steering', 'rigid_links')
-            if o.dynamics != 'fem' or method in done:
-                continue
-            done.add(method)
-            prep = prepared[o.index]
-            sample = prep.dense.vertices[:min(8, prep.dense.vertices.shape[0])]
-            positions = scratch.coarse_positions(o.index)
-            if method == 'barycentric':
-                embedding = steering.bind_barycentric(sample, prep.coarse.vertices,
-                                                      prep.coarse.tets)
-                steering.steer_embedded(embedding, positions)
-            else:
-                links = steering.bind_rigid_links(sample, prep.coarse.vertices,
-                                                  prep.coarse.surface_vertices,
-                                                  source=prep.name)
-                steering.steer_rigid_links(links, positions)
 
     # --- parameters -----------------------------------------------------------------------
 
@@ -284,10 +258,16 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._listeners_next = 0.0
         self._on_listeners_changed()
 
+    def _paced_in_fast_phases(self) -> bool:
+        """Whether the fast phases step on time (see :meth:`fast_phase`)."""
+        return (self.paces_itself and self._answer_wait is not None
+                and self.params['real_time_factor'] > 0.0)
+
     def _set_timer_modes(self) -> None:
         """Run the tick timer unless the steps start from answers; watch only when needed."""
-        if self._waits_for_answers() and self.params['real_time_factor'] == 0.0:
-            self._tick_timer.cancel()  # lockstep: each answer starts the next step
+        if (self._waits_for_answers() and self.params['real_time_factor'] == 0.0) or (
+                self._paced_in_fast_phases()):
+            self._tick_timer.cancel()  # each answer (or the fast phase) starts the next step
         elif self._tick_timer.is_canceled():
             self._tick_timer.reset()
         if self._local is not None or not self._awaited or self._lost:
@@ -347,16 +327,17 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
 
     # --- callbacks --------------------------------------------------------------------------
 
-    def _guarded(self, callback, *args) -> None:
-        call_guarded(self, self.guard, callback, *args)
+    def _guarded(self, callback, *args):
+        return call_guarded(self, self.guard, callback, *args)
 
-    def _on_command(self, message: PoseStamped, o: ObjectIO) -> None:
+    def _on_command(self, data: bytes, o: ObjectIO) -> None:
+        """Hold one serialized PoseStamped command (decoded without a message object)."""
         topic = o.command_sub.topic_name
         try:
-            limits.check_frame(message.header.frame_id, self.params['frame_id'], self.params,
-                               topic, 'pose')
-            position, orientation = conv.pose_to_arrays(message, topic)
-            stamp = conv.time_to_nanoseconds(message.header.stamp, topic)
+            frame_id, header_stamp, position, orientation = decode_pose_stamped(data, topic)
+            limits.check_frame(frame_id, self.params['frame_id'], self.params, topic, 'pose')
+            position, orientation = conv.checked_pose_arrays(position, orientation, topic)
+            stamp = conv.time_to_nanoseconds(header_stamp, topic)
             limits.check_positions(position, self.params, topic, 'pose.position')
             self.world.command_pose(o.index, position, orientation,
                                     stamp * 1e-9 if stamp > 0 else None)
@@ -432,24 +413,61 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                 self.step_limit is None or self.world.step_index < self.step_limit):
             self._take_inputs()
 
-    def fast_phase(self, until: float) -> None:
+    def fast_phase(self, until: float) -> bool:
         """Lockstep over topics: take each answer as it arrives and step, until ``until``.
 
         Waits on the answers' own wait set (no executor round, see
-        :mod:`dftc_ros.nodes.fast_spin`); returns at the monotonic time ``until``, or at once
-        when the node does not wait for answers (free-running, lost, direct).
+        :mod:`dftc_ros.nodes.fast_spin`) and returns True after the first step that ends
+        past the monotonic time ``until`` (or once no answer came for ``OVERRUN_S`` more);
+        returns False at once when the node does not wait for answers (free-running, lost,
+        direct, no state out yet).
         """
         if self._answer_wait is None:
-            return
+            return False
+        if self._paced_in_fast_phases():
+            return self._paced_phase(until)
+        waited = False
         while self._waits_for_answers() and self._state_out and self.context.ok() and (
                 self.step_limit is None or self.world.step_index < self.step_limit):
+            waited = True
             remaining = until - time.monotonic()
-            if remaining <= 0.0 or not self._answer_wait.wait(remaining):
-                return
+            if remaining <= 0.0 or not self._answer_wait.wait(remaining + OVERRUN_S):
+                return True
             data = take_pending(self.forces_sub)
             if data is not None:
                 self._take_inputs(forces=False)
                 self._guarded(self._on_forces, data)
+        return waited
+
+    def _paced_phase(self, until: float) -> bool:
+        """At a real_time_factor > 0: step when a step is due, take answers in between.
+
+        One wait on the answers' own wait set until the next step is due (or an answer
+        comes), no executor round per step; in lockstep a due step also waits for its
+        answer. Returns True at the monotonic time ``until``.
+        """
+        rate = self.params['real_time_factor']
+        while self.context.ok() and self._paced_in_fast_phases() and (
+                self.step_limit is None or self.world.step_index < self.step_limit):
+            now = time.monotonic()
+            if now >= until:
+                break
+            due_in = (self.world.time - self._pace_sim) / rate - (now - self._pace_wall)
+            if due_in <= 0.0:
+                # behind real time the steps follow each other without a wait: take the
+                # commands and every answer that arrived meanwhile before each one
+                self._take_inputs(forces=False)
+                data = take_pending(self.forces_sub)
+                if data is not None:
+                    self._guarded(self._on_forces, data)
+                if self._guarded(self._advance):
+                    continue
+                due_in = until - now  # not now (lockstep: its answer is awaited)
+            if self._answer_wait.wait(min(due_in, until - now)):
+                data = take_pending(self.forces_sub)
+                if data is not None:
+                    self._guarded(self._on_forces, data)
+        return True
 
     def _advance(self) -> bool:
         """Step once if the mode allows it now; return whether it stepped."""
@@ -524,9 +542,12 @@ def _spin_alone(node: PhysicsNode) -> None:
     """Spin the node of a physics_node process: long bursts, fast phases in lockstep.
 
     Alone in its process (no collision node on the same executor to starve), a node that
-    steps as fast as it can keeps stepping until a timer is due or for FAST_PHASE_S.
+    steps as fast as it can keeps stepping until a timer is due or for FAST_PHASE_S; at a
+    real_time_factor > 0 the fast phases step on time (no executor round per step).
     """
     node.burst_s = FAST_PHASE_S
+    node.paces_itself = True
+    node._set_timer_modes()
     spin_with_fast_phases(node, node.fast_phase)
 
 

@@ -81,7 +81,7 @@ class StatePublishing:
                 o.command_sub = self.create_subscription(
                     PoseStamped, topics.object_topic(name, topics.POSE_COMMAND),
                     lambda message, o=o: self._guarded(self._on_command, message, o),
-                    qos.command_qos(), qos_overriding_options=qos.overridable())
+                    qos.command_qos(), qos_overriding_options=qos.overridable(), raw=True)
         self.scene_state_pub = None
         self.forces_sub = None
         self._forces_reader = None
@@ -104,8 +104,10 @@ class StatePublishing:
                     matched=lambda info: self._guarded(self._on_connection_changed)))
             self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
         self._coarse_listeners = ListenerCache([o.state_pub for o in self.objects])
-        # in simulation only a logger reads scene_state: ask rcl for it every 50 ms only
-        self._scene_state_listeners = ListenerCache([self.scene_state_pub])
+        # in simulation only a logger reads scene_state: ask rcl for it every 50 ms only;
+        # over topics the collision node reads it: it is sent from its first match on
+        self._scene_state_listeners = ListenerCache([self.scene_state_pub],
+                                                    ask_while_absent=not self._direct)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
@@ -126,17 +128,20 @@ class StatePublishing:
         stamp = self._stamp_ns
         world = self.world
         try:
-            self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
-            if self.scene_state_pub is not None and (
-                    self._scene_state_listeners.wanted()[0] if self._direct
-                    else self.scene_state_pub.get_subscription_count() > 0):
-                writer = self._state_writer
-                if writer is None or writer.frame_id != self.params['frame_id']:
-                    writer = self._state_writer = SceneStateWriter(
-                        self.rows, self.params['frame_id'], self.scene_state_pub.topic_name)
-                bodies = world.bodies
-                self.scene_state_pub.publish(writer.serialize(
-                    stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
+            # scene_state first: the collision node's answer closes the loop (the clock and
+            # the per-object topics follow while it works on it)
+            try:
+                if self.scene_state_pub is not None and (
+                        self._scene_state_listeners.wanted()[0]):
+                    writer = self._state_writer
+                    if writer is None or writer.frame_id != self.params['frame_id']:
+                        writer = self._state_writer = SceneStateWriter(
+                            self.rows, self.params['frame_id'], self.scene_state_pub.topic_name)
+                    bodies = world.bodies
+                    self.scene_state_pub.publish(writer.serialize(
+                        stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
+            finally:  # the clock goes out even for a state that is refused
+                self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
             for o, wanted in zip(self.objects, self._coarse_listeners.wanted()):
                 if wanted:
                     writer = o.state_writer
@@ -164,7 +169,9 @@ class StatePublishing:
         now = time.monotonic()
         values: Dict[str, object] = {
             'mode': self.params['mode'], 'sim_time_s': self.world.time,
-            'step': self.world.step_index}
+            'step': self.world.step_index,
+            # the steady clock read with `step`: rates over two samples need no receive time
+            'wall_s': now}
         if self._started_wall is not None and now > self._started_wall:
             values['real_time_factor'] = ((self.world.time - self._started_sim)
                                           / (now - self._started_wall))

@@ -19,7 +19,7 @@ from node_scenes import diagnostics_values, Recorder  # noqa: E402
 from node_scenes import set_remote_parameters, start_collision, start_physics  # noqa: E402
 from node_scenes import tool_scene, two_blobs_scene, write_scene  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -213,3 +213,47 @@ def test_a_second_source_on_a_single_source_topic_is_reported(ros, tmp_path, nod
     status = next(s for s in diagnostics.last.status if s.name == 'dftc collision')
     assert conv.status_level(status) == 1
     assert '/scene_state has 2 publishers' in capfd.readouterr().err
+
+
+def test_scene_checks_take_every_row_at_once_and_name_the_vertex_within_its_object():
+    from dftc_ros.nodes import input_limits as limits
+    from dftc_ros.nodes.scene_messages import SceneRows
+
+    rows = SceneRows([0, 2], [3, 4])
+    params = {'max_coordinate': 1.0, 'max_state_speed': 2.0, 'max_force_per_vertex': 5.0}
+    positions, velocities, forces = np.zeros((7, 3)), np.zeros((7, 3)), np.ones((7, 3))
+    limits.check_scene_state(positions, velocities, rows, params, '/scene_state')
+    limits.check_scene_forces(forces, rows, params, '/scene_forces')
+    velocities[4, 1] = 3.0  # second object, its vertex 1
+    with pytest.raises(conv.MessageError, match=r'velocities\[1, 1\] = 3 m/s is beyond '
+                       'max_state_speed'):
+        limits.check_scene_state(positions, velocities, rows, params, '/scene_state')
+    forces[5] = [0.0, 0.0, 6.0]  # second object, its vertex 2
+    with pytest.raises(conv.MessageError, match='force on vertex 2 is 6 N'):
+        limits.check_scene_forces(forces, rows, params, '/scene_forces')
+    positions[0, 0] = np.nan
+    with pytest.raises(conv.MessageError, match=r'positions\[0, 0\]'):
+        limits.check_scene_state(positions, np.zeros((7, 3)), rows, params, '/scene_state')
+
+
+def test_pose_commands_are_taken_as_bytes_broken_ones_dropped_good_ones_move_the_tool(
+        ros, tmp_path, node_cache):
+    # the node decodes the serialized command itself (no message object): broken bytes are
+    # dropped naming the field, a good command still moves the tool
+    physics = start_physics(ros, write_scene(tmp_path, tool_scene()), node_cache,
+                            real_time_factor=0.0)
+    block, tool = physics.objects
+    assert tool.command_sub.raw
+    driver = ros.node('byte_driver')
+    commands = driver.create_publisher(PoseStamped, 'tool/pose_command', qos.command_qos())
+    assert ros.wait_for_subscribers(commands)
+    good = serialize_message(_pose(0.004, -0.002, 0.07, 0))
+    _send(ros, physics, commands, tool.command_sub, good[:-8], 'wrong size for a PoseStamped')
+    _send(ros, physics, commands, tool.command_sub, b'\x00\x00\x00\x00' + good[4:],
+          'not a little-endian CDR PoseStamped')
+    assert tool.counts['commands_received'] == 0
+    commands.publish(good)
+    assert ros.spin_until(lambda: tool.counts['commands_received'] == 1, 10.0)
+    body = physics.world.bodies[tool.index]
+    np.testing.assert_allclose(body.position, [0.004, -0.002, 0.07])
+    assert physics.guard.internal_errors == 0
