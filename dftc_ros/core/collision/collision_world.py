@@ -37,9 +37,10 @@ from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_START, TIM
                                                   TIME_TRAVERSED, TIME_UPDATED)
 from dftc_ros.core.collision.reserve import RobustReserve
 from dftc_ros.core.collision.response import mass_weights
+from dftc_ros.core.collision.rigid_update import move_rigid_tree
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.plan import fit_rigid_pose, plan_scene, ScenePlan
+from dftc_ros.core.plan import plan_scene, ScenePlan
 from dftc_ros.core.prepare import PreparedObject
 from dftc_ros.core.scene import Scene
 from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
@@ -84,6 +85,9 @@ class CollisionWorld:
         self._vertex_starts = np.concatenate([[0], np.cumsum(self._vertex_counts)]).astype(
             np.int64)
         self._shapes = [(count, 3) for count in self._vertex_counts]
+        # rest coarse vertices: a rigid object's tree moves by their best fit to its state
+        self._rest_vertices = [np.ascontiguousarray(p.coarse.vertices, dtype=np.float64)
+                               for p in self.prepared]
         self._joined: Dict[str, np.ndarray] = {}
         self.trees: Optional[TreeSet] = None
         self.traverser: Optional[Traverser] = None
@@ -294,9 +298,8 @@ class CollisionWorld:
                 if self.plan.objects[obj].dynamics == 'static' and obj in self._static_done:
                     continue
                 tree = self.prepared[obj].tree
-                rotation, origin = fit_rigid_pose(self.prepared[obj].coarse.vertices,
-                                                  mine)
-                self.trees.centers_of(slot)[...] = tree.rest_centers @ rotation.T + origin
+                move_rigid_tree(self._rest_vertices[obj], mine, tree.rest_centers,
+                                self.trees.centers_of(slot))
                 self.trees.radii_of(slot)[...] = tree.rest_radii
                 if self._force_centers is not None:
                     rows = self.trees.sphere_range(slot)
