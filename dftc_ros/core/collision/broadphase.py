@@ -170,6 +170,23 @@ def object_boxes(trees: TreeSet, out: Optional[tuple] = None):
 
 
 @njit(cache=True, nogil=True)
+def order_by_lower_x(lower, order, n):
+    """Fill ``order[:n]`` with objects 0..n-1 sorted by their box's lower x.
+
+    Insertion sort: the boxes are nearly sorted from one cycle to the next.
+    """
+    for o in range(n):
+        order[o] = o
+    for p in range(1, n):
+        item = order[p]
+        q = p - 1
+        while q >= 0 and lower[order[q], 0] > lower[item, 0]:
+            order[q + 1] = order[q]
+            q -= 1
+        order[q + 1] = item
+
+
+@njit(cache=True, nogil=True)
 def candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upper, order,
                      out):
     """Boxes around every object's spheres, sweep and prune on x, sorted pairs: one call.
@@ -199,15 +216,7 @@ def candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower, upp
         for axis in range(3):
             lower[o, axis] -= margin
             upper[o, axis] += margin
-    for o in range(n):   # insertion sort by lower x: nearly sorted from one cycle to the next
-        order[o] = o
-    for p in range(1, n):
-        item = order[p]
-        q = p - 1
-        while q >= 0 and lower[order[q], 0] > lower[item, 0]:
-            order[q + 1] = order[q]
-            q -= 1
-        order[q + 1] = item
+    order_by_lower_x(lower, order, n)
     count = sweep_and_prune(lower, upper, order, allowed, out)
     if count > out.shape[0]:
         return count
@@ -251,15 +260,7 @@ def root_candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower
                 return -1
             lower[o, axis] = c - r
             upper[o, axis] = c + r
-    for o in range(n):   # insertion sort by lower x: nearly sorted from one cycle to the next
-        order[o] = o
-    for p in range(1, n):
-        item = order[p]
-        q = p - 1
-        while q >= 0 and lower[order[q], 0] > lower[item, 0]:
-            order[q + 1] = order[q]
-            q -= 1
-        order[q + 1] = item
+    order_by_lower_x(lower, order, n)
     count = sweep_and_prune(lower, upper, order, allowed, out)
     if count > out.shape[0]:
         return count
