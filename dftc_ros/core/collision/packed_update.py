@@ -66,15 +66,9 @@ def heuristic_packed(rest_centers, rest_radii, assoc_start, assoc_vertices, weig
     arrays, rows ``sphere_index`` written.
     """
     coarse_displacement(coarse, rest_coarse, displacement)
-    for p in range(rest_centers.shape[0]):
-        cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
-                                         assoc_vertices, weight, inverse_sq, displacement,
-                                         coarse)
-        s = sphere_index[p]
-        out_centers[s, 0] = cx
-        out_centers[s, 1] = cy
-        out_centers[s, 2] = cz
-        out_radii[s] = r
+    move_rows(0, rest_centers.shape[0], sphere_index, rest_centers, rest_radii, assoc_start,
+              assoc_vertices, weight, inverse_sq, displacement, coarse, out_centers,
+              out_radii)
 
 
 def update_packed(packed: PackedHeuristic, coarse: np.ndarray, centers: np.ndarray,
@@ -117,10 +111,7 @@ def no_lazy():
 
 
 #: The same, built once in Python (for the per-call response of penalty_response).
-NO_LAZY = (np.zeros(0, np.int64), np.zeros(2, np.int64), np.zeros(0, np.int64),
-           np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int64),
-           np.zeros((0, 3)), np.zeros(0), np.zeros(1, np.int64), np.zeros(0, np.int64),
-           np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+NO_LAZY = no_lazy.py_func()
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -137,6 +128,13 @@ def move_rows(first, stop, sphere_index, rest_centers, rest_radii, assoc_start,
         centers[s, 2] = cz
         radii[s] = r
     return max(stop - first, 0)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def move_lazy_rows(lazy, first, stop, centers, radii):
+    """:func:`move_rows` of packed rows first .. stop - 1 with the lazy-update tuple's arrays."""
+    return move_rows(first, stop, lazy[5], lazy[6], lazy[7], lazy[8], lazy[9], lazy[10],
+                     lazy[11], lazy[12], lazy[13], centers, radii)
 
 
 def object_rows(packed: PackedHeuristic, object_count: int):

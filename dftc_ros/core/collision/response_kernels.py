@@ -7,7 +7,7 @@ object. The Python entry point and the answer type are in ``response.py``.
 """
 
 from dftc_ros.core.collision.clock import CLOCK_MONOTONIC, clock_seconds, time_left
-from dftc_ros.core.collision.packed_update import move_rows
+from dftc_ros.core.collision.packed_update import move_lazy_rows
 from dftc_ros.core.collision.pending_bound import pending_depth_bound
 from numba import njit
 import numpy as np
@@ -70,9 +70,8 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         forces[v, 0] = 0.0
         forces[v, 1] = 0.0
         forces[v, 2] = 0.0
-    (object_stamp, epochs, object_start, object_stop, sphere_owner, sphere_index, rest_centers,
-     rest_radii, packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
-     coarse) = lazy
+    object_stamp, epochs, object_start, object_stop, sphere_owner = (
+        lazy[0], lazy[1], lazy[2], lazy[3], lazy[4])
     epoch = epochs[0]
     lazy_on = object_stamp.shape[0] > 0
     computed = 0
@@ -110,10 +109,8 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                     o = sphere_owner[s]
                     if object_stamp[o] != epoch:
                         object_stamp[o] = epoch
-                        computed += move_rows(
-                            object_start[o], object_stop[o], sphere_index, rest_centers,
-                            rest_radii, packed_start, packed_vertices, packed_weight,
-                            packed_inverse_sq, displacement, coarse, centers, radii)
+                        computed += move_lazy_rows(lazy, object_start[o], object_stop[o],
+                                                   centers, radii)
         rows[k, 0] = a
         rows[k, 1] = b
         rows[k, 2] = pair

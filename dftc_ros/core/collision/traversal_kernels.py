@@ -13,7 +13,7 @@ sphere computed counts as ``UPDATE_TESTS`` tests towards the next clock reading.
 """
 
 from dftc_ros.core.collision.clock import time_left, TIMER_SPHERE_COST
-from dftc_ros.core.collision.packed_update import move_rows, no_lazy
+from dftc_ros.core.collision.packed_update import move_lazy_rows, no_lazy
 from numba import njit
 import numpy as np
 
@@ -49,9 +49,8 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
                    collisions, counters, pair_pushed, pair_level, max_tests, max_children,
                    depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
     """Pop and test queued pairs (arguments as for the kernels below; lazy: packed_update)."""
-    (object_stamp, epochs, object_start, object_stop, sphere_owner, sphere_index, rest_centers,
-     rest_radii, packed_start, packed_vertices, packed_weight, packed_inverse_sq, displacement,
-     coarse) = lazy
+    object_stamp, epochs, object_start, object_stop, sphere_owner = (
+        lazy[0], lazy[1], lazy[2], lazy[3], lazy[4])
     epoch = epochs[0]
     lazy_on = object_stamp.shape[0] > 0
     computed_all = 0
@@ -151,10 +150,8 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
                                 status = STATUS_DEADLINE
                                 break
                         object_stamp[o] = epoch
-                        computed = move_rows(
-                            object_start[o], object_stop[o], sphere_index, rest_centers,
-                            rest_radii, packed_start, packed_vertices, packed_weight,
-                            packed_inverse_sq, displacement, coarse, centers, radii)
+                        computed = move_lazy_rows(lazy, object_start[o], object_stop[o],
+                                                  centers, radii)
                         # the updates' work brings the next clock reading closer
                         stop -= UPDATE_TESTS * computed
                         next_check -= UPDATE_TESTS * computed
