@@ -11,16 +11,22 @@ warm-up). Writes ``scale.csv`` (one row per size and shard count) and ``scale.pn
 cost against objects) into ``--out``.
 
 Shards (``--shards 1,2``): with n > 1 the crowd's pairs are split the way ``n`` collision nodes
-with ``shard: [k, n]`` split them (pair i of the scene's pairs to shard i mod n) and every
-shard runs in its own process, as the nodes do: a ``CollisionWorld`` holding that shard's
-pairs (``pair_subset``), answering the same states in lockstep (all shards start a query
-together and the physics node waits for the last one). A query's time is that of its slowest
-shard; it met the deadline when every shard did. ``--shard-split blocks`` splits instead by
-object: the objects in n contiguous blocks of the scene order and a pair to the block of its
-first object, so a shard updates the trees of its own block (and of the neighbours it touches)
-rather than of every object. Only the transport between the nodes is left out. ``--clock
-cpu`` puts the deadline on each process's thread CPU clock instead of the wall clock (for a
-shared machine, where preemption would otherwise decide the deadline-met fraction).
+with ``shard: [k, n]`` split them (:mod:`dftc_ros.core.collision.shard_split`: slabs of the
+layout, each shard the pairs of its region; ``--shard-split modulo``: pair i to shard i mod n,
+the former rule) and every shard runs in its own process, as the nodes do: a
+``CollisionWorld`` holding that shard's pairs (``pair_subset``), answering the same states in
+lockstep (all shards start a query together and the physics node waits for the last one). A
+query's time is that of its slowest shard; it met the deadline when every shard did. Only the
+transport between the nodes is left out. ``--clock cpu`` puts the deadline on each process's
+thread CPU clock instead of the wall clock (for a shared machine, where preemption would
+otherwise decide the deadline-met fraction).
+
+Complete answers: a query cut by the deadline takes the whole deadline however few pairs a
+shard holds, so the time sharding saves shows in the queries that finish their work. After
+the deadline queries every size and shard count answers the same states once more without a
+deadline (every pair traversed to its leaves), timed on ``--clock``: ``scale_complete.csv``
+has the same columns (``deadline_met_fraction``: complete answers within the deadline), and
+the ratio of the slowest shard's median to one shard's is what the 0.6 x target reads.
 """
 
 import multiprocessing
@@ -29,6 +35,7 @@ from pathlib import Path
 import time
 
 from dftc_ros.bench._states import CLOCKS, write_csv
+from dftc_ros.core.collision.shard_split import scene_shard_pairs, SPLITS
 from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.scene import find_scene, scene_from_mapping
@@ -43,7 +50,6 @@ COLUMNS = ('objects', 'pairs', 'shards', 'query_ms_p50', 'query_ms_p99',
            'deadline_met_fraction', 'floor_ms')
 SIZES = (2, 4, 8, 16, 32, 48, 64)
 SPACING = 0.056   # metres between grid neighbours: the 0.03 m blobs touch and press a little
-SPLITS = ('modulo', 'blocks')
 
 
 def add_arguments(parser) -> None:
@@ -63,9 +69,10 @@ def add_arguments(parser) -> None:
                         help="the deadline's clock: 'wall' (what a caller gets) or 'cpu' (the "
                              "thread's CPU time: preemption by other processes not counted, "
                              'for a shared machine)')
-    parser.add_argument('--shard-split', default='modulo', choices=SPLITS,
-                        help="'modulo': pair i to shard i mod n, as the collision nodes' "
-                             "shard: [k, n] does; 'blocks': by contiguous blocks of objects")
+    parser.add_argument('--shard-split', default='spatial', choices=SPLITS,
+                        help="'spatial': each shard the pairs of its region of the layout, "
+                             "as the collision nodes' shard: [k, n] does; 'modulo': pair i "
+                             'to shard i mod n (the former rule)')
 
 
 def crowd_scene(count: int, deadline: float, template_scene: str = 'crowd'):
@@ -95,21 +102,6 @@ def squashed(rest, center, rng) -> np.ndarray:
     return center + (rest - center) * scale
 
 
-def shard_pairs(pairs, shard: int, shards: int, split: str, objects: int):
-    """Return the pairs (i < j, scene order) that shard ``shard`` of ``shards`` answers.
-
-    'modulo': pair i of ``pairs`` when i mod shards == shard (the collision node's rule);
-    'blocks': pairs whose first object lies in the shard's block of ``objects // shards``
-    consecutive objects (the last block takes the rest).
-    """
-    if split == 'modulo':
-        return [pair for i, pair in enumerate(pairs) if i % shards == shard]
-    if split == 'blocks':
-        size = max(objects // shards, 1)
-        return [pair for pair in pairs if min(pair[0] // size, shards - 1) == shard]
-    raise DftcError(f'shard split {split!r}: expected one of {SPLITS}')
-
-
 def _world_and_states(count: int, deadline: float, queries: int, cache, template: str,
                       subset=None):
     """Return (world warmed up, per-query positions, velocities) of the ``count`` crowd.
@@ -130,21 +122,33 @@ def _world_and_states(count: int, deadline: float, queries: int, cache, template
     return world, states, velocities
 
 
-def _time_states(world, states, velocities, deadline: float, wait=None, clock='wall'):
-    """Answer every state under the deadline; return (total_s, candidate pairs) of the timed.
+def _time_states(world, states, velocities, deadline, wait=None, clock='wall'):
+    """Answer every state; return (seconds, candidate pairs) of the timed ones.
 
-    clock: 'wall' or 'cpu' (bench._states.CLOCKS), the deadline's and total_s's clock.
+    deadline: seconds (the answer's own total_s is the time), or None: no deadline, every
+    pair to its leaves, timed around the call. clock: 'wall' or 'cpu' (bench._states.CLOCKS),
+    the deadline's and the times' clock.
     """
-    budget = Budget.seconds(deadline, CLOCKS[clock])
+    read = CLOCKS[clock]
+    budget = Budget.exhaustive() if deadline is None else Budget.seconds(deadline, read)
     times, pairs = [], []
     for k, positions in enumerate(states):
         if wait is not None:
             wait()
+        began = read()
         answer = world.answer(positions, velocities, budget)
+        took = read() - began
         if k >= 10:
-            times.append(answer.total_s)
+            times.append(took if deadline is None else answer.total_s)
             pairs.append(answer.candidate_pairs.shape[0])
     return np.array(times), np.array(pairs)
+
+
+def _time_both(world, states, velocities, deadline, wait=None, clock='wall'):
+    """Return (deadline times, candidate pairs, complete-answer times) of the same states."""
+    times, pairs = _time_states(world, states, velocities, deadline, wait, clock)
+    complete, _ = _time_states(world, states, velocities, None, wait, clock)
+    return times, pairs, complete
 
 
 def _shard_worker(count, deadline, queries, cache_root, template, subset, barrier, results,
@@ -157,47 +161,55 @@ def _shard_worker(count, deadline, queries, cache_root, template, subset, barrie
         world, states, velocities = _world_and_states(count, deadline, queries, cache,
                                                       template, subset)
         barrier.wait()
-        times, pairs = _time_states(world, states, velocities, deadline, barrier.wait, clock)
-        results.put((times, pairs, world.query_floor_s, len(world.pairs), None))
+        times, pairs, complete = _time_both(world, states, velocities, deadline,
+                                            barrier.wait, clock)
+        results.put((times, pairs, world.query_floor_s, complete,
+                     len(world.tree_objects), None))
     except Exception as error:   # reported by the parent, which would otherwise hang
         barrier.abort()
-        results.put((None, None, 0.0, 0, f'{type(error).__name__}: {error}'))
+        results.put((None, None, 0.0, None, 0, f'{type(error).__name__}: {error}'))
 
 
 def measure(count: int, deadline: float, queries: int, cache, template: str = 'crowd',
-            shards: int = 1, split: str = 'modulo', clock: str = 'wall') -> dict:
+            shards: int = 1, split: str = 'spatial', clock: str = 'wall'):
     """Time ``queries`` whole queries of the ``count`` crowd answered by ``shards`` shards.
 
-    Returns the scale.csv row (and 'allowed_pairs'), or None when a shard would get no pair.
+    Returns (scale.csv row with 'allowed_pairs' and 'objects_per_shard', the same row of
+    the complete answers), or None when a shard would get no pair.
     """
     if shards == 1:
         world, states, velocities = _world_and_states(count, deadline, queries, cache,
                                                       template)
-        times, pairs = _time_states(world, states, velocities, deadline, clock=clock)
-        floor = world.query_floor_s
+        times, pairs, complete = _time_both(world, states, velocities, deadline, clock=clock)
+        floor, objects = world.query_floor_s, [len(world.tree_objects)]
     else:
         measured = _measure_shards(count, deadline, queries, cache, template, shards, split,
                                    clock)
         if measured is None:
             return None
-        times, pairs, floor = measured
-    return {'objects': count, 'pairs': int(np.median(pairs)), 'shards': shards,
-            'query_ms_p50': float(np.percentile(times, 50) * 1e3),
-            'query_ms_p99': float(np.percentile(times, 99) * 1e3),
-            'deadline_met_fraction': float(np.mean(times <= deadline)),
-            'floor_ms': float(floor * 1e3),
-            'allowed_pairs': count * (count - 1) // 2}
+        times, pairs, floor, complete, objects = measured
+
+    def row(seconds):
+        return {'objects': count, 'pairs': int(np.median(pairs)), 'shards': shards,
+                'query_ms_p50': float(np.percentile(seconds, 50) * 1e3),
+                'query_ms_p99': float(np.percentile(seconds, 99) * 1e3),
+                'deadline_met_fraction': float(np.mean(seconds <= deadline)),
+                'floor_ms': float(floor * 1e3),
+                'allowed_pairs': count * (count - 1) // 2, 'objects_per_shard': objects}
+    return row(times), row(complete)
 
 
 def _measure_shards(count, deadline, queries, cache, template, shards, split, clock='wall'):
     """Run ``shards`` shard processes in lockstep; per query the slowest shard's time.
 
-    Returns (times, candidate pairs of all shards, largest floor), or None when a shard
-    would get no pair.
+    Returns (times, candidate pairs of all shards, largest floor, complete-answer times,
+    tree objects per shard), or None when a shard would get no pair.
     """
     scene = crowd_scene(count, deadline, template)
-    pairs = CollisionWorld(scene, prepare_scene(scene, cache)).pairs
-    subsets = [shard_pairs(pairs, k, shards, split, count) for k in range(shards)]
+    prepared = prepare_scene(scene, cache)
+    pairs = CollisionWorld(scene, prepared).pairs
+    subsets = [scene_shard_pairs(scene, prepared, pairs, k, shards, split)
+               for k in range(shards)]
     context = multiprocessing.get_context('spawn')
     barrier = context.Barrier(shards)
     results = context.Queue()
@@ -217,15 +229,16 @@ def _measure_shards(count, deadline, queries, cache, template, shards, split, cl
             worker.join(timeout=30)
             if worker.is_alive():
                 worker.terminate()
-    failed = [a[4] for a in answers if a[4] is not None]
+    failed = [a[5] for a in answers if a[5] is not None]
     if failed:
         raise DftcError(f'shard process failed: {failed[0]}')
     times = np.max(np.stack([a[0] for a in answers]), axis=0)
     found = np.sum(np.stack([a[1] for a in answers]), axis=0)
-    return times, found, max(a[2] for a in answers)
+    complete = np.max(np.stack([a[3] for a in answers]), axis=0)
+    return times, found, max(a[2] for a in answers), complete, sorted(a[4] for a in answers)
 
 
-def plot(path: Path, rows, deadline: float) -> None:
+def plot(path: Path, rows, deadline: float, complete=()) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -239,6 +252,10 @@ def plot(path: Path, rows, deadline: float) -> None:
         axes.plot(objects, [r['query_ms_p99'] for r in mine], 's-', label=f'query p99{tag}')
         axes.plot(objects, [r['floor_ms'] for r in mine], '^--',
                   label=f'floor (no traversal){tag}')
+        done = [r for r in complete if r['shards'] == shards]
+        if done:
+            axes.plot([r['objects'] for r in done], [r['query_ms_p50'] for r in done], 'x:',
+                      label=f'complete answer p50 (no deadline){tag}')
     axes.axhline(deadline * 1e3, color='grey', linestyle=':', label='deadline')
     axes.set_xlabel('objects')
     axes.set_ylabel('whole collision query (ms)')
@@ -247,6 +264,15 @@ def plot(path: Path, rows, deadline: float) -> None:
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
+
+
+def _print_row(row, what: str) -> None:
+    per_pair = row['query_ms_p50'] * 1e3 / max(row['pairs'], 1)
+    objects = '+'.join(str(o) for o in row['objects_per_shard'])
+    print(f'{row["objects"]:7d} {row["shards"]:6d} {what:>8s} {row["allowed_pairs"]:7d} '
+          f'{row["pairs"]:5d} {objects:>9s} {row["query_ms_p50"]:7.3f} '
+          f'{row["query_ms_p99"]:7.3f} {row["deadline_met_fraction"]:6.3f} '
+          f'{row["floor_ms"]:8.3f} {per_pair:11.1f}')
 
 
 def run(args) -> int:
@@ -273,42 +299,47 @@ def run(args) -> int:
           f'{args.queries} queries per '
           f'size; shards {shard_counts} (split {args.shard_split}, one process each, the '
           f'slowest counts); load average {load:.2f} on {os.cpu_count()} cores (figures are '
-          'only comparable on a quiet machine)')
-    print(f'{"objects":>7s} {"shards":>6s} {"allowed":>7s} {"pairs":>5s} {"p50 ms":>7s} '
-          f'{"p99 ms":>7s} {"met":>6s} {"floor ms":>8s} {"us/pair p50":>11s}')
-    rows = []
+          'only comparable on a quiet machine); "complete": the same states without a '
+          'deadline, every pair to its leaves')
+    print(f'{"objects":>7s} {"shards":>6s} {"answers":>8s} {"allowed":>7s} {"pairs":>5s} '
+          f'{"trees":>9s} {"p50 ms":>7s} {"p99 ms":>7s} {"met":>6s} {"floor ms":>8s} '
+          f'{"us/pair p50":>11s}')
+    rows, complete = [], []
     started = time.perf_counter()
     for count in sizes:
         for shards in shard_counts:
-            row = measure(count, args.deadline, args.queries, cache, args.template, shards,
-                          args.shard_split, args.clock)
-            if row is None:
+            measured = measure(count, args.deadline, args.queries, cache, args.template,
+                               shards, args.shard_split, args.clock)
+            if measured is None:
                 print(f'{count:7d} {shards:6d}   skipped: a shard would get no pair')
                 continue
-            rows.append(row)
-            per_pair = row['query_ms_p50'] * 1e3 / max(row['pairs'], 1)
-            print(f'{count:7d} {shards:6d} {row["allowed_pairs"]:7d} {row["pairs"]:5d} '
-                  f'{row["query_ms_p50"]:7.3f} {row["query_ms_p99"]:7.3f} '
-                  f'{row["deadline_met_fraction"]:6.3f} {row["floor_ms"]:8.3f} '
-                  f'{per_pair:11.1f}')
+            rows.append(measured[0])
+            complete.append(measured[1])
+            _print_row(measured[0], 'deadline')
+            _print_row(measured[1], 'complete')
     single = [r for r in rows if r['shards'] == shard_counts[0]]
     largest = single[-1]
     print(f'{largest["objects"]} objects, {largest["shards"]} shard(s): deadline met in '
           f'{100 * largest["deadline_met_fraction"]:.1f} % of queries (target >= 99 % at 64 '
           f'objects, 1 ms); floor grows from {single[0]["floor_ms"]:.3f} to '
           f'{largest["floor_ms"]:.3f} ms')
+    one = [r for r in complete if r['shards'] == shard_counts[0]][-1]
     for shards in shard_counts[1:]:
         mine = [r for r in rows if r['shards'] == shards and r['objects'] == largest['objects']]
+        done = [r for r in complete
+                if r['shards'] == shards and r['objects'] == largest['objects']]
         if not mine:
             continue
         ratio = mine[0]['query_ms_p50'] / largest['query_ms_p50']
-        floors = mine[0]['floor_ms'] / largest['floor_ms']
-        print(f'{largest["objects"]} objects, {shards} shards: slowest shard p50 '
-              f'{mine[0]["query_ms_p50"]:.3f} ms = {ratio:.2f} x one shard (target <= 0.6 '
-              f'x for 2 shards), floor {floors:.2f} x (queries cut by the deadline take it '
-              'whole whatever the shards)')
+        done_ratio = done[0]['query_ms_p50'] / one['query_ms_p50']
+        print(f'{largest["objects"]} objects, {shards} shards: complete answer of the slowest '
+              f'shard p50 {done[0]["query_ms_p50"]:.3f} ms = {done_ratio:.2f} x one shard\'s '
+              f'{one["query_ms_p50"]:.3f} ms (target <= 0.6 x for 2 shards); under the '
+              f'deadline {mine[0]["query_ms_p50"]:.3f} ms = {ratio:.2f} x (queries cut by the '
+              'deadline take it whole whatever the shards)')
     write_csv(out / 'scale.csv', COLUMNS, rows)
-    plot(out / 'scale.png', rows, args.deadline)
-    print(f'wrote {out / "scale.csv"} and {out / "scale.png"} in '
-          f'{time.perf_counter() - started:.1f} s')
+    write_csv(out / 'scale_complete.csv', COLUMNS, complete)
+    plot(out / 'scale.png', rows, args.deadline, complete)
+    print(f'wrote {out / "scale.csv"}, {out / "scale_complete.csv"} and {out / "scale.png"} '
+          f'in {time.perf_counter() - started:.1f} s')
     return 0

@@ -25,6 +25,7 @@ import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
+from dftc_ros.core.collision.shard_split import scene_shard_pairs
 from dftc_ros.core.scene import BUDGET_MODES, TREE_UPDATES
 from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, prepare_scene
 from dftc_ros.nodes import codec
@@ -57,9 +58,10 @@ STARTUP_PARAMETERS = (
     CACHE_DIR,
     ParameterSpec(
         'shard', [0, 1],
-        "[k, n]: this node answers pairs k, k + n, k + 2n ... of the scene's pair list; n "
-        'collision nodes with k = 0 .. n-1 split the pairs and the physics node sums their '
-        'answers', minimum=0, maximum=MAX_SHARDS, read_only=True,
+        "[k, n]: this node answers the pairs of region k of n of the scene's layout "
+        '(core/collision/shard_split.py); n collision nodes with k = 0 .. n-1 split the '
+        'pairs and the physics node sums their answers', minimum=0, maximum=MAX_SHARDS,
+        read_only=True,
         constraints='two integers, 0 <= k < n'),
 )
 
@@ -180,18 +182,18 @@ class CollisionNode(Node):
                                          self._on_parameters)
         self.shard, self.shards = (int(v) for v in startup['shard'])
         full = plan_scene(self.scene)
+        log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
+                 f'objects')
+        self.prepared = prepare_scene(self.scene, make_cache(startup['cache_dir']), full)
         # A shard keeps every tree object (the scene messages carry them all) but only its
-        # own pairs: pair i belongs to shard i mod n.
-        self.plan = replace(full, pairs=tuple(pair for i, pair in enumerate(full.pairs)
-                                              if i % self.shards == self.shard))
+        # own pairs: those of its region of the scene (core/collision/shard_split.py).
+        self.plan = replace(full, pairs=tuple(scene_shard_pairs(
+            self.scene, self.prepared, full.pairs, self.shard, self.shards)))
         if self.shards > 1:
             log.info(f'shard {self.shard} of {self.shards}: {len(self.plan.pairs)} of '
                      f'{len(full.pairs)} pairs')
-        log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
-                 f'objects')
         for line in self.plan.describe():
             log.info(f'plan: {line}')
-        self.prepared = prepare_scene(self.scene, make_cache(startup['cache_dir']), self.plan)
         loaded = time.perf_counter()
         self.world = CollisionWorld(self.scene, self.prepared, self.plan,
                                     tree_update=self.params['tree_update'])

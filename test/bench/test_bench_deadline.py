@@ -51,7 +51,13 @@ def test_scale_writes_exactly_its_columns_and_a_plot(tmp_path, capsys, monkeypat
     assert all(0.0 <= float(r[5]) <= 1.0 for r in rows)
     assert int(rows[1][1]) >= int(rows[0][1]) >= 1   # the 2x2 grid has more touching pairs
     output = capsys.readouterr().out
-    assert 'skipped: a shard would get no pair' in output and '2 shards: slowest shard' in output
+    assert 'skipped: a shard would get no pair' in output
+    assert '2 shards: complete answer of the slowest shard' in output
+    complete = (tmp_path / 'out' / 'scale_complete.csv').read_text().splitlines()
+    assert complete[0] == lines[0] and len(complete) == len(lines)
+    # the same sizes and shard counts, answered without a deadline
+    assert [c.split(',')[:3] for c in complete[1:]] == [r[:3] for r in rows]
+    assert all(float(c.split(',')[3]) > 0.0 for c in complete[1:])
     assert (tmp_path / 'out' / 'scale.png').read_bytes().startswith(b'\x89PNG')
     assert 'deadline met in' in output and '(cpu clock)' in output
 
@@ -74,14 +80,14 @@ def test_query_overshoot_writes_exactly_its_columns(tmp_path, capsys, monkeypatc
     assert 'worst over scenes' in capsys.readouterr().out
 
 
-def test_shard_splits_give_every_pair_to_exactly_one_shard():
-    pairs = [(i, j) for i in range(10) for j in range(i + 1, 10)]
-    for split in scale.SPLITS:
-        for shards in (1, 2, 3):
-            parts = [scale.shard_pairs(pairs, k, shards, split, 10) for k in range(shards)]
-            assert sorted(p for part in parts for p in part) == pairs
-            assert all(parts)
-    # by blocks a shard's pairs start in its own block of objects
-    assert {p[0] for p in scale.shard_pairs(pairs, 1, 2, 'blocks', 10)} == {5, 6, 7, 8}
-    # the node's rule: pair i to shard i mod n
-    assert scale.shard_pairs(pairs, 1, 2, 'modulo', 10) == pairs[1::2]
+def test_the_bench_splits_the_pairs_as_the_collision_node_does():
+    # one rule for both: shard_split.scene_shard_pairs on the scene and its prepared objects
+    from pathlib import Path
+
+    from dftc_ros.core.collision import shard_split
+
+    assert scale.scene_shard_pairs is shard_split.scene_shard_pairs
+    node = Path(scale.__file__).resolve().parents[1] / 'nodes' / 'collision_node.py'
+    assert 'scene_shard_pairs(' in node.read_text()
+    assert 'scene_shard_pairs(scene, prepared, pairs, k, shards, split)' in \
+        Path(scale.__file__).read_text()

@@ -253,6 +253,38 @@ def test_a_pair_subset_queries_only_those_pairs(tmp_path):
         CollisionWorld(scene, prepared, pair_subset=[('a', 'nobody')])
 
 
+def test_a_shard_of_some_objects_answers_as_a_scene_of_only_those(tmp_path):
+    # a shard holding two of three objects takes their rows out of the scene's states
+    # (CollisionWorld._tree_states); the wrong rows would move its spheres elsewhere
+    def three(names):
+        objects = {'a': blob('a', -0.04, 0.0, 1), 'b': blob('b', 0.04, 0.0, 2),
+                   'c': blob('c', 0.0, 0.0, 3)}
+        return scene_from_mapping({
+            'name': 'three', 'time_step': 1e-3, 'gravity': [0, 0, 0],
+            'contact': {'stiffness': 400.0, 'damping': 1.0},
+            'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 7},
+            'objects': [objects[n] for n in names]})
+
+    scene = three('abc')
+    prepared = prepare_scene(scene, PreparedCache(tmp_path))
+    rng = np.random.default_rng(5)
+    positions = [p.coarse.vertices + spec.pose.position + rng.normal(0, 1e-3, (1, 3))
+                 for p, spec in zip(prepared, scene.objects)]
+    velocities = [rng.normal(0.0, 0.05, x.shape) for x in positions]
+    shard = CollisionWorld(scene, prepared, pair_subset=[('a', 'c')])
+    assert shard.tree_objects == [0, 2]
+    alone = CollisionWorld(three('ac'), [prepared[0], prepared[2]])
+    for _ in range(2):   # the second query reuses the shard's row buffers
+        part = shard.answer(positions, velocities)
+        whole = alone.answer([positions[0], positions[2]], [velocities[0], velocities[2]])
+        assert part.contact_count == whole.contact_count > 0
+        for mine, same in ((0, 0), (2, 1)):
+            np.testing.assert_array_equal(part.objects[mine].forces,
+                                          whole.objects[same].forces)
+        assert not np.abs(part.objects[1].forces).any()
+        positions = [x + 1e-3 for x in positions]
+
+
 def test_answers_say_the_level_they_reached(prepared_two_blobs):
     sim = Simulation(two_blobs(), prepared_two_blobs)
     for _ in range(60):

@@ -89,6 +89,7 @@ class CollisionWorld:
         self._rest_vertices = [np.ascontiguousarray(p.coarse.vertices, dtype=np.float64)
                                for p in self.prepared]
         self._joined: Dict[str, np.ndarray] = {}
+        self._tree_joined: Dict[str, np.ndarray] = {}   # a shard's objects' rows of them
         self.trees: Optional[TreeSet] = None
         self.traverser: Optional[Traverser] = None
         self._allowed = np.array([[self.slot_of[a], self.slot_of[b]] for a, b in self.pairs],
@@ -352,8 +353,8 @@ class CollisionWorld:
         if self._all_trees:
             coarse, coarse_velocities = all_positions, all_velocities
         else:
-            coarse = all_positions[self._tree_rows]
-            coarse_velocities = all_velocities[self._tree_rows]
+            coarse = self._tree_states(all_positions, 'positions')
+            coarse_velocities = self._tree_states(all_velocities, 'velocities')
         self._update_unpacked(all_positions)
         self.counters.tree_updates[self._packed_objects] += 1
         unit = self.response_reserve.value
@@ -436,6 +437,17 @@ class CollisionWorld:
                 if not np.isfinite(array).all():
                     raise DftcError(f'{self.names[obj]}: coarse {what} are not finite')
         return joined
+
+    def _tree_states(self, joined: np.ndarray, what: str) -> np.ndarray:
+        """Return the tree objects' rows of ``joined`` (a shard's objects), in a kept buffer.
+
+        np.take into a buffer: a fancy index of the (M, 3) rows allocates and costs about
+        ten times more (60 us against 6 us for 37 of 64 blobs), twice per query.
+        """
+        buffer = self._tree_joined.get(what)
+        if buffer is None:
+            buffer = self._tree_joined[what] = np.empty((self._tree_rows.shape[0], 3))
+        return np.take(joined, self._tree_rows, axis=0, out=buffer)
 
     def _no_contact(self, obj: int, positions: np.ndarray) -> ObjectContact:
         m = self._vertex_counts[obj]
