@@ -185,8 +185,7 @@ class CollisionNode(Node):
         log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
                  f'objects')
         self.prepared = prepare_scene(self.scene, make_cache(startup['cache_dir']), full)
-        # A shard keeps every tree object (the scene messages carry them all) but only its
-        # own pairs: those of its region of the scene (core/collision/shard_split.py).
+        # a shard: every tree object (in the messages), its region's pairs (shard_split.py)
         self.plan = replace(full, pairs=tuple(scene_shard_pairs(
             self.scene, self.prepared, full.pairs, self.shard, self.shards)))
         if self.shards > 1:
