@@ -247,6 +247,65 @@ def test_rest_spectrum_lanczos_path_matches_dense():
     assert dense <= omega_sq <= dense * 1.002
 
 
+@pytest.mark.parametrize('count', [1, 7, 8, 9, 23, 48])
+def test_blocked_kernels_match_the_references_for_any_tet_count(count):
+    """Forces and monitoring of the blocked kernels: whole, partial and tail blocks.
+
+    The kernels take the tets TET_BLOCK at a time (the last block padded); every count
+    around a block boundary must give the printed formula's forces, and the monitored
+    passes the stand-alone energy and health figures (health.tet_state_bounds), with the
+    inversion term acting on some tets.
+    """
+    from dftc_ros.core.physics import elements
+
+    assert elements.TET_BLOCK == 8  # the counts above straddle its multiples
+    rest, all_tets = mesh((3, 2, 2))
+    tets = all_tets[np.random.default_rng(count).permutation(len(all_tets))[:count]]
+    used = np.unique(tets)
+    rest = rest[used]
+    tets = np.searchsorted(used, tets).astype(np.int32)
+    rng = np.random.default_rng(10 + count)
+    x = rest + 0.012 * rng.standard_normal(rest.shape)
+    x[0] = x[1] + 0.5 * (x[0] - x[1]) - 0.05  # crush/invert the tets around vertex 0
+    v = rng.standard_normal(rest.shape)
+    p = params_of()
+    geometry = fem.prepare_tets(rest, tets)
+    ref = reference_forces(rest, tets, x, v, p)
+    ours = fem.tet_forces(x, v, geometry, p)
+    assert np.max(np.abs(ours - ref)) <= 1e-12 * np.max(np.abs(ref))
+    health = fem.element_health(x, geometry, p, MATERIAL.density)
+    energy = fem.elastic_energy(x, geometry, p)
+    for full in (True, False):
+        forces = np.zeros_like(x)
+        stats = np.full(len(fem.MONITOR_FIELDS), -7.0)
+        fem.accumulate_tet_forces_monitored(
+            x, v, geometry.tets, geometry.inv_rest_edges, geometry.rest_volumes,
+            geometry.gradient_norms, MATERIAL.density, p.lame_lambda, p.lame_mu,
+            p.damping_phi, p.damping_psi, p.inversion_stiffness, p.inversion_threshold,
+            p.damped, forces, stats, full)
+        assert np.max(np.abs(forces - ref)) <= 1e-12 * np.max(np.abs(ref))
+        assert stats[0] == pytest.approx(energy, rel=1e-12)
+        assert stats[1] == pytest.approx(health.min_volume_ratio, rel=1e-12)
+        assert stats[2] == health.inverted_count
+        assert stats[6] == pytest.approx(health.stretch_factor, rel=1e-12)
+        if full:
+            assert stats[3:6] == pytest.approx([health.omega_squared_bound,
+                                                health.damping_rate_bound,
+                                                health.stiffness_factor], rel=1e-12)
+        else:
+            assert np.all(stats[3:6] == -7.0)  # a light pass leaves the bounds alone
+    assert health.min_volume_ratio < p.inversion_threshold
+    # a sub-range (unaligned start, tail) adds exactly its tets' forces
+    first, last = min(3, count - 1), count
+    part = np.zeros_like(x)
+    elements._forces_damped(first, last, x, v, geometry.tets, geometry.inv_rest_edges,
+                            geometry.rest_volumes, p.lame_lambda, p.lame_mu, p.damping_phi,
+                            p.damping_psi, p.inversion_stiffness, p.inversion_threshold, part,
+                            geometry.gradient_norms, 1.0, np.zeros(len(fem.MONITOR_FIELDS)))
+    sub_ref = reference_forces(rest, tets[first:last], x, v, p)
+    assert np.max(np.abs(part - sub_ref)) <= 1e-12 * np.max(np.abs(ref))
+
+
 def test_health_counts_inverted_tets():
     rest, tets = mesh()
     geometry = fem.prepare_tets(rest, tets)
