@@ -7,7 +7,8 @@ N/m, c 20 N s/m). Measured in one run, medians of repeated timings:
 
 1. tet force evaluations per second of the numba kernel (damped and undamped), against a
    vectorized numpy implementation of the same formula (ratio), and on a large box mesh
-   that does not fit the caches;
+   that does not fit the caches; ns per tet of the damped kernel and of the fully monitored
+   pass (forces, energy, health, stable-step bounds) that ends every step;
 2. simulated seconds per wall second of a DeformableBody dropped on the ground, per
    integrator, at the scenes' 1 ms cycle (substeps as the body plans them);
 3. dense steering (rigid links and barycentric) of 5k, 50k and 500k dense vertices (the
@@ -35,7 +36,9 @@ from dftc_ros.core.coarse.tet_grid import box_tet_mesh
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.mesh.mesh_io import load_mesh, shared_mesh_folder
 from dftc_ros.core.physics.deformable import DeformableBody
-from dftc_ros.core.physics.fem import accumulate_tet_forces, elastic_parameters, prepare_tets
+from dftc_ros.core.physics.fem import (accumulate_tet_forces,
+                                       accumulate_tet_forces_monitored, elastic_parameters,
+                                       MONITOR_FIELDS, prepare_tets)
 from dftc_ros.core.physics.ground import GroundPlane
 from dftc_ros.core.physics.material import Material
 import numpy as np
@@ -111,9 +114,10 @@ def load_models(folder: Path):
 
 
 def force_throughput(models, repeats):
-    print('\n1. tet force evaluations (numba kernel vs vectorized numpy; one core)')
+    print('\n1. tet force evaluations (numba kernel vs vectorized numpy; one core; ns/tet: the '
+          'damped kernel and the monitored pass that ends every step)')
     print(f'{"mesh":>14} {"tets":>7} {"damped Mtet/s":>14} {"undamped Mtet/s":>16} '
-          f'{"numpy Mtet/s":>13} {"ratio":>7}')
+          f'{"numpy Mtet/s":>13} {"ratio":>7} {"ns/tet":>7} {"monitored ns/tet":>17}')
     params = elastic_parameters(MATERIAL)
     undamped = params._replace(damping_phi=0.0, damping_psi=0.0)
     big, big_tets = box_tet_mesh((0.3, 0.3, 0.3), (20, 20, 20))
@@ -124,6 +128,8 @@ def force_throughput(models, repeats):
         x = rest + 1e-3 * np.ptp(rest) * rng.standard_normal(rest.shape)
         v = 0.1 * rng.standard_normal(rest.shape)
         forces = np.zeros_like(rest)
+        stats = np.zeros(len(MONITOR_FIELDS))
+        inner = max(1, int(2e5 // len(tets)))
         figures = []
         for p in (params, undamped):
             def call(p=p):
@@ -131,12 +137,20 @@ def force_throughput(models, repeats):
                                       geometry.rest_volumes, p.lame_lambda, p.lame_mu,
                                       p.damping_phi, p.damping_psi, p.inversion_stiffness,
                                       p.inversion_threshold, p.damped, forces)
-            inner = max(1, int(2e5 // len(tets)))
             figures.append(len(tets) / median_time(call, repeats, inner) / 1e6)
+
+        def monitored(p=params):
+            accumulate_tet_forces_monitored(
+                x, v, geometry.tets, geometry.inv_rest_edges, geometry.rest_volumes,
+                geometry.gradient_norms, MATERIAL.density, p.lame_lambda, p.lame_mu,
+                p.damping_phi, p.damping_psi, p.inversion_stiffness, p.inversion_threshold,
+                p.damped, forces, stats, True)
+        monitored_ns = median_time(monitored, repeats, inner) / len(tets) * 1e9
         numpy_rate = len(tets) / median_time(lambda: numpy_tet_forces(x, v, geometry, params),
                                              max(3, repeats // 5)) / 1e6
         print(f'{name:>14} {len(tets):>7} {figures[0]:>14.1f} {figures[1]:>16.1f} '
-              f'{numpy_rate:>13.2f} {figures[0] / numpy_rate:>6.0f}x')
+              f'{numpy_rate:>13.2f} {figures[0] / numpy_rate:>6.0f}x {1e3 / figures[0]:>7.1f} '
+              f'{monitored_ns:>17.1f}')
 
 
 def ours_realtime(model, integrator, seconds):
