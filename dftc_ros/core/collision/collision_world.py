@@ -101,6 +101,7 @@ class CollisionWorld:
         self._packed_objects = np.zeros(0, dtype=np.int64)
         self._fused: Optional[FusedQuery] = None
         self._static_done = set()
+        self._moves = None   # built at the first query (_unpacked_moves)
         mode = tree_update or scene.collision.tree_update
         if self.tree_objects:
             for obj in self.tree_objects:
@@ -144,6 +145,9 @@ class CollisionWorld:
         # the one-call query refuses non-finite tree rows; other rows are checked in Python
         self._finite_in_kernel = self._all_trees and not self._unpacked_objects
         self._slot_array = np.array(self.tree_objects, dtype=np.int32)
+        # one vector add per query counts the packed objects' tree updates
+        self._packed_increment = np.zeros(n, dtype=np.int64)
+        self._packed_increment[self._packed_objects] = 1
         self.tree_update = mode
         #: Penalty parameters per collision pair (contact_model), in plan.pairs order, and
         #: what is wrong with the scene's explicit ones (the collision node logs them).
@@ -272,42 +276,61 @@ class CollisionWorld:
                                      Budget.seconds(1e-9, self.clock)).total_s)
         return float(np.median(times))
 
+    def _unpacked_moves(self):
+        """Per object the one-call query does not move: what ``_update_unpacked`` needs.
+
+        (object, kernel or None for a rigid fit, binding, its rows of the coarse array, the
+        tree's centre and radius views, the heuristic force binding, force centre and radius
+        views, static); built once, so a query does no per-object lookups.
+        """
+        moves = []
+        starts = self._vertex_starts
+        for obj in self._unpacked_objects:
+            slot = self.slot_of[obj]
+            rows = self.trees.sphere_range(slot)
+            vertices = slice(int(starts[obj]), int(starts[obj + 1]))
+            updater = self._updaters.get(obj)
+            dynamics = self.plan.objects[obj].dynamics
+            if updater is None and dynamics == 'fem':
+                continue
+            force = self._force_updaters.get(obj)
+            force_views = (None, None) if self._force_centers is None else (
+                self._force_centers[rows], self._force_radii[rows])
+            if updater is not None:
+                kind, binding = updater
+                kernel = (update_heuristic_kernel if kind == 'heuristic'
+                          else update_conservative_kernel)
+            else:
+                kernel, binding = None, None
+            moves.append((obj, kernel, binding, vertices, self.trees.centers[rows],
+                          self.trees.radii[rows], None if force is None else force[1],
+                          force_views[0], force_views[1], dynamics == 'static'))
+        return moves
+
     def _update_unpacked(self, all_positions: np.ndarray) -> None:
         """Move the spheres the one-call query does not: conservative, rigid and static trees.
 
         all_positions: the checked positions of all objects (scene order), (M, 3) float64.
         """
-        starts = self._vertex_starts
-        for obj in self._unpacked_objects:
-            slot = self.slot_of[obj]
-            mine = all_positions[starts[obj]:starts[obj + 1]]   # checked float64 rows
-            updater = self._updaters.get(obj)
-            if updater is not None:
-                kind, binding = updater
-                kernel = (update_heuristic_kernel if kind == 'heuristic'
-                          else update_conservative_kernel)
-                kernel(binding, mine, self.trees.centers_of(slot),
-                       self.trees.radii_of(slot))
-                force_update = self._force_updaters.get(obj)
-                if force_update is not None:
-                    rows = self.trees.sphere_range(slot)
-                    update_heuristic_kernel(force_update[1], mine,
-                                            self._force_centers[rows],
-                                            self._force_radii[rows])
-            elif self.plan.objects[obj].dynamics != 'fem':
-                if self.plan.objects[obj].dynamics == 'static' and obj in self._static_done:
+        if self._moves is None:
+            self._moves = self._unpacked_moves()
+        for (obj, kernel, binding, vertices, centers, radii, force_binding, force_centers,
+             force_radii, static) in self._moves:
+            mine = all_positions[vertices]   # checked float64 rows
+            if kernel is not None:
+                kernel(binding, mine, centers, radii)
+                if force_binding is not None:
+                    update_heuristic_kernel(force_binding, mine, force_centers, force_radii)
+            else:
+                if static and obj in self._static_done:
                     continue
                 tree = self.prepared[obj].tree
-                move_rigid_tree(self._rest_vertices[obj], mine, tree.rest_centers,
-                                self.trees.centers_of(slot))
-                self.trees.radii_of(slot)[...] = tree.rest_radii
-                if self._force_centers is not None:
-                    rows = self.trees.sphere_range(slot)
-                    self._force_centers[rows] = self.trees.centers[rows]
-                    self._force_radii[rows] = tree.rest_radii
+                move_rigid_tree(self._rest_vertices[obj], mine, tree.rest_centers, centers)
+                radii[...] = tree.rest_radii
+                if force_centers is not None:
+                    force_centers[...] = centers
+                    force_radii[...] = tree.rest_radii
                 self._static_done.add(obj)
-            else:
-                continue
             self.counters.tree_updates[obj] += 1
 
     def answer(self, positions: Sequence[np.ndarray], velocities: Sequence[np.ndarray],
@@ -355,7 +378,8 @@ class CollisionWorld:
             coarse = all_positions[self._tree_rows]
             coarse_velocities = all_velocities[self._tree_rows]
         self._update_unpacked(all_positions)
-        self.counters.tree_updates[self._packed_objects] += 1
+        if self._packed_objects.size:
+            self.counters.tree_updates += self._packed_increment
         unit = self.response_reserve.value
         after = self.answer_reserve.value
         if clock_id == CLOCK_THREAD_CPUTIME_ID:

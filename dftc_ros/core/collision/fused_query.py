@@ -15,14 +15,15 @@ import time
 from typing import NamedTuple, Optional
 
 from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK,
-                                           TIMER_SPHERE_COST)
+                                           TIMER_READS, TIMER_SPHERE_COST)
 from dftc_ros.core.collision.packed_update import object_rows, update_packed
 from dftc_ros.core.collision.query_kernel import (
     CODE_FORCE_NOT_FINITE, CODE_LISTS_FULL, CODE_OK, CODE_POSITIONS_NOT_FINITE,
     CODE_SPHERES_NOT_FINITE, CODE_VELOCITIES_NOT_FINITE, query_kernel, RESULT_ACTIVE,
     RESULT_CODE, RESULT_LEAVES, RESULT_LENGTH, RESULT_LEVEL, RESULT_PAIRS, RESULT_PROCESSED,
     RESULT_ROW, RESULT_ROWS, RESULT_SPHERES, RESULT_STATUS, RESULT_UPDATED, STAGE_BACK,
-    STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH, TIME_PENDING)
+    STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH, TIME_PENDING, TIME_RESPONDED,
+    TIME_TRAVERSED)
 from dftc_ros.core.collision.response import ContactResponse
 from dftc_ros.core.collision.traversal import (Budget, STATUS_BUDGET, STATUS_DEADLINE,
                                                TraversalResult, Traverser)
@@ -36,7 +37,7 @@ _REASONS = {STATUS_DEADLINE: 'deadline', STATUS_BUDGET: 'test_budget'}
 class FusedAnswer(NamedTuple):
     """What one fused query produced (traversal and response None: no candidate pair).
 
-    timings: (TIME_LENGTH,) CLOCK_MONOTONIC seconds of the stage boundaries
+    timings: TIME_LENGTH floats, CLOCK_MONOTONIC seconds of the stage boundaries
     (query_kernel.TIME_*); used, used_centers, used_radii: the spheres of the active contacts
     (global indices, sorted) on the shown spheres; level: their deepest level (-1: none);
     spheres_updated: packed spheres the query moved; pending_leaves, pending_s: leaves
@@ -46,7 +47,7 @@ class FusedAnswer(NamedTuple):
 
     traversal: Optional[TraversalResult]
     response: Optional[ContactResponse]
-    timings: np.ndarray
+    timings: list
     used: np.ndarray
     used_centers: np.ndarray
     used_radii: np.ndarray
@@ -193,12 +194,14 @@ class FusedQuery:
                        NO_KERNEL_CLOCK, end, read_cost, forces, in_contact, net_force,
                        net_torque, centers_of_mass, pair_force, pair_max_depth,
                        answer_reserve)
-            code = int(self.result[RESULT_CODE])
+            # one conversion to Python ints (numpy scalar reads cost ~0.1 us each)
+            result = self.result.tolist()
+            code = result[RESULT_CODE]
             if code == CODE_OK and stages & STAGE_TRAVERSE:
                 chunks += 1
             if code == CODE_LISTS_FULL:
                 chunks += 1
-                if t._grow(int(self.result[RESULT_STATUS])):
+                if t._grow(result[RESULT_STATUS]):
                     self._ensure_rows()
                     stages = STAGE_TRAVERSE | STAGE_BACK
                     continue
@@ -207,45 +210,38 @@ class FusedQuery:
                 continue
             if code != CODE_OK:
                 self._refuse(code)
-            found = int(self.result[RESULT_PAIRS])
+            found = result[RESULT_PAIRS]
             if found == 0:
-                return FusedAnswer(None, None, self.timings, np.zeros(0, np.int64),
-                                   np.zeros((0, 3)), np.zeros(0), -1,
-                                   int(self.result[RESULT_UPDATED]))
+                return FusedAnswer(None, None, self.timings.tolist(), np.zeros(0, np.int64),
+                                   np.zeros((0, 3)), np.zeros(0), -1, result[RESULT_UPDATED])
             if stages == STAGE_FRONT:   # deadline on a clock only Python can read
                 reason, chunks = t._run_timed(start, budget.value, budget.clock)
                 self._ensure_rows()
                 stages = STAGE_BACK
                 continue
             break
-        status = int(self.result[RESULT_STATUS])
+        timings = self.timings.tolist()
         if reason == 'complete':
-            reason = _REASONS.get(status, 'complete')
-        pairs = candidates[:found]
-        traversal, _ = t.hand_over(pairs, pair_pushed[:found], pair_level[:found], reason,
-                                   chunks, 'kernel' if timed else
+            reason = _REASONS.get(result[RESULT_STATUS], 'complete')
+        traversal, _ = t.hand_over(candidates[:found], pair_pushed[:found], pair_level[:found],
+                                   reason, chunks, 'kernel' if timed else
                                    ('driver' if seconds else ''),
-                                   int(self.timer[5]) if timed else 0, self.timings[0],
-                                   _monotonic_clock, budget.value if seconds else None)
-        kept = int(self.result[RESULT_ACTIVE])
-        rows = int(self.result[RESULT_ROWS])
+                                   int(self.timer[TIMER_READS]) if timed else 0, timings[0],
+                                   time.perf_counter, budget.value if seconds else None)
+        kept = result[RESULT_ACTIVE]
         response = ContactResponse(
-            vertex_forces=forces, net_force=net_force, net_torque=net_torque,
-            centers_of_mass=centers_of_mass, contacts=self.contacts[:kept].copy(),
-            depth=self.depth[:kept].copy(), normal=self.normal[:kept].copy(),
-            magnitude=self.magnitude[:kept].copy(),
-            from_pending=self.from_pending[:kept].copy(), pair_force=pair_force[:found],
-            pair_max_depth=pair_max_depth[:found], vertex_in_contact=in_contact,
-            traversal=traversal, response_s=float(self.timings[4] - self.timings[3]),
-            vertex_offsets=packed_trees.vertex_offsets,
-            sphere_offsets=packed_trees.sphere_offsets, sphere_owner=packed_trees.owner,
-            skipped_rows=rows - int(self.result[RESULT_PROCESSED]))
-        spheres = int(self.result[RESULT_SPHERES])
-        return FusedAnswer(traversal, response, self.timings, self.used[:spheres].copy(),
+            forces, net_force, net_torque, centers_of_mass, self.contacts[:kept].copy(),
+            self.depth[:kept].copy(), self.normal[:kept].copy(), self.magnitude[:kept].copy(),
+            self.from_pending[:kept].copy(), pair_force[:found], pair_max_depth[:found],
+            in_contact, traversal, timings[TIME_RESPONDED] - timings[TIME_TRAVERSED],
+            packed_trees.vertex_offsets, packed_trees.sphere_offsets, packed_trees.owner,
+            result[RESULT_ROWS] - result[RESULT_PROCESSED])
+        spheres = result[RESULT_SPHERES]
+        return FusedAnswer(traversal, response, timings, self.used[:spheres].copy(),
                            self.used_centers[:spheres].copy(),
-                           self.used_radii[:spheres].copy(), int(self.result[RESULT_LEVEL]),
-                           int(self.result[RESULT_UPDATED]), int(self.result[RESULT_LEAVES]),
-                           float(self.timings[TIME_PENDING]))
+                           self.used_radii[:spheres].copy(), result[RESULT_LEVEL],
+                           result[RESULT_UPDATED], result[RESULT_LEAVES],
+                           timings[TIME_PENDING])
 
     def _call(self, stages, positions, velocities, candidates, pair_pushed, pair_level, timed,
               max_tests,
@@ -287,7 +283,3 @@ class FusedQuery:
             raise DftcError('penalty response produced a non-finite force: check stiffness, '
                             'damping and sphere state')
         raise DftcError(f'collision query kernel: unknown result code {code}')
-
-
-def _monotonic_clock() -> float:
-    return time.perf_counter()

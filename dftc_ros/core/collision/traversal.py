@@ -443,27 +443,19 @@ class Traverser:
         ('complete' whenever PAIRLIST is empty); start: the reading of ``clock`` the
         elapsed time counts from; deadline: seconds or None.
         """
-        counters = self._counters
-        found = int(counters[COUNTER_COLLISIONS])
-        head = int(counters[COUNTER_HEAD])
-        tail = int(counters[COUNTER_TAIL])
-        collisions = self._collisions[:found]
-        pending = self._queue[head:tail]
-        queue_capacity = int(self._queue.shape[0])
+        # one conversion to Python ints (numpy scalar reads cost ~0.1 us each)
+        head, tail, peak, tests, found = self._counters.tolist()
+        queue = self._queue
         self._handed_over = True   # fresh lists at the start of the next run, not now
         if tail == head:
             reason = 'complete'
         end = clock()
         elapsed = end - start
         return TraversalResult(
-            pairs=pairs, collisions=collisions, pending=pending,
-            tests=int(counters[COUNTER_TESTS]), pair_pushed=pair_pushed,
-            pair_level=pair_level, peak_queue=int(counters[COUNTER_PEAK]),
-            queue_capacity=queue_capacity,
-            interrupted=tail > head, reason=reason, order=self.order,
-            elapsed_s=float(elapsed), deadline_s=deadline,
-            overshoot_s=float(max(0.0, elapsed - deadline)) if deadline is not None else 0.0,
-            chunks=chunks, clock=clock_kind, clock_reads=reads), end
+            pairs, self._collisions[:found], queue[head:tail], tests, pair_pushed, pair_level,
+            peak, queue.shape[0], tail > head, reason, self.order, elapsed, deadline,
+            max(0.0, elapsed - deadline) if deadline is not None else 0.0, chunks,
+            clock_kind, reads), end
 
     @property
     def finish_unit_s(self) -> float:
