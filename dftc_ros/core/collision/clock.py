@@ -36,7 +36,11 @@ TIMER_CPU_BASE = 3    # CPU clock only: the last CPU read
 TIMER_READ_COST = 4   # CPU clock only: seconds one CPU read costs (learned)
 TIMER_READS = 5       # clock reads made (statistics)
 TIMER_SPHERE_COST = 6  # seconds the lazy sphere update takes per sphere (set by the caller)
-TIMER_LENGTH = 7
+TIMER_ROW_COST = 7    # seconds of work after the response's stop per row it took (spreading
+#                       the row's force; set by the caller, 0: none counted)
+TIMER_MOVE_SECONDS = 8  # seconds the timed lazy sphere moves took (kernels add to it)
+TIMER_MOVED = 9       # spheres those moves computed (kernels add to it)
+TIMER_LENGTH = 10
 
 
 @intrinsic
@@ -92,6 +96,13 @@ def time_left(timer, needed):
     timer[3] = cpu
     timer[5] += 2.0
     return timer[1] - cpu
+
+
+@njit(cache=True, nogil=True, inline='always')
+def add_move(timer, started, spheres):
+    """Count a lazy sphere move that began at CLOCK_MONOTONIC ``started`` (seconds)."""
+    timer[TIMER_MOVE_SECONDS] += clock_seconds(CLOCK_MONOTONIC) - started
+    timer[TIMER_MOVED] += spheres
 
 
 @njit(cache=True, nogil=True)

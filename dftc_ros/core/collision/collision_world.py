@@ -33,7 +33,7 @@ from dftc_ros.core.collision.contact_model import (contact_limits, contact_warni
                                                    scaled_density)
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
-from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_START, TIME_STOPPED,
+from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_SPREAD, TIME_START,
                                                   TIME_TRAVERSED, TIME_UPDATED)
 from dftc_ros.core.collision.reserve import RobustReserve
 from dftc_ros.core.collision.response import mass_weights
@@ -64,6 +64,10 @@ class CollisionWorld:
     RESPONSE_ROWS = 256
     #: fewest leaves beneath PAIRLIST rows for a sample of the response's cost per leaf
     LEAF_SAMPLE = 256
+    #: fewest spheres moved lazily for a sample of the cost per sphere
+    SPHERE_SAMPLE = 64
+    #: fewest response rows for a sample of their spreading cost per row
+    ROW_SAMPLE = 32
 
     def __init__(self, scene: Scene, prepared: Sequence[PreparedObject],
                  plan: Optional[ScenePlan] = None, tree_update: Optional[str] = None,
@@ -177,11 +181,18 @@ class CollisionWorld:
         # seconds the response needs per unit of (1 + rows / RESPONSE_ROWS): p90 of the last
         # 32 responses, at most 200 us (one preempted response cannot inflate it)
         self.response_reserve = RobustReserve(initial=1e-5, cap=2e-4)
-        # seconds from the response's last row to the answer handed back (spreading the
-        # forces, summary, shown spheres, packaging): 1.5 x the p90 of the last 32, at most
-        # 500 us (a 64-object crowd takes 250-330 us on the loaded 2-core machine: a 300 us
-        # cap left a quarter of its 1 ms CPU-clock queries late)
+        # seconds from the spreading of the response's forces to the answer handed back
+        # (summary, shown spheres, packaging): 1.5 x the p90 of the last 32, at most 500 us
+        # (a 64-object crowd takes 250-330 us on the loaded 2-core machine: a 300 us cap
+        # left a quarter of its 1 ms CPU-clock queries late)
         self.answer_reserve = RobustReserve(initial=2e-5, cap=5e-4, factor=1.5)
+        # seconds per response row of the spreading after the response's stop (grows with
+        # the rows taken, so it is counted per row, not in the answer reserve): 1.5 x p90,
+        # at most 2 us
+        self.row_reserve = RobustReserve(initial=1e-7, cap=2e-6, factor=1.5)
+        # seconds per sphere a lazy move computes (the first descent into an object, or a
+        # PAIRLIST row of an object not moved yet): 1.5 x p90, at most 1 us
+        self.sphere_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
         # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
         # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
         self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
@@ -259,6 +270,8 @@ class CollisionWorld:
         self.response_reserve.reset()
         self.answer_reserve.reset()
         self.leaf_reserve.reset()
+        self.row_reserve.reset()
+        self.sphere_reserve.reset()
 
     def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
         """Median time (s) of a query that gets no time for its traversal.
@@ -382,11 +395,12 @@ class CollisionWorld:
             self.counters.tree_updates += self._packed_increment
         unit = self.response_reserve.value
         after = self.answer_reserve.value
+        row_cost = self.row_reserve.value
         if clock_id == CLOCK_THREAD_CPUTIME_ID:
             after += self.traverser.read_cost(clock_id)   # the final reading of the clock
         fused = self._fused.run(coarse, coarse_velocities, budget, clock_id, start,
-                                unit + after, unit / self.RESPONSE_ROWS, after,
-                                self.leaf_reserve.value)
+                                unit + after, unit / self.RESPONSE_ROWS + row_cost, after,
+                                self.leaf_reserve.value, self.sphere_reserve.value, row_cost)
         self.counters.spheres_updated += fused.spheres_updated
         t = fused.timings
         before = max(0.0, t[TIME_START] - began) if clock is time.perf_counter else 0.0
@@ -404,12 +418,17 @@ class CollisionWorld:
         self.counters.pairs_traversed += pairs
         rows = traversal.collisions.shape[0] + traversal.pending.shape[0] \
             - response.skipped_rows
+        # the response's own cost per row unit: without the leaf bounds, the sphere moves
+        # and the spreading, which have their own estimates
+        response_s = max(0.0, response.response_s - fused.pending_s - fused.response_move_s
+                         - fused.spread_s)
         if fused.pending_leaves >= self.LEAF_SAMPLE:
             self.leaf_reserve.add(fused.pending_s / fused.pending_leaves)
-            response_s = max(0.0, response.response_s - fused.pending_s)
-        else:
-            response_s = response.response_s
         self.response_reserve.add(response_s / (1.0 + rows / self.RESPONSE_ROWS))
+        if fused.moved >= self.SPHERE_SAMPLE:
+            self.sphere_reserve.add(fused.move_s / fused.moved)
+        if fused.processed >= self.ROW_SAMPLE:
+            self.row_reserve.add(fused.spread_s / fused.processed)
         if traversal.interrupted:
             self.counters.interrupted += 1
         self.counters.response_skipped_rows += response.skipped_rows
@@ -419,9 +438,9 @@ class CollisionWorld:
                                 fused.used_radii)
         scene_pairs = self._slot_array[traversal.pairs]
         done = time.perf_counter()
-        # from the response's rows done: spreading their forces, the summary, the spheres
-        # shown and this packaging all come after the response's stop
-        self.answer_reserve.add(done - t[TIME_STOPPED])
+        # from the response's forces spread: the summary, the spheres shown and this
+        # packaging come after the response's stop (the spreading is counted per row)
+        self.answer_reserve.add(done - t[TIME_SPREAD])
         end = done if deadline_clock is time.perf_counter else deadline_clock()
         if deadline is not None and end - start > deadline:
             self.counters.deadline_missed += 1

@@ -15,7 +15,8 @@ import time
 from typing import NamedTuple, Optional
 
 from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK,
-                                           TIMER_READS, TIMER_SPHERE_COST)
+                                           TIMER_MOVE_SECONDS, TIMER_MOVED, TIMER_READS,
+                                           TIMER_ROW_COST, TIMER_SPHERE_COST)
 from dftc_ros.core.collision.packed_update import object_rows, update_packed
 from dftc_ros.core.collision.query_kernel import (
     CODE_FORCE_NOT_FINITE, CODE_LISTS_FULL, CODE_OK, CODE_POSITIONS_NOT_FINITE,
@@ -23,7 +24,7 @@ from dftc_ros.core.collision.query_kernel import (
     RESULT_CODE, RESULT_LEAVES, RESULT_LENGTH, RESULT_LEVEL, RESULT_PAIRS, RESULT_PROCESSED,
     RESULT_ROW, RESULT_ROWS, RESULT_SPHERES, RESULT_STATUS, RESULT_UPDATED, STAGE_BACK,
     STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH, TIME_PENDING, TIME_RESPONDED,
-    TIME_TRAVERSED)
+    TIME_RESPONSE_MOVES, TIME_SPREAD, TIME_STOPPED, TIME_TRAVERSED)
 from dftc_ros.core.collision.response import ContactResponse
 from dftc_ros.core.collision.traversal import (Budget, STATUS_BUDGET, STATUS_DEADLINE,
                                                TraversalResult, Traverser)
@@ -41,8 +42,10 @@ class FusedAnswer(NamedTuple):
     (query_kernel.TIME_*); used, used_centers, used_radii: the spheres of the active contacts
     (global indices, sorted) on the shown spheres; level: their deepest level (-1: none);
     spheres_updated: packed spheres the query moved; pending_leaves, pending_s: leaves
-    beneath the PAIRLIST rows the response took and the seconds those rows took (the
-    response's cost model learns from them).
+    beneath the PAIRLIST rows the response took and the seconds those rows took, sphere
+    moves excluded; moved, move_s: spheres the timed lazy moves computed and the seconds they
+    took (response_move_s of them in the response); processed, spread_s: response rows taken
+    and the seconds their forces took to spread (the cost models learn from them).
     """
 
     traversal: Optional[TraversalResult]
@@ -55,6 +58,11 @@ class FusedAnswer(NamedTuple):
     spheres_updated: int = 0
     pending_leaves: int = 0
     pending_s: float = 0.0
+    moved: int = 0
+    move_s: float = 0.0
+    response_move_s: float = 0.0
+    processed: int = 0
+    spread_s: float = 0.0
 
 
 class FusedQuery:
@@ -149,14 +157,17 @@ class FusedQuery:
 
     def run(self, positions: np.ndarray, velocities: np.ndarray, budget: Budget,
             clock_id: int, start: float, reserve_fixed: float, reserve_row: float,
-            answer_reserve: float, leaf_cost: float = 0.0) -> FusedAnswer:
+            answer_reserve: float, leaf_cost: float = 0.0, sphere_cost: float = 0.0,
+            row_cost: float = 0.0) -> FusedAnswer:
         """Answer one query on the TreeSet's coarse rows (M, 3) float64 (checked shapes).
 
         budget: the query's; clock_id: the kernel clock of its deadline (NO_KERNEL_CLOCK for
         tests / exhaustive budgets or a clock the kernel cannot read); start: the deadline
         clock's reading at the query's start; reserve_fixed (s) and reserve_row (s per row):
         time the traversal leaves for the response and the answer; answer_reserve: time the
-        response leaves for the answer; leaf_cost: the response's estimate, seconds per leaf
+        response leaves for the answer; leaf_cost, sphere_cost, row_cost: the estimates of
+        the seconds per leaf beneath a PAIRLIST row, per sphere a lazy move computes and per
+        response row's spreading after the response's stop;
         beneath a PAIRLIST row. The packed spheres are updated lazily (only those the query
         reads) unless the traversal runs in the Python driver.
         """
@@ -185,7 +196,8 @@ class FusedQuery:
         stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
         self._lazy_now = self.lazy and stages == STAGES_ALL
         self._leaf_cost = float(leaf_cost)
-        self.timer[TIMER_SPHERE_COST] = self._leaf_cost
+        self.timer[TIMER_SPHERE_COST] = sphere_cost
+        self.timer[TIMER_ROW_COST] = row_cost
         chunks = 0
         reason = 'complete'
         while True:
@@ -237,11 +249,14 @@ class FusedQuery:
             packed_trees.vertex_offsets, packed_trees.sphere_offsets, packed_trees.owner,
             result[RESULT_ROWS] - result[RESULT_PROCESSED])
         spheres = result[RESULT_SPHERES]
+        move_s, moved = self.timer[TIMER_MOVE_SECONDS:TIMER_MOVED + 1].tolist()
         return FusedAnswer(traversal, response, timings, self.used[:spheres].copy(),
                            self.used_centers[:spheres].copy(),
                            self.used_radii[:spheres].copy(), result[RESULT_LEVEL],
                            result[RESULT_UPDATED], result[RESULT_LEAVES],
-                           timings[TIME_PENDING])
+                           timings[TIME_PENDING] - timings[TIME_RESPONSE_MOVES], int(moved),
+                           move_s, timings[TIME_RESPONSE_MOVES], result[RESULT_PROCESSED],
+                           timings[TIME_SPREAD] - timings[TIME_STOPPED])
 
     def _call(self, stages, positions, velocities, candidates, pair_pushed, pair_level, timed,
               max_tests,

@@ -28,7 +28,7 @@ Scratch arrays are the caller's, allocated once; every stage writes its clock re
 
 from dftc_ros.core.collision.broadphase import root_candidate_kernel
 from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, NO_KERNEL_CLOCK,
-                                           start_timer)
+                                           start_timer, TIMER_MOVE_SECONDS, TIMER_MOVED)
 from dftc_ros.core.collision.packed_update import heuristic_packed
 from dftc_ros.core.collision.response_kernels import first_non_finite, response_kernel
 from dftc_ros.core.collision.traversal_kernels import (start_kernel, STATUS_COLLISIONS_FULL,
@@ -72,7 +72,9 @@ TIME_RESPONDED = 4
 TIME_DONE = 5
 TIME_PENDING = 6       # seconds (not a clock reading) the response spent on PAIRLIST rows
 TIME_STOPPED = 7       # the response's rows done (what follows grows with them)
-TIME_LENGTH = 8
+TIME_SPREAD = 8        # their forces spread on the vertices (what follows is fixed work)
+TIME_RESPONSE_MOVES = 9  # seconds (not a clock reading) of sphere moves in the response
+TIME_LENGTH = 10
 
 
 @njit(cache=True, nogil=True)
@@ -166,6 +168,8 @@ def query_kernel(stages, positions, velocities,
             start_timer(timer, clock_id, end, read_cost)
         else:
             timer[0] = NO_KERNEL_CLOCK
+        timer[TIMER_MOVE_SECONDS] = 0.0
+        timer[TIMER_MOVED] = 0.0
         row = first_non_finite(positions)
         if row >= 0:
             result[RESULT_CODE] = CODE_POSITIONS_NOT_FINITE
@@ -221,7 +225,8 @@ def query_kernel(stages, positions, velocities,
             b = candidates[p, 1]
             pair_stiffness[p] = stiffness[a, b]
             pair_damping[p] = damping[a, b]
-        code, kept, processed, leaves, seconds, stopped = response_kernel(
+        moves_before = timer[TIMER_MOVE_SECONDS]
+        code, kept, processed, leaves, seconds, stopped, spread = response_kernel(
             collisions[:collided], queue[head:tail], rows[:count], depth_centers, depth_radii,
             owner, assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
             positions, velocities, True, pair_stiffness[:found], pair_damping[:found],
@@ -233,6 +238,8 @@ def query_kernel(stages, positions, velocities,
         timings[TIME_RESPONDED] = clock_seconds(CLOCK_MONOTONIC)
         timings[TIME_PENDING] = seconds
         timings[TIME_STOPPED] = stopped
+        timings[TIME_SPREAD] = spread
+        timings[TIME_RESPONSE_MOVES] = timer[TIMER_MOVE_SECONDS] - moves_before
         result[RESULT_LEAVES] = leaves
         if code != 0:
             result[RESULT_CODE] = CODE_FORCE_NOT_FINITE

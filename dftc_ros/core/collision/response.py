@@ -278,7 +278,7 @@ def penalty_response(trees: TreeSet, traversal: TraversalResult, coarse_position
     net_torque = np.empty((objects, 3))
     pair_force = np.empty((pair_count, 3))
     pair_max_depth = np.empty(pair_count)
-    code, kept, processed, _, _, _ = response_kernel(
+    code, kept, processed, _, _, _, _ = response_kernel(
         collisions, pending, rows, centers, radii, packed.owner, packed.assoc_start,
         packed.assoc_vertices, weights, packed.vertex_offsets, packed.vertex_owner, positions,
         velocities, use_velocity, stiffness, damping, inverse_mass, limits, centers_of_mass,

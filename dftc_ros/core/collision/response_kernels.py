@@ -6,7 +6,8 @@ the spheres' associated coarse vertices; ``summary_kernel`` sums the net force a
 object. The Python entry point and the answer type are in ``response.py``.
 """
 
-from dftc_ros.core.collision.clock import CLOCK_MONOTONIC, clock_seconds, time_left
+from dftc_ros.core.collision.clock import (add_move, CLOCK_MONOTONIC, clock_seconds, time_left,
+                                           TIMER_ROW_COST, TIMER_SPHERE_COST)
 from dftc_ros.core.collision.packed_update import move_lazy_rows
 from dftc_ros.core.collision.pending_bound import pending_depth_bound
 from numba import njit
@@ -31,9 +32,11 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     timer: clock timer (:mod:`dftc_ros.core.collision.clock`); the kernel stops when less
         than ``reserve`` seconds plus the next row's estimated cost are left (later rows are
         skipped): it reads the clock every 32 rows and whenever the estimated cost of the
-        rows since the last reading uses up the time that reading left. A PAIRLIST row is
-        estimated at ``leaf_cost`` seconds per leaf beneath its two spheres (a root row
-        costs a pass over both trees' leaves), a COLLISIONLIST row at nothing extra.
+        rows since the last reading uses up the time that reading left. Every row is
+        estimated at ``timer[TIMER_ROW_COST]`` seconds (its share of the spreading after the
+        stop), a PAIRLIST row also at ``leaf_cost`` seconds per leaf beneath its two spheres
+        (a root row costs a pass over both trees' leaves) and, when its objects' spheres are
+        not current yet, at ``timer[TIMER_SPHERE_COST]`` seconds per sphere they move.
     lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`): the
         spheres of PAIRLIST rows and their leaves are made current before they are read
         (COLLISIONLIST spheres were read, hence made current, by the traversal).
@@ -58,9 +61,10 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     forces: (M, 3) float64 out, N -- force on every coarse vertex.
 
     Returns (rows processed (the first ones of ``rows``), leaves beneath the PAIRLIST rows
-    processed, seconds those rows took on CLOCK_MONOTONIC, the CLOCK_MONOTONIC reading when
-    the rows were done: what follows, the spreading of the forces, grows with the rows
-    processed and belongs to the time reserved after the response's stop).
+    processed, seconds those rows took on CLOCK_MONOTONIC (sphere moves included; the moves
+    are also added to ``timer[TIMER_MOVE_SECONDS]``), the CLOCK_MONOTONIC reading when the
+    rows were done, and the reading when their forces were spread: the spreading grows with
+    the rows processed, ``timer[TIMER_ROW_COST]`` per row).
     """
     collision_count = collisions.shape[0]
     pending_count = pending.shape[0]
@@ -79,8 +83,10 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     credit = 0.0        # seconds the last clock reading left, less the rows' estimates since
     leaves = 0
     pending_start = 0.0
+    row_cost = timer[TIMER_ROW_COST]
+    sphere_cost = timer[TIMER_SPHERE_COST]
     for k in range(count):
-        cost = 0.0
+        cost = row_cost
         span = 0
         if k < collision_count:
             a = collisions[k, 0]
@@ -92,9 +98,18 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
             b = pending[q, 1]
             pair = pending[q, 2]
             span = leaf_stop[a] - leaf_start[a] + leaf_stop[b] - leaf_start[b]
-            cost = leaf_cost * span
+            cost += leaf_cost * span
+            if lazy_on:   # spheres this row would move first
+                o = sphere_owner[a]
+                if object_stamp[o] != epoch:
+                    cost += sphere_cost * (object_stop[o] - object_start[o])
+                o_b = sphere_owner[b]
+                if o_b != o and object_stamp[o_b] != epoch:
+                    cost += sphere_cost * (object_stop[o_b] - object_start[o_b])
         if (k & 31) == 0 or cost > credit:
-            credit = time_left(timer, reserve + cost) - reserve
+            # after the stop: the reserve and the spreading of the k rows taken so far
+            after = reserve + row_cost * k
+            credit = time_left(timer, after + cost) - after
             if k > 0 or cost > 0.0:
                 if credit < cost:
                     processed = k
@@ -109,8 +124,11 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                     o = sphere_owner[s]
                     if object_stamp[o] != epoch:
                         object_stamp[o] = epoch
-                        computed += move_lazy_rows(lazy, object_start[o], object_stop[o],
-                                                   centers, radii)
+                        moving = clock_seconds(CLOCK_MONOTONIC)
+                        moved = move_lazy_rows(lazy, object_start[o], object_stop[o],
+                                               centers, radii)
+                        add_move(timer, moving, moved)
+                        computed += moved
         rows[k, 0] = a
         rows[k, 1] = b
         rows[k, 2] = pair
@@ -219,7 +237,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                 forces[v, 0] += share * normal[k, 0]
                 forces[v, 1] += share * normal[k, 1]
                 forces[v, 2] += share * normal[k, 2]
-    return processed, leaves, pending_seconds, stopped
+    return processed, leaves, pending_seconds, stopped, clock_seconds(CLOCK_MONOTONIC)
 
 
 @njit(cache=True, nogil=True)
@@ -308,22 +326,22 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
                     leaf_order, leaf_start, leaf_stop, timer, reserve, leaf_cost, lazy):
     """Run the whole response in one call (see the three kernels it chains).
 
-    Returns (code, value, processed, leaves, seconds, stopped): (0, active rows, rows
+    Returns (code, value, processed, leaves, seconds, stopped, spread): (0, active rows, rows
     processed, ...) on success; (1, row, 0, ...) when positions row is not finite, (2, row, 0,
     ...) for velocities, (3, -1, 0, ...) when a force came out non-finite. Rows past
-    ``processed`` were skipped: the timer ran out. leaves, seconds, stopped: as
+    ``processed`` were skipped: the timer ran out. leaves, seconds, stopped, spread: as
     :func:`penalty_kernel` returns.
     """
     row = first_non_finite(positions)
     if row >= 0:
-        return 1, row, 0, 0, 0.0, 0.0
+        return 1, row, 0, 0, 0.0, 0.0, 0.0
     if use_velocity:
         row = first_non_finite(velocities)
         if row >= 0:
-            return 2, row, 0, 0, 0.0, 0.0
+            return 2, row, 0, 0, 0.0, 0.0, 0.0
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
-    processed, leaves, seconds, stopped = penalty_kernel(
+    processed, leaves, seconds, stopped, spread = penalty_kernel(
         collisions, pending, rows, centers, radii, owner, assoc_start, assoc_vertices,
         assoc_weights, velocities, use_velocity, stiffness, damping, inverse_mass, limits,
         centers_of_mass, averaging, depth, normal, magnitude, active, uses, forces, leaf_order,
@@ -333,5 +351,5 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
                           net_torque, pair_force, pair_max_depth, contacts, from_pending,
                           in_contact)
     if first_non_finite(forces) >= 0 or first_non_finite(net_torque) >= 0:
-        return 3, -1, 0, leaves, seconds, stopped
-    return 0, kept, processed, leaves, seconds, stopped
+        return 3, -1, 0, leaves, seconds, stopped, spread
+    return 0, kept, processed, leaves, seconds, stopped, spread

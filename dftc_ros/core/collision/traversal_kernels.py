@@ -12,7 +12,8 @@ are current: the broad phase moves the roots, the first descent into an object i
 sphere computed counts as ``UPDATE_TESTS`` tests towards the next clock reading.
 """
 
-from dftc_ros.core.collision.clock import time_left, TIMER_SPHERE_COST
+from dftc_ros.core.collision.clock import (add_move, CLOCK_MONOTONIC, clock_seconds, time_left,
+                                           TIMER_SPHERE_COST)
 from dftc_ros.core.collision.packed_update import move_lazy_rows, no_lazy
 from numba import njit
 import numpy as np
@@ -150,8 +151,10 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
                                 status = STATUS_DEADLINE
                                 break
                         object_stamp[o] = epoch
+                        moving = clock_seconds(CLOCK_MONOTONIC)
                         computed = move_lazy_rows(lazy, object_start[o], object_stop[o],
                                                   centers, radii)
+                        add_move(timer, moving, computed)
                         # the updates' work brings the next clock reading closer
                         stop -= UPDATE_TESTS * computed
                         next_check -= UPDATE_TESTS * computed

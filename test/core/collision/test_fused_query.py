@@ -157,6 +157,27 @@ def test_packed_update_in_the_query_equals_the_numpy_reference(crowd, budget):
     np.testing.assert_allclose(world.trees.radii, expected_radii, rtol=1e-9, atol=1e-12)
 
 
+def test_sphere_moves_that_would_not_fit_are_neither_started_nor_made_by_the_response(crowd):
+    """The first descent into an object and a PAIRLIST row of an object not moved yet cost
+    ``sphere_reserve`` per sphere: at 10 s a sphere nothing fits into 1 s, so the traversal
+    stops at the root pairs and the response skips them (no force, no tree moved), where the
+    measured cost answers with contacts."""
+    scene, prepared, positions, velocities = crowd
+    world = CollisionWorld(scene, prepared)
+    world.warm_up()
+    budget = Budget.seconds(1.0)
+    answer = world.answer(positions, velocities, budget)
+    assert answer.contact_count > 0 and answer.skipped_rows == 0
+    assert world.sphere_reserve.samples > 0
+    world.sphere_reserve.value = 10.0
+    starved = world.answer(positions, velocities, budget)
+    fused = world._fused
+    assert starved.interrupted and starved.traversal.collisions.shape[0] == 0
+    assert starved.skipped_rows == starved.traversal.pending.shape[0] > 0
+    assert starved.contact_count == 0 and not np.any(starved.response.vertex_forces)
+    assert not np.any(fused.object_stamp == fused.epoch[0])   # no whole tree moved
+
+
 @pytest.mark.parametrize('seed', range(4))
 def test_pair_sort_equals_lexsort(seed):
     rng = np.random.default_rng(seed)

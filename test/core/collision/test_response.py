@@ -2,7 +2,8 @@
 
 import time
 
-from dftc_ros.core.collision.clock import CLOCK_MONOTONIC, new_timer, start_timer
+from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, new_timer, start_timer,
+                                           TIMER_ROW_COST)
 from dftc_ros.core.collision.response import penalty_response
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
@@ -315,3 +316,25 @@ def test_a_pending_row_whose_leaves_would_not_fit_into_the_time_left_is_skipped(
                                leaf_cost_s=1.0 / leaves)
     assert too_big.skipped_rows == 1 and too_big.contacts.shape[0] == 0
     assert not np.any(too_big.vertex_forces)
+
+
+def test_the_spreading_of_every_row_taken_is_left_its_time():
+    """Each row taken costs its spreading after the stop: the rows stop while that still fits.
+
+    0.45 s left, 0.1 s per row and no other cost: row k is taken while 0.45 - 0.1 k (the
+    spreading of the k rows before it) leaves its own 0.1 s, so rows 0..3; no clock time passes
+    between the readings, so only the accumulated spreading can stop the rows.
+    """
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.1, 0.0, 0.0)])
+    traversal = Traverser(trees).run([[0, 1]])
+    rows = traversal.collisions.shape[0]
+    assert rows > 8 and traversal.pending.shape[0] == 0
+    timer = new_timer()
+    start_timer(timer, CLOCK_MONOTONIC, time.perf_counter() + 0.45, 0.0)
+    timer[TIMER_ROW_COST] = 0.1
+    costed = penalty_response(trees, traversal, coarse, 1000.0, timer=timer, reserve_s=0.0)
+    assert rows - costed.skipped_rows == 4
+    start_timer(timer, CLOCK_MONOTONIC, time.perf_counter() + 0.45, 0.0)
+    timer[TIMER_ROW_COST] = 0.0
+    free = penalty_response(trees, traversal, coarse, 1000.0, timer=timer, reserve_s=0.0)
+    assert free.skipped_rows == 0
