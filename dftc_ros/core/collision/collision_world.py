@@ -12,7 +12,10 @@ clock) one timer runs from the start of the query: the traversal kernel stops wh
 left falls below the response reserve for the rows it holds, and the response kernel itself
 stops when the time is out (it takes the most refined rows first and counts what it skipped).
 The response reserve is the p90 of the last 32 responses' cost per row unit, capped, so one
-preempted query cannot inflate it (:class:`~dftc_ros.core.collision.reserve.RobustReserve`).
+preempted query cannot inflate it (:class:`~dftc_ros.core.collision.reserve.RobustReserve`);
+so are the costs the response kernel charges each row it takes (the spreading of its force
+after the stop, the leaves its bound reads, the lazy move of trees not moved yet) and the
+fixed work from the spreading to the answer handed back.
 
 ``pair_subset`` restricts a world to some of the scene's collision pairs (a shard of a
 crowd): the other pairs are never traversed.
@@ -187,9 +190,11 @@ class CollisionWorld:
         # left a quarter of its 1 ms CPU-clock queries late)
         self.answer_reserve = RobustReserve(initial=2e-5, cap=5e-4, factor=1.5)
         # seconds per response row of the spreading after the response's stop (grows with
-        # the rows taken, so it is counted per row, not in the answer reserve): 1.5 x p90,
+        # the rows taken, so it is counted per row, not in the answer reserve): the p90 (no
+        # margin factor: summed over hundreds of rows the p90 per row is margin enough; 1.5x
+        # it left a default-scene query at 300 us 80 us early with 177 of 1034 rows skipped),
         # at most 2 us
-        self.row_reserve = RobustReserve(initial=1e-7, cap=2e-6, factor=1.5)
+        self.row_reserve = RobustReserve(initial=1e-7, cap=2e-6)
         # seconds per sphere a lazy move computes (the first descent into an object, or a
         # PAIRLIST row of an object not moved yet): 1.5 x p90, at most 1 us
         self.sphere_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)

@@ -158,10 +158,13 @@ def test_packed_update_in_the_query_equals_the_numpy_reference(crowd, budget):
 
 
 def test_sphere_moves_that_would_not_fit_are_neither_started_nor_made_by_the_response(crowd):
-    """The first descent into an object and a PAIRLIST row of an object not moved yet cost
-    ``sphere_reserve`` per sphere: at 10 s a sphere nothing fits into 1 s, so the traversal
-    stops at the root pairs and the response skips them (no force, no tree moved), where the
-    measured cost answers with contacts."""
+    """Lazy tree moves are charged ``sphere_reserve`` per sphere before they start.
+
+    The first descent into an object and a PAIRLIST row of an object not moved yet cost that
+    much: at 10 s a sphere nothing fits into 1 s, so the traversal stops at the root pairs and
+    the response skips them (no force, no tree moved), where the measured cost answers with
+    contacts.
+    """
     scene, prepared, positions, velocities = crowd
     world = CollisionWorld(scene, prepared)
     world.warm_up()
