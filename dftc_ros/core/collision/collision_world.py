@@ -12,7 +12,10 @@ clock) one timer runs from the start of the query: the traversal kernel stops wh
 left falls below the response reserve for the rows it holds, and the response kernel itself
 stops when the time is out (it takes the most refined rows first and counts what it skipped).
 The response reserve is the p90 of the last 32 responses' cost per row unit, capped, so one
-preempted query cannot inflate it (:class:`~dftc_ros.core.collision.reserve.RobustReserve`).
+preempted query cannot inflate it (:class:`~dftc_ros.core.collision.reserve.RobustReserve`);
+so are the costs the response kernel charges each row it takes (the spreading of its force
+after the stop, the leaves its bound reads, the lazy move of trees not moved yet) and the
+fixed work from the spreading to the answer handed back.
 
 ``pair_subset`` restricts a world to some of the scene's collision pairs (a shard of a
 crowd): the other pairs are never traversed.
@@ -33,7 +36,7 @@ from dftc_ros.core.collision.contact_model import (contact_limits, contact_warni
                                                    scaled_density)
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
-from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_START, TIME_STOPPED,
+from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_SPREAD, TIME_START,
                                                   TIME_TRAVERSED, TIME_UPDATED)
 from dftc_ros.core.collision.reserve import RobustReserve
 from dftc_ros.core.collision.response import mass_weights
@@ -64,6 +67,10 @@ class CollisionWorld:
     RESPONSE_ROWS = 256
     #: fewest leaves beneath PAIRLIST rows for a sample of the response's cost per leaf
     LEAF_SAMPLE = 256
+    #: fewest spheres moved lazily for a sample of the cost per sphere
+    SPHERE_SAMPLE = 64
+    #: fewest response rows for a sample of their spreading cost per row
+    ROW_SAMPLE = 32
 
     def __init__(self, scene: Scene, prepared: Sequence[PreparedObject],
                  plan: Optional[ScenePlan] = None, tree_update: Optional[str] = None,
@@ -102,6 +109,7 @@ class CollisionWorld:
         self._packed_objects = np.zeros(0, dtype=np.int64)
         self._fused: Optional[FusedQuery] = None
         self._static_done = set()
+        self._moves = None   # built at the first query (_unpacked_moves)
         mode = tree_update or scene.collision.tree_update
         if self.tree_objects:
             for obj in self.tree_objects:
@@ -145,6 +153,9 @@ class CollisionWorld:
         # the one-call query refuses non-finite tree rows; other rows are checked in Python
         self._finite_in_kernel = self._all_trees and not self._unpacked_objects
         self._slot_array = np.array(self.tree_objects, dtype=np.int32)
+        # one vector add per query counts the packed objects' tree updates
+        self._packed_increment = np.zeros(n, dtype=np.int64)
+        self._packed_increment[self._packed_objects] = 1
         self.tree_update = mode
         #: Penalty parameters per collision pair (contact_model), in plan.pairs order, and
         #: what is wrong with the scene's explicit ones (the collision node logs them).
@@ -174,11 +185,20 @@ class CollisionWorld:
         # seconds the response needs per unit of (1 + rows / RESPONSE_ROWS): p90 of the last
         # 32 responses, at most 200 us (one preempted response cannot inflate it)
         self.response_reserve = RobustReserve(initial=1e-5, cap=2e-4)
-        # seconds from the response's last row to the answer handed back (spreading the
-        # forces, summary, shown spheres, packaging): 1.5 x the p90 of the last 32, at most
-        # 500 us (a 64-object crowd takes 250-330 us on the loaded 2-core machine: a 300 us
-        # cap left a quarter of its 1 ms CPU-clock queries late)
+        # seconds from the spreading of the response's forces to the answer handed back
+        # (summary, shown spheres, packaging): 1.5 x the p90 of the last 32, at most 500 us
+        # (a 64-object crowd takes 250-330 us on the loaded 2-core machine: a 300 us cap
+        # left a quarter of its 1 ms CPU-clock queries late)
         self.answer_reserve = RobustReserve(initial=2e-5, cap=5e-4, factor=1.5)
+        # seconds per response row of the spreading after the response's stop (grows with
+        # the rows taken, so it is counted per row, not in the answer reserve): the p90 (no
+        # margin factor: summed over hundreds of rows the p90 per row is margin enough; 1.5x
+        # it left a default-scene query at 300 us 80 us early with 177 of 1034 rows skipped),
+        # at most 2 us
+        self.row_reserve = RobustReserve(initial=1e-7, cap=2e-6)
+        # seconds per sphere a lazy move computes (the first descent into an object, or a
+        # PAIRLIST row of an object not moved yet): 1.5 x p90, at most 1 us
+        self.sphere_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
         # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
         # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
         self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
@@ -256,6 +276,8 @@ class CollisionWorld:
         self.response_reserve.reset()
         self.answer_reserve.reset()
         self.leaf_reserve.reset()
+        self.row_reserve.reset()
+        self.sphere_reserve.reset()
 
     def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
         """Median time (s) of a query that gets no time for its traversal.
@@ -273,42 +295,61 @@ class CollisionWorld:
                                      Budget.seconds(1e-9, self.clock)).total_s)
         return float(np.median(times))
 
+    def _unpacked_moves(self):
+        """Per object the one-call query does not move: what ``_update_unpacked`` needs.
+
+        (object, kernel or None for a rigid fit, binding, its rows of the coarse array, the
+        tree's centre and radius views, the heuristic force binding, force centre and radius
+        views, static); built once, so a query does no per-object lookups.
+        """
+        moves = []
+        starts = self._vertex_starts
+        for obj in self._unpacked_objects:
+            slot = self.slot_of[obj]
+            rows = self.trees.sphere_range(slot)
+            vertices = slice(int(starts[obj]), int(starts[obj + 1]))
+            updater = self._updaters.get(obj)
+            dynamics = self.plan.objects[obj].dynamics
+            if updater is None and dynamics == 'fem':
+                continue
+            force = self._force_updaters.get(obj)
+            force_views = (None, None) if self._force_centers is None else (
+                self._force_centers[rows], self._force_radii[rows])
+            if updater is not None:
+                kind, binding = updater
+                kernel = (update_heuristic_kernel if kind == 'heuristic'
+                          else update_conservative_kernel)
+            else:
+                kernel, binding = None, None
+            moves.append((obj, kernel, binding, vertices, self.trees.centers[rows],
+                          self.trees.radii[rows], None if force is None else force[1],
+                          force_views[0], force_views[1], dynamics == 'static'))
+        return moves
+
     def _update_unpacked(self, all_positions: np.ndarray) -> None:
         """Move the spheres the one-call query does not: conservative, rigid and static trees.
 
         all_positions: the checked positions of all objects (scene order), (M, 3) float64.
         """
-        starts = self._vertex_starts
-        for obj in self._unpacked_objects:
-            slot = self.slot_of[obj]
-            mine = all_positions[starts[obj]:starts[obj + 1]]   # checked float64 rows
-            updater = self._updaters.get(obj)
-            if updater is not None:
-                kind, binding = updater
-                kernel = (update_heuristic_kernel if kind == 'heuristic'
-                          else update_conservative_kernel)
-                kernel(binding, mine, self.trees.centers_of(slot),
-                       self.trees.radii_of(slot))
-                force_update = self._force_updaters.get(obj)
-                if force_update is not None:
-                    rows = self.trees.sphere_range(slot)
-                    update_heuristic_kernel(force_update[1], mine,
-                                            self._force_centers[rows],
-                                            self._force_radii[rows])
-            elif self.plan.objects[obj].dynamics != 'fem':
-                if self.plan.objects[obj].dynamics == 'static' and obj in self._static_done:
+        if self._moves is None:
+            self._moves = self._unpacked_moves()
+        for (obj, kernel, binding, vertices, centers, radii, force_binding, force_centers,
+             force_radii, static) in self._moves:
+            mine = all_positions[vertices]   # checked float64 rows
+            if kernel is not None:
+                kernel(binding, mine, centers, radii)
+                if force_binding is not None:
+                    update_heuristic_kernel(force_binding, mine, force_centers, force_radii)
+            else:
+                if static and obj in self._static_done:
                     continue
                 tree = self.prepared[obj].tree
-                move_rigid_tree(self._rest_vertices[obj], mine, tree.rest_centers,
-                                self.trees.centers_of(slot))
-                self.trees.radii_of(slot)[...] = tree.rest_radii
-                if self._force_centers is not None:
-                    rows = self.trees.sphere_range(slot)
-                    self._force_centers[rows] = self.trees.centers[rows]
-                    self._force_radii[rows] = tree.rest_radii
+                move_rigid_tree(self._rest_vertices[obj], mine, tree.rest_centers, centers)
+                radii[...] = tree.rest_radii
+                if force_centers is not None:
+                    force_centers[...] = centers
+                    force_radii[...] = tree.rest_radii
                 self._static_done.add(obj)
-            else:
-                continue
             self.counters.tree_updates[obj] += 1
 
     def answer(self, positions: Sequence[np.ndarray], velocities: Sequence[np.ndarray],
@@ -356,14 +397,16 @@ class CollisionWorld:
             coarse = self._tree_states(all_positions, 'positions')
             coarse_velocities = self._tree_states(all_velocities, 'velocities')
         self._update_unpacked(all_positions)
-        self.counters.tree_updates[self._packed_objects] += 1
+        if self._packed_objects.size:
+            self.counters.tree_updates += self._packed_increment
         unit = self.response_reserve.value
         after = self.answer_reserve.value
+        row_cost = self.row_reserve.value
         if clock_id == CLOCK_THREAD_CPUTIME_ID:
             after += self.traverser.read_cost(clock_id)   # the final reading of the clock
         fused = self._fused.run(coarse, coarse_velocities, budget, clock_id, start,
-                                unit + after, unit / self.RESPONSE_ROWS, after,
-                                self.leaf_reserve.value)
+                                unit + after, unit / self.RESPONSE_ROWS + row_cost, after,
+                                self.leaf_reserve.value, self.sphere_reserve.value, row_cost)
         self.counters.spheres_updated += fused.spheres_updated
         t = fused.timings
         before = max(0.0, t[TIME_START] - began) if clock is time.perf_counter else 0.0
@@ -381,12 +424,17 @@ class CollisionWorld:
         self.counters.pairs_traversed += pairs
         rows = traversal.collisions.shape[0] + traversal.pending.shape[0] \
             - response.skipped_rows
+        # the response's own cost per row unit: without the leaf bounds, the sphere moves
+        # and the spreading, which have their own estimates
+        response_s = max(0.0, response.response_s - fused.pending_s - fused.response_move_s
+                         - fused.spread_s)
         if fused.pending_leaves >= self.LEAF_SAMPLE:
             self.leaf_reserve.add(fused.pending_s / fused.pending_leaves)
-            response_s = max(0.0, response.response_s - fused.pending_s)
-        else:
-            response_s = response.response_s
         self.response_reserve.add(response_s / (1.0 + rows / self.RESPONSE_ROWS))
+        if fused.moved >= self.SPHERE_SAMPLE:
+            self.sphere_reserve.add(fused.move_s / fused.moved)
+        if fused.processed >= self.ROW_SAMPLE:
+            self.row_reserve.add(fused.spread_s / fused.processed)
         if traversal.interrupted:
             self.counters.interrupted += 1
         self.counters.response_skipped_rows += response.skipped_rows
@@ -396,9 +444,9 @@ class CollisionWorld:
                                 fused.used_radii)
         scene_pairs = self._slot_array[traversal.pairs]
         done = time.perf_counter()
-        # from the response's rows done: spreading their forces, the summary, the spheres
-        # shown and this packaging all come after the response's stop
-        self.answer_reserve.add(done - t[TIME_STOPPED])
+        # from the response's forces spread: the summary, the spheres shown and this
+        # packaging come after the response's stop (the spreading is counted per row)
+        self.answer_reserve.add(done - t[TIME_SPREAD])
         end = done if deadline_clock is time.perf_counter else deadline_clock()
         if deadline is not None and end - start > deadline:
             self.counters.deadline_missed += 1

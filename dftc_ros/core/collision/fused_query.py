@@ -15,14 +15,16 @@ import time
 from typing import NamedTuple, Optional
 
 from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK,
-                                           TIMER_SPHERE_COST)
+                                           TIMER_MOVE_SECONDS, TIMER_MOVED, TIMER_READS,
+                                           TIMER_ROW_COST, TIMER_SPHERE_COST)
 from dftc_ros.core.collision.packed_update import object_rows, update_packed
 from dftc_ros.core.collision.query_kernel import (
     CODE_FORCE_NOT_FINITE, CODE_LISTS_FULL, CODE_OK, CODE_POSITIONS_NOT_FINITE,
     CODE_SPHERES_NOT_FINITE, CODE_VELOCITIES_NOT_FINITE, query_kernel, RESULT_ACTIVE,
     RESULT_CODE, RESULT_LEAVES, RESULT_LENGTH, RESULT_LEVEL, RESULT_PAIRS, RESULT_PROCESSED,
     RESULT_ROW, RESULT_ROWS, RESULT_SPHERES, RESULT_STATUS, RESULT_UPDATED, STAGE_BACK,
-    STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH, TIME_PENDING)
+    STAGE_FRONT, STAGE_TRAVERSE, STAGES_ALL, TIME_LENGTH, TIME_PENDING, TIME_RESPONDED,
+    TIME_RESPONSE_MOVES, TIME_SPREAD, TIME_STOPPED, TIME_TRAVERSED)
 from dftc_ros.core.collision.response import ContactResponse
 from dftc_ros.core.collision.traversal import (Budget, STATUS_BUDGET, STATUS_DEADLINE,
                                                TraversalResult, Traverser)
@@ -36,17 +38,19 @@ _REASONS = {STATUS_DEADLINE: 'deadline', STATUS_BUDGET: 'test_budget'}
 class FusedAnswer(NamedTuple):
     """What one fused query produced (traversal and response None: no candidate pair).
 
-    timings: (TIME_LENGTH,) CLOCK_MONOTONIC seconds of the stage boundaries
+    timings: TIME_LENGTH floats, CLOCK_MONOTONIC seconds of the stage boundaries
     (query_kernel.TIME_*); used, used_centers, used_radii: the spheres of the active contacts
     (global indices, sorted) on the shown spheres; level: their deepest level (-1: none);
     spheres_updated: packed spheres the query moved; pending_leaves, pending_s: leaves
-    beneath the PAIRLIST rows the response took and the seconds those rows took (the
-    response's cost model learns from them).
+    beneath the PAIRLIST rows the response took and the seconds those rows took, sphere
+    moves excluded; moved, move_s: spheres the timed lazy moves computed and the seconds they
+    took (response_move_s of them in the response); processed, spread_s: response rows taken
+    and the seconds their forces took to spread (the cost models learn from them).
     """
 
     traversal: Optional[TraversalResult]
     response: Optional[ContactResponse]
-    timings: np.ndarray
+    timings: list
     used: np.ndarray
     used_centers: np.ndarray
     used_radii: np.ndarray
@@ -54,6 +58,11 @@ class FusedAnswer(NamedTuple):
     spheres_updated: int = 0
     pending_leaves: int = 0
     pending_s: float = 0.0
+    moved: int = 0
+    move_s: float = 0.0
+    response_move_s: float = 0.0
+    processed: int = 0
+    spread_s: float = 0.0
 
 
 class FusedQuery:
@@ -148,14 +157,17 @@ class FusedQuery:
 
     def run(self, positions: np.ndarray, velocities: np.ndarray, budget: Budget,
             clock_id: int, start: float, reserve_fixed: float, reserve_row: float,
-            answer_reserve: float, leaf_cost: float = 0.0) -> FusedAnswer:
+            answer_reserve: float, leaf_cost: float = 0.0, sphere_cost: float = 0.0,
+            row_cost: float = 0.0) -> FusedAnswer:
         """Answer one query on the TreeSet's coarse rows (M, 3) float64 (checked shapes).
 
         budget: the query's; clock_id: the kernel clock of its deadline (NO_KERNEL_CLOCK for
         tests / exhaustive budgets or a clock the kernel cannot read); start: the deadline
         clock's reading at the query's start; reserve_fixed (s) and reserve_row (s per row):
         time the traversal leaves for the response and the answer; answer_reserve: time the
-        response leaves for the answer; leaf_cost: the response's estimate, seconds per leaf
+        response leaves for the answer; leaf_cost, sphere_cost, row_cost: the estimates of
+        the seconds per leaf beneath a PAIRLIST row, per sphere a lazy move computes and per
+        response row's spreading after the response's stop;
         beneath a PAIRLIST row. The packed spheres are updated lazily (only those the query
         reads) unless the traversal runs in the Python driver.
         """
@@ -184,7 +196,8 @@ class FusedQuery:
         stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
         self._lazy_now = self.lazy and stages == STAGES_ALL
         self._leaf_cost = float(leaf_cost)
-        self.timer[TIMER_SPHERE_COST] = self._leaf_cost
+        self.timer[TIMER_SPHERE_COST] = sphere_cost
+        self.timer[TIMER_ROW_COST] = row_cost
         chunks = 0
         reason = 'complete'
         while True:
@@ -193,12 +206,14 @@ class FusedQuery:
                        NO_KERNEL_CLOCK, end, read_cost, forces, in_contact, net_force,
                        net_torque, centers_of_mass, pair_force, pair_max_depth,
                        answer_reserve)
-            code = int(self.result[RESULT_CODE])
+            # one conversion to Python ints (numpy scalar reads cost ~0.1 us each)
+            result = self.result.tolist()
+            code = result[RESULT_CODE]
             if code == CODE_OK and stages & STAGE_TRAVERSE:
                 chunks += 1
             if code == CODE_LISTS_FULL:
                 chunks += 1
-                if t._grow(int(self.result[RESULT_STATUS])):
+                if t._grow(result[RESULT_STATUS]):
                     self._ensure_rows()
                     stages = STAGE_TRAVERSE | STAGE_BACK
                     continue
@@ -207,45 +222,41 @@ class FusedQuery:
                 continue
             if code != CODE_OK:
                 self._refuse(code)
-            found = int(self.result[RESULT_PAIRS])
+            found = result[RESULT_PAIRS]
             if found == 0:
-                return FusedAnswer(None, None, self.timings, np.zeros(0, np.int64),
-                                   np.zeros((0, 3)), np.zeros(0), -1,
-                                   int(self.result[RESULT_UPDATED]))
+                return FusedAnswer(None, None, self.timings.tolist(), np.zeros(0, np.int64),
+                                   np.zeros((0, 3)), np.zeros(0), -1, result[RESULT_UPDATED])
             if stages == STAGE_FRONT:   # deadline on a clock only Python can read
                 reason, chunks = t._run_timed(start, budget.value, budget.clock)
                 self._ensure_rows()
                 stages = STAGE_BACK
                 continue
             break
-        status = int(self.result[RESULT_STATUS])
+        timings = self.timings.tolist()
         if reason == 'complete':
-            reason = _REASONS.get(status, 'complete')
-        pairs = candidates[:found]
-        traversal, _ = t.hand_over(pairs, pair_pushed[:found], pair_level[:found], reason,
-                                   chunks, 'kernel' if timed else
+            reason = _REASONS.get(result[RESULT_STATUS], 'complete')
+        traversal, _ = t.hand_over(candidates[:found], pair_pushed[:found], pair_level[:found],
+                                   reason, chunks, 'kernel' if timed else
                                    ('driver' if seconds else ''),
-                                   int(self.timer[5]) if timed else 0, self.timings[0],
-                                   _monotonic_clock, budget.value if seconds else None)
-        kept = int(self.result[RESULT_ACTIVE])
-        rows = int(self.result[RESULT_ROWS])
+                                   int(self.timer[TIMER_READS]) if timed else 0, timings[0],
+                                   time.perf_counter, budget.value if seconds else None)
+        kept = result[RESULT_ACTIVE]
         response = ContactResponse(
-            vertex_forces=forces, net_force=net_force, net_torque=net_torque,
-            centers_of_mass=centers_of_mass, contacts=self.contacts[:kept].copy(),
-            depth=self.depth[:kept].copy(), normal=self.normal[:kept].copy(),
-            magnitude=self.magnitude[:kept].copy(),
-            from_pending=self.from_pending[:kept].copy(), pair_force=pair_force[:found],
-            pair_max_depth=pair_max_depth[:found], vertex_in_contact=in_contact,
-            traversal=traversal, response_s=float(self.timings[4] - self.timings[3]),
-            vertex_offsets=packed_trees.vertex_offsets,
-            sphere_offsets=packed_trees.sphere_offsets, sphere_owner=packed_trees.owner,
-            skipped_rows=rows - int(self.result[RESULT_PROCESSED]))
-        spheres = int(self.result[RESULT_SPHERES])
-        return FusedAnswer(traversal, response, self.timings, self.used[:spheres].copy(),
+            forces, net_force, net_torque, centers_of_mass, self.contacts[:kept].copy(),
+            self.depth[:kept].copy(), self.normal[:kept].copy(), self.magnitude[:kept].copy(),
+            self.from_pending[:kept].copy(), pair_force[:found], pair_max_depth[:found],
+            in_contact, traversal, timings[TIME_RESPONDED] - timings[TIME_TRAVERSED],
+            packed_trees.vertex_offsets, packed_trees.sphere_offsets, packed_trees.owner,
+            result[RESULT_ROWS] - result[RESULT_PROCESSED])
+        spheres = result[RESULT_SPHERES]
+        move_s, moved = self.timer[TIMER_MOVE_SECONDS:TIMER_MOVED + 1].tolist()
+        return FusedAnswer(traversal, response, timings, self.used[:spheres].copy(),
                            self.used_centers[:spheres].copy(),
-                           self.used_radii[:spheres].copy(), int(self.result[RESULT_LEVEL]),
-                           int(self.result[RESULT_UPDATED]), int(self.result[RESULT_LEAVES]),
-                           float(self.timings[TIME_PENDING]))
+                           self.used_radii[:spheres].copy(), result[RESULT_LEVEL],
+                           result[RESULT_UPDATED], result[RESULT_LEAVES],
+                           timings[TIME_PENDING] - timings[TIME_RESPONSE_MOVES], int(moved),
+                           move_s, timings[TIME_RESPONSE_MOVES], result[RESULT_PROCESSED],
+                           timings[TIME_SPREAD] - timings[TIME_STOPPED])
 
     def _call(self, stages, positions, velocities, candidates, pair_pushed, pair_level, timed,
               max_tests,
@@ -287,7 +298,3 @@ class FusedQuery:
             raise DftcError('penalty response produced a non-finite force: check stiffness, '
                             'damping and sphere state')
         raise DftcError(f'collision query kernel: unknown result code {code}')
-
-
-def _monotonic_clock() -> float:
-    return time.perf_counter()
