@@ -3,6 +3,7 @@
 import copy
 
 from dftc_ros.core.physics.explicit_step import explicit_step
+from dftc_ros.core.physics.step_state import step_explicit_state
 from dftc_ros.core.scene import scene_from_mapping
 from dftc_ros.core.world import PhysicsWorld, plan_scene, prepare_scene
 from dftc_ros.nodes.node_support import make_cache
@@ -39,9 +40,11 @@ def test_the_scratch_copy_compiles_what_the_real_first_steps_call(tmp_path):
     scratch.step()
     scratch.step(_contact_forces(scratch))
     compiled = set(explicit_step.signatures)
+    bound = set(step_explicit_state.signatures)
     world.step()
     world.step(_contact_forces(world))  # the first contact
     assert set(explicit_step.signatures) == compiled
+    assert set(step_explicit_state.signatures) == bound
 
 
 def test_a_plain_deep_copy_does_not_keep_the_read_only_argument_types(tmp_path):

@@ -1,7 +1,7 @@
 """Step the deformable bodies of a scene at the same time, one thread per body.
 
 Within one physics cycle the bodies are independent (their contact forces are constant over
-the step), and explicit_step.explicit_step releases the GIL, so :func:`step_bodies` runs the
+the step), and step_state.step_explicit_state releases the GIL, so :func:`step_bodies` runs the
 bodies' kernels concurrently: the calling thread and persistent worker threads take whole
 bodies, no shared writes. Bodies are claimed, not assigned (:class:`_Claims`): the calling
 thread steps bodies from the first on, each worker from the last back, and every thread
@@ -34,7 +34,7 @@ import time
 from typing import Dict, Optional, Sequence
 
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.physics.explicit_step import explicit_step
+from dftc_ros.core.physics.step_state import step_explicit_state
 import numpy as np
 
 #: Fewest tets, summed over the explicit deformable bodies, for the concurrent step.
@@ -70,9 +70,10 @@ def _pool() -> ThreadPoolExecutor:
 class _Claims:
     """The bodies of one concurrent step, each stepped by the first thread that claims it.
 
-    jobs: per body (explicit_step arguments before ``external, dt``, external). ``claimed``
-    locks are taken once, without blocking, by the thread that steps the body; ``running``
-    locks are held from the start until that body's kernel returned.
+    jobs: per body (its step_state.ExplicitState, external); ``results``: what
+    step_explicit_state returned for each. ``claimed`` locks are taken once, without
+    blocking, by the thread that steps the body; ``running`` locks are held from the start
+    until that body's kernel returned.
     """
 
     def __init__(self, jobs, dt):
@@ -83,6 +84,7 @@ class _Claims:
         for lock in self.running:
             lock.acquire()
         self.errors = [None] * len(jobs)
+        self.results = [None] * len(jobs)
 
     def run(self, order):
         """Step every body of ``order`` (indices) that no other thread claimed first."""
@@ -90,8 +92,8 @@ class _Claims:
             if not self.claimed[k].acquire(blocking=False):
                 continue
             try:
-                arguments, external = self.jobs[k]
-                explicit_step(*arguments, external, self.dt)
+                state, external = self.jobs[k]
+                self.results[k] = step_explicit_state(state, external, self.dt)
             except BaseException as error:  # re-raised by the calling thread
                 self.errors[k] = error
             finally:
@@ -127,13 +129,12 @@ def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]
             PARALLEL_MIN_TETS if min_tets is None else min_tets):
         return {}
     began = time.perf_counter()
-    externals = []
+    jobs = []
     for i in chosen:
         body = bodies[i]
-        body.prepare_step()
-        externals.append(body.batch_external(None if forces is None else forces[i]))
-    claims = _Claims([(bodies[i].kernel_arguments, external)
-                      for i, external in zip(chosen, externals)], dt)
+        jobs.append((body.prepare_step(),
+                     body.batch_external(None if forces is None else forces[i])))
+    claims = _Claims(jobs, dt)
     share = (time.perf_counter() - began) / len(chosen)  # the Python before the kernels
     pool = _pool()
     backwards = range(len(chosen) - 1, -1, -1)
@@ -142,8 +143,8 @@ def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]
     claims.run(range(len(chosen)))
     claims.wait()
     reports = {}
-    for i, external in zip(chosen, externals):
-        body = bodies[i]
+    for k, i in enumerate(chosen):
         has_external = forces is not None and forces[i] is not None
-        reports[i] = body.finish_batched_step(share, dt, external, has_external)
+        reports[i] = bodies[i].finish_batched_step(share, dt, jobs[k][1], has_external,
+                                                   claims.results[k])
     return reports

@@ -24,13 +24,16 @@ element health, ground force, the share of the step spent monitoring and the eve
 an accepted step that gained more than ENERGY_NOTICE of the energy scale says so).
 
 Cheap steps: with an explicit integrator, points 1-4 up to the fallback are one numba call
-(explicit_step.explicit_step) on preallocated buffers; the energy, health and stable-step
+(explicit_step.explicit_step) on preallocated buffers, bound once into a structref and called
+through its compiled entry point (step_state: three arguments, the report's figures returned
+as tuples); the energy, health and stable-step
 bounds of a step's start are those of the previous step's end, computed in the same pass as a
 force evaluation the next step reuses (integrators.finish_run). The energy, min J, inverted
 tets and the vertex bounds are recomputed every step; the stable-step bounds every
 integrators.HEALTH_INTERVAL steps or at once when the stretch, min J or inverted count moved
 past integrators.STRETCH_TRIGGER / VOLUME_TRIGGER (health() always recomputes them). Python
-only checks the input, reads the kernel's ``out`` and builds the report; the fallback,
+only checks the forces' type and builds the report from the returned tuples (~2.5 us a step
+in all, against ~5 us with the 19-argument call and ``out`` read back); the fallback,
 refusals and the implicit integrator take the general Python path
 (:meth:`DeformableBody._general_step`), which applies the same rules.
 ``monitoring_seconds`` / ``step_seconds`` (and :attr:`DeformableBody.monitoring_fraction`)
@@ -39,13 +42,13 @@ integration (measured inside the kernels).
 """
 
 import math
-import time
+from time import perf_counter
 from typing import Optional
 
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.explicit_step import (  # noqa: F401 (ENERGY_WINDOW re-exported)
-    ATTEMPT_FIELDS, ENERGY_WINDOW, explicit_step, ExplicitStepBuffers, OUT_ATTEMPT,
-    OUT_BAD_ROW, OUT_KERNEL_SECONDS, OUTCOME_BAD_EXTERNAL, OUTCOME_OK, OUTCOME_RECOVERED,
+    ATTEMPT_FIELDS, ENERGY_WINDOW, ExplicitStepBuffers, OUT_ATTEMPT, OUT_BAD_ROW,
+    OUTCOME_BAD_EXTERNAL, OUTCOME_RECOVERED,
     PROBLEM_ENERGY_GREW, PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW, ROW_CONSTANT,
     ROW_GRAVITY_FORCE,
     ROW_GROUND_DAMPING, ROW_GROUND_STIFFNESS, ROW_IMPULSE, ROW_INTERNAL, ROW_INV_MASS, ROW_MASS,
@@ -62,6 +65,9 @@ from dftc_ros.core.physics.material import Material
 from dftc_ros.core.physics.step_limit import cached_step_limit
 from dftc_ros.core.physics.step_report import (  # noqa: F401 (OUTCOMES re-exported)
     ENERGY_NOTICE, EnergyTerms, finite_vectors, index_array, OUTCOMES, StepReport)
+from dftc_ros.core.physics.step_state import (bound_step_call, ExplicitReporting,
+                                              ExplicitState, RESULT_KERNEL_SECONDS,
+                                              step_explicit_state)
 import numpy as np
 
 #: Largest fraction of its stable step the symplectic leapfrog plans with (DeformableBody._limit).
@@ -78,11 +84,17 @@ DEFAULT_SAFETY = 0.9
 #: Poisson ratio from which a warning about volumetric locking of linear tets is given.
 LOCKING_POISSON = 0.45
 
+
+def _bound_flags(flags) -> bool:
+    """Say whether an array with these flags has the layout of the bound call's forces."""
+    return flags.c_contiguous and flags.writeable and flags.aligned
+
+
 _PROBLEM_TEXT = dict(STATUS_TEXT)
 _PROBLEM_TEXT[PROBLEM_ENERGY_NOT_FINITE] = 'energy became non-finite'
 
 
-class DeformableBody(GeneralStepping):
+class DeformableBody(GeneralStepping, ExplicitReporting):
     """A coarse tetrahedral FEM body (O'Brien & Hodgins elements) with one integrator.
 
     rest_positions: (M, 3) float64, metres. tets: (T, 4) vertex indices. material: Material.
@@ -182,6 +194,11 @@ class DeformableBody(GeneralStepping):
         self._gravity_forces = vectors[ROW_GRAVITY_FORCE]
         self._gravity_forces[:] = self.masses[:, None] * self.gravity
         self._model = None
+        #: The bound explicit step (prepare_step): step_state.ExplicitState, and
+        #: step_explicit_state compiled for it and forces of the type of self._no_forces.
+        self._state = None
+        self._call = None
+        self._vector_shape = self._no_forces.shape
         #: Total wall time of step() and the part of it spent monitoring, s.
         self.step_seconds = 0.0
         self.monitoring_seconds = 0.0
@@ -201,6 +218,7 @@ class DeformableBody(GeneralStepping):
         self.time = 0.0
         self._monitor_valid = False
         self._model = None
+        self._state = None
         self._push[:] = 0.0
 
     @property
@@ -232,6 +250,7 @@ class DeformableBody(GeneralStepping):
         self._buffers.history_clear()
         self._monitor_valid = False
         self._model = None
+        self._state = None
         self._push[:] = 0.0
 
     def set_prescribed(self, indices, positions, velocities=None) -> None:
@@ -251,6 +270,7 @@ class DeformableBody(GeneralStepping):
         self._buffers.history_clear()
         self._monitor_valid = False
         self._model = None
+        self._state = None
         self._push[:] = 0.0
 
     def release_prescribed(self, indices=None) -> None:
@@ -263,6 +283,7 @@ class DeformableBody(GeneralStepping):
                                      f'{self.name}: released indices')] = False
         self._buffers.history_clear()
         self._model = None
+        self._state = None
 
     # --- diagnostics ---------------------------------------------------------------------
 
@@ -411,23 +432,30 @@ class DeformableBody(GeneralStepping):
         wall time minus the integrator runs, with the end evaluation credited at the cost of
         one plain force evaluation of the run (the stage it saves the next step).
         """
-        began = time.perf_counter()
+        began = perf_counter()
         dt = float(dt)
         if not (0.0 < dt < math.inf):
             raise DftcError(f'{self.name}: step dt={dt!r}; expected a finite dt > 0 s')
-        external = self._external(external_forces)
-        if self._model is None:
-            self._force_model()
-        if not self._monitor_valid:
-            self._ensure_monitor()
-        arguments = self._buffers._arguments
-        if arguments is None:
-            return self._general_step(began, dt, external, external_forces is not None, None)
-        explicit_step(*arguments, external, dt)
-        out = self._buffers.out
-        if out[0] <= OUTCOME_RECOVERED:
-            return self._explicit_report(began, dt, out)
-        return self._explicit_outcome(began, dt, external, external_forces is not None)
+        state = self._state
+        if state is None:
+            state = self.prepare_step()
+            if state is None:
+                external = self._external(external_forces)
+                return self._general_step(began, dt, external, external_forces is not None,
+                                          None)
+        call = self._call
+        if external_forces is None:
+            external = self._no_forces
+        else:
+            external = external_forces
+            if not (type(external) is np.ndarray and external.dtype is self._real_dtype
+                    and external.shape == self._vector_shape and _bound_flags(external.flags)):
+                # not the array type the bound call was compiled for: convert, dispatch
+                external = self._external(external_forces)
+                call = step_explicit_state
+        result, energy = call(state, external, dt)
+        return self._explicit_result(began, dt, result, energy, external,
+                                     external_forces is not None)
 
     # --- stepping with other bodies (batch_step.step_bodies) ------------------------------
 
@@ -436,12 +464,29 @@ class DeformableBody(GeneralStepping):
         """Say whether the configured integrator is rk4 or symplectic (one kernel call a step)."""
         return self.integrator_name in EXPLICIT_INTEGRATORS
 
-    def prepare_step(self) -> None:
-        """Make the step kernel's arguments and the start-state monitoring current."""
+    def prepare_step(self) -> Optional[ExplicitState]:
+        """Make the step kernel's arguments and the start-state monitoring current.
+
+        Returns the bound ExplicitState of the explicit step, or None when the step takes
+        the general path (the implicit integrator).
+        """
         if self._model is None:
             self._force_model()
         if not self._monitor_valid:
             self._ensure_monitor()
+        if self._state is None:
+            arguments = self._buffers.arguments
+            if arguments is not None:
+                self._state = ExplicitState(*arguments)
+                self._call = bound_step_call(self._state, self._no_forces)
+        return self._state
+
+    def __getstate__(self):
+        """Return the attributes to copy or pickle, without the bound numba state."""
+        attributes = self.__dict__.copy()
+        attributes['_state'] = None  # rebound from the copy's own buffers at its first step
+        attributes['_call'] = None
+        return attributes
 
     @property
     def kernel_arguments(self):
@@ -461,14 +506,19 @@ class DeformableBody(GeneralStepping):
         np.copyto(buffer, array)
         return buffer
 
-    def finish_batched_step(self, share, dt, external, has_external) -> StepReport:
-        """Return the report of a step run by batch_step (share: its Python seconds)."""
+    def finish_batched_step(self, share, dt, external, has_external, returned) -> StepReport:
+        """Return the report of a step run by batch_step.
+
+        share: its Python seconds; returned: what step_explicit_state returned.
+        """
         self._batched_seconds = share
-        began = time.perf_counter()
-        if self._buffers.out[0] > OUTCOME_RECOVERED:  # the Python path times from its start
-            began -= share + self._buffers.out[OUT_KERNEL_SECONDS]
+        began = perf_counter()
+        result, energy = returned
+        if result[0] > OUTCOME_RECOVERED:  # the Python path times from its start
+            began -= share + result[RESULT_KERNEL_SECONDS]
         try:
-            return self._explicit_outcome(began, float(dt), external, has_external)
+            return self._explicit_result(began, float(dt), result, energy, external,
+                                         has_external)
         finally:
             self._batched_seconds = None
 
@@ -490,49 +540,14 @@ class DeformableBody(GeneralStepping):
                               f'{self.name}: external_forces')
 
     def _explicit_outcome(self, began, dt, external, has_external) -> StepReport:
-        """Turn the kernel's ``out`` into the StepReport (or continue in Python)."""
+        """Continue a step the kernel did not accept: bad forces, or the fallback in Python."""
         out = self._buffers.out
         code = out[0]
-        if code <= OUTCOME_RECOVERED:
-            return self._explicit_report(began, dt, out)
         if code == OUTCOME_BAD_EXTERNAL:
             row = int(out[OUT_BAD_ROW])
             raise DftcError(f'{self.name}: external_forces: row {row} is not finite '
                             f'({external[row].tolist()})')
         return self._general_step(began, dt, external, has_external, out)
-
-    def _explicit_report(self, began, dt, out) -> StepReport:
-        """Return the StepReport of a step the kernel accepted (out: its ``out``)."""
-        (code, attempts, substeps, _, stable, growth, ground_force, integration,
-         history_length, kernel_seconds) = out[:10].tolist()
-        attempts = int(attempts)
-        events = ()
-        if attempts > 1 or growth > ENERGY_NOTICE:
-            events = []
-            if attempts > 1:
-                events.append(self._attempt_event(out, 0, dt, history_length))
-            if growth > ENERGY_NOTICE:
-                events.append(f'energy grew by {growth:.3g} of its scale (not dissipated; '
-                              f'tolerance {self.energy_tolerance:.3g})')
-            events = tuple(events)
-        self.time += dt
-        elastic, min_ratio, inverted = self._stats[:3].tolist()
-        kinetic, gravity, ground, speed = self._vertex_stats[:4].tolist()
-        energy = EnergyTerms(kinetic, elastic, gravity, ground,
-                             kinetic + elastic + gravity + ground)
-        wall = time.perf_counter() - began
-        if self._batched_seconds is not None:
-            # stepped concurrently with other bodies: this body's share is its own kernel
-            # time plus its share of the Python before the kernels and its report (here)
-            wall = kernel_seconds + self._batched_seconds + (time.perf_counter() - began)
-            self._batched_seconds = None
-        monitoring = max(wall - integration, 0.0)
-        self.step_seconds += wall
-        self.monitoring_seconds += monitoring
-        return StepReport(True, 'ok' if code == OUTCOME_OK else 'recovered', dt,
-                          self.integrator_name, int(substeps), stable, energy, growth,
-                          min_ratio, int(inverted), speed, attempts, events, ground_force,
-                          monitoring / wall if wall > 0 else 0.0)
 
     def _attempt_event(self, out, attempt, dt, history_length) -> str:
         """Return the event text of the kernel's failed attempt ``attempt`` (0 or 1)."""

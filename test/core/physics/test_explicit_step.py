@@ -245,3 +245,34 @@ def test_fem_threads_setting_is_read_or_refused_naming_the_variable():
     assert batch_step._fem_threads('') >= 1  # unset: the number of cores
     with pytest.raises(DftcError, match="DFTC_FEM_THREADS='two'"):
         batch_step._fem_threads('two')
+
+
+def test_bound_call_and_dispatched_call_step_alike():
+    # forces of the bound call's type take its compiled entry point; read-only or
+    # Fortran-ordered ones are converted and dispatched: same states and reports
+    bound, dispatched = twin_bodies('rk4', True, seed=12)
+    rng = np.random.default_rng(13)
+    for step in range(6):
+        forces = rng.standard_normal((bound.vertex_count, 3))
+        other = np.asfortranarray(forces) if step % 2 else forces.copy()
+        other.flags.writeable = False
+        a = bound.step(2e-3, forces)
+        b = dispatched.step(2e-3, other)
+        np.testing.assert_array_equal(bound.positions, dispatched.positions)
+        assert a == b._replace(monitoring_fraction=a.monitoring_fraction)
+    assert bound._call is not None
+
+
+def test_a_deep_copy_binds_and_steps_its_own_arrays():
+    import copy
+
+    body, twin = twin_bodies('symplectic', False, seed=14)
+    body.step(2e-3)
+    twin.step(2e-3)
+    clone = copy.deepcopy(body)
+    before = body.positions.copy()
+    clone.step(2e-3)
+    np.testing.assert_array_equal(body.positions, before)  # the original did not move
+    twin.step(2e-3)
+    np.testing.assert_array_equal(clone.positions, twin.positions)
+    assert clone._state is not None and clone._state is not body._state
