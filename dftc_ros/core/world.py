@@ -33,7 +33,7 @@ from dftc_ros.core.collision.contact_model import contact_warnings, pair_contact
 from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.limits import command_twist, CommandLimits, CommandRefused
-from dftc_ros.core.physics.batch_step import step_bodies
+from dftc_ros.core.physics.batch_step import concurrent_bodies, step_bodies
 from dftc_ros.core.physics.deformable import DeformableBody
 from dftc_ros.core.physics.rigid import quaternion_multiply, RigidBody, rotation_quaternion
 from dftc_ros.core.plan import (DYNAMICS, fit_rigid_pose, ObjectPlan,  # noqa: F401
@@ -44,6 +44,11 @@ import numpy as np
 
 
 # --------------------------------------------------------------------------- pose helpers
+
+#: The twist of a kinematic body outside its scripted motion (read-only, shared).
+_STILL = np.zeros(3)
+_STILL.flags.writeable = False
+
 
 class PosedBody:
     """A kinematic or static body: its coarse vertices follow a pose, nothing is simulated.
@@ -74,6 +79,7 @@ class PosedBody:
         self.time = 0.0
         self._arm_orientation: Optional[bytes] = None
         self._arm = None
+        self._twist_arrays = None
 
     def rotation(self) -> np.ndarray:
         return pose_matrix(self.orientation)
@@ -161,20 +167,42 @@ class PosedBody:
             return
         start = max(self.time, self.motion.start)
         stop = min(self.time + dt, self.motion.stop)
-        twist = self.motion.twist
-        active = stop > start
-        self.linear = np.asarray(twist.linear, dtype=np.float64) if active else np.zeros(3)
-        self.angular = np.asarray(twist.angular, dtype=np.float64) if active else np.zeros(3)
-        if active:
+        if stop > start:
+            linear, angular, turning = self._motion_twist()
+            self.linear = linear
+            self.angular = angular
             span = stop - start
-            self.position = self.position + self.linear * span
-            turn = rotation_quaternion(self.angular * span)
-            q = quaternion_multiply(turn, self.orientation)
-            self.orientation = q / np.linalg.norm(q)
+            self.position = self.position + linear * span
+            if turning:  # a pure translation keeps the orientation (and the cached arm)
+                turn = rotation_quaternion(angular * span)
+                q = quaternion_multiply(turn, self.orientation)
+                self.orientation = q / np.linalg.norm(q)
+        else:
+            self.linear = _STILL
+            self.angular = _STILL
         self.time += dt
+
+    def _motion_twist(self) -> Tuple[np.ndarray, np.ndarray, bool]:
+        """Return the scripted (linear, angular) as read-only arrays and whether it turns."""
+        twist = self.motion.twist
+        cached = self._twist_arrays
+        if cached is None or cached[0] is not twist:
+            linear = np.array(twist.linear, dtype=np.float64)
+            angular = np.array(twist.angular, dtype=np.float64)
+            linear.flags.writeable = angular.flags.writeable = False
+            cached = (twist, linear, angular, bool(angular.any()))
+            self._twist_arrays = cached
+        return cached[1], cached[2], cached[3]
 
 
 # -------------------------------------------------------------------------------- physics
+
+# What a world's body is (PhysicsWorld._kinds), and the concurrent step that did not run.
+_FEM = 'fem'
+_RIGID = 'rigid'
+_POSED = 'posed'
+_NOTHING_STEPPED: Dict[int, object] = {}
+
 
 @dataclass
 class PhysicsCounters:
@@ -233,6 +261,10 @@ class PhysicsWorld:
         self.warnings.extend(contact_warnings(self.contacts, self.names, scene.time_step))
         self.time = 0.0
         self.step_index = 0
+        #: Per body _FEM, _RIGID or _POSED, and the bodies stepped concurrently ([]: none).
+        self._kinds = [_FEM if isinstance(b, DeformableBody) else
+                       _RIGID if isinstance(b, RigidBody) else _POSED for b in self.bodies]
+        self._concurrent = concurrent_bodies(self.bodies)
 
     def _make_body(self, index, spec, prep):
         rest = prep.coarse.vertices
@@ -354,10 +386,12 @@ class PhysicsWorld:
         events = []
         c = self.counters
         # large explicit bodies step together, in parallel over the bodies (or {}: serial)
-        stepped = step_bodies(self.bodies, contact_forces, dt)
+        stepped = step_bodies(self.bodies, contact_forces, dt, chosen=self._concurrent) \
+            if self._concurrent else _NOTHING_STEPPED
         for i, body in enumerate(self.bodies):
             forces = None if contact_forces is None else contact_forces[i]
-            if isinstance(body, DeformableBody):
+            kind = self._kinds[i]
+            if kind is _FEM:
                 report = stepped[i] if i in stepped else body.step(dt, forces)
                 c.fem_steps[i] += 1
                 c.substeps[i] += report.substeps
@@ -366,14 +400,16 @@ class PhysicsWorld:
                 elif report.outcome != 'ok':
                     c.adapted_steps[i] += 1
                 c.blowups[i] += report.attempts - (1 if report.ok else 0)
-                events.extend(f'{self.names[i]}: {e}' for e in report.events)
-            elif isinstance(body, RigidBody):
+                if report.events:
+                    events.extend(f'{self.names[i]}: {e}' for e in report.events)
+            elif kind is _RIGID:
                 report = body.step(dt, forces)
                 c.rigid_steps[i] += 1
                 c.substeps[i] += report.substeps
                 if not report.ok:
                     c.refused_steps[i] += 1
-                events.extend(f'{self.names[i]}: {e}' for e in report.events)
+                if report.events:
+                    events.extend(f'{self.names[i]}: {e}' for e in report.events)
             else:
                 body.advance(dt)
                 if not body.static:

@@ -82,6 +82,34 @@ def test_posed_body_twist_comes_from_stamped_commands():
         static.command((1, 0, 0), (0, 0, 0, 1))
 
 
+def test_scripted_motion_translates_or_turns_and_stops():
+    from dftc_ros.core.physics.rigid import quaternion_multiply, rotation_quaternion
+    from dftc_ros.core.plan import pose_matrix
+    from dftc_ros.core.scene import Motion, Twist
+
+    rest = np.array([[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1], [0.0, 0.0, 0.0]])
+    start = (0.0, 0.0, np.sin(0.2), np.cos(0.2))
+    slide = PosedBody(rest, (0, 0, 0), start,
+                      motion=Motion(Twist(linear=(0.0, 0.0, -0.02)), start=0.0, stop=0.01))
+    spin = PosedBody(rest, (0, 0, 0), start,
+                     motion=Motion(Twist(angular=(0.0, 3.0, 0.0)), start=0.0, stop=0.01))
+    expected = np.array(start)
+    for step in range(15):
+        slide.advance(1e-3)
+        spin.advance(1e-3)
+        if step < 10:
+            q = quaternion_multiply(rotation_quaternion(np.array([0.0, 3e-3, 0.0])), expected)
+            expected = q / np.linalg.norm(q)
+    np.testing.assert_array_equal(slide.orientation, start)  # a translation does not turn
+    np.testing.assert_allclose(slide.position, [0.0, 0.0, -2e-4], rtol=1e-12)
+    np.testing.assert_allclose(slide.positions, rest @ slide.rotation().T + [0, 0, -2e-4])
+    np.testing.assert_allclose(spin.orientation, expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(spin.positions, rest @ pose_matrix(expected).T, atol=1e-15)
+    for body in (slide, spin):  # past the stop: no twist
+        assert not body.linear.any() and not body.angular.any()
+        assert not body.velocities.any()
+
+
 def run(scene, prepared, cycles, budget=None):
     sim = Simulation(scene, prepared)
     history = []

@@ -31,7 +31,7 @@ from concurrent.futures import ThreadPoolExecutor
 import os
 import threading
 import time
-from typing import Dict, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.physics.step_state import step_explicit_state
@@ -108,25 +108,41 @@ class _Claims:
                 raise error
 
 
+def concurrent_bodies(bodies: Sequence, min_tets: Optional[int] = None) -> List[int]:
+    """Return the indices of the bodies step_bodies would step together ([]: none).
+
+    The explicit DeformableBody instances, when there are two or more, FEM_THREADS allows
+    two threads and they hold at least ``min_tets`` (default PARALLEL_MIN_TETS) tets. It
+    depends only on the bodies and the settings, so a world asks once (core.world).
+    """
+    from dftc_ros.core.physics.deformable import DeformableBody
+
+    chosen = [i for i, body in enumerate(bodies)
+              if isinstance(body, DeformableBody) and body.explicit]
+    if len(chosen) < 2 or FEM_THREADS < 2:
+        return []
+    if sum(bodies[i].geometry.tets.shape[0] for i in chosen) < (
+            PARALLEL_MIN_TETS if min_tets is None else min_tets):
+        return []
+    return chosen
+
+
 def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]]], dt: float,
-                min_tets: Optional[int] = None) -> Dict[int, object]:
+                min_tets: Optional[int] = None,
+                chosen: Optional[Sequence[int]] = None) -> Dict[int, object]:
     """Step the explicit deformable bodies among ``bodies`` together; return {index: report}.
 
     bodies: a scene's bodies (anything; only DeformableBody instances with an explicit
     integrator take part). forces: per body an (M, 3) float64 array of N or None (as for
     DeformableBody.step). Returns {} (nothing stepped) when the parallel step does not
     apply (see the module docstring); the caller then steps every body itself.
-    min_tets: default PARALLEL_MIN_TETS.
+    min_tets: default PARALLEL_MIN_TETS. chosen: concurrent_bodies(bodies, min_tets) when
+    the caller has it already.
     """
-    from dftc_ros.core.physics.deformable import DeformableBody
-
     dt = float(dt)
-    chosen = [i for i, body in enumerate(bodies)
-              if isinstance(body, DeformableBody) and body.explicit]
-    if len(chosen) < 2 or FEM_THREADS < 2 or not (0.0 < dt < np.inf):
-        return {}
-    if sum(bodies[i].geometry.tets.shape[0] for i in chosen) < (
-            PARALLEL_MIN_TETS if min_tets is None else min_tets):
+    if chosen is None:
+        chosen = concurrent_bodies(bodies, min_tets)
+    if not chosen or not (0.0 < dt < np.inf):
         return {}
     began = time.perf_counter()
     jobs = []
