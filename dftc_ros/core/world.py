@@ -104,7 +104,7 @@ class PosedBody:
         out = np.empty_like(arm)
         out[...] = self.linear
         w = self.angular
-        if w.any():   # + w x arm, written out (np.cross costs ~20 us a call)
+        if w[0] != 0.0 or w[1] != 0.0 or w[2] != 0.0:  # + w x arm (np.cross: ~20 us)
             out[:, 0] += w[1] * arm[:, 2] - w[2] * arm[:, 1]
             out[:, 1] += w[2] * arm[:, 0] - w[0] * arm[:, 2]
             out[:, 2] += w[0] * arm[:, 1] - w[1] * arm[:, 0]
@@ -312,11 +312,17 @@ class PhysicsWorld:
 
     def coarse_states(self) -> Tuple[List[np.ndarray], List[np.ndarray]]:
         """Positions and velocities of every object (scene order)."""
-        # a posed body's properties build new arrays already; the others are views (copied)
-        return ([b.positions if isinstance(b, PosedBody) else np.array(b.positions)
-                 for b in self.bodies],
-                [b.velocities if isinstance(b, PosedBody) else np.array(b.velocities)
-                 for b in self.bodies])
+        # posed and rigid bodies build new arrays already; a deformable body's are copied
+        positions = []
+        velocities = []
+        for body, kind in zip(self.bodies, self._kinds):
+            if kind is _FEM:
+                x, v = body.state_copies()
+            else:
+                x, v = body.positions, body.velocities
+            positions.append(x)
+            velocities.append(v)
+        return positions, velocities
 
     def object_pose(self, index: int) -> Tuple[np.ndarray, np.ndarray]:
         """World (position (3,), quaternion xyzw) of object ``index``'s frame.
@@ -479,7 +485,10 @@ class Simulation:
         start = self.clock()
         positions, velocities = self.physics.coarse_states()
         answer = self.collision.answer(positions, velocities, budget)
-        forces = [o.forces for o in answer.objects]
+        objects = answer.objects
+        forces_of = getattr(objects, 'forces', None)  # the forces alone (AnswerObjects)
+        forces = ([forces_of(i) for i in range(len(objects))] if forces_of is not None else
+                  [o.forces for o in objects])
         step = self.physics.step(forces)
         self.last_answer = answer
         return CycleReport(answer, step, self.clock() - start)

@@ -148,6 +148,21 @@ def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs)
     assert counters.pairs_traversed + counters.pairs_ruled_out == counters.pairs_considered
 
 
+def test_the_closed_loop_reads_the_same_forces_as_the_object_views(prepared_two_blobs):
+    sim = Simulation(two_blobs(), prepared_two_blobs)
+    touched = 0
+    for _ in range(400):
+        objects = sim.cycle().answer.objects
+        for i in range(len(objects)):
+            alone = objects.forces(i)  # before the view is built
+            np.testing.assert_array_equal(alone, objects[i].forces)
+            assert objects.forces(i) is objects[i].forces  # built: the view's own array
+            touched += bool(np.any(alone))
+        if touched >= 20:
+            break
+    assert touched >= 20  # the blobs met
+
+
 @pytest.mark.parametrize('mode', ['heuristic', 'conservative'])
 def test_contact_does_not_create_energy(prepared_two_blobs, mode):
     sim = Simulation(two_blobs(), prepared_two_blobs, tree_update=mode)

@@ -160,6 +160,20 @@ class AnswerObjects(SequenceABC):
             self._built[index] = built
         return built
 
+    def forces(self, index: int) -> np.ndarray:
+        """(M, 3) float64 N on object ``index``'s coarse vertices, without building its view.
+
+        The same array as ``self[index].forces``; the closed loop needs only the forces
+        (building every view cost ~15 us an object).
+        """
+        built = self._built.get(index)
+        if built is not None:
+            return built.forces
+        slot = self._world.slot_of.get(index)
+        if slot is None or self._response is None or not 0 <= index < len(self):
+            return self[index].forces
+        return self._response.forces_of(slot)
+
     def _build(self, obj: int) -> ObjectContact:
         world = self._world
         slot = world.slot_of.get(obj)

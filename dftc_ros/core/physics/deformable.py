@@ -235,6 +235,10 @@ class DeformableBody(GeneralStepping, ExplicitReporting):
         view.flags.writeable = False
         return view
 
+    def state_copies(self):
+        """Return copies of the positions and velocities ((M, 3) float64, m and m/s)."""
+        return self._x.copy(), self._v.copy()
+
     @property
     def driven(self) -> np.ndarray:
         """(D,) int64 indices of the fixed and prescribed vertices."""
