@@ -33,7 +33,7 @@ from dftc_ros.core.collision.contact_model import contact_warnings, pair_contact
 from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.limits import command_twist, CommandLimits, CommandRefused
-from dftc_ros.core.physics.batch_step import step_bodies
+from dftc_ros.core.physics.batch_step import concurrent_bodies, step_bodies
 from dftc_ros.core.physics.deformable import DeformableBody
 from dftc_ros.core.physics.rigid import quaternion_multiply, RigidBody, rotation_quaternion
 from dftc_ros.core.plan import (DYNAMICS, fit_rigid_pose, ObjectPlan,  # noqa: F401
@@ -44,6 +44,11 @@ import numpy as np
 
 
 # --------------------------------------------------------------------------- pose helpers
+
+#: The twist of a kinematic body outside its scripted motion (read-only, shared).
+_STILL = np.zeros(3)
+_STILL.flags.writeable = False
+
 
 class PosedBody:
     """A kinematic or static body: its coarse vertices follow a pose, nothing is simulated.
@@ -74,6 +79,7 @@ class PosedBody:
         self.time = 0.0
         self._arm_orientation: Optional[bytes] = None
         self._arm = None
+        self._twist_arrays = None
 
     def rotation(self) -> np.ndarray:
         return pose_matrix(self.orientation)
@@ -98,7 +104,7 @@ class PosedBody:
         out = np.empty_like(arm)
         out[...] = self.linear
         w = self.angular
-        if w.any():   # + w x arm, written out (np.cross costs ~20 us a call)
+        if w[0] != 0.0 or w[1] != 0.0 or w[2] != 0.0:  # + w x arm (np.cross: ~20 us)
             out[:, 0] += w[1] * arm[:, 2] - w[2] * arm[:, 1]
             out[:, 1] += w[2] * arm[:, 0] - w[0] * arm[:, 2]
             out[:, 2] += w[0] * arm[:, 1] - w[1] * arm[:, 0]
@@ -161,20 +167,42 @@ class PosedBody:
             return
         start = max(self.time, self.motion.start)
         stop = min(self.time + dt, self.motion.stop)
-        twist = self.motion.twist
-        active = stop > start
-        self.linear = np.asarray(twist.linear, dtype=np.float64) if active else np.zeros(3)
-        self.angular = np.asarray(twist.angular, dtype=np.float64) if active else np.zeros(3)
-        if active:
+        if stop > start:
+            linear, angular, turning = self._motion_twist()
+            self.linear = linear
+            self.angular = angular
             span = stop - start
-            self.position = self.position + self.linear * span
-            turn = rotation_quaternion(self.angular * span)
-            q = quaternion_multiply(turn, self.orientation)
-            self.orientation = q / np.linalg.norm(q)
+            self.position = self.position + linear * span
+            if turning:  # a pure translation keeps the orientation (and the cached arm)
+                turn = rotation_quaternion(angular * span)
+                q = quaternion_multiply(turn, self.orientation)
+                self.orientation = q / np.linalg.norm(q)
+        else:
+            self.linear = _STILL
+            self.angular = _STILL
         self.time += dt
+
+    def _motion_twist(self) -> Tuple[np.ndarray, np.ndarray, bool]:
+        """Return the scripted (linear, angular) as read-only arrays and whether it turns."""
+        twist = self.motion.twist
+        cached = self._twist_arrays
+        if cached is None or cached[0] is not twist:
+            linear = np.array(twist.linear, dtype=np.float64)
+            angular = np.array(twist.angular, dtype=np.float64)
+            linear.flags.writeable = angular.flags.writeable = False
+            cached = (twist, linear, angular, bool(angular.any()))
+            self._twist_arrays = cached
+        return cached[1], cached[2], cached[3]
 
 
 # -------------------------------------------------------------------------------- physics
+
+# What a world's body is (PhysicsWorld._kinds), and the concurrent step that did not run.
+_FEM = 'fem'
+_RIGID = 'rigid'
+_POSED = 'posed'
+_NOTHING_STEPPED: Dict[int, object] = {}
+
 
 @dataclass
 class PhysicsCounters:
@@ -233,6 +261,10 @@ class PhysicsWorld:
         self.warnings.extend(contact_warnings(self.contacts, self.names, scene.time_step))
         self.time = 0.0
         self.step_index = 0
+        #: Per body _FEM, _RIGID or _POSED, and the bodies stepped concurrently ([]: none).
+        self._kinds = [_FEM if isinstance(b, DeformableBody) else
+                       _RIGID if isinstance(b, RigidBody) else _POSED for b in self.bodies]
+        self._concurrent = concurrent_bodies(self.bodies)
 
     def _make_body(self, index, spec, prep):
         rest = prep.coarse.vertices
@@ -280,11 +312,17 @@ class PhysicsWorld:
 
     def coarse_states(self) -> Tuple[List[np.ndarray], List[np.ndarray]]:
         """Positions and velocities of every object (scene order)."""
-        # a posed body's properties build new arrays already; the others are views (copied)
-        return ([b.positions if isinstance(b, PosedBody) else np.array(b.positions)
-                 for b in self.bodies],
-                [b.velocities if isinstance(b, PosedBody) else np.array(b.velocities)
-                 for b in self.bodies])
+        # posed and rigid bodies build new arrays already; a deformable body's are copied
+        positions = []
+        velocities = []
+        for body, kind in zip(self.bodies, self._kinds):
+            if kind is _FEM:
+                x, v = body.state_copies()
+            else:
+                x, v = body.positions, body.velocities
+            positions.append(x)
+            velocities.append(v)
+        return positions, velocities
 
     def object_pose(self, index: int) -> Tuple[np.ndarray, np.ndarray]:
         """World (position (3,), quaternion xyzw) of object ``index``'s frame.
@@ -354,10 +392,12 @@ class PhysicsWorld:
         events = []
         c = self.counters
         # large explicit bodies step together, in parallel over the bodies (or {}: serial)
-        stepped = step_bodies(self.bodies, contact_forces, dt)
+        stepped = step_bodies(self.bodies, contact_forces, dt, chosen=self._concurrent) \
+            if self._concurrent else _NOTHING_STEPPED
         for i, body in enumerate(self.bodies):
             forces = None if contact_forces is None else contact_forces[i]
-            if isinstance(body, DeformableBody):
+            kind = self._kinds[i]
+            if kind is _FEM:
                 report = stepped[i] if i in stepped else body.step(dt, forces)
                 c.fem_steps[i] += 1
                 c.substeps[i] += report.substeps
@@ -366,14 +406,16 @@ class PhysicsWorld:
                 elif report.outcome != 'ok':
                     c.adapted_steps[i] += 1
                 c.blowups[i] += report.attempts - (1 if report.ok else 0)
-                events.extend(f'{self.names[i]}: {e}' for e in report.events)
-            elif isinstance(body, RigidBody):
+                if report.events:
+                    events.extend(f'{self.names[i]}: {e}' for e in report.events)
+            elif kind is _RIGID:
                 report = body.step(dt, forces)
                 c.rigid_steps[i] += 1
                 c.substeps[i] += report.substeps
                 if not report.ok:
                     c.refused_steps[i] += 1
-                events.extend(f'{self.names[i]}: {e}' for e in report.events)
+                if report.events:
+                    events.extend(f'{self.names[i]}: {e}' for e in report.events)
             else:
                 body.advance(dt)
                 if not body.static:
@@ -443,7 +485,10 @@ class Simulation:
         start = self.clock()
         positions, velocities = self.physics.coarse_states()
         answer = self.collision.answer(positions, velocities, budget)
-        forces = [o.forces for o in answer.objects]
+        objects = answer.objects
+        forces_of = getattr(objects, 'forces', None)  # the forces alone (AnswerObjects)
+        forces = ([forces_of(i) for i in range(len(objects))] if forces_of is not None else
+                  [o.forces for o in objects])
         step = self.physics.step(forces)
         self.last_answer = answer
         return CycleReport(answer, step, self.clock() - start)

@@ -1,7 +1,7 @@
 """Step the deformable bodies of a scene at the same time, one thread per body.
 
 Within one physics cycle the bodies are independent (their contact forces are constant over
-the step), and explicit_step.explicit_step releases the GIL, so :func:`step_bodies` runs the
+the step), and step_state.step_explicit_state releases the GIL, so :func:`step_bodies` runs the
 bodies' kernels concurrently: the calling thread and persistent worker threads take whole
 bodies, no shared writes. Bodies are claimed, not assigned (:class:`_Claims`): the calling
 thread steps bodies from the first on, each worker from the last back, and every thread
@@ -31,10 +31,10 @@ from concurrent.futures import ThreadPoolExecutor
 import os
 import threading
 import time
-from typing import Dict, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 from dftc_ros.core.errors import DftcError
-from dftc_ros.core.physics.explicit_step import explicit_step
+from dftc_ros.core.physics.step_state import step_explicit_state
 import numpy as np
 
 #: Fewest tets, summed over the explicit deformable bodies, for the concurrent step.
@@ -70,9 +70,10 @@ def _pool() -> ThreadPoolExecutor:
 class _Claims:
     """The bodies of one concurrent step, each stepped by the first thread that claims it.
 
-    jobs: per body (explicit_step arguments before ``external, dt``, external). ``claimed``
-    locks are taken once, without blocking, by the thread that steps the body; ``running``
-    locks are held from the start until that body's kernel returned.
+    jobs: per body (its step_state.ExplicitState, external); ``results``: what
+    step_explicit_state returned for each. ``claimed`` locks are taken once, without
+    blocking, by the thread that steps the body; ``running`` locks are held from the start
+    until that body's kernel returned.
     """
 
     def __init__(self, jobs, dt):
@@ -83,6 +84,7 @@ class _Claims:
         for lock in self.running:
             lock.acquire()
         self.errors = [None] * len(jobs)
+        self.results = [None] * len(jobs)
 
     def run(self, order):
         """Step every body of ``order`` (indices) that no other thread claimed first."""
@@ -90,8 +92,8 @@ class _Claims:
             if not self.claimed[k].acquire(blocking=False):
                 continue
             try:
-                arguments, external = self.jobs[k]
-                explicit_step(*arguments, external, self.dt)
+                state, external = self.jobs[k]
+                self.results[k] = step_explicit_state(state, external, self.dt)
             except BaseException as error:  # re-raised by the calling thread
                 self.errors[k] = error
             finally:
@@ -106,34 +108,49 @@ class _Claims:
                 raise error
 
 
+def concurrent_bodies(bodies: Sequence, min_tets: Optional[int] = None) -> List[int]:
+    """Return the indices of the bodies step_bodies would step together ([]: none).
+
+    The explicit DeformableBody instances, when there are two or more, FEM_THREADS allows
+    two threads and they hold at least ``min_tets`` (default PARALLEL_MIN_TETS) tets. It
+    depends only on the bodies and the settings, so a world asks once (core.world).
+    """
+    from dftc_ros.core.physics.deformable import DeformableBody
+
+    chosen = [i for i, body in enumerate(bodies)
+              if isinstance(body, DeformableBody) and body.explicit]
+    if len(chosen) < 2 or FEM_THREADS < 2:
+        return []
+    if sum(bodies[i].geometry.tets.shape[0] for i in chosen) < (
+            PARALLEL_MIN_TETS if min_tets is None else min_tets):
+        return []
+    return chosen
+
+
 def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]]], dt: float,
-                min_tets: Optional[int] = None) -> Dict[int, object]:
+                min_tets: Optional[int] = None,
+                chosen: Optional[Sequence[int]] = None) -> Dict[int, object]:
     """Step the explicit deformable bodies among ``bodies`` together; return {index: report}.
 
     bodies: a scene's bodies (anything; only DeformableBody instances with an explicit
     integrator take part). forces: per body an (M, 3) float64 array of N or None (as for
     DeformableBody.step). Returns {} (nothing stepped) when the parallel step does not
     apply (see the module docstring); the caller then steps every body itself.
-    min_tets: default PARALLEL_MIN_TETS.
+    min_tets: default PARALLEL_MIN_TETS. chosen: concurrent_bodies(bodies, min_tets) when
+    the caller has it already.
     """
-    from dftc_ros.core.physics.deformable import DeformableBody
-
     dt = float(dt)
-    chosen = [i for i, body in enumerate(bodies)
-              if isinstance(body, DeformableBody) and body.explicit]
-    if len(chosen) < 2 or FEM_THREADS < 2 or not (0.0 < dt < np.inf):
-        return {}
-    if sum(bodies[i].geometry.tets.shape[0] for i in chosen) < (
-            PARALLEL_MIN_TETS if min_tets is None else min_tets):
+    if chosen is None:
+        chosen = concurrent_bodies(bodies, min_tets)
+    if not chosen or not (0.0 < dt < np.inf):
         return {}
     began = time.perf_counter()
-    externals = []
+    jobs = []
     for i in chosen:
         body = bodies[i]
-        body.prepare_step()
-        externals.append(body.batch_external(None if forces is None else forces[i]))
-    claims = _Claims([(bodies[i].kernel_arguments, external)
-                      for i, external in zip(chosen, externals)], dt)
+        jobs.append((body.prepare_step(),
+                     body.batch_external(None if forces is None else forces[i])))
+    claims = _Claims(jobs, dt)
     share = (time.perf_counter() - began) / len(chosen)  # the Python before the kernels
     pool = _pool()
     backwards = range(len(chosen) - 1, -1, -1)
@@ -142,8 +159,8 @@ def step_bodies(bodies: Sequence, forces: Optional[Sequence[Optional[np.ndarray]
     claims.run(range(len(chosen)))
     claims.wait()
     reports = {}
-    for i, external in zip(chosen, externals):
-        body = bodies[i]
+    for k, i in enumerate(chosen):
         has_external = forces is not None and forces[i] is not None
-        reports[i] = body.finish_batched_step(share, dt, external, has_external)
+        reports[i] = bodies[i].finish_batched_step(share, dt, jobs[k][1], has_external,
+                                                   claims.results[k])
     return reports
