@@ -104,16 +104,19 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
             pick = np.sort(np.argsort(_candidate_key(cand))[:o.level_candidates])
             use = make_candidates(ctx, cand.centers[pick], cand.medial_radius[pick], 1.0)
             memo.update(subset_of=cand, subset=use)
+    known = None if use is cand else cand   # a new pole of a leaf candidate reuses its row
+    poles = memo.setdefault('poles', {})
     try:
         cover, grown, samples = adaptive_cover(ctx, use, samples, select_ids, limit,
-                                               start_budget)
+                                               start_budget, known, poles)
     except RuntimeError:   # the capped error tables were too short: tabulate in full
         full = make_candidates(ctx, use.centers, use.medial_radius,
                                0.25 if use is cand else 1.0, np.inf)
         cand = full if use is cand else cand
         use = full
         cover, grown, samples = adaptive_cover(ctx, use, samples, select_ids, limit,
-                                               start_budget)
+                                               start_budget, None if use is cand else cand,
+                                               poles)
     if use is cand:
         cand = grown
     use = grown   # the candidates this level selected from, refined
@@ -162,11 +165,11 @@ def medial_levels(ctx: Context, branching: int, depth: int, budgets=None,
     n = ctx.points.shape[0]
     samples = np.sort(np.argsort(ctx.key)[:min(o.initial_samples, n)])
     report(0.02, 'medial axis (Voronoi poles)')
-    centers, medial = inner_poles(ctx.q, ctx.points[samples])
+    memo = {'poles': {}}
+    centers, medial = inner_poles(ctx.q, ctx.points[samples], samples, memo['poles'])
     report(0.05, f'error tables of {centers.shape[0]} medial candidates')
     cand = make_candidates(ctx, centers, medial)
     solved = []
-    memo = {}
     budget = 0.0
     if budgets is None:
         budgets = [branching ** level for level in range(1, depth + 1)]

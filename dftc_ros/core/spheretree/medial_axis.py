@@ -148,14 +148,53 @@ def farthest_inside(q, centres, boxed, start, tets, sd, radius2):
     return pole
 
 
-def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+_KEY = np.dtype([('low', '<i8'), ('high', '<i8')])
+
+
+def _tet_keys(ids: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """One (low, high) key per tetrahedron from its corners' point ids (< 2**31, sorted)."""
+    scale = np.int64(2 ** 31)
+    corner = ids[tets]
+    keys = np.empty(tets.shape[0], dtype=_KEY)
+    keys['low'] = corner[:, 0] * scale + corner[:, 1]
+    keys['high'] = corner[:, 2] * scale + corner[:, 3]
+    return keys
+
+
+def _recall(memo: dict, keys: np.ndarray, sd: np.ndarray) -> None:
+    """Fill sd[t] from the memo's signed distances of tetrahedra with the same corners."""
+    known = memo.get('keys')
+    if known is None or known.shape[0] == 0:
+        return
+    at = np.minimum(np.searchsorted(known, keys), known.shape[0] - 1)
+    same = known[at] == keys
+    sd[same] = memo['sd'][at[same]]
+
+
+def _remember(memo: dict, keys: np.ndarray, sd: np.ndarray) -> None:
+    """Add the signed distances computed now (not NaN) to the memo, sorted by key."""
+    done = sd == sd
+    keys = np.concatenate([memo.get('keys', np.zeros(0, dtype=_KEY)), keys[done]])
+    values = np.concatenate([memo.get('sd', np.zeros(0)), sd[done]])
+    keys, first = np.unique(keys, return_index=True)
+    memo['keys'] = keys
+    memo['sd'] = values[first]
+
+
+def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None,
+                memo=None) -> Tuple[np.ndarray, np.ndarray]:
     """Inner Voronoi poles of surface samples (S, 3): centres (C, 3) and medial radii (C,).
 
     The Voronoi vertices of a sample's cell are the circumcentres of the Delaunay
     tetrahedra around it, all as far from the sample as the tetrahedron's circumradius; the
     pole is the farthest one inside the object (exact signed distances are taken only of
     the vertices examined, farthest first). Samples whose cell has no vertex inside
-    contribute nothing; poles shared by several samples appear once.
+    contribute nothing; poles shared by several samples appear once. Each tetrahedron's
+    corners are taken in sample order, so its circumcentre is a function of its four
+    samples alone. ids: optional (S,) increasing point ids of the samples, with memo (a
+    dict kept across calls): the signed distance of a tetrahedron with the same four
+    samples as one examined before is read from the memo, not computed again (adaptive
+    rounds add samples locally: most tetrahedra persist). The result is the same.
     """
     if samples.shape[0] < 5:
         return np.zeros((0, 3)), np.zeros(0)
@@ -163,7 +202,7 @@ def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarr
         tets = Delaunay(samples).simplices
     except QhullError:
         tets = Delaunay(samples, qhull_options='QJ Qbb Qc').simplices
-    tets = np.ascontiguousarray(tets, dtype=np.int64)
+    tets = np.ascontiguousarray(np.sort(tets, axis=1), dtype=np.int64)
     centres = circumcenters(samples, tets)
     lo = samples.min(axis=0)
     hi = samples.max(axis=0)
@@ -174,8 +213,14 @@ def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarr
     order = np.lexsort((-np.where(boxed, radius2, -1.0)[tet_of], owner))
     start = np.searchsorted(owner[order], np.arange(samples.shape[0] + 1))
     sd = np.full(tets.shape[0], np.nan)
+    keys = None
+    if memo is not None and ids is not None:
+        keys = _tet_keys(np.asarray(ids, dtype=np.int64), tets)
+        _recall(memo, keys, sd)
     pole = farthest_inside(q, np.ascontiguousarray(np.where(boxed[:, None], centres, 0.0)),
                            boxed, start, np.ascontiguousarray(tet_of[order]), sd, radius2)
+    if keys is not None:
+        _remember(memo, keys, sd)
     poles = np.unique(pole[pole >= 0])
     _, first = np.unique(centres[poles], axis=0, return_index=True)
     poles = poles[np.sort(first)]
@@ -224,9 +269,14 @@ def row_radius_for_budget(radii, errors, c, budget):
     columns = radii.shape[1]
     if errors[c, 0] > budget:
         return -1.0
-    j = 0
-    while j + 1 < columns and errors[c, j + 1] <= budget:
-        j += 1
+    j = 0   # the last column within budget (rows are non-decreasing): bisect for it
+    past = columns
+    while past - j > 1:
+        mid = (j + past) // 2
+        if errors[c, mid] <= budget:
+            j = mid
+        else:
+            past = mid
     if j + 1 == columns:
         return radii[c, j]
     e0 = errors[c, j]

@@ -274,18 +274,38 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
             stored[:] = [(budget, start, members, d2, radii.copy())]
         return chosen, count, start, members
 
+    def keep_only_reaching():
+        """Drop the candidates that hold no point at the stored (feasible) budget.
+
+        Every later attempt is at a budget at most the stored one, where their balls are
+        inside the stored ones and so empty too: the greedy never saw them (empty sets are
+        left out), and the survivors keep their order, so every choice is the same.
+        """
+        nonlocal centres, rows, radii
+        budget_at, big_start, big_members, d2, outer = stored[0]
+        keep = np.nonzero(big_start[1:] > big_start[:-1])[0]
+        if keep.shape[0] == centres.shape[0]:
+            return
+        centres = np.ascontiguousarray(centres[keep])
+        rows = keep if rows is None else np.ascontiguousarray(rows[keep])
+        radii = np.empty(keep.shape[0])
+        start = np.zeros(keep.shape[0] + 1, dtype=np.int64)
+        start[1:] = np.cumsum(big_start[keep + 1] - big_start[keep])
+        stored[:] = [(budget_at, start, big_members, d2, outer[keep])]
+
     budget = start_budget if start_budget > 0.0 else 2e-3 * ctx.extent
     lo = 0.0
     best = None
     for _ in range(40):
         chosen, count, _, _ = attempt(budget)
         if count <= limit:
-            best = (chosen[:count].copy(), radii.copy(), budget)
+            best = (centres[chosen[:count]].copy(), radii[chosen[:count]].copy(), budget)
             break
         lo = budget
         budget *= 2.0
     if best is None:
         raise RuntimeError('no candidate set covers the surface, even at huge error budgets')
+    keep_only_reaching()
     hi = budget
     if lo == 0.0:
         lo = 0.5 * hi
@@ -295,64 +315,89 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
             if count > limit:
                 break
             hi = lo
-            best = (chosen[:count].copy(), radii.copy(), lo)
+            best = (centres[chosen[:count]].copy(), radii[chosen[:count]].copy(), lo)
             lo *= 0.5
     for _ in range(steps):
         budget = np.sqrt(lo * hi)
         chosen, count, _, _ = attempt(budget)
         if count <= limit:
             hi = budget
-            best = (chosen[:count].copy(), radii.copy(), budget)
+            best = (centres[chosen[:count]].copy(), radii[chosen[:count]].copy(), budget)
         else:
             lo = budget
-    ids, r, budget = best
+    best_centres, best_radii, budget = best
     _, _, _, members = attempt(budget / o.error_reduction)
     reached = np.zeros(n, dtype=bool)
     reached[members] = True
-    return CoverResult(centres[ids].copy(), r[ids].copy(), budget,
-                       point_ids[~reached])
+    return CoverResult(best_centres, best_radii, budget, point_ids[~reached])
 
 
 def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_ids: np.ndarray,
-                   limit: int, start_budget: float = 0.0):
+                   limit: int, start_budget: float = 0.0, known=None, memo=None):
     """:func:`expand_cover`, refining the medial axis where points are hard to cover.
 
-    samples: (S,) indices of the cover points used as Voronoi samples so far. Returns the
-    cover, the grown candidate set and the grown sample set.
+    samples: (S,) indices of the cover points used as Voronoi samples so far. known:
+    optional candidates tabulated before (another level's): a new pole at one of their
+    centres takes its table row instead of a new one. memo: the dict :func:`inner_poles`
+    keeps its signed distances in (across rounds and levels). Returns the cover, the grown
+    candidate set and the grown sample set.
     """
     o = ctx.options
     result = expand_cover(ctx, cand, point_ids, limit, start_budget)
+    tol = 1e-9 * ctx.extent
     for _ in range(o.adaptive_rounds):
         hard = result.hard_points
         if hard.size == 0:
             break
         # the cover points around the hard ones join the Voronoi samples
         reach = float(np.median(result.radii))
-        tree = cKDTree(ctx.points)
-        lists = tree.query_ball_point(ctx.points[hard], reach)
-        near = np.unique(np.fromiter((i for v in lists for i in v), dtype=np.int64))
+        gap, _ = cKDTree(ctx.points[hard]).query(ctx.points, k=1,
+                                                 distance_upper_bound=np.nextafter(reach,
+                                                                                   np.inf))
+        near = np.nonzero(np.isfinite(gap))[0]
         new = np.setdiff1d(near, samples)
         if new.size == 0:
             break
         if new.size > o.adaptive_samples:
             new = new[np.argsort(ctx.key[new])[:o.adaptive_samples]]
         samples = np.union1d(samples, new)
-        centers, medial = inner_poles(ctx.q, ctx.points[samples])
-        fresh = _new_rows(cand.centers, centers, 1e-9 * ctx.extent)
+        centers, medial = inner_poles(ctx.q, ctx.points[samples], samples, memo)
+        fresh = _new_rows(cand.centers, centers, tol)
         if not np.any(fresh):
             break
         # this level's budgets stay near result.budget: errors far past it select nothing,
         # so the new rows stop at fresh_table_cap x the budget (a cheap table on smooth
         # shapes, whose budgets are tiny and whose refinements add thousands of poles)
         cap = min(o.fresh_table_cap * result.budget / ctx.extent, o.table_cap)
-        cand = join_candidates(cand, make_candidates(ctx, centers[fresh], medial[fresh], 0.25,
-                                                     cap))
+        cand = join_candidates(cand, _tabulate_or_reuse(ctx, known, centers[fresh],
+                                                        medial[fresh], cap, tol))
         trial = expand_cover(ctx, cand, point_ids, limit, 0.5 * result.budget)
         if trial.budget >= result.budget:
             result = trial._replace(hard_points=np.zeros(0, dtype=np.int64))
             break
         result = trial
     return result, cand, samples
+
+
+def _tabulate_or_reuse(ctx: Context, known, centers: np.ndarray, medial: np.ndarray,
+                       cap: float, tol: float) -> Candidates:
+    """Candidates at centres (C, 3): rows of ``known`` where a centre is one of theirs.
+
+    The other centres get new tables (reach 0.25 of the extent, errors up to ``cap``).
+    """
+    if known is None or known.centers.shape[0] == 0:
+        return make_candidates(ctx, centers, medial, 0.25, cap)
+    d, at = cKDTree(known.centers).query(centers, k=1)
+    old = d <= tol
+    if not np.any(old):
+        return make_candidates(ctx, centers, medial, 0.25, cap)
+    made = make_candidates(ctx, centers[~old], medial[~old], 0.25, cap)
+    out = [np.empty((centers.shape[0],) + a.shape[1:]) for a in made]
+    for mine, theirs in zip(out, made):
+        mine[~old] = theirs
+    for mine, theirs in zip(out, known):
+        mine[old] = theirs[at[old]]
+    return Candidates(*(np.ascontiguousarray(a) for a in out))
 
 
 def _new_rows(old: np.ndarray, new: np.ndarray, tol: float) -> np.ndarray:
