@@ -42,8 +42,8 @@ given to the parent (of the level above) that needs to grow least to cover it, w
 from typing import NamedTuple
 
 from dftc_ros.core.spheretree.enclosing import enclosing_sphere
-from dftc_ros.core.spheretree.medial_axis import Candidates, Context, inner_poles, \
-    make_candidates, MedialOptions, REDUCTIONS
+from dftc_ros.core.spheretree.medial_axis import Candidates, Context, FIRST_BUDGET, \
+    inner_poles, make_candidates, MedialOptions, REDUCTIONS
 from dftc_ros.core.spheretree.medial_cover import adaptive_cover, expand_cover
 from dftc_ros.core.spheretree.medial_link import _split_seeds, close_gaps, link_level
 from dftc_ros.core.spheretree.medial_reduce import _greedy_partition, burst_reduce, \
@@ -102,7 +102,10 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
             use = memo['subset']
         else:
             pick = np.sort(np.argsort(_candidate_key(cand))[:o.level_candidates])
-            use = make_candidates(ctx, cand.centers[pick], cand.medial_radius[pick], 1.0)
+            # tabulated up to fresh_table_cap x the first budget asked, extended on demand
+            cap = o.fresh_table_cap * max(start_budget / ctx.extent, FIRST_BUDGET)
+            use = make_candidates(ctx, cand.centers[pick], cand.medial_radius[pick], 1.0,
+                                  min(cap, o.upper_table_cap))
             memo.update(subset_of=cand, subset=use)
     known = None if use is cand else cand   # a new pole of a leaf candidate reuses its row
     poles = memo.setdefault('poles', {})
@@ -168,7 +171,10 @@ def medial_levels(ctx: Context, branching: int, depth: int, budgets=None,
     memo = {'poles': {}}
     centers, medial = inner_poles(ctx.q, ctx.points[samples], samples, memo['poles'])
     report(0.05, f'error tables of {centers.shape[0]} medial candidates')
-    cand = make_candidates(ctx, centers, medial)
+    # the tables start capped at fresh_table_cap x the first budget tried and grow as the
+    # budget searches ask (smooth shapes' budgets are tiny: most columns are never needed)
+    cand = make_candidates(ctx, centers, medial, 0.25,
+                           min(o.fresh_table_cap * FIRST_BUDGET, o.table_cap))
     solved = []
     budget = 0.0
     if budgets is None:

@@ -17,6 +17,7 @@ from scipy.spatial import Delaunay, QhullError
 REDUCTIONS = ('expand', 'merge', 'burst', 'best')
 REFINE_STEP = 0.15   # radians: first step of the local search for a sphere's error peak
 REFINE_ROUNDS = 4
+FIRST_BUDGET = 2e-3   # of the extent: where a level's budget search starts by default
 
 
 class MedialOptions(NamedTuple):
@@ -228,13 +229,32 @@ def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None,
 
 
 @njit(cache=True)
+def _fill_row(q, g, directions, cx, cy, cz, radii, errors, c, j, running, cap):
+    """Evaluate row c of a table from column j on while the error is within cap.
+
+    radii[c] is filled already; running is the row's error before column j. The first
+    column past the cap is still evaluated; the rest read +inf.
+    """
+    columns = radii.shape[1]
+    while j < columns:
+        if running > cap:
+            errors[c, j] = np.inf
+        else:
+            e = grid_sphere_error(q, g, directions, cx, cy, cz, radii[c, j])
+            running = max(running, e)
+            errors[c, j] = running
+        j += 1
+
+
+@njit(cache=True)
 def error_table(q, g, directions, centers, medial, step_low, step_high, columns, cap):
     """Error of sphere (centre, r_j) for r_j = medial + step_low * ratio**j, j < columns.
 
     The increments grow geometrically from step_low to step_high (metres), so small spheres
     near the medial radius are resolved finely and upper-level sizes are still reached.
     Errors are made non-decreasing along j. Once the error passes ``cap`` (metres) the rest
-    of the row is not evaluated and reads +inf (no budget up to cap selects those radii).
+    of the row is not evaluated and reads +inf (no budget up to cap selects those radii;
+    :func:`extend_rows` evaluates more of it when a larger budget is asked).
     Returns radii and errors, (C, columns) each.
     """
     k = centers.shape[0]
@@ -242,22 +262,61 @@ def error_table(q, g, directions, centers, medial, step_low, step_high, columns,
     errors = np.empty((k, columns))
     ratio = (step_high / step_low) ** (1.0 / max(columns - 1, 1))
     for c in range(k):
-        running = 0.0
         step = step_low
         for j in range(columns):
-            r = medial[c] + step
-            if running > cap:
-                radii[c, j] = r
-                errors[c, j] = np.inf
-                step *= ratio
-                continue
-            e = grid_sphere_error(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2],
-                                  r)
-            running = max(running, e)
-            radii[c, j] = r
-            errors[c, j] = running
+            radii[c, j] = medial[c] + step
             step *= ratio
+        _fill_row(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2], radii,
+                  errors, c, 0, 0.0, cap)
     return radii, errors
+
+
+@njit(cache=True)
+def short_rows(errors, rows, every_row, budget):
+    """Rows (all when every_row, else those listed) whose capped table stops within budget.
+
+    A capped row is exact for budgets below its last evaluated error (the first past its
+    cap); at or above it the skipped columns are needed.
+    """
+    count = errors.shape[0] if every_row else rows.shape[0]
+    columns = errors.shape[1]
+    out = np.empty(count, dtype=np.int64)
+    found = 0
+    for i in range(count):
+        c = i if every_row else rows[i]
+        if errors[c, columns - 1] != np.inf:
+            continue
+        j = 0   # the last evaluated column (column 0 always is): bisect for it
+        past = columns - 1
+        while past - j > 1:
+            mid = (j + past) // 2
+            if errors[c, mid] != np.inf:
+                j = mid
+            else:
+                past = mid
+        if errors[c, j] <= budget:
+            out[found] = c
+            found += 1
+    return out[:found]
+
+
+@njit(cache=True)
+def extend_rows(q, g, directions, centers, radii, errors, rows, cap):
+    """Evaluate the skipped columns of the listed table rows up to error ``cap`` (in place).
+
+    The row then holds what :func:`error_table` with that cap would have computed.
+    """
+    columns = radii.shape[1]
+    for i in range(rows.shape[0]):
+        c = rows[i]
+        j = 0
+        while j < columns and errors[c, j] != np.inf:
+            j += 1
+        if j == columns:
+            continue
+        running = errors[c, j - 1] if j > 0 else 0.0
+        _fill_row(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2], radii,
+                  errors, c, j, running, cap)
 
 
 @njit(cache=True, inline='always')
@@ -309,6 +368,22 @@ def make_candidates(ctx: Context, centers: np.ndarray, medial: np.ndarray,
     r, e = error_table(ctx.q, ctx.g, ctx.coarse_dirs, centers, medial, 0.25 * ctx.spacing,
                        reach * ctx.extent, o.table_columns, cap * ctx.extent)
     return Candidates(centers, medial, r, e)
+
+
+def ensure_tables(ctx: Context, cand: Candidates, rows, budget: float) -> None:
+    """Extend in place the capped table rows (``rows``, or all) that stop within budget.
+
+    They are evaluated on to fresh_table_cap x the budget, so every budget up to it reads
+    the same radii as a full table would (tables start capped and grow as asked).
+    """
+    short = short_rows(cand.table_e, _NO_ROWS if rows is None else rows, rows is None,
+                       budget)
+    if short.shape[0]:
+        extend_rows(ctx.q, ctx.g, ctx.coarse_dirs, cand.centers, cand.table_r, cand.table_e,
+                    short, ctx.options.fresh_table_cap * budget)
+
+
+_NO_ROWS = np.zeros(0, dtype=np.int64)
 
 
 def join_candidates(a: Candidates, b: Candidates) -> Candidates:

@@ -9,8 +9,9 @@ cover (see :mod:`medial`).
 import heapq
 from typing import NamedTuple
 
-from dftc_ros.core.spheretree.medial_axis import Candidates, Context, inner_poles, \
-    join_candidates, make_candidates, radius_for_budget, row_radius_for_budget
+from dftc_ros.core.spheretree.medial_axis import Candidates, Context, ensure_tables, \
+    FIRST_BUDGET, inner_poles, join_candidates, make_candidates, radius_for_budget, \
+    row_radius_for_budget
 from numba import njit
 import numpy as np
 from scipy.spatial import cKDTree
@@ -222,6 +223,7 @@ class CoverResult(NamedTuple):
     radii: np.ndarray
     budget: float
     hard_points: np.ndarray
+    count_bound: bool = False
 
 
 @njit(cache=True)
@@ -232,7 +234,8 @@ def radius_for_budget_rows(radii, errors, rows, budget, out):
 
 
 def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: int,
-                 start_budget: float = 0.0, steps: int = -1, rows=None) -> CoverResult:
+                 start_budget: float = 0.0, steps: int = -1, rows=None,
+                 check_bound: bool = False) -> CoverResult:
     """Smallest error budget whose greedy cover of ``point_ids`` needs <= limit spheres.
 
     The budget is bracketed upwards from ``start_budget`` (default 0.2 % of the extent) by
@@ -241,6 +244,9 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     ctx.points) that no candidate covers within budget / error_reduction, where the medial
     approximation should be refined. rows: optional candidate indices to select from (the
     tables are read in place; the result is that of the candidates ``cand[rows]``).
+    check_bound: also tell whether the count binds (count_bound): just below the budget
+    found every point is still in some candidate's ball, only more spheres than allowed
+    are needed (new candidates where points are hard to cover do not address that).
     """
     o = ctx.options
     steps = o.bisect_steps if steps < 0 else steps
@@ -257,6 +263,7 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     stored = []   # memberships at the smallest feasible budget so far, with distances
 
     def attempt(budget):
+        ensure_tables(ctx, cand, rows, budget)
         if rows is None:
             radius_for_budget(cand.table_r, cand.table_e, budget, radii)
         else:
@@ -293,7 +300,7 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
         start[1:] = np.cumsum(big_start[keep + 1] - big_start[keep])
         stored[:] = [(budget_at, start, big_members, d2, outer[keep])]
 
-    budget = start_budget if start_budget > 0.0 else 2e-3 * ctx.extent
+    budget = start_budget if start_budget > 0.0 else FIRST_BUDGET * ctx.extent
     lo = 0.0
     best = None
     for _ in range(40):
@@ -329,7 +336,13 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     _, _, _, members = attempt(budget / o.error_reduction)
     reached = np.zeros(n, dtype=bool)
     reached[members] = True
-    return CoverResult(best_centres, best_radii, budget, point_ids[~reached])
+    count_bound = False
+    if check_bound and lo > 0.0:
+        _, _, _, below = attempt(lo)
+        held = np.zeros(n, dtype=bool)
+        held[below] = True
+        count_bound = bool(held.all())
+    return CoverResult(best_centres, best_radii, budget, point_ids[~reached], count_bound)
 
 
 def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_ids: np.ndarray,
@@ -343,11 +356,11 @@ def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_id
     candidate set and the grown sample set.
     """
     o = ctx.options
-    result = expand_cover(ctx, cand, point_ids, limit, start_budget)
+    result = expand_cover(ctx, cand, point_ids, limit, start_budget, check_bound=True)
     tol = 1e-9 * ctx.extent
     for _ in range(o.adaptive_rounds):
         hard = result.hard_points
-        if hard.size == 0:
+        if hard.size == 0 or result.count_bound:   # nothing a finer medial axis can fix
             break
         # the cover points around the hard ones join the Voronoi samples
         reach = float(np.median(result.radii))
@@ -371,7 +384,8 @@ def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_id
         cap = min(o.fresh_table_cap * result.budget / ctx.extent, o.table_cap)
         cand = join_candidates(cand, _tabulate_or_reuse(ctx, known, centers[fresh],
                                                         medial[fresh], cap, tol))
-        trial = expand_cover(ctx, cand, point_ids, limit, 0.5 * result.budget)
+        trial = expand_cover(ctx, cand, point_ids, limit, 0.5 * result.budget,
+                             check_bound=True)
         if trial.budget >= result.budget:
             result = trial._replace(hard_points=np.zeros(0, dtype=np.int64))
             break
