@@ -346,17 +346,21 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
 
 
 def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_ids: np.ndarray,
-                   limit: int, start_budget: float = 0.0, known=None, memo=None):
+                   limit: int, start_budget: float = 0.0, known=None, memo=None,
+                   count_stops: bool = False):
     """:func:`expand_cover`, refining the medial axis where points are hard to cover.
 
     samples: (S,) indices of the cover points used as Voronoi samples so far. known:
     optional candidates tabulated before (another level's): a new pole at one of their
     centres takes its table row instead of a new one. memo: the dict :func:`inner_poles`
-    keeps its signed distances in (across rounds and levels). Returns the cover, the grown
+    keeps its signed distances in (across rounds and levels). count_stops: no round once the
+    cover is bound by the sphere count (:func:`expand_cover`'s count_bound; the upper levels:
+    on the leaves a round's new candidates can still lower the count needed). Returns the
+    cover, the grown
     candidate set and the grown sample set.
     """
     o = ctx.options
-    result = expand_cover(ctx, cand, point_ids, limit, start_budget, check_bound=True)
+    result = expand_cover(ctx, cand, point_ids, limit, start_budget, check_bound=count_stops)
     tol = 1e-9 * ctx.extent
     for _ in range(o.adaptive_rounds):
         hard = result.hard_points
@@ -385,7 +389,7 @@ def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_id
         cand = join_candidates(cand, _tabulate_or_reuse(ctx, known, centers[fresh],
                                                         medial[fresh], cap, tol))
         trial = expand_cover(ctx, cand, point_ids, limit, 0.5 * result.budget,
-                             check_bound=True)
+                             check_bound=count_stops)
         if trial.budget >= result.budget:
             result = trial._replace(hard_points=np.zeros(0, dtype=np.int64))
             break
