@@ -87,8 +87,7 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
     thousands of points each) and of the candidates; the refit uses every point. memo: a
     dict kept across levels -- the subset's error table is reused while the candidate set is
     unchanged (it is the same table). fill: spend the spheres that improving splits leave
-    over where the error is largest (:func:`~medial_refit.fill_budget`), and adaptive rounds
-    stop once the sphere count binds (the upper levels).
+    over where the error is largest (:func:`~medial_refit.fill_budget`; the upper levels).
     Returns centres, radii, owned lists, errors, budget,
     grown candidates and samples.
     """
@@ -114,7 +113,7 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
     poles = memo.setdefault('poles', {})
     try:
         cover, grown, samples = adaptive_cover(ctx, use, samples, select_ids, limit,
-                                               start_budget, known, poles, fill)
+                                               start_budget, known, poles)
     except RuntimeError:   # the capped error tables were too short: tabulate in full
         full = make_candidates(ctx, use.centers, use.medial_radius,
                                0.25 if use is cand else 1.0, np.inf)
@@ -122,7 +121,7 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
         use = full
         cover, grown, samples = adaptive_cover(ctx, use, samples, select_ids, limit,
                                                start_budget, None if use is cand else cand,
-                                               poles, fill)
+                                               poles)
     if use is cand:
         cand = grown
     use = grown   # the candidates this level selected from, refined

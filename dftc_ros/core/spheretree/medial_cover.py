@@ -223,7 +223,6 @@ class CoverResult(NamedTuple):
     radii: np.ndarray
     budget: float
     hard_points: np.ndarray
-    count_bound: bool = False
 
 
 @njit(cache=True)
@@ -234,8 +233,7 @@ def radius_for_budget_rows(radii, errors, rows, budget, out):
 
 
 def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: int,
-                 start_budget: float = 0.0, steps: int = -1, rows=None,
-                 check_bound: bool = False) -> CoverResult:
+                 start_budget: float = 0.0, steps: int = -1, rows=None) -> CoverResult:
     """Smallest error budget whose greedy cover of ``point_ids`` needs <= limit spheres.
 
     The budget is bracketed upwards from ``start_budget`` (default 0.2 % of the extent) by
@@ -244,9 +242,6 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     ctx.points) that no candidate covers within budget / error_reduction, where the medial
     approximation should be refined. rows: optional candidate indices to select from (the
     tables are read in place; the result is that of the candidates ``cand[rows]``).
-    check_bound: also tell whether the count binds (count_bound): just below the budget
-    found every point is still in some candidate's ball, only more spheres than allowed
-    are needed (new candidates where points are hard to cover do not address that).
     """
     o = ctx.options
     steps = o.bisect_steps if steps < 0 else steps
@@ -336,35 +331,25 @@ def expand_cover(ctx: Context, cand: Candidates, point_ids: np.ndarray, limit: i
     _, _, _, members = attempt(budget / o.error_reduction)
     reached = np.zeros(n, dtype=bool)
     reached[members] = True
-    count_bound = False
-    if check_bound and lo > 0.0:
-        _, _, _, below = attempt(lo)
-        held = np.zeros(n, dtype=bool)
-        held[below] = True
-        count_bound = bool(held.all())
-    return CoverResult(best_centres, best_radii, budget, point_ids[~reached], count_bound)
+    return CoverResult(best_centres, best_radii, budget, point_ids[~reached])
 
 
 def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_ids: np.ndarray,
-                   limit: int, start_budget: float = 0.0, known=None, memo=None,
-                   count_stops: bool = False):
+                   limit: int, start_budget: float = 0.0, known=None, memo=None):
     """:func:`expand_cover`, refining the medial axis where points are hard to cover.
 
     samples: (S,) indices of the cover points used as Voronoi samples so far. known:
     optional candidates tabulated before (another level's): a new pole at one of their
     centres takes its table row instead of a new one. memo: the dict :func:`inner_poles`
-    keeps its signed distances in (across rounds and levels). count_stops: no round once the
-    cover is bound by the sphere count (:func:`expand_cover`'s count_bound; the upper levels:
-    on the leaves a round's new candidates can still lower the count needed). Returns the
-    cover, the grown
+    keeps its signed distances in (across rounds and levels). Returns the cover, the grown
     candidate set and the grown sample set.
     """
     o = ctx.options
-    result = expand_cover(ctx, cand, point_ids, limit, start_budget, check_bound=count_stops)
+    result = expand_cover(ctx, cand, point_ids, limit, start_budget)
     tol = 1e-9 * ctx.extent
     for _ in range(o.adaptive_rounds):
         hard = result.hard_points
-        if hard.size == 0 or result.count_bound:   # nothing a finer medial axis can fix
+        if hard.size == 0:
             break
         # the cover points around the hard ones join the Voronoi samples
         reach = float(np.median(result.radii))
@@ -388,8 +373,7 @@ def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_id
         cap = min(o.fresh_table_cap * result.budget / ctx.extent, o.table_cap)
         cand = join_candidates(cand, _tabulate_or_reuse(ctx, known, centers[fresh],
                                                         medial[fresh], cap, tol))
-        trial = expand_cover(ctx, cand, point_ids, limit, 0.5 * result.budget,
-                             check_bound=count_stops)
+        trial = expand_cover(ctx, cand, point_ids, limit, 0.5 * result.budget)
         if trial.budget >= result.budget:
             result = trial._replace(hard_points=np.zeros(0, dtype=np.int64))
             break
