@@ -80,15 +80,13 @@ def _candidate_key(cand: Candidates) -> np.ndarray:
 
 
 def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
-                start_budget: float = 0.0, memo=None, fill: bool = False):
+                start_budget: float = 0.0, memo=None):
     """Cover the whole surface with at most ``limit`` spheres (the configured reduction).
 
     Levels of fewer spheres are selected on a subset of the points (their spheres are big:
     thousands of points each) and of the candidates; the refit uses every point. memo: a
     dict kept across levels -- the subset's error table is reused while the candidate set is
-    unchanged (it is the same table). fill: spend the spheres that improving splits leave
-    over where the error is largest (:func:`~medial_refit.fill_budget`; the upper levels).
-    Returns centres, radii, owned lists, errors, budget,
+    unchanged (it is the same table). Returns centres, radii, owned lists, errors, budget,
     grown candidates and samples.
     """
     memo = {} if memo is None else memo
@@ -129,7 +127,7 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
     if o.reduction in ('expand', 'best'):
         c, r, owned, err = refit_level(ctx, all_ids, cover.centers, cover.radii,
                                        o.refit_rounds)
-        results.append(split_worst(ctx, cand, c, r, owned, err, limit, fill=fill))
+        results.append(split_worst(ctx, cand, c, r, owned, err, limit))
     if o.reduction in ('merge', 'burst', 'best'):
         # a finer cover (three times the budget) to reduce from
         fine = expand_cover(ctx, use, select_ids, min(3 * limit, n), 0.5 * cover.budget)
@@ -143,11 +141,11 @@ def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,
             rr = np.asarray([_cover_radius(ctx.points, m, x[0], x[1], x[2])
                              for x, m in zip(rc, rowned)])
             c, r, owned, err = refit_level(ctx, all_ids, rc, rr, o.refit_rounds)
-            results.append(split_worst(ctx, cand, c, r, owned, err, limit, fill=fill))
+            results.append(split_worst(ctx, cand, c, r, owned, err, limit))
     if not results:  # merge or burst alone failed: fall back to expand
         c, r, owned, err = refit_level(ctx, all_ids, cover.centers, cover.radii,
                                        o.refit_rounds)
-        results.append(split_worst(ctx, cand, c, r, owned, err, limit, fill=fill))
+        results.append(split_worst(ctx, cand, c, r, owned, err, limit))
     c, r, owned, err = min(results, key=lambda t: (float(np.max(t[3])), float(np.mean(t[3]))))
     return c, r, owned, err, cover.budget, cand, samples
 
@@ -186,7 +184,7 @@ def medial_levels(ctx: Context, branching: int, depth: int, budgets=None,
                f'level {level}: cover by {budgets[level - 1]} spheres')
         c, r, owned, err, budget, cand, samples = solve_level(ctx, cand, samples,
                                                               budgets[level - 1], 2.0 * budget,
-                                                              memo, level < depth)
+                                                              memo)
         solved.append([c, r, owned, err, budget])
     solved.reverse()    # solved[l - 1] is level l
     # link bottom-up: children keep their spheres, parents are refitted to their children

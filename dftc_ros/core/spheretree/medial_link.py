@@ -67,7 +67,6 @@ def link_children(ctx: Context, parent_c: np.ndarray, parent_r: np.ndarray,
     child's points (plus a small pull towards the nearest parent centre, so that children
     that need no growth still go to the parent around them). child_lists: optional CSR
     (start, members) of the children's points or of their hull vertices (the same growths).
-    When there are at least as many children as parents, every parent gets one.
     Returns (children,) int64.
     """
     m = child_c.shape[0]
@@ -80,12 +79,7 @@ def link_children(ctx: Context, parent_c: np.ndarray, parent_r: np.ndarray,
     scale = max(float(np.median(parent_r)), 1e-12)
     pull = ((child_c[:, None, :] - parent_c[None, :, :]) ** 2).sum(axis=2)
     cost = (np.maximum(growth, 0.0) / scale) ** 2 + 1e-3 * pull / scale ** 2
-    slots = np.repeat(cost, branching, axis=1)
-    if m >= k:
-        # every parent's first slot is worth more than any saving elsewhere, so each parent
-        # gets a child and the level keeps all its spheres (its whole budget)
-        slots[:, ::branching] -= m * float(np.ptp(cost)) + 1.0
-    rows, cols = linear_sum_assignment(slots)
+    rows, cols = linear_sum_assignment(np.repeat(cost, branching, axis=1))
     parent = np.empty(m, dtype=np.int64)
     parent[rows] = cols // branching
     return parent

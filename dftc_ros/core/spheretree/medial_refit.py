@@ -183,13 +183,8 @@ def refit_level(ctx: Context, point_ids: np.ndarray, centers: np.ndarray, radii:
     return c[keep], r[keep], owned, err[keep]
 
 
-def _halve(ctx: Context, members: np.ndarray, start=None):
-    """Split a sphere's points in two by k-means and fit a sphere to each half.
-
-    start: optional centre (3,) each half's search starts from (the sphere being split:
-    its centre covers either half no worse than the whole); default the half's enclosing
-    sphere.
-    """
+def _halve(ctx: Context, members: np.ndarray):
+    """Split a sphere's points in two by k-means and fit a sphere to each half."""
     from dftc_ros.core.spheretree.baselines import kmeans_split
 
     o = ctx.options
@@ -199,8 +194,7 @@ def _halve(ctx: Context, members: np.ndarray, start=None):
         part = members[label == k]
         if part.shape[0] == 0:
             continue
-        c0 = enclosing_sphere(ctx.points, part, ctx.key)[0] if start is None \
-            else np.ascontiguousarray(start, dtype=np.float64)
+        c0, _ = enclosing_sphere(ctx.points, part, ctx.key)
         c, r, e = optimise_center(ctx.q, ctx.g, ctx.fine_dirs, ctx.points, part, c0,
                                   o.refit_evals, o.tie)
         centers.append(c)
@@ -211,14 +205,13 @@ def _halve(ctx: Context, members: np.ndarray, start=None):
 
 
 def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limit: int,
-                force: bool = False, fill: bool = False):
+                force: bool = False):
     """Spend unused budget: split the worst spheres in two while both halves are better.
 
     Spheres are tried worst first, each once; the halves of a kept split are tried again, so
     the level fills its budget unless no sphere can be split for the better. With ``force`` every
     sphere may be tried (the biggest first) and a split is kept even if it is worse: the
-    level must reach ``limit`` spheres to hold the level below. With ``fill`` the spheres
-    still left are spent by :func:`fill_budget`.
+    level must reach ``limit`` spheres to hold the level below.
     """
     centers, radii, owned, err = list(centers), list(radii), list(owned), list(err)
 
@@ -273,32 +266,4 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
         split(s, c2, r2, o2, e2)
         heapq.heappush(order, (-float(e2[0]), s))
         heapq.heappush(order, (-float(e2[1]), len(centers) - 1))
-    if fill:
-        fill_budget(ctx, centers, radii, owned, err, limit)
     return np.asarray(centers), np.asarray(radii), owned, np.asarray(err)
-
-
-def fill_budget(ctx: Context, centers: list, radii: list, owned: list, err: list,
-                limit: int) -> None:
-    """Spend the spheres left over where the error is largest (lists changed in place).
-
-    The worst sphere whose points split (k-means) into two halves, each fitted from the
-    sphere's own centre, that are no worse than it is replaced by the halves; its halves
-    queue again. Stops at ``limit`` spheres or when no sphere splits without getting worse.
-    """
-    heap = [(-float(e), int(s)) for s, e in enumerate(err)]
-    heapq.heapify(heap)
-    while heap and len(centers) < limit:
-        s = heapq.heappop(heap)[1]
-        if owned[s].shape[0] < 4:
-            continue
-        c2, r2, o2, e2 = _halve(ctx, owned[s], centers[s])
-        if len(r2) < 2 or max(e2) > err[s]:
-            continue
-        centers[s], radii[s], owned[s], err[s] = c2[0], r2[0], o2[0], e2[0]
-        centers.append(c2[1])
-        radii.append(r2[1])
-        owned.append(o2[1])
-        err.append(e2[1])
-        heapq.heappush(heap, (-float(e2[0]), s))
-        heapq.heappush(heap, (-float(e2[1]), len(centers) - 1))

@@ -1,13 +1,10 @@
-"""Tables grown on demand, remembered pole signs, and levels that use their sphere budget."""
+"""Tables grown on demand, remembered pole signs, candidates pruned from a cover."""
 
 from dftc_ros.core.mesh.mesh_io import load_shape
 from dftc_ros.core.spheretree.distance_field import make_distance_grid
-from dftc_ros.core.spheretree.enclosing import enclosing_sphere
 from dftc_ros.core.spheretree.medial_axis import Candidates, Context, ensure_tables, \
     inner_poles, make_candidates, MedialOptions, radius_for_budget
 from dftc_ros.core.spheretree.medial_cover import expand_cover
-from dftc_ros.core.spheretree.medial_link import link_children
-from dftc_ros.core.spheretree.medial_refit import fill_budget, optimise_center
 from dftc_ros.core.spheretree.mesh_query import build_mesh_query
 from dftc_ros.core.spheretree.sampling import face_areas, sample_surface, sphere_directions
 import numpy as np
@@ -84,40 +81,3 @@ def test_candidates_that_reach_no_point_change_no_cover():
         np.testing.assert_array_equal(padded.centers, plain.centers)
         np.testing.assert_array_equal(padded.radii, plain.radii)
         np.testing.assert_array_equal(padded.hard_points, plain.hard_points)
-
-
-def test_every_parent_gets_a_child_when_children_are_enough():
-    ctx = _context('box')
-    n = ctx.points.shape[0]
-    order = np.argsort(ctx.points[:, 0])
-    child_owned = [np.sort(order[i * n // 6:(i + 1) * n // 6]) for i in range(6)]
-    child_c = np.array([ctx.points[v].mean(axis=0) for v in child_owned])
-    # two parents among the children, one far away that no child would pick by cost
-    parent_c = np.array([child_c[1], child_c[4], child_c[0] + [0.0, 5 * ctx.extent, 0.0]])
-    parent_r = np.full(3, 0.3 * ctx.extent)
-    parent = link_children(ctx, parent_c, parent_r, child_c, child_owned, 4)
-    counts = np.bincount(parent, minlength=3)
-    assert counts.min() >= 1 and counts.max() <= 4
-
-
-def test_leftover_spheres_go_where_the_error_is_largest_and_none_gets_worse():
-    ctx = _context('capsule')
-    all_ids = np.arange(ctx.points.shape[0], dtype=np.int64)
-    halves = [all_ids[ctx.points[:, 2] < 0], all_ids[ctx.points[:, 2] >= 0]]
-    centers, radii, owned, err = [], [], [], []
-    for part in halves:
-        c0, _ = enclosing_sphere(ctx.points, part, ctx.key)
-        c, r, e = optimise_center(ctx.q, ctx.g, ctx.fine_dirs, ctx.points, part, c0, 60, 1e-3)
-        centers.append(c)
-        radii.append(r)
-        owned.append(part)
-        err.append(e)
-    before = max(err)
-    fill_budget(ctx, centers, radii, owned, err, 6)
-    assert 2 < len(centers) <= 6
-    assert max(err) <= before
-    # the points are still shared out: every point in exactly one sphere, inside it
-    flat = np.sort(np.concatenate(owned))
-    np.testing.assert_array_equal(flat, all_ids)
-    for c, r, members in zip(centers, radii, owned):
-        assert np.all(np.linalg.norm(ctx.points[members] - c, axis=1) <= r * (1 + 1e-12))
