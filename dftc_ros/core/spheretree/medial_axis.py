@@ -17,6 +17,7 @@ from scipy.spatial import Delaunay, QhullError
 REDUCTIONS = ('expand', 'merge', 'burst', 'best')
 REFINE_STEP = 0.15   # radians: first step of the local search for a sphere's error peak
 REFINE_ROUNDS = 4
+FIRST_BUDGET = 2e-3   # of the extent: where a level's budget search starts by default
 
 
 class MedialOptions(NamedTuple):
@@ -148,14 +149,53 @@ def farthest_inside(q, centres, boxed, start, tets, sd, radius2):
     return pole
 
 
-def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+_KEY = np.dtype([('low', '<i8'), ('high', '<i8')])
+
+
+def _tet_keys(ids: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """One (low, high) key per tetrahedron from its corners' point ids (< 2**31, sorted)."""
+    scale = np.int64(2 ** 31)
+    corner = ids[tets]
+    keys = np.empty(tets.shape[0], dtype=_KEY)
+    keys['low'] = corner[:, 0] * scale + corner[:, 1]
+    keys['high'] = corner[:, 2] * scale + corner[:, 3]
+    return keys
+
+
+def _recall(memo: dict, keys: np.ndarray, sd: np.ndarray) -> None:
+    """Fill sd[t] from the memo's signed distances of tetrahedra with the same corners."""
+    known = memo.get('keys')
+    if known is None or known.shape[0] == 0:
+        return
+    at = np.minimum(np.searchsorted(known, keys), known.shape[0] - 1)
+    same = known[at] == keys
+    sd[same] = memo['sd'][at[same]]
+
+
+def _remember(memo: dict, keys: np.ndarray, sd: np.ndarray) -> None:
+    """Add the signed distances computed now (not NaN) to the memo, sorted by key."""
+    done = sd == sd
+    keys = np.concatenate([memo.get('keys', np.zeros(0, dtype=_KEY)), keys[done]])
+    values = np.concatenate([memo.get('sd', np.zeros(0)), sd[done]])
+    keys, first = np.unique(keys, return_index=True)
+    memo['keys'] = keys
+    memo['sd'] = values[first]
+
+
+def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None,
+                memo=None) -> Tuple[np.ndarray, np.ndarray]:
     """Inner Voronoi poles of surface samples (S, 3): centres (C, 3) and medial radii (C,).
 
     The Voronoi vertices of a sample's cell are the circumcentres of the Delaunay
     tetrahedra around it, all as far from the sample as the tetrahedron's circumradius; the
     pole is the farthest one inside the object (exact signed distances are taken only of
     the vertices examined, farthest first). Samples whose cell has no vertex inside
-    contribute nothing; poles shared by several samples appear once.
+    contribute nothing; poles shared by several samples appear once. Each tetrahedron's
+    corners are taken in sample order, so its circumcentre is a function of its four
+    samples alone. ids: optional (S,) increasing point ids of the samples, with memo (a
+    dict kept across calls): the signed distance of a tetrahedron with the same four
+    samples as one examined before is read from the memo, not computed again (adaptive
+    rounds add samples locally: most tetrahedra persist). The result is the same.
     """
     if samples.shape[0] < 5:
         return np.zeros((0, 3)), np.zeros(0)
@@ -163,7 +203,7 @@ def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarr
         tets = Delaunay(samples).simplices
     except QhullError:
         tets = Delaunay(samples, qhull_options='QJ Qbb Qc').simplices
-    tets = np.ascontiguousarray(tets, dtype=np.int64)
+    tets = np.ascontiguousarray(np.sort(tets, axis=1), dtype=np.int64)
     centres = circumcenters(samples, tets)
     lo = samples.min(axis=0)
     hi = samples.max(axis=0)
@@ -174,12 +214,36 @@ def inner_poles(q: MeshQuery, samples: np.ndarray) -> Tuple[np.ndarray, np.ndarr
     order = np.lexsort((-np.where(boxed, radius2, -1.0)[tet_of], owner))
     start = np.searchsorted(owner[order], np.arange(samples.shape[0] + 1))
     sd = np.full(tets.shape[0], np.nan)
+    keys = None
+    if memo is not None and ids is not None:
+        keys = _tet_keys(np.asarray(ids, dtype=np.int64), tets)
+        _recall(memo, keys, sd)
     pole = farthest_inside(q, np.ascontiguousarray(np.where(boxed[:, None], centres, 0.0)),
                            boxed, start, np.ascontiguousarray(tet_of[order]), sd, radius2)
+    if keys is not None:
+        _remember(memo, keys, sd)
     poles = np.unique(pole[pole >= 0])
     _, first = np.unique(centres[poles], axis=0, return_index=True)
     poles = poles[np.sort(first)]
     return np.ascontiguousarray(centres[poles]), -sd[poles]
+
+
+@njit(cache=True)
+def _fill_row(q, g, directions, cx, cy, cz, radii, errors, c, j, running, cap):
+    """Evaluate row c of a table from column j on while the error is within cap.
+
+    radii[c] is filled already; running is the row's error before column j. The first
+    column past the cap is still evaluated; the rest read +inf.
+    """
+    columns = radii.shape[1]
+    while j < columns:
+        if running > cap:
+            errors[c, j] = np.inf
+        else:
+            e = grid_sphere_error(q, g, directions, cx, cy, cz, radii[c, j])
+            running = max(running, e)
+            errors[c, j] = running
+        j += 1
 
 
 @njit(cache=True)
@@ -189,7 +253,8 @@ def error_table(q, g, directions, centers, medial, step_low, step_high, columns,
     The increments grow geometrically from step_low to step_high (metres), so small spheres
     near the medial radius are resolved finely and upper-level sizes are still reached.
     Errors are made non-decreasing along j. Once the error passes ``cap`` (metres) the rest
-    of the row is not evaluated and reads +inf (no budget up to cap selects those radii).
+    of the row is not evaluated and reads +inf (no budget up to cap selects those radii;
+    :func:`extend_rows` evaluates more of it when a larger budget is asked).
     Returns radii and errors, (C, columns) each.
     """
     k = centers.shape[0]
@@ -197,22 +262,61 @@ def error_table(q, g, directions, centers, medial, step_low, step_high, columns,
     errors = np.empty((k, columns))
     ratio = (step_high / step_low) ** (1.0 / max(columns - 1, 1))
     for c in range(k):
-        running = 0.0
         step = step_low
         for j in range(columns):
-            r = medial[c] + step
-            if running > cap:
-                radii[c, j] = r
-                errors[c, j] = np.inf
-                step *= ratio
-                continue
-            e = grid_sphere_error(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2],
-                                  r)
-            running = max(running, e)
-            radii[c, j] = r
-            errors[c, j] = running
+            radii[c, j] = medial[c] + step
             step *= ratio
+        _fill_row(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2], radii,
+                  errors, c, 0, 0.0, cap)
     return radii, errors
+
+
+@njit(cache=True)
+def short_rows(errors, rows, every_row, budget):
+    """Rows (all when every_row, else those listed) whose capped table stops within budget.
+
+    A capped row is exact for budgets below its last evaluated error (the first past its
+    cap); at or above it the skipped columns are needed.
+    """
+    count = errors.shape[0] if every_row else rows.shape[0]
+    columns = errors.shape[1]
+    out = np.empty(count, dtype=np.int64)
+    found = 0
+    for i in range(count):
+        c = i if every_row else rows[i]
+        if errors[c, columns - 1] != np.inf:
+            continue
+        j = 0   # the last evaluated column (column 0 always is): bisect for it
+        past = columns - 1
+        while past - j > 1:
+            mid = (j + past) // 2
+            if errors[c, mid] != np.inf:
+                j = mid
+            else:
+                past = mid
+        if errors[c, j] <= budget:
+            out[found] = c
+            found += 1
+    return out[:found]
+
+
+@njit(cache=True)
+def extend_rows(q, g, directions, centers, radii, errors, rows, cap):
+    """Evaluate the skipped columns of the listed table rows up to error ``cap`` (in place).
+
+    The row then holds what :func:`error_table` with that cap would have computed.
+    """
+    columns = radii.shape[1]
+    for i in range(rows.shape[0]):
+        c = rows[i]
+        j = 0
+        while j < columns and errors[c, j] != np.inf:
+            j += 1
+        if j == columns:
+            continue
+        running = errors[c, j - 1] if j > 0 else 0.0
+        _fill_row(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2], radii,
+                  errors, c, j, running, cap)
 
 
 @njit(cache=True, inline='always')
@@ -224,9 +328,14 @@ def row_radius_for_budget(radii, errors, c, budget):
     columns = radii.shape[1]
     if errors[c, 0] > budget:
         return -1.0
-    j = 0
-    while j + 1 < columns and errors[c, j + 1] <= budget:
-        j += 1
+    j = 0   # the last column within budget (rows are non-decreasing): bisect for it
+    past = columns
+    while past - j > 1:
+        mid = (j + past) // 2
+        if errors[c, mid] <= budget:
+            j = mid
+        else:
+            past = mid
     if j + 1 == columns:
         return radii[c, j]
     e0 = errors[c, j]
@@ -259,6 +368,22 @@ def make_candidates(ctx: Context, centers: np.ndarray, medial: np.ndarray,
     r, e = error_table(ctx.q, ctx.g, ctx.coarse_dirs, centers, medial, 0.25 * ctx.spacing,
                        reach * ctx.extent, o.table_columns, cap * ctx.extent)
     return Candidates(centers, medial, r, e)
+
+
+def ensure_tables(ctx: Context, cand: Candidates, rows, budget: float) -> None:
+    """Extend in place the capped table rows (``rows``, or all) that stop within budget.
+
+    They are evaluated on to fresh_table_cap x the budget, so every budget up to it reads
+    the same radii as a full table would (tables start capped and grow as asked).
+    """
+    short = short_rows(cand.table_e, _NO_ROWS if rows is None else rows, rows is None,
+                       budget)
+    if short.shape[0]:
+        extend_rows(ctx.q, ctx.g, ctx.coarse_dirs, cand.centers, cand.table_r, cand.table_e,
+                    short, ctx.options.fresh_table_cap * budget)
+
+
+_NO_ROWS = np.zeros(0, dtype=np.int64)
 
 
 def join_candidates(a: Candidates, b: Candidates) -> Candidates:
