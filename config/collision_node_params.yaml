@@ -25,6 +25,8 @@ collision_node:
     frame_id: world
     # Wall-clock time between two /diagnostics messages [s]; 0.01 .. 3600 s
     diagnostics_period: 0.5
+    # Answer every scene_state in the order sent (subscription KEEP_LAST 2) instead of only the newest; for a pipelined physics node (lockstep_lag 1), whose next state may come before this node took the current one (read-only)
+    answer_every_state: false
     # Query-time and latency percentiles in /diagnostics cover this many recent queries; 10 .. 1e+06 (read-only)
     statistics_window: 1000
     # Largest |coordinate| of an incoming position (states, forces, pose commands); beyond it the message is dropped [m]; 0.001 .. 1e+12 m

@@ -15,8 +15,12 @@ Sections (``--sections``, all by default), each measured side by side in one run
   forces (``fresh_force_fraction``, counted by the physics node) and the lockstep cycle
   *loaded* by three dense_points subscribers in this process and 1 kHz pose commands (to the
   scene's first kinematic object, holding it at its start pose; scenes without one get the
-  commands on a topic nobody reads, which loads only this process). With ``--out DIR`` the
-  section writes ``DIR/loop.csv`` (columns :data:`CSV_COLUMNS`).
+  commands on a topic nobody reads, which loads only this process). All of these are
+  ``lockstep_lag`` 0, the loop the core runs; last, the same two processes *pipelined*
+  (``lockstep_lag`` 1: each step applies the answer to the state one step before, so the
+  collision node answers while the physics steps), a different loop, reported in its own
+  columns. With ``--out DIR`` the section writes ``DIR/loop.csv`` (columns
+  :data:`CSV_COLUMNS`).
 * ``dense``: the dense-mesh publication rate of a physics node process (free-running, as fast
   as it can) for meshes of 5k / 50k / 100k / 500k vertices, with a subscriber in this process
   (taking the serialized bytes, so its own deserialization does not compete for the CPU),
@@ -54,7 +58,8 @@ DESCRIPTION = ('Closed-loop cycle per scene (core / one process / two processes)
 
 SECTIONS = ('cycle', 'dense', 'leave-out')
 CSV_COLUMNS = ('scene', 'core_ms', 'one_process_ms', 'two_process_ms', 'latency_p50_ms',
-               'latency_p99_ms', 'fresh_force_fraction', 'loaded_two_process_ms')
+               'latency_p99_ms', 'fresh_force_fraction', 'loaded_two_process_ms',
+               'pipelined_two_process_ms')
 START_TIMEOUT_S = 600.0
 
 
@@ -309,10 +314,14 @@ def seconds_per_step(first: Dict[str, str], last: Dict[str, str], min_steps: int
 
 
 def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
-                      cache_dir: str, log_dir: Path, loaded: bool = False) -> Dict:
+                      cache_dir: str, log_dir: Path, loaded: bool = False,
+                      lockstep_lag: int = 0) -> Dict:
     """Lockstep with physics_node and collision_node as two processes over DDS.
 
     loaded: run :class:`_Load` (three dense subscribers, 1 kHz pose commands) meanwhile.
+    lockstep_lag: the physics node's parameter (1: pipelined, each step applies the answer
+    to the state one step before; the two processes overlap; the collision node then
+    answers every state).
     """
     common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 0.2,
               'statistics_window': max(10, steps)}
@@ -320,12 +329,15 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
     load = _Load(ros, scene_path) if loaded else None
     if load is not None:
         executor.add_node(load.node)  # one executor: it sleeps until a timer or a message
-    collision = _Process('dftc_ros.nodes.collision_node', common, log_dir)
+    # a pipelined physics node needs every state answered (see collision_states)
+    collision = _Process('dftc_ros.nodes.collision_node', {
+        **common, 'answer_every_state': lockstep_lag > 0}, log_dir)
     physics = None
     try:
         collision.wait_ready(START_TIMEOUT_S)
         physics = _Process('dftc_ros.nodes.physics_node', {
-            **common, 'mode': 'lockstep', 'real_time_factor': 0.0}, log_dir)
+            **common, 'mode': 'lockstep', 'real_time_factor': 0.0,
+            'lockstep_lag': lockstep_lag}, log_dir)
         physics.wait_ready(START_TIMEOUT_S)
 
         def step_now() -> int:
@@ -354,6 +366,8 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
             'query_ms': 1e3 * float(collision_values.get('query_p50_s', 'nan')),
             'answer_p99_ms': 1e3 * float(collision_values.get('state_to_answer_p99_s', 'nan')),
             'timeouts': int(values.get('lockstep_timeouts', 0)),
+            'fresh_fraction': float(values.get('fresh_force_fraction', 'nan')),
+            'superseded': int(collision_values.get('states_superseded', 0)),
             'deadline_s': float(collision_values.get('deadline_s', 'nan')),
             'budget_mode': collision_values.get('budget_mode', '?'),
             'dense_received': load.received if load else 0,
@@ -425,10 +439,15 @@ def _default_scenes() -> List[str]:
 def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
     lines = ['## cycle: lockstep, physics step -> state -> collision answer -> forces applied',
              '',
+             'Every two-process figure but the last two columns is lockstep_lag 0 (each step '
+             'applies the answer to its own state, as the core does); "pipelined" is '
+             'lockstep_lag 1 (the answer to the state one step before: the processes overlap, '
+             'forces are one step old).', '',
              '| scene | budget | core ms | 1 process ms | 1p / core | 2 processes ms | '
              '2p / core | state->forces p50 ms | p99 ms | target p99 | | fresh forces '
-             '(free-running) | loaded 2p ms | loaded / 2p |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             '(free-running) | loaded 2p ms | loaded / 2p | pipelined 2p ms | '
+             'pipelined / core |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     rows = []
     for name in args.scenes or _default_scenes():
         path = find_scene(name)
@@ -438,6 +457,8 @@ def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
         fresh = free_running_freshness(ros, path, args.free_seconds, args.cache_dir, folder)
         loaded = two_process_cycle(ros, path, args.steps, args.warmup, args.cache_dir, folder,
                                    loaded=True)
+        pipelined = two_process_cycle(ros, path, args.steps, args.warmup, args.cache_dir,
+                                      folder, lockstep_lag=1)
         if two['budget_mode'] == 'wall':
             target = two['deadline_s'] * 1e3 + 0.5
             budget = f'deadline {two["deadline_s"] * 1e3:g} ms'
@@ -451,17 +472,22 @@ def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
             f'{one["cycle_ms"] / core["cycle_ms"]:.2f} | {two["cycle_ms"]:.3f} | '
             f'{two["cycle_ms"] / core["cycle_ms"]:.2f} | {two["latency_p50_ms"]:.3f} | '
             f'{two["latency_p99_ms"]:.3f} | {target_text} | {verdict} | {fresh:.3f} | '
-            f'{loaded["cycle_ms"]:.3f} | {loaded["cycle_ms"] / two["cycle_ms"]:.2f} |')
-        for run, label in ((two, 'unloaded'), (loaded, 'loaded')):
+            f'{loaded["cycle_ms"]:.3f} | {loaded["cycle_ms"] / two["cycle_ms"]:.2f} | '
+            f'{pipelined["cycle_ms"]:.3f} | {pipelined["cycle_ms"] / core["cycle_ms"]:.2f} |')
+        for run, label in ((two, 'unloaded'), (loaded, 'loaded'), (pipelined, 'pipelined')):
             if run['timeouts']:
                 lines.append(f'({scene_name}, {label}: {run["timeouts"]} lockstep timeouts)')
+        lines.append(f'({scene_name}, pipelined: fresh-force fraction '
+                     f'{pipelined["fresh_fraction"]:.3f}, {pipelined["superseded"]} states '
+                     'superseded)')
         lines.append(f'({scene_name}, loaded: {loaded["dense_received"]} dense clouds '
                      f'received, {loaded["commands_sent"]} pose commands sent)')
         rows.append({'scene': scene_name, 'core_ms': core['cycle_ms'],
                      'one_process_ms': one['cycle_ms'], 'two_process_ms': two['cycle_ms'],
                      'latency_p50_ms': two['latency_p50_ms'],
                      'latency_p99_ms': two['latency_p99_ms'], 'fresh_force_fraction': fresh,
-                     'loaded_two_process_ms': loaded['cycle_ms']})
+                     'loaded_two_process_ms': loaded['cycle_ms'],
+                     'pipelined_two_process_ms': pipelined['cycle_ms']})
     lines += ['', 'Targets (quiet 2-core machine): 1p / core <= 1.15, 2p / core <= 1.5, p99 <= '
               'deadline + 0.5 ms, fresh forces >= 0.95, loaded / 2p <= 1.1.']
     if args.out:

@@ -3,7 +3,8 @@
 It subscribes to ``scene_state`` (raw CDR bytes: the coarse state of every object that is in
 a collision pair, one message per physics step; :mod:`dftc_ros.nodes.scene_messages`) and
 answers only the newest state: one that arrives while it is busy supersedes the one waiting
-(``states_superseded``; ``steps_unanswered`` counts the physics steps never answered). Each
+(``states_superseded``; ``steps_unanswered`` counts the physics steps never answered), or
+with ``answer_every_state`` each in order (:mod:`~dftc_ros.nodes.collision_states`). Each
 answer is one query of :class:`dftc_ros.core.world.CollisionWorld`: sphere update, broad
 phase, the time-critical breadth-first traversal under ``deadline`` (or a deterministic test
 count, ``budget_mode: tests``) and the penalty response. The forces go back as one
@@ -32,18 +33,18 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.fast_spin import OVERRUN_S, spin_with_fast_phases, SubscriptionWait
+from dftc_ros.nodes.collision_states import ANSWER_EVERY_STATE, StateIntake
+from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.force_bound import bounded_contact
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
 from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
-from dftc_ros.nodes.node_support import take_pending, Timings
+from dftc_ros.nodes.node_support import Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
 from dftc_ros.nodes.parameters import DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
 from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesWriter, SceneRows
-from dftc_ros.nodes.scene_messages import SceneStateReader
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
@@ -101,6 +102,7 @@ QUERY_PARAMETERS = (
         'Frame of the published forces and markers; incoming states must be in it',
         constraints='letters, digits, _ . / -; not empty'),
     DIAGNOSTICS_PERIOD,
+    ANSWER_EVERY_STATE,
     ParameterSpec(
         'statistics_window', 1000,
         'Query-time and latency percentiles in /diagnostics cover this many recent queries',
@@ -153,7 +155,7 @@ class _TreeObject:
                        'forces_published': 0, 'clamped_vertices': 0}
 
 
-class CollisionNode(Node):
+class CollisionNode(StateIntake, Node):
     """The collision half of the loop as a ROS 2 node (see the module docstring).
 
     Keyword arguments go to :class:`rclpy.node.Node`. Construction loads the scene, prepares
@@ -241,14 +243,9 @@ class CollisionNode(Node):
                                                ask_while_absent=not self._direct)
         self._extras = ListenerCache([p for o in self.objects
                                       for p in (o.force_pub, o.wrench_pub, o.marker_pub)])
-        self.state_sub = None
+        self.state_sub = self._state_wait = None
         if self.objects and not self._direct:  # subscribe last: from here on it answers
-            self.state_sub = self.create_subscription(
-                PointCloud2, topics.SCENE_STATE,
-                lambda data: self._guarded(self._on_state, data), qos.state_qos(), raw=True)
-            self._state_reader = SceneStateReader(self.rows, self.state_sub.topic_name)
-        self._state_wait = (SubscriptionWait(self.state_sub, self.context)
-                            if self.state_sub is not None else None)
+            self._subscribe_states()
         # one physics node feeds scene_state; our outputs have no other source unless the
         # pairs are sharded over several collision nodes (then each shard publishes them)
         self.publisher_watch = PublisherWatch(
@@ -314,75 +311,6 @@ class CollisionNode(Node):
 
     def _guarded(self, callback, *args) -> None:
         call_guarded(self, self.guard, callback, *args)
-
-    def _on_state(self, data: bytes) -> None:
-        received = time.monotonic()
-        # Answer only the newest state: one that arrived meanwhile supersedes this one.
-        while True:
-            pending = take_pending(self.state_sub)
-            if pending is None:
-                break
-            self.counters['states_superseded'] += 1
-            data = pending
-        state = self._parse_state(data)
-        if state is None:
-            return
-        stamp, positions, velocities = state
-        if stamp == self._last_stamp_ns:
-            return  # answered already (a repeated sample)
-        self._answer(stamp, received, positions, velocities)
-
-    def fast_phase(self, until: float) -> bool:
-        """Answer each state as it arrives, until the monotonic time ``until``.
-
-        Waits on the states' own wait set, no executor round (see
-        :mod:`dftc_ros.nodes.fast_spin`), and returns True after the first answer published
-        past ``until`` (or once no state came for ``OVERRUN_S`` more); returns False at once
-        without a state subscription.
-        """
-        if self._state_wait is None:
-            return False
-        while self.context.ok():
-            remaining = until - time.monotonic()
-            if remaining <= 0.0 or not self._state_wait.wait(remaining + OVERRUN_S):
-                return True
-            data = take_pending(self.state_sub)
-            if data is not None:
-                self._guarded(self._on_state, data)
-        return True
-
-    def _parse_state(self, data: bytes):
-        """Check one scene_state; return (stamp, positions, velocities) or None if dropped."""
-        topic = self.state_sub.topic_name
-        try:
-            stamp, frame, all_positions, all_velocities = self._state_reader.parse_blocks(data)
-            limits.check_frame(frame, self.params['frame_id'], self.params, topic, 'state')
-            limits.check_scene_state(all_positions, all_velocities, self.rows, self.params,
-                                     topic)
-        except conv.MessageError as error:
-            self.guard.drop(topic, str(error))
-            return None
-        positions = list(self._rest)
-        velocities = list(self._zero)
-        for o, p, v in zip(self.objects, self.rows.split(all_positions),
-                           self.rows.split(all_velocities)):
-            positions[o.index] = p
-            velocities[o.index] = v
-            o.counts['states_received'] += 1
-        return stamp, positions, velocities
-
-    def answer_state(self, stamp: int, positions, velocities) -> Optional[List[np.ndarray]]:
-        """Answer a state handed over directly (one process, no serialization).
-
-        stamp: sim time of the state (int, ns). positions / velocities: per scene object
-        (M, 3) float64 arrays. Returns the per-object forces (N), or None if no answer could
-        be published. Every external topic is published as for a state received on
-        ``scene_state``.
-        """
-        received = time.monotonic()
-        for o in self.objects:
-            o.counts['states_received'] += 1
-        return self._answer(stamp, received, positions, velocities)
 
     def _answer(self, stamp: int, received: float, positions,
                 velocities) -> Optional[List[np.ndarray]]:

@@ -23,16 +23,17 @@ class ForceIntake:
     """Answers in, forces out for the next step (a mixin of the physics node)."""
 
     def _on_forces(self, data: bytes) -> None:
-        # A newer answer may already wait behind this one: keep only the newest.
-        while True:
-            pending = take_pending(self.forces_sub)
-            if pending is None:
-                break
-            self._store_forces(data)
-            data = pending
-        if self._store_forces(data) is not None and self._waits_for_answers() and (
-                self._answered(self._stamp_ns)):
-            self._advance()
+        # Answers are held in the order they came (the newest wins); a lockstep step starts
+        # as soon as the one it needs is held, before a newer one (pipelined: the answer to
+        # the next state) is taken, so each step applies the answer it waited for. After a
+        # step the rest waits for the next wake-up (it is ready at once).
+        while data is not None:
+            if self._store_forces(data) is not None and self._waits_for_answers() and (
+                    self._has_answer_for_step()):
+                self._take_inputs(forces=False)
+                self._advance()
+                return
+            data = take_pending(self.forces_sub)
 
     def _store_forces(self, data: bytes) -> Optional[int]:
         """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
@@ -102,13 +103,17 @@ class ForceIntake:
             self._watchdog.reset()
 
     def _answered(self, stamp_ns: int) -> bool:
-        """Whether every collision shard has answered the state at ``stamp_ns``."""
+        """Whether every live collision shard has answered the state at ``stamp_ns`` or later.
+
+        (Answers to states after the current one are refused, so for the current state this
+        is "answered exactly it".)
+        """
         if not self._awaited:
             return True
         lost = self._lost_shards
         held = [stamp for shard, (stamp, _) in self._shard_answers.items() if shard not in lost]
         return len(held) == self._shard_count - len(lost) > 0 and all(
-            stamp == stamp_ns for stamp in held)
+            stamp >= stamp_ns for stamp in held)
 
     def _forces_for_step(self) -> List[Optional[np.ndarray]]:
         """Sum the fresh answers of every shard (each at most stale_force_steps old)."""
@@ -184,7 +189,8 @@ class ForceIntake:
         """
         live = [k for k in range(self._shard_count) if k not in self._lost_shards]
         if self.params['mode'] == 'lockstep':
-            silent = [k for k in live if self._shard_answers.get(k, (None,))[0] != self._stamp_ns]
+            required = self._stamp_ns - self.params['lockstep_lag'] * self._dt_ns
+            silent = [k for k in live if self._shard_answers.get(k, (-1,))[0] < required]
         else:
             timeout = 0.999 * self.params['lockstep_timeout']
             silent = [k for k in live

@@ -19,7 +19,11 @@ Modes (parameter ``mode``):
 * ``lockstep``: after publishing state k the node waits for the collision answer of state k,
   then steps: one wake-up per answer, no polling. Before the first step it waits until a
   collision node is connected. With the collision node's ``tests`` budget the run is
-  deterministic.
+  deterministic. ``lockstep_lag: 1`` pipelines it: step k -> k+1 waits for (and applies) the
+  answer to state k-1, so the collision node answers state k while the physics computes
+  step k+1 (two processes on two cores overlap); the first step has no forces. It is
+  deterministic as long as the collision node answers every state (``states_superseded``
+  stays 0; a superseded state is answered by the next one, which the step then applies).
 
 In both modes a collision node that stays silent for ``lockstep_timeout`` (wall clock) counts
 as lost: logged once, counted (``collision_lost``), the physics goes on without contact forces
@@ -66,8 +70,9 @@ from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
 from dftc_ros.nodes.parameters import declare_parameters
 from dftc_ros.nodes.physics_forces import ForceIntake
-from dftc_ros.nodes.physics_parameters import BURST_S, PHYSICS_PARAMETERS
+from dftc_ros.nodes.physics_parameters import BURST_S, check_lockstep_lag
 from dftc_ros.nodes.physics_parameters import parameters_file  # noqa: F401 (re-exported)
+from dftc_ros.nodes.physics_parameters import PHYSICS_PARAMETERS
 from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
 from dftc_ros.nodes.pose_codec import decode_pose_stamped
 from dftc_ros.nodes.scene_messages import SceneRows
@@ -96,8 +101,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         started = time.perf_counter()
         self.guard = InputGuard(self.get_logger())
         self.params = declare_parameters(self, PHYSICS_PARAMETERS,
-                                         (check_frame_id, limits.check_frame_id_length),
-                                         self._on_parameters)
+                                         (check_frame_id, limits.check_frame_id_length,
+                                          check_lockstep_lag), self._on_parameters)
         self.scene = load_node_scene(self.params['scene'])
         self.plan = plan_scene(self.scene)
         log = self.get_logger()
@@ -220,6 +225,17 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         if changed.get('mode') == 'lockstep' and self._state_out:
             self._awaiting_since = time.monotonic()  # the current state awaits its answer
             self._arm_watchdog()
+
+    def _has_answer_for_step(self) -> bool:
+        """Whether the answers the next lockstep step needs are held.
+
+        Lockstep over topics waits for the state ``lockstep_lag`` steps before the current
+        one (a newer answer does too); the first steps of a pipelined run have none to wait
+        for. Direct calls (simulation) answer the current state.
+        """
+        lag = self.params['lockstep_lag'] if self._local is None else 0
+        required = self._stamp_ns - lag * self._dt_ns
+        return required < 0 or self._answered(required)
 
     def _waits_for_answers(self) -> bool:
         """Whether steps start from collision answers (lockstep over topics, nothing lost)."""
@@ -369,7 +385,7 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             if not self._state_out:
                 self._advance()  # not connected yet: check again
                 return
-            if self._answered(self._stamp_ns) or now - self._awaiting_since < 0.999 * timeout:
+            if self._has_answer_for_step() or now - self._awaiting_since < 0.999 * timeout:
                 return
             self.counters['lockstep_timeouts'] += 1
             if self._lose_silent_shards(now):
@@ -430,12 +446,16 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         while self._waits_for_answers() and self._state_out and self.context.ok() and (
                 self.step_limit is None or self.world.step_index < self.step_limit):
             waited = True
+            if self._has_answer_for_step():  # pipelined: what it needs may be held already
+                self._take_inputs(forces=False)
+                if not self._guarded(self._advance):
+                    return True
+                continue
             remaining = until - time.monotonic()
             if remaining <= 0.0 or not self._answer_wait.wait(remaining + OVERRUN_S):
                 return True
             data = take_pending(self.forces_sub)
             if data is not None:
-                self._take_inputs(forces=False)
                 self._guarded(self._on_forces, data)
         return waited
 
@@ -481,8 +501,7 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                     self._arm_watchdog()
                     return False
                 self._publish_state()  # state k goes out once its answerer is there
-                return False
-            if not self._answered(self._stamp_ns):
+            if not self._has_answer_for_step():  # (pipelined: the first step needs none)
                 return False
         rate = self.params['real_time_factor']
         if rate > 0.0:

@@ -5,6 +5,8 @@
 the documented YAML. The input bounds (``max_*``) join from :mod:`dftc_ros.nodes.input_limits`.
 """
 
+from typing import Optional
+
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes.parameters import CACHE_DIR, DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
 
@@ -38,6 +40,15 @@ PHYSICS_PARAMETERS = (
         'steps before the one being stepped (lockstep answers are 0 steps old); older ones '
         'are counted and logged', minimum=0, maximum=1000000),
     ParameterSpec(
+        'lockstep_lag', 0,
+        'Lockstep over topics: step k -> k+1 waits for the answer to state k - lockstep_lag '
+        'and applies it. 0: the answer to the current state (the core loop; deterministic '
+        "with the collision node's tests budget). 1: pipelined, the collision node answers "
+        'state k while the physics computes step k+1 (two processes overlap on two cores); '
+        'forces are one step old, deterministic as long as the collision node answers every '
+        'state (its states_superseded stays 0). Ignored inside simulation (direct calls)',
+        minimum=0, maximum=1, constraints='at most stale_force_steps'),
+    ParameterSpec(
         'publish_dense', 'auto',
         'auto: steer and publish <object>/dense_points only while it has subscribers; '
         'always; never', choices=DENSE_POLICIES),
@@ -64,6 +75,15 @@ PHYSICS_PARAMETERS = (
         'Latency and step-time percentiles in /diagnostics cover this many recent cycles',
         minimum=10, maximum=1000000, read_only=True),
 ) + limits.PHYSICS_LIMITS
+
+
+def check_lockstep_lag(values) -> Optional[str]:
+    """Cross-field validator: the answer lockstep waits for must be fresh enough to apply."""
+    lag, stale = values.get('lockstep_lag', 0), values.get('stale_force_steps', 0)
+    if lag > stale:
+        return (f"parameter 'lockstep_lag': {lag} is above stale_force_steps {stale}: the "
+                'answers it waits for would be too old to be applied')
+    return None
 
 
 def parameters_file() -> str:

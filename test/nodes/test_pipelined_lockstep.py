@@ -1,0 +1,88 @@
+"""Pipelined lockstep (``lockstep_lag: 1``) between the real executables over DDS.
+
+Each step applies the answer to the state one step before it, so the collision node answers
+state k while the physics computes step k+1. With the tests budget and a collision node that
+answers every state in order (``answer_every_state``) the run is deterministic, one step
+behind lockstep's.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dftc_ros.nodes import conversions as conv  # noqa: E402, I100
+from dftc_ros.nodes import qos  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from node_scenes import diagnostics_values, Recorder, two_blobs_scene  # noqa: E402
+from node_scenes import write_scene  # noqa: E402
+from sensor_msgs.msg import PointCloud2  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.integration]
+
+START_TIMEOUT_S = 180.0
+END_NS = 900_000_000  # 0.9 s of simulated time, 1.8 s of wall time at real_time_factor 0.5
+COMPARED_FROM_NS = 500_000_000  # the listener has long matched the physics node by then
+
+
+def _latest(diagnostics, name):
+    for message in reversed(diagnostics.messages):
+        values = diagnostics_values(message, name)
+        if values is not None:
+            return values
+    return {}
+
+
+def _run(ros, ros_process, scene, node_cache, lag, label):
+    """Run both nodes to END_NS; return (coarse states of `left` by stamp, physics, collision)."""
+    common = {'scene': str(scene), 'cache_dir': node_cache, 'diagnostics_period': 0.1}
+    listener = ros.node(f'pipelined_listener_{label}')
+    states, diagnostics = Recorder(), Recorder()
+    listener.create_subscription(PointCloud2, 'left/coarse_state', states, qos.state_qos())
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
+                                 qos.diagnostics_qos())
+    collision = ros_process.start('collision_node', name=f'collision_{label}', parameters={
+        **common, 'answer_every_state': lag > 0})
+    assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
+    # paced at half real time, so the listener matches long before the compared stamps
+    physics = ros_process.start('physics_node', name=f'physics_{label}', parameters={
+        **common, 'mode': 'lockstep', 'real_time_factor': 0.5, 'lockstep_lag': lag})
+    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
+
+    def stamp_reached():
+        return states.last is not None and conv.time_to_nanoseconds(
+            states.last.header.stamp) >= END_NS
+
+    assert ros.spin_until(stamp_reached, 60.0), physics.log()
+    ros.spin_for(0.3)  # one more diagnostics period of both nodes
+    by_stamp = {conv.time_to_nanoseconds(m.header.stamp): conv.cloud_to_state(m)[0]
+                for m in states.messages}
+    values = (_latest(diagnostics, 'dftc physics'), _latest(diagnostics, 'dftc collision'))
+    assert physics.stop() == 130 and collision.stop() == 130
+    assert ros.spin_until(lambda: listener.count_publishers('/scene_state') == 0, 30.0)
+    return by_stamp, values
+
+
+def test_pipelined_lockstep_applies_the_previous_answer_and_is_deterministic(
+        ros, ros_process, tmp_path, node_cache):
+    scene = write_scene(tmp_path, two_blobs_scene(gap=0.0, speed=0.05))  # touching
+    runs = [_run(ros, ros_process, scene, node_cache, lag, label)
+            for lag, label in ((1, 'a'), (1, 'b'), (0, 'lockstep'))]
+    for (_, (physics, collision)), lag in zip(runs, (1, 1, 0)):
+        assert physics['mode'] == 'lockstep' and int(physics['steps']) > 400
+        assert int(physics['lockstep_timeouts']) == 0 and physics['collision_lost_now'] == 'false'
+        # every step applies fresh forces, answering the state `lag` steps before (one more
+        # once it stepped, until the next answer comes); a pipelined run's first step has
+        # none to wait for
+        assert lag <= int(physics['forces_age_steps']) <= lag + 1
+        assert int(physics['steps_with_forces']) == int(physics['steps']) - lag
+        assert int(collision['states_superseded']) == 0
+        assert int(collision['steps_unanswered']) == 0
+    (first, _), (second, _), (lockstep, _) = runs
+    compared = sorted(s for s in set(first) & set(second) & set(lockstep)
+                      if COMPARED_FROM_NS <= s <= END_NS)
+    assert len(compared) > 100, (len(first), len(second), len(lockstep))
+    for stamp in compared:
+        np.testing.assert_array_equal(first[stamp], second[stamp], err_msg=f'at {stamp} ns')
+    # the lag changes the trajectory (the blobs press on each other: forces matter)
+    assert any(not np.array_equal(first[s], lockstep[s]) for s in compared)
