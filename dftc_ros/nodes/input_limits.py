@@ -126,9 +126,17 @@ def check_state(positions: np.ndarray, velocities: np.ndarray, params: Mapping,
         raise MessageError(topic, 'velocities', reason)
 
 
+#: A vertex force no component of which exceeds bound / sqrt(3) has a norm within the bound.
+_INV_SQRT3 = 1.0 / np.sqrt(3.0)
+
+
 def check_forces(forces: np.ndarray, params: Mapping, topic: str) -> None:
     """Refuse a force cloud with a per-vertex force above ``max_force_per_vertex``."""
-    reason = force_problem(forces, params['max_force_per_vertex'])
+    bound = params['max_force_per_vertex']
+    forces = np.asarray(forces)
+    if forces.size and np.abs(forces).max() <= bound * _INV_SQRT3:
+        return  # every norm is within the bound (NaN compares False: the exact look)
+    reason = force_problem(forces, bound)
     if reason:
         raise MessageError(topic, 'forces', reason)
 

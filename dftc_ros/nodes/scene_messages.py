@@ -110,8 +110,9 @@ class SceneStateReader:
         """
         stamp, frame, floats, column = self._reader.parse(data)
         self.rows.check_objects(column, self.topic)
-        return (stamp, frame, np.ascontiguousarray(floats[:, 0:3]),
-                np.ascontiguousarray(floats[:, 3:6]))
+        # one copy into (2, N, 3): positions and velocities are its C-contiguous halves
+        halves = floats.reshape(-1, 2, 3).transpose(1, 0, 2).copy()
+        return stamp, frame, halves[0], halves[1]
 
     def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray], List[np.ndarray]]:
         """Return ``(stamp_ns, frame_id, positions, velocities)``, one (M, 3) array per object.

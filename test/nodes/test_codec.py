@@ -216,3 +216,19 @@ def test_a_forces_reader_checks_the_shard_columns_of_every_answer():
     data[start + 40 * 5 + 24:start + 40 * 5 + 28] = (0).to_bytes(4, 'little')  # object 3 -> 0
     with pytest.raises(conv.MessageError, match="differ from this node's scene"):
         reader.parse_block(bytes(data))
+
+
+def test_finite_values_whose_sum_overflows_are_sent_and_read_non_finite_ones_refused():
+    # the writer and the reader look at every value only when the one-reduction sum is not
+    # finite: huge finite values (their sum overflows) must still go through
+    rows = SceneRows([0], [3])
+    huge = np.full((3, 3), 1.5e308)
+    data = SceneStateWriter(rows, 'world').serialize(5, [huge], [-huge])
+    _, _, positions, velocities = SceneStateReader(rows).parse_blocks(data)
+    np.testing.assert_array_equal(positions, huge)
+    np.testing.assert_array_equal(velocities, -huge)
+    assert positions.flags.c_contiguous and velocities.flags.c_contiguous
+    with pytest.raises(conv.MessageError, match=r'points\[2\]\.vy.*not finite'):
+        bad = -huge.copy()
+        bad[2, 1] = np.nan
+        SceneStateWriter(rows, 'world').serialize(5, [huge], [bad])

@@ -234,6 +234,18 @@ def test_scene_checks_take_every_row_at_once_and_name_the_vertex_within_its_obje
     positions[0, 0] = np.nan
     with pytest.raises(conv.MessageError, match=r'positions\[0, 0\]'):
         limits.check_scene_state(positions, np.zeros((7, 3)), rows, params, '/scene_state')
+    # the largest component decides at a glance only below bound / sqrt(3); above it the
+    # norm does: (0.57, 0.57, 0.57) x 5 N has a norm of 4.94 N, (0.6, 0.6, 0.6) x 5 N of 5.2 N
+    forces = np.zeros((7, 3))
+    forces[1] = [4.99, 0.0, 0.0]
+    forces[2] = [0.57 * 5.0] * 3
+    limits.check_scene_forces(forces, rows, params, '/scene_forces')
+    forces[6] = [0.6 * 5.0] * 3  # second object, its vertex 3
+    with pytest.raises(conv.MessageError, match='force on vertex 3 is 5.196'):
+        limits.check_scene_forces(forces, rows, params, '/scene_forces')
+    forces[6] = [0.0, np.nan, 0.0]
+    with pytest.raises(conv.MessageError, match='force on vertex 3'):
+        limits.check_scene_forces(forces, rows, params, '/scene_forces')
 
 
 def test_pose_commands_are_taken_as_bytes_broken_ones_dropped_good_ones_move_the_tool(
