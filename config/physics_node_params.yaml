@@ -13,7 +13,7 @@ physics_node:
     lockstep_timeout: 1.0
     # Contact forces are applied only when they answer a state at most this many physics steps before the one being stepped (lockstep answers are 0 steps old); older ones are counted and logged; 0 .. 1e+06
     stale_force_steps: 4
-    # Lockstep over topics: step k -> k+1 waits for the answer to state k - lockstep_lag and applies it. 0: the answer to the current state (the core loop; deterministic with the collision node's tests budget). 1: pipelined, the collision node answers state k while the physics computes step k+1 (two processes overlap on two cores); forces are one step old, deterministic as long as the collision node answers every state (its states_superseded stays 0). Ignored inside simulation (direct calls); 0 .. 1
+    # Lockstep over topics: step k -> k+1 waits for the answer to state k - lockstep_lag and applies it. 0: the answer to the current state (the core loop; deterministic with the collision node's tests budget). 1: pipelined, the collision node answers state k while the physics computes step k+1 (two processes overlap on two cores); forces are one step old, deterministic as long as the collision node answers every state (answer_every_state; its steps_unanswered stays 0). Ignored inside simulation (direct calls); 0 .. 1
     lockstep_lag: 0
     # auto: steer and publish <object>/dense_points only while it has subscribers; always; never; one of 'auto', 'always', 'never'
     publish_dense: auto

@@ -367,7 +367,7 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
             'answer_p99_ms': 1e3 * float(collision_values.get('state_to_answer_p99_s', 'nan')),
             'timeouts': int(values.get('lockstep_timeouts', 0)),
             'fresh_fraction': float(values.get('fresh_force_fraction', 'nan')),
-            'superseded': int(collision_values.get('states_superseded', 0)),
+            'unanswered': int(collision_values.get('steps_unanswered', 0)),
             'deadline_s': float(collision_values.get('deadline_s', 'nan')),
             'budget_mode': collision_values.get('budget_mode', '?'),
             'dense_received': load.received if load else 0,
@@ -478,8 +478,8 @@ def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
             if run['timeouts']:
                 lines.append(f'({scene_name}, {label}: {run["timeouts"]} lockstep timeouts)')
         lines.append(f'({scene_name}, pipelined: fresh-force fraction '
-                     f'{pipelined["fresh_fraction"]:.3f}, {pipelined["superseded"]} states '
-                     'superseded)')
+                     f'{pipelined["fresh_fraction"]:.3f}, {pipelined["unanswered"]} states '
+                     'left unanswered)')
         lines.append(f'({scene_name}, loaded: {loaded["dense_received"]} dense clouds '
                      f'received, {loaded["commands_sent"]} pose commands sent)')
         rows.append({'scene': scene_name, 'core_ms': core['cycle_ms'],

@@ -22,8 +22,9 @@ Modes (parameter ``mode``):
   deterministic. ``lockstep_lag: 1`` pipelines it: step k -> k+1 waits for (and applies) the
   answer to state k-1, so the collision node answers state k while the physics computes
   step k+1 (two processes on two cores overlap); the first step has no forces. It is
-  deterministic as long as the collision node answers every state (``states_superseded``
-  stays 0; a superseded state is answered by the next one, which the step then applies).
+  deterministic as long as the collision node answers every state (its
+  ``answer_every_state``; ``steps_unanswered`` stays 0: a state left unanswered is
+  answered by the next one, which the step then applies).
 
 In both modes a collision node that stays silent for ``lockstep_timeout`` (wall clock) counts
 as lost: logged once, counted (``collision_lost``), the physics goes on without contact forces

@@ -46,7 +46,8 @@ PHYSICS_PARAMETERS = (
         "with the collision node's tests budget). 1: pipelined, the collision node answers "
         'state k while the physics computes step k+1 (two processes overlap on two cores); '
         'forces are one step old, deterministic as long as the collision node answers every '
-        'state (its states_superseded stays 0). Ignored inside simulation (direct calls)',
+        'state (answer_every_state; its steps_unanswered stays 0). Ignored inside simulation '
+        '(direct calls)',
         minimum=0, maximum=1, constraints='at most stale_force_steps'),
     ParameterSpec(
         'publish_dense', 'auto',
