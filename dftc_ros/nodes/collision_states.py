@@ -8,7 +8,9 @@ fresh. With ``answer_every_state`` (read-only) its subscription keeps two states
 answers each in the order sent, one per wake-up: a pipelined physics node
 (``lockstep_lag: 1``) publishes state k+1 while this node may not yet have taken state k
 (during an executor round), and waits for the answer to k. Inside ``simulation`` the physics
-node hands states over directly (:meth:`StateIntake.answer_state`).
+node hands states over directly (:meth:`StateIntake.answer_state`). A state that comes
+before the sender's ``scene_forces`` subscription matched this node's publisher waits for
+the match (at most :data:`FORCES_MATCH_WAIT_S`), so its answer is not lost.
 """
 
 import time
@@ -24,6 +26,13 @@ from dftc_ros.nodes.parameters import ParameterSpec
 from dftc_ros.nodes.scene_messages import SceneStateReader
 import numpy as np
 from sensor_msgs.msg import PointCloud2
+
+#: Longest wait (s) for the physics node's scene_forces subscription to match this node's
+#: publisher once a state came and it has not matched yet (discovery matches the two sides
+#: of a topic at different moments: an answer published before would be lost, and a
+#: lockstep physics node would wait for it until lockstep_timeout, a pipelined one would
+#: take the next answer in its place). Spent once until a subscriber is seen.
+FORCES_MATCH_WAIT_S = 0.5
 
 #: States the subscription keeps with ``answer_every_state`` (the one being answered may be
 #: followed by one more from a pipelined physics node).
@@ -49,6 +58,8 @@ class StateIntake:
             profile, raw=True)
         self._state_reader = SceneStateReader(self.rows, self.state_sub.topic_name)
         self._state_wait = SubscriptionWait(self.state_sub, self.context)
+        #: the bounded wait for a scene_forces subscriber ran out (see FORCES_MATCH_WAIT_S)
+        self._match_wait_spent = False
 
     def _on_state(self, data: bytes) -> None:
         received = time.monotonic()
@@ -66,7 +77,20 @@ class StateIntake:
         stamp, positions, velocities = state
         if stamp == self._last_stamp_ns:
             return  # answered already (a repeated sample)
+        self._await_forces_match()
         self._answer(stamp, received, positions, velocities)
+
+    def _await_forces_match(self) -> None:
+        """Wait (bounded) until scene_forces has a subscriber: a state says one is coming."""
+        if self._forces_listeners.wanted()[0]:
+            self._match_wait_spent = False
+            return
+        if self._match_wait_spent:
+            return
+        end = time.monotonic() + FORCES_MATCH_WAIT_S
+        while self.forces_pub.get_subscription_count() == 0 and time.monotonic() < end:
+            time.sleep(0.001)
+        self._match_wait_spent = self.forces_pub.get_subscription_count() == 0
 
     def fast_phase(self, until: float) -> bool:
         """Answer each state as it arrives, until the monotonic time ``until``.

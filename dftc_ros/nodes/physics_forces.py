@@ -16,6 +16,7 @@ from typing import List, Optional
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes.node_support import take_pending
+from dftc_ros.nodes.scene_messages import MAX_SHARDS
 import numpy as np
 
 
@@ -35,8 +36,11 @@ class ForceIntake:
                 return
             data = take_pending(self.forces_sub)
 
-    def _store_forces(self, data: bytes) -> Optional[int]:
-        """Check and keep one answer; return its stamp (ns), or None when it was dropped."""
+    def _store_forces(self, data: bytes, arrived: Optional[float] = None) -> Optional[int]:
+        """Check and keep one answer; return its stamp (ns), or None when dropped or parked.
+
+        arrived: when it came (monotonic s; None: now), for the latency and liveness.
+        """
         topic = self.forces_sub.topic_name
         try:
             stamp, frame, block, shard, shards = self._forces_reader.parse_block(data)
@@ -61,19 +65,45 @@ class ForceIntake:
                             f'current layout of {self._shard_count} shard(s): a late answer of '
                             'another layout')
             return None
+        arrived = time.monotonic() if arrived is None else arrived
+        if self._comes_early(stamp):
+            self._parked.append((data, arrived))
+            del self._parked[:-4 * MAX_SHARDS]  # (a few at most: one step's answers)
+            return None
         by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
         for index, values in zip(self.rows.indices, self.rows.split(block)):
             by_index[index] = values
-        self._keep_answer(stamp, by_index, shard, shards)
+        self._keep_answer(stamp, by_index, shard, shards, arrived)
         return stamp
 
+    def _comes_early(self, stamp: int) -> bool:
+        """Pipelined lockstep: whether an answer must wait until the next step is taken.
+
+        An answer to a state after the one the next step needs, while that one is held (or
+        while no step needs one yet), would replace it: it is parked and held after the step
+        (:meth:`_take_parked`), so every step applies the answer it waited for, however early
+        the next one came (the pacing of a positive real_time_factor leaves time for it).
+        """
+        lag = self.params['lockstep_lag']
+        if lag == 0 or self._local is not None or not self._waits_for_answers():
+            return False
+        required = self._stamp_ns - lag * self._dt_ns
+        return stamp > required and (required < 0 or self._answered(required))
+
+    def _take_parked(self) -> None:
+        """After a step: hold the parked answers now due (in the order they came)."""
+        parked, self._parked = self._parked, []
+        for data, arrived in parked:
+            self._store_forces(data, arrived)
+
     def _keep_answer(self, stamp: int, forces: List[Optional[np.ndarray]], shard: int = 0,
-                     shards: int = 1) -> None:
+                     shards: int = 1, arrived: Optional[float] = None) -> None:
         """Hold the forces of ``shard`` answering the state at ``stamp`` (ns).
 
-        Notes the latency once every shard answered that state, and the liveness.
+        Notes the latency once every shard answered that state, and the liveness, at
+        ``arrived`` (monotonic s; None: now).
         """
-        now = time.monotonic()
+        now = time.monotonic() if arrived is None else arrived
         if shards != self._shard_count:
             self._change_layout(shards, now)
         was_answered = self._answered(stamp)

@@ -151,6 +151,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         #: oldest stamp among the held answers (None before any)
         self._force_stamp_ns: Optional[int] = None
+        #: pipelined lockstep: (bytes, arrival) of answers taken before their step
+        self._parked: List[Tuple[bytes, float]] = []
         self._lost = False
         self._lost_since = 0.0
         self._last_answer_wall = time.monotonic()
@@ -447,13 +449,15 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         while self._waits_for_answers() and self._state_out and self.context.ok() and (
                 self.step_limit is None or self.world.step_index < self.step_limit):
             waited = True
+            remaining = until - time.monotonic()
+            if remaining <= 0.0:
+                return True
             if self._has_answer_for_step():  # pipelined: what it needs may be held already
                 self._take_inputs(forces=False)
                 if not self._guarded(self._advance):
                     return True
                 continue
-            remaining = until - time.monotonic()
-            if remaining <= 0.0 or not self._answer_wait.wait(remaining + OVERRUN_S):
+            if not self._answer_wait.wait(remaining + OVERRUN_S):
                 return True
             data = take_pending(self.forces_sub)
             if data is not None:
@@ -535,6 +539,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._stamp_ns = self.world.step_index * self._dt_ns
         self._state_out = False
         self._publish_state()
+        if self._parked:
+            self._take_parked()  # pipelined: the answer the next step needs may be here
         if self._listener_timers:
             self._publish_due_listeners()
         self.step_wall.add(time.perf_counter() - started)

@@ -38,7 +38,9 @@ def _run(ros, ros_process, scene, node_cache, lag, label):
     common = {'scene': str(scene), 'cache_dir': node_cache, 'diagnostics_period': 0.1}
     listener = ros.node(f'pipelined_listener_{label}')
     states, diagnostics = Recorder(), Recorder()
-    listener.create_subscription(PointCloud2, 'left/coarse_state', states, qos.state_qos())
+    history = qos.state_qos()
+    history.depth = 2000  # every state, even when this process is slow to take them
+    listener.create_subscription(PointCloud2, 'left/coarse_state', states, history)
     listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
                                  qos.diagnostics_qos())
     collision = ros_process.start('collision_node', name=f'collision_{label}', parameters={
