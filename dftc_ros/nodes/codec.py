@@ -187,9 +187,7 @@ class CloudWriter:
 
         """
         used = self.floats[:, :len(self.layout.floats)]
-        # a finite sum means every value is finite (one reduction, no mask); a sum that is
-        # not (a NaN, an inf, or finite values that overflow it) gets the exact look
-        if not np.isfinite(used.sum()) and not np.isfinite(used).all():
+        if not np.isfinite(used).all():
             row, column = (int(i) for i in np.argwhere(~np.isfinite(used))[0])
             raise MessageError(self.topic, f'points[{row}].{self.layout.floats[column]}',
                                'value is not finite', float(used[row, column]),
@@ -341,7 +339,7 @@ class CloudReader:
         block = np.frombuffer(data, dtype=layout.float_dtype, count=width * layout.stride,
                               offset=end).reshape(width, layout.stride)
         floats = block[:, :len(layout.floats)].astype(np.float64)
-        if not np.isfinite(floats.sum()) and not np.isfinite(floats).all():  # (see serialize)
+        if not np.isfinite(floats).all():
             row, column = (int(i) for i in np.argwhere(~np.isfinite(floats))[0])
             raise self._error(f'data[{row}].{layout.floats[column]}', 'value is not finite',
                               float(floats[row, column]), 'a finite number')

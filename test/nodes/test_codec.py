@@ -218,9 +218,8 @@ def test_a_forces_reader_checks_the_shard_columns_of_every_answer():
         reader.parse_block(bytes(data))
 
 
-def test_finite_values_whose_sum_overflows_are_sent_and_read_non_finite_ones_refused():
-    # the writer and the reader look at every value only when the one-reduction sum is not
-    # finite: huge finite values (their sum overflows) must still go through
+def test_huge_finite_states_are_split_per_half_non_finite_ones_refused():
+    # positions and velocities come out of one copy as the C-contiguous halves of one array
     rows = SceneRows([0], [3])
     huge = np.full((3, 3), 1.5e308)
     data = SceneStateWriter(rows, 'world').serialize(5, [huge], [-huge])
