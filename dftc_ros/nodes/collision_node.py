@@ -218,7 +218,7 @@ class CollisionNode(StateIntake, Node):
                               [o.vertex_count for o in self.objects])
         self._dt_ns = max(1, seconds_to_nanoseconds(self.scene.time_step))
         self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0,
-                         'states_superseded': 0, 'steps_unanswered': 0,
+                         'states_superseded': 0, 'steps_unanswered': 0, 'answers_unsent': 0,
                          'clamped_answers': 0, 'clamped_vertices': 0}
         self.answer_latency = Timings(self.params['statistics_window'])
         self.query_time = Timings(self.params['statistics_window'])
@@ -351,6 +351,8 @@ class CollisionNode(StateIntake, Node):
                         self.rows, params['frame_id'], self.forces_pub.topic_name,
                         self.shard, self.shards)
                 self.forces_pub.publish(writer.serialize(stamp, forces))
+            elif not self._direct:  # a state came, yet no scene_forces subscriber matched
+                self.counters['answers_unsent'] += 1
             answered = time.monotonic()
             header = None
             wanted = self._extras.wanted()  # per object: forces, wrench, spheres
@@ -465,6 +467,7 @@ class CollisionNode(StateIntake, Node):
             'objects_without_tree': len(self.scene.objects) - len(self.objects),
             'time_jumps': self.counters['time_jumps'],
             'states_superseded': self.counters['states_superseded'],
+            'answers_unsent': self.counters['answers_unsent'],
             'steps_unanswered': self.counters['steps_unanswered'],
             'clamped_answers': self.counters['clamped_answers'],
             'clamped_vertices': self.counters['clamped_vertices'],

@@ -80,6 +80,7 @@ def test_pipelined_lockstep_applies_the_previous_answer_and_is_deterministic(
         assert int(physics['steps_with_forces']) == int(physics['steps']) - lag
         assert int(collision['states_superseded']) == 0
         assert int(collision['steps_unanswered']) == 0
+        assert int(collision['answers_unsent']) == 0  # it waited for scene_forces to match
     (first, _), (second, _), (lockstep, _) = runs
     compared = sorted(s for s in set(first) & set(second) & set(lockstep)
                       if COMPARED_FROM_NS <= s <= END_NS)
