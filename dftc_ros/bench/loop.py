@@ -319,9 +319,7 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
     """Lockstep with physics_node and collision_node as two processes over DDS.
 
     loaded: run :class:`_Load` (three dense subscribers, 1 kHz pose commands) meanwhile.
-    lockstep_lag: the physics node's parameter (1: pipelined, each step applies the answer
-    to the state one step before; the two processes overlap; the collision node then
-    answers every state).
+    lockstep_lag: the physics node's (1: pipelined; the collision node answers every state).
     """
     common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 0.2,
               'statistics_window': max(10, steps)}
@@ -329,7 +327,6 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
     load = _Load(ros, scene_path) if loaded else None
     if load is not None:
         executor.add_node(load.node)  # one executor: it sleeps until a timer or a message
-    # a pipelined physics node needs every state answered (see collision_states)
     collision = _Process('dftc_ros.nodes.collision_node', {
         **common, 'answer_every_state': lockstep_lag > 0}, log_dir)
     physics = None
