@@ -20,7 +20,7 @@ Sections (``--sections``, all by default), each measured side by side in one run
   (``lockstep_lag`` 1: each step applies the answer to the state one step before, so the
   collision node answers while the physics steps), a different loop, reported in its own
   columns. With ``--out DIR`` the section writes ``DIR/loop.csv`` (columns
-  :data:`CSV_COLUMNS`).
+  :data:`CSV_COLUMNS`, the issue's) and ``DIR/pipelined.csv`` (:data:`PIPELINED_COLUMNS`).
 * ``dense``: the dense-mesh publication rate of a physics node process (free-running, as fast
   as it can) for meshes of 5k / 50k / 100k / 500k vertices, with a subscriber in this process
   (taking the serialized bytes, so its own deserialization does not compete for the CPU),
@@ -58,8 +58,9 @@ DESCRIPTION = ('Closed-loop cycle per scene (core / one process / two processes)
 
 SECTIONS = ('cycle', 'dense', 'leave-out')
 CSV_COLUMNS = ('scene', 'core_ms', 'one_process_ms', 'two_process_ms', 'latency_p50_ms',
-               'latency_p99_ms', 'fresh_force_fraction', 'loaded_two_process_ms',
-               'pipelined_two_process_ms')
+               'latency_p99_ms', 'fresh_force_fraction', 'loaded_two_process_ms')
+PIPELINED_COLUMNS = ('scene', 'core_ms', 'pipelined_two_process_ms', 'fresh_force_fraction',
+                     'unanswered_states')
 START_TIMEOUT_S = 600.0
 
 
@@ -445,7 +446,7 @@ def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
              '(free-running) | loaded 2p ms | loaded / 2p | pipelined 2p ms | '
              'pipelined / core |',
              '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
-    rows = []
+    rows, pipelined_rows = [], []
     for name in args.scenes or _default_scenes():
         path = find_scene(name)
         core = core_cycle_ms(path, args.steps, args.warmup, args.cache_dir)
@@ -483,20 +484,25 @@ def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
                      'one_process_ms': one['cycle_ms'], 'two_process_ms': two['cycle_ms'],
                      'latency_p50_ms': two['latency_p50_ms'],
                      'latency_p99_ms': two['latency_p99_ms'], 'fresh_force_fraction': fresh,
-                     'loaded_two_process_ms': loaded['cycle_ms'],
-                     'pipelined_two_process_ms': pipelined['cycle_ms']})
+                     'loaded_two_process_ms': loaded['cycle_ms']})
+        pipelined_rows.append({'scene': scene_name, 'core_ms': core['cycle_ms'],
+                               'pipelined_two_process_ms': pipelined['cycle_ms'],
+                               'fresh_force_fraction': pipelined['fresh_fraction'],
+                               'unanswered_states': pipelined['unanswered']})
     lines += ['', 'Targets (quiet 2-core machine): 1p / core <= 1.15, 2p / core <= 1.5, p99 <= '
               'deadline + 0.5 ms, fresh forces >= 0.95, loaded / 2p <= 1.1.']
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        with open(out / 'loop.csv', 'w', newline='') as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(CSV_COLUMNS))
-            writer.writeheader()
-            for row in rows:
-                writer.writerow({key: (f'{value:.6g}' if isinstance(value, float) else value)
-                                 for key, value in row.items()})
-        lines.append(f'wrote {out / "loop.csv"}')
+        for name, columns, table in (('loop.csv', CSV_COLUMNS, rows),
+                                     ('pipelined.csv', PIPELINED_COLUMNS, pipelined_rows)):
+            with open(out / name, 'w', newline='') as handle:
+                writer = csv.DictWriter(handle, fieldnames=list(columns))
+                writer.writeheader()
+                for row in table:
+                    writer.writerow({key: (f'{value:.6g}' if isinstance(value, float)
+                                           else value) for key, value in row.items()})
+            lines.append(f'wrote {out / name}')
     return lines + ['']
 
 
