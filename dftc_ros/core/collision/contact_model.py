@@ -1,27 +1,40 @@
-"""Penalty stiffness and damping per object pair that stay stable for the masses they act on.
+"""Penalty stiffness and damping per object pair, and a held force stable for any of them.
 
 The collision half answers once per cycle and the physics half holds those forces constant
 over the whole cycle ``dt`` (explicit coupling), whatever substeps the FEM takes inside it.
-For one contact spring k with damping c acting on a mass m, a held force gives the per-cycle map
+For one contact, penetration x and approach rate u on a mass m, a held force f gives the
+per-cycle map ``u' = u - f dt / m``, ``x' = x + u dt - f dt^2 / (2 m)``. A plain penalty
+``f = k x + c u`` makes its determinant ``1 + k dt^2 / (2 m) - c dt / m``: it gains energy unless
+``c > k dt / 2`` and it is unstable once ``k dt^2 / m >= 4`` or ``c dt / m >= 2``, whatever the
+damping; shared vertices made even ``0.1 m / dt^2`` gain energy, so an explicit ceiling held
+light contacts far below the material (a mm-scale torus on a puck: 12.7 N/m of 336, it fell
+through the rim).
 
-    v' = v - (k x + c v) dt / m,    x' = x + v dt - (k x + c v) dt^2 / (2 m)
+So each contact takes the backward-Euler force of its spring and damper on its own mass over
+the cycle: the force that holds at the end of the cycle it is held over, with ``u' = u - f dt / m``
+and ``x' = x + u' dt``, i.e. ``f = k x' + c u'``:
 
-whose determinant is ``1 + k dt^2 / (2 m) - c dt / m``: the contact *gains* energy every cycle
-unless ``c > k dt / 2``, and it is unstable once ``c dt / m >= 2``. So both the stiffness and the
-damping have a mass-aware ceiling, and the damping a stiffness-aware floor:
+    f = (k x + (k dt + c) u) / D,    D = 1 + (k dt^2 + c dt) / m,    clipped at >= 0.
 
-    k <= ALPHA m / dt^2,    max(DISSIPATION k dt, 2 ZETA sqrt(k m)) <= c <= BETA m / dt.
+In the map's terms (a = k dt^2 / m, b = c dt / m) the force is ``K x + G u`` with
+``K dt^2 / m = a / D`` and ``G dt / m = (a + b) / D``; its determinant is
+``(1 + a / 2) / (1 + a + b) < 1`` and its trace ``1 + (1 - a / 2) / D`` lies within
+``(-(1 + det), 1 + det)`` for every a > 0, b >= 0 (Jury): stable and dissipative for any
+stiffness and damping, the effective damping ``G dt / m < 1`` never overshoots, and the static
+stiffness ``K = k / D`` approaches k for heavy contacts and saturates at ``m / dt^2`` for light
+ones (what one cycle can carry; the penetration then settles where ``K x`` carries the load).
+For heavy contacts (a << 1) it is the plain penalty with ``k dt`` more damping. Between two
+immovable sides (m = inf) it is the plain penalty ``k x + c u`` (the force moves nothing).
 
-``m`` is the mass a contact's force acts on: the bounds are applied per contact in the
-response kernel (:func:`contact_limits`), from the masses of the two spheres' V_i. The
-simulation loop spreads each sphere's force over its coarse vertices V_i by vertex mass
-(response.mass_weights), so every vertex of V_i gets the same acceleration, as if V_i were one
-mass ``sum(m_v)``. (The paper's even split would fling V_i's lightest vertex as if the set
-weighed ``|V_i| * min(m_v)``: 30-40x less on a bunny coarse model with sliver tets.) A
-sphere's side weighs its V_i (deformable body), a quarter of the body's mass (rigid: a contact
-at the rim also turns it) or infinity (kinematic and static); the two sides combine like a
-reduced mass. Heavy V_i pairs get the material stiffness, light ones only what they can carry
-over one cycle.
+``m`` is the mass a contact's force acts on, per contact in the response kernel
+(:func:`contact_limits`), from the masses of the two spheres' V_i. The simulation loop spreads
+each sphere's force over its coarse vertices V_i by vertex mass (response.mass_weights), so
+every vertex of V_i gets the same acceleration, as if V_i were one mass ``sum(m_v)``. (The
+paper's even split would fling V_i's lightest vertex as if the set weighed
+``|V_i| * min(m_v)``: 30-40x less on a bunny coarse model with sliver tets.) A sphere's side
+weighs its V_i (deformable body), a quarter of the body's mass (rigid: a contact at the rim
+also turns it) or infinity (kinematic and static); the two sides combine like a reduced mass,
+counted at MASS_SHARE of it (overlapping V_i share vertices).
 
 ``stiffness: auto`` (the default) derives the stiffness from the materials and the sphere sizes:
 a Hertz / flat-punch estimate ``k_body = PUNCH E* r*`` with ``1/E* = sum (1 - nu^2) / E`` over
@@ -32,15 +45,12 @@ penalty spring only has to keep the spheres from sinking into each other: it act
 with the body, and a spring of ``k_body`` left a third of the force (tool_press: 2.5 N held
 against the 8.0 N of Hertz for its 1 cm capsule 1.9 cm deep in the E 2e4 Pa block). Such a
 pair takes ``SERIES_FACTOR k_body``; a pair of two rigid kinds takes ``k_body`` itself
-(nothing else is compliant). Each contact then takes the mass-aware ceiling of its own V_i
-pair. SERIES_FACTOR is measured, not derived: the coarse linear tets are themselves stiffer
-than the continuum (validation report), so a near-rigid penalty over-shoots Hertz (factor 10:
-16 N held on tool_press, 2.0x), 4 holds 8.9 N (1.1x, peak 9.0 N, no blow-ups; the scene's
-former explicit 800 N/m: 9.3 N, peak 20 N) and is tested against Hertz in test_world.
-Both scale with the object's size the same way as its own FEM (E r against rho r^3 / dt^2), so
-the default carries over from 1 cm to 1 m objects. ``damping: auto`` is the lower bound above,
-clipped to the ceiling, per contact. A number for either is used as given (an explicit
-override); the warnings below say when it breaks a bound.
+(nothing else is compliant). SERIES_FACTOR is measured, not derived (see its comment), and
+tested against Hertz in test_world. The estimate scales with the object's size like its own
+FEM (E r against rho r^3 / dt^2), so the default carries over from 1 cm to 1 m objects.
+``damping: auto`` is ``max(DISSIPATION k dt / (1 + k dt^2 / m), 2 ZETA sqrt(k m))`` per contact.
+A number for either is used as given (an explicit override), through the same held force; the
+warnings below say when the lightest contacts hold much less than the stiffness asked.
 """
 
 import math
@@ -53,22 +63,15 @@ PUNCH = 2.0
 #: How much stiffer than the body's own punch stiffness the penalty spring of a pair with an
 #: FEM side is (in series with the body; measured on tool_press, see the module docstring).
 SERIES_FACTOR = 4.0
-#: Stiffness ceiling as a fraction of m / dt^2. One held spring is stable up to 4 with enough
-#: damping, but overlapping V_i add up on shared vertices: on TetGen coarse models 1 cm blobs
-#: gained 23 % energy at 0.25 and lost energy at 0.1 (with the damping floor below). On
-#: lattice models (the default) every leaf V_i is the 8 corners of one cell and a vertex sits
-#: in up to 17 leaf V_i (10 on TetGen); with ~27 contacts at once the 1 cm blobs left at a
-#: restitution of 1.048 (+18 % energy) at 0.1, 0.967 (+1.9 %) at 0.05, 0.90 (-10 %) at 0.03.
-ALPHA = 0.03
-#: Damping ceiling as a fraction of m / dt (explicit damping overshoots at c dt / m = 2).
-BETA = 1.0
-#: Damping floor as a multiple of k dt (1/2 is energy-neutral for one held spring; two blobs
-#: still gained 6 % at 1 k dt, 1 cm blobs at the stiffness ceiling 7 % at 2 k dt and none at 4).
-DISSIPATION = 4.0
-#: Damping ratio asked of the contact oscillator of one V_i pair (when the bounds allow): at 0.1
-#: two 1 m blobs gained 5 % energy (the heuristic sphere update is not conservative); 0.3 gives
-#: a restitution of ~0.85 at 1 cm, 10 cm and 1 m on TetGen models; on lattice models 0.90, 0.69
-#: and 0.52 (test_world's scaled blobs).
+#: Share of the reduced V_i mass the held force counts on (1: the V_i pair's own mass; less
+#: would allow for overlapping V_i adding up on shared vertices).
+MASS_SHARE = 1.0
+#: Damping floor as a multiple of k dt / (1 + k dt^2 / m): for heavy contacts the explicit
+#: floor of old (4 k dt, the held force adding one k dt of its own), for light ones at most
+#: DISSIPATION m / dt (a floor growing with k would hold the static stiffness k / D at
+#: m / ((1 + DISSIPATION) dt^2) instead of m / dt^2).
+DISSIPATION = 3.0
+#: Damping ratio asked of the contact oscillator of one V_i pair.
 ZETA = 0.3
 #: Share of a rigid body's mass a contact at its rim moves (rotation included).
 RIGID_SHARE = 0.25
@@ -79,9 +82,10 @@ class PairContact(NamedTuple):
 
     stiffness N/m, damping N s/m: the values on the pair's lightest V_i pair (auto) or the
     scene's; stiffness_source / damping_source: 'auto' or 'scene'. material_stiffness: the
-    Hertz-like estimate, N/m (what heavy V_i pairs get); stable_stiffness, min_damping,
-    max_damping: the bounds of the module docstring for the lightest V_i pair and dt.
-    mass: the reduced mass of the lightest V_i pair, kg (inf between two immovable sides).
+    Hertz-like estimate, N/m (what auto asks of every V_i pair). held_stiffness: the static
+    stiffness ``k / D`` of the held force (module docstring) on the lightest V_i pair, N/m.
+    mass: the reduced mass the held force counts on that pair, kg (inf between two immovable
+    sides).
     """
 
     pair: Tuple[int, int]
@@ -90,10 +94,23 @@ class PairContact(NamedTuple):
     stiffness_source: str
     damping_source: str
     material_stiffness: float
-    stable_stiffness: float
-    min_damping: float
-    max_damping: float
+    held_stiffness: float
     mass: float
+
+
+def auto_damping(stiffness: float, mass: float, dt: float) -> float:
+    """Return ``damping: auto`` (N s/m) for one contact of stiffness N/m on mass kg."""
+    if not math.isfinite(mass):
+        return DISSIPATION * stiffness * dt
+    return max(DISSIPATION * stiffness * dt / (1.0 + stiffness * dt * dt / mass),
+               2.0 * ZETA * math.sqrt(stiffness * mass))
+
+
+def held_stiffness(stiffness: float, damping: float, mass: float, dt: float) -> float:
+    """Return the static stiffness (N/m) of the held force of one contact on ``mass`` kg."""
+    if not math.isfinite(mass):
+        return stiffness
+    return stiffness / (1.0 + (stiffness * dt + damping) * dt / mass)
 
 
 def sphere_set_masses(tree, vertex_masses: np.ndarray) -> np.ndarray:
@@ -154,18 +171,13 @@ def pair_contact(pair, dynamics: Sequence[str], materials: Sequence, trees: Sequ
         material_k *= SERIES_FACTOR  # the FEM body supplies the compliance itself
     inverse = sum(0.0 if dynamics[o] in ('kinematic', 'static') or math.isinf(masses[o])
                   else 1.0 / masses[o] for o in (a, b))
-    mass = math.inf if inverse == 0.0 else 1.0 / inverse
-    stable_k = ALPHA * mass / (dt * dt)
-    k = min(material_k, stable_k) if stiffness == 'auto' else float(stiffness)
-    low = max(DISSIPATION * k * dt, 2.0 * ZETA * math.sqrt(k * mass) if math.isfinite(mass)
-              else DISSIPATION * k * dt)
-    high = BETA * mass / dt
-    c = min(low, high) if damping == 'auto' else float(damping)
+    mass = math.inf if inverse == 0.0 else MASS_SHARE / inverse
+    k = material_k if stiffness == 'auto' else float(stiffness)
+    c = auto_damping(k, mass, dt) if damping == 'auto' else float(damping)
     return PairContact((int(a), int(b)), float(k), float(c),
                        'auto' if stiffness == 'auto' else 'scene',
                        'auto' if damping == 'auto' else 'scene',
-                       float(material_k), float(stable_k), float(low),
-                       float(high), float(mass))
+                       float(material_k), float(held_stiffness(k, c, mass, dt)), float(mass))
 
 
 def scaled_density(scene, prepared, obj: int) -> float:
@@ -204,8 +216,9 @@ def contact_limits(scene, prepared, plan, tree_objects: Sequence[int]):
 
     tree_objects: scene indices of the TreeSet's objects, in its order (spheres numbered as
     their trees concatenated). inverse_mass: 1 / mass of each sphere's V_i (0 for kinematic
-    and static bodies). limits: (ALPHA / dt^2 when the stiffness is auto, else inf; BETA / dt;
-    DISSIPATION dt; 2 ZETA; 1 when the damping is auto, else 0).
+    and static bodies). limits: (dt; 1 / MASS_SHARE; DISSIPATION dt; 2 ZETA; 1 when the
+    damping is auto, else 0): every contact with a movable side takes the held force of the
+    module docstring.
     """
     dt = scene.time_step
     parts = []
@@ -224,43 +237,23 @@ def contact_limits(scene, prepared, plan, tree_objects: Sequence[int]):
         else:
             parts.append(1.0 / sphere_set_masses(tree, masses))
     inverse_mass = np.concatenate(parts) if parts else np.zeros(0)
-    limits = np.array([ALPHA / (dt * dt) if scene.contact.stiffness == 'auto' else math.inf,
-                       BETA / dt, DISSIPATION * dt, 2.0 * ZETA,
+    limits = np.array([dt, 1.0 / MASS_SHARE, DISSIPATION * dt, 2.0 * ZETA,
                        1.0 if scene.contact.damping == 'auto' else 0.0])
     return inverse_mass, limits
 
 
 def contact_warnings(contacts: Sequence[PairContact], names: Sequence[str],
                      dt: float) -> List[str]:
-    """Say which explicit (scene) settings break the stability or dissipation bounds."""
+    """Say where the lightest contacts hold much less than the stiffness asked of them."""
     lines = []
     for c in contacts:
         label = f'{names[c.pair[0]]}-{names[c.pair[1]]}'
-        if c.stiffness_source == 'scene' and c.stiffness > c.stable_stiffness * (1.0 + 1e-9):
+        if c.held_stiffness < 0.5 * c.stiffness:
             lines.append(
-                f'{label}: contact stiffness {c.stiffness:g} N/m exceeds the '
-                f'{c.stable_stiffness:.3g} N/m that a contact mass of {c.mass:.3g} kg carries '
-                f'over a time_step of {dt:g} s ({ALPHA:g} m / dt^2); contacts may ring or blow '
-                'up: use contact.stiffness auto (the material estimate '
-                f'{c.material_stiffness:.3g} N/m, held per contact by its masses)')
-        floor = 2.0 * c.stiffness * dt
-        if c.damping < floor * (1.0 - 1e-9):
-            lines.append(
-                f'{label}: contact.damping {c.damping:g} N s/m is below 2 x stiffness x '
-                f'time_step = {floor:.3g} N s/m: contacts may gain energy (auto: '
-                f'{min(c.min_damping, c.max_damping):.3g} N s/m)')
-        if c.damping_source == 'scene' and c.damping > c.max_damping * (1.0 + 1e-9):
-            lines.append(
-                f'{label}: contact.damping {c.damping:g} N s/m exceeds {c.max_damping:.3g} N s/m '
-                f'(contact mass {c.mass:.3g} kg / time_step): the damping overshoots and '
-                'contacts may blow up; use contact.damping auto')
-        if c.stiffness_source == 'auto' and c.stiffness < 0.5 * c.material_stiffness:
-            lines.append(
-                f'{label}: contacts on the lightest sphere sets are held at '
-                f'{c.stiffness:.3g} N/m, below the material estimate '
-                f'{c.material_stiffness:.3g} N/m, so that a contact mass of {c.mass:.3g} kg '
-                f'stays stable over a time_step of {dt:g} s: fast objects may sink into each '
-                'other there; a time_step of '
-                f'{dt * math.sqrt(c.stiffness / c.material_stiffness):.2g} s would let the '
-                'material stiffness act')
+                f'{label}: contacts on the lightest sphere sets hold a static stiffness of '
+                f'{c.held_stiffness:.3g} N/m of the {c.stiffness:.3g} N/m asked '
+                f'({c.stiffness_source}): a force held over a time_step of {dt:g} s on a '
+                f'contact mass of {c.mass:.3g} kg carries at most {c.mass / dt ** 2:.3g} N/m '
+                '(m / dt^2), so contacts there sink deeper than the stiffness says; a shorter '
+                'time_step holds more of it')
     return lines

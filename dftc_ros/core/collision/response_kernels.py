@@ -14,6 +14,25 @@ import numpy as np
 
 
 @njit(cache=True, nogil=True)
+def held_contact_force(stiffness, damping, depth, approach, inverse_mass, dt):
+    """Return the normal force (N, >= 0) of one contact, held over the cycle ``dt``.
+
+    depth: penetration, metres; approach: closing rate along the normal, m/s (positive when
+    the spheres move into each other); inverse_mass: 1 / the reduced mass of the two sides,
+    1/kg. With ``inverse_mass * dt > 0`` it is the backward-Euler force of the spring and
+    damper on that mass over the cycle, ``(k d + (k dt + c) ddot) / (1 + (k dt^2 + c dt) / m)``
+    (stable for every k, c >= 0: contact_model's docstring); otherwise the plain penalty
+    ``k d + c ddot`` (nothing the force could move).
+    """
+    if inverse_mass > 0.0 and dt > 0.0:
+        f = (stiffness * depth + (stiffness * dt + damping) * approach) / (
+            1.0 + (stiffness * dt + damping) * dt * inverse_mass)
+    else:
+        f = stiffness * depth + damping * approach
+    return f if f > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
 def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
                    assoc_vertices, assoc_weights, velocities, use_velocity, stiffness, damping,
                    inverse_mass, limits, centers_of_mass, averaging, depth, normal, magnitude,
@@ -45,10 +64,11 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     velocities: (M, 3) float64, m/s -- coarse vertex velocities, read only when use_velocity.
     stiffness, damping: (P,) float64 -- N/m and N s/m per object pair.
     inverse_mass: (S,) float64, 1/kg -- 1 / mass of each sphere's V_i (0: cannot move), or
-        empty for no per-contact limits; limits: (5,) float64 -- (k per kg, c per kg, floor of
-        c per unit k, 2 zeta, damping auto 1/0): a contact of spheres with inverse masses
-        summing to w > 0 uses k = min(stiffness, limits[0] / w) and, when damping is auto,
-        c = min(max(limits[2] k, limits[3] sqrt(k / w)), limits[1] / w) (contact_model).
+        empty for the plain penalty; limits: (5,) float64 -- (cycle dt s, inverse-mass factor,
+        floor of c per unit k s, 2 zeta, damping auto 1/0): a contact of spheres whose
+        inverse masses sum to u > 0 takes :func:`held_contact_force` over dt with the inverse
+        mass w = limits[1] u and, when damping is auto, c = max(limits[2] k / (1 + k dt^2 w),
+        limits[3] sqrt(k / w)) (contact_model.contact_limits).
     centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
     averaging: divide each contact by its vertex sharing (see module docstring).
     depth: (K,) float64 out, metres; normal: (K, 3) float64 out, unit, a -> b.
@@ -161,28 +181,26 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                 continue
         k_c = stiffness[pair]
         c_c = damping[pair]
+        w = 0.0
         if inverse_mass.shape[0] > 0:
-            w = inverse_mass[a] + inverse_mass[b]
-            if w > 0.0:
-                k_c = min(k_c, limits[0] / w)
-                if limits[4] > 0.0:
-                    c_c = min(max(limits[2] * k_c, limits[3] * np.sqrt(k_c / w)),
-                              limits[1] / w)
-        f = k_c * d
-        if use_velocity and c_c > 0.0:
-            closing = 0.0
+            w = (inverse_mass[a] + inverse_mass[b]) * limits[1]
+            if w > 0.0 and limits[4] > 0.0:
+                c_c = max(limits[2] * k_c / (1.0 + k_c * limits[0] * limits[0] * w),
+                          limits[3] * np.sqrt(k_c / w))
+        approach = 0.0
+        if use_velocity and (c_c > 0.0 or w > 0.0):
             for side in range(2):
                 s = a if side == 0 else b
-                sign = -1.0 if side == 0 else 1.0
+                sign = 1.0 if side == 0 else -1.0
                 start = assoc_start[s]
                 stop = assoc_start[s + 1]
                 for j in range(start, stop):
                     v = assoc_vertices[j]
-                    closing += sign * assoc_weights[j] * (
+                    approach += sign * assoc_weights[j] * (
                         velocities[v, 0] * normal[k, 0] + velocities[v, 1] * normal[k, 1]
                         + velocities[v, 2] * normal[k, 2])
-            f -= c_c * closing
-        magnitude[k] = f if f > 0.0 else 0.0
+        magnitude[k] = held_contact_force(k_c, c_c, d, approach, w,
+                                          limits[0] if w > 0.0 else 0.0)
         for s in (a, b):
             for j in range(assoc_start[s], assoc_start[s + 1]):
                 uses[assoc_vertices[j]] += 1.0

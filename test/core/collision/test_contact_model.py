@@ -10,22 +10,47 @@ import numpy as np
 import pytest
 
 
-def held_spring_energy_ratio(k, c, m, dt, cycles=2000):
-    """Energy after / before of one mass on a spring whose force is held over each cycle."""
+def held_spring_energy_ratio(k, c, m, dt, cycles=2000, implicit=False):
+    """Energy after / before of one mass on a spring whose force is held over each cycle.
+
+    implicit: the backward-Euler force of the response kernel, else the plain penalty.
+    """
     x, v = 1e-3, 0.0
     start = 0.5 * k * x * x
     for _ in range(cycles):
-        a = -(k * x + c * v) / m
+        if implicit:
+            f = (k * x + (k * dt + c) * v) / (1.0 + (k * dt + c) * dt / m)
+        else:
+            f = k * x + c * v
+        a = -f / m
         x, v = x + v * dt + 0.5 * a * dt * dt, v + a * dt
     return (0.5 * k * x * x + 0.5 * m * v * v) / start
 
 
 def test_held_force_theory_the_bounds_rest_on():
     m, dt, k = 0.01, 1e-3, 0.1 * 0.01 / 1e-6
-    assert held_spring_energy_ratio(k, 0.0, m, dt) > 1.5          # no damping: gains
-    assert held_spring_energy_ratio(k, 0.4 * k * dt, m, dt) > 1.0  # below k dt / 2: gains
-    assert held_spring_energy_ratio(k, 4.0 * k * dt, m, dt) < 1e-3  # the auto floor: decays
-    assert not held_spring_energy_ratio(k, 2.5 * m / dt, m, dt, 200) < 1e3  # c dt / m > 2
+    # the plain penalty held over a cycle gains energy without enough damping, and nothing
+    # holds it once k dt^2 / m >= 4 or c dt / m >= 2
+    assert held_spring_energy_ratio(k, 0.0, m, dt) > 1.5
+    assert held_spring_energy_ratio(k, 0.4 * k * dt, m, dt) > 1.0
+    assert not held_spring_energy_ratio(k, 2.5 * m / dt, m, dt, 200) < 1e3
+    assert not held_spring_energy_ratio(5.0 * m / dt ** 2, 1.0 * m / dt, m, dt, 200) < 1e3
+    # the backward-Euler force loses energy for every stiffness and damping
+    for a in (1e-3, 0.1, 1.0, 4.0, 100.0, 1e6):
+        for b in (0.0, 0.1, 2.5, 100.0):
+            ratio = held_spring_energy_ratio(a * m / dt ** 2, b * m / dt, m, dt, 300, True)
+            assert ratio < 1.0, (a, b, ratio)
+
+
+@pytest.mark.parametrize('a, b', [(1e-4, 0.0), (0.05, 0.01), (1.0, 0.5), (50.0, 0.0),
+                                  (1e6, 1e3)])
+def test_the_held_force_map_is_stable_with_the_determinant_of_the_docstring(a, b):
+    # per-cycle map of (x, u dt) under the held backward-Euler force, m = dt = 1
+    d = 1.0 + a + b
+    step = np.array([[1.0 - 0.5 * a / d, 1.0 - 0.5 * (a + b) / d], [-a / d, 1.0 / d]])
+    assert np.linalg.det(step) == pytest.approx((1.0 + 0.5 * a) / d)
+    assert np.abs(np.linalg.eigvals(step)).max() < 1.0
+    assert (a + b) / d < 1.0  # the effective damping never overshoots
 
 
 def fake_tree(radii, starts, vertices, leaves=None):
@@ -83,38 +108,42 @@ def test_auto_stiffness_follows_the_material_and_sphere_size():
 def test_auto_parameters_respect_every_bound_at_every_size(scale):
     c = pair(scale)
     m, dt = c.mass, 1e-3
-    assert c.stiffness <= cm.ALPHA * m / dt ** 2 * (1 + 1e-12)
-    assert c.stiffness <= c.material_stiffness * (1 + 1e-12)
-    assert cm.DISSIPATION * c.stiffness * dt * (1 - 1e-12) <= c.damping
-    assert c.damping <= cm.BETA * m / dt * (1 + 1e-12)
+    assert c.stiffness == pytest.approx(c.material_stiffness)  # no ceiling: the material
+    assert c.held_stiffness <= min(c.stiffness, m / dt ** 2) * (1 + 1e-12)
+    floor = cm.DISSIPATION * c.stiffness * dt / (1 + c.stiffness * dt ** 2 / m)
+    assert floor * (1 - 1e-12) <= c.damping
+    assert c.damping >= 2.0 * cm.ZETA * math.sqrt(c.stiffness * m) * (1 - 1e-12)
     # and the held-force map of that spring on that mass loses energy
-    assert held_spring_energy_ratio(c.stiffness, c.damping, m, dt) < 0.5
-    assert cm.contact_warnings([c], ['a', 'b'], dt) == [] or c.stiffness < c.material_stiffness
+    assert held_spring_energy_ratio(c.stiffness, c.damping, m, dt, implicit=True) < 0.5
+    assert (cm.contact_warnings([c], ['a', 'b'], dt) == []) == (
+        c.held_stiffness >= 0.5 * c.stiffness)
 
 
-def test_small_contact_masses_cap_the_stiffness_and_say_so():
+def test_small_contact_masses_hold_less_than_the_material_and_say_so():
     c = pair(0.01)  # 1e-7 kg: 1 ms is far too long for the material stiffness
-    assert c.stiffness == pytest.approx(cm.ALPHA * c.mass / 1e-6)
-    assert c.stiffness < 0.5 * c.material_stiffness
+    assert c.stiffness == pytest.approx(c.material_stiffness)
+    assert c.held_stiffness < c.mass / 1e-6 < 0.5 * c.material_stiffness
     text = ' '.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
-    assert 'a-b: contacts on the lightest sphere sets are held at' in text
-    assert 'time_step of' in text
+    assert 'a-b: contacts on the lightest sphere sets hold a static stiffness of' in text
+    assert 'shorter time_step' in text
 
 
 def test_explicit_values_are_used_as_given_and_warned_about():
     c = pair(0.1, stiffness=400.0, damping=0.1)
     assert (c.stiffness, c.damping) == (400.0, 0.1)
     assert (c.stiffness_source, c.damping_source) == ('scene', 'scene')
+    # 400 N/m on two 1e-4 kg sides (reduced mass 5e-5 kg) over 1 ms: 36 N/m held
+    assert c.mass == pytest.approx(5e-5)
+    assert c.held_stiffness == pytest.approx(400.0 / (1.0 + (0.4 + 0.1) * 1e-3 / 5e-5))
     text = '\n'.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
-    assert 'that a contact mass of' in text and 'may ring or blow' in text  # 400 N/m, 1e-4 kg
-    assert 'may gain energy' in text                                # 0.1 < 2 k dt = 0.8
-    c = pair(0.1, stiffness=0.01, damping=10.0)
-    assert 'overshoots' in ' '.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
+    assert 'of the 400 N/m asked (scene)' in text
+    assert cm.contact_warnings([pair(0.1, stiffness=1.0, damping=0.0)], ['a', 'b'], 1e-3) == []
 
 
 def test_two_immovable_sides_keep_finite_parameters():
     c = pair(1.0, dynamics=('kinematic', 'static'))
     assert math.isinf(c.mass) and math.isfinite(c.stiffness) and math.isfinite(c.damping)
+    assert c.held_stiffness == c.stiffness  # the plain penalty: nothing to hold it over
 
 
 def test_pairs_of_objects_prepared_without_trees_are_left_out():

@@ -4,6 +4,7 @@ import time
 
 from dftc_ros.core.collision.clock import CLOCK_MONOTONIC, new_timer, start_timer
 from dftc_ros.core.collision.response import penalty_response
+from dftc_ros.core.collision.response_kernels import held_contact_force
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
 from dftc_ros.core.errors import DftcError
 import numpy as np
@@ -273,30 +274,52 @@ def test_a_response_out_of_time_takes_leaf_pairs_first_and_counts_what_it_skippe
     assert not late.from_pending[:used].any()
 
 
-def test_contact_limits_cap_stiffness_and_set_damping_from_the_sphere_masses():
+def test_contact_limits_hold_the_backward_euler_force_of_each_contact_on_its_masses():
     trees, coarse = scene([(0.0, 0.0, 0.0), (0.12, 0.01, 0.0)])
     traversal = Traverser(trees).run([[0, 1]])
     rng = np.random.default_rng(1)
     velocities = [rng.normal(scale=0.3, size=c.shape) for c in coarse]
     inverse = np.full(trees.sphere_count, 2.0)  # every V_i 0.5 kg: reduced mass 0.25 kg
-    limits = np.array([0.1 / 1e-6, 1.0 / 1e-3, 4e-3, 0.6, 0.0])  # explicit damping first
-    kwargs = {'averaging': False, 'coarse_velocities': velocities}
+    dt = 1e-3
+    limits = np.array([dt, 1.0, 4e-3, 0.6, 0.0])  # explicit damping first
 
-    def forces(stiffness, damping, with_limits):
+    def forces(stiffness, damping, masses, moving=True):
         return penalty_response(trees, traversal, coarse, stiffness, damping,
-                                contact_limits=(inverse, limits) if with_limits else None,
-                                **kwargs).vertex_forces
+                                contact_limits=None if masses is None else (masses, limits),
+                                averaging=False,
+                                coarse_velocities=velocities if moving else None).vertex_forces
 
-    assert np.abs(forces(2.5e4, 0.0, False)).max() > 0.0
-    # above the ceiling 0.1 m / dt^2 = 2.5e4 N/m: held there
-    np.testing.assert_allclose(forces(1e9, 1.0, True), forces(2.5e4, 1.0, False), rtol=1e-12)
-    # below it: as given
-    np.testing.assert_allclose(forces(100.0, 1.0, True), forces(100.0, 1.0, False), rtol=1e-12)
-    # auto damping: max(4e-3 x 100, 0.6 sqrt(100 x 0.25)) = 3 N s/m, under m / dt = 250
+    assert np.abs(forces(2.5e4, 0.0, None)).max() > 0.0
+    # at rest the held force is the spring k / D, D = 1 + (k dt + c) dt / m: never above m/dt^2
+    for k in (100.0, 1e9):
+        held = k / (1.0 + (k * dt + 1.0) * dt * 4.0)
+        np.testing.assert_allclose(forces(k, 1.0, inverse, False),
+                                   forces(held, 0.0, None, False), rtol=1e-9)
+    assert np.abs(forces(1e9, 1.0, inverse, False)).max() < np.abs(
+        forces(0.25 / dt ** 2, 0.0, None, False)).max()
+    # immovable sides (inverse mass 0): the plain penalty, velocities and all
+    np.testing.assert_allclose(forces(100.0, 1.0, np.zeros_like(inverse)),
+                               forces(100.0, 1.0, None), rtol=1e-12)
+    # auto damping: max(4e-3 x 100, 0.6 sqrt(100 x 0.25)) = 3 N s/m in the held force
+    static = forces(100.0, 3.0, inverse, False)
     limits[4] = 1.0
-    np.testing.assert_allclose(forces(100.0, 0.0, True), forces(100.0, 3.0, False), rtol=1e-12)
+    np.testing.assert_allclose(forces(100.0, 0.0, inverse, False), static, rtol=1e-12)
     with pytest.raises(DftcError, match='contact_limits'):
         penalty_response(trees, traversal, coarse, 1.0, contact_limits=(inverse[:3], limits))
+
+
+@pytest.mark.parametrize('stiffness, damping', [(10.0, 0.0), (1e3, 0.5), (1e6, 0.0),
+                                                (1e9, 1e3)])
+def test_held_contact_force_is_backward_euler_and_plain_without_mass(stiffness, damping):
+    m, dt, depth, approach = 0.2, 1e-3, 2e-3, 0.3
+    f = held_contact_force(stiffness, damping, depth, approach, 1.0 / m, dt)
+    # the force that holds at the cycle's end: f = k x' + c u', u' = u - f dt / m, x' = x + u' dt
+    u_end = approach - f * dt / m
+    np.testing.assert_allclose(f, stiffness * (depth + u_end * dt) + damping * u_end,
+                               rtol=1e-9)
+    assert held_contact_force(stiffness, damping, depth, approach, 0.0, dt) == pytest.approx(
+        stiffness * depth + damping * approach)
+    assert held_contact_force(stiffness, damping, 1e-6, -50.0, 1.0 / m, dt) == 0.0  # no pull
 
 
 def test_a_pending_row_whose_leaves_would_not_fit_into_the_time_left_is_skipped():
