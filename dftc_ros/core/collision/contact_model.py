@@ -23,6 +23,10 @@ In the map's terms (a = k dt^2 / m, b = c dt / m) the force is ``K x + G u`` wit
 stiffness and damping, the effective damping ``G dt / m < 1`` never overshoots, and the static
 stiffness ``K = k / D`` approaches k for heavy contacts and saturates at ``m / dt^2`` for light
 ones (what one cycle can carry; the penetration then settles where ``K x`` carries the load).
+That saturation is a limit of a force held over the cycle, not of the formula: with MASS_SHARE
+below, the torus above still holds only ~10 N/m per lightest contact and still falls through
+the rim at 1 ms (it rests for 0.12 s at 0.2 ms with 3000 N/m, then slides off the rim
+sideways); an explicit 3000 N/m no longer throws it or the puck (test_held_contact).
 For heavy contacts (a << 1) it is the plain penalty with ``k dt`` more damping. Between two
 immovable sides (m = inf) it is the plain penalty ``k x + c u`` (the force moves nothing).
 
@@ -48,7 +52,7 @@ pair takes ``SERIES_FACTOR k_body``; a pair of two rigid kinds takes ``k_body`` 
 (nothing else is compliant). SERIES_FACTOR is measured, not derived (see its comment), and
 tested against Hertz in test_world. The estimate scales with the object's size like its own
 FEM (E r against rho r^3 / dt^2), so the default carries over from 1 cm to 1 m objects.
-``damping: auto`` is ``max(DISSIPATION k dt / (1 + k dt^2 / m), 2 ZETA sqrt(k m))`` per contact.
+``damping: auto`` is ``max(DISSIPATION k dt, 2 ZETA sqrt(k m))`` per contact (m its real mass).
 A number for either is used as given (an explicit override), through the same held force; the
 warnings below say when the lightest contacts hold much less than the stiffness asked.
 """
@@ -61,15 +65,24 @@ import numpy as np
 #: Flat-punch factor: a patch of radius a pressed d into an elastic half-space takes 2 a E* d.
 PUNCH = 2.0
 #: How much stiffer than the body's own punch stiffness the penalty spring of a pair with an
-#: FEM side is (in series with the body; measured on tool_press, see the module docstring).
-SERIES_FACTOR = 4.0
-#: Share of the reduced V_i mass the held force counts on (1: the V_i pair's own mass; less
-#: would allow for overlapping V_i adding up on shared vertices).
-MASS_SHARE = 1.0
-#: Damping floor as a multiple of k dt / (1 + k dt^2 / m): for heavy contacts the explicit
-#: floor of old (4 k dt, the held force adding one k dt of its own), for light ones at most
-#: DISSIPATION m / dt (a floor growing with k would hold the static stiffness k / D at
-#: m / ((1 + DISSIPATION) dt^2) instead of m / dt^2).
+#: FEM side is (in series with the body). Measured on tool_press with contact auto (held
+#: force at 1.5-1.6 s against Hertz 8.0 N): 4 holds 4.7 N, 5 holds 5.6 N (0.71x, peak 6.2 N),
+#: 6 holds 6.2 N but 1 m blobs gained 3.6 % energy in contact, 8 holds 7.2-7.7 N and 1 m blobs
+#: gained 42 % (the coarse tets are themselves stiffer than the continuum: a near-rigid
+#: penalty over-shoots Hertz).
+SERIES_FACTOR = 5.0
+#: Share of the reduced V_i mass the held force counts on. Counting less than the real mass
+#: keeps every bound of the module docstring (the real map is only more damped), but more
+#: than 2x the real mass can ring. Overlapping V_i add up on shared vertices (on lattice
+#: models a vertex sits in up to 17 leaf V_i) and the heuristic sphere update is not
+#: conservative: 1 cm lattice blobs (test_world) left with a restitution of 1.24 (+64 %
+#: energy) at 1, 0.99 (+7 %) at 0.25, 0.90 (-12 %, never above the start) at 0.1.
+MASS_SHARE = 0.1
+#: Damping floor as a multiple of k dt. The held force's own effective damping is
+#: (k dt + c) / D against a static stiffness k / D: a floor of 3 k dt keeps it at 4 x
+#: (static stiffness) x dt, the margin the explicit force needed (two blobs gained 6 % at
+#: 1 k dt, 1 cm blobs 7 % at 2 k dt and none at 4). A floor that faded for light contacts
+#: (3 k dt / (1 + k dt^2 / m)) let 1 cm lattice blobs leave with 2.4x their energy.
 DISSIPATION = 3.0
 #: Damping ratio asked of the contact oscillator of one V_i pair.
 ZETA = 0.3
@@ -99,11 +112,9 @@ class PairContact(NamedTuple):
 
 
 def auto_damping(stiffness: float, mass: float, dt: float) -> float:
-    """Return ``damping: auto`` (N s/m) for one contact of stiffness N/m on mass kg."""
-    if not math.isfinite(mass):
-        return DISSIPATION * stiffness * dt
-    return max(DISSIPATION * stiffness * dt / (1.0 + stiffness * dt * dt / mass),
-               2.0 * ZETA * math.sqrt(stiffness * mass))
+    """Return ``damping: auto`` (N s/m) of a contact of stiffness N/m on a real mass, kg."""
+    low = DISSIPATION * stiffness * dt
+    return max(low, 2.0 * ZETA * math.sqrt(stiffness * mass)) if math.isfinite(mass) else low
 
 
 def held_stiffness(stiffness: float, damping: float, mass: float, dt: float) -> float:
@@ -173,7 +184,7 @@ def pair_contact(pair, dynamics: Sequence[str], materials: Sequence, trees: Sequ
                   else 1.0 / masses[o] for o in (a, b))
     mass = math.inf if inverse == 0.0 else MASS_SHARE / inverse
     k = material_k if stiffness == 'auto' else float(stiffness)
-    c = auto_damping(k, mass, dt) if damping == 'auto' else float(damping)
+    c = auto_damping(k, mass / MASS_SHARE, dt) if damping == 'auto' else float(damping)
     return PairContact((int(a), int(b)), float(k), float(c),
                        'auto' if stiffness == 'auto' else 'scene',
                        'auto' if damping == 'auto' else 'scene',

@@ -67,8 +67,8 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         empty for the plain penalty; limits: (5,) float64 -- (cycle dt s, inverse-mass factor,
         floor of c per unit k s, 2 zeta, damping auto 1/0): a contact of spheres whose
         inverse masses sum to u > 0 takes :func:`held_contact_force` over dt with the inverse
-        mass w = limits[1] u and, when damping is auto, c = max(limits[2] k / (1 + k dt^2 w),
-        limits[3] sqrt(k / w)) (contact_model.contact_limits).
+        mass w = limits[1] u and, when damping is auto, c = max(limits[2] k,
+        limits[3] sqrt(k / u)) (contact_model.contact_limits).
     centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
     averaging: divide each contact by its vertex sharing (see module docstring).
     depth: (K,) float64 out, metres; normal: (K, 3) float64 out, unit, a -> b.
@@ -183,10 +183,10 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         c_c = damping[pair]
         w = 0.0
         if inverse_mass.shape[0] > 0:
-            w = (inverse_mass[a] + inverse_mass[b]) * limits[1]
+            u = inverse_mass[a] + inverse_mass[b]
+            w = u * limits[1]
             if w > 0.0 and limits[4] > 0.0:
-                c_c = max(limits[2] * k_c / (1.0 + k_c * limits[0] * limits[0] * w),
-                          limits[3] * np.sqrt(k_c / w))
+                c_c = max(limits[2] * k_c, limits[3] * np.sqrt(k_c / u))
         approach = 0.0
         if use_velocity and (c_c > 0.0 or w > 0.0):
             for side in range(2):

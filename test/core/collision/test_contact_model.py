@@ -96,7 +96,7 @@ def test_auto_stiffness_follows_the_material_and_sphere_size():
     # a kinematic tool counts as rigid: only the soft side is compliant
     tool = pair(1.0, dynamics=('fem', 'kinematic'))
     assert tool.material_stiffness == pytest.approx(2.0 * c.material_stiffness)
-    assert tool.mass == pytest.approx(0.1)
+    assert tool.mass == pytest.approx(0.1 * cm.MASS_SHARE)
     # with an FEM side the mesh is the compliance, the penalty is SERIES_FACTOR stiffer; two
     # rigid kinds have no mesh to deform: they take the punch estimate itself
     rigid = pair(1.0, dynamics=('rigid', 'kinematic'))
@@ -110,9 +110,9 @@ def test_auto_parameters_respect_every_bound_at_every_size(scale):
     m, dt = c.mass, 1e-3
     assert c.stiffness == pytest.approx(c.material_stiffness)  # no ceiling: the material
     assert c.held_stiffness <= min(c.stiffness, m / dt ** 2) * (1 + 1e-12)
-    floor = cm.DISSIPATION * c.stiffness * dt / (1 + c.stiffness * dt ** 2 / m)
-    assert floor * (1 - 1e-12) <= c.damping
-    assert c.damping >= 2.0 * cm.ZETA * math.sqrt(c.stiffness * m) * (1 - 1e-12)
+    assert cm.DISSIPATION * c.stiffness * dt * (1 - 1e-12) <= c.damping
+    real = m / cm.MASS_SHARE  # the damping ratio is asked of the real contact mass
+    assert c.damping >= 2.0 * cm.ZETA * math.sqrt(c.stiffness * real) * (1 - 1e-12)
     # and the held-force map of that spring on that mass loses energy
     assert held_spring_energy_ratio(c.stiffness, c.damping, m, dt, implicit=True) < 0.5
     assert (cm.contact_warnings([c], ['a', 'b'], dt) == []) == (
@@ -132,9 +132,10 @@ def test_explicit_values_are_used_as_given_and_warned_about():
     c = pair(0.1, stiffness=400.0, damping=0.1)
     assert (c.stiffness, c.damping) == (400.0, 0.1)
     assert (c.stiffness_source, c.damping_source) == ('scene', 'scene')
-    # 400 N/m on two 1e-4 kg sides (reduced mass 5e-5 kg) over 1 ms: 36 N/m held
-    assert c.mass == pytest.approx(5e-5)
-    assert c.held_stiffness == pytest.approx(400.0 / (1.0 + (0.4 + 0.1) * 1e-3 / 5e-5))
+    # 400 N/m on two 1e-4 kg sides (reduced mass 5e-5 kg, counted at MASS_SHARE) over 1 ms
+    m = 5e-5 * cm.MASS_SHARE
+    assert c.mass == pytest.approx(m)
+    assert c.held_stiffness == pytest.approx(400.0 / (1.0 + (0.4 + 0.1) * 1e-3 / m))
     text = '\n'.join(cm.contact_warnings([c], ['a', 'b'], 1e-3))
     assert 'of the 400 N/m asked (scene)' in text
     assert cm.contact_warnings([pair(0.1, stiffness=1.0, damping=0.0)], ['a', 'b'], 1e-3) == []

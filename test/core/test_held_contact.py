@@ -1,0 +1,54 @@
+"""A stiff penalty on light contact masses does not throw objects (held backward-Euler force).
+
+A soft torus (mm units, ~0.2 kg) dropped on a soft puck lying on the ground: its contact sphere
+sets weigh ~0.4 g, so a stiffness of 3000 N/m is ~7 m / dt^2 over a 1 ms cycle. A plain
+penalty held over the cycle is unstable there (k dt^2 / m >= 4 whatever the damping): on the
+former code the puck was thrown ~0.1 m up within 0.3 s. The held force of contact_model is
+stable for any stiffness.
+"""
+
+from dftc_ros.core.collision.traversal import Budget
+from dftc_ros.core.prepare import PreparedCache
+from dftc_ros.core.scene import scene_from_mapping
+from dftc_ros.core.world import prepare_scene, Simulation
+import numpy as np
+import trimesh
+
+
+def ring_on_puck(folder, stiffness):
+    """Return the scene: a torus (R 40 mm, r 15 mm) 24 mm above a puck (r 30 mm, h 20 mm)."""
+    ring = trimesh.creation.torus(40.0, 15.0, major_sections=32, minor_sections=12)
+    puck = trimesh.creation.cylinder(radius=30.0, height=20.0, sections=24)
+    ring.export(str(folder / 'ring_mm.stl'))
+    puck.export(str(folder / 'puck_mm.obj'))
+    soft = {'youngs_modulus': 2.0e4, 'poisson_ratio': 0.35, 'density': 1100.0}
+    return scene_from_mapping({
+        'name': 'ring_on_puck', 'time_step': 1e-3, 'gravity': [0.0, 0.0, -9.81],
+        'ground': {'height': 0.0}, 'contact': {'stiffness': stiffness},
+        'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 7},
+        'objects': [
+            {'name': 'ring', 'kind': 'deformable', 'mesh': str(folder / 'ring_mm.stl'),
+             'units': 'mm', 'pose': {'position': [0.0, 0.0, 0.06]}, 'material': soft},
+            {'name': 'puck', 'kind': 'deformable', 'mesh': str(folder / 'puck_mm.obj'),
+             'units': 'mm', 'pose': {'position': [0.0, 0.0, 0.0105]},
+             'material': {'youngs_modulus': 8.0e4, 'poisson_ratio': 0.3,
+                          'density': 1200.0}}]})
+
+
+def test_a_stiff_contact_on_light_sphere_sets_throws_nothing(tmp_path):
+    scene = ring_on_puck(tmp_path, 3000.0)
+    sim = Simulation(scene, prepare_scene(scene, PreparedCache(tmp_path / 'cache')))
+    contact = sim.physics.contacts[0]
+    assert contact.stiffness > 4.0 * contact.mass / scene.time_step ** 2  # plain: unstable
+    puck_top, fastest, touched = 0.0, 0.0, 0
+    for _ in range(300):
+        touched += sim.cycle(Budget.exhaustive()).answer.contact_count > 0
+        puck_top = max(puck_top, float(sim.physics.coarse_positions(1)[:, 2].max()))
+        fastest = max(fastest, max(float(np.abs(sim.physics.coarse_velocities(i)).max())
+                                   for i in range(2)))
+    # the puck (top at 20.5 mm) is squeezed, not thrown; nothing outruns the 0.74 m/s fall
+    assert puck_top < 0.03, f'the puck was thrown up to {puck_top * 1e3:.0f} mm'
+    assert fastest < 1.5, f'a vertex reached {fastest:.2f} m/s'
+    assert touched > 20, 'the ring never reached the puck'
+    c = sim.physics.counters
+    assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0
