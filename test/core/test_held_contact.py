@@ -3,7 +3,8 @@
 A soft torus (mm units, ~0.2 kg) dropped on a soft puck lying on the ground: its contact sphere
 sets weigh ~0.4 g, so a stiffness of 3000 N/m is ~7 m / dt^2 over a 1 ms cycle. A plain
 penalty held over the cycle is unstable there (k dt^2 / m >= 4 whatever the damping): on the
-former code the puck was thrown ~0.1 m up within 0.3 s. The held force of contact_model is
+former code 1e5 N/m flung the ring off after 6 contact cycles (and on the trial scene's
+finer torus 3000 N/m threw the puck ~0.1 m up). The held force of contact_model is
 stable for any stiffness.
 """
 
@@ -12,6 +13,7 @@ from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.scene import scene_from_mapping
 from dftc_ros.core.world import prepare_scene, Simulation
 import numpy as np
+import pytest
 import trimesh
 
 
@@ -35,20 +37,24 @@ def ring_on_puck(folder, stiffness):
                           'density': 1200.0}}]})
 
 
-def test_a_stiff_contact_on_light_sphere_sets_throws_nothing(tmp_path):
-    scene = ring_on_puck(tmp_path, 3000.0)
+@pytest.mark.parametrize('stiffness', [3.0e3, 1.0e5])
+def test_a_stiff_contact_on_light_sphere_sets_throws_nothing(tmp_path, stiffness):
+    scene = ring_on_puck(tmp_path, stiffness)
     sim = Simulation(scene, prepare_scene(scene, PreparedCache(tmp_path / 'cache')))
     contact = sim.physics.contacts[0]
     assert contact.stiffness > 4.0 * contact.mass / scene.time_step ** 2  # plain: unstable
-    puck_top, fastest, touched = 0.0, 0.0, 0
+    puck_top, fastest, touched, rebound = 0.0, 0.0, 0, 0.0
     for _ in range(300):
         touched += sim.cycle(Budget.exhaustive()).answer.contact_count > 0
+        rebound = max(rebound, float(sim.physics.coarse_velocities(0)[:, 2].mean()))
         puck_top = max(puck_top, float(sim.physics.coarse_positions(1)[:, 2].max()))
         fastest = max(fastest, max(float(np.abs(sim.physics.coarse_velocities(i)).max())
                                    for i in range(2)))
     # the puck (top at 20.5 mm) is squeezed, not thrown; nothing outruns the 0.74 m/s fall
     assert puck_top < 0.03, f'the puck was thrown up to {puck_top * 1e3:.0f} mm'
     assert fastest < 1.5, f'a vertex reached {fastest:.2f} m/s'
-    assert touched > 20, 'the ring never reached the puck'
+    # the ring lands (0.74 m/s): it may bounce back slower, not be flung off after a few cycles
+    assert rebound < 0.74, f'the ring left the puck at {rebound:.2f} m/s'
+    assert touched > 20, f'the ring touched the puck in only {touched} cycles'
     c = sim.physics.counters
     assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0
