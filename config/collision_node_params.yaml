@@ -9,7 +9,7 @@ collision_node:
     scene: default
     # Root of the prepared-object cache ('' = $DFTC_CACHE_DIR or ~/.cache/dftc_ros) (read-only)
     cache_dir: ''
-    # [k, n]: this node answers pairs k, k + n, k + 2n ... of the scene's pair list; n collision nodes with k = 0 .. n-1 split the pairs and the physics node sums their answers; 0 .. 64 (read-only)
+    # [k, n]: this node answers the pairs of region k of n of the scene's layout (core/collision/shard_split.py); n collision nodes with k = 0 .. n-1 split the pairs and the physics node sums their answers; 0 .. 64 (read-only)
     shard: [0, 1]
     # Time budget of one whole collision query (sphere update, broad phase, traversal and penalty response); when it runs out, untested sphere pairs count as colliding [s]; 1e-06 .. 10 s
     deadline: 0.001

@@ -33,12 +33,16 @@ def test_clamping_scales_only_the_rows_above_the_bound_and_keeps_their_direction
 def _press_scene(stiffness):
     scene = tool_scene()
     scene['contact'] = {'stiffness': stiffness, 'damping': 0.0}
+    # The held contact force cannot exceed what one cycle moves (~ depth x V_i mass / dt^2,
+    # contact_model): a press above 100 N per vertex needs heavy V_i, so the densest block
+    # the scene schema allows (a few N per vertex at 800 kg/m^3).
+    scene['objects'][0]['material']['density'] = 1.0e5
     return scene
 
 
 @pytest.mark.ros
 def test_a_deep_press_answer_stays_within_max_force_per_vertex(ros, tmp_path, node_cache):
-    """A tool 1 cm deep in the block with a stiff contact: every sent force <= 100 N."""
+    """A tool 1 cm deep in a dense block with a stiff contact: every sent force <= 100 N."""
     path = write_scene(tmp_path, _press_scene(2.0e5))
     collision = start_collision(ros, path, node_cache)
     assert collision.params['max_force_per_vertex'] == 100.0  # the physics node's default
