@@ -31,6 +31,7 @@ import time
 from typing import List
 
 from dftc_ros.bench._states import CLOCKS, contact_states, time_queries, write_csv
+from dftc_ros.bench.platform_stalls import hit_probability, platform_stalls
 from dftc_ros.core.coarse.coarse import CoarseParams, simplify_surface
 from dftc_ros.core.collision.exact_contact import (ClosedSurface, dense_contact,
                                                    intersecting_triangles)
@@ -493,6 +494,14 @@ def query_overshoot(scene_names, deadlines, repeats: int, meshes, out) -> List[d
                       f'{row["overshoot_p99_s"] * 1e6:7.2f} {row["overshoot_max_s"] * 1e6:7.1f}'
                       f' {row["interrupted_fraction"]:11.2f} {timed["root_level"].mean():10.2f}'
                       f' {np.median(timed["skipped_rows"]):12.0f}')
+    for clock_name, clock in CLOCKS.items():   # what the machine alone makes late
+        stalls = platform_stalls(clock, seconds=1.0)
+        print(f'platform ({clock_name} clock): a fixed {stalls["run_s"] * 1e6:.1f} us kernel '
+              f'stalled {stalls["stalls_per_s"]:.0f} times per s by > 50 us (largest '
+              f'{stalls["largest_s"] * 1e6:.0f} us, {stalls["lost_fraction"] * 100:.2f} % of the '
+              f'time): a stall falls in a given 100 / 300 us of a query with probability '
+              f'{hit_probability(stalls["stalls_per_s"], 1e-4) * 100:.1f} / '
+              f'{hit_probability(stalls["stalls_per_s"], 3e-4) * 100:.1f} %')
     cpu = [r for r in rows if r['clock'] == 'cpu' and r['deadline_s'] >= 1e-4]
     wall = [r for r in rows if r['clock'] == 'wall' and r['deadline_s'] >= 1e-4]
     if cpu:
