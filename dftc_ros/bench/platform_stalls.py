@@ -19,7 +19,7 @@ import numpy as np
 
 @njit(cache=True, nogil=True)
 def fixed_work(values):
-    """A fixed amount of arithmetic over ``values`` (about 12 us for 20,000 values)."""
+    """Return a sum over ``values``: a fixed amount of arithmetic (~12 us for 20,000 values)."""
     total = 0.0
     for i in range(values.shape[0]):
         total += values[i] * 1.0000001
