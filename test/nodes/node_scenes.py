@@ -96,6 +96,15 @@ def diagnostics_values(message, name):
     return None
 
 
+def latest_diagnostics_values(recorder, name):
+    """Return the values of the newest status ``name`` a diagnostics Recorder holds ({})."""
+    for message in reversed(recorder.messages):
+        values = diagnostics_values(message, name)
+        if values is not None:
+            return values
+    return {}
+
+
 class Recorder:
     """Collects messages of one subscription (a callable for ``create_subscription``)."""
 

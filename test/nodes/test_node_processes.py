@@ -18,7 +18,8 @@ from dftc_ros.nodes import conversions as conv  # noqa: E402
 from dftc_ros.nodes import qos  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from node_scenes import diagnostics_values, Recorder, two_blobs_scene  # noqa: E402
+from node_scenes import diagnostics_values, latest_diagnostics_values  # noqa: E402
+from node_scenes import Recorder, two_blobs_scene  # noqa: E402
 from node_scenes import write_scene  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
@@ -129,14 +130,6 @@ def test_an_invalid_start_parameter_stops_the_executable_with_its_reason(ros_pro
     assert "parameter 'mode'" in log and 'sideways' in log and "'lockstep'" in log
 
 
-def _latest(diagnostics, name):
-    for message in reversed(diagnostics.messages):
-        values = diagnostics_values(message, name)
-        if values is not None:
-            return values
-    return {}
-
-
 # Once in about seven full-suite runs (2026-12-18, fresh clone) the restarted collision node
 # logged ready and the physics node never heard from it in 60 s (no answer taken, nothing
 # dropped); alone it passed 5 of 5. Repeated with one core busy (2026-12-18, second
@@ -162,7 +155,7 @@ def test_a_killed_collision_node_is_noticed_and_the_loop_resumes_when_it_returns
     assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
 
     def physics_value(key):
-        return int(_latest(diagnostics, 'dftc physics').get(key, -1))
+        return int(latest_diagnostics_values(diagnostics, 'dftc physics').get(key, -1))
 
     assert ros.spin_until(lambda: physics_value('steps_with_forces') >= 20, 120.0), (
         physics.log())
@@ -182,8 +175,8 @@ def test_a_killed_collision_node_is_noticed_and_the_loop_resumes_when_it_returns
     assert restarted.wait_for_log(r'\bready\b', START_TIMEOUT_S), restarted.log()
 
     def what_both_saw():
-        return (f"physics: {_latest(diagnostics, 'dftc physics')}\n"
-                f"collision: {_latest(diagnostics, 'dftc collision')}\n"
+        return (f"physics: {latest_diagnostics_values(diagnostics, 'dftc physics')}\n"
+                f"collision: {latest_diagnostics_values(diagnostics, 'dftc collision')}\n"
                 f"graph: scene_state {listener.count_publishers('/scene_state')} publishers "
                 f"{listener.count_subscribers('/scene_state')} subscribers, scene_forces "
                 f"{listener.count_publishers('/scene_forces')} publishers "

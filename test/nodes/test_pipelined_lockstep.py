@@ -14,7 +14,7 @@ pytest.importorskip('rclpy')
 from dftc_ros.nodes import conversions as conv  # noqa: E402, I100
 from dftc_ros.nodes import qos  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from node_scenes import diagnostics_values, Recorder, two_blobs_scene  # noqa: E402
+from node_scenes import latest_diagnostics_values, Recorder, two_blobs_scene  # noqa: E402
 from node_scenes import write_scene  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
@@ -23,14 +23,6 @@ pytestmark = [pytest.mark.ros, pytest.mark.integration]
 START_TIMEOUT_S = 180.0
 END_NS = 900_000_000  # 0.9 s of simulated time, 1.8 s of wall time at real_time_factor 0.5
 COMPARED_FROM_NS = 500_000_000  # the listener has long matched the physics node by then
-
-
-def _latest(diagnostics, name):
-    for message in reversed(diagnostics.messages):
-        values = diagnostics_values(message, name)
-        if values is not None:
-            return values
-    return {}
 
 
 def _run(ros, ros_process, scene, node_cache, lag, label):
@@ -59,7 +51,8 @@ def _run(ros, ros_process, scene, node_cache, lag, label):
     ros.spin_for(0.3)  # one more diagnostics period of both nodes
     by_stamp = {conv.time_to_nanoseconds(m.header.stamp): conv.cloud_to_state(m)[0]
                 for m in states.messages}
-    values = (_latest(diagnostics, 'dftc physics'), _latest(diagnostics, 'dftc collision'))
+    values = (latest_diagnostics_values(diagnostics, 'dftc physics'),
+              latest_diagnostics_values(diagnostics, 'dftc collision'))
     assert physics.stop() == 130 and collision.stop() == 130
     assert ros.spin_until(lambda: listener.count_publishers('/scene_state') == 0, 30.0)
     return by_stamp, values
