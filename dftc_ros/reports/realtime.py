@@ -12,7 +12,11 @@ scene's duration after a warm-up, and records
 * ``monitoring_fraction``: share of the FEM step time spent monitoring (energy, element health,
   stable-step prediction, blow-up bounds): the body's own account when it keeps one
   (``monitoring_seconds`` / ``step_seconds``), else timed here around those passes; NaN when
-  neither is possible (realtime.md adds the median of the steps' own shares);
+  neither is possible (realtime.md adds the median of the steps' own shares). The kernel
+  path's account is timed inside the step kernel (explicit_step.OUT_MONITOR_SECONDS: the
+  plan, the bounds, the saved step start, the checks after each substep, the end-state pass
+  beyond the force evaluation it saves the next step, the energy balance) over the step's
+  wall time from the Python call to its report;
 * ``blowups`` / ``refused_steps``: summed over the objects (core.world.PhysicsCounters);
 * the coarse model: objects, coarse vertices, tets and the worst tet radius ratio.
 
@@ -273,7 +277,11 @@ def write_markdown(path: Path, rows: List[Dict], skipped: List[str], sources: Di
     used = set(sources.values())
     if 'own' in '+'.join(used):
         lines.append("- own: the deformable body's own account (monitoring_seconds / "
-                     'step_seconds) over the timed cycles.')
+                     'step_seconds) over the timed cycles: for the one-call explicit step the '
+                     'kernel times its monitoring itself (plan, blow-up bounds, saved step '
+                     'start, the checks after each substep, the end-state pass beyond the '
+                     'force evaluation the next step reuses, energy balance); the step time '
+                     'is the wall time from the Python call to its report.')
     if 'timed' in '+'.join(used):
         lines.append("- timed: measured here around the body's monitoring passes (element "
                      'health, energy, blow-up bounds) against its whole step; the timers add '
@@ -284,7 +292,7 @@ def write_markdown(path: Path, rows: List[Dict], skipped: List[str], sources: Di
     for key, source in sources.items():
         lines.append(f'  - {key}: {source}')
     lines += ['', 'monitoring_fraction is the total monitoring time over the total step time, '
-              'so a step delayed by another process while outside the integrator counts in '
+              'so a step delayed by another process while monitoring counts in '
               'full; the median over the steps of their own share (StepReport.'
               'monitoring_fraction, same accounting) is less sensitive to that:', '']
     lines += [f'- {r["scene"]} {r["integrator"]}: {_format(r.get("monitoring_median", math.nan))}'

@@ -37,8 +37,9 @@ in all, against ~5 us with the 19-argument call and ``out`` read back); the fall
 refusals and the implicit integrator take the general Python path
 (:meth:`DeformableBody._general_step`), which applies the same rules.
 ``monitoring_seconds`` / ``step_seconds`` (and :attr:`DeformableBody.monitoring_fraction`)
-accumulate the wall time of a step minus its
-integration (measured inside the kernels).
+accumulate the monitoring time the step kernel measures itself (explicit_step
+.OUT_MONITOR_SECONDS; the general path: its wall time minus the integration) and the step's
+wall time.
 """
 
 import math
@@ -434,7 +435,9 @@ class DeformableBody(GeneralStepping, ExplicitReporting):
         state come from one monitored tet-force evaluation whose forces are the first stage
         of the next step, and one pass over the vertices. The step's monitoring time is its
         wall time minus the integrator runs, with the end evaluation credited at the cost of
-        one plain force evaluation of the run (the stage it saves the next step).
+        one plain force evaluation of the run (the stage it saves the next step); the
+        kernel path times it inside the kernel (explicit_step.OUT_MONITOR_SECONDS), so the
+        Python around the call is step time, not monitoring.
         """
         began = perf_counter()
         dt = float(dt)

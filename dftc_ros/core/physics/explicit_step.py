@@ -17,8 +17,12 @@ does in Python for the explicit integrators (rk4, symplectic), with the same rul
 
 Everything is preallocated by :class:`ExplicitStepBuffers`; the kernel allocates nothing but
 a 3-vector. It times itself: ``out[OUT_INTEGRATION_SECONDS]`` is the time of the integrator
-runs without their end-state monitoring (credited at one plain force evaluation, the stage
-the next step reuses), so the step's monitoring time is its wall time minus that.
+runs without their monitoring (the blow-up checks after each substep and the end-state
+monitoring, the latter credited at one plain force evaluation, the stage the next step
+reuses), ``out[OUT_INPUT_SECONDS]`` the pass over the external forces (finite check and
+constant forces), and ``out[OUT_MONITOR_SECONDS]`` the rest of the kernel's own wall time:
+the plan (stable-step prediction), the blow-up bounds, the saved step start, the checks and
+end-state monitoring beyond that credit, the energy balance, restores and retries.
 A plain Python reference of the same step is test/reference/naive_step.py.
 """
 
@@ -56,10 +60,10 @@ VECTOR_ROWS = ROW_SCRATCH + 5
 # out: what the kernel reports, by index.
 (OUT_OUTCOME, OUT_ATTEMPTS, OUT_SUBSTEPS, OUT_PLANNED_SUBSTEPS, OUT_STABLE_DT, OUT_GROWTH,
  OUT_GROUND_FORCE, OUT_INTEGRATION_SECONDS, OUT_HISTORY_LENGTH, OUT_KERNEL_SECONDS,
- OUT_BAD_ROW) = range(11)
+ OUT_BAD_ROW, OUT_INPUT_SECONDS, OUT_MONITOR_SECONDS) = range(13)
 #: Per failed attempt k (0, 1): OUT_ATTEMPT + k * ATTEMPT_FIELDS + (problem, substeps run,
 #: substeps planned, growth, window growth).
-OUT_ATTEMPT = 11
+OUT_ATTEMPT = 13
 ATTEMPT_FIELDS = 5
 OUT_SIZE = OUT_ATTEMPT + 2 * ATTEMPT_FIELDS
 
@@ -123,14 +127,18 @@ def explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, driv
     vertex_rows, vector_rows, stats, vertex_stats, saved_stats (2, >= 11), settings, history
     (HISTORY_SIZE, 2), history_state (2,) int64 (oldest slot, length), table and out: see
     ExplicitStepBuffers and the OUT_* / OUTCOME_* constants. Writes ``out``, including
-    its own wall time (OUT_KERNEL_SECONDS).
+    its own wall time (OUT_KERNEL_SECONDS) and the monitoring share of it
+    (OUT_MONITOR_SECONDS: everything but the integration and the input pass).
     """
     began = monotonic_seconds()
     out[:] = 0.0
     _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, driven_ids,
                    vertex_rows, vector_rows, stats, vertex_stats, saved_stats, settings,
                    history, history_state, table, out, external, dt)
-    out[OUT_KERNEL_SECONDS] = monotonic_seconds() - began
+    kernel = monotonic_seconds() - began
+    out[OUT_KERNEL_SECONDS] = kernel
+    out[OUT_MONITOR_SECONDS] = max(
+        0.0, kernel - out[OUT_INTEGRATION_SECONDS] - out[OUT_INPUT_SECONDS])
 
 
 @njit(cache=True, nogil=True)
@@ -138,12 +146,26 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
                    vertex_rows, vector_rows, stats, vertex_stats, saved_stats, settings,
                    history, history_state, table, out, external, dt):
     count = x.shape[0]
+    input_began = monotonic_seconds()
+    # one pass over the external forces: finite check, constant forces, largest norm (the
+    # constant row is scratch, rewritten every step: a refused input leaves the state as is)
+    constant = vector_rows[ROW_CONSTANT]
+    gravity_forces = vector_rows[ROW_GRAVITY_FORCE]
+    external_max_sq = 0.0
     for i in range(count):
-        if not (np.isfinite(external[i, 0]) and np.isfinite(external[i, 1])
-                and np.isfinite(external[i, 2])):
-            out[OUT_OUTCOME] = OUTCOME_BAD_EXTERNAL
-            out[OUT_BAD_ROW] = i
-            return
+        f_sq = 0.0
+        for d in range(3):
+            constant[i, d] = gravity_forces[i, d] + external[i, d]
+            f_sq += external[i, d] * external[i, d]
+        if not np.isfinite(f_sq):
+            if not (np.isfinite(external[i, 0]) and np.isfinite(external[i, 1])
+                    and np.isfinite(external[i, 2])):
+                out[OUT_OUTCOME] = OUTCOME_BAD_EXTERNAL
+                out[OUT_BAD_ROW] = i
+                return
+        external_max_sq = max(external_max_sq, f_sq)
+    external_max = math.sqrt(external_max_sq)
+    out[OUT_INPUT_SECONDS] = monotonic_seconds() - input_began
     integrator = int(settings[SET_INTEGRATOR])
     stable, planned = _plan(dt, settings, stats, table)
     out[OUT_STABLE_DT] = stable
@@ -157,16 +179,6 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         return
     substeps = int(planned)
     inv_masses = vertex_rows[ROW_INV_MASS]
-    constant = vector_rows[ROW_CONSTANT]
-    gravity_forces = vector_rows[ROW_GRAVITY_FORCE]
-    external_max_sq = 0.0
-    for i in range(count):
-        f_sq = 0.0
-        for d in range(3):
-            constant[i, d] = gravity_forces[i, d] + external[i, d]
-            f_sq += external[i, d] * external[i, d]
-        external_max_sq = max(external_max_sq, f_sq)
-    external_max = math.sqrt(external_max_sq)
     model = ForceModel(
         tets, inv_rest_edges, rest_volumes, settings[SET_LAM], settings[SET_MU],
         settings[SET_PHI], settings[SET_PSI], settings[SET_KAPPA], settings[SET_J_THRESHOLD],

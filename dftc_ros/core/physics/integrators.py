@@ -37,7 +37,8 @@ never tunnels.
 Monitoring. Every successful run ends with finish_run: one monitored tet-force evaluation
 (elements.accumulate_tet_forces_monitored) whose forces the next run reuses as its first stage
 (``reuse``), and one pass over the vertices (health.vertex_monitor); its wall time is measured
-inside the kernel (clock.monotonic_seconds) and returned in RunResult.monitor_seconds. What the
+inside the kernel (clock.monotonic_seconds) and returned, with the time of the blow-up checks
+after each substep (check_state), in RunResult.monitor_seconds. What the
 blow-up checks need (energy, min J, inverted tets, finite state, speeds, extent) is recomputed
 at the end of every run; the stable-step bounds (element frequency and damping bounds,
 stiffness factor) only in a full pass: every HEALTH_INTERVAL runs, or at once when the state
@@ -175,7 +176,8 @@ class RunResult(NamedTuple):
     driven_work: J, work done on the body by the driven vertices (estimate).
     filtered_tets: implicit only, tets whose stiffness was filtered to be definite, summed
     over the substeps (fem.tet_tangent_blocks).
-    monitor_seconds: wall time of the end-state monitoring (finish_run) inside the run, s.
+    monitor_seconds: wall time of the monitoring inside the run (the blow-up checks after
+    each substep and the end-state monitoring, finish_run), s.
     """
 
     status: int
@@ -325,9 +327,11 @@ def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse):
 
     forces: (M, 3) float64 scratch. reuse: model.internal holds the tet forces at (x, v).
     On success the end state is monitored (finish_run). Returns (status,
-    substeps done, driven work J, monitoring seconds).
+    substeps done, driven work J, monitoring seconds: the blow-up checks after the substeps
+    and finish_run, 0 on failure).
     """
     work = 0.0
+    checks = 0.0
     inv_m = model.inv_masses
     _first_forces(x, v, model, forces, reuse)
     kick = 0.5 * dt
@@ -344,10 +348,12 @@ def symplectic_euler_run(x, v, dt, substeps, model, bounds, forces, reuse):
             for i in range(x.shape[0]):
                 for d in range(3):
                     v[i, d] += kick * inv_m[i] * forces[i, d]
+        checked = monotonic_seconds()
         status = check_state(x, v, bounds)
+        checks += monotonic_seconds() - checked
         if status != STATUS_OK:
             return status, step + 1, work, 0.0
-    return STATUS_OK, substeps, work, finish_run(x, v, model)
+    return STATUS_OK, substeps, work, checks + finish_run(x, v, model)
 
 
 @njit(cache=True, nogil=True)
@@ -365,6 +371,7 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse):
     inv_m = model.inv_masses
     count = x.shape[0]
     work = 0.0
+    checks = 0.0
     half = 0.5 * dt
     for step in range(substeps):
         # Stage 1 at (x, v).
@@ -399,10 +406,12 @@ def rk4_run(x, v, dt, substeps, model, bounds, scratch, reuse):
                 x[i, d] += dt / 6.0 * (sum_x[i, d] + stage_v[i, d])
                 v[i, d] += dt / 6.0 * (sum_v[i, d] + inv_m[i] * forces[i, d])
         _ground_step(x, v, dt, model, 0.5, stage_x, True)
+        checked = monotonic_seconds()
         status = check_state(x, v, bounds)
+        checks += monotonic_seconds() - checked
         if status != STATUS_OK:
             return status, step + 1, work, 0.0
-    return STATUS_OK, substeps, work, finish_run(x, v, model)
+    return STATUS_OK, substeps, work, checks + finish_run(x, v, model)
 
 
 class SymplecticEuler:

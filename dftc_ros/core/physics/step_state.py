@@ -19,8 +19,8 @@ from time import perf_counter
 
 from dftc_ros.core.physics.explicit_step import (explicit_step, OUT_ATTEMPTS, OUT_GROUND_FORCE,
                                                  OUT_GROWTH, OUT_HISTORY_LENGTH,
-                                                 OUT_INTEGRATION_SECONDS,
-                                                 OUT_KERNEL_SECONDS, OUT_OUTCOME,
+                                                 OUT_KERNEL_SECONDS, OUT_MONITOR_SECONDS,
+                                                 OUT_OUTCOME,
                                                  OUT_STABLE_DT, OUT_SUBSTEPS,
                                                  OUTCOME_OK, OUTCOME_RECOVERED)
 from dftc_ros.core.physics.step_report import ENERGY_NOTICE, EnergyTerms, StepReport
@@ -35,7 +35,7 @@ STATE_FIELDS = ('x', 'v', 'tets', 'inv_rest_edges', 'rest_volumes', 'gradient_no
 #: What step_explicit_state returns first, in order (the kernel's ``out`` and the end state's
 #: health; the first nine are explicit_step's OUT_* of the same names).
 RESULT_FIELDS = ('outcome', 'attempts', 'substeps', 'stable_dt', 'energy_growth',
-                 'ground_force', 'integration_seconds', 'history_length', 'kernel_seconds',
+                 'ground_force', 'monitoring_seconds', 'history_length', 'kernel_seconds',
                  'min_volume_ratio', 'inverted_count', 'max_speed')
 
 #: Index of the kernel's wall time in RESULT_FIELDS.
@@ -101,7 +101,7 @@ def step_explicit_state(state, external, dt):
     ground = vertex[2]
     return ((int(out[OUT_OUTCOME]), int(out[OUT_ATTEMPTS]), int(out[OUT_SUBSTEPS]),
              out[OUT_STABLE_DT], out[OUT_GROWTH], out[OUT_GROUND_FORCE],
-             out[OUT_INTEGRATION_SECONDS], int(out[OUT_HISTORY_LENGTH]),
+             out[OUT_MONITOR_SECONDS], int(out[OUT_HISTORY_LENGTH]),
              out[OUT_KERNEL_SECONDS], stats[1], int(stats[2]), vertex[3]),
             (kinetic, elastic, gravity, ground, kinetic + elastic + gravity + ground))
 
@@ -125,7 +125,7 @@ class ExplicitReporting:
         An accepted step's report is built from the returned tuples; the others continue
         in _explicit_outcome.
         """
-        (code, attempts, substeps, stable, growth, ground_force, integration, history_length,
+        (code, attempts, substeps, stable, growth, ground_force, monitoring, history_length,
          kernel_seconds, min_ratio, inverted, speed) = result
         if code > OUTCOME_RECOVERED:
             return self._explicit_outcome(began, dt, external, has_external)
@@ -140,9 +140,10 @@ class ExplicitReporting:
             # time plus its share of the Python before the kernels and its report (here)
             wall = kernel_seconds + self._batched_seconds + (perf_counter() - began)
             self._batched_seconds = None
-        monitoring = wall - integration
-        if monitoring < 0.0:
-            monitoring = 0.0
+        # the monitoring the kernel timed itself (explicit_step.OUT_MONITOR_SECONDS); the
+        # Python around the kernel (the call, the report) is step time, not monitoring
+        if monitoring > wall:
+            monitoring = wall
         self.step_seconds += wall
         self.monitoring_seconds += monitoring
         return _new_report(StepReport, (

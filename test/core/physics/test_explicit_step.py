@@ -276,3 +276,49 @@ def test_a_deep_copy_binds_and_steps_its_own_arrays():
     twin.step(2e-3)
     np.testing.assert_array_equal(clone.positions, twin.positions)
     assert clone._state is not None and clone._state is not body._state
+
+
+def test_monitoring_time_is_the_kernels_own_account_of_its_monitoring():
+    from dftc_ros.core.physics import explicit_step as kernel
+
+    rest, tets = box()
+    x, v = disturbed(rest, seed=3)
+    body = DeformableBody(rest, tets, SOFT, integrator='rk4', positions=x, velocities=v,
+                          ground=GroundPlane(-0.01, 2e4, 20.0))
+    body.step(1e-3)
+    body.step_seconds = body.monitoring_seconds = 0.0
+    measured = 0.0
+    for _ in range(20):
+        report = body.step(1e-3)
+        out = body._buffers.out
+        monitor = out[kernel.OUT_MONITOR_SECONDS]
+        assert monitor > 0.0 and out[kernel.OUT_INTEGRATION_SECONDS] > 0.0
+        # the three parts of the kernel's time do not exceed it, and it is all of them
+        assert out[kernel.OUT_INPUT_SECONDS] >= 0.0
+        assert out[kernel.OUT_INTEGRATION_SECONDS] + out[kernel.OUT_INPUT_SECONDS] + monitor \
+            == pytest.approx(out[kernel.OUT_KERNEL_SECONDS], rel=1e-9)
+        assert 0.0 < report.monitoring_fraction < 1.0
+        measured += monitor
+    # the body accounts what the kernel measured, not its wall time minus the integration
+    # (which would add the Python around the call)
+    assert body.monitoring_seconds == pytest.approx(measured, rel=1e-12)
+    assert body.monitoring_seconds < body.step_seconds
+
+
+def test_one_pass_input_check_names_the_first_bad_row_and_takes_finite_huge_forces():
+    rest, tets = box()
+    body = DeformableBody(rest, tets, SOFT, integrator='rk4')
+    forces = np.zeros_like(rest)
+    forces[2, 1] = np.inf
+    forces[7, 0] = np.nan
+    before = body.positions.copy()
+    with pytest.raises(DftcError, match='external_forces: row 2 is not finite'):
+        body.step(1e-3, forces)
+    np.testing.assert_array_equal(body.positions, before)
+    # finite but with an overflowing square: not refused as input (the blow-up bounds
+    # and the energy balance handle it: refused or recovered, never a non-finite state)
+    forces[:] = 0.0
+    forces[4, 2] = 1e200
+    report = body.step(1e-3, forces)
+    assert np.all(np.isfinite(body.positions))
+    assert not report.ok or np.all(np.isfinite(body.velocities))
