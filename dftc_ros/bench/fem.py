@@ -18,8 +18,9 @@ N/m, c 20 N s/m). Measured in one run, medians of repeated timings:
    (``type="direct"`` with our tets, Euler, at the largest of 2, 1, 0.5, 0.25, 0.1 ms that
    it runs stably for the whole run), as
    simulated seconds per wall second and our ratio to them; ours (rk4 and implicit) and the
-   peers are timed in turn, PEER_ROUNDS rounds, and their medians compared, so a change of
-   the machine's load during the run hits all of them alike.
+   peers are timed in turn, PEER_ROUNDS rounds; the ratios are the medians of each round's
+   own ratio (ours against the peer timed just after it), so a change of the machine's load
+   between rounds cancels out and one slow round moves the figure by at most one rank.
 """
 
 import math
@@ -319,8 +320,13 @@ def mujoco_speed(model, seconds, steps_to_try=MUJOCO_STEPS):
     return last
 
 
-#: Rounds of the peer section: ours and each peer timed in turn, medians compared.
-PEER_ROUNDS = 3
+#: Rounds of the peer section: ours and each peer timed in turn, per-round ratios.
+PEER_ROUNDS = 5
+
+
+def paired_ratios(ours, theirs):
+    """Return the median over rounds of ours[k] / theirs[k] (sim s per wall s each)."""
+    return float(np.median([a / b for a, b in zip(ours, theirs)]))
 
 
 def peers(models, seconds, rounds=PEER_ROUNDS):
@@ -331,7 +337,7 @@ def peers(models, seconds, rounds=PEER_ROUNDS):
     in the first round) for ``seconds`` simulated seconds each.
     """
     print(f'\n4. peers on the same tets, material and ground (simulated s per wall s; medians '
-          f'of {rounds} interleaved rounds)')
+          f'of {rounds} interleaved rounds; ratios: medians of the per-round ratios)')
     print(f'{"model":>8} {"tets":>6} {"simulator":>28} {"ms/step":>8} {"sim s/wall s":>13} '
           f'{"ours rk4 / it":>14} {"ours impl / it":>15}')
     have_pybullet = have_mujoco = True
@@ -366,11 +372,15 @@ def peers(models, seconds, rounds=PEER_ROUNDS):
                    for name, rows in samples.items()}
         ours_rk4 = medians.pop('ours rk4')[1]
         ours_implicit = medians.pop('ours implicit')[1]
+        rk4_rounds = [r[1] for r in samples['ours rk4']]
+        implicit_rounds = [r[1] for r in samples['ours implicit']]
         print(f'{model.name:>8} {len(model.tets):>6} {"ours rk4 / implicit":>28} '
               f'{"":>8} {ours_rk4:>6.2f} / {ours_implicit:<4.2f}')
         for name, (ms, ratio, ok) in medians.items():
+            theirs = [r[1] for r in samples[name]]
             print(f'{model.name:>8} {len(model.tets):>6} {name:>28} {ms:>8.2f} {ratio:>13.2f} '
-                  f'{ours_rk4 / ratio:>13.2f}x {ours_implicit / ratio:>14.2f}x'
+                  f'{paired_ratios(rk4_rounds, theirs):>13.2f}x '
+                  f'{paired_ratios(implicit_rounds, theirs):>14.2f}x'
                   + ('' if ok else '  (blew up)'))
 
 

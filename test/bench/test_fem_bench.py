@@ -28,3 +28,13 @@ def test_vtk_file_lists_points_and_tets(tmp_path):
     cells = lines.index(f'CELLS {len(tets)} {5 * len(tets)}')
     assert [int(i) for i in lines[cells + 1].split()] == [4] + tets[0].tolist()
     assert lines[-1] == '10'
+
+
+def test_peer_ratios_pair_each_round_so_a_slow_round_does_not_skew_them():
+    # the machine slowed down 4x in the middle round, ours and the peer timed in it alike;
+    # in the last round the peer was slower (per round: 4, 4, 6)
+    ours = [2.0, 0.5, 2.4]
+    theirs = [0.5, 0.125, 0.4]
+    assert bench.paired_ratios(ours, theirs) == 4.0
+    # the ratio of the medians mixes rounds (2.0 / 0.4 = 5)
+    assert float(np.median(ours) / np.median(theirs)) == 5.0

@@ -9,6 +9,9 @@ need every step and the scalars that say when the bounds must be recomputed: ela
 min J, inverted count and the largest squared stretch (integrators.finish_run decides).
 Every variant takes the tets TET_BLOCK at a time, gathered into structure-of-arrays rows,
 so LLVM vectorizes the element formulas (see _make_force_kernel; 1.5x the per-tet loop).
+F and Fdot come from one inlined helper (_edges_times_inverse): the same ns per tet as the
+products written out (thread CPU time, 720 and 4320 tets, plain / light / full passes:
+0.96-1.04x), so the vectorization survives it.
 Plain numpy references in ``test/reference/naive_fem.py``.
 """
 
@@ -50,6 +53,21 @@ _ROW_DET = 39
 _ROW_STRETCH = 40
 _ROW_MODULUS = 41
 BLOCK_ROWS = 42
+
+
+@njit(cache=True, nogil=True, fastmath=FASTMATH, inline='always')
+def _edges_times_inverse(ax, ay, az, bx, by, bz, cx, cy, cz, b00, b01, b02, b10, b11, b12,
+                         b20, b21, b22):
+    """Return [a b c] B row-major: the edge vectors a, b, c as columns times B (3, 3).
+
+    F = Ds Dm^-1 from the edges and Fdot = Vs Dm^-1 from their velocity differences; inlined
+    into the force kernels' vectorized block loop (the same ns per tet as written out).
+    """
+    return (ax * b00 + bx * b10 + cx * b20, ax * b01 + bx * b11 + cx * b21,
+            ax * b02 + bx * b12 + cx * b22, ay * b00 + by * b10 + cy * b20,
+            ay * b01 + by * b11 + cy * b21, ay * b02 + by * b12 + cy * b22,
+            az * b00 + bz * b10 + cz * b20, az * b01 + bz * b11 + cz * b21,
+            az * b02 + bz * b12 + cz * b22)
 
 
 def _make_force_kernel(damped: bool, monitored: bool, full: bool = True):
@@ -169,15 +187,9 @@ def _make_force_kernel(damped: bool, monitored: bool, full: bool = True):
                     b21 = buf[_ROW_INVERSE + 7, lane]
                     b22 = buf[_ROW_INVERSE + 8, lane]
                     # F = Ds Dm^-1, Ds = [a b c] as columns.
-                    f00 = ax * b00 + bx * b10 + cx * b20
-                    f01 = ax * b01 + bx * b11 + cx * b21
-                    f02 = ax * b02 + bx * b12 + cx * b22
-                    f10 = ay * b00 + by * b10 + cy * b20
-                    f11 = ay * b01 + by * b11 + cy * b21
-                    f12 = ay * b02 + by * b12 + cy * b22
-                    f20 = az * b00 + bz * b10 + cz * b20
-                    f21 = az * b01 + bz * b11 + cz * b21
-                    f22 = az * b02 + bz * b12 + cz * b22
+                    (f00, f01, f02, f10, f11, f12, f20, f21, f22) = _edges_times_inverse(
+                        ax, ay, az, bx, by, bz, cx, cy, cz,
+                        b00, b01, b02, b10, b11, b12, b20, b21, b22)
                     # Green strain E = (F^T F - I) / 2 (symmetric).
                     e00 = 0.5 * (f00 * f00 + f10 * f10 + f20 * f20 - 1.0)
                     e11 = 0.5 * (f01 * f01 + f11 * f11 + f21 * f21 - 1.0)
@@ -220,15 +232,10 @@ def _make_force_kernel(damped: bool, monitored: bool, full: bool = True):
                         ucx = buf[_ROW_RATES + 6, lane]
                         ucy = buf[_ROW_RATES + 7, lane]
                         ucz = buf[_ROW_RATES + 8, lane]
-                        d00 = uax * b00 + ubx * b10 + ucx * b20
-                        d01 = uax * b01 + ubx * b11 + ucx * b21
-                        d02 = uax * b02 + ubx * b12 + ucx * b22
-                        d10 = uay * b00 + uby * b10 + ucy * b20
-                        d11 = uay * b01 + uby * b11 + ucy * b21
-                        d12 = uay * b02 + uby * b12 + ucy * b22
-                        d20 = uaz * b00 + ubz * b10 + ucz * b20
-                        d21 = uaz * b01 + ubz * b11 + ucz * b21
-                        d22 = uaz * b02 + ubz * b12 + ucz * b22
+                        # Fdot = Vs Dm^-1, Vs the velocity differences as columns.
+                        (d00, d01, d02, d10, d11, d12, d20, d21, d22) = _edges_times_inverse(
+                            uax, uay, uaz, ubx, uby, ubz, ucx, ucy, ucz,
+                            b00, b01, b02, b10, b11, b12, b20, b21, b22)
                         # Edot = sym(F^T Fdot).
                         g00 = f00 * d00 + f10 * d10 + f20 * d20
                         g11 = f01 * d01 + f11 * d11 + f21 * d21
