@@ -202,7 +202,8 @@ def penalty_forces(contacts, centers, radii, owner, assoc, vertex_owner, positio
     vertex_owner: (M,) object of each coarse vertex; positions: (M, 3) metres.
     stiffness: N/m; damping: N s/m (along the normal, only with velocities (M, 3) m/s).
     centers_of_mass: (N, 3) used as the fallback direction for coincident centres.
-    averaging: divide each contact by how many contacts share its vertices (see response).
+    averaging: divide each contact by how many contacts of its object pair share its
+        vertices (see response).
     depth_caps: optional list, per contact, of the largest depth it may have (None: no cap).
 
     Returns (forces (M, 3) N, list of (a, b, depth, normal, magnitude) of active contacts).
@@ -229,18 +230,21 @@ def penalty_forces(contacts, centers, radii, owner, assoc, vertex_owner, positio
             magnitude -= damping * float(np.dot(v_b - v_a, normal))
         magnitude = max(magnitude, 0.0)
         active.append([a, b, depth, normal, magnitude])
-    uses = np.zeros(positions.shape[0])
+    # sharing is counted among the contacts of the same object pair
+    uses = {}
     for a, b, _, _, _ in active:
+        mine = uses.setdefault(frozenset((owner[a], owner[b])), np.zeros(positions.shape[0]))
         for v in assoc[a]:
-            uses[v] += 1
+            mine[v] += 1
         for v in assoc[b]:
-            uses[v] += 1
+            mine[v] += 1
     forces = np.zeros_like(positions, dtype=float)
     for row in active:
         a, b, depth, normal, magnitude = row
         if averaging:
-            sharing = 0.5 * (np.mean([uses[v] for v in assoc[a]])
-                             + np.mean([uses[v] for v in assoc[b]]))
+            mine = uses[frozenset((owner[a], owner[b]))]
+            sharing = 0.5 * (np.mean([mine[v] for v in assoc[a]])
+                             + np.mean([mine[v] for v in assoc[b]]))
             magnitude = magnitude / sharing
         row[4] = magnitude
         for v in assoc[b]:

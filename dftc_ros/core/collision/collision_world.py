@@ -15,7 +15,11 @@ The response reserve is the p90 of the last 32 responses' cost per row unit, cap
 preempted query cannot inflate it (:class:`~dftc_ros.core.collision.reserve.RobustReserve`);
 so are the costs the response kernel charges each row it takes (the spreading of its force
 after the stop, the leaves its bound reads, the lazy move of trees not moved yet) and the
-fixed work from the spreading to the answer handed back.
+fixed work from the spreading to the answer handed back. All are learned on the deadline's
+clock: with a CPU-clock deadline a kernel section counts the share of its wall time the
+thread ran, and the Python after the kernel is read on the CPU clock itself (learned on the
+wall clock, a loaded machine's preemption had grown the answer reserve to 350-420 us of a
+1 ms CPU-clock budget for a 64-object crowd).
 
 ``pair_subset`` restricts a world to some of the scene's collision pairs (a shard of a
 crowd): the other pairs are never traversed.
@@ -36,8 +40,9 @@ from dftc_ros.core.collision.contact_model import (contact_limits, contact_warni
                                                    scaled_density)
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
-from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_SPREAD, TIME_START,
-                                                  TIME_TRAVERSED, TIME_UPDATED)
+from dftc_ros.core.collision.query_kernel import (TIME_CLOCK_DONE, TIME_CLOCK_START,
+                                                  TIME_DONE, TIME_SCREENED, TIME_SPREAD,
+                                                  TIME_START, TIME_TRAVERSED, TIME_UPDATED)
 from dftc_ros.core.collision.reserve import RobustReserve
 from dftc_ros.core.collision.response import mass_weights
 from dftc_ros.core.collision.rigid_update import move_rigid_tree
@@ -428,13 +433,21 @@ class CollisionWorld:
         # and the spreading, which have their own estimates
         response_s = max(0.0, response.response_s - fused.pending_s - fused.response_move_s
                          - fused.spread_s)
+        # the kernel's sections are timed on CLOCK_MONOTONIC; on the CPU clock a section
+        # counts the share of its wall time the thread ran (a preempted query would teach
+        # wall-clock costs to a deadline that does not count the preemption)
+        share = 1.0
+        if clock_id == CLOCK_THREAD_CPUTIME_ID:
+            wall = t[TIME_DONE] - t[TIME_START]
+            share = min(1.0, max(0.0, (t[TIME_CLOCK_DONE] - t[TIME_CLOCK_START]) / wall)) \
+                if wall > 0.0 else 1.0
         if fused.pending_leaves >= self.LEAF_SAMPLE:
-            self.leaf_reserve.add(fused.pending_s / fused.pending_leaves)
-        self.response_reserve.add(response_s / (1.0 + rows / self.RESPONSE_ROWS))
+            self.leaf_reserve.add(share * fused.pending_s / fused.pending_leaves)
+        self.response_reserve.add(share * response_s / (1.0 + rows / self.RESPONSE_ROWS))
         if fused.moved >= self.SPHERE_SAMPLE:
-            self.sphere_reserve.add(fused.move_s / fused.moved)
+            self.sphere_reserve.add(share * fused.move_s / fused.moved)
         if fused.processed >= self.ROW_SAMPLE:
-            self.row_reserve.add(fused.spread_s / fused.processed)
+            self.row_reserve.add(share * fused.spread_s / fused.processed)
         if traversal.interrupted:
             self.counters.interrupted += 1
         self.counters.response_skipped_rows += response.skipped_rows
@@ -444,10 +457,15 @@ class CollisionWorld:
                                 fused.used_radii)
         scene_pairs = self._slot_array[traversal.pairs]
         done = time.perf_counter()
-        # from the response's forces spread: the summary, the spheres shown and this
-        # packaging come after the response's stop (the spreading is counted per row)
-        self.answer_reserve.add(done - t[TIME_SPREAD])
         end = done if deadline_clock is time.perf_counter else deadline_clock()
+        # from the response's forces spread: the summary, the spheres shown and this
+        # packaging come after the response's stop (the spreading is counted per row);
+        # on the deadline's clock: the Python part read on it, the kernel's part by share
+        if clock_id == CLOCK_THREAD_CPUTIME_ID:
+            self.answer_reserve.add(end - t[TIME_CLOCK_DONE]
+                                    + share * (t[TIME_DONE] - t[TIME_SPREAD]))
+        else:
+            self.answer_reserve.add(done - t[TIME_SPREAD])
         if deadline is not None and end - start > deadline:
             self.counters.deadline_missed += 1
         return CollisionAnswer(objects, traversal, response, scene_pairs,

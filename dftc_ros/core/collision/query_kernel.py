@@ -23,12 +23,17 @@ between: when PAIRLIST or COLLISIONLIST is full (the driver enlarges it and call
 the remaining stages) or when the deadline is on a clock the kernel cannot read (the chunked
 Python driver of :class:`~dftc_ros.core.collision.traversal.Traverser` runs the traversal).
 Scratch arrays are the caller's, allocated once; every stage writes its clock reading
-(``CLOCK_MONOTONIC``, the clock of ``time.perf_counter``) into ``timings``.
+(``CLOCK_MONOTONIC``, the clock of ``time.perf_counter``) into ``timings``; with a deadline on
+the thread's CPU clock the first and the last stage also read that clock
+(``TIME_CLOCK_START`` / ``TIME_CLOCK_DONE``), so the caller learns its cost models on the
+deadline's clock: a query preempted half its wall time counts half its wall time.
 """
 
 from dftc_ros.core.collision.broadphase import root_candidate_kernel
-from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds, NO_KERNEL_CLOCK,
-                                           start_timer, TIMER_MOVE_SECONDS, TIMER_MOVED)
+from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds,
+                                           CLOCK_THREAD_CPUTIME_ID, NO_KERNEL_CLOCK,
+                                           start_timer, TIMER_CPU_BASE, TIMER_MOVE_SECONDS,
+                                           TIMER_MOVED)
 from dftc_ros.core.collision.packed_update import heuristic_packed
 from dftc_ros.core.collision.response_kernels import first_non_finite, response_kernel
 from dftc_ros.core.collision.traversal_kernels import (start_kernel, STATUS_COLLISIONS_FULL,
@@ -74,7 +79,9 @@ TIME_PENDING = 6       # seconds (not a clock reading) the response spent on PAI
 TIME_STOPPED = 7       # the response's rows done (what follows grows with them)
 TIME_SPREAD = 8        # their forces spread on the vertices (what follows is fixed work)
 TIME_RESPONSE_MOVES = 9  # seconds (not a clock reading) of sphere moves in the response
-TIME_LENGTH = 10
+TIME_CLOCK_START = 10  # the deadline clock's reading at TIME_START (CLOCK_MONOTONIC without one)
+TIME_CLOCK_DONE = 11   # the deadline clock's reading at TIME_DONE (same)
+TIME_LENGTH = 12
 
 
 @njit(cache=True, nogil=True)
@@ -162,10 +169,13 @@ def query_kernel(stages, positions, velocities,
     result[RESULT_CODE] = CODE_OK
     if stages & STAGE_FRONT:
         timings[TIME_START] = clock_seconds(CLOCK_MONOTONIC)
+        timings[TIME_CLOCK_START] = timings[TIME_START]
         timings[TIME_PENDING] = 0.0
         result[RESULT_LEAVES] = 0
         if clock_id != NO_KERNEL_CLOCK:
             start_timer(timer, clock_id, end, read_cost)
+            if clock_id == CLOCK_THREAD_CPUTIME_ID:
+                timings[TIME_CLOCK_START] = timer[TIMER_CPU_BASE]
         else:
             timer[0] = NO_KERNEL_CLOCK
         timer[TIMER_MOVE_SECONDS] = 0.0
@@ -253,3 +263,6 @@ def query_kernel(stages, positions, velocities,
         result[RESULT_LEVEL] = deepest
         result[RESULT_UPDATED] = epoch[1] if lazy_on else packed_count
         timings[TIME_DONE] = clock_seconds(CLOCK_MONOTONIC)
+        timings[TIME_CLOCK_DONE] = timings[TIME_DONE]
+        if int(timer[0]) == CLOCK_THREAD_CPUTIME_ID:
+            timings[TIME_CLOCK_DONE] = clock_seconds(CLOCK_THREAD_CPUTIME_ID)

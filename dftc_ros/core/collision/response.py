@@ -16,9 +16,12 @@ Distribution: the paper applies each sphere's force to its associated coarse ver
 lets every coarse vertex average what it receives. Averaging per vertex on each side alone would
 break Newton's third law (the two sides share contacts differently), so here each contact's
 force is split evenly over its V_i and divided by its *sharing* -- the mean, over both spheres'
-V_i, of how many active contacts use each vertex. When several contacts land on the same
-vertices this is exactly the average the paper asks for; the forces on the two objects stay
-equal and opposite contact by contact. ``averaging=False`` sums instead.
+V_i, of how many active contacts *of the same object pair* use each vertex. When several
+contacts of a pair land on the same vertices this is exactly the average the paper asks for;
+the forces on the two objects stay equal and opposite contact by contact. Contacts of
+different pairs (two bodies pressing on one vertex) are separate loads and add up, so a
+pair's forces never depend on the other pairs: collision shards answering disjoint pairs
+sum to what one node answers (to round-off). ``averaging=False`` sums instead.
 With ``association_weights`` the split over V_i follows given shares instead
 (:func:`mass_weights`: by vertex mass, so a light vertex of V_i is not flung by the share meant
 for a heavy one; the simulation loop uses it).

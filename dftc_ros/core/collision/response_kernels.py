@@ -73,7 +73,8 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         mass w = limits[1] u and, when damping is auto, c = max(limits[2] k,
         limits[3] sqrt(k / u)) (contact_model.contact_limits).
     centers_of_mass: (N, 3) float64, metres -- fallback direction for coincident centres.
-    averaging: divide each contact by its vertex sharing (see module docstring).
+    averaging: divide each contact by its vertex sharing within its object pair
+        (:func:`spread_shared`, see the response module's docstring).
     depth: (K,) float64 out, metres; normal: (K, 3) float64 out, unit, a -> b.
     magnitude: (K,) float64 out, N -- force on b along normal after sharing.
     active: (K,) bool out -- spheres overlap (depth > 0).
@@ -229,33 +230,77 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         pending_seconds = stopped - pending_start
     for k in range(processed, count):
         active[k] = False
+    if averaging:
+        spread_shared(rows, processed, active, magnitude, normal, assoc_start, assoc_vertices,
+                      assoc_weights, stiffness.shape[0], forces)
+        return processed, leaves, pending_seconds, stopped, clock_seconds(CLOCK_MONOTONIC)
     for k in range(processed):
-        if not active[k]:
-            continue
-        a = rows[k, 0]
-        b = rows[k, 1]
-        f = magnitude[k]
-        if averaging:
-            sharing = 0.0
-            for s in (a, b):
-                start = assoc_start[s]
-                stop = assoc_start[s + 1]
-                total = 0.0
-                for j in range(start, stop):
-                    total += uses[assoc_vertices[j]]
-                sharing += 0.5 * total / (stop - start)
-            f = f / sharing
-            magnitude[k] = f
-        for s in (a, b):
-            start = assoc_start[s]
-            stop = assoc_start[s + 1]
-            for j in range(start, stop):
-                v = assoc_vertices[j]
-                share = (f if s == b else -f) * assoc_weights[j]
-                forces[v, 0] += share * normal[k, 0]
-                forces[v, 1] += share * normal[k, 1]
-                forces[v, 2] += share * normal[k, 2]
+        if active[k]:
+            spread_row(k, rows, magnitude[k], normal, assoc_start, assoc_vertices,
+                       assoc_weights, forces)
     return processed, leaves, pending_seconds, stopped, clock_seconds(CLOCK_MONOTONIC)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def spread_row(k, rows, f, normal, assoc_start, assoc_vertices, assoc_weights, forces):
+    """Add row ``k``'s force ``f`` (N, on b along ``normal[k]``, -f on a) to its V_i."""
+    a = rows[k, 0]
+    b = rows[k, 1]
+    for s in (a, b):
+        for j in range(assoc_start[s], assoc_start[s + 1]):
+            v = assoc_vertices[j]
+            share = (f if s == b else -f) * assoc_weights[j]
+            forces[v, 0] += share * normal[k, 0]
+            forces[v, 1] += share * normal[k, 1]
+            forces[v, 2] += share * normal[k, 2]
+
+
+@njit(cache=True, nogil=True)
+def spread_shared(rows, processed, active, magnitude, normal, assoc_start, assoc_vertices,
+                  assoc_weights, pair_count, forces):
+    """Spread the active rows' forces, each divided by its sharing within its object pair.
+
+    A row's sharing is the mean, over both spheres' V_i, of how many active rows *of the
+    same object pair* use each vertex (see the response module's docstring): the rows of
+    one pair are counted, divided and spread together, so a pair's forces do not depend on
+    the other pairs and collision shards holding disjoint pairs sum to the one-node answer.
+    rows (K, 3) int32, active (K,), magnitude (K,) N (divided in place), normal (K, 3):
+    the first ``processed`` rows; pair_count: object pairs (rows[:, 2] < pair_count);
+    forces (M, 3) N, added to.
+    """
+    head = np.full(pair_count, -1, dtype=np.int64)
+    after = np.empty(max(processed, 1), dtype=np.int64)
+    for k in range(processed - 1, -1, -1):   # per pair its rows, in processing order
+        if active[k]:
+            pair = rows[k, 2]
+            after[k] = head[pair]
+            head[pair] = k
+    pair_uses = np.zeros(forces.shape[0])
+    for pair in range(pair_count):
+        if head[pair] < 0:
+            continue
+        for step in range(3):   # count the pair's uses, spread, clear them
+            k = head[pair]
+            while k >= 0:
+                if step == 1:
+                    sharing = 0.0
+                    for side in range(2):
+                        s = rows[k, side]
+                        start = assoc_start[s]
+                        stop = assoc_start[s + 1]
+                        total = 0.0
+                        for j in range(start, stop):
+                            total += pair_uses[assoc_vertices[j]]
+                        sharing += 0.5 * total / (stop - start)
+                    magnitude[k] = magnitude[k] / sharing
+                    spread_row(k, rows, magnitude[k], normal, assoc_start, assoc_vertices,
+                               assoc_weights, forces)
+                else:
+                    for side in range(2):
+                        s = rows[k, side]
+                        for j in range(assoc_start[s], assoc_start[s + 1]):
+                            pair_uses[assoc_vertices[j]] += 1.0 if step == 0 else -1.0
+                k = after[k]
 
 
 @njit(cache=True, nogil=True)
