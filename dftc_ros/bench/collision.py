@@ -17,7 +17,9 @@ surfaces interpenetrate by a given depth. Measured in one run:
 4. whole-query overshoot on every shipped scene (``--scenes``, the crowd included): contact
    states recorded closed loop with exhaustive answers, then the whole query (update, broad
    phase, traversal, response) answered under each deadline on the wall clock and on the
-   thread's CPU clock; written to ``DIR/overshoot.csv`` with ``--out DIR``.
+   thread's CPU clock; written to ``DIR/overshoot.csv`` with ``--out DIR``; the late queries
+   are split into those a stage taking longer than typical explains (a stall) and the
+   structural rest (:mod:`dftc_ros.bench.late_queries`).
 
 The trees are read with :mod:`dftc_ros.core.spheretree.sph_format`. The sphere update here is
 the paper's heuristic (centre += mean displacement of V_i, radius *= largest distance ratio),
@@ -30,7 +32,8 @@ from pathlib import Path
 import time
 from typing import List
 
-from dftc_ros.bench._states import CLOCKS, contact_states, time_queries, write_csv
+from dftc_ros.bench._states import CLOCKS, contact_states, write_csv
+from dftc_ros.bench.late_queries import describe, explain_late, staged_queries
 from dftc_ros.bench.platform_stalls import hit_probability, platform_stalls
 from dftc_ros.core.coarse.coarse import CoarseParams, simplify_surface
 from dftc_ros.core.collision.exact_contact import (ClosedSurface, dense_contact,
@@ -481,19 +484,23 @@ def query_overshoot(scene_names, deadlines, repeats: int, meshes, out) -> List[d
         world = simulation.collision
         for clock_name, clock in CLOCKS.items():
             for deadline in deadlines:
-                timed = time_queries(world, states, Budget.seconds(deadline, clock), repeats)
+                timed = staged_queries(world, states, Budget.seconds(deadline, clock),
+                                       repeats)
                 over = timed['overshoot_s']
+                late = explain_late(timed)
                 row = {'scene': scene.name, 'clock': clock_name, 'deadline_s': deadline,
                        'overshoot_p50_s': float(np.percentile(over, 50)),
                        'overshoot_p99_s': float(np.percentile(over, 99)),
                        'overshoot_max_s': float(over.max()),
-                       'interrupted_fraction': float(timed['interrupted'].mean())}
+                       'interrupted_fraction': float(timed['interrupted'].mean()),
+                       'late_queries': late}
                 rows.append(row)
                 print(f'{scene.name:14s} {clock_name:>5s} {deadline * 1e6:11.0f} '
                       f'{world.query_floor_s * 1e6:8.1f} {row["overshoot_p50_s"] * 1e6:8.2f} '
                       f'{row["overshoot_p99_s"] * 1e6:7.2f} {row["overshoot_max_s"] * 1e6:7.1f}'
                       f' {row["interrupted_fraction"]:11.2f} {timed["root_level"].mean():10.2f}'
                       f' {np.median(timed["skipped_rows"]):12.0f}')
+                print(f'{"":14s} {describe(late)}')
     for clock_name, clock in CLOCKS.items():   # what the machine alone makes late
         stalls = platform_stalls(clock, seconds=1.0)
         print(f'platform ({clock_name} clock): a fixed {stalls["run_s"] * 1e6:.1f} us kernel '
@@ -502,6 +509,10 @@ def query_overshoot(scene_names, deadlines, repeats: int, meshes, out) -> List[d
               f'time): a stall falls in a given 100 / 300 us of a query with probability '
               f'{hit_probability(stalls["stalls_per_s"], 1e-4) * 100:.1f} / '
               f'{hit_probability(stalls["stalls_per_s"], 3e-4) * 100:.1f} %')
+    structural = sum(r['late_queries']['unexplained'] for r in rows)
+    print(f'late queries no stage excess explains (structural overshoot): {structural} of '
+          f'{sum(r["late_queries"]["late"] for r in rows)} late, '
+          f'{len(rows) * repeats} queries')
     cpu = [r for r in rows if r['clock'] == 'cpu' and r['deadline_s'] >= 1e-4]
     wall = [r for r in rows if r['clock'] == 'wall' and r['deadline_s'] >= 1e-4]
     if cpu:

@@ -77,7 +77,10 @@ def test_query_overshoot_writes_exactly_its_columns(tmp_path, capsys, monkeypatc
     for r in rows:
         assert 0.0 <= float(r[3]) <= float(r[4]) <= float(r[5])
         assert 0.0 <= float(r[6]) <= 1.0
-    assert 'worst over scenes' in capsys.readouterr().out
+    output = capsys.readouterr().out
+    assert 'worst over scenes' in output
+    # the late queries are split into stall-explained and structural ones
+    assert 'structural overshoot' in output and 'late' in output
 
 
 def test_the_bench_splits_the_pairs_as_the_collision_node_does():
