@@ -65,3 +65,28 @@ def test_shard_answers_sum_to_the_one_node_answer(pressed, rule, shards):
     for obj, total in enumerate(totals):
         np.testing.assert_allclose(total, one.objects[obj].forces, rtol=0.0,
                                    atol=1e-12 * scale)
+
+
+def test_a_cpu_clock_deadline_learns_its_reserves_without_the_time_the_thread_was_off(
+        pressed):
+    # a query whose thread sleeps after the kernel (as if preempted) lost wall time, not
+    # CPU time: a CPU-clock deadline must not learn that wall time as answer packaging
+    import time
+
+    scene, prepared, positions, velocities = pressed
+    world = CollisionWorld(scene, prepared)
+    world.warm_up()
+    run = world._fused.run
+
+    def preempted(*args, **kwargs):
+        answer = run(*args, **kwargs)
+        time.sleep(5e-3)
+        return answer
+
+    world._fused.run = preempted
+    for budget, learned in ((Budget.cpu(1e-3), lambda s: s < 2.5e-3),
+                            (Budget.seconds(1e-3, time.perf_counter), lambda s: s >= 5e-3)):
+        world.answer_reserve.reset()
+        world.answer(positions, velocities, budget)
+        assert world.answer_reserve.samples == 1
+        assert learned(world.answer_reserve._samples[-1]), (budget, world.answer_reserve._samples)
