@@ -10,7 +10,8 @@ from dataclasses import dataclass
 from typing import List, Optional, Tuple
 
 from dftc_ros.core.physics.rigid import quaternion_to_matrix
-from dftc_ros.core.prepare import prepare_object, PreparedCache, PreparedObject
+from dftc_ros.core.prepare import (check_ground_clearance, check_mesh_files, prepare_object,
+                                   PreparedCache, PreparedObject)
 from dftc_ros.core.scene import Scene
 import numpy as np
 
@@ -106,10 +107,13 @@ def prepare_scene(scene: Scene, cache: Optional[PreparedCache] = None,
     """
     plan = plan or plan_scene(scene)
     cache = cache if cache is not None else PreparedCache()
-    return [prepare_object(spec, cache=cache, needs_tree=plan.objects[i].sphere_tree
-                           or all_trees or spec.sphere_tree.get('build') == 'always',
-                           where=f'{scene.path}: objects[{i}]', progress=progress)
-            for i, spec in enumerate(scene.objects)]
+    check_mesh_files(scene)
+    prepared = [prepare_object(spec, cache=cache, needs_tree=plan.objects[i].sphere_tree
+                               or all_trees or spec.sphere_tree.get('build') == 'always',
+                               where=f'{scene.path}: objects[{i}]', progress=progress)
+                for i, spec in enumerate(scene.objects)]
+    check_ground_clearance(scene, prepared)
+    return prepared
 
 
 # --------------------------------------------------------------------------- pose helpers

@@ -20,7 +20,7 @@ from typing import Callable, Dict, Optional, Tuple
 
 from dftc_ros.core.cache_dir import default_cache_dir
 from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseModel
-from dftc_ros.core.errors import DftcError, PreparationError
+from dftc_ros.core.errors import DftcError, MeshError, PreparationError
 from dftc_ros.core.mesh.mesh_io import DenseMesh, mesh_from_spec
 from dftc_ros.core.scene import ObjectSpec
 import numpy as np
@@ -239,6 +239,10 @@ _STAGE_NAMES = {'dense': 'dense mesh', 'coarse': 'coarse model', 'tree': 'sphere
 def _whose(spec: ObjectSpec, stage: str) -> Tuple[str, str, str]:
     """Return (field, whose mesh has the defect, the fix) for a failed stage."""
     if stage == 'dense':
+        if spec.mesh is not None and not Path(spec.mesh).is_file():
+            return ('mesh', f'the mesh path {spec.mesh}',
+                    'correct the path (a relative path is resolved against the folder of '
+                    'the scene file, ${NAME} from the environment)')
         if spec.mesh is not None:
             return ('mesh', f'your mesh file {spec.mesh}',
                     'repair the file (or set units:/size: if only the scale is wrong)')
@@ -258,9 +262,15 @@ def _stage(spec: ObjectSpec, where: str, stage: str, run: Callable):
         if not where or isinstance(error, ObjectPreparationError):
             raise
         field, whose, fix = _whose(spec, stage)
+        defect = str(error)
+        if isinstance(error, MeshError) and whose.endswith(str(error.source)):
+            # the loader's own fix for this defect replaces the generic one, the path once
+            defect = error.defect
+            hint = (error.hint or '').replace('the defect is in this file: ', '', 1)
+            fix = hint or fix
         raise ObjectPreparationError(
             f'{where} ({spec.name}), field {field}', _STAGE_NAMES[stage],
-            f'the defect is in {whose}: {error}; fix: {fix}') from None
+            f'the defect is in {whose}: {defect}; fix: {fix}') from None
 
 
 def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
@@ -293,3 +303,54 @@ def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
     report(1.0, 'done')
     kernels = stages.pop('_kernels', StageResult(0.0, False)).seconds
     return PreparedObject(spec, dense, coarse, tree, stages, kernels)
+
+
+def check_mesh_files(scene) -> None:
+    """Refuse a scene naming a mesh file that does not exist, before any object is built.
+
+    Raise ObjectPreparationError (scene file, object, field mesh, the resolved path, the fix),
+    so a wrong path in the last object does not cost the minutes of the others' trees first.
+    """
+    for i, spec in enumerate(scene.objects):
+        if spec.mesh is not None and not Path(spec.mesh).is_file():
+            _stage(spec, f'{scene.path}: objects[{i}]', 'dense',
+                   lambda: mesh_from_spec(spec.mesh, None, spec.scale, spec.size))
+
+
+#: How deep (a share of its largest extent) a body may start inside the ground plane.
+GROUND_START_TOLERANCE = 0.01
+
+
+def check_ground_clearance(scene, prepared) -> None:
+    """Refuse a scene whose moving body starts inside its ground plane.
+
+    The ground is a penalty spring per coarse vertex, so a deformable or rigid body placed
+    deeper in it than GROUND_START_TOLERANCE of its largest extent would be thrown out with
+    the energy of every compressed spring (a body 24 mm deep leaves at metres per second).
+    Kinematic and static bodies feel no ground and are not checked. Raise SceneError naming
+    the scene file, the object's pose.position, the depth and the lowest position that fits.
+    """
+    from dftc_ros.core.errors import SceneError
+    from dftc_ros.core.plan import pose_matrix
+
+    ground = scene.ground
+    if ground is None:
+        return
+    normal = np.asarray(ground.normal, dtype=np.float64)
+    for i, (spec, prep) in enumerate(zip(scene.objects, prepared)):
+        if spec.kind not in ('deformable', 'rigid'):
+            continue
+        vertices = prep.dense.vertices
+        world = vertices @ pose_matrix(spec.pose.orientation).T + np.asarray(
+            spec.pose.position, dtype=np.float64)
+        depth = ground.height - float((world @ normal).min())
+        extent = float(np.ptp(vertices, axis=0).max())
+        if depth > GROUND_START_TOLERANCE * extent:
+            position = np.asarray(spec.pose.position, dtype=np.float64) + depth * normal
+            raise SceneError(
+                scene.path, f'objects[{i}].pose.position ({spec.name})',
+                f'the {spec.kind} body starts {depth * 1e3:.3g} mm inside the ground plane '
+                f'(height {ground.height:g} m) and would be thrown out of it',
+                list(spec.pose.position),
+                'a position with the body above the ground, e.g. '
+                f'{[round(float(c), 6) for c in position]}')

@@ -37,3 +37,23 @@ def test_small_quality_values_use_scientific_notation():
     assert _quality(0.25) == '0.250'
     assert _quality(0.0) == '0.000'
     assert np.isfinite(float(_quality(3e-7)))
+
+
+def test_a_missing_mesh_file_asks_for_the_path_not_for_a_repair(tmp_path, monkeypatch):
+    import dftc_ros.core.plan as plan
+
+    def no_build(*args, **kwargs):
+        raise AssertionError('an object was built before the missing file was reported')
+
+    monkeypatch.setattr(plan, 'prepare_object', no_build)
+    (tmp_path / 'scenes').mkdir()
+    scene = scene_from_mapping({'objects': [
+        {'name': 'ball', 'shape': {'type': 'sphere'}},
+        {'name': 'part', 'mesh': 'meshes/part.stl'}]}, str(tmp_path / 'scenes' / 'scene.yaml'))
+    with pytest.raises(ObjectPreparationError) as info:
+        prepare_scene(scene, PreparedCache(tmp_path / 'cache'))
+    text = str(info.value)
+    assert 'scene.yaml: objects[1] (part), field mesh' in text
+    assert str(tmp_path / 'scenes' / 'meshes' / 'part.stl') in text  # resolved where it looked
+    assert 'file does not exist' in text and 'correct the path' in text
+    assert 'repair the file' not in text

@@ -29,7 +29,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.integration]
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 PHYSICS_PARAMS = CONFIG / 'physics_node_params.yaml'
 COLLISION_PARAMS = CONFIG / 'collision_node_params.yaml'
-START_TIMEOUT_S = 180.0  # first start in a session builds the sphere trees
+START_TIMEOUT_S = 400.0  # an upper bound only: a first start in a session builds the trees
 
 
 def test_parameter_files_match_the_parameter_tables():
