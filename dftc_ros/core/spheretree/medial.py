@@ -204,7 +204,7 @@ def medial_levels(ctx: Context, branching: int, depth: int, budgets=None,
         seeds = [(pc, pr)]
         k = pc.shape[0]
         seeds.append((_split_seeds(child_c, weights, k), np.zeros(k)))
-        if k <= 16:  # few parents: cheap to try more starts
+        if k <= min(16, child_c.shape[0]):  # few parents: cheap to try more starts
             rng = np.random.default_rng(level)
             for _ in range(o.link_restarts):
                 pick = rng.choice(child_c.shape[0], size=k, replace=False)
