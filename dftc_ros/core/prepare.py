@@ -9,7 +9,7 @@ so changing an algorithm invalidates exactly its own entries. Entries are ``.npz
 atomically (temporary file, then rename), so concurrent preparers never see half a file.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import hashlib
 import json
 import os
@@ -207,8 +207,15 @@ def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
 
 
 def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
-                 cache: PreparedCache, stages: Dict[str, StageResult], progress=None):
-    """Build the object's sphere tree (cached); progress(fraction, text) while building."""
+                 cache: PreparedCache, stages: Dict[str, StageResult], progress=None,
+                 notes: Optional[list] = None):
+    """Build the object's sphere tree (cached); progress(fraction, text) while building.
+
+    A medial tree whose deepest level holds fewer spheres than one sphere's children (the
+    medial axis of a round mesh is nearly a point, so one leaf covers it all and would take
+    every contact force on a few vertices) is replaced by the octree of the same parameters;
+    what happened is appended to ``notes``.
+    """
     from dftc_ros.core.spheretree import build as tree_build
     from dftc_ros.core.spheretree.layout import SphereTree
 
@@ -223,9 +230,25 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
         tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
                                                          coarse.vertices, params, method,
                                                          progress=progress)
-        return dict(tree._asdict())
+        leaves = int((tree.level == tree.level.max()).sum())
+        if method != 'medial' or params.depth < 2 or leaves >= params.branching:
+            return dict(tree._asdict())
+        tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
+                                                         coarse.vertices, params, 'octree',
+                                                         progress=progress)
+        note = (f'sphere tree: the medial method left {leaves} sphere(s) on the deepest '
+                f'level (fewer than branching {params.branching}: a nearly round mesh); '
+                f'built the octree tree instead ({tree.sphere_count} spheres)')
+        return {**tree._asdict(), 'notes': _text_array([note])}
 
     a = _cached(cache, 'tree', key, build, stages, lambda: warm_up_kernels('tree', method))
+    level = a['level']
+    if method == 'medial' and 'notes' not in a and params.depth >= 2 and int(
+            (level == level.max()).sum()) < params.branching:  # cached before the fallback
+        a = build()
+        cache.store('tree', key, a)
+    if notes is not None and 'notes' in a:
+        notes.extend(str(n) for n in a['notes'])
     return SphereTree(**{name: a[name] for name in SphereTree._fields})
 
 
@@ -298,8 +321,11 @@ def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
     tree = None
     if needs_tree:
         report(0.0, 'sphere tree')
+        tree_notes: list = []
         tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
-                                                                stages, report))
+                                                                stages, report, tree_notes))
+        if tree_notes:
+            coarse = replace(coarse, notes=tuple(coarse.notes) + tuple(tree_notes))
     report(1.0, 'done')
     kernels = stages.pop('_kernels', StageResult(0.0, False)).seconds
     return PreparedObject(spec, dense, coarse, tree, stages, kernels)

@@ -33,3 +33,24 @@ def test_a_coarse_icosphere_gets_a_consistent_tree_that_covers_it(tmp_path):
     # the leaves cover every dense vertex (to a tenth of a millimetre)
     gap = np.linalg.norm(dense.vertices[:, None, :] - tree.rest_centers[leaves][None], axis=2)
     assert np.all((gap - tree.rest_radii[leaves][None]).min(axis=1) < 1e-4)
+
+
+def test_preparation_replaces_a_one_leaf_medial_tree_by_the_octree_and_says_so(tmp_path):
+    # the one-leaf medial tree above put every contact force of a 3 cm ball on the few
+    # vertices of that leaf: 1.2-3.6 kN and 75-167 m/s against 0.8 N for a finer icosphere
+    from dftc_ros.core.prepare import prepare_object, PreparedCache
+    from dftc_ros.core.scene import scene_from_mapping
+
+    path = tmp_path / 'ball.obj'
+    trimesh.creation.icosphere(subdivisions=2, radius=0.03).export(str(path))
+    tree = {'branching': 8, 'depth': 3, 'surface_samples': 3000, 'medial_samples': 500,
+            'adaptive_rounds': 1}
+    scene = scene_from_mapping({'objects': [
+        {'name': 'ball', 'mesh': str(path), 'sphere_tree': tree}]}, str(tmp_path / 's.yaml'))
+    cache = PreparedCache(tmp_path / 'cache')
+    for _ in range(2):  # built, then loaded from the cache with its note
+        prepared = prepare_object(scene.objects[0], cache=cache)
+        level = prepared.tree.level
+        assert (level == 3).sum() >= 8
+        assert any('built the octree tree instead' in n for n in prepared.coarse.notes)
+    assert prepared.stages['tree'].cache_hit
