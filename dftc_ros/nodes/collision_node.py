@@ -220,6 +220,7 @@ class CollisionNode(StateIntake, Node):
         self._dt_ns = max(1, seconds_to_nanoseconds(self.scene.time_step))
         self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0,
                          'states_superseded': 0, 'steps_unanswered': 0, 'answers_unsent': 0,
+                         'answers_resent': 0,
                          'clamped_answers': 0, 'clamped_vertices': 0}
         self.answer_latency = Timings(self.params['statistics_window'])
         self.query_time = Timings(self.params['statistics_window'])
@@ -237,7 +238,9 @@ class CollisionNode(StateIntake, Node):
             o.marker_pub = self.create_publisher(
                 MarkerArray, topics.object_topic(o.name, topics.SPHERES), qos.markers_qos())
         self.forces_pub = self.create_publisher(PointCloud2, topics.SCENE_FORCES,
-                                                qos.state_qos())
+                                                qos.loop_qos())
+        #: the scene_forces bytes last published (sent again for a repeated state)
+        self._answer_bytes: Optional[bytes] = None
         # in simulation only a logger reads scene_forces: ask rcl for it every 50 ms only;
         # over topics the physics node waits for it: sent from its first match on
         self._forces_listeners = ListenerCache([self.forces_pub],
@@ -351,7 +354,8 @@ class CollisionNode(StateIntake, Node):
                     writer = self._forces_writer = SceneForcesWriter(
                         self.rows, params['frame_id'], self.forces_pub.topic_name,
                         self.shard, self.shards)
-                self.forces_pub.publish(writer.serialize(stamp, forces))
+                self._answer_bytes = writer.serialize(stamp, forces)
+                self.forces_pub.publish(self._answer_bytes)
             elif not self._direct:  # a state came, yet no scene_forces subscriber matched
                 self.counters['answers_unsent'] += 1
             answered = time.monotonic()
@@ -469,6 +473,7 @@ class CollisionNode(StateIntake, Node):
             'time_jumps': self.counters['time_jumps'],
             'states_superseded': self.counters['states_superseded'],
             'answers_unsent': self.counters['answers_unsent'],
+            'answers_resent': self.counters['answers_resent'],
             'steps_unanswered': self.counters['steps_unanswered'],
             'clamped_answers': self.counters['clamped_answers'],
             'clamped_vertices': self.counters['clamped_vertices'],

@@ -4,8 +4,11 @@ Mixed into :class:`~dftc_ros.nodes.collision_node.CollisionNode`. ``scene_state`
 raw CDR bytes (:mod:`dftc_ros.nodes.scene_messages`), checked and split per object before the
 query. By default the node answers only the newest state: one that arrived while it was busy
 supersedes the one waiting (``states_superseded``), which keeps a free-running loop's answers
-fresh. With ``answer_every_state`` (read-only) its subscription keeps two states and it
-answers each in the order sent, one per wake-up: a pipelined physics node
+fresh. Both streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): a state that comes
+again (the lockstep physics node heard no answer for
+:data:`~dftc_ros.nodes.fast_spin.RESEND_S`) gets the answer already sent once more
+(``answers_resent``). With ``answer_every_state`` (read-only) its subscription keeps two
+states and it answers each in the order sent, one per wake-up: a pipelined physics node
 (``lockstep_lag: 1``) publishes state k+1 while this node may not yet have taken state k
 (during an executor round), and waits for the answer to k. Inside ``simulation`` the physics
 node hands states over directly (:meth:`StateIntake.answer_state`). A state that comes
@@ -50,7 +53,7 @@ class StateIntake:
 
     def _subscribe_states(self) -> None:
         """Subscribe to ``scene_state`` (the node answers from here on) and its wait set."""
-        profile = qos.state_qos()
+        profile = qos.loop_qos()
         if self.params['answer_every_state']:
             profile.depth = EVERY_STATE_DEPTH
         self.state_sub = self.create_subscription(
@@ -76,7 +79,11 @@ class StateIntake:
             return
         stamp, positions, velocities = state
         if stamp == self._last_stamp_ns:
-            return  # answered already (a repeated sample)
+            # answered already: the physics node sent it again, so the answer may be lost
+            if self._answer_bytes is not None and self._forces_listeners.wanted()[0]:
+                self.forces_pub.publish(self._answer_bytes)
+                self.counters['answers_resent'] += 1
+            return
         self._await_forces_match()
         self._answer(stamp, received, positions, velocities)
 

@@ -31,6 +31,11 @@ FAST_PHASE_S = 0.1
 #: How long (wall seconds) a fast phase that reached its end still waits for the peer's
 #: message, so that it ends after the node's own next publication (see the module docstring).
 OVERRUN_S = 0.05
+#: Lockstep over the BEST_EFFORT loop streams (:func:`dftc_ros.nodes.qos.loop_qos`): wall
+#: seconds without the awaited answer after which the physics node sends its state again (a
+#: lost state or answer; the collision node answers a repeated state with the answer it
+#: sent). Far above a cycle (0.2-5 ms), far below ``lockstep_timeout``.
+RESEND_S = 0.05
 
 
 class SubscriptionWait:

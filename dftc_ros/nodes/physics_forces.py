@@ -15,6 +15,7 @@ from typing import List, Optional
 
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
+from dftc_ros.nodes.fast_spin import RESEND_S
 from dftc_ros.nodes.node_support import take_pending
 from dftc_ros.nodes.scene_messages import MAX_SHARDS
 import numpy as np
@@ -35,6 +36,28 @@ class ForceIntake:
                 self._advance()
                 return
             data = take_pending(self.forces_sub)
+
+    def _wait_resending(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for an answer; return whether one is ready to take.
+
+        The loop streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): after each
+        :data:`RESEND_S` without an answer the state sent last goes out again
+        (``states_resent``), so a lost state or answer costs one resend interval, not a
+        ``lockstep_timeout``.
+        """
+        self.counters.setdefault('states_resent', 0)
+        end = time.monotonic() + timeout_s
+        while True:
+            remaining = end - time.monotonic()
+            if remaining <= 0.0:
+                return False
+            if self._answer_wait.wait(min(remaining, RESEND_S)):
+                return True
+            # (stamp, bytes) of the last scene_state: only the current state goes again
+            stamp, state = getattr(self, '_state_bytes', (None, None))
+            if remaining > RESEND_S and stamp == self._stamp_ns and self.context.ok():
+                self.scene_state_pub.publish(state)
+                self.counters['states_resent'] += 1
 
     def _store_forces(self, data: bytes, arrived: Optional[float] = None) -> Optional[int]:
         """Check and keep one answer; return its stamp (ns), or None when dropped or parked.

@@ -457,7 +457,7 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                 if not self._guarded(self._advance):
                     return True
                 continue
-            if not self._answer_wait.wait(remaining + OVERRUN_S):
+            if not self._wait_resending(remaining + OVERRUN_S):
                 return True
             data = take_pending(self.forces_sub)
             if data is not None:

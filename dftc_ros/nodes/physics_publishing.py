@@ -87,14 +87,14 @@ class StatePublishing:
         self._forces_reader = None
         if self.rows.indices:
             self.scene_state_pub = self.create_publisher(
-                PointCloud2, topics.SCENE_STATE, qos.state_qos(),
+                PointCloud2, topics.SCENE_STATE, qos.loop_qos(),
                 event_callbacks=PublisherEventCallbacks(
                     matched=lambda info: self._guarded(self._on_connection_changed)))
         if self._awaited and not self._direct:
             # Several collision shards publish on one topic: the reader keeps one sample per
             # shard (the writers share one keyless instance, so depth 1 would let one shard's
             # answer overwrite another's before it is taken). The newest of each wins below.
-            answers = qos.state_qos()
+            answers = qos.loop_qos()
             answers.depth = MAX_SHARDS
             self.forces_sub = self.create_subscription(
                 PointCloud2, topics.SCENE_FORCES, lambda data: self._guarded(self._on_forces,
@@ -138,8 +138,9 @@ class StatePublishing:
                         writer = self._state_writer = SceneStateWriter(
                             self.rows, self.params['frame_id'], self.scene_state_pub.topic_name)
                     bodies = world.bodies
-                    self.scene_state_pub.publish(writer.serialize(
+                    self._state_bytes = (stamp, writer.serialize(
                         stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
+                    self.scene_state_pub.publish(self._state_bytes[1])
             finally:  # the clock goes out even for a state that is refused
                 self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
             for o, wanted in zip(self.objects, self._coarse_listeners.wanted()):

@@ -4,8 +4,12 @@ Two facts drive the choices:
 
 * QoS matching is asymmetric. A RELIABLE publisher serves RELIABLE *and* BEST_EFFORT
   subscribers; a BEST_EFFORT publisher serves only BEST_EFFORT ones (RViz subscribes RELIABLE by
-  default and would see nothing). So everything we publish is RELIABLE: it costs nothing on a
-  loopback or shared-memory link and keeps every subscriber able to connect.
+  default and would see nothing). So everything we publish for others is RELIABLE: it keeps
+  every subscriber able to connect. The two streams between our own nodes (``scene_state``,
+  ``scene_forces``, :func:`loop_qos`) are BEST_EFFORT instead: RELIABLE costs each message
+  an acknowledgement (about three more thread wake-ups per message and process and a
+  publish 3x as long, ``dftc bench ping-pong``), and lockstep repairs a lost sample itself
+  by sending the state again (:data:`dftc_ros.nodes.fast_spin.RESEND_S`).
 * Messages above ~64 KB are split into UDP fragments when they cross machines. With BEST_EFFORT
   one lost fragment drops the whole message, so a 100k-vertex cloud (1.2 MB, ~20 fragments)
   would arrive far less often than it is sent on a lossy link. RELIABLE with KEEP_LAST depth 1
@@ -61,17 +65,33 @@ def dense_cloud_qos() -> QoSProfile:
 
 
 def state_qos() -> QoSProfile:
-    """Return the QoS of coarse states, contact forces and wrenches (the closed loop, KBs).
+    """Return the QoS of per-object states, contact forces, wrenches and poses (KBs each).
 
-    RELIABLE, VOLATILE, KEEP_LAST 1. In lockstep mode the physics node waits for the forces of
-    step k before step k+1, so a lost sample would stall the loop until its timeout: RELIABLE.
-    Depth 1 because the collision node must answer the newest state, never a queue of old ones
-    (that would add one cycle of latency per queued sample); the answer's stamp echoes the
-    state it answered, so a skipped state is visible to the physics node.
+    RELIABLE, VOLATILE, KEEP_LAST 1: every subscriber (RELIABLE or BEST_EFFORT) connects and
+    gets every sample; depth 1 because a listener wants the newest state, never a queue of old
+    ones. (The loop's own streams between the nodes use :func:`loop_qos`.)
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=1,
         reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_qos() -> QoSProfile:
+    """Return the QoS of the loop's own streams, ``scene_state`` and ``scene_forces``.
+
+    BEST_EFFORT, VOLATILE, KEEP_LAST 1: one sample in flight per direction, between our own
+    two nodes (normally over shared memory). Without acknowledgements each message costs
+    one wake-up of the receiving thread instead of about four (the ACKNACK to and fro), and
+    publish() a third. A lost state or answer is repaired by the lockstep physics node,
+    which sends the awaited state again after :data:`~dftc_ros.nodes.fast_spin.RESEND_S`
+    without an answer (the collision node answers a repeated state with the answer it sent);
+    free-running, the next state replaces a lost one. A subscriber of another program must
+    subscribe BEST_EFFORT (``ros2 topic echo`` adapts by itself).
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.VOLATILE)
 
 
@@ -177,10 +197,15 @@ PROFILES: Dict[str, ProfileInfo] = {
         'MB-sized, fragmented between hosts: RELIABLE repairs a lost fragment, depth 1 never '
         'queues stale frames; BEST_EFFORT readers still connect'),
     'state': ProfileInfo(
-        state_qos, 'scene_state, scene_forces, coarse_state, contact_forces, wrench, pose',
+        state_qos, 'coarse_state, contact_forces, wrench, pose',
         'sensor_msgs/PointCloud2, geometry_msgs/WrenchStamped, geometry_msgs/PoseStamped',
+        'every physics / collision cycle, only while subscribed',
+        'every subscriber can connect and gets every sample; depth 1: the newest state'),
+    'loop': ProfileInfo(
+        loop_qos, '/scene_state, /scene_forces', 'sensor_msgs/PointCloud2',
         'every physics / collision cycle',
-        'the closed loop: lockstep must not lose a sample; depth 1 answers the newest state'),
+        'between our own nodes: no acknowledgement per message (a third of the cost); '
+        'lockstep sends a state again when its answer is lost; depth 1: the newest state'),
     'command': ProfileInfo(
         command_qos, 'pose_command (subscribed)', 'geometry_msgs/PoseStamped',
         'as the driver sends',

@@ -48,11 +48,11 @@ class TopicInfo(NamedTuple):
 #: Every topic, in the order of ``doc/topics.md``. ``<object>`` is the object's name.
 TOPICS: Tuple[TopicInfo, ...] = (
     TopicInfo('scene_state', 'sensor_msgs/PointCloud2 (x y z vx vy vz FLOAT64, object '
-              'UINT32; m, m/s), serialized', 'state',
+              'UINT32; m, m/s), serialized', 'loop',
               'every physics step while subscribed; every object with a sphere tree, scene '
               'order; stamp = sim time of the state', 'physics_node', 'collision_node'),
     TopicInfo('scene_forces', 'sensor_msgs/PointCloud2 (fx fy fz FLOAT64, object shard '
-              'shards UINT32; N), serialized', 'state',
+              'shards UINT32; N), serialized', 'loop',
               'every collision query while subscribed; stamp echoes the state answered',
               'collision_node', 'physics_node'),
     TopicInfo('<object>/coarse_state', 'sensor_msgs/PointCloud2 (x y z vx vy vz; m, m/s)',

@@ -165,6 +165,26 @@ def test_only_the_newest_state_is_answered_and_the_rest_are_counted(ros, tmp_pat
     assert values['steps_unanswered'] == 3 and values['queries'] == queries + 1
 
 
+def test_a_repeated_state_gets_the_same_answer_again_without_a_query(ros, tmp_path,
+                                                                     node_cache):
+    # the lockstep physics node sends a state again when no answer came (BEST_EFFORT loop)
+    collision = start_collision(ros, write_scene(tmp_path, two_blobs_scene()), node_cache)
+    physics = FakePhysics(ros, collision, {'left': (-0.1, 0.0, 0.0), 'right': (0.1, 0, 0)})
+    answers = []
+    physics.node.create_subscription(PointCloud2, 'scene_forces', answers.append,
+                                     qos.loop_qos(), raw=True)
+    assert ros.spin_until(lambda: collision.forces_pub.get_subscription_count() > 0, 10.0)
+    state = physics.state()
+    physics.publisher.publish(state)
+    assert ros.spin_until(lambda: len(answers) == 1, 10.0)
+    queries = collision.counters['queries']
+    physics.publisher.publish(state)
+    assert ros.spin_until(lambda: len(answers) == 2, 10.0)
+    assert answers[1] == answers[0]
+    assert collision.counters['queries'] == queries
+    assert collision.statistics()['answers_resent'] == 1
+
+
 def _run_lockstep(ros, path, cache, steps, **physics_parameters):
     collision = start_collision(ros, path, cache, diagnostics_period=0.05)
     physics = start_physics(ros, path, cache, mode='lockstep', real_time_factor=0.0,
