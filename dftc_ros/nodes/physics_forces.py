@@ -40,10 +40,13 @@ class ForceIntake:
     def _wait_resending(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for an answer; return whether one is ready to take.
 
-        The loop streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): after each
-        :data:`RESEND_S` without an answer the state sent last goes out again
-        (``states_resent``), so a lost state or answer costs one resend interval, not a
-        ``lockstep_timeout``.
+        The loop streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): in lockstep
+        (``lockstep_lag`` 0) after each :data:`RESEND_S` without an answer the state sent
+        last, the one whose answer is awaited, goes out again (``states_resent``), so a lost
+        state or answer costs one resend interval, not a ``lockstep_timeout``. Pipelined
+        (lag 1) the awaited answer is of the state before the last: sending the last again
+        could push the awaited one out of a slow collision node's queue, so nothing is
+        resent there (a loss costs a ``lockstep_timeout``).
         """
         self.counters.setdefault('states_resent', 0)
         end = time.monotonic() + timeout_s
@@ -55,7 +58,8 @@ class ForceIntake:
                 return True
             # (stamp, bytes) of the last scene_state: only the current state goes again
             stamp, state = getattr(self, '_state_bytes', (None, None))
-            if remaining > RESEND_S and stamp == self._stamp_ns and self.context.ok():
+            if (remaining > RESEND_S and stamp == self._stamp_ns and self.context.ok()
+                    and self.params['lockstep_lag'] == 0):
                 self.scene_state_pub.publish(state)
                 self.counters['states_resent'] += 1
 

@@ -45,7 +45,8 @@ class _Context:
 class _Intake(ForceIntake):
     """Just what ForceIntake._wait_resending reads of a physics node."""
 
-    def __init__(self, silent, stamp_ns=7, state_stamp_ns=7):
+    def __init__(self, silent, stamp_ns=7, state_stamp_ns=7, lag=0):
+        self.params = {'lockstep_lag': lag}
         self._answer_wait = _Waits(silent)
         self.scene_state_pub = _Publisher()
         self.counters = {}
@@ -71,6 +72,13 @@ def test_an_answer_in_time_sends_nothing_again():
 def test_an_older_state_is_never_sent_again():
     # the last state was refused (not finite): the bytes held are of an earlier step
     intake = _Intake(silent=2, stamp_ns=8, state_stamp_ns=7)
+    assert intake._wait_resending(10.0)
+    assert intake.scene_state_pub.sent == []
+
+
+def test_a_pipelined_node_never_sends_its_last_state_again():
+    # it awaits the answer to the state before: a resend could push that one out
+    intake = _Intake(silent=2, lag=1)
     assert intake._wait_resending(10.0)
     assert intake.scene_state_pub.sent == []
 
