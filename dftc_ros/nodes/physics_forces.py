@@ -43,25 +43,41 @@ class ForceIntake:
         The loop streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): in lockstep
         (``lockstep_lag`` 0) after each :data:`RESEND_S` without an answer the state sent
         last, the one whose answer is awaited, goes out again (``states_resent``), so a lost
-        state or answer costs one resend interval, not a ``lockstep_timeout``. Pipelined
+        state or answer costs one resend interval, not a ``lockstep_timeout``. A wait that
+        returns "nothing ready" before its time is counted (``early_wakeups``) and ends
+        the wait, as a timeout does. Pipelined
         (lag 1) the awaited answer is of the state before the last: sending the last again
         could push the awaited one out of a slow collision node's queue, so nothing is
         resent there (a loss costs a ``lockstep_timeout``).
         """
-        self.counters.setdefault('states_resent', 0)
-        end = time.monotonic() + timeout_s
+        counters = self.counters
+        counters.setdefault('states_resent', 0)
+        counters.setdefault('early_wakeups', 0)
+        started = time.monotonic()
+        end = started + timeout_s
+        # the state went out when the wait for its answer began (or at the last resend)
+        sent = getattr(self, '_awaiting_since', started)
         while True:
-            remaining = end - time.monotonic()
-            if remaining <= 0.0:
+            now = time.monotonic()
+            if now >= end:
                 return False
-            if self._answer_wait.wait(min(remaining, RESEND_S)):
+            wait_s = min(end - now, RESEND_S)
+            if self._answer_wait.wait(wait_s):
                 return True
+            now = time.monotonic()
+            if now < end and now - started < 0.9 * wait_s:
+                # rmw's wait returned "nothing ready" early: end the wait as before (the
+                # executor round follows); waiting on here would spin while it does so
+                counters['early_wakeups'] += 1
+                return False
             # (stamp, bytes) of the last scene_state: only the current state goes again
             stamp, state = getattr(self, '_state_bytes', (None, None))
-            if (remaining > RESEND_S and stamp == self._stamp_ns and self.context.ok()
-                    and self.params['lockstep_lag'] == 0):
+            if (now - sent >= RESEND_S and now < end and stamp == self._stamp_ns
+                    and self.context.ok() and self.params['lockstep_lag'] == 0):
                 self.scene_state_pub.publish(state)
-                self.counters['states_resent'] += 1
+                counters['states_resent'] += 1
+                sent = now
+            started = now
 
     def _store_forces(self, data: bytes, arrived: Optional[float] = None) -> Optional[int]:
         """Check and keep one answer; return its stamp (ns), or None when dropped or parked.

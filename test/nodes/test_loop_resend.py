@@ -15,15 +15,17 @@ from rclpy.qos import ReliabilityPolicy  # noqa: E402
 class _Waits:
     """A wait set whose first ``silent`` waits time out (sleeping their timeout), then ready."""
 
-    def __init__(self, silent):
+    def __init__(self, silent, sleeps=True):
         self.silent = silent
+        self.sleeps = sleeps
         self.timeouts = []
 
     def wait(self, timeout_s):
         self.timeouts.append(timeout_s)
         if len(self.timeouts) > self.silent:
             return True
-        time.sleep(timeout_s)
+        if self.sleeps:
+            time.sleep(timeout_s)
         return False
 
 
@@ -61,6 +63,14 @@ def test_the_current_state_goes_again_after_each_silent_resend_interval():
     assert intake.scene_state_pub.sent == [b'state bytes'] * 3
     assert intake.counters['states_resent'] == 3
     assert max(intake._answer_wait.timeouts) <= RESEND_S
+
+
+def test_an_early_wakeup_without_an_answer_ends_the_wait_and_is_counted():
+    intake = _Intake(silent=5)
+    intake._answer_wait.sleeps = False  # "nothing ready" at once
+    assert not intake._wait_resending(10.0)
+    assert intake.scene_state_pub.sent == []
+    assert intake.counters['early_wakeups'] == 1
 
 
 def test_an_answer_in_time_sends_nothing_again():
