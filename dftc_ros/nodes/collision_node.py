@@ -493,6 +493,7 @@ class CollisionNode(StateIntake, Node):
 
     def publish_diagnostics(self) -> None:
         """Publish one DiagnosticArray: the node, each pair, each object."""
+        self.guard.flush()  # drops counted in a throttle period that has ended
         stamp = max(self._last_stamp_ns, 0)
         header = conv.make_header(self.params['frame_id'], stamp)
         extra = self.publisher_watch.check()

@@ -112,6 +112,15 @@ def make_cache(cache_dir: str) -> PreparedCache:
     return cache
 
 
+def reason_kind(reason: str, length: int = 160) -> str:
+    """Return ``reason`` with its numbers replaced by '#' (what kind of defect), shortened."""
+    kind = _NUMBER.sub('#', reason)
+    return kind if len(kind) <= length else kind[:length] + '...'
+
+
+_NUMBER = re.compile(r'[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\b(?:nan|inf)\b')
+
+
 class InputGuard:
     """Counts and logs the messages a node drops, per input topic.
 
@@ -131,6 +140,11 @@ class InputGuard:
         self.internal_errors = 0
         self._last_log: Dict[str, float] = {}
         self._suppressed: Dict[str, int] = {}
+        # per topic: reason kind (numbers replaced by '#') -> drops not logged yet
+        self._suppressed_kinds: Dict[str, Dict[str, int]] = {}
+
+    #: Distinct reasons kept per topic between two reports (the rest are counted as other).
+    MAX_REASON_KINDS = 4
 
     @property
     def total(self) -> int:
@@ -138,7 +152,12 @@ class InputGuard:
         return sum(self.dropped.values())
 
     def drop(self, topic: str, reason: str) -> None:
-        """Count a dropped message on ``topic`` and log ``reason`` (throttled per topic)."""
+        """Count a dropped message on ``topic`` and log ``reason`` (throttled per topic).
+
+        Within ``throttle_s`` of a report a drop is only counted, with its kind of reason
+        (numbers left out); the next report, or :meth:`flush` once the period is over, logs
+        how many were dropped for which reasons.
+        """
         self.dropped[topic] = self.dropped.get(topic, 0) + 1
         if len(reason) > self.MAX_REASON_CHARACTERS:  # a flood of huge values: short logs
             reason = reason[:self.MAX_REASON_CHARACTERS] + f'... ({len(reason)} characters)'
@@ -147,11 +166,39 @@ class InputGuard:
         last = self._last_log.get(topic)
         if last is not None and now - last < self._throttle_s:
             self._suppressed[topic] = self._suppressed.get(topic, 0) + 1
+            kinds = self._suppressed_kinds.setdefault(topic, {})
+            kind = reason_kind(reason)
+            if kind not in kinds and len(kinds) >= self.MAX_REASON_KINDS:
+                kind = 'other reasons'
+            kinds[kind] = kinds.get(kind, 0) + 1
             return
-        skipped = self._suppressed.pop(topic, 0)
-        more = f' ({skipped} more dropped since the last report)' if skipped else ''
+        more = self._take_suppressed(topic)
+        more = f' ({more})' if more else ''
         self._logger.warning(f'dropped a message on {topic}: {reason}{more}')
         self._last_log[topic] = now
+
+    def flush(self) -> None:
+        """Log the drops counted but not reported yet on topics whose period is over.
+
+        Call it periodically (the diagnostics timer): a burst of bad messages that ends
+        inside a throttle period is reported then, not only with the next bad message.
+        """
+        now = self._clock()
+        for topic in [t for t in self._suppressed if not t.startswith('internal:')]:
+            if now - self._last_log.get(topic, -math.inf) >= self._throttle_s:
+                text = self._take_suppressed(topic)
+                self._logger.warning(f'dropped messages on {topic}: {text}')
+                self._last_log[topic] = now
+
+    def _take_suppressed(self, topic: str) -> str:
+        """Return and forget the count and reasons of ``topic``'s unreported drops ('': none)."""
+        skipped = self._suppressed.pop(topic, 0)
+        kinds = self._suppressed_kinds.pop(topic, {})
+        if not skipped:
+            return ''
+        listing = '; '.join(f'{count} x {kind}' for kind, count in
+                            sorted(kinds.items(), key=lambda item: -item[1]))
+        return f'{skipped} more dropped since the last report: {listing}'
 
     def internal_error(self, where: str, error: BaseException) -> None:
         """Log an unexpected exception of a callback; the node goes on.

@@ -44,7 +44,31 @@ def test_drops_are_all_counted_but_logged_at_most_once_per_period_per_topic():
     clock.now += 2.5
     guard.drop('/a', 'late')
     assert logger.lines[-1][1] == ('dropped a message on /a: late (4 more dropped since the '
-                                   'last report)')
+                                   'last report: 4 x bad #)')
+
+
+def test_drops_inside_a_period_are_reported_with_their_reasons_when_it_ends():
+    logger, clock = FakeLogger(), FakeClock()
+    guard = InputGuard(logger, throttle_s=2.0, clock=clock)
+    guard.drop('/pose', 'zero quaternion')
+    for value in ('nan', 'inf', '1e9'):
+        guard.drop('/pose', f'pose.position.x = {value} is outside [-100, 100] m')
+    guard.drop('/pose', "frame 'map' is not 'world'")
+    for index in range(6):  # more kinds than kept (4): the rest count as other reasons
+        guard.drop('/pose', f'kind{"abcdef"[index]} of defect')
+    guard.flush()  # still inside the period: nothing logged yet
+    assert len(logger.lines) == 1
+    clock.now += 2.0
+    guard.flush()
+    assert logger.lines[-1] == ('warning', 'dropped messages on /pose: 10 more dropped since '
+                                'the last report: 4 x other reasons; '
+                                '3 x pose.position.x = # is outside [#, #] m; '
+                                "1 x frame 'map' is not 'world'; "
+                                '1 x kinda of defect; 1 x kindb of defect')
+    assert guard.dropped == {'/pose': 11}
+    clock.now += 10.0
+    guard.flush()  # nothing new: nothing logged
+    assert len(logger.lines) == 2
 
 
 def test_internal_errors_log_the_traceback_once_then_throttle():
