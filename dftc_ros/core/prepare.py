@@ -326,9 +326,28 @@ def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
                                                                 stages, report, tree_notes))
         if tree_notes:
             coarse = replace(coarse, notes=tuple(coarse.notes) + tuple(tree_notes))
+    unit_hint = large_extent_hint(spec, dense)
+    if unit_hint:
+        coarse = replace(coarse, notes=tuple(coarse.notes) + (unit_hint,))
     report(1.0, 'done')
     kernels = stages.pop('_kernels', StageResult(0.0, False)).seconds
     return PreparedObject(spec, dense, coarse, tree, stages, kernels)
+
+
+#: Largest extent (m) of a mesh file read in metres above which preparation notes that the
+#: file may be in another unit (a 60 mm part read as 60 m is inside the accepted range).
+LARGE_EXTENT_HINT_M = 10.0
+
+
+def large_extent_hint(spec: ObjectSpec, dense: DenseMesh) -> str:
+    """Return a note when a mesh file read at scale 1 is larger than LARGE_EXTENT_HINT_M ('')."""
+    if spec.mesh is None or spec.size is not None or spec.scale != 1.0:
+        return ''
+    extent = float(np.ptp(dense.vertices, axis=0).max())
+    if extent <= LARGE_EXTENT_HINT_M:
+        return ''
+    return (f'{spec.mesh}: largest extent {extent:.4g} m, read in metres; if the file is in '
+            'another unit set the object\'s units: (mm, cm, inch) or size: (largest extent, m)')
 
 
 def check_mesh_files(scene) -> None:

@@ -39,6 +39,7 @@ from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.force_bound import bounded_contact
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
+from dftc_ros.nodes.node_support import log_preparation_notes
 from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
@@ -187,6 +188,7 @@ class CollisionNode(StateIntake, Node):
         log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
                  f'objects')
         self.prepared = prepare_scene(self.scene, make_cache(startup['cache_dir']), full)
+        log_preparation_notes(log, self.prepared)
         # a shard: every tree object (in the messages), its region's pairs (shard_split.py)
         self.plan = replace(full, pairs=tuple(scene_shard_pairs(
             self.scene, self.prepared, full.pairs, self.shard, self.shards)))

@@ -338,6 +338,19 @@ def run_executable(program: str, make: Callable[[], Runnable],
     return interrupts.status or 0
 
 
+def log_preparation_notes(log, prepared) -> None:
+    """Log what preparation changed or chose for each object (``dftc prepare`` prints the same).
+
+    The safe repairs of its mesh file and the notes of its coarse model and sphere tree (a
+    fallback, a defect of a mesh we generated, a unit hint), at info level.
+    """
+    for p in prepared:
+        for repair in p.dense.repairs:
+            log.info(f'{p.name}: mesh repaired: {repair}')
+        for note in p.coarse.notes:
+            log.info(f'{p.name}: {note}')
+
+
 def start_or_destroy(node, start: Callable[[], None]) -> None:
     """Run a node's start-up; on any failure destroy the node (no half-made node in the graph)."""
     try:

@@ -57,3 +57,22 @@ def test_a_missing_mesh_file_asks_for_the_path_not_for_a_repair(tmp_path, monkey
     assert str(tmp_path / 'scenes' / 'meshes' / 'part.stl') in text  # resolved where it looked
     assert 'file does not exist' in text and 'correct the path' in text
     assert 'repair the file' not in text
+
+
+def test_a_file_read_in_metres_larger_than_ten_metres_gets_a_unit_hint(tmp_path):
+    from dftc_ros.core.mesh.mesh_io import DenseMesh
+    from dftc_ros.core.prepare import large_extent_hint
+
+    vertices, faces = make_shape('sphere')
+    unit = vertices / np.ptp(vertices, axis=0).max()  # largest extent 1
+    scene = scene_from_mapping({'objects': [
+        {'name': 'part', 'mesh': 'part.stl'},
+        {'name': 'part_mm', 'mesh': 'part.stl', 'units': 'mm'},
+        {'name': 'sized', 'mesh': 'part.stl', 'size': 0.06},
+        {'name': 'ball', 'shape': {'type': 'sphere'}}]}, str(tmp_path / 'scene.yaml'))
+    big = DenseMesh(60.0 * unit, faces, 'part.stl')
+    hint = large_extent_hint(scene.objects[0], big)
+    assert 'largest extent 60 m' in hint and 'units:' in hint and 'part.stl' in hint
+    assert large_extent_hint(scene.objects[0], DenseMesh(5.0 * unit, faces, 'part.stl')) == ''
+    for spec in scene.objects[1:]:  # a unit, a size or a shape given: no hint
+        assert large_extent_hint(spec, big) == ''
