@@ -24,8 +24,9 @@ Sections (``--sections``, all by default), each measured side by side in one run
 * ``dense``: the dense-mesh publication rate of a physics node process (free-running, as fast
   as it can) for meshes of 5k / 50k / 100k / 500k vertices, with a subscriber in this process
   (taking the serialized bytes, so its own deserialization does not compete for the CPU),
-  next to its step rate without any subscriber (no steering, no publication). Target: 100k
-  vertices at >= 100 Hz. The physics step itself (a small FEM) is part of each cycle.
+  next to its step rate without any subscriber (no steering, no publication), both on the
+  node's own clock (:mod:`dftc_ros.bench.loop_dense`). Target: 100k vertices at >= 100 Hz.
+  The physics step itself (a small FEM) is part of each cycle.
 * ``leave-out``: the one-process cycle of a base scene (``--base-scene``) and of variants
   where a leave-out rule applies or stops applying: dense subscribers on every object,
   marker subscribers, the second object static (no FEM), the objects far apart (the broad
@@ -38,20 +39,19 @@ controlled here: run it on a quiet machine and say if it was not.
 """
 
 import argparse
-import copy
 import csv
 import math
 import os
 from pathlib import Path
 import tempfile
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional
 
-from dftc_ros.bench.node_process import NodeProcess
+from dftc_ros.bench.loop_dense import dense_section
+from dftc_ros.bench.loop_support import diagnostics_listener, median_ms, node_process, Rclpy
+from dftc_ros.bench.loop_support import ros_parameters, START_TIMEOUT_S
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.scene import find_scene, load_scene
-import numpy as np
-import yaml
 
 DESCRIPTION = ('Closed-loop cycle per scene (core / one process / two processes), '
                'state->force latency, dense publication rate, leave-out effects.')
@@ -61,7 +61,6 @@ CSV_COLUMNS = ('scene', 'core_ms', 'one_process_ms', 'two_process_ms', 'latency_
                'latency_p99_ms', 'fresh_force_fraction', 'loaded_two_process_ms')
 PIPELINED_COLUMNS = ('scene', 'core_ms', 'pipelined_two_process_ms', 'fresh_force_fraction',
                      'unanswered_states')
-START_TIMEOUT_S = 600.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -95,55 +94,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '~/.cache/dftc_ros)')
 
 
-# ------------------------------------------------------------------------------- helpers
-
-def _scene_mapping(name_or_path: str) -> Dict:
-    path = find_scene(name_or_path)
-    load_scene(path)  # validate first: errors name the file and field
-    raw = yaml.safe_load(Path(path).read_text())
-    for item in raw.get('objects', []):  # keep mesh paths valid from another folder
-        if 'mesh' in item:
-            item['mesh'] = load_scene(path).object_named(item['name']).mesh
-    return raw
-
-
-def _write(folder: Path, mapping: Dict, name: str) -> Path:
-    mapping = copy.deepcopy(mapping)
-    mapping['name'] = name
-    path = folder / f'{name}.yaml'
-    path.write_text(yaml.safe_dump(mapping, sort_keys=False))
-    return path
-
-
-def _median_ms(values: Sequence[float]) -> float:
-    return 1e3 * float(np.median(np.asarray(values))) if len(values) else math.nan
-
-
-def _ms(value: Optional[float]) -> str:
-    return '-' if value is None or not math.isfinite(value) else f'{value * 1e3:.3f}'
-
-
-class _Rclpy:
-    """A private rclpy context for the measurements made in this process."""
-
-    def __init__(self):
-        import rclpy
-        from rclpy.context import Context
-
-        self.rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, args=[])
-
-    def close(self):
-        self.rclpy.try_shutdown(context=self.context)
-
-
-def _parameters(values: Dict):
-    from rclpy.parameter import Parameter
-
-    return [Parameter(name, value=value) for name, value in values.items()]
-
-
 # ------------------------------------------------------------------- one-process measures
 
 def core_cycle_ms(scene_path: Path, steps: int, warmup: int, cache_dir: str) -> Dict:
@@ -160,10 +110,10 @@ def core_cycle_ms(scene_path: Path, steps: int, warmup: int, cache_dir: str) -> 
     times = [simulation.cycle().wall_s for _ in range(steps)]
     # the same measure as through ROS (wall time / cycles); the median for reference
     return {'cycle_ms': 1e3 * (time.perf_counter() - start) / steps,
-            'median_ms': _median_ms(times)}
+            'median_ms': median_ms(times)}
 
 
-def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, cache_dir: str,
+def one_process_cycle(ros: Rclpy, scene_path: Path, steps: int, warmup: int, cache_dir: str,
                       subscribe=(), physics: Optional[Dict] = None) -> Dict:
     """Median lockstep cycle with both nodes in this process (the ``simulation`` way), ms.
 
@@ -173,9 +123,9 @@ def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, ca
 
     common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 60.0,
               'statistics_window': max(10, steps)}
-    simulation = Simulation(ros.context, _parameters({
+    simulation = Simulation(ros.context, ros_parameters({
         **common, 'mode': 'lockstep', 'real_time_factor': 0.0, **(physics or {})}),
-        _parameters(common))
+        ros_parameters(common))
     listener = None
     try:
         if subscribe:
@@ -217,35 +167,10 @@ def one_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int, ca
 
 # --------------------------------------------------------------------- two-process measures
 
-def _Process(module: str, parameters: Dict, log_dir: Path) -> NodeProcess:
-    """Start one node executable, its log in ``log_dir/<node>.log``."""
-    return NodeProcess(module, parameters, log_dir / f'{module.rsplit(".", 1)[-1]}.log')
-
-
-def _diagnostics_listener(ros: _Rclpy, name: str):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from dftc_ros.nodes import qos
-    from rclpy.executors import SingleThreadedExecutor
-
-    node = ros.rclpy.create_node(name, context=ros.context)
-    latest: Dict[str, Dict[str, str]] = {}
-    arrivals: Dict[str, float] = {}
-
-    def keep(message):
-        for status in message.status:
-            latest[status.name] = {pair.key: pair.value for pair in status.values}
-            arrivals[status.name] = time.monotonic()
-
-    node.create_subscription(DiagnosticArray, '/diagnostics', keep, qos.diagnostics_qos())
-    executor = SingleThreadedExecutor(context=ros.context)
-    executor.add_node(node)
-    return node, executor, latest, arrivals
-
-
 class _Load:
     """Three dense_points subscribers and 1 kHz pose commands, run by this process."""
 
-    def __init__(self, ros: _Rclpy, scene_path: Path):
+    def __init__(self, ros: Rclpy, scene_path: Path):
         from dftc_ros.nodes import conversions as conv
         from dftc_ros.nodes import qos
         from geometry_msgs.msg import PoseStamped
@@ -314,7 +239,7 @@ def seconds_per_step(first: Dict[str, str], last: Dict[str, str], min_steps: int
     return (last_wall - first_wall) / steps
 
 
-def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
+def two_process_cycle(ros: Rclpy, scene_path: Path, steps: int, warmup: int,
                       cache_dir: str, log_dir: Path, loaded: bool = False,
                       lockstep_lag: int = 0) -> Dict:
     """Lockstep with physics_node and collision_node as two processes over DDS.
@@ -324,16 +249,16 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
     """
     common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 0.2,
               'statistics_window': max(10, steps)}
-    node, executor, latest, _ = _diagnostics_listener(ros, 'bench_two_process')
+    node, executor, latest, _ = diagnostics_listener(ros, 'bench_two_process')
     load = _Load(ros, scene_path) if loaded else None
     if load is not None:
         executor.add_node(load.node)  # one executor: it sleeps until a timer or a message
-    collision = _Process('dftc_ros.nodes.collision_node', {
+    collision = node_process('dftc_ros.nodes.collision_node', {
         **common, 'answer_every_state': lockstep_lag > 0}, log_dir)
     physics = None
     try:
         collision.wait_ready(START_TIMEOUT_S)
-        physics = _Process('dftc_ros.nodes.physics_node', {
+        physics = node_process('dftc_ros.nodes.physics_node', {
             **common, 'mode': 'lockstep', 'real_time_factor': 0.0,
             'lockstep_lag': lockstep_lag}, log_dir)
         physics.wait_ready(START_TIMEOUT_S)
@@ -380,16 +305,16 @@ def two_process_cycle(ros: _Rclpy, scene_path: Path, steps: int, warmup: int,
         node.destroy_node()
 
 
-def free_running_freshness(ros: _Rclpy, scene_path: Path, seconds: float, cache_dir: str,
+def free_running_freshness(ros: Rclpy, scene_path: Path, seconds: float, cache_dir: str,
                            log_dir: Path) -> float:
     """Share of free-running steps (real time) that applied fresh forces, two processes."""
     common = {'scene': str(scene_path), 'cache_dir': cache_dir, 'diagnostics_period': 0.2}
-    node, executor, latest, arrivals = _diagnostics_listener(ros, 'bench_free_running')
-    collision = _Process('dftc_ros.nodes.collision_node', common, log_dir)
+    node, executor, latest, arrivals = diagnostics_listener(ros, 'bench_free_running')
+    collision = node_process('dftc_ros.nodes.collision_node', common, log_dir)
     physics = None
     try:
         collision.wait_ready(START_TIMEOUT_S)
-        physics = _Process('dftc_ros.nodes.physics_node', {
+        physics = node_process('dftc_ros.nodes.physics_node', {
             **common, 'mode': 'free_running', 'real_time_factor': 1.0}, log_dir)
         physics.wait_ready(START_TIMEOUT_S)
 
@@ -434,7 +359,7 @@ def _default_scenes() -> List[str]:
     return default_first
 
 
-def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
+def cycle_section(ros: Rclpy, args, folder: Path) -> List[str]:
     lines = ['## cycle: lockstep, physics step -> state -> collision answer -> forces applied',
              '',
              'Every two-process figure but the last two columns is lockstep_lag 0 (each step '
@@ -506,89 +431,12 @@ def cycle_section(ros: _Rclpy, args, folder: Path) -> List[str]:
     return lines + ['']
 
 
-def dense_scene(vertex_count: int):
-    """Return (scene mapping, exact vertex count): one soft torus of about ``vertex_count``.
-
-    The torus grid has major x minor sections vertices (minor ~ sqrt(count / 2)); its coarse
-    model stays small (200 faces), so the FEM costs the same for every size.
-    """
-    minor = max(8, int(round(math.sqrt(vertex_count / 2.0))))
-    major = max(16, int(round(vertex_count / minor)))
-    mapping = {'name': f'dense_{vertex_count}', 'time_step': 0.001,
-               'gravity': [0.0, 0.0, 0.0], 'collision': {'pairs': []},
-               'objects': [{'name': 'ring', 'kind': 'deformable',
-                            'shape': {'type': 'torus', 'major_radius': 0.1,
-                                      'minor_radius': 0.035, 'major_sections': major,
-                                      'minor_sections': minor},
-                            'coarse': {'target_faces': 200}}]}
-    return mapping, major * minor
-
-
-def dense_section(ros: _Rclpy, args, folder: Path) -> List[str]:
-    from dftc_ros.nodes import qos
-    from sensor_msgs.msg import PointCloud2
-
-    lines = ['## dense: physics node process, free-running as fast as it can', '',
-             '| dense vertices | steps/s, no subscriber | steps/s, subscribed | published Hz | '
-             'received Hz | received MB/s | target |', '|---|---|---|---|---|---|---|']
-    for size in args.dense_sizes:
-        mapping, vertices = dense_scene(size)
-        path = _write(folder, mapping, f'dense_{size}')
-        node, executor, latest, arrivals = _diagnostics_listener(ros, f'bench_dense_{size}')
-        physics = _Process('dftc_ros.nodes.physics_node', {
-            'scene': str(path), 'cache_dir': args.cache_dir, 'real_time_factor': 0.0,
-            'diagnostics_period': 0.25, 'dense_rate': 10000.0}, folder)
-        key = 'dftc physics: ring'
-        try:
-            physics.wait_ready(START_TIMEOUT_S)
-
-            def sample():
-                """Return (counters, arrival) of two diagnostics ~dense_seconds apart."""
-                start = time.monotonic()
-                seen = arrivals.get(key)
-                while arrivals.get(key) == seen:
-                    executor.spin_once(timeout_sec=0.05)
-                    if time.monotonic() - start > 60.0:
-                        raise DftcError(f'no diagnostics from the physics node:\n'
-                                        f'{physics.log()}')
-                first = (dict(latest[key]), arrivals[key])
-                while time.monotonic() - first[1] < args.dense_seconds:
-                    executor.spin_once(timeout_sec=0.05)
-                seen = arrivals[key]
-                while arrivals[key] == seen:
-                    executor.spin_once(timeout_sec=0.05)
-                return first, (dict(latest[key]), arrivals[key])
-
-            (a, ta), (b, tb) = sample()
-            quiet_rate = (int(b['fem_steps']) - int(a['fem_steps'])) / (tb - ta)
-            received = []  # raw (serialized) messages: the reader's Python cost stays small
-            node.create_subscription(PointCloud2, 'ring/dense_points',
-                                     lambda message: received.append(time.monotonic()),
-                                     qos.dense_cloud_qos(), raw=True)
-            (a, ta), (b, tb) = sample()
-            steps_rate = (int(b['fem_steps']) - int(a['fem_steps'])) / (tb - ta)
-            published = (int(b['dense_published']) - int(a['dense_published'])) / (tb - ta)
-            window = [t for t in received if ta <= t <= tb]
-            rate = (len(window) - 1) / (window[-1] - window[0]) if len(window) > 1 else 0.0
-            verdict = ''
-            if 90_000 <= vertices <= 110_000:
-                verdict = 'met (>= 100 Hz)' if published >= 100.0 else 'MISSED (< 100 Hz)'
-            lines.append(f'| {vertices} | {quiet_rate:.0f} | {steps_rate:.0f} | '
-                         f'{published:.0f} | {rate:.0f} | {rate * vertices * 12 / 1e6:.0f} | '
-                         f'{verdict} |')
-        finally:
-            physics.stop()
-            executor.shutdown()
-            node.destroy_node()
-    return lines + ['']
-
-
 def run(args) -> int:
     """Run the selected sections and print their tables (markdown)."""
     if args.steps < 2 or args.warmup < 0:
         raise DftcError('--steps must be >= 2 and --warmup >= 0')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    ros = _Rclpy()
+    ros = Rclpy()
     print(f'dftc bench loop: {args.steps} timed cycles after {args.warmup} warm-up cycles; '
           f'{os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.2f} at start')
     try:

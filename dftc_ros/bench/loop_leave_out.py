@@ -12,7 +12,8 @@ import math
 from pathlib import Path
 from typing import Dict, List, Sequence
 
-from dftc_ros.bench.loop import _Rclpy, _scene_mapping, _write, one_process_cycle
+from dftc_ros.bench.loop import one_process_cycle
+from dftc_ros.bench.loop_support import Rclpy, scene_mapping, write_scene
 import numpy as np
 
 
@@ -114,17 +115,17 @@ def _leave_out_verdict(kind: str, run: Dict, base: Dict, spreads: Dict) -> str:
     return ''
 
 
-def leave_out_section(ros: _Rclpy, args, folder: Path) -> List[str]:
+def leave_out_section(ros: Rclpy, args, folder: Path) -> List[str]:
     """One-process cycle of the base scene and its variants, interleaved repeats.
 
     Each of ``--repeats`` rounds runs every variant once, in an order rotated by one each
     round (so a slow spell of the machine falls on different variants); medians over the
     rounds, and the spread (max - min over median) that says how far to trust a difference.
     """
-    base = _scene_mapping(args.base_scene)
+    base = scene_mapping(args.base_scene)
     names = [item['name'] for item in base['objects']]
     variants = _leave_out_variants(base, names)
-    paths = [_write(folder, mapping, f'leave_out_{index}')
+    paths = [write_scene(folder, mapping, f'leave_out_{index}')
              for index, (_, mapping, _, _) in enumerate(variants)]
     samples: List[List[Dict]] = [[] for _ in variants]
     repeats = max(1, args.repeats)

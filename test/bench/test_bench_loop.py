@@ -7,6 +7,7 @@ import pytest
 pytest.importorskip('rclpy')
 
 from dftc_ros.bench import loop  # noqa: E402, I100
+from dftc_ros.bench.loop_dense import dense_scene  # noqa: E402
 from dftc_ros.core.mesh.shapes import make_shape  # noqa: E402
 from dftc_ros.core.scene import scene_from_mapping  # noqa: E402
 from nodes.node_scenes import two_blobs_scene, write_scene  # noqa: E402 (test/ is on sys.path)
@@ -16,7 +17,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.integration]
 
 @pytest.mark.parametrize('count', [500, 5_000, 100_000])
 def test_dense_scene_has_the_vertex_count_it_reports(count):
-    mapping, vertices = loop.dense_scene(count)
+    mapping, vertices = dense_scene(count)
     params = dict(scene_from_mapping(mapping).objects[0].shape)
     assert make_shape(params.pop('type'), **params)[0].shape[0] == vertices
     assert abs(vertices - count) / count < 0.05

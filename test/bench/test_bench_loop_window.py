@@ -1,4 +1,4 @@
-"""The two-process cycle of ``dftc bench loop`` is timed on the physics node's own clock."""
+"""The two-process cycle and dense rates of ``dftc bench loop`` use the physics node's clock."""
 
 from dftc_ros.bench.loop import seconds_per_step
 from dftc_ros.core.errors import DftcError
@@ -32,3 +32,16 @@ def test_a_window_without_wall_time_is_refused():
 def test_a_sample_without_the_physics_clock_is_refused():
     with pytest.raises(DftcError, match='wall_s'):
         seconds_per_step({'step': '30'}, sample(330, 1.0), 300)
+
+
+def test_the_dense_rates_use_the_node_clock_not_the_receive_time():
+    from dftc_ros.bench.loop_dense import node_rate
+
+    # 250 publications over 2.5 s of the node's clock: 100 Hz, however the samples arrived
+    first = {'wall_s': '100.0', 'dense_published': '40'}
+    last = {'wall_s': '102.5', 'dense_published': '290'}
+    assert node_rate(first, last, 'dense_published') == pytest.approx(100.0)
+    with pytest.raises(DftcError, match='wall time 0 s'):
+        node_rate(first, dict(last, wall_s='100.0'), 'dense_published')
+    with pytest.raises(DftcError, match='fem_steps'):
+        node_rate(first, last, 'fem_steps')
