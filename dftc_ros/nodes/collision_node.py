@@ -226,6 +226,7 @@ class CollisionNode(StateIntake, Node):
         self.last_answer: Optional[CollisionAnswer] = None
         self._last_stamp_ns = -1
         self._forces_writer: Optional[SceneForcesWriter] = None
+        self._budget_key = self._budget = None
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
         for o in self.objects:
@@ -330,9 +331,11 @@ class CollisionNode(StateIntake, Node):
             self.counters['steps_unanswered'] += max(0, int(skipped))
         self._last_stamp_ns = stamp
         params = self.params
-        budget = self.world.budget(deadline=params['deadline'],
-                                   test_budget=params['test_budget'],
-                                   mode=params['budget_mode'])
+        key = (params['deadline'], params['test_budget'], params['budget_mode'])
+        if self._budget_key != key:  # a Budget is immutable: made again only when changed
+            self._budget = self.world.budget(deadline=key[0], test_budget=key[1], mode=key[2])
+            self._budget_key = key
+        budget = self._budget
         answer = self.world.answer(positions, velocities, budget)
         self.last_answer = answer
         self.counters['queries'] += 1
@@ -374,6 +377,11 @@ class CollisionNode(StateIntake, Node):
         return forces
 
     def _count_pairs(self, answer: CollisionAnswer) -> None:
+        if not answer.candidate_pairs.shape[0]:  # the broad phase ruled every pair out
+            for counts in self._pair_counts:
+                counts['ruled_out'] += 1
+                counts['level_reached'] = -1
+            return
         traversed = {}
         for row, (a, b) in enumerate(answer.candidate_pairs.tolist()):
             traversed[self._pair_index[(min(a, b), max(a, b))]] = int(answer.level_reached[row])

@@ -181,14 +181,39 @@ class ForceIntake:
             forces[o.index] = parts[0] if len(parts) == 1 else np.sum(parts, axis=0)
         return forces
 
-    def _answer_locally(self) -> None:
-        """Run the attached collision node's query on the current state (no serialization)."""
+    def _answer_locally(self) -> Optional[List[Optional[np.ndarray]]]:
+        """Run the attached collision node's query on the current state (no serialization).
+
+        Returns the forces of the next step, or None when no answer came (then the held
+        ones apply as :meth:`_forces_for_step` says). Direct calls have one shard that is
+        never lost and answers the current state (0 steps old): the bookkeeping of
+        :meth:`_keep_answer` and :meth:`_forces_for_step` for that case, without their
+        searches over shards (the same counters and latency).
+        """
         bodies = self.world.bodies
-        self._published_at[self._stamp_ns] = time.monotonic()  # latency: the query itself
-        forces = self._local.answer_state(self._stamp_ns, [b.positions for b in bodies],
+        stamp = self._stamp_ns
+        asked = time.monotonic()
+        self._published_at[stamp] = asked  # latency: the query itself
+        answer = self._local.answer_state(stamp, [b.positions for b in bodies],
                                           [b.velocities for b in bodies])
-        if forces is not None:
-            self._keep_answer(self._stamp_ns, list(forces))
+        if answer is None:
+            return None
+        if self._shard_count != 1 or self._lost_shards or self._lost:
+            self._keep_answer(stamp, list(answer))
+            return None
+        now = time.monotonic()
+        forces: List[Optional[np.ndarray]] = [None] * len(self.objects)
+        for o in self._awaited:
+            forces[o.index] = answer[o.index]
+            o.counts['forces_received'] += 1
+            if answer[o.index] is not None:
+                o.counts['forces_applied'] += 1
+        self._shard_answers[0] = (stamp, forces)
+        self._force_stamp_ns = stamp
+        self._last_answer_wall = self._shard_seen[0] = now
+        self.latency.add(now - asked)
+        self.counters['steps_with_forces'] += 1
+        return forces
 
     def _change_layout(self, shards: int, now: float) -> None:
         """Answers now come from ``shards`` shards: forget every answer of the old layout.

@@ -3,8 +3,9 @@
 Per physics step (the scene's ``time_step``) it applies the newest contact forces it received
 when they answer a state at most ``stale_force_steps`` steps old, steps the coarse FEM of every
 deformable object and the rigid bodies, moves kinematic objects (``pose_command`` or their
-scripted motion) and publishes ``/clock`` and, for the collision node, the coarse state of
-every object with a sphere tree in one serialized message, ``scene_state``; the answer comes
+scripted motion) and publishes ``/clock`` (while someone subscribes, like every topic below
+but ``scene_state`` over topics) and, for the collision node, the coarse state of every
+object with a sphere tree in one serialized message, ``scene_state``; the answer comes
 back as one ``scene_forces`` message (:mod:`dftc_ros.nodes.scene_messages`). Per object
 (relative names, see :mod:`dftc_ros.nodes.topics`) it publishes only while someone subscribes:
 ``coarse_state`` every step, ``dense_points`` at ``dense_rate`` (``publish_dense``; no dense
@@ -526,9 +527,13 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
 
     def _step(self) -> None:
         started = time.perf_counter()
-        if self._local is not None and not self._answered(self._stamp_ns):
-            self._answer_locally()  # state k answered right before stepping to k+1
-        forces = self._forces_for_step()
+        forces = None
+        # (the held answers answer the current state only if the oldest of them does)
+        if self._local is not None and (self._force_stamp_ns != self._stamp_ns
+                                        or not self._answered(self._stamp_ns)):
+            forces = self._answer_locally()  # state k answered right before stepping to k+1
+        if forces is None:
+            forces = self._forces_for_step()
         stepping = time.perf_counter()
         report = self.world.step(forces)
         self.world_step_wall.add(time.perf_counter() - stepping)

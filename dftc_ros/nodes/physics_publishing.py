@@ -103,12 +103,15 @@ class StatePublishing:
                 event_callbacks=SubscriptionEventCallbacks(
                     matched=lambda info: self._guarded(self._on_connection_changed)))
             self._forces_reader = SceneForcesReader(self.rows, self.forces_sub.topic_name)
-        self._coarse_listeners = ListenerCache([o.state_pub for o in self.objects])
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
+        # /clock and each coarse_state go out only while someone subscribes (rcl asked every
+        # LISTENER_REFRESH_S): a publication nobody reads still costs ~10 us a step
+        self._coarse_listeners = ListenerCache([self.clock_pub]
+                                               + [o.state_pub for o in self.objects])
         # in simulation only a logger reads scene_state: ask rcl for it every 50 ms only;
         # over topics the collision node reads it: it is sent from its first match on
         self._scene_state_listeners = ListenerCache([self.scene_state_pub],
                                                     ask_while_absent=not self._direct)
-        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, qos.clock_qos())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
 
@@ -127,6 +130,7 @@ class StatePublishing:
             self._started_sim = self.world.time
         stamp = self._stamp_ns
         world = self.world
+        clock_wanted, *coarse_wanted = self._coarse_listeners.wanted()
         try:
             # scene_state first: the collision node's answer closes the loop (the clock and
             # the per-object topics follow while it works on it)
@@ -141,28 +145,36 @@ class StatePublishing:
                     self.scene_state_pub.publish(writer.serialize(
                         stamp, [b.positions for b in bodies], [b.velocities for b in bodies]))
             finally:  # the clock goes out even for a state that is refused
-                self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
-            for o, wanted in zip(self.objects, self._coarse_listeners.wanted()):
-                if wanted:
-                    writer = o.state_writer
-                    if writer is None or writer.frame_id != self.params['frame_id']:
-                        writer = o.state_writer = codec.CloudWriter(
-                            codec.STATE_LAYOUT, o.vertex_count, self.params['frame_id'],
-                            o.state_pub.topic_name)
-                    writer.floats[:, 0:3] = world.coarse_positions(o.index)
-                    writer.floats[:, 3:6] = world.coarse_velocities(o.index)
-                    o.state_pub.publish(writer.serialize(stamp))
-                    o.counts['states_published'] += 1
+                if clock_wanted:
+                    self.clock_pub.publish(codec.clock_bytes(stamp))  # serialized: ~5x cheaper
+            if True in coarse_wanted:
+                self._publish_coarse_states(stamp, coarse_wanted)
         except conv.MessageError as error:  # a non-finite state is refused, never sent
             self.counters['publish_errors'] += 1
             self.get_logger().error(f'not published: {error}', throttle_duration_sec=1.0)
         self._published_at[stamp] = now
-        while len(self._published_at) > 4000:
+        if len(self._published_at) > 4000:
             self._published_at.popitem(last=False)
         self._state_out = True
         self._awaiting_since = now
         if self._local is None and self.params['mode'] == 'lockstep':
             self._arm_watchdog()
+
+    def _publish_coarse_states(self, stamp: int, wanted) -> None:
+        """Send ``<object>/coarse_state`` of each object whose ``wanted`` is True."""
+        world = self.world
+        for o, wanted in zip(self.objects, wanted):
+            if not wanted:
+                continue
+            writer = o.state_writer
+            if writer is None or writer.frame_id != self.params['frame_id']:
+                writer = o.state_writer = codec.CloudWriter(
+                    codec.STATE_LAYOUT, o.vertex_count, self.params['frame_id'],
+                    o.state_pub.topic_name)
+            writer.floats[:, 0:3] = world.coarse_positions(o.index)
+            writer.floats[:, 3:6] = world.coarse_velocities(o.index)
+            o.state_pub.publish(writer.serialize(stamp))
+            o.counts['states_published'] += 1
 
     def statistics(self) -> Dict[str, object]:
         """Return the node-wide statistics published on ``/diagnostics``."""
