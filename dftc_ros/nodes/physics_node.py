@@ -66,7 +66,7 @@ from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.fast_spin import SubscriptionWait
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id
-from dftc_ros.nodes.node_support import InputGuard, start_or_destroy
+from dftc_ros.nodes.node_support import InputGuard, log_preparation_notes, start_or_destroy
 from dftc_ros.nodes.node_support import load_node_scene
 from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
@@ -114,6 +114,7 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             log.info(f'plan: {line}')
         prepared = prepare_scene(self.scene, make_cache(self.params['cache_dir']),
                                  _without_trees(self.plan))
+        log_preparation_notes(log, prepared)
         loaded = time.perf_counter()
         self.world = PhysicsWorld(self.scene, prepared, self.plan)
         limits.apply_command_limits(self.world, self.params)

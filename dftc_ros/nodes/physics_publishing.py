@@ -225,6 +225,7 @@ class StatePublishing:
 
     def publish_diagnostics(self) -> None:
         """Publish one DiagnosticArray: the node, then one status per object."""
+        self.guard.flush()  # drops counted in a throttle period that has ended
         header = conv.make_header(self.params['frame_id'], self._stamp_ns)
         extra = self.publisher_watch.check()
         statuses = [conv.diagnostic_status(
