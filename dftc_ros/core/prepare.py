@@ -347,7 +347,7 @@ def large_extent_hint(spec: ObjectSpec, dense: DenseMesh) -> str:
     if extent <= LARGE_EXTENT_HINT_M:
         return ''
     return (f'{spec.mesh}: largest extent {extent:.4g} m, read in metres; if the file is in '
-            'another unit set the object\'s units: (mm, cm, inch) or size: (largest extent, m)')
+            "another unit set the object's units: (mm, cm, inch) or size: (largest extent, m)")
 
 
 def check_mesh_files(scene) -> None:

@@ -39,9 +39,8 @@ from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.force_bound import bounded_contact
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
-from dftc_ros.nodes.node_support import log_preparation_notes
 from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
-from dftc_ros.nodes.node_support import load_node_scene
+from dftc_ros.nodes.node_support import load_node_scene, log_preparation_notes
 from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
 from dftc_ros.nodes.node_support import Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
