@@ -47,9 +47,9 @@ def test_a_deep_press_answer_stays_within_max_force_per_vertex(ros, tmp_path, no
     collision = start_collision(ros, path, node_cache)
     assert collision.params['max_force_per_vertex'] == 100.0  # the physics node's default
     driver = ros.node('press_driver')
-    states = driver.create_publisher(PointCloud2, 'scene_state', qos.state_qos())
+    states = driver.create_publisher(PointCloud2, 'scene_state', qos.loop_qos())
     answers = []
-    driver.create_subscription(PointCloud2, 'scene_forces', answers.append, qos.state_qos(),
+    driver.create_subscription(PointCloud2, 'scene_forces', answers.append, qos.loop_qos(),
                                raw=True)
     assert ros.wait_for_subscribers(states)
     rest = [p.coarse.vertices for p in collision.prepared]  # each about its own origin

@@ -32,10 +32,10 @@ class Shards:
         self.physics = physics
         self.node = ros.node('hand_shards')
         self.publisher = self.node.create_publisher(PointCloud2, 'scene_forces',
-                                                    qos.state_qos())
+                                                    qos.loop_qos())
         # a reader of scene_state: lockstep sends each state once its answerer is there
         self.node.create_subscription(PointCloud2, 'scene_state', lambda data: None,
-                                      qos.state_qos(), raw=True)
+                                      qos.loop_qos(), raw=True)
         assert ros.wait_for_subscribers(self.publisher)
         self.dt_ns = physics._dt_ns
         self.left = physics.objects[0]

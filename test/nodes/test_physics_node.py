@@ -178,9 +178,9 @@ class FakeCollision:
         self.reader = SceneStateReader(self.rows)
         self.writer = SceneForcesWriter(self.rows, 'world')
         self.publisher = self.node.create_publisher(PointCloud2, 'scene_forces',
-                                                    qos.state_qos())
+                                                    qos.loop_qos())
         self.node.create_subscription(PointCloud2, 'scene_state', self._answer,
-                                      qos.state_qos(), raw=True)
+                                      qos.loop_qos(), raw=True)
 
     def _answer(self, data):
         stamp, _, positions, _ = self.reader.parse(data)

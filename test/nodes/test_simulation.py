@@ -1,5 +1,7 @@
 """``simulation`` in this process: the direct loop is the core's loop, counted like topics."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ from dftc_ros.nodes import conversions as conv  # noqa: E402
 from dftc_ros.nodes import qos  # noqa: E402
 from dftc_ros.nodes.simulation import Simulation  # noqa: E402
 from node_scenes import Recorder, two_blobs_scene, write_scene  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -64,7 +67,7 @@ def test_direct_loop_equals_the_rosfree_loop_and_counts_every_answer(
 def test_clock_and_coarse_state_go_out_only_while_someone_listens(ros, tmp_path, node_cache):
     path = write_scene(tmp_path, two_blobs_scene())
     simulation = _simulation(ros, path, node_cache)
-    listener = None
+    listener = listening = None
     try:
         physics = simulation.physics
         left = physics.objects[0]
@@ -74,13 +77,26 @@ def test_clock_and_coarse_state_go_out_only_while_someone_listens(ros, tmp_path,
         clocks, states = Recorder(), Recorder()
         listener.create_subscription(Clock, '/clock', clocks, qos.clock_qos())
         listener.create_subscription(PointCloud2, 'left/coarse_state', states, qos.state_qos())
-        simulation.executor.add_node(listener)
+        # its own executor: each round takes every message waiting for it (on the
+        # simulation's executor, one callback per spin could keep serving /clock)
+        listening = SingleThreadedExecutor(context=ros.context)
+        listening.add_node(listener)
+        # the graph knows the listener first (same context), then the steps publish to it
+        give_up = time.monotonic() + 60.0
+        while not (physics.clock_pub.get_subscription_count()
+                   and left.state_pub.get_subscription_count()):
+            assert time.monotonic() < give_up, 'the listener never matched'
+            simulation.spin_once(timeout_sec=0.01)
         step = 20
+        give_up = time.monotonic() + 120.0
         while not (len(clocks) > 5 and len(states) > 5):
             step += 1
-            assert step < 20_000, 'no /clock or coarse_state while subscribed'
+            assert time.monotonic() < give_up, (
+                f'{len(clocks)} /clock and {len(states)} coarse_state messages in '
+                f'{step - 20} steps while subscribed')
             assert simulation.run_until(step, 60.0)
-            simulation.spin_once(timeout_sec=0.0)
+            for _ in range(2):  # one callback per round: the two subscriptions
+                listening.spin_once(timeout_sec=0.0)
         # each message carries the stamp of the step it left at: the sim time of that step
         stamps = [conv.time_to_nanoseconds(m.clock) for m in clocks.messages]
         assert stamps == sorted(stamps) and all(s % 1_000_000 == 0 for s in stamps)
@@ -88,7 +104,8 @@ def test_clock_and_coarse_state_go_out_only_while_someone_listens(ros, tmp_path,
         assert state_stamps == sorted(state_stamps) and state_stamps[-1] > 20_000_000
         assert left.counts['states_published'] >= len(states)
     finally:
+        if listening is not None:
+            listening.shutdown(timeout_sec=1.0)
         if listener is not None:
-            simulation.executor.remove_node(listener)
             listener.destroy_node()
         simulation.close()
