@@ -99,6 +99,8 @@ class PreparedObject:
     kernels_s: seconds this object's preparation spent compiling (or loading from numba's
     cache) the kernels of the stages it had to build -- once per process, so only the
     first object that builds a coarse model or a tree pays; not inside ``stages``.
+    attention: what the user should know (a fallback of the sphere tree, a unit hint); also
+    in ``coarse.notes``, which hold the builder's routine notes too.
     """
 
     spec: ObjectSpec
@@ -107,6 +109,7 @@ class PreparedObject:
     tree: Optional[object] = None
     stages: Dict[str, StageResult] = field(default_factory=dict)
     kernels_s: float = 0.0
+    attention: Tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -319,19 +322,21 @@ def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
     report(0.0, 'coarse model')
     coarse = _stage(spec, where, 'coarse', lambda: prepare_coarse(dense, spec, cache, stages))
     tree = None
+    tree_notes: list = []
     if needs_tree:
         report(0.0, 'sphere tree')
-        tree_notes: list = []
         tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
                                                                 stages, report, tree_notes))
         if tree_notes:
             coarse = replace(coarse, notes=tuple(coarse.notes) + tuple(tree_notes))
+    attention = tuple(tree_notes)
     unit_hint = large_extent_hint(spec, dense)
     if unit_hint:
         coarse = replace(coarse, notes=tuple(coarse.notes) + (unit_hint,))
+        attention += (unit_hint,)
     report(1.0, 'done')
     kernels = stages.pop('_kernels', StageResult(0.0, False)).seconds
-    return PreparedObject(spec, dense, coarse, tree, stages, kernels)
+    return PreparedObject(spec, dense, coarse, tree, stages, kernels, attention)
 
 
 #: Largest extent (m) of a mesh file read in metres above which preparation notes that the

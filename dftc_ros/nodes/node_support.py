@@ -339,16 +339,20 @@ def run_executable(program: str, make: Callable[[], Runnable],
 
 
 def log_preparation_notes(log, prepared) -> None:
-    """Log what preparation changed or chose for each object (``dftc prepare`` prints the same).
+    """Log what preparation changed or chose for each object (``dftc prepare`` prints it too).
 
-    The safe repairs of its mesh file and the notes of its coarse model and sphere tree (a
-    fallback, a defect of a mesh we generated, a unit hint), at info level.
+    What the user should know (``PreparedObject.attention``: a sphere-tree fallback, a unit
+    hint) as warnings, the safe repairs of its mesh file at info, the coarse builder's
+    routine notes (lattice size, volume, corner cuts) at debug.
     """
     for p in prepared:
+        for note in p.attention:
+            log.warning(f'{p.name}: {note}')
         for repair in p.dense.repairs:
             log.info(f'{p.name}: mesh repaired: {repair}')
         for note in p.coarse.notes:
-            log.info(f'{p.name}: {note}')
+            if note not in p.attention:
+                log.debug(f'{p.name}: {note}')
 
 
 def start_or_destroy(node, start: Callable[[], None]) -> None:

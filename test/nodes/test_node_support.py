@@ -195,3 +195,26 @@ def test_seconds_to_next_timer_takes_the_first_running_timer_of_every_node():
     assert seconds_to_next_timer([physics], (tick,)) == pytest.approx(0.03)
     assert seconds_to_next_timer([FakeNode(FakeTimer(-5_000_000))]) == 0.0  # overdue
     assert seconds_to_next_timer([FakeNode(FakeTimer(None))]) == float('inf')
+
+
+def test_preparation_notes_are_logged_by_what_the_user_must_know():
+    from types import SimpleNamespace
+
+    from dftc_ros.nodes.node_support import log_preparation_notes
+
+    class Levels(FakeLogger):
+        def info(self, text):
+            self.lines.append(('info', text))
+
+        def debug(self, text):
+            self.lines.append(('debug', text))
+
+    hint = 'part.stl: largest extent 60 m, read in metres; ...'
+    part = SimpleNamespace(name='part', attention=(hint,),
+                           dense=SimpleNamespace(repairs=('merged 3 duplicate vertices',)),
+                           coarse=SimpleNamespace(notes=('lattice: 27 cells', hint)))
+    logger = Levels()
+    log_preparation_notes(logger, [part])
+    assert logger.lines == [('warning', f'part: {hint}'),
+                            ('info', 'part: mesh repaired: merged 3 duplicate vertices'),
+                            ('debug', 'part: lattice: 27 cells')]
