@@ -232,7 +232,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         active[k] = False
     if averaging:
         spread_shared(rows, processed, active, magnitude, normal, assoc_start, assoc_vertices,
-                      assoc_weights, stiffness.shape[0], forces)
+                      assoc_weights, stiffness.shape[0], uses, forces)
         return processed, leaves, pending_seconds, stopped, clock_seconds(CLOCK_MONOTONIC)
     for k in range(processed):
         if active[k]:
@@ -255,9 +255,24 @@ def spread_row(k, rows, f, normal, assoc_start, assoc_vertices, assoc_weights, f
             forces[v, 2] += share * normal[k, 2]
 
 
+@njit(cache=True, nogil=True, inline='always')
+def row_sharing(k, rows, assoc_start, assoc_vertices, uses):
+    """Return the mean over row ``k``'s two V_i of the active rows using each vertex."""
+    sharing = 0.0
+    for side in range(2):
+        s = rows[k, side]
+        start = assoc_start[s]
+        stop = assoc_start[s + 1]
+        total = 0.0
+        for j in range(start, stop):
+            total += uses[assoc_vertices[j]]
+        sharing += 0.5 * total / (stop - start)
+    return sharing
+
+
 @njit(cache=True, nogil=True)
 def spread_shared(rows, processed, active, magnitude, normal, assoc_start, assoc_vertices,
-                  assoc_weights, pair_count, forces):
+                  assoc_weights, pair_count, uses, forces):
     """Spread the active rows' forces, each divided by its sharing within its object pair.
 
     A row's sharing is the mean, over both spheres' V_i, of how many active rows *of the
@@ -266,8 +281,26 @@ def spread_shared(rows, processed, active, magnitude, normal, assoc_start, assoc
     the other pairs and collision shards holding disjoint pairs sum to the one-node answer.
     rows (K, 3) int32, active (K,), magnitude (K,) N (divided in place), normal (K, 3):
     the first ``processed`` rows; pair_count: object pairs (rows[:, 2] < pair_count);
-    forces (M, 3) N, added to.
+    uses (M,): every active row's uses of each vertex (all pairs; used as they are when
+    only one pair has active rows, the common case); forces (M, 3) N, added to.
     """
+    first = -1
+    several = False
+    for k in range(processed):
+        if active[k]:
+            if first < 0:
+                first = rows[k, 2]
+            elif rows[k, 2] != first:
+                several = True
+                break
+    if not several:   # one pair in contact: its uses are all the uses
+        for k in range(processed):
+            if active[k]:
+                magnitude[k] = magnitude[k] / row_sharing(k, rows, assoc_start,
+                                                          assoc_vertices, uses)
+                spread_row(k, rows, magnitude[k], normal, assoc_start, assoc_vertices,
+                           assoc_weights, forces)
+        return
     head = np.full(pair_count, -1, dtype=np.int64)
     after = np.empty(max(processed, 1), dtype=np.int64)
     for k in range(processed - 1, -1, -1):   # per pair its rows, in processing order
@@ -276,31 +309,28 @@ def spread_shared(rows, processed, active, magnitude, normal, assoc_start, assoc
             after[k] = head[pair]
             head[pair] = k
     pair_uses = np.zeros(forces.shape[0])
+    counted_for = np.full(forces.shape[0], -1, dtype=np.int64)  # pair pair_uses[v] counts
     for pair in range(pair_count):
         if head[pair] < 0:
             continue
-        for step in range(3):   # count the pair's uses, spread, clear them
-            k = head[pair]
-            while k >= 0:
-                if step == 1:
-                    sharing = 0.0
-                    for side in range(2):
-                        s = rows[k, side]
-                        start = assoc_start[s]
-                        stop = assoc_start[s + 1]
-                        total = 0.0
-                        for j in range(start, stop):
-                            total += pair_uses[assoc_vertices[j]]
-                        sharing += 0.5 * total / (stop - start)
-                    magnitude[k] = magnitude[k] / sharing
-                    spread_row(k, rows, magnitude[k], normal, assoc_start, assoc_vertices,
-                               assoc_weights, forces)
-                else:
-                    for side in range(2):
-                        s = rows[k, side]
-                        for j in range(assoc_start[s], assoc_start[s + 1]):
-                            pair_uses[assoc_vertices[j]] += 1.0 if step == 0 else -1.0
-                k = after[k]
+        k = head[pair]
+        while k >= 0:   # the pair's uses (a vertex last counted for another pair restarts)
+            for side in range(2):
+                s = rows[k, side]
+                for j in range(assoc_start[s], assoc_start[s + 1]):
+                    v = assoc_vertices[j]
+                    if counted_for[v] != pair:
+                        counted_for[v] = pair
+                        pair_uses[v] = 0.0
+                    pair_uses[v] += 1.0
+            k = after[k]
+        k = head[pair]
+        while k >= 0:
+            magnitude[k] = magnitude[k] / row_sharing(k, rows, assoc_start, assoc_vertices,
+                                                      pair_uses)
+            spread_row(k, rows, magnitude[k], normal, assoc_start, assoc_vertices,
+                       assoc_weights, forces)
+            k = after[k]
 
 
 @njit(cache=True, nogil=True)
