@@ -10,6 +10,7 @@ while the others answer is lost alone (:meth:`ForceIntake._lose_silent_shards`);
 another shard layout replace every held answer, and a late one of another layout is refused.
 """
 
+import math
 import time
 from typing import List, Optional
 
@@ -55,8 +56,9 @@ class ForceIntake:
         counters.setdefault('early_wakeups', 0)
         started = time.monotonic()
         end = started + timeout_s
-        # the state went out when the wait for its answer began (or at the last resend)
-        sent = getattr(self, '_awaiting_since', started)
+        # the state went out when the wait for its answer began, or was last sent again
+        sent = max(getattr(self, '_awaiting_since', started),
+                   getattr(self, '_resent_at', -math.inf))
         while True:
             now = time.monotonic()
             if now >= end:
@@ -65,18 +67,19 @@ class ForceIntake:
             if self._answer_wait.wait(wait_s):
                 return True
             now = time.monotonic()
-            if now < end and now - started < 0.9 * wait_s:
-                # rmw's wait returned "nothing ready" early: end the wait as before (the
-                # executor round follows); waiting on here would spin while it does so
-                counters['early_wakeups'] += 1
-                return False
-            # (stamp, bytes) of the last scene_state: only the current state goes again
+            # (stamp, bytes) of the last scene_state: only the current state goes again;
+            # checked on early returns too, which can repeat for as long as the loss lasts
             stamp, state = getattr(self, '_state_bytes', (None, None))
             if (now - sent >= RESEND_S and now < end and stamp == self._stamp_ns
                     and self.context.ok() and self.params['lockstep_lag'] == 0):
                 self.scene_state_pub.publish(state)
                 counters['states_resent'] += 1
-                sent = now
+                sent = self._resent_at = now
+            if now < end and now - started < 0.9 * wait_s:
+                # rmw's wait returned "nothing ready" early: end the wait as before (the
+                # executor round follows); waiting on here would spin while it does so
+                counters['early_wakeups'] += 1
+                return False
             started = now
 
     def _store_forces(self, data: bytes, arrived: Optional[float] = None) -> Optional[int]:

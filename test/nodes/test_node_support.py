@@ -203,6 +203,7 @@ def test_preparation_notes_are_logged_by_what_the_user_must_know():
     from dftc_ros.nodes.node_support import log_preparation_notes
 
     class Levels(FakeLogger):
+
         def info(self, text):
             self.lines.append(('info', text))
 
