@@ -229,12 +229,17 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
     key = _digest('tree', tree_build.BUILDER_VERSION, method, dense.vertices, dense.faces,
                   coarse.vertices, params.cache_key())
 
+    def too_few_leaves(level) -> bool:
+        """Return whether a medial tree's deepest level is smaller than ``branching``."""
+        return method == 'medial' and params.depth >= 2 and int(
+            (level == level.max()).sum()) < params.branching
+
     def build():
         tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
                                                          coarse.vertices, params, method,
                                                          progress=progress)
         leaves = int((tree.level == tree.level.max()).sum())
-        if method != 'medial' or params.depth < 2 or leaves >= params.branching:
+        if not too_few_leaves(tree.level):
             return dict(tree._asdict())
         tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
                                                          coarse.vertices, params, 'octree',
@@ -245,9 +250,7 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
         return {**tree._asdict(), 'notes': _text_array([note])}
 
     a = _cached(cache, 'tree', key, build, stages, lambda: warm_up_kernels('tree', method))
-    level = a['level']
-    if method == 'medial' and 'notes' not in a and params.depth >= 2 and int(
-            (level == level.max()).sum()) < params.branching:  # cached before the fallback
+    if 'notes' not in a and too_few_leaves(a['level']):  # cached before the fallback
         a = build()
         cache.store('tree', key, a)
     if notes is not None and 'notes' in a:
@@ -327,13 +330,10 @@ def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
         report(0.0, 'sphere tree')
         tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
                                                                 stages, report, tree_notes))
-        if tree_notes:
-            coarse = replace(coarse, notes=tuple(coarse.notes) + tuple(tree_notes))
-    attention = tuple(tree_notes)
     unit_hint = large_extent_hint(spec, dense)
-    if unit_hint:
-        coarse = replace(coarse, notes=tuple(coarse.notes) + (unit_hint,))
-        attention += (unit_hint,)
+    attention = tuple(tree_notes) + ((unit_hint,) if unit_hint else ())
+    if attention:
+        coarse = replace(coarse, notes=tuple(coarse.notes) + attention)
     report(1.0, 'done')
     kernels = stages.pop('_kernels', StageResult(0.0, False)).seconds
     return PreparedObject(spec, dense, coarse, tree, stages, kernels, attention)
