@@ -285,7 +285,9 @@ def _dataclass_section(c: _Checker, raw, where: str, cls):
     try:
         return cls(**raw)
     except ParameterRangeError as error:
-        c.fail(f'{where}.{error.field}', 'out of range', error.value, error.expected)
+        problem = ('unknown value' if error.expected.startswith('one of ')
+                   else 'out of range')
+        c.fail(f'{where}.{error.field}', problem, error.value, error.expected)
     except (TypeError, ValueError) as error:
         c.fail(where, str(error), raw)
 

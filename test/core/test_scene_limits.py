@@ -108,3 +108,14 @@ def test_the_estimate_of_a_shipped_sized_object_is_modest():
     assert estimate.dense_vertices == 2562 and estimate.dense_faces == 5120
     assert 0 < estimate.tets < 10_000 and estimate.spheres == 1 + 8 + 64 + 512
     assert math.isfinite(estimate.memory_mb) and estimate.memory_mb < 200
+
+
+def test_an_unknown_method_name_is_an_unknown_value_not_out_of_range():
+    raw = scene_with({'type': 'box'})
+    raw['objects'][0]['coarse'] = {'method': 'voxels'}
+    error = error_of(raw)
+    assert error.field == 'objects[0].coarse.method'
+    assert 'unknown value' in str(error) and 'out of range' not in str(error)
+    assert "'voxels'" in str(error) and 'lattice' in str(error)
+    raw['objects'][0]['coarse'] = {'cells': 1}
+    assert 'out of range' in str(error_of(raw))

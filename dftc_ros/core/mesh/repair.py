@@ -136,25 +136,30 @@ def meshfix_close(vertices: np.ndarray, faces: np.ndarray):
     """
     import pymeshfix
 
-    with _quiet_stdout():   # the library prints progress lines on the C stdout
+    # the library prints progress lines on the C stdout and a stray "could not fix
+    # everything" on the C stderr even when the hole is closed: the caller checks the result
+    with _quiet_library_output():
         v, f = pymeshfix.clean_from_arrays(np.ascontiguousarray(vertices, dtype=np.float64),
                                            np.ascontiguousarray(faces, dtype=np.int32))
     return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
 
 
 @contextlib.contextmanager
-def _quiet_stdout():
-    """Send file descriptor 1 to the null device for the duration (restored after)."""
+def _quiet_library_output():
+    """Send file descriptors 1 and 2 to the null device for the duration (restored after)."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
     null = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(null, 1)
+        os.dup2(null, 2)
         yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(null)
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved + [null]:
+            os.close(fd)
 
 
 def _close_with_meshfix(vertices, faces, source, loops, worst, limit):

@@ -101,3 +101,15 @@ def test_holes_meeting_at_a_vertex_are_closed_by_meshfix():
     assert any('meeting at vertices' in r and 'MeshFix' in r for r in dense.repairs)
     validate_surface(dense.vertices, dense.faces, 'again')
     assert dense.volume() == pytest.approx(signed_volume(v, f), rel=0.01)
+
+
+def test_meshfix_closes_a_hole_without_printing_its_stray_warnings(capfd):
+    pytest.importorskip('pymeshfix')
+    from dftc_ros.core.mesh.repair import meshfix_close
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    vertices, faces = meshfix_close(box.vertices, box.faces[2:])   # one side opened
+    assert boundary_loops(faces) == [] and faces.shape[0] >= 12
+    # the library wrote "could not fix everything" to the C stderr for this closed result
+    assert capfd.readouterr() == ('', '')
