@@ -35,19 +35,29 @@ def _run(ros, ros_process, scene, node_cache, lag, label):
     listener.create_subscription(PointCloud2, 'left/coarse_state', states, history)
     listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
                                  qos.diagnostics_qos())
+    # the physics first: in lockstep it publishes no state before a collision node answers,
+    # so the listener can match it before the first compared stamp (it publishes coarse_state
+    # only while rcl reports a subscriber; DDS discovery of a new process can take seconds
+    # on a loaded machine); paced at half real time so the listener keeps up; the collision
+    # node subscribes before it has warmed up: its first answer may take seconds
+    physics = ros_process.start('physics_node', name=f'physics_{label}', parameters={
+        **common, 'mode': 'lockstep', 'real_time_factor': 0.5, 'lockstep_lag': lag,
+        'lockstep_timeout': 60.0})
+    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
+    assert ros.spin_until(lambda: listener.count_publishers('left/coarse_state') > 0,
+                          60.0), 'the listener never discovered the physics node'
+    ros.spin_for(0.2)  # the physics asks rcl for its subscribers every 50 ms
     collision = ros_process.start('collision_node', name=f'collision_{label}', parameters={
         **common, 'answer_every_state': lag > 0})
     assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
-    # paced at half real time, so the listener matches long before the compared stamps
-    physics = ros_process.start('physics_node', name=f'physics_{label}', parameters={
-        **common, 'mode': 'lockstep', 'real_time_factor': 0.5, 'lockstep_lag': lag})
-    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
 
     def stamp_reached():
         return states.last is not None and conv.time_to_nanoseconds(
             states.last.header.stamp) >= END_NS
 
     assert ros.spin_until(stamp_reached, 60.0), physics.log()
+    first_ns = min(conv.time_to_nanoseconds(m.header.stamp) for m in states.messages)
+    assert first_ns < COMPARED_FROM_NS, f'first coarse_state at {first_ns} ns: joined late'
     ros.spin_for(0.3)  # one more diagnostics period of both nodes
     by_stamp = {conv.time_to_nanoseconds(m.header.stamp): conv.cloud_to_state(m)[0]
                 for m in states.messages}
