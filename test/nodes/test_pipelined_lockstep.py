@@ -38,8 +38,8 @@ def _run(ros, ros_process, scene, node_cache, lag, label):
     # the physics first: in lockstep it publishes no state before a collision node answers,
     # so the listener can match it before the first compared stamp (it publishes coarse_state
     # only while rcl reports a subscriber; DDS discovery of a new process can take seconds
-    # on a loaded machine); paced at half real time so the listener keeps up; the collision
-    # node subscribes before it has warmed up: its first answer may take seconds
+    # on a loaded machine); paced at half real time so the listener keeps up; a generous
+    # lockstep_timeout: the first answer after the match may take over a second when loaded
     physics = ros_process.start('physics_node', name=f'physics_{label}', parameters={
         **common, 'mode': 'lockstep', 'real_time_factor': 0.5, 'lockstep_lag': lag,
         'lockstep_timeout': 60.0})
