@@ -69,6 +69,11 @@ def add_arguments(parser) -> None:
                         help="the deadline's clock: 'wall' (what a caller gets) or 'cpu' (the "
                              "thread's CPU time: preemption by other processes not counted, "
                              'for a shared machine)')
+    parser.add_argument('--states', default='arrays', choices=('arrays', 'buffers'),
+                        help="'arrays': every query gets new per-object arrays (joined by "
+                             "the query); 'buffers': each state is written into the "
+                             "world's kept state buffers first (CollisionWorld."
+                             'state_buffers: no join, no per-object checks in the query)')
     parser.add_argument('--shard-split', default='spatial', choices=SPLITS,
                         help="'spatial': each shard the pairs of its region of the layout, "
                              "as the collision nodes' shard: [k, n] does; 'modulo': pair i "
@@ -122,17 +127,28 @@ def _world_and_states(count: int, deadline: float, queries: int, cache, template
     return world, states, velocities
 
 
-def _time_states(world, states, velocities, deadline, wait=None, clock='wall'):
+def _time_states(world, states, velocities, deadline, wait=None, clock='wall',
+                 buffers=False):
     """Answer every state; return (seconds, candidate pairs) of the timed ones.
 
     deadline: seconds (the answer's own total_s is the time), or None: no deadline, every
     pair to its leaves, timed around the call. clock: 'wall' or 'cpu' (bench._states.CLOCKS),
-    the deadline's and the times' clock.
+    the deadline's and the times' clock. buffers: write each state into the world's kept
+    state buffers before its query (a caller that keeps its states there) instead of
+    handing over per-object arrays the query joins.
     """
     read = CLOCKS[clock]
     budget = Budget.exhaustive() if deadline is None else Budget.seconds(deadline, read)
     times, pairs = [], []
+    views, speeds = world.state_buffers() if buffers else (None, None)
+    if buffers:
+        for view, speed in zip(speeds, velocities):
+            view[...] = speed
     for k, positions in enumerate(states):
+        if buffers:
+            for view, state in zip(views, positions):
+                view[...] = state
+            positions, velocities = views, speeds
         if wait is not None:
             wait()
         began = read()
@@ -144,15 +160,15 @@ def _time_states(world, states, velocities, deadline, wait=None, clock='wall'):
     return np.array(times), np.array(pairs)
 
 
-def _time_both(world, states, velocities, deadline, wait=None, clock='wall'):
+def _time_both(world, states, velocities, deadline, wait=None, clock='wall', buffers=False):
     """Return (deadline times, candidate pairs, complete-answer times) of the same states."""
-    times, pairs = _time_states(world, states, velocities, deadline, wait, clock)
-    complete, _ = _time_states(world, states, velocities, None, wait, clock)
+    times, pairs = _time_states(world, states, velocities, deadline, wait, clock, buffers)
+    complete, _ = _time_states(world, states, velocities, None, wait, clock, buffers)
     return times, pairs, complete
 
 
 def _shard_worker(count, deadline, queries, cache_root, template, subset, barrier, results,
-                  clock='wall'):
+                  clock='wall', buffers=False):
     """Process body of one shard: its world, the same states, lockstep with the others."""
     from dftc_ros.core.prepare import PreparedCache
 
@@ -162,7 +178,7 @@ def _shard_worker(count, deadline, queries, cache_root, template, subset, barrie
                                                       template, subset)
         barrier.wait()
         times, pairs, complete = _time_both(world, states, velocities, deadline,
-                                            barrier.wait, clock)
+                                            barrier.wait, clock, buffers)
         results.put((times, pairs, world.query_floor_s, complete,
                      len(world.tree_objects), None))
     except Exception as error:   # reported by the parent, which would otherwise hang
@@ -171,7 +187,8 @@ def _shard_worker(count, deadline, queries, cache_root, template, subset, barrie
 
 
 def measure(count: int, deadline: float, queries: int, cache, template: str = 'crowd',
-            shards: int = 1, split: str = 'spatial', clock: str = 'wall'):
+            shards: int = 1, split: str = 'spatial', clock: str = 'wall',
+            buffers: bool = False):
     """Time ``queries`` whole queries of the ``count`` crowd answered by ``shards`` shards.
 
     Returns (scale.csv row with 'allowed_pairs' and 'objects_per_shard', the same row of
@@ -180,11 +197,12 @@ def measure(count: int, deadline: float, queries: int, cache, template: str = 'c
     if shards == 1:
         world, states, velocities = _world_and_states(count, deadline, queries, cache,
                                                       template)
-        times, pairs, complete = _time_both(world, states, velocities, deadline, clock=clock)
+        times, pairs, complete = _time_both(world, states, velocities, deadline, clock=clock,
+                                            buffers=buffers)
         floor, objects = world.query_floor_s, [len(world.tree_objects)]
     else:
         measured = _measure_shards(count, deadline, queries, cache, template, shards, split,
-                                   clock)
+                                   clock, buffers)
         if measured is None:
             return None
         times, pairs, floor, complete, objects = measured
@@ -199,7 +217,8 @@ def measure(count: int, deadline: float, queries: int, cache, template: str = 'c
     return row(times), row(complete)
 
 
-def _measure_shards(count, deadline, queries, cache, template, shards, split, clock='wall'):
+def _measure_shards(count, deadline, queries, cache, template, shards, split, clock='wall',
+                    buffers=False):
     """Run ``shards`` shard processes in lockstep; per query the slowest shard's time.
 
     Returns (times, candidate pairs of all shards, largest floor, complete-answer times,
@@ -215,7 +234,7 @@ def _measure_shards(count, deadline, queries, cache, template, shards, split, cl
     results = context.Queue()
     root = str(cache.root) if cache is not None else None
     workers = [context.Process(target=_shard_worker, args=(
-        count, deadline, queries, root, template, subset, barrier, results, clock),
+        count, deadline, queries, root, template, subset, barrier, results, clock, buffers),
         daemon=True)
         for subset in subsets if subset]
     if len(workers) != shards:
@@ -296,7 +315,7 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
     print(f'dftc bench scale: deadline {args.deadline * 1e3:g} ms ({args.clock} clock), '
-          f'{args.queries} queries per '
+          f'states as {args.states}, {args.queries} queries per '
           f'size; shards {shard_counts} (split {args.shard_split}, one process each, the '
           f'slowest counts); load average {load:.2f} on {os.cpu_count()} cores (figures are '
           'only comparable on a quiet machine); "complete": the same states without a '
@@ -309,7 +328,8 @@ def run(args) -> int:
     for count in sizes:
         for shards in shard_counts:
             measured = measure(count, args.deadline, args.queries, cache, args.template,
-                               shards, args.shard_split, args.clock)
+                               shards, args.shard_split, args.clock,
+                               args.states == 'buffers')
             if measured is None:
                 print(f'{count:7d} {shards:6d}   skipped: a shard would get no pair')
                 continue

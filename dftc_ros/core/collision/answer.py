@@ -139,7 +139,7 @@ class AnswerObjects(SequenceABC):
         self._response = response
         self._positions = positions
         self._used = used
-        self._used_owner = world.trees.packed.owner[used] if used.size else used
+        self._used_owner = None   # owner of each used sphere, when a view first needs it
         self._used_centers = used_centers
         self._used_radii = used_radii
         self._built: Dict[int, ObjectContact] = {}
@@ -178,8 +178,11 @@ class AnswerObjects(SequenceABC):
         world = self._world
         slot = world.slot_of.get(obj)
         if slot is None or self._response is None:
-            return world._no_contact(obj, self._positions[obj])
+            return world._no_contact(obj, world.object_states(self._positions, obj))
         response = self._response
+        if self._used_owner is None:
+            used = self._used
+            self._used_owner = world.trees.packed.owner[used] if used.size else used
         mine = self._used_owner == slot
         offsets = world.trees.packed.sphere_offsets
         return ObjectContact(

@@ -26,6 +26,7 @@ crowd): the other pairs are never traversed.
 """
 
 import gc
+from operator import attrgetter
 import time
 from typing import Callable, Dict, Optional, Sequence
 
@@ -54,6 +55,8 @@ from dftc_ros.core.scene import Scene
 from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
                                              update_conservative_kernel, update_heuristic_kernel)
 import numpy as np
+
+_shape_of = attrgetter('shape')
 
 
 class CollisionWorld:
@@ -101,6 +104,8 @@ class CollisionWorld:
         self._rest_vertices = [np.ascontiguousarray(p.coarse.vertices, dtype=np.float64)
                                for p in self.prepared]
         self._joined: Dict[str, np.ndarray] = {}
+        self._views: Dict[str, tuple] = {}   # state_buffers: views of _joined
+        self._joined_shape = (int(self._vertex_starts[-1]), 3)
         self._tree_joined: Dict[str, np.ndarray] = {}   # a shard's objects' rows of them
         self.trees: Optional[TreeSet] = None
         self.traverser: Optional[Traverser] = None
@@ -362,9 +367,12 @@ class CollisionWorld:
         """Run one collision query on the objects' current coarse states.
 
         positions / velocities: per object (scene order) (M, 3) float64 world arrays, metres
-        and m/s. budget: default :meth:`budget` of the scene. The deadline of a 'seconds'
-        budget covers the whole query, on the budget's clock (default: the world's). The
-        sphere update, broad phase, traversal and response run in one kernel call
+        and m/s; or the tuples of :meth:`state_buffers` written in place (no join); or one
+        (M_total, 3) float64 C-contiguous array of every object's rows, scene order (a
+        scene_state message's rows, used as they are). budget: default :meth:`budget` of
+        the scene. The deadline of a 'seconds' budget covers the whole query, on the
+        budget's clock (default: the world's). The sphere update, broad phase, traversal and
+        response run in one kernel call
         (:class:`~dftc_ros.core.collision.fused_query.FusedQuery`); the section times of
         the answer are that kernel's (perf_counter seconds; the Python before it counts to
         the update when the world's clock is perf_counter).
@@ -455,7 +463,7 @@ class CollisionWorld:
             self.counters.root_level += 1
         objects = AnswerObjects(self, response, positions, fused.used, fused.used_centers,
                                 fused.used_radii)
-        scene_pairs = self._slot_array[traversal.pairs]
+        scene_pairs = traversal.pairs if self._all_trees else self._slot_array[traversal.pairs]
         done = time.perf_counter()
         end = done if deadline_clock is time.perf_counter else deadline_clock()
         # from the response's forces spread: the summary, the spheres shown and this
@@ -473,34 +481,78 @@ class CollisionWorld:
                                t[TIME_TRAVERSED] - t[TIME_SCREENED], response.response_s,
                                end - start, deadline, fused.level, self._leaf_level)
 
+    def state_buffers(self):
+        """Return (positions, velocities): per object (scene order) views of kept buffers.
+
+        Each is a tuple of (M_o, 3) float64 views into one (M, 3) array the world keeps. A
+        caller that writes its states into them in place (``views[o][...] = x``) and passes
+        the same tuples to :meth:`answer` spares the query the shape checks and the join of
+        the per-object arrays (for a 64-object crowd the two joins cost more than the whole
+        broad phase). The next query reads what they hold when it starts.
+        """
+        return self._state_views('positions'), self._state_views('velocities')
+
+    def _state_views(self, what: str):
+        views = self._views.get(what)
+        if views is None:
+            buffer = self._joined_buffer(what)
+            starts = self._vertex_starts.tolist()
+            views = tuple(buffer[a:b] for a, b in zip(starts[:-1], starts[1:]))
+            self._views[what] = views
+        return views
+
+    def _joined_buffer(self, what: str) -> np.ndarray:
+        """Return the kept (M, 3) buffer one kind of state is joined into (no answer keeps it)."""
+        joined = self._joined.get(what)
+        if joined is None:
+            joined = self._joined[what] = np.empty((int(self._vertex_starts[-1]), 3))
+        return joined
+
+    def object_states(self, states, obj: int) -> np.ndarray:
+        """Return object ``obj``'s (M_o, 3) rows of what :meth:`answer` took (list or joined)."""
+        if isinstance(states, np.ndarray):
+            starts = self._vertex_starts
+            return states[starts[obj]:starts[obj + 1]]
+        return states[obj]
+
     def _checked_states(self, arrays, what: str) -> np.ndarray:
         """Return all objects' arrays as one (M, 3) float64 array; refuse wrong or non-finite.
 
-        The one-call query checks finiteness itself when every object has a packed tree.
+        arrays: per object (scene order) (M_o, 3) arrays, the tuple of :meth:`state_buffers`
+        (used as it is), or one (M, 3) float64 C-contiguous array of all objects' rows in
+        scene order (used as it is). The one-call query checks finiteness itself when every
+        object has a packed tree.
         """
-        if len(arrays) != len(self.names):
-            raise DftcError(f'collision query: {len(arrays)} {what} arrays for '
-                            f'{len(self.names)} objects')
-        try:
-            same = [array.shape for array in arrays] == self._shapes
-        except AttributeError:   # not all numpy arrays
-            same = False
-        if not same:
-            for obj, array in enumerate(arrays):
-                if np.shape(array) != self._shapes[obj]:
-                    raise DftcError(f'{self.names[obj]}: coarse {what} must be '
-                                    f'{self._shapes[obj]}, got {np.shape(array)}')
-        if len(arrays) > 1:
-            # one buffer per kind, kept across queries (no answer keeps it)
-            joined = self._joined.get(what)
-            if joined is None:
-                joined = self._joined[what] = np.empty((int(self._vertex_starts[-1]), 3))
-            np.concatenate(arrays, out=joined)
+        if arrays is self._views.get(what):
+            joined = self._joined[what]
+        elif isinstance(arrays, np.ndarray):
+            if arrays.shape != self._joined_shape or arrays.dtype != np.float64 \
+                    or not arrays.flags.c_contiguous:
+                raise DftcError(f'collision query: joined coarse {what} must be a '
+                                f'C-contiguous float64 array of shape {self._joined_shape}, '
+                                f'got {arrays.dtype} {arrays.shape}')
+            joined = arrays
         else:
-            joined = np.ascontiguousarray(arrays[0], dtype=np.float64)
+            if len(arrays) != len(self.names):
+                raise DftcError(f'collision query: {len(arrays)} {what} arrays for '
+                                f'{len(self.names)} objects')
+            try:
+                same = list(map(_shape_of, arrays)) == self._shapes
+            except AttributeError:   # not all numpy arrays
+                same = False
+            if not same:
+                for obj, array in enumerate(arrays):
+                    if np.shape(array) != self._shapes[obj]:
+                        raise DftcError(f'{self.names[obj]}: coarse {what} must be '
+                                        f'{self._shapes[obj]}, got {np.shape(array)}')
+            if len(arrays) > 1:
+                joined = np.concatenate(arrays, out=self._joined_buffer(what))
+            else:
+                joined = np.ascontiguousarray(arrays[0], dtype=np.float64)
         if not self._finite_in_kernel and not np.isfinite(joined).all():
-            for obj, array in enumerate(arrays):
-                if not np.isfinite(array).all():
+            starts = self._vertex_starts
+            for obj in range(len(self.names)):
+                if not np.isfinite(joined[starts[obj]:starts[obj + 1]]).all():
                     raise DftcError(f'{self.names[obj]}: coarse {what} are not finite')
         return joined
 

@@ -127,6 +127,21 @@ class FusedQuery:
                             np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
                             np.zeros((vertices, 3)), np.zeros(0, np.int64),
                             np.zeros((vertices, 3)))
+        # the kernel's arguments that never change, in its order (one tuple each, built once:
+        # ~95 attribute reads per query cost more than the tuples' unpacking)
+        p = trees.packed
+        b = broad_phase
+        self._front_args = self._update + (self.object_stamp, self.epoch, self.object_start,
+                                           self.object_stop)
+        self._tree_args = (trees.centers, trees.radii, p.first_child, p.child_count, p.level,
+                           p.owner, p.sphere_offsets, p.assoc_start, p.assoc_vertices,
+                           self.weights, p.vertex_offsets, p.vertex_owner, p.leaf_order,
+                           p.leaf_start, p.leaf_stop, b.margin, b.allowed, b._lower,
+                           b._upper, b._order)
+        self._depth_first = traverser.order == 'depth_first'
+        self._response_args = (self.depth_centers, self.depth_radii, self.stiffness,
+                               self.damping, self.inverse_mass, self.limits,
+                               self.pair_stiffness, self.pair_damping)
         self._rows_capacity = 0
         self._ensure_rows()
 
@@ -147,6 +162,10 @@ class FusedQuery:
         self.used = np.zeros(2 * need, dtype=np.int64)
         self.used_centers = np.zeros((2 * need, 3))
         self.used_radii = np.zeros(2 * need)
+        self._rows_args = (self.rows, self.depth, self.normal, self.magnitude, self.active,
+                           self.contacts, self.from_pending)
+        self._shown_args = (self.depth_centers, self.depth_radii, self.mark, self.used,
+                            self.used_centers, self.used_radii)
 
     def update_all(self, positions: np.ndarray) -> None:
         """Move every packed sphere now (a query moves only the spheres it reads)."""
@@ -264,26 +283,14 @@ class FusedQuery:
               net_force, net_torque, centers_of_mass, pair_force, pair_max_depth,
               answer_reserve) -> None:
         t = self.traverser
-        trees = self.trees
-        p = trees.packed
-        b = self.broad_phase
         query_kernel(
-            stages, positions, velocities, *self._update, self.object_stamp, self.epoch,
-            self.object_start, self.object_stop, self._lazy_now, trees.centers, trees.radii,
-            p.first_child, p.child_count, p.level, p.owner,
-            p.sphere_offsets, p.assoc_start, p.assoc_vertices, self.weights,
-            p.vertex_offsets, p.vertex_owner, p.leaf_order, p.leaf_start, p.leaf_stop,
-            b.margin, b.allowed, b._lower, b._upper, b._order, candidates,
-            t._queue, t._second_descends, t._collisions, t._counters, pair_pushed, pair_level,
-            t._max_children, t.order == 'depth_first', timed, max_tests, reserve_fixed,
-            reserve_row, t.check_every, self.timer, clock_id, end, read_cost,
-            self.depth_centers, self.depth_radii, self.stiffness, self.damping,
-            self.inverse_mass, self.limits, self.pair_stiffness, self.pair_damping,
-            self.rows, self.depth, self.normal, self.magnitude, self.active, self.contacts,
-            self.from_pending, self.uses, forces, net_force, net_torque, centers_of_mass,
-            pair_force, pair_max_depth, in_contact, answer_reserve, self._leaf_cost,
-            self.depth_centers, self.depth_radii, self.mark, self.used, self.used_centers,
-            self.used_radii, self.timings, self.result)
+            stages, positions, velocities, *self._front_args, self._lazy_now,
+            *self._tree_args, candidates, t._queue, t._second_descends, t._collisions,
+            t._counters, pair_pushed, pair_level, t._max_children, self._depth_first, timed,
+            max_tests, reserve_fixed, reserve_row, t.check_every, self.timer, clock_id, end,
+            read_cost, *self._response_args, *self._rows_args, self.uses, forces, net_force,
+            net_torque, centers_of_mass, pair_force, pair_max_depth, in_contact,
+            answer_reserve, self._leaf_cost, *self._shown_args, self.timings, self.result)
 
     def _refuse(self, code: int) -> None:
         trees = self.trees

@@ -14,9 +14,10 @@ the same kernels in nopython code, in stages the caller picks:
   started (:mod:`~dftc_ros.core.collision.clock`);
 - ``STAGE_TRAVERSE``: the time-critical traversal (the timed kernel that reads its own clock,
   or a test allowance);
-- ``STAGE_BACK``: the penalty response (:func:`~dftc_ros.core.collision.response.
-  response_kernel`, unchanged, under the same timer) and the spheres of the active contacts
-  (:func:`contact_spheres`).
+- ``STAGE_BACK``: the penalty response (:func:`~dftc_ros.core.collision.response_kernels.
+  checked_response_kernel`: the response kernel without a second finiteness pass over the
+  states the front stage checked, under the same timer) and the spheres of the active
+  contacts (:func:`contact_spheres`).
 
 A normal query is one call with every stage. The caller splits it only when it must act in
 between: when PAIRLIST or COLLISIONLIST is full (the driver enlarges it and calls again with
@@ -35,7 +36,7 @@ from dftc_ros.core.collision.clock import (CLOCK_MONOTONIC, clock_seconds,
                                            start_timer, TIMER_CPU_BASE, TIMER_MOVE_SECONDS,
                                            TIMER_MOVED)
 from dftc_ros.core.collision.packed_update import heuristic_packed
-from dftc_ros.core.collision.response_kernels import first_non_finite, response_kernel
+from dftc_ros.core.collision.response_kernels import checked_response_kernel, first_non_finite
 from dftc_ros.core.collision.traversal_kernels import (start_kernel, STATUS_COLLISIONS_FULL,
                                                        STATUS_QUEUE_FULL, traverse_lazy)
 from dftc_ros.core.spheretree.update import coarse_displacement
@@ -91,8 +92,13 @@ def contact_spheres(contacts, centers, radii, level, mark, used, used_centers, u
     contacts: (A, 3) int32 (sphere a, sphere b, pair); centers (S, 3), radii (S,), level (S,)
     the spheres; mark: (S,) bool scratch, all False (left all False); used (2A,) int64,
     used_centers (2A, 3), used_radii (2A,) out. The level is -1 without contacts.
+    Sorted by a scan of the marks between the lowest and the highest sphere when they are
+    dense there (a crowd's contacts touch most of its trees: no sort, no allocation), else
+    by a sort of the few.
     """
     count = 0
+    low = mark.shape[0]
+    high = -1
     for k in range(contacts.shape[0]):
         for side in range(2):
             s = contacts[k, side]
@@ -100,7 +106,19 @@ def contact_spheres(contacts, centers, radii, level, mark, used, used_centers, u
                 mark[s] = True
                 used[count] = s
                 count += 1
-    used[:count] = np.sort(used[:count])
+                if s < low:
+                    low = s
+                if s > high:
+                    high = s
+    if count > 1:
+        if high - low < 16 * count:
+            count = 0
+            for s in range(low, high + 1):
+                if mark[s]:
+                    used[count] = s
+                    count += 1
+        else:
+            used[:count] = np.sort(used[:count])
     deepest = -1
     for k in range(count):
         s = used[k]
@@ -236,7 +254,7 @@ def query_kernel(stages, positions, velocities,
             pair_stiffness[p] = stiffness[a, b]
             pair_damping[p] = damping[a, b]
         moves_before = timer[TIMER_MOVE_SECONDS]
-        code, kept, processed, leaves, seconds, stopped, spread = response_kernel(
+        code, kept, processed, leaves, seconds, stopped, spread = checked_response_kernel(
             collisions[:collided], queue[head:tail], rows[:count], depth_centers, depth_radii,
             owner, assoc_start, assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
             positions, velocities, True, pair_stiffness[:found], pair_damping[:found],

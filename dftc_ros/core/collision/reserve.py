@@ -8,7 +8,7 @@ the last 32, so it cannot starve the following traversals; only a lasting slow-d
 estimate, and never past the cap.
 """
 
-from typing import List
+from typing import List, Optional, Tuple
 
 from dftc_ros.core.errors import DftcError
 
@@ -19,7 +19,10 @@ class RobustReserve:
     initial: value before any sample; cap: largest value ever returned; quantile in (0, 1];
     window: samples kept (>= 1); factor >= 1: the quantile is multiplied by it (a margin for
     work whose overrun makes the deadline late: with the p90 alone one run in ten overruns).
-    ``value`` is recomputed every ``refresh`` samples.
+    ``value`` is recomputed every ``refresh`` samples, when it is next read: :meth:`add` only
+    stores the sample (a query adds its samples after its answer is ready, where every
+    microsecond counts against its deadline; the next query reads the values before its
+    traversal, whose timer sees that time).
     """
 
     def __init__(self, initial: float, cap: float, quantile: float = 0.9, window: int = 32,
@@ -35,10 +38,27 @@ class RobustReserve:
         self.window = int(window)
         self.refresh = int(refresh)
         self.factor = float(factor)
-        self.value = self.initial
+        self._value = self.initial
+        self._stale: Optional[Tuple[float, ...]] = None   # samples of a refresh due
         self._samples: List[float] = []
         self._next = 0
         self._since = 0
+
+    @property
+    def value(self) -> float:
+        """Seconds per unit of work: the factor times the quantile, at most the cap."""
+        if self._stale is not None:
+            ordered = sorted(self._stale)
+            self._stale = None
+            quantile = ordered[min(len(ordered) - 1, int(self.quantile * len(ordered)))]
+            self._value = min(quantile * self.factor, self.cap)
+        return self._value
+
+    @value.setter
+    def value(self, seconds: float) -> None:
+        """Override the value until the next refresh (tests, a caller's own estimate)."""
+        self._value = float(seconds)
+        self._stale = None
 
     def add(self, sample: float) -> None:
         """Record one sample (negative or non-finite samples are ignored)."""
@@ -52,16 +72,15 @@ class RobustReserve:
         self._since += 1
         if self._since >= self.refresh or len(self._samples) <= self.refresh:
             self._since = 0
-            ordered = sorted(self._samples)
-            value = ordered[min(len(ordered) - 1, int(self.quantile * len(ordered)))]
-            self.value = min(value * self.factor, self.cap)
+            self._stale = tuple(self._samples)   # the window the value is taken over
 
     def reset(self) -> None:
         """Forget every sample (back to ``initial``)."""
         self._samples.clear()
         self._next = 0
         self._since = 0
-        self.value = self.initial
+        self._value = self.initial
+        self._stale = None
 
     @property
     def samples(self) -> int:

@@ -432,6 +432,33 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
         row = first_non_finite(velocities)
         if row >= 0:
             return 2, row, 0, 0, 0.0, 0.0, 0.0
+    return checked_response_kernel(
+        collisions, pending, rows, centers, radii, owner, assoc_start, assoc_vertices,
+        assoc_weights, vertex_offsets, vertex_owner, positions, velocities, use_velocity,
+        stiffness, damping, inverse_mass, limits, centers_of_mass, com_given, averaging, depth,
+        normal, magnitude, active, uses, forces, net_force, net_torque, pair_force,
+        pair_max_depth, contacts, from_pending, in_contact, leaf_order, leaf_start, leaf_stop,
+        timer, reserve, leaf_cost, lazy)
+
+
+@njit(cache=True, nogil=True)
+def checked_response_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
+                            assoc_vertices, assoc_weights, vertex_offsets, vertex_owner,
+                            positions, velocities, use_velocity, stiffness, damping,
+                            inverse_mass, limits, centers_of_mass, com_given, averaging,
+                            depth, normal, magnitude, active, uses, forces, net_force,
+                            net_torque, pair_force, pair_max_depth, contacts, from_pending,
+                            in_contact, leaf_order, leaf_start, leaf_stop, timer, reserve,
+                            leaf_cost, lazy):
+    """:func:`response_kernel` on positions and velocities the caller checked are finite.
+
+    The fused query checks them in its front stage; checking them again after the traversal
+    would spend two passes over every coarse vertex of a crowd on time the deadline needs
+    for the answer. Returns as :func:`response_kernel` (code 3 when a force is not finite).
+    A non-finite vertex force makes its object's net force non-finite (a sum with a NaN or
+    an infinity never becomes finite again), so the net forces and torques (one row per
+    object) are checked instead of every vertex force.
+    """
     if not com_given:
         mean_positions(positions, vertex_offsets, centers_of_mass)
     processed, leaves, seconds, stopped, spread = penalty_kernel(
@@ -443,6 +470,6 @@ def response_kernel(collisions, pending, rows, centers, radii, owner, assoc_star
                           vertex_owner, centers_of_mass, collisions.shape[0], uses, net_force,
                           net_torque, pair_force, pair_max_depth, contacts, from_pending,
                           in_contact)
-    if first_non_finite(forces) >= 0 or first_non_finite(net_torque) >= 0:
+    if first_non_finite(net_force) >= 0 or first_non_finite(net_torque) >= 0:
         return 3, -1, 0, leaves, seconds, stopped, spread
     return 0, kept, processed, leaves, seconds, stopped, spread
