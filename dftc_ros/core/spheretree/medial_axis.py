@@ -182,8 +182,8 @@ def _remember(memo: dict, keys: np.ndarray, sd: np.ndarray) -> None:
     memo['sd'] = values[first]
 
 
-def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None,
-                memo=None) -> Tuple[np.ndarray, np.ndarray]:
+def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None, memo=None,
+                wanted=None) -> Tuple[np.ndarray, np.ndarray]:
     """Inner Voronoi poles of surface samples (S, 3): centres (C, 3) and medial radii (C,).
 
     The Voronoi vertices of a sample's cell are the circumcentres of the Delaunay
@@ -196,6 +196,8 @@ def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None,
     dict kept across calls): the signed distance of a tetrahedron with the same four
     samples as one examined before is read from the memo, not computed again (adaptive
     rounds add samples locally: most tetrahedra persist). The result is the same.
+    wanted: optional (S,) bool, the samples whose poles are returned (all samples still
+    shape the Voronoi diagram); the others are not examined.
     """
     if samples.shape[0] < 5:
         return np.zeros((0, 3)), np.zeros(0)
@@ -211,6 +213,10 @@ def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None,
     radius2 = np.sum((centres - samples[tets[:, 0]]) ** 2, axis=1)
     owner = tets.reshape(-1)
     tet_of = np.repeat(np.arange(tets.shape[0]), 4)
+    if wanted is not None:   # the other samples' lists stay empty: no pole, nothing examined
+        keep = np.asarray(wanted, dtype=bool)[owner]
+        owner = owner[keep]
+        tet_of = tet_of[keep]
     order = np.lexsort((-np.where(boxed, radius2, -1.0)[tet_of], owner))
     start = np.searchsorted(owner[order], np.arange(samples.shape[0] + 1))
     sd = np.full(tets.shape[0], np.nan)

@@ -81,3 +81,23 @@ def test_candidates_that_reach_no_point_change_no_cover():
         np.testing.assert_array_equal(padded.centers, plain.centers)
         np.testing.assert_array_equal(padded.radii, plain.radii)
         np.testing.assert_array_equal(padded.hard_points, plain.hard_points)
+
+
+def _rows(a):
+    return {tuple(v) for v in np.round(a, 12)}
+
+
+def test_poles_of_wanted_samples_are_theirs_in_the_whole_diagram():
+    ctx = _context('sphere')
+    samples = np.sort(np.argsort(ctx.key)[:900])
+    whole, whole_r = inner_poles(ctx.q, ctx.points[samples])
+    wanted = np.zeros(samples.shape[0], dtype=bool)
+    wanted[::3] = True
+    some, some_r = inner_poles(ctx.q, ctx.points[samples], wanted=wanted)
+    rest, _ = inner_poles(ctx.q, ctx.points[samples], wanted=~wanted)
+    assert 0 < some.shape[0] < whole.shape[0]
+    assert _rows(some) <= _rows(whole)
+    assert _rows(some) | _rows(rest) == _rows(whole)
+    at = {v: i for i, v in enumerate(map(tuple, np.round(whole, 12)))}
+    for centre, radius in zip(map(tuple, np.round(some, 12)), some_r):
+        assert radius == whole_r[at[centre]]
