@@ -44,7 +44,31 @@ def test_drops_are_all_counted_but_logged_at_most_once_per_period_per_topic():
     clock.now += 2.5
     guard.drop('/a', 'late')
     assert logger.lines[-1][1] == ('dropped a message on /a: late (4 more dropped since the '
-                                   'last report)')
+                                   'last report: 4 x bad #)')
+
+
+def test_drops_inside_a_period_are_reported_with_their_reasons_when_it_ends():
+    logger, clock = FakeLogger(), FakeClock()
+    guard = InputGuard(logger, throttle_s=2.0, clock=clock)
+    guard.drop('/pose', 'zero quaternion')
+    for value in ('nan', 'inf', '1e9'):
+        guard.drop('/pose', f'pose.position.x = {value} is outside [-100, 100] m')
+    guard.drop('/pose', "frame 'map' is not 'world'")
+    for index in range(6):  # more kinds than kept (4): the rest count as other reasons
+        guard.drop('/pose', f'kind{"abcdef"[index]} of defect')
+    guard.flush()  # still inside the period: nothing logged yet
+    assert len(logger.lines) == 1
+    clock.now += 2.0
+    guard.flush()
+    assert logger.lines[-1] == ('warning', 'dropped messages on /pose: 10 more dropped since '
+                                'the last report: 4 x other reasons; '
+                                '3 x pose.position.x = # is outside [#, #] m; '
+                                "1 x frame 'map' is not 'world'; "
+                                '1 x kinda of defect; 1 x kindb of defect')
+    assert guard.dropped == {'/pose': 11}
+    clock.now += 10.0
+    guard.flush()  # nothing new: nothing logged
+    assert len(logger.lines) == 2
 
 
 def test_internal_errors_log_the_traceback_once_then_throttle():
@@ -171,3 +195,27 @@ def test_seconds_to_next_timer_takes_the_first_running_timer_of_every_node():
     assert seconds_to_next_timer([physics], (tick,)) == pytest.approx(0.03)
     assert seconds_to_next_timer([FakeNode(FakeTimer(-5_000_000))]) == 0.0  # overdue
     assert seconds_to_next_timer([FakeNode(FakeTimer(None))]) == float('inf')
+
+
+def test_preparation_notes_are_logged_by_what_the_user_must_know():
+    from types import SimpleNamespace
+
+    from dftc_ros.nodes.node_support import log_preparation_notes
+
+    class Levels(FakeLogger):
+
+        def info(self, text):
+            self.lines.append(('info', text))
+
+        def debug(self, text):
+            self.lines.append(('debug', text))
+
+    hint = 'part.stl: largest extent 60 m, read in metres; ...'
+    part = SimpleNamespace(name='part', attention=(hint,),
+                           dense=SimpleNamespace(repairs=('merged 3 duplicate vertices',)),
+                           coarse=SimpleNamespace(notes=('lattice: 27 cells', hint)))
+    logger = Levels()
+    log_preparation_notes(logger, [part])
+    assert logger.lines == [('warning', f'part: {hint}'),
+                            ('info', 'part: mesh repaired: merged 3 duplicate vertices'),
+                            ('debug', 'part: lattice: 27 cells')]
