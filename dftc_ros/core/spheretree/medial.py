@@ -42,8 +42,8 @@ given to the parent (of the level above) that needs to grow least to cover it, w
 from typing import NamedTuple
 
 from dftc_ros.core.spheretree.enclosing import enclosing_sphere
-from dftc_ros.core.spheretree.medial_axis import Candidates, Context, FIRST_BUDGET, \
-    inner_poles, make_candidates, MedialOptions, REDUCTIONS
+from dftc_ros.core.spheretree.medial_axis import candidate_key, Candidates, Context, \
+    FIRST_BUDGET, inner_poles, make_candidates, MedialOptions, REDUCTIONS
 from dftc_ros.core.spheretree.medial_cover import adaptive_cover, expand_cover
 from dftc_ros.core.spheretree.medial_link import _split_seeds, close_gaps, link_level
 from dftc_ros.core.spheretree.medial_reduce import _greedy_partition, burst_reduce, \
@@ -75,8 +75,7 @@ class MedialLevels(NamedTuple):
 
 def _candidate_key(cand: Candidates) -> np.ndarray:
     """Return a deterministic pseudo-random key per candidate (from its coordinates)."""
-    c = cand.centers
-    return np.mod(np.abs(c[:, 0] * 7.123e5 + c[:, 1] * 3.717e5 + c[:, 2] * 1.913e5), 1.0)
+    return candidate_key(cand.centers)
 
 
 def solve_level(ctx: Context, cand: Candidates, samples: np.ndarray, limit: int,

@@ -392,6 +392,12 @@ def ensure_tables(ctx: Context, cand: Candidates, rows, budget: float) -> None:
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 
 
+def candidate_key(centers: np.ndarray) -> np.ndarray:
+    """Return a deterministic pseudo-random key in [0, 1) per centre (from its coordinates)."""
+    c = centers
+    return np.mod(np.abs(c[:, 0] * 7.123e5 + c[:, 1] * 3.717e5 + c[:, 2] * 1.913e5), 1.0)
+
+
 def join_candidates(a: Candidates, b: Candidates) -> Candidates:
     """Concatenate two candidate sets."""
     return Candidates(*(np.concatenate([x, y]) for x, y in zip(a, b)))

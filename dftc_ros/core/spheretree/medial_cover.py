@@ -363,11 +363,7 @@ def adaptive_cover(ctx: Context, cand: Candidates, samples: np.ndarray, point_id
         if new.size > o.adaptive_samples:
             new = new[np.argsort(ctx.key[new])[:o.adaptive_samples]]
         samples = np.union1d(samples, new)
-        # the poles of the added samples only: they are where the cover was hard (on smooth
-        # shapes every cell crosses the middle, so the old samples' poles all move a little
-        # with each round: thousands of near copies of candidates held already)
-        centers, medial = inner_poles(ctx.q, ctx.points[samples], samples, memo,
-                                      np.isin(samples, new, assume_unique=True))
+        centers, medial = inner_poles(ctx.q, ctx.points[samples], samples, memo)
         fresh = _new_rows(cand.centers, centers, tol)
         if not np.any(fresh):
             break

@@ -8,8 +8,8 @@ import heapq
 from dftc_ros.core.spheretree.distance_field import grid_sphere_error_bounded, \
     grid_sphere_error_refined
 from dftc_ros.core.spheretree.enclosing import enclosing_sphere
-from dftc_ros.core.spheretree.medial_axis import Candidates, Context, REFINE_ROUNDS, \
-    REFINE_STEP
+from dftc_ros.core.spheretree.medial_axis import candidate_key, Candidates, Context, \
+    REFINE_ROUNDS, REFINE_STEP
 from dftc_ros.core.spheretree.medial_cover import expand_cover
 from numba import njit
 import numpy as np
@@ -204,6 +204,27 @@ def _halve(ctx: Context, members: np.ndarray):
     return centers, radii, owned, err
 
 
+# A split tries the candidates within 1.5 radii of the sphere. On smooth shapes every Voronoi
+# pole lies near the middle: a sphere's ball query returned the whole pool (~32000 on the
+# sphere and the blob, each split a cover problem of that size, hundreds of splits per leaf
+# level). Levels of more than SPLIT_THIN_ABOVE spheres try a subset of SPLIT_CANDIDATES of
+# them, picked by candidate key (uniform thinning). At default settings the biggest ball of
+# bunny-5000, dragon-5000, the torus and the capsule held 6535: their trees (and the box's)
+# are unchanged; the few splits of the top levels are cheap and keep every candidate.
+SPLIT_CANDIDATES = 8000
+SPLIT_THIN_ABOVE = 16
+
+
+def thin_candidates(rows: np.ndarray, key: np.ndarray, cap: int) -> np.ndarray:
+    """Return rows (candidate indices) as they are when <= cap, else the cap of smallest key.
+
+    The kept rows are sorted (the candidates' order is kept).
+    """
+    if rows.shape[0] <= cap:
+        return rows
+    return np.sort(rows[np.argpartition(key[rows], cap - 1)[:cap]])
+
+
 def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limit: int,
                 force: bool = False):
     """Spend unused budget: split the worst spheres in two while both halves are better.
@@ -211,7 +232,8 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
     Spheres are tried worst first, each once; the halves of a kept split are tried again, so
     the level fills its budget unless no sphere can be split for the better. With ``force`` every
     sphere may be tried (the biggest first) and a split is kept even if it is worse: the
-    level must reach ``limit`` spheres to hold the level below.
+    level must reach ``limit`` spheres to hold the level below. Levels of more than
+    SPLIT_THIN_ABOVE spheres try at most SPLIT_CANDIDATES candidates per split (see there).
     """
     centers, radii, owned, err = list(centers), list(radii), list(owned), list(err)
 
@@ -226,6 +248,7 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
     if free <= 0:
         return np.asarray(centers), np.asarray(radii), owned, np.asarray(err)
     cand_tree = cKDTree(cand.centers)
+    key = candidate_key(cand.centers) if limit > SPLIT_THIN_ABOVE else None
     if force:
         order = [int(v) for v in np.argsort([-len(v) for v in owned])]
     else:   # worst first; the halves of a kept split queue again, so the budget fills up
@@ -250,6 +273,8 @@ def split_worst(ctx: Context, cand: Candidates, centers, radii, owned, err, limi
                           dtype=np.int64)
         if near.shape[0] < 2:
             continue
+        if key is not None:
+            near = thin_candidates(near, key, SPLIT_CANDIDATES)
         chosen = members
         if chosen.shape[0] > 800:
             chosen = np.sort(chosen[np.argsort(ctx.key[chosen])[:800]])
