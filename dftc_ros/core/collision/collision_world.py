@@ -19,7 +19,11 @@ fixed work from the spreading to the answer handed back. All are learned on the 
 clock: with a CPU-clock deadline a kernel section counts the share of its wall time the
 thread ran, and the Python after the kernel is read on the CPU clock itself (learned on the
 wall clock, a loaded machine's preemption had grown the answer reserve to 350-420 us of a
-1 ms CPU-clock budget for a 64-object crowd).
+1 ms CPU-clock budget for a 64-object crowd). What no cost estimate covers, a thread stalled
+near the end of a query, a deadline margin covers: a share of the deadline held back from the
+traversal that grows after each late query and shrinks after each on time, so that about 1 %
+of the timed queries end late (:class:`~dftc_ros.core.collision.reserve.MissRateMargin`; 0 on
+a platform that misses less, at most a quarter of the deadline).
 
 ``pair_subset`` restricts a world to some of the scene's collision pairs (a shard of a
 crowd): the other pairs are never traversed.
@@ -44,7 +48,7 @@ from dftc_ros.core.collision.packed_update import PackedHeuristic
 from dftc_ros.core.collision.query_kernel import (TIME_CLOCK_DONE, TIME_CLOCK_START,
                                                   TIME_DONE, TIME_SCREENED, TIME_SPREAD,
                                                   TIME_START, TIME_TRAVERSED, TIME_UPDATED)
-from dftc_ros.core.collision.reserve import RobustReserve
+from dftc_ros.core.collision.reserve import MissRateMargin, RobustReserve
 from dftc_ros.core.collision.response import mass_weights
 from dftc_ros.core.collision.rigid_update import move_rigid_tree
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
@@ -212,6 +216,10 @@ class CollisionWorld:
         # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
         # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
         self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
+        # a share of a timed query's deadline held back from the traversal so that at most
+        # 1 % of the queries end late: what the reserves cannot learn, the stalls of the
+        # platform near a query's end (0 where misses are rarer, at most a quarter)
+        self.deadline_margin = MissRateMargin(target=0.01, step=0.05, cap=0.25)
         if self.trees is not None:
             self._fused = FusedQuery(self.traverser, self.broad_phase, self._packed,
                                      self._stiffness, self._damping, self._weights,
@@ -288,6 +296,7 @@ class CollisionWorld:
         self.leaf_reserve.reset()
         self.row_reserve.reset()
         self.sphere_reserve.reset()
+        self.deadline_margin.reset()
 
     def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
         """Median time (s) of a query that gets no time for its traversal.
@@ -417,6 +426,8 @@ class CollisionWorld:
         row_cost = self.row_reserve.value
         if clock_id == CLOCK_THREAD_CPUTIME_ID:
             after += self.traverser.read_cost(clock_id)   # the final reading of the clock
+        if deadline is not None:
+            after += self.deadline_margin.seconds(deadline)
         fused = self._fused.run(coarse, coarse_velocities, budget, clock_id, start,
                                 unit + after, unit / self.RESPONSE_ROWS + row_cost, after,
                                 self.leaf_reserve.value, self.sphere_reserve.value, row_cost)
@@ -474,8 +485,10 @@ class CollisionWorld:
                                     + share * (t[TIME_DONE] - t[TIME_SPREAD]))
         else:
             self.answer_reserve.add(done - t[TIME_SPREAD])
-        if deadline is not None and end - start > deadline:
-            self.counters.deadline_missed += 1
+        if deadline is not None:
+            late = end - start > deadline
+            self.counters.deadline_missed += late
+            self.deadline_margin.record(late)
         return CollisionAnswer(objects, traversal, response, scene_pairs,
                                traversal.pair_level, update_s, screen_s,
                                t[TIME_TRAVERSED] - t[TIME_SCREENED], response.response_s,

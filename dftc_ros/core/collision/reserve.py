@@ -85,3 +85,49 @@ class RobustReserve:
     @property
     def samples(self) -> int:
         return len(self._samples)
+
+
+class MissRateMargin:
+    """A share of the deadline held back so that at most ``target`` of the queries end late.
+
+    The reserves above learn what the work after the traversal costs; what they cannot learn
+    is the platform's tail: a thread stalled or preempted near the end of a query (a VM's
+    steal, an interrupt) makes it late by more than any p90 of the work. This margin follows
+    the late queries themselves, as a stochastic estimate of the quantile that gives the
+    target miss rate: after a late query it grows by ``step * (1 - target)`` of the deadline,
+    after one on time it shrinks by ``step * target``. Where misses are rarer than ``target``
+    it settles at 0 (no cost on a quiet machine); where they are more frequent it grows until
+    they are not, never past ``cap`` of the deadline (the traversal keeps the rest). One late
+    query moves it by ``step`` of the deadline at most, which ``(1 - target) / target`` queries
+    on time take back. As a share of the deadline it carries over when the deadline changes.
+    """
+
+    def __init__(self, target: float = 0.01, step: float = 0.05, cap: float = 0.25):
+        if not (0.0 < target < 1.0 and 0.0 < step <= 1.0 and 0.0 <= cap < 1.0):
+            raise DftcError(f'MissRateMargin: need 0 < target < 1, 0 < step <= 1, '
+                            f'0 <= cap < 1; got {target!r}, {step!r}, {cap!r}')
+        self.target = float(target)
+        self.step = float(step)
+        self.cap = float(cap)
+        self.share = 0.0       # of the deadline, in [0, cap]
+        self.late = 0          # queries recorded late (statistics)
+        self.recorded = 0      # queries recorded
+
+    def seconds(self, deadline: float) -> float:
+        """Return the seconds of ``deadline`` to hold back from the traversal."""
+        return self.share * deadline
+
+    def record(self, late: bool) -> None:
+        """Note whether the last query with a deadline ended after it."""
+        self.recorded += 1
+        if late:
+            self.late += 1
+            self.share = min(self.cap, self.share + self.step * (1.0 - self.target))
+        else:
+            self.share = max(0.0, self.share - self.step * self.target)
+
+    def reset(self) -> None:
+        """Forget the learned share (back to 0) and the statistics."""
+        self.share = 0.0
+        self.late = 0
+        self.recorded = 0

@@ -1,7 +1,8 @@
 """Tests of the robust time reserve: one preempted sample cannot inflate it."""
 
-from dftc_ros.core.collision.reserve import RobustReserve
+from dftc_ros.core.collision.reserve import MissRateMargin, RobustReserve
 from dftc_ros.core.errors import DftcError
+import numpy as np
 import pytest
 
 
@@ -36,3 +37,55 @@ def test_bad_samples_are_ignored_and_bad_settings_refused():
     assert reserve.samples == 0 and reserve.value == pytest.approx(1e-5)
     with pytest.raises(DftcError, match='initial'):
         RobustReserve(initial=1.0, cap=0.5)
+
+
+def _late_fraction(margin, overruns, deadline=1e-3):
+    """Run queries whose end overshoots (deadline - margin) by each overrun; late share."""
+    late = 0
+    for overrun in overruns:
+        is_late = overrun > margin.seconds(deadline)
+        margin.record(is_late)
+        late += is_late
+    return late / len(overruns)
+
+
+def test_the_margin_holds_the_target_miss_rate_on_a_stalling_platform():
+    rng = np.random.default_rng(7)
+    n = 40000
+    # the work after the traversal overruns its reserve by a few us, and 4 % of the queries
+    # are stalled by 20-150 us near their end (a VM's steal): 4 % late without a margin
+    overruns = rng.normal(-5e-6, 3e-6, n)
+    stalled = rng.random(n) < 0.04
+    overruns[stalled] += rng.uniform(20e-6, 150e-6, stalled.sum())
+    margin = MissRateMargin(target=0.01)
+    _late_fraction(margin, overruns[:10000])      # learning
+    late = _late_fraction(margin, overruns[10000:])
+    assert 0.005 < late < 0.02
+    expected = np.quantile(overruns, 0.99)        # the margin sits near the overrun's p99
+    assert 0.5 * expected < margin.seconds(1e-3) < 1.6 * expected
+    assert margin.seconds(1e-3) <= margin.cap * 1e-3
+
+
+def test_a_quiet_platform_keeps_no_margin_and_one_stall_is_forgotten():
+    margin = MissRateMargin(target=0.01, step=0.05)
+    assert _late_fraction(margin, np.full(1000, -1e-5)) == 0.0
+    assert margin.share == 0.0
+    margin.record(True)                           # one query preempted for milliseconds
+    assert margin.share == pytest.approx(0.05 * 0.99)
+    _late_fraction(margin, np.full(99, -1e-5))    # 99 on-time queries take it back
+    assert margin.share == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_hopeless_platform_caps_the_margin():
+    margin = MissRateMargin(target=0.01, cap=0.25)
+    assert _late_fraction(margin, np.full(500, 1.0)) == 1.0   # every query preempted
+    assert margin.share == pytest.approx(0.25)
+    margin.reset()
+    assert margin.share == 0.0 and margin.recorded == 0
+
+
+@pytest.mark.parametrize('kwargs', [{'target': 0.0}, {'target': 1.0}, {'step': 0.0},
+                                    {'cap': 1.0}, {'cap': -0.1}])
+def test_bad_margin_settings_are_refused(kwargs):
+    with pytest.raises(DftcError, match='MissRateMargin'):
+        MissRateMargin(**kwargs)

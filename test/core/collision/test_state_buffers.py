@@ -172,3 +172,35 @@ def test_reserve_value_read_late_is_the_one_of_its_refresh():
     for _ in range(4):
         reserve.add(1e-4)
     assert reserve.value == pytest.approx(1e-4)
+
+
+def test_the_deadline_margin_follows_late_timed_queries_and_is_held_back(crowd):
+    scene, prepared, positions, velocities = crowd
+    world = CollisionWorld(scene, prepared)
+    margin = world.deadline_margin
+    world.answer(positions, velocities, Budget.exhaustive())
+    world.answer(positions, velocities, Budget.tests(1000))
+    assert margin.recorded == 0                     # only timed queries count
+    missed = world.counters.deadline_missed
+    world.answer(positions, velocities, Budget.seconds(1e-9))   # late whatever happens
+    assert world.counters.deadline_missed == missed + 1
+    assert margin.late == 1 and margin.share == pytest.approx(margin.step * 0.99)
+    world.answer(positions, velocities, Budget.seconds(10.0))   # on time
+    assert margin.share == pytest.approx(margin.step * 0.98)
+    # the margin's seconds are held back from the traversal and the response
+    seen = []
+    run = world._fused.run
+
+    def spy(*args):
+        seen.append(args[5:8])   # reserve_fixed, reserve_row, answer_reserve
+        return run(*args)
+
+    world._fused.run = spy
+    for share in (0.0, 0.2):
+        margin.share = share
+        world.answer_reserve.value = world.response_reserve.value = 1e-5
+        world.row_reserve.value = 1e-7
+        world.answer(positions, velocities, Budget.seconds(1e-3))
+    (fixed0, row0, after0), (fixed1, row1, after1) = seen
+    assert after1 - after0 == pytest.approx(0.2e-3) and fixed1 - fixed0 == pytest.approx(0.2e-3)
+    assert row1 == row0
