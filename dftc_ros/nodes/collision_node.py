@@ -36,7 +36,7 @@ from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.collision_states import ANSWER_EVERY_STATE, StateIntake
 from dftc_ros.nodes.fast_spin import spin_with_fast_phases
-from dftc_ros.nodes.force_bound import bounded_contact
+from dftc_ros.nodes.force_bound import bounded_contact, clamp_vertex_forces
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
 from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
@@ -347,8 +347,7 @@ class CollisionNode(StateIntake, Node):
             self.counters['deadline_met'] += 1
         self.query_time.add(answer.total_s)
         self._count_pairs(answer)
-        contacts = self._bounded_contacts(answer, positions, stamp)
-        forces = [contact.forces for contact in contacts]
+        forces, clamped = self._bounded_forces(answer, positions, stamp)
         try:
             # Forces first: they close the loop (the physics node waits for them in
             # lockstep); the per-object topics follow, each only while someone listens.
@@ -366,11 +365,17 @@ class CollisionNode(StateIntake, Node):
             header = None
             wanted = self._extras.wanted()  # per object: forces, wrench, spheres
             for k, o in enumerate(self.objects):
-                contact = contacts[o.index]
-                if contact.contact_vertices.shape[0]:
+                contact = clamped.get(o.index)
+                if contact is not None:
+                    net_force = contact.net_force
+                else:
+                    net_force = self._net_force(answer, o.index)
+                if net_force is not None:
                     o.peak_force_n = max(o.peak_force_n, math.sqrt(float(
-                        contact.net_force @ contact.net_force)))
-                if self._extras.any:
+                        net_force @ net_force)))
+                if self._extras.any and True in wanted[3 * k:3 * k + 3]:
+                    if contact is None:  # the full view only for a listener
+                        contact = answer.objects[o.index]
                     header = self._publish_extras(o, contact, positions, stamp, header,
                                                   wanted[3 * k:3 * k + 3])
         except conv.MessageError as error:  # never publish a non-finite force
@@ -398,30 +403,53 @@ class CollisionNode(StateIntake, Node):
                 counts['ruled_out'] += 1
                 counts['level_reached'] = -1
 
-    def _bounded_contacts(self, answer: CollisionAnswer, positions, stamp: int) -> List:
-        """Return the answer's per-object contacts, forces clamped to max_force_per_vertex.
+    def _net_force(self, answer: CollisionAnswer, index: int) -> Optional[np.ndarray]:
+        """Return the net contact force (N) on object ``index`` (None: no response)."""
+        slot = self.world.slot_of.get(index)
+        if answer.response is None or slot is None:
+            return None
+        return answer.response.net_force[slot]
+
+    def _bounded_forces(self, answer: CollisionAnswer, positions,
+                        stamp: int) -> Tuple[List[np.ndarray], Dict[int, object]]:
+        """Return the per-object forces clamped to max_force_per_vertex, and what clamped.
 
         The physics node drops a whole answer with a larger per-vertex force: sending one
         would leave a deep press without any force (see :mod:`dftc_ros.nodes.force_bound`).
+        Only the forces are read (the answer's per-object contact views, ~15 us each, are
+        built only for an object with a clamped force or a listener of its extras). Returns
+        the forces in scene order (zeros for objects without a tree) and, by scene index,
+        the clamped contacts (forces, net force and torque of what is sent).
         """
-        contacts = list(answer.objects)
+        response = answer.response
+        slot_of = self.world.slot_of
+        # zeros without a response (every pair ruled out) or a tree
+        forces = [answer.objects.forces(index) if response is not None and index in slot_of
+                  else np.zeros_like(vertices) for index, vertices in enumerate(self._rest)]
         bound = self.params['max_force_per_vertex']
+        clamped_contacts: Dict[int, object] = {}
         clamped_now = 0
-        for o in self.objects:
-            contact, clamped, largest = bounded_contact(contacts[o.index], positions[o.index],
-                                                        bound)
-            if clamped:
-                contacts[o.index] = contact
-                o.counts['clamped_vertices'] += clamped
-                clamped_now += clamped
-                self.get_logger().warning(
-                    f'{o.name}: {clamped} coarse vertex force(s) up to {largest:.6g} N '
-                    f'clamped to max_force_per_vertex {bound:g} N (state at '
-                    f'{stamp * 1e-9:.6f} s; a deep penetration)', throttle_duration_sec=2.0)
+        for o in self.objects if response is not None else ():
+            slot = slot_of.get(o.index)
+            if slot is None:
+                continue  # no force at all
+            rows = response.contact_vertices(slot)  # the only vertices with a force
+            if not rows.shape[0] or not clamp_vertex_forces(forces[o.index][rows], bound)[1]:
+                continue  # (the common case: no contact view built)
+            contact, clamped, largest = bounded_contact(answer.objects[o.index],
+                                                        positions[o.index], bound)
+            clamped_contacts[o.index] = contact
+            forces[o.index] = contact.forces
+            o.counts['clamped_vertices'] += clamped
+            clamped_now += clamped
+            self.get_logger().warning(
+                f'{o.name}: {clamped} coarse vertex force(s) up to {largest:.6g} N '
+                f'clamped to max_force_per_vertex {bound:g} N (state at '
+                f'{stamp * 1e-9:.6f} s; a deep penetration)', throttle_duration_sec=2.0)
         if clamped_now:
             self.counters['clamped_answers'] += 1
             self.counters['clamped_vertices'] += clamped_now
-        return contacts
+        return forces, clamped_contacts
 
     def _publish_extras(self, o: _TreeObject, contact, positions, stamp: int, header,
                         wanted):

@@ -449,10 +449,17 @@ def checked_pose_arrays(position: np.ndarray, orientation: np.ndarray, topic: st
         MessageError: on non-finite values or a non-unit quaternion.
 
     """
-    _require_finite(position, topic, 'pose.position')
-    _require_finite(orientation, topic, 'pose.orientation')
-    return position, _unit_quaternion(orientation, quaternion_tolerance, topic,
-                                      'pose.orientation')
+    # on Python floats: a 1 kHz command stream pays this per message (numpy's calls cost
+    # several microseconds each on 3 and 4 values); numpy names a defect when there is one
+    x, y, z, w = quaternion = orientation.tolist()
+    if not all(map(math.isfinite, position.tolist() + quaternion)):
+        _require_finite(position, topic, 'pose.position')
+        _require_finite(orientation, topic, 'pose.orientation')
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not abs(norm - 1.0) <= quaternion_tolerance:
+        return position, _unit_quaternion(orientation, quaternion_tolerance, topic,
+                                          'pose.orientation')  # raises, naming the norm
+    return position, orientation / norm
 
 
 def arrays_to_pose(position, quaternion_xyzw, header: Header, topic: str = '',

@@ -236,11 +236,15 @@ class ListenerCache:
     subscriber is served from its first message on (the loop's own streams: a lockstep
     answer must not be left out because a cached answer predates its subscriber); only the
     presence is cached then (a publication to a subscriber that just left is harmless).
+    count: how to ask one endpoint (default: its subscription count; for subscriptions,
+    ``lambda s: s.get_publisher_count()`` tells which have a sender).
     """
 
     def __init__(self, publishers, period_s: float = LISTENER_REFRESH_S,
-                 clock: Callable[[], float] = time.monotonic, ask_while_absent: bool = False):
+                 clock: Callable[[], float] = time.monotonic, ask_while_absent: bool = False,
+                 count: Callable[[object], int] = lambda p: p.get_subscription_count()):
         self._publishers = list(publishers)
+        self._count = count
         self._period_s = float(period_s)
         self._clock = clock
         self._ask_while_absent = bool(ask_while_absent)
@@ -254,7 +258,7 @@ class ListenerCache:
         now = self._clock()
         if now - self._checked >= self._period_s or (self._ask_while_absent
                                                      and not self._all):
-            self._wanted = [p.get_subscription_count() > 0 for p in self._publishers]
+            self._wanted = [self._count(p) > 0 for p in self._publishers]
             self.any = any(self._wanted)
             self._all = all(self._wanted)
             self._checked = now

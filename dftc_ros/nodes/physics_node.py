@@ -66,8 +66,8 @@ from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.fast_spin import SubscriptionWait
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id
-from dftc_ros.nodes.node_support import InputGuard, log_preparation_notes, start_or_destroy
-from dftc_ros.nodes.node_support import load_node_scene
+from dftc_ros.nodes.node_support import InputGuard, ListenerCache, log_preparation_notes
+from dftc_ros.nodes.node_support import load_node_scene, start_or_destroy
 from dftc_ros.nodes.node_support import make_cache, run_executable, take_pending
 from dftc_ros.nodes.node_support import seconds_to_nanoseconds, Timings
 from dftc_ros.nodes.parameters import declare_parameters
@@ -82,6 +82,10 @@ from dftc_ros.nodes.warm_up import warm_up_physics
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+
+
+#: Wall seconds between two checks of the context while a burst steps (see :meth:`_tick`).
+OK_CHECK_S = 0.01
 
 
 class PhysicsNode(ForceIntake, StatePublishing, Node):
@@ -178,6 +182,10 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         warm_up_physics(self.world, self.scene, self.objects, prepared)
         warmed = time.perf_counter()
         self._create_endpoints(prepared)
+        #: the objects taking pose commands, and which had a publisher when last asked
+        self._commanded = [o for o in self.objects if o.command_sub is not None]
+        self._command_senders = ListenerCache([o.command_sub for o in self._commanded],
+                                              count=lambda sub: sub.get_publisher_count())
         self._answer_wait = (SubscriptionWait(self.forces_sub, self.context)
                              if self.forces_sub is not None else None)
         # pose commands have one driver; our state topics have no other source (the forces
@@ -353,13 +361,14 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
 
     def _on_command(self, data: bytes, o: ObjectIO) -> None:
         """Hold one serialized PoseStamped command (decoded without a message object)."""
-        topic = o.command_sub.topic_name
+        topic = o.command_topic
         try:
             frame_id, header_stamp, position, orientation = decode_pose_stamped(data, topic)
             limits.check_frame(frame_id, self.params['frame_id'], self.params, topic, 'pose')
             position, orientation = conv.checked_pose_arrays(position, orientation, topic)
             stamp = conv.time_to_nanoseconds(header_stamp, topic)
-            limits.check_positions(position, self.params, topic, 'pose.position')
+            if not max(map(abs, position.tolist())) <= self.params['max_coordinate']:
+                limits.check_positions(position, self.params, topic, 'pose.position')
             self.world.command_pose(o.index, position, orientation,
                                     stamp * 1e-9 if stamp > 0 else None)
         except (conv.MessageError, CommandRefused) as error:
@@ -369,8 +378,9 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
 
     def _take_inputs(self, forces: bool = True) -> None:
         """Take commands (and answers) that already arrived, without an executor round."""
-        for o in self.objects:
-            if o.command_sub is not None:
+        # (a take costs ~5 us: asked only of subscriptions that had a sender lately)
+        for o, sent in zip(self._commanded, self._command_senders.wanted()):
+            if sent:
                 message = take_pending(o.command_sub)
                 if message is not None:
                     self._guarded(self._on_command, message, o)
@@ -428,10 +438,20 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             self._advance()
             return
         nodes = [self] if self._local is None else [self, self._local]
-        until = time.monotonic() + min(self.burst_s,
-                                       seconds_to_next_timer(nodes, (self._tick_timer,)))
-        while self._advance() and time.monotonic() < until and self.context.ok() and (
+        now = time.monotonic()
+        until = now + min(self.burst_s, seconds_to_next_timer(nodes, (self._tick_timer,)))
+        # the context is asked every OK_CHECK_S only (a locked rcl call, ~2 % of a small
+        # scene's step): a shutdown ends the burst at most that much later
+        ok_check = now + OK_CHECK_S
+        while self._advance() and (
                 self.step_limit is None or self.world.step_index < self.step_limit):
+            now = time.monotonic()
+            if now >= until:
+                break
+            if now >= ok_check:
+                if not self.context.ok():
+                    break
+                ok_check = now + OK_CHECK_S
             self._take_inputs()
 
     def fast_phase(self, until: float) -> bool:

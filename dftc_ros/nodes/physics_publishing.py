@@ -42,6 +42,7 @@ class ObjectIO:
         self.marker_pub = None
         self.surface_faces: Optional[np.ndarray] = None
         self.command_sub = None
+        self.command_topic = ''
         self.dense_buffer: Optional[np.ndarray] = None
         self.dense_writer: Optional[codec.CloudWriter] = None
         self.state_writer: Optional[codec.CloudWriter] = None
@@ -82,6 +83,7 @@ class StatePublishing:
                     PoseStamped, topics.object_topic(name, topics.POSE_COMMAND),
                     lambda message, o=o: self._guarded(self._on_command, message, o),
                     qos.command_qos(), qos_overriding_options=qos.overridable(), raw=True)
+                o.command_topic = o.command_sub.topic_name  # (asking rcl costs ~3 us)
         self.scene_state_pub = None
         self.forces_sub = None
         self._forces_reader = None

@@ -167,6 +167,34 @@ def test_a_loop_stream_cache_sees_its_first_subscriber_at_once_and_caches_only_p
     assert cache.wanted() == [False] and stream.asked == 4
 
 
+class FakeSubscription:
+    """Counts how often rcl would be asked for the publishers it hears."""
+
+    def __init__(self, publishers=0):
+        self.publishers = publishers
+        self.asked = 0
+
+    def get_publisher_count(self):
+        self.asked += 1
+        return self.publishers
+
+
+def test_listener_cache_asks_subscriptions_for_their_senders_once_per_period():
+    from dftc_ros.nodes.node_support import ListenerCache
+
+    clock = FakeClock()
+    commands = FakeSubscription(0)
+    cache = ListenerCache([commands], period_s=0.05, clock=clock,
+                          count=lambda sub: sub.get_publisher_count())
+    assert cache.wanted() == [False] and not cache.any
+    commands.publishers = 1  # a driver came: seen one period later, not before
+    for _ in range(100):
+        assert cache.wanted() == [False]
+    assert commands.asked == 1
+    clock.now += 0.051
+    assert cache.wanted() == [True] and cache.any and commands.asked == 2
+
+
 class FakeTimer:
     """A timer due in ``due_ns`` (None: canceled)."""
 

@@ -64,6 +64,45 @@ def test_direct_loop_equals_the_rosfree_loop_and_counts_every_answer(
         simulation.close()
 
 
+def test_contact_views_are_built_only_for_a_listener_of_the_extras(
+        ros, tmp_path, node_cache, monkeypatch):
+    from dftc_ros.core.collision.answer import AnswerObjects
+    from geometry_msgs.msg import WrenchStamped
+
+    built = []
+    build = AnswerObjects._build
+    monkeypatch.setattr(AnswerObjects, '_build',
+                        lambda self, index: built.append(index) or build(self, index))
+    path = write_scene(tmp_path, two_blobs_scene())
+    simulation = _simulation(ros, path, node_cache)
+    listener = listening = None
+    try:
+        assert simulation.run_until(40, 60.0)
+        collision = simulation.collision
+        # the blobs touched (see the test above), yet nobody listens: forces only, the
+        # peak forces of the diagnostics from the response's net forces
+        assert built == []
+        assert all(o.peak_force_n > 0.0 for o in collision.objects)
+        listener = Node('wrench_listener', context=ros.context)
+        wrenches = Recorder()
+        listener.create_subscription(WrenchStamped, 'left/wrench', wrenches, qos.state_qos())
+        listening = SingleThreadedExecutor(context=ros.context)
+        listening.add_node(listener)
+        step, give_up = 40, time.monotonic() + 120.0
+        while len(wrenches) < 3:
+            step += 1
+            assert time.monotonic() < give_up, f'{len(wrenches)} wrenches in {step - 40} steps'
+            assert simulation.run_until(step, 60.0)
+            listening.spin_once(timeout_sec=0.0)
+        assert built and set(built) == {0}  # only the listened object's view
+    finally:
+        if listening is not None:
+            listening.shutdown(timeout_sec=1.0)
+        if listener is not None:
+            listener.destroy_node()
+        simulation.close()
+
+
 def test_clock_and_coarse_state_go_out_only_while_someone_listens(ros, tmp_path, node_cache):
     path = write_scene(tmp_path, two_blobs_scene())
     simulation = _simulation(ros, path, node_cache)
