@@ -52,9 +52,14 @@ def test_two_processes_close_the_loop_over_dds_and_the_blobs_bounce(
     wrenches = {name: Recorder() for name in ('left', 'right')}
     states = {name: Recorder() for name in ('left', 'right')}
     subscriptions = []
+    # every wrench of the run, even while this process is starved of CPU (a loaded machine):
+    # the nodes' depth 1 would keep only the newest between two of our executor rounds, and
+    # the contact lasts a few tens of ms of wall time (RELIABLE, a deeper queue matches)
+    every_wrench = qos.state_qos()
+    every_wrench.depth = 1000
     for name in wrenches:
         subscriptions.append(listener.create_subscription(
-            WrenchStamped, f'{name}/wrench', wrenches[name], qos.state_qos()))
+            WrenchStamped, f'{name}/wrench', wrenches[name], every_wrench))
         listener.create_subscription(PointCloud2, f'{name}/coarse_state', states[name],
                                      qos.state_qos())
     collision = ros_process.start('collision_node', params_files=[COLLISION_PARAMS],
