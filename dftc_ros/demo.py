@@ -350,6 +350,10 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
     if params['budget_mode'] == 'wall':
         met = 100.0 * collision.counters['deadline_met'] / queries if queries else 100.0
         budget = f'deadline {params["deadline"] * 1e3:g} ms, met in {met:.1f} % of queries'
+        margin = collision.world.deadline_margin
+        if margin.peak > 0.0:   # late queries made it hold part of the deadline back
+            budget += (f', {100.0 * margin.share:.0f} % of it held back at the end against '
+                       f'late queries (at most {100.0 * margin.peak:.0f} %)')
     else:
         budget = f'{params["test_budget"]} sphere tests per query (deadline not used)'
     line = f'collision: {queries} queries, {budget}'

@@ -218,6 +218,8 @@ class CollisionNode(StateIntake, Node):
                              for _ in self.plan.pairs]
         self.rows = SceneRows([o.index for o in self.objects],
                               [o.vertex_count for o in self.objects])
+        # a scene_state of every scene object in scene order goes to the query as it is
+        self._rows_cover_scene = self.rows.indices == list(range(len(self.scene.objects)))
         self._dt_ns = max(1, seconds_to_nanoseconds(self.scene.time_step))
         self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0,
                          'states_superseded': 0, 'steps_unanswered': 0, 'answers_unsent': 0,
@@ -318,9 +320,13 @@ class CollisionNode(StateIntake, Node):
     def _guarded(self, callback, *args) -> None:
         call_guarded(self, self.guard, callback, *args)
 
-    def _answer(self, stamp: int, received: float, positions,
-                velocities) -> Optional[List[np.ndarray]]:
-        """Run one query on the states of time ``stamp`` and publish the answers."""
+    def _answer(self, stamp: int, received: float, positions, velocities,
+                joined=None) -> Optional[List[np.ndarray]]:
+        """Run one query on the states of time ``stamp`` and publish the answers.
+
+        positions / velocities: per scene object; joined: None, or the same states as one
+        (M, 3) array each, every scene object in scene order (what the query takes as is).
+        """
         if stamp < self._last_stamp_ns:
             # Time went backwards (a restarted physics node, a replayed bag): start over.
             self.counters['time_jumps'] += 1
@@ -340,7 +346,10 @@ class CollisionNode(StateIntake, Node):
             self._budget = self.world.budget(deadline=key[0], test_budget=key[1], mode=key[2])
             self._budget_key = key
         budget = self._budget
-        answer = self.world.answer(positions, velocities, budget)
+        if joined is not None:
+            answer = self.world.answer(joined[0], joined[1], budget)
+        else:
+            answer = self.world.answer(positions, velocities, budget)
         self.last_answer = answer
         self.counters['queries'] += 1
         if answer.deadline_s is None or answer.total_s <= answer.deadline_s:
@@ -503,6 +512,7 @@ class CollisionNode(StateIntake, Node):
             'interrupted': c.interrupted, 'deadline_missed': c.deadline_missed,
             'root_level_answers': c.root_level,
             'response_skipped_rows': c.response_skipped_rows,
+            'deadline_margin_percent': 100.0 * self.world.deadline_margin.share,
             'pairs_considered': c.pairs_considered, 'pairs_ruled_out': c.pairs_ruled_out,
             'pairs_traversed': c.pairs_traversed,
             'tree_objects': len(self.objects),

@@ -77,7 +77,7 @@ class StateIntake:
         state = self._parse_state(data)
         if state is None:
             return
-        stamp, positions, velocities = state
+        stamp, positions, velocities, joined = state
         if stamp == self._last_stamp_ns:
             # answered already: the physics node sent it again, so the answer may be lost
             if self._answer_bytes is not None and self._forces_listeners.wanted()[0]:
@@ -85,7 +85,7 @@ class StateIntake:
                 self.counters['answers_resent'] += 1
             return
         self._await_forces_match()
-        self._answer(stamp, received, positions, velocities)
+        self._answer(stamp, received, positions, velocities, joined)
 
     def _await_forces_match(self) -> None:
         """Wait (bounded) until scene_forces has a subscriber: a state says one is coming."""
@@ -119,7 +119,12 @@ class StateIntake:
         return True
 
     def _parse_state(self, data: bytes):
-        """Check one scene_state; return (stamp, positions, velocities) or None if dropped."""
+        """Check one scene_state; return (stamp, positions, velocities, joined) or None.
+
+        None: the state was dropped. positions / velocities: per scene object; joined: the
+        message's (rows, 3) positions and velocities as they are when its rows are every
+        scene object in scene order (the query takes them without a join), else None.
+        """
         topic = self.state_sub.topic_name
         try:
             stamp, frame, all_positions, all_velocities = self._state_reader.parse_blocks(data)
@@ -136,7 +141,8 @@ class StateIntake:
             positions[o.index] = p
             velocities[o.index] = v
             o.counts['states_received'] += 1
-        return stamp, positions, velocities
+        joined = (all_positions, all_velocities) if self._rows_cover_scene else None
+        return stamp, positions, velocities, joined
 
     def answer_state(self, stamp: int, positions, velocities) -> Optional[List[np.ndarray]]:
         """Answer a state handed over directly (one process, no serialization).

@@ -110,6 +110,7 @@ class MissRateMargin:
         self.step = float(step)
         self.cap = float(cap)
         self.share = 0.0       # of the deadline, in [0, cap]
+        self.peak = 0.0        # the largest share since the last reset (statistics)
         self.late = 0          # queries recorded late (statistics)
         self.recorded = 0      # queries recorded
 
@@ -123,11 +124,13 @@ class MissRateMargin:
         if late:
             self.late += 1
             self.share = min(self.cap, self.share + self.step * (1.0 - self.target))
+            self.peak = max(self.peak, self.share)
         else:
             self.share = max(0.0, self.share - self.step * self.target)
 
     def reset(self) -> None:
         """Forget the learned share (back to 0) and the statistics."""
         self.share = 0.0
+        self.peak = 0.0
         self.late = 0
         self.recorded = 0

@@ -74,6 +74,7 @@ def test_a_quiet_platform_keeps_no_margin_and_one_stall_is_forgotten():
     assert margin.share == pytest.approx(0.05 * 0.99)
     _late_fraction(margin, np.full(99, -1e-5))    # 99 on-time queries take it back
     assert margin.share == pytest.approx(0.0, abs=1e-12)
+    assert margin.peak == pytest.approx(0.05 * 0.99)   # what it reached is kept
 
 
 def test_a_hopeless_platform_caps_the_margin():
@@ -81,7 +82,7 @@ def test_a_hopeless_platform_caps_the_margin():
     assert _late_fraction(margin, np.full(500, 1.0)) == 1.0   # every query preempted
     assert margin.share == pytest.approx(0.25)
     margin.reset()
-    assert margin.share == 0.0 and margin.recorded == 0
+    assert margin.share == 0.0 and margin.peak == 0.0 and margin.recorded == 0
 
 
 @pytest.mark.parametrize('kwargs', [{'target': 0.0}, {'target': 1.0}, {'step': 0.0},
