@@ -182,9 +182,26 @@ def panel_limits(shot) -> np.ndarray:
 def draw(path: Path, panels, names: List[str], rows=None) -> None:
     """Write a PNG: one 3-D panel per snapshot and a time plot of force and level reached.
 
+    See :func:`demo_figure` for what the picture holds.
+    """
+    figure = demo_figure(panels, names, rows)
+    import matplotlib.pyplot as plt
+
+    figure.savefig(path, dpi=FIGURE_DPI)
+    plt.close(figure)
+
+
+#: Resolution of demo.png (dots per inch).
+FIGURE_DPI = 110
+
+
+def demo_figure(panels, names: List[str], rows=None):
+    """Return the demo's matplotlib figure (the caller saves and closes it).
+
     Dense meshes are grey-blue, contact spheres red at their true radii (the deepest level
-    the traversal reached, named in the title); axes have equal aspect and limits from the
-    objects (:func:`panel_limits`), and spheres centred outside them are not drawn. rows: the
+    the traversal reached, named in the title, on a line of its own so that a long label
+    stays inside its panel); axes have equal aspect and limits from the objects
+    (:func:`panel_limits`), and spheres centred outside them are not drawn. rows: the
     recorder's per-query rows (net force per object, level reached) for the time plot.
     """
     import matplotlib
@@ -218,7 +235,7 @@ def draw(path: Path, panels, names: List[str], rows=None) -> None:
         axes.set_xlabel('x (m)')
         axes.set_ylabel('y (m)')
         axes.set_zlabel('z (m)')
-        axes.set_title(f'{title}: t = {shot["time"]:.3f} s, {sphere_label(shot, shown)}',
+        axes.set_title(f'{title}: t = {shot["time"]:.3f} s\n{sphere_label(shot, shown)}',
                        fontsize=9)
     if rows:
         axes = figure.add_subplot(1, columns, columns)
@@ -239,8 +256,7 @@ def draw(path: Path, panels, names: List[str], rows=None) -> None:
         axes.set_title('contact force and traversal depth per query', fontsize=9)
     figure.suptitle(', '.join(names), fontsize=9)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
+    return figure
 
 
 def _write_csv(path: Path, rows: List[Dict[str, float]]) -> None:

@@ -29,3 +29,29 @@ def test_draw_writes_panels_and_the_time_plot(tmp_path):
     draw(path, [('peak contact', _shot()), ('final state', _shot(0.3))], ['a', 'b', 'c'], rows)
     assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     assert path.stat().st_size > 20000
+
+
+def test_every_title_stays_inside_the_picture():
+    from dftc_ros.demo import demo_figure, FIGURE_DPI
+    import matplotlib.pyplot as plt
+
+    rows = [{'sim_time_s': 0.001 * k, 'level_reached': 3, 'force_a_n': 0.5, 'force_b_n': 0.5,
+             'force_c_n': 0.0} for k in range(4)]
+    # the demo's longest titles: a peak force, a time and a label of 100+ leaf spheres
+    # (one line, they ran 4 px past the left edge of a 3-panel picture)
+    shot = _shot()
+    centres = np.random.default_rng(0).uniform(-0.01, 0.01, (120, 3))
+    shot['spheres'] = [(centres, np.full(120, 0.002)), (centres, np.full(120, 0.002)),
+                       (np.zeros((0, 3)), np.zeros(0))]
+    shot['levels'] = [3, 3, -1]
+    figure = demo_figure([('peak contact (0.494 N)', shot), ('final state', shot)],
+                         ['a', 'b', 'c'], rows)
+    figure.set_dpi(FIGURE_DPI)
+    renderer = figure.canvas.get_renderer()
+    width, height = figure.bbox.width, figure.bbox.height
+    titles = [axes.title for axes in figure.axes if axes.get_title()]
+    assert len(titles) == 3
+    for text in titles + [figure._suptitle]:
+        box = text.get_window_extent(renderer)
+        assert box.x0 >= 0 and box.x1 <= width and box.y1 <= height, text.get_text()
+    plt.close(figure)
