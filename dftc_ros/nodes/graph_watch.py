@@ -11,6 +11,18 @@ most every ``throttle_s``) and reported in ``/diagnostics``.
 import time
 from typing import Dict, Sequence
 
+from dftc_ros.nodes import topics
+
+
+def likely_source(topic: str) -> str:
+    """Return who most likely publishes ``topic`` a second time (for the warning's hint)."""
+    name = topic.rsplit('/', 1)[-1]
+    if name in (topics.SCENE_FORCES, topics.CONTACT_FORCES, topics.WRENCH):
+        return 'a second collision node on this scene and domain'
+    if name == topics.POSE_COMMAND:
+        return 'a second driver commanding this body'
+    return 'a second physics node on this scene and domain'
+
 
 class PublisherWatch:
     """Publisher counts of a node's single-source topics.
@@ -47,8 +59,8 @@ class PublisherWatch:
             if topic not in self.extra or last is None or now - last >= self._throttle_s:
                 self._node.get_logger().warning(
                     f'{topic} has {count} publishers, expected at most '
-                    f'{self._allowed[topic]}: another node publishes the same topic (a second '
-                    'physics node on this scene and domain?); its messages mix with ours')
+                    f'{self._allowed[topic]}: another node publishes the same topic '
+                    f'({likely_source(topic)}?); its messages mix with ours')
                 self._logged_at[topic] = now
         self.extra = extra
         return extra

@@ -305,6 +305,43 @@ class Timings:
 Runnable = TypeVar('Runnable')
 
 
+#: What each executable is, for its ``--help``.
+EXECUTABLES = {
+    'physics_node': ('steps the coarse FEM of a scene and publishes its states, dense '
+                     'meshes and poses', 'physics_node_params.yaml'),
+    'collision_node': ('answers each scene state with contact forces within the deadline',
+                       'collision_node_params.yaml'),
+    'simulation': ('both nodes in one process, the loop closed by direct calls',
+                   'physics_node_params.yaml and collision_node_params.yaml'),
+}
+
+
+def command_line_status(program: str, argv: List[str]) -> Optional[int]:
+    """Handle what is not a ROS argument: usage for -h / --help (0), a refusal (2), else None.
+
+    argv: the whole command line (``sys.argv``). Parameters go after ``--ros-args``; a bare
+    ``name:=value`` is what rcl would take as an old-style remap rule (the parameter would be
+    silently ignored), so it is refused with the right spelling.
+    """
+    words = argv[1:]
+    plain = words[:words.index('--ros-args')] if '--ros-args' in words else words
+    what, params_file = EXECUTABLES.get(program, ('a dftc_ros executable', 'the config folder'))
+    usage = (f'usage: {program} [--ros-args -p NAME:=VALUE ... --params-file FILE.yaml]\n'
+             f'{program}: {what}.\nIts parameters, ranges and defaults: config/{params_file} '
+             'of the package (e.g. -p scene:=tool_press -p deadline:=0.0005); its topics: '
+             'doc/topics.md.')
+    if '-h' in plain or '--help' in plain:
+        print(usage)
+        return 0
+    if plain:
+        hint = (f' (a parameter goes after --ros-args: {program} --ros-args -p {plain[0]})'
+                if ':=' in plain[0] else '')
+        print(f'{program}: error: unexpected argument(s) {" ".join(plain)}{hint}\n{usage}',
+              file=sys.stderr)
+        return 2
+    return None
+
+
 def run_executable(program: str, make: Callable[[], Runnable],
                    spin: Callable[[Runnable], None], close: Callable[[Runnable], None],
                    args=None) -> int:
@@ -314,8 +351,12 @@ def run_executable(program: str, make: Callable[[], Runnable],
     143 after SIGTERM (quietly, no traceback, whenever it comes: start-up included), or 2 when
     the start-up was refused (a bad scene, parameter or model, an unusable ``cache_dir``, a
     ROS parameter of the wrong type such as ``use_sim_time:=yes``: the reason is printed on
-    stderr, prefixed with ``program``).
+    stderr, prefixed with ``program``); ``-h`` / ``--help`` prints its usage (0), and any
+    other argument before ``--ros-args`` is refused (2, :func:`command_line_status`).
     """
+    status = command_line_status(program, list(sys.argv if args is None else args))
+    if status is not None:
+        return status
     with Interrupts() as interrupts:
         rclpy.init(args=args)
         made = None

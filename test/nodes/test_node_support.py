@@ -247,3 +247,51 @@ def test_preparation_notes_are_logged_by_what_the_user_must_know():
     assert logger.lines == [('warning', f'part: {hint}'),
                             ('info', 'part: mesh repaired: merged 3 duplicate vertices'),
                             ('debug', 'part: lattice: 27 cells')]
+
+
+def test_an_extra_publisher_warning_names_the_likely_second_source():
+    from dftc_ros.nodes.graph_watch import PublisherWatch
+
+    class Graph:
+        def __init__(self):
+            self.logger = FakeLogger()
+
+        def count_publishers(self, topic):
+            return 2
+
+        def get_logger(self):
+            return self.logger
+
+    node = Graph()
+    watch = PublisherWatch(node, ['/scene_state', 'tool/pose_command'],
+                           ['/scene_forces', 'left/wrench'], clock=FakeClock())
+    assert set(watch.check()) == {'/scene_state', 'tool/pose_command', '/scene_forces',
+                                  'left/wrench'}
+    said = {text.split(' ', 1)[0]: text for _, text in node.logger.lines}
+    assert 'second physics node' in said['/scene_state']
+    assert 'second driver' in said['tool/pose_command']
+    assert 'second collision node' in said['/scene_forces']
+    assert 'second collision node' in said['left/wrench']
+
+
+def test_help_and_stray_arguments_are_answered_before_any_start(capsys):
+    from dftc_ros.nodes.node_support import command_line_status
+    assert command_line_status('physics_node', ['physics_node', '--help']) == 0
+    out = capsys.readouterr().out
+    assert out.startswith('usage: physics_node') and 'physics_node_params.yaml' in out
+    # rcl would take a bare name:=value as an old remap rule and ignore the parameter
+    assert command_line_status('collision_node', ['x', 'deadline:=0.002']) == 2
+    err = capsys.readouterr().err
+    assert 'unexpected argument(s) deadline:=0.002' in err
+    assert 'collision_node --ros-args -p deadline:=0.002' in err
+    assert command_line_status('simulation', ['x', '--ros-args', '-p', 'scene:=default']) is None
+    assert command_line_status('simulation', ['x', '--ros-args', '--', '--help']) is None
+
+
+def test_an_executable_prints_its_usage_for_help_without_starting():
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-m', 'dftc_ros.nodes.simulation', '-h'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith('usage: simulation') and 'ready' not in done.stderr

@@ -13,6 +13,12 @@ from dftc_ros.core.collision.pending_bound import pending_depth_bound
 from numba import njit
 import numpy as np
 
+#: Seconds a response may still take when the query's time was out before its first row (a
+#: thread stalled or preempted during the query): rows are taken for that long, leaf pairs
+#: first, rather than answering no force at all while spheres overlap (the query is late
+#: already; an empty answer would read as "no contact").
+STALLED_RESPONSE_S = 5e-5
+
 
 @njit(cache=True, nogil=True)
 def held_contact_force(stiffness, damping, depth, approach, inverse_mass, dt):
@@ -51,7 +57,9 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     timer: clock timer (:mod:`dftc_ros.core.collision.clock`); the kernel stops when less
         than ``reserve`` seconds plus the next row's estimated cost are left (later rows are
         skipped): it reads the clock every 32 rows and whenever the estimated cost of the
-        rows since the last reading uses up the time that reading left. Every row is
+        rows since the last reading uses up the time that reading left. When the time is
+        out before the first row (a stalled query), it takes rows for ``STALLED_RESPONSE_S``
+        more, leaf pairs first (each row only if its estimate fits), instead of none. Every row is
         estimated at ``timer[TIMER_ROW_COST]`` seconds (its share of the spreading after the
         stop), a PAIRLIST row also at ``leaf_cost`` seconds per leaf beneath its two spheres
         (a root row costs a pass over both trees' leaves) and, when its objects' spheres are
@@ -106,6 +114,7 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     pending_start = 0.0
     row_cost = timer[TIMER_ROW_COST]
     sphere_cost = timer[TIMER_SPHERE_COST]
+    stalled_until = 0.0   # > 0: the time was out before the first row (CLOCK_MONOTONIC)
     for k in range(count):
         cost = row_cost
         span = 0
@@ -127,14 +136,26 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                 o_b = sphere_owner[b]
                 if o_b != o and object_stamp[o_b] != epoch:
                     cost += sphere_cost * (object_stop[o_b] - object_start[o_b])
-        if (k & 31) == 0 or cost > credit:
-            # after the stop: the reserve and the spreading of the k rows taken so far
-            after = reserve + row_cost * k
-            credit = time_left(timer, after + cost) - after
-            if k > 0 or cost > 0.0:
+        if stalled_until > 0.0:
+            if (k & 31) == 0 or cost > credit:
+                credit = stalled_until - clock_seconds(CLOCK_MONOTONIC)
                 if credit < cost:
                     processed = k
                     break
+        elif (k & 31) == 0 or cost > credit:
+            # after the stop: the reserve and the spreading of the k rows taken so far
+            after = reserve + row_cost * k
+            credit = time_left(timer, after + cost) - after
+            if k == 0 and (credit < cost or credit <= 0.0):
+                # no time for the first row: the query stalled; take rows a while longer
+                stalled_until = clock_seconds(CLOCK_MONOTONIC) + STALLED_RESPONSE_S
+                credit = STALLED_RESPONSE_S
+                if credit < cost:
+                    processed = 0
+                    break
+            elif credit < cost:
+                processed = k
+                break
         credit -= cost
         if k >= collision_count:
             if k == collision_count:
