@@ -169,6 +169,10 @@ class GeneralStepping:
             self._internal[:], self._stats[:], self._vertex_stats[:], self._push[:] = saved
             self._stats[HEALTH_AGE] = -1.0  # the retry ends with a full health pass
         events.append('refused: every attempt failed; state left at the step start')
+        # the energy window restarts from this state: a window that grew too much would
+        # otherwise refuse every later step of the unchanged state (the body frozen for good);
+        # the next steps are judged on their own energy, and a real blow-up is caught again
+        history.history_clear()
         return self._finish(began, run_seconds, self._report(
             False, 'refused', dt, name, 0, stable, start_energy, 0.0, health, attempts, events,
             0.0))

@@ -394,3 +394,23 @@ def test_ground_springs_scale_with_area_and_are_mass_aware():
     k_again, c_again = vertex_ground_parameters(GroundPlane(0.0, 2e4, 20.0), rest, tets,
                                                 soft.masses, np.sqrt(soft.rest_omega_squared))
     assert np.allclose(k_again, k) and np.all(c_again >= np.sqrt(k_again * soft.masses))
+
+
+def test_a_step_refused_for_the_energy_window_does_not_freeze_the_body():
+    """A refused step restarts the energy window: the unchanged state is not refused forever."""
+    rest, tets = box()
+    body = DeformableBody(rest, tets, UNDAMPED, gravity=(0, 0, 0),
+                          positions=rest * np.array([1.2, 1.0, 1.0]), fallback=None)
+    dt = 0.5 * body.stable_time_step()
+    for _ in range(5):
+        assert body.step(dt).ok
+    # an energy window whose oldest entry is far below the energy now: the window check
+    # says energy was created (what a contact that pumps energy in leaves behind)
+    energy = body.energy().total
+    body._buffers.history_clear()
+    body._buffers.history_append(energy - 1e3 * max(abs(energy), 1.0), 0.0)
+    refused = body.step(dt)
+    assert not refused.ok and refused.outcome == 'refused'
+    assert any('over the last' in event for event in refused.events)
+    following = [body.step(dt) for _ in range(3)]
+    assert all(report.ok for report in following), following[0].events
