@@ -39,7 +39,8 @@ from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.force_bound import bounded_contact, clamp_vertex_forces
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
-from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
+from dftc_ros.nodes.node_support import InputGuard, ListenerCache, PeriodChanges
+from dftc_ros.nodes.node_support import start_or_destroy, status_reasons
 from dftc_ros.nodes.node_support import load_node_scene, log_preparation_notes
 from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
 from dftc_ros.nodes.node_support import Timings
@@ -262,6 +263,7 @@ class CollisionNode(StateIntake, Node):
             [self.forces_pub.topic_name] + [p.topic_name for o in self.objects
                                             for p in (o.force_pub, o.wrench_pub)])
         self._diagnostics_timer = None
+        self._period = PeriodChanges()   # counters at the last diagnostics report
         self._restart_diagnostics()
         for o in self.objects:
             log.info(f'loaded {o.name}: sphere tree of {o.sphere_count} spheres over '
@@ -545,14 +547,24 @@ class CollisionNode(StateIntake, Node):
         header = conv.make_header(self.params['frame_id'], stamp)
         extra = self.publisher_watch.check()
         values = finite_statistics(self.statistics())
-        missed = self.world.counters.deadline_missed
         # shards of one scene publish side by side: each names itself (shard k of n)
         prefix = 'dftc collision' + (f' (shard {self.shard}/{self.shards})'
                                      if self.shards > 1 else '')
+        # WARN for what went wrong since the last report, saying what it was
+        grown = self._period.since_last({
+            'queries': self.counters['queries'],
+            'missed': self.world.counters.deadline_missed, 'dropped': self.guard.total})
+        reasons = []
+        if grown['missed'] > 0.01 * max(grown['queries'], 1):   # more than the 1 % held
+            reasons.append(f'deadline missed in {grown["missed"]:.0f} of '
+                           f'{grown["queries"]:.0f} queries since the last report')
+        reasons += status_reasons(grown, {'dropped': 'dropped %d messages'})
+        reasons += [f'{count} publishers on {topic}' for topic, count in extra.items()]
+        message = self._budget_text() + (f'; shard {self.shard} of {self.shards}'
+                                         if self.shards > 1 else '')
         statuses = [conv.diagnostic_status(
-            prefix, values, level=1 if missed or self.guard.total or extra else 0,
-            message=self._budget_text() + (f'; shard {self.shard} of {self.shards}'
-                                           if self.shards > 1 else ''),
+            prefix, values, level=1 if reasons else 0,
+            message='; '.join([message] + reasons),
             hardware_id=self.get_fully_qualified_name())]
         for name, counts in zip(self._pair_names, self._pair_counts):
             statuses.append(conv.diagnostic_status(f'{prefix}: {name}', counts,

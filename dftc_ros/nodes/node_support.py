@@ -265,6 +265,32 @@ class ListenerCache:
         return self._wanted
 
 
+class PeriodChanges:
+    """How much each counter grew since the last diagnostics report (the status judges those).
+
+    A status that looked at the totals would stay WARN for the rest of the run after one late
+    query or one dropped message; judged per report period it says what is wrong now.
+    """
+
+    def __init__(self):
+        self._seen: Dict[str, float] = {}
+
+    def since_last(self, totals: Dict[str, float]) -> Dict[str, float]:
+        """Return each counter's growth since the previous call (all of it the first time)."""
+        grown = self.peek(totals)
+        self._seen = dict(totals)
+        return grown
+
+    def peek(self, totals: Dict[str, float]) -> Dict[str, float]:
+        """Return each counter's growth since the previous :meth:`since_last`, keeping it."""
+        return {name: value - self._seen.get(name, 0) for name, value in totals.items()}
+
+
+def status_reasons(grown: Dict[str, float], wording: Dict[str, str]) -> List[str]:
+    """Return ``wording[name] % count`` for every counter in ``wording`` that grew."""
+    return [wording[name] % grown[name] for name in wording if grown.get(name, 0) > 0]
+
+
 class Timings:
     """A bounded window of durations (seconds) with percentiles for diagnostics."""
 

@@ -14,7 +14,8 @@ from dftc_ros.nodes import codec
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.node_support import finite_statistics, ListenerCache
+from dftc_ros.nodes.node_support import finite_statistics, ListenerCache, PeriodChanges
+from dftc_ros.nodes.node_support import status_reasons
 from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesReader, SceneStateWriter
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -116,6 +117,10 @@ class StatePublishing:
                                                     ask_while_absent=not self._direct)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
+        # counters at the last diagnostics report, node-wide and per object: a status is
+        # judged on what happened since then
+        self._period = PeriodChanges()
+        self._object_periods = {o.index: PeriodChanges() for o in self.objects}
 
     def _publish_topology(self, prepared) -> None:
         """Send each object's dense topology once on its latched ``mesh`` topic."""
@@ -209,6 +214,18 @@ class StatePublishing:
         values.update(self.world_step_wall.summary('world_step'))
         return values
 
+    def _object_faults(self, o: ObjectIO, report: bool = False):
+        """Return what went wrong with one object since the last report (blow-ups, refusals).
+
+        report: this is the object's own status (its period moves on); otherwise only peek.
+        """
+        c = self.world.counters
+        totals = {'blowups': c.blowups[o.index], 'refused': c.refused_steps[o.index]}
+        period = self._object_periods[o.index]
+        grown = period.since_last(totals) if report else period.peek(totals)
+        return status_reasons(grown, {'blowups': '%d blow-ups (state restored)',
+                                      'refused': '%d refused steps'})
+
     def object_statistics(self, o: ObjectIO) -> Dict[str, object]:
         """Return one object's counters (what ran and what was left out)."""
         c = self.world.counters
@@ -230,14 +247,28 @@ class StatePublishing:
         self.guard.flush()  # drops counted in a throttle period that has ended
         header = conv.make_header(self.params['frame_id'], self._stamp_ns)
         extra = self.publisher_watch.check()
+        c = self.counters
+        grown = self._period.since_last({
+            'timeouts': c['lockstep_timeouts'], 'stale': c['steps_with_stale_forces'],
+            'behind': c['behind_real_time'], 'dropped': self.guard.total,
+            'publish_errors': c['publish_errors']})
+        reasons = (['collision node lost'] if self._lost else []) + status_reasons(grown, {
+            'timeouts': '%d lockstep timeouts', 'stale': '%d steps with stale forces',
+            'behind': '%d steps behind real time', 'dropped': 'dropped %d messages',
+            'publish_errors': '%d publish errors'})
+        reasons += [f'{count} publishers on {topic}' for topic, count in extra.items()]
+        reasons += [f'{o.name}: blow-ups or refused steps' for o in self.objects
+                    if self._object_faults(o)]
         statuses = [conv.diagnostic_status(
             'dftc physics', finite_statistics(self.statistics()),
-            level=1 if (self.counters['lockstep_timeouts'] or self._lost
-                        or self.guard.total or extra) else 0,
-            message=f'{self.params["mode"]} at sim time {self.world.time:.3f} s',
+            level=1 if reasons else 0,
+            message='; '.join([f'{self.params["mode"]} at sim time {self.world.time:.3f} s']
+                              + reasons),
             hardware_id=self.get_fully_qualified_name())]
         for o in self.objects:
+            faults = self._object_faults(o, report=True)
             statuses.append(conv.diagnostic_status(
                 f'dftc physics: {o.name}', finite_statistics(self.object_statistics(o)),
-                message=o.dynamics, hardware_id=o.name))
+                level=1 if faults else 0, message='; '.join([o.dynamics] + faults),
+                hardware_id=o.name))
         self.diagnostics_pub.publish(conv.diagnostic_array(header, statuses))

@@ -68,16 +68,25 @@ def test_deadline_changed_at_run_time_changes_the_depth_reached(ros, tmp_path, n
     client = ros.node('deadline_client')
 
     def level_after_queries():
+        first = len(diagnostics)
         for _ in range(3):
             assert physics.publish()
         count = len(diagnostics)
         assert ros.spin_until(lambda: len(diagnostics) > count + 1, timeout_sec=10.0)
         values = diagnostics_values(diagnostics.last, 'dftc collision: left-right')
         node = diagnostics_values(diagnostics.last, 'dftc collision')
+        # the node's status over the reports of these queries: the worst level, its message
+        statuses = [s for m in diagnostics.messages[first:] for s in m.status
+                    if s.name == 'dftc collision']
+        levels = [int.from_bytes(s.level, 'little') if isinstance(s.level, bytes)
+                  else int(s.level) for s in statuses]
+        worst = max(range(len(levels)), key=levels.__getitem__)
+        node['status'] = (levels[worst], statuses[worst].message)
         return int(values['level_reached']), node
 
     deep, node = level_after_queries()
     assert node['last_interrupted'] == 'false' and float(node['deadline_s']) == 0.5
+    assert node['status'][0] == 0, node['status']
     assert deep == 3  # the full depth of both trees
     floor = float(node['query_floor_s'])
     assert 0.0 < floor < 0.5 and node['deadline_below_floor'] == 'false'
@@ -90,10 +99,15 @@ def test_deadline_changed_at_run_time_changes_the_depth_reached(ros, tmp_path, n
     # 1 us is below any query's floor: accepted, but flagged and warned about
     assert node['deadline_below_floor'] == 'true'
     assert 'is below the minimum query time of this scene' in capfd.readouterr().err
+    level, message = node['status']   # WARN, saying why
+    assert level == 1 and 'deadline missed in' in message, message
     result, = set_remote_parameters(ros, client, 'collision_node',
                                     [Parameter('deadline', value=0.5)])
     assert result.successful
-    assert level_after_queries()[0] == deep
+    depth, node = level_after_queries()
+    assert depth == deep
+    assert node['status'][0] == 0, node['status']   # judged on the last period: OK again
+    assert int(node['deadline_missed']) >= 3          # the counter itself keeps them
 
 
 def test_invalid_collision_parameters_are_refused(ros, tmp_path, node_cache):
