@@ -39,11 +39,10 @@ from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.force_bound import bounded_contact, clamp_vertex_forces
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
-from dftc_ros.nodes.node_support import InputGuard, ListenerCache, PeriodChanges
-from dftc_ros.nodes.node_support import start_or_destroy, status_reasons
-from dftc_ros.nodes.node_support import load_node_scene, log_preparation_notes
-from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
-from dftc_ros.nodes.node_support import Timings
+from dftc_ros.nodes.node_support import InputGuard, ListenerCache, load_node_scene
+from dftc_ros.nodes.node_support import log_preparation_notes, make_cache, PeriodChanges
+from dftc_ros.nodes.node_support import run_executable, seconds_to_nanoseconds
+from dftc_ros.nodes.node_support import start_or_destroy, status_reasons, Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
 from dftc_ros.nodes.parameters import DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
 from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesWriter, SceneRows

@@ -118,6 +118,13 @@ def reason_kind(reason: str, length: int = 160) -> str:
     return kind if len(kind) <= length else kind[:length] + '...'
 
 
+def _kind_text(kind: str, count: int, example: str) -> str:
+    """Return one kind of drop reason for a report: the reason itself if it came once."""
+    if count == 1:
+        return example
+    return f'{count} x {kind} (the last: {example})'
+
+
 _NUMBER = re.compile(r'[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\b(?:nan|inf)\b')
 
 
@@ -140,8 +147,9 @@ class InputGuard:
         self.internal_errors = 0
         self._last_log: Dict[str, float] = {}
         self._suppressed: Dict[str, int] = {}
-        # per topic: reason kind (numbers replaced by '#') -> drops not logged yet
-        self._suppressed_kinds: Dict[str, Dict[str, int]] = {}
+        # per topic: reason kind (numbers replaced by '#') -> [drops not logged yet, the
+        # latest full reason of that kind (its values)]
+        self._suppressed_kinds: Dict[str, Dict[str, list]] = {}
 
     #: Distinct reasons kept per topic between two reports (the rest are counted as other).
     MAX_REASON_KINDS = 4
@@ -170,7 +178,9 @@ class InputGuard:
             kind = reason_kind(reason)
             if kind not in kinds and len(kinds) >= self.MAX_REASON_KINDS:
                 kind = 'other reasons'
-            kinds[kind] = kinds.get(kind, 0) + 1
+            seen = kinds.setdefault(kind, [0, reason])
+            seen[0] += 1
+            seen[1] = reason
             return
         more = self._take_suppressed(topic)
         more = f' ({more})' if more else ''
@@ -196,8 +206,8 @@ class InputGuard:
         kinds = self._suppressed_kinds.pop(topic, {})
         if not skipped:
             return ''
-        listing = '; '.join(f'{count} x {kind}' for kind, count in
-                            sorted(kinds.items(), key=lambda item: -item[1]))
+        listing = '; '.join(_kind_text(kind, count, example) for kind, (count, example)
+                            in sorted(kinds.items(), key=lambda item: -item[1][0]))
         return f'{skipped} more dropped since the last report: {listing}'
 
     def internal_error(self, where: str, error: BaseException) -> None:

@@ -44,7 +44,7 @@ def test_drops_are_all_counted_but_logged_at_most_once_per_period_per_topic():
     clock.now += 2.5
     guard.drop('/a', 'late')
     assert logger.lines[-1][1] == ('dropped a message on /a: late (4 more dropped since the '
-                                   'last report: 4 x bad #)')
+                                   'last report: 4 x bad # (the last: bad 4))')
 
 
 def test_drops_inside_a_period_are_reported_with_their_reasons_when_it_ends():
@@ -61,10 +61,11 @@ def test_drops_inside_a_period_are_reported_with_their_reasons_when_it_ends():
     clock.now += 2.0
     guard.flush()
     assert logger.lines[-1] == ('warning', 'dropped messages on /pose: 10 more dropped since '
-                                'the last report: 4 x other reasons; '
-                                '3 x pose.position.x = # is outside [#, #] m; '
-                                "1 x frame 'map' is not 'world'; "
-                                '1 x kinda of defect; 1 x kindb of defect')
+                                'the last report: 4 x other reasons (the last: kindf of '
+                                'defect); 3 x pose.position.x = # is outside [#, #] m (the '
+                                'last: pose.position.x = 1e9 is outside [-100, 100] m); '
+                                "frame 'map' is not 'world'; "
+                                'kinda of defect; kindb of defect')
     assert guard.dropped == {'/pose': 11}
     clock.now += 10.0
     guard.flush()  # nothing new: nothing logged
@@ -253,6 +254,7 @@ def test_an_extra_publisher_warning_names_the_likely_second_source():
     from dftc_ros.nodes.graph_watch import PublisherWatch
 
     class Graph:
+
         def __init__(self):
             self.logger = FakeLogger()
 
