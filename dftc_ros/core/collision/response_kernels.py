@@ -14,9 +14,10 @@ from numba import njit
 import numpy as np
 
 #: Seconds a response may still take when the query's time was out before its first row (a
-#: thread stalled or preempted during the query): rows are taken for that long, leaf pairs
-#: first, rather than answering no force at all while spheres overlap (the query is late
-#: already; an empty answer would read as "no contact").
+#: thread stalled or preempted during the query): its first row is taken whatever it costs
+#: (a root pair of a query stalled before its traversal: bounded by the leaves beneath it),
+#: then rows for that long, leaf pairs first, rather than answering no force at all while
+#: spheres overlap (the query is late already; an empty answer would read as "no contact").
 STALLED_RESPONSE_S = 5e-5
 
 
@@ -58,12 +59,13 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
         than ``reserve`` seconds plus the next row's estimated cost are left (later rows are
         skipped): it reads the clock every 32 rows and whenever the estimated cost of the
         rows since the last reading uses up the time that reading left. When the time is
-        out before the first row (a stalled query), it takes rows for ``STALLED_RESPONSE_S``
-        more, leaf pairs first (each row only if its estimate fits), instead of none. Every row is
-        estimated at ``timer[TIMER_ROW_COST]`` seconds (its share of the spreading after the
-        stop), a PAIRLIST row also at ``leaf_cost`` seconds per leaf beneath its two spheres
-        (a root row costs a pass over both trees' leaves) and, when its objects' spheres are
-        not current yet, at ``timer[TIMER_SPHERE_COST]`` seconds per sphere they move.
+        out before the first row (a stalled query), it takes the first row whatever its
+        estimate, then rows that fit into ``STALLED_RESPONSE_S`` more, instead of none.
+        Every row is estimated at ``timer[TIMER_ROW_COST]`` seconds (its share of the
+        spreading after the stop), a PAIRLIST row also at ``leaf_cost`` seconds per leaf
+        beneath its two spheres (a root row costs a pass over both trees' leaves) and, when
+        its objects' spheres are not current yet, at ``timer[TIMER_SPHERE_COST]`` seconds
+        per sphere they move.
     lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`): the
         spheres of PAIRLIST rows and their leaves are made current before they are read
         (COLLISIONLIST spheres were read, hence made current, by the traversal).
@@ -146,13 +148,12 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
             # after the stop: the reserve and the spreading of the k rows taken so far
             after = reserve + row_cost * k
             credit = time_left(timer, after + cost) - after
-            if k == 0 and (credit < cost or credit <= 0.0):
-                # no time for the first row: the query stalled; take rows a while longer
+            if k == 0 and credit <= 0.0:
+                # no time for the first row: the query stalled; the first row is taken
+                # whatever it costs (a root pair: its leaf bound), then rows that fit into
+                # STALLED_RESPONSE_S more
                 stalled_until = clock_seconds(CLOCK_MONOTONIC) + STALLED_RESPONSE_S
-                credit = STALLED_RESPONSE_S
-                if credit < cost:
-                    processed = 0
-                    break
+                credit = max(STALLED_RESPONSE_S, cost)
             elif credit < cost:
                 processed = k
                 break

@@ -387,3 +387,22 @@ def test_the_spreading_of_every_row_taken_is_left_its_time():
     timer[TIMER_ROW_COST] = 0.0
     free = penalty_response(trees, traversal, coarse, 1000.0, timer=timer, reserve_s=0.0)
     assert free.skipped_rows == 0
+
+
+def test_a_query_stalled_before_its_traversal_still_answers_its_root_pair_bounded():
+    """Out of time with only a root PAIRLIST row: it is taken whatever its leaf bound costs."""
+    trees, coarse = scene([(0.0, 0.0, 0.0), (0.05, 0.0, 0.0)])
+    starved = Traverser(trees).run([[0, 1]], Budget.tests(0))
+    assert starved.pending.shape[0] == 1 and starved.collisions.shape[0] == 0
+    leaves = int(np.count_nonzero(trees.packed.child_count == 0))
+    timer = new_timer()
+    start_timer(timer, CLOCK_MONOTONIC, 0.0, 0.0)   # a deadline long past
+    late = penalty_response(trees, starved, coarse, 1000.0, timer=timer,
+                            leaf_cost_s=1.0 / leaves)   # estimated at 1 s
+    assert late.skipped_rows == 0 and late.contacts.shape[0] == 1
+    assert late.from_pending.all() and np.abs(late.vertex_forces).max() > 0.0
+    # the same bounded row a response with time for it takes
+    timer = new_timer()
+    start_timer(timer, CLOCK_MONOTONIC, time.perf_counter() + 100.0, 0.0)
+    timely = penalty_response(trees, starved, coarse, 1000.0, timer=timer)
+    np.testing.assert_array_equal(late.vertex_forces, timely.vertex_forces)
