@@ -21,12 +21,13 @@ from sensor_msgs.msg import PointCloud2  # noqa: E402
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
 
 START_TIMEOUT_S = 180.0
-END_NS = 900_000_000  # 0.9 s of simulated time, 1.8 s of wall time at real_time_factor 0.5
-COMPARED_FROM_NS = 500_000_000  # the listener has long matched the physics node by then
+END_NS = 2_000_000_000  # 2 s of simulated time, 4 s of wall time at real_time_factor 0.5
+COMPARED_FROM_NS = 1_500_000_000  # the listener has matched the physics node by then (a
+# fresh-clone CI run saw its first coarse_state only after 0.9 s of simulated time)
 
 
-def _run(ros, ros_process, scene, node_cache, lag, label):
-    """Run both nodes to END_NS; return (coarse states of `left` by stamp, physics, collision)."""
+def _run(ros, ros_process, scene, node_cache, lag, label, end_ns=END_NS):
+    """Run both nodes to end_ns; return (coarse states of `left` by stamp, physics, collision)."""
     common = {'scene': str(scene), 'cache_dir': node_cache, 'diagnostics_period': 0.1}
     listener = ros.node(f'pipelined_listener_{label}')
     states, diagnostics = Recorder(), Recorder()
@@ -35,29 +36,23 @@ def _run(ros, ros_process, scene, node_cache, lag, label):
     listener.create_subscription(PointCloud2, 'left/coarse_state', states, history)
     listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
                                  qos.diagnostics_qos())
-    # the physics first: in lockstep it publishes no state before a collision node answers,
-    # so the listener can match it before the first compared stamp (it publishes coarse_state
-    # only while rcl reports a subscriber; DDS discovery of a new process can take seconds
-    # on a loaded machine); paced at half real time so the listener keeps up; a generous
-    # lockstep_timeout: the first answer after the match may take over a second when loaded
-    physics = ros_process.start('physics_node', name=f'physics_{label}', parameters={
-        **common, 'mode': 'lockstep', 'real_time_factor': 0.5, 'lockstep_lag': lag,
-        'lockstep_timeout': 60.0})
-    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
-    assert ros.spin_until(lambda: listener.count_publishers('left/coarse_state') > 0,
-                          60.0), 'the listener never discovered the physics node'
-    ros.spin_for(0.2)  # the physics asks rcl for its subscribers every 50 ms
     collision = ros_process.start('collision_node', name=f'collision_{label}', parameters={
         **common, 'answer_every_state': lag > 0})
     assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
+    # paced at half real time, so the listener keeps up; the physics publishes coarse_state
+    # only once rcl reports the listener's subscription, which DDS discovery of the new
+    # process can delay by seconds on a loaded machine: the compared stamps start late
+    physics = ros_process.start('physics_node', name=f'physics_{label}', parameters={
+        **common, 'mode': 'lockstep', 'real_time_factor': 0.5, 'lockstep_lag': lag})
+    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
 
     def stamp_reached():
         return states.last is not None and conv.time_to_nanoseconds(
-            states.last.header.stamp) >= END_NS
+            states.last.header.stamp) >= end_ns
 
-    assert ros.spin_until(stamp_reached, 60.0), physics.log()
+    assert ros.spin_until(stamp_reached, 90.0), physics.log()
     first_ns = min(conv.time_to_nanoseconds(m.header.stamp) for m in states.messages)
-    assert first_ns < COMPARED_FROM_NS, f'first coarse_state at {first_ns} ns: joined late'
+    assert end_ns < END_NS or first_ns < COMPARED_FROM_NS, f'first state at {first_ns} ns'
     ros.spin_for(0.3)  # one more diagnostics period of both nodes
     by_stamp = {conv.time_to_nanoseconds(m.header.stamp): conv.cloud_to_state(m)[0]
                 for m in states.messages}
@@ -71,10 +66,14 @@ def _run(ros, ros_process, scene, node_cache, lag, label):
 def test_pipelined_lockstep_applies_the_previous_answer_and_is_deterministic(
         ros, ros_process, tmp_path, node_cache):
     scene = write_scene(tmp_path, two_blobs_scene(gap=0.0, speed=0.05))  # touching
+    # a short run first: a kernel compiled in a node process (a cold numba cache) can round
+    # differently (last bit) from the same kernel loaded from the cache, so the compared
+    # runs both load what this one compiled
+    _run(ros, ros_process, scene, node_cache, 1, 'warm', end_ns=100_000_000)
     runs = [_run(ros, ros_process, scene, node_cache, lag, label)
             for lag, label in ((1, 'a'), (1, 'b'), (0, 'lockstep'))]
     for (_, (physics, collision)), lag in zip(runs, (1, 1, 0)):
-        assert physics['mode'] == 'lockstep' and int(physics['steps']) > 400
+        assert physics['mode'] == 'lockstep' and int(physics['steps']) > 1900
         assert int(physics['lockstep_timeouts']) == 0 and physics['collision_lost_now'] == 'false'
         # every step applies fresh forces, answering the state `lag` steps before (one more
         # once it stepped, until the next answer comes); a pipelined run's first step has
