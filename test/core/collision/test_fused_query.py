@@ -5,42 +5,18 @@ from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.reserve import RobustReserve
 from dftc_ros.core.collision.response import penalty_response
 from dftc_ros.core.collision.traversal import Budget, Traverser
-from dftc_ros.core.prepare import PreparedCache
-from dftc_ros.core.scene import scene_from_mapping
 from dftc_ros.core.spheretree.update import bind_heuristic, update_heuristic_kernel
-from dftc_ros.core.world import CollisionWorld, prepare_scene
+from dftc_ros.core.world import CollisionWorld
+from four_blobs import four_blobs
 import numpy as np
 import pytest
 from reference.naive_spheretree import heuristic_update
 
 
-def blob(name, x, y, seed):
-    return {'name': name, 'kind': 'deformable',
-            'shape': {'type': 'blob', 'radius': 0.03, 'noise': 0.2, 'seed': seed,
-                      'subdivisions': 3},
-            'pose': {'position': [x, y, 0.0]}, 'velocity': {'linear': [0.0, 0.0, 0.0]},
-            'material': {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
-                         'damping_psi': 2.0},
-            'coarse': {'target_faces': 120},
-            'sphere_tree': {'method': 'kmeans', 'branching': 8, 'depth': 2,
-                            'surface_samples': 2000}}
-
-
 @pytest.fixture(scope='module')
 def crowd(tmp_path_factory):
     """Four blobs on a square, close enough that neighbours press into each other."""
-    scene = scene_from_mapping({
-        'name': 'four', 'time_step': 1e-3, 'gravity': [0, 0, 0],
-        'contact': {'stiffness': 400.0, 'damping': 1.0},
-        'collision': {'budget_mode': 'tests', 'test_budget': 100000, 'pairs': 'all'},
-        'objects': [blob(f'b{k}', 0.05 * (k % 2), 0.05 * (k // 2), k + 1) for k in range(4)]})
-    prepared = prepare_scene(scene, PreparedCache(tmp_path_factory.mktemp('cache')))
-    rng = np.random.default_rng(5)
-    positions = [p.coarse.vertices + spec.pose.position
-                 + rng.normal(scale=1e-3, size=p.coarse.vertices.shape)
-                 for p, spec in zip(prepared, scene.objects)]
-    velocities = [rng.normal(scale=0.05, size=x.shape) for x in positions]
-    return scene, prepared, positions, velocities
+    return four_blobs(tmp_path_factory.mktemp('cache'), seed=5)
 
 
 def step_by_step(world, positions, velocities, budget):
