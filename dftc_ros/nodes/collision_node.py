@@ -554,7 +554,7 @@ class CollisionNode(StateIntake, Node):
             'queries': self.counters['queries'],
             'missed': self.world.counters.deadline_missed, 'dropped': self.guard.total})
         reasons = []
-        if grown['missed'] > 0.01 * max(grown['queries'], 1):   # more than the 1 % held
+        if grown['missed'] > 0.01 * max(grown['queries'], 1):   # twice the 0.5 % the margin holds
             reasons.append(f'deadline missed in {grown["missed"]:.0f} of '
                            f'{grown["queries"]:.0f} queries since the last report')
         reasons += status_reasons(grown, {'dropped': 'dropped %d messages'})

@@ -21,7 +21,7 @@ thread ran, and the Python after the kernel is read on the CPU clock itself (lea
 wall clock, a loaded machine's preemption had grown the answer reserve to 350-420 us of a
 1 ms CPU-clock budget for a 64-object crowd). What no cost estimate covers, a thread stalled
 near the end of a query, a deadline margin covers: a share of the deadline held back from the
-traversal that grows after each late query and shrinks after each on time, so that about 1 %
+traversal that grows after each late query and shrinks after each on time, so that about 0.5 %
 of the timed queries end late (:class:`~dftc_ros.core.collision.reserve.MissRateMargin`; 0 on
 a platform that misses less, at most a quarter of the deadline).
 
@@ -216,10 +216,11 @@ class CollisionWorld:
         # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
         # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
         self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
-        # a share of a timed query's deadline held back from the traversal so that at most
-        # 1 % of the queries end late: what the reserves cannot learn, the stalls of the
-        # platform near a query's end (0 where misses are rarer, at most a quarter)
-        self.deadline_margin = MissRateMargin(target=0.01, step=0.05, cap=0.25)
+        # a share of a timed query's deadline held back from the traversal so that about
+        # 0.5 % of the queries end late (half of the 1 % a caller may see missed): what the
+        # reserves cannot learn, the stalls of the platform near a query's end (0 where
+        # misses are rarer, at most a quarter)
+        self.deadline_margin = MissRateMargin(target=0.005, step=0.05, cap=0.25)
         if self.trees is not None:
             self._fused = FusedQuery(self.traverser, self.broad_phase, self._packed,
                                      self._stiffness, self._damping, self._weights,

@@ -13,13 +13,6 @@ from dftc_ros.core.collision.pending_bound import pending_depth_bound
 from numba import njit
 import numpy as np
 
-#: Seconds a response may still take when the query's time was out before its first row (a
-#: thread stalled or preempted during the query): its first row is taken whatever it costs
-#: (a root pair of a query stalled before its traversal: bounded by the leaves beneath it),
-#: then rows for that long, leaf pairs first, rather than answering no force at all while
-#: spheres overlap (the query is late already; an empty answer would read as "no contact").
-STALLED_RESPONSE_S = 5e-5
-
 
 @njit(cache=True, nogil=True)
 def held_contact_force(stiffness, damping, depth, approach, inverse_mass, dt):
@@ -58,14 +51,11 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     timer: clock timer (:mod:`dftc_ros.core.collision.clock`); the kernel stops when less
         than ``reserve`` seconds plus the next row's estimated cost are left (later rows are
         skipped): it reads the clock every 32 rows and whenever the estimated cost of the
-        rows since the last reading uses up the time that reading left. When the time is
-        out before the first row (a stalled query), it takes the first row whatever its
-        estimate, then rows that fit into ``STALLED_RESPONSE_S`` more, instead of none.
-        Every row is estimated at ``timer[TIMER_ROW_COST]`` seconds (its share of the
-        spreading after the stop), a PAIRLIST row also at ``leaf_cost`` seconds per leaf
-        beneath its two spheres (a root row costs a pass over both trees' leaves) and, when
-        its objects' spheres are not current yet, at ``timer[TIMER_SPHERE_COST]`` seconds
-        per sphere they move.
+        rows since the last reading uses up the time that reading left. Every row is
+        estimated at ``timer[TIMER_ROW_COST]`` seconds (its share of the spreading after the
+        stop), a PAIRLIST row also at ``leaf_cost`` seconds per leaf beneath its two spheres
+        (a root row costs a pass over both trees' leaves) and, when its objects' spheres are
+        not current yet, at ``timer[TIMER_SPHERE_COST]`` seconds per sphere they move.
     lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`): the
         spheres of PAIRLIST rows and their leaves are made current before they are read
         (COLLISIONLIST spheres were read, hence made current, by the traversal).
@@ -116,7 +106,6 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
     pending_start = 0.0
     row_cost = timer[TIMER_ROW_COST]
     sphere_cost = timer[TIMER_SPHERE_COST]
-    stalled_until = 0.0   # > 0: the time was out before the first row (CLOCK_MONOTONIC)
     for k in range(count):
         cost = row_cost
         span = 0
@@ -138,25 +127,14 @@ def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start
                 o_b = sphere_owner[b]
                 if o_b != o and object_stamp[o_b] != epoch:
                     cost += sphere_cost * (object_stop[o_b] - object_start[o_b])
-        if stalled_until > 0.0:
-            if (k & 31) == 0 or cost > credit:
-                credit = stalled_until - clock_seconds(CLOCK_MONOTONIC)
-                if credit < cost:
-                    processed = k
-                    break
-        elif (k & 31) == 0 or cost > credit:
+        if (k & 31) == 0 or cost > credit:
             # after the stop: the reserve and the spreading of the k rows taken so far
             after = reserve + row_cost * k
             credit = time_left(timer, after + cost) - after
-            if k == 0 and credit <= 0.0:
-                # no time for the first row: the query stalled; the first row is taken
-                # whatever it costs (a root pair: its leaf bound), then rows that fit into
-                # STALLED_RESPONSE_S more
-                stalled_until = clock_seconds(CLOCK_MONOTONIC) + STALLED_RESPONSE_S
-                credit = max(STALLED_RESPONSE_S, cost)
-            elif credit < cost:
-                processed = k
-                break
+            if k > 0 or cost > 0.0:
+                if credit < cost:
+                    processed = k
+                    break
         credit -= cost
         if k >= collision_count:
             if k == collision_count:

@@ -160,9 +160,10 @@ def test_the_deadline_margin_follows_late_timed_queries_and_is_held_back(crowd):
     missed = world.counters.deadline_missed
     world.answer(positions, velocities, Budget.seconds(1e-9))   # late whatever happens
     assert world.counters.deadline_missed == missed + 1
-    assert margin.late == 1 and margin.share == pytest.approx(margin.step * 0.99)
+    grown = margin.step * (1.0 - margin.target)
+    assert margin.late == 1 and margin.share == pytest.approx(grown)
     world.answer(positions, velocities, Budget.seconds(10.0))   # on time
-    assert margin.share == pytest.approx(margin.step * 0.98)
+    assert margin.share == pytest.approx(grown - margin.step * margin.target)
     # the margin's seconds are held back from the traversal and the response
     seen = []
     run = world._fused.run
