@@ -287,13 +287,9 @@ class PeriodChanges:
 
     def since_last(self, totals: Dict[str, float]) -> Dict[str, float]:
         """Return each counter's growth since the previous call (all of it the first time)."""
-        grown = self.peek(totals)
+        grown = {name: value - self._seen.get(name, 0) for name, value in totals.items()}
         self._seen = dict(totals)
         return grown
-
-    def peek(self, totals: Dict[str, float]) -> Dict[str, float]:
-        """Return each counter's growth since the previous :meth:`since_last`, keeping it."""
-        return {name: value - self._seen.get(name, 0) for name, value in totals.items()}
 
 
 def status_reasons(grown: Dict[str, float], wording: Dict[str, str]) -> List[str]:

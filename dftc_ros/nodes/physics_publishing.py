@@ -8,7 +8,7 @@ rate-limited listener topics are in :mod:`dftc_ros.nodes.physics_listeners`.
 """
 
 import time
-from typing import Dict, Optional
+from typing import Dict, List, Optional
 
 from dftc_ros.nodes import codec
 from dftc_ros.nodes import conversions as conv
@@ -214,15 +214,14 @@ class StatePublishing:
         values.update(self.world_step_wall.summary('world_step'))
         return values
 
-    def _object_faults(self, o: ObjectIO, report: bool = False):
+    def _object_faults(self, o: ObjectIO) -> List[str]:
         """Return what went wrong with one object since the last report (blow-ups, refusals).
 
-        report: this is the object's own status (its period moves on); otherwise only peek.
+        Called once per report: the object's period moves on.
         """
         c = self.world.counters
-        totals = {'blowups': c.blowups[o.index], 'refused': c.refused_steps[o.index]}
-        period = self._object_periods[o.index]
-        grown = period.since_last(totals) if report else period.peek(totals)
+        grown = self._object_periods[o.index].since_last(
+            {'blowups': c.blowups[o.index], 'refused': c.refused_steps[o.index]})
         return status_reasons(grown, {'blowups': '%d blow-ups (state restored)',
                                       'refused': '%d refused steps'})
 
@@ -257,8 +256,9 @@ class StatePublishing:
             'behind': '%d steps behind real time', 'dropped': 'dropped %d messages',
             'publish_errors': '%d publish errors'})
         reasons += [f'{count} publishers on {topic}' for topic, count in extra.items()]
+        faults = {o.index: self._object_faults(o) for o in self.objects}
         reasons += [f'{o.name}: blow-ups or refused steps' for o in self.objects
-                    if self._object_faults(o)]
+                    if faults[o.index]]
         statuses = [conv.diagnostic_status(
             'dftc physics', finite_statistics(self.statistics()),
             level=1 if reasons else 0,
@@ -266,9 +266,8 @@ class StatePublishing:
                               + reasons),
             hardware_id=self.get_fully_qualified_name())]
         for o in self.objects:
-            faults = self._object_faults(o, report=True)
             statuses.append(conv.diagnostic_status(
                 f'dftc physics: {o.name}', finite_statistics(self.object_statistics(o)),
-                level=1 if faults else 0, message='; '.join([o.dynamics] + faults),
-                hardware_id=o.name))
+                level=1 if faults[o.index] else 0,
+                message='; '.join([o.dynamics] + faults[o.index]), hardware_id=o.name))
         self.diagnostics_pub.publish(conv.diagnostic_array(header, statuses))
