@@ -31,6 +31,15 @@ def _simulation(ros, path, cache):
                       [Parameter(k, value=v) for k, v in common.items()])
 
 
+def _close(simulation, listener=None, listening=None):
+    """Shut the listener's executor down, destroy the listener, close the simulation."""
+    if listening is not None:
+        listening.shutdown(timeout_sec=1.0)
+    if listener is not None:
+        listener.destroy_node()
+    simulation.close()
+
+
 def test_direct_loop_equals_the_rosfree_loop_and_counts_every_answer(
         ros, tmp_path, node_cache):
     path = write_scene(tmp_path, two_blobs_scene())
@@ -96,11 +105,7 @@ def test_contact_views_are_built_only_for_a_listener_of_the_extras(
             listening.spin_once(timeout_sec=0.0)
         assert built and set(built) == {0}  # only the listened object's view
     finally:
-        if listening is not None:
-            listening.shutdown(timeout_sec=1.0)
-        if listener is not None:
-            listener.destroy_node()
-        simulation.close()
+        _close(simulation, listener, listening)
 
 
 def test_clock_and_coarse_state_go_out_only_while_someone_listens(ros, tmp_path, node_cache):
@@ -143,8 +148,4 @@ def test_clock_and_coarse_state_go_out_only_while_someone_listens(ros, tmp_path,
         assert state_stamps == sorted(state_stamps) and state_stamps[-1] > 20_000_000
         assert left.counts['states_published'] >= len(states)
     finally:
-        if listening is not None:
-            listening.shutdown(timeout_sec=1.0)
-        if listener is not None:
-            listener.destroy_node()
-        simulation.close()
+        _close(simulation, listener, listening)

@@ -6,17 +6,20 @@ from dftc_ros.core.world import prepare_scene
 import numpy as np
 
 
-def blob(name, x, y, seed):
-    """Return a scene object: a 3 cm blob at (x, y, 0) with a quick k-means tree."""
+#: The quick k-means tree of the four blobs.
+QUICK_TREE = {'method': 'kmeans', 'branching': 8, 'depth': 2, 'surface_samples': 2000}
+
+
+def blob(name, x, y, seed, radius=0.03, sphere_tree=None):
+    """Return a scene object: a soft blob at (x, y, 0) (default: 3 cm, QUICK_TREE)."""
     return {'name': name, 'kind': 'deformable',
-            'shape': {'type': 'blob', 'radius': 0.03, 'noise': 0.2, 'seed': seed,
+            'shape': {'type': 'blob', 'radius': radius, 'noise': 0.2, 'seed': seed,
                       'subdivisions': 3},
             'pose': {'position': [x, y, 0.0]}, 'velocity': {'linear': [0.0, 0.0, 0.0]},
             'material': {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
                          'damping_psi': 2.0},
             'coarse': {'target_faces': 120},
-            'sphere_tree': {'method': 'kmeans', 'branching': 8, 'depth': 2,
-                            'surface_samples': 2000}}
+            'sphere_tree': dict(QUICK_TREE if sphere_tree is None else sphere_tree)}
 
 
 def four_blobs(cache_folder, seed):

@@ -5,19 +5,15 @@ from dftc_ros.core.collision.traversal import Budget
 from dftc_ros.core.prepare import PreparedCache
 from dftc_ros.core.scene import scene_from_mapping
 from dftc_ros.core.world import CollisionWorld, prepare_scene
+import four_blobs
 import numpy as np
 import pytest
 
 
 def blob(name, x, y, seed):
-    return {'name': name, 'kind': 'deformable',
-            'shape': {'type': 'blob', 'radius': 0.05, 'noise': 0.2, 'seed': seed,
-                      'subdivisions': 3},
-            'pose': {'position': [x, y, 0.0]}, 'velocity': {'linear': [0.0, 0.0, 0.0]},
-            'material': {'youngs_modulus': 3.0e4, 'poisson_ratio': 0.3, 'density': 1000.0,
-                         'damping_psi': 2.0},
-            'coarse': {'target_faces': 120},
-            'sphere_tree': {'method': 'kmeans', 'depth': 2}}
+    """Return a 5 cm blob with a default-branching k-means tree."""
+    return four_blobs.blob(name, x, y, seed, radius=0.05,
+                           sphere_tree={'method': 'kmeans', 'depth': 2})
 
 
 @pytest.fixture(scope='module')
