@@ -1,5 +1,6 @@
 """Ctrl-C and SIGTERM end ``dftc`` quietly (issue 11 D2, D9): status 130 / 143, no traceback."""
 
+import ctypes
 import os
 import signal
 import time
@@ -18,6 +19,29 @@ def test_interrupts_turn_the_first_signal_into_a_status():
         time.sleep(0.01)
     assert interrupts.status == 143 and interrupts.received == [15, 2]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_signals_inside_recording_only_are_recorded_not_raised():
+    with Interrupts() as interrupts:
+        with interrupts.recording_only():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # no KeyboardInterrupt in here: rclpy's handler ends a spin
+        assert interrupts.raising and interrupts.status == 130
+
+
+def test_an_interrupt_swallowed_by_a_ctypes_callback_is_raised_again(capfd):
+    @ctypes.CFUNCTYPE(None)
+    def callback():  # what numba/llvmlite do while compiling: C calling back into Python
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(100000):  # the handler runs in here; ctypes swallows its exception
+            pass
+
+    with Interrupts() as interrupts:
+        with pytest.raises(KeyboardInterrupt):
+            callback()
+            time.sleep(1.0)
+    assert interrupts.received == [signal.SIGINT]
+    assert 'Exception ignored' not in capfd.readouterr().err
 
 
 def _busy_scene(tmp_path):

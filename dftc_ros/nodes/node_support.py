@@ -394,7 +394,9 @@ def run_executable(program: str, make: Callable[[], Runnable],
         made = None
         try:
             made = make()
-            spin(made)
+            if interrupts.status is None:  # else a start-up interrupt was swallowed
+                with interrupts.recording_only():  # rclpy's handler ends the spin
+                    spin(made)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except (DftcError, ParameterException) as error:
