@@ -21,6 +21,7 @@ from typing import Dict, List, Optional
 
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.scene import BUDGET_MODES, find_scene, load_scene
+from dftc_ros.progress import Progress
 import numpy as np
 
 DESCRIPTION = ('Run a scene (default: two soft blobs colliding) through the physics and '
@@ -282,6 +283,21 @@ def _check_options(args, scene) -> float:
     return duration
 
 
+def _prepare_with_progress(scene, cache_dir) -> None:
+    """Prepare (or load from the cache) every object, with a progress bar on stderr.
+
+    The nodes then load each object from the cache instead of building it silently (a new
+    scene's sphere trees take minutes).
+    """
+    from dftc_ros.core.world import plan_scene, prepare_scene
+    from dftc_ros.nodes.node_support import make_cache
+
+    progress = Progress('dftc demo: prepare')
+    prepared = prepare_scene(scene, make_cache(str(cache_dir or '')), plan_scene(scene),
+                             progress=progress)
+    progress.done(f'{len(prepared)} objects')
+
+
 def run(args) -> int:
     """Run the demo; return 0 on success (errors raise DftcError)."""
     path = find_scene(args.scene)
@@ -310,6 +326,7 @@ def run(args) -> int:
         collision_parameters.append(Parameter('deadline', value=float(args.deadline)))
     if args.budget_mode is not None:
         collision_parameters.append(Parameter('budget_mode', value=args.budget_mode))
+    _prepare_with_progress(scene, args.cache_dir)
     context = Context()
     rclpy.init(context=context, args=[])
     simulation = None

@@ -24,6 +24,7 @@ def test_demo_runs_the_nodes_and_writes_summary_picture_and_table(tmp_path, node
     assert 'answers from root spheres only' in printed.out
     assert 'blow-ups 0, refused steps 0, adapted steps 0' in printed.out
     assert '100.0%' in printed.err  # the progress bar reached the end
+    assert 'dftc demo: prepare: 2 objects in' in printed.err  # preparation is not silent
     png = (out / 'demo.png').read_bytes()
     assert png.startswith(b'\x89PNG') and len(png) > 10_000
     rows = (out / 'cycles.csv').read_text().splitlines()
