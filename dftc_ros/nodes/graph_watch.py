@@ -58,12 +58,28 @@ class PublisherWatch:
             last = self._logged_at.get(topic)
             if topic not in self.extra or last is None or now - last >= self._throttle_s:
                 self._node.get_logger().warning(
-                    f'{topic} has {count} publishers, expected at most '
-                    f'{self._allowed[topic]}: another node publishes the same topic '
-                    f'({likely_source(topic)}?); its messages mix with ours')
+                    f'{topic} has {count} publishers{self._publisher_nodes(topic)}, '
+                    f'expected at most {self._allowed[topic]}: another node publishes the '
+                    f'same topic ({likely_source(topic)}?); its messages mix with ours')
                 self._logged_at[topic] = now
         self.extra = extra
         return extra
+
+    def _publisher_nodes(self, topic: str) -> str:
+        """Return ' (nodes a, b)' naming the publishers, with a hint when two share a name."""
+        try:
+            infos = self._node.get_publishers_info_by_topic(topic)
+        except Exception:  # noqa: B902 -- the names only help; the count stands without them
+            return ''
+        names = [f"{info.node_namespace.rstrip('/')}/{info.node_name}" for info in infos]
+        if not names:
+            return ''
+        said = f" (nodes {', '.join(sorted(names))})"
+        if len(set(names)) < len(names):
+            said += (': a node of that name that was killed without shutting down (kill -9) '
+                     'stays in the ROS graph until its DDS lease runs out, then the count '
+                     'falls back')
+        return said
 
     def statistics(self) -> Dict[str, object]:
         """Return the diagnostics values: how many topics have extra publishers, and which."""

@@ -251,6 +251,8 @@ def test_preparation_notes_are_logged_by_what_the_user_must_know():
 
 
 def test_an_extra_publisher_warning_names_the_likely_second_source():
+    from types import SimpleNamespace
+
     from dftc_ros.nodes.graph_watch import PublisherWatch
 
     class Graph:
@@ -260,6 +262,14 @@ def test_an_extra_publisher_warning_names_the_likely_second_source():
 
         def count_publishers(self, topic):
             return 2
+
+        def get_publishers_info_by_topic(self, topic):
+            if topic == '/scene_state':
+                raise RuntimeError('graph not available')  # the count alone is still said
+            source = 'physics_node' if topic != '/scene_forces' else 'collision_node'
+            second = 'collision_node' if topic == 'left/wrench' else source
+            return [SimpleNamespace(node_name=source, node_namespace='/'),
+                    SimpleNamespace(node_name=second, node_namespace='/')]
 
         def get_logger(self):
             return self.logger
@@ -274,6 +284,10 @@ def test_an_extra_publisher_warning_names_the_likely_second_source():
     assert 'second driver' in said['tool/pose_command']
     assert 'second collision node' in said['/scene_forces']
     assert 'second collision node' in said['left/wrench']
+    assert said['/scene_state'].startswith('/scene_state has 2 publishers, expected')
+    assert '(nodes /physics_node, /physics_node): a node of that name that was killed' in (
+        said['tool/pose_command'])
+    assert '(nodes /collision_node, /physics_node), expected' in said['left/wrench']
 
 
 def test_help_and_stray_arguments_are_answered_before_any_start(capsys):
