@@ -27,9 +27,10 @@ lint = [
     'pydocstyle',
 ]
 
-# Closing large holes of open meshes (MeshFix); `dftc bench repair` measures it against
-# our fan patch and trimesh's hole filling (which needs networkx).
-repair = ['pymeshfix']
+# Closing large holes of open meshes (MeshFix; `dftc bench repair` measures it against
+# our fan patch and trimesh's hole filling, which needs networkx) and uniting overlapping
+# shells (manifold3d, the mesh-boolean engine of trimesh).
+repair = ['pymeshfix', 'manifold3d']
 test = [
     'pytest',
     'pytest-rerunfailures',  # one rerun for the node-restart test whose cause is still open

@@ -14,10 +14,12 @@ decides, before :func:`mesh_io.validate_surface` runs:
   them. (The inside of an open surface is still defined by generalized winding numbers,
   :mod:`dftc_ros.core.mesh.winding`, but the sphere-tree builder needs a closed surface's
   signed distance, so open surfaces are closed rather than used open.)
-- *several closed shells* are kept together for a sphere tree (``dftc tree``) when no shell
-  lies partly inside another (then the signed distance the builder needs is the distance to
-  the nearest shell). Overlapping shells are refused with what to do (union them in a mesh
-  editor, or give each its own object).
+- *overlapping closed shells* (parts pushed into each other, a shell inside another) are
+  replaced by their union, computed by manifold3d (:mod:`dftc_ros.core.mesh.shells`); a
+  cavity (an inward shell inside another) is refused.
+- *separate closed shells* are kept together for a sphere tree (``dftc tree``; the signed
+  distance the builder needs is then the distance to the nearest shell) and refused for a
+  scene object, which is one body, with what to do (give each shell its own object).
 
 Nothing here is used for a mesh that is already closed and single: those take the plain
 path of :mod:`mesh_io` unchanged.
@@ -207,26 +209,36 @@ def _shells(faces: np.ndarray, vertex_count: int) -> List[np.ndarray]:
 
 
 def shells_overlap(vertices: np.ndarray, faces: np.ndarray) -> bool:
-    """Tell whether some shell has a vertex inside another shell (winding number > 0.5)."""
+    """Tell whether some shell reaches inside another (winding number > 0.5).
+
+    Tested at every vertex and triangle centroid of each shell: two long boxes crossing like
+    a plus sign have no vertex inside each other, but triangle centroids inside.
+    """
     from dftc_ros.core.mesh.winding import inside_mask
 
     shells = _shells(faces, vertices.shape[0])
     for i, own in enumerate(shells):
-        mine = np.unique(faces[own])
+        mine = np.concatenate([vertices[np.unique(faces[own])],
+                               vertices[faces[own]].mean(axis=1)])
         for j, other in enumerate(shells):
-            if i != j and inside_mask(vertices, faces[other], vertices[mine]).any():
+            if i != j and inside_mask(vertices, faces[other], mine).any():
                 return True
     return False
 
 
 def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
-                    several_shells: bool = False, check_extent: bool = True):
-    """Fill small holes, then validate; with ``several_shells`` accept disjoint shells.
+                    several_shells: bool = False, check_extent: bool = True,
+                    unite: bool = True):
+    """Fill small holes, unite overlapping shells, then validate.
 
-    Returns a :class:`~dftc_ros.core.mesh.mesh_io.DenseMesh` whose repairs list the holes
-    closed. Several shells are validated one by one (each closed, consistent, outward) and
-    refused when they overlap.
+    Returns a :class:`~dftc_ros.core.mesh.mesh_io.DenseMesh` whose repairs list what was
+    done. Several shells are validated one by one (each closed, consistent, outward); shells
+    that overlap are replaced by their union (:mod:`dftc_ros.core.mesh.shells`). Separate
+    shells that remain are kept together with ``several_shells`` (``dftc tree``) and refused
+    otherwise (a scene object is one body).
     """
+    from dftc_ros.core.mesh import shells as shell_union
+
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     if vertices.shape[0] >= 4 and faces.shape[0] >= 4 and np.isfinite(vertices).all() \
@@ -240,24 +252,30 @@ def prepare_surface(vertices: np.ndarray, faces: np.ndarray, source: str,
     notes = [f'merged {merged} duplicate vertices'] if merged else []
     notes += [note] if note else []
     shells = _shells(faces, vertices.shape[0]) if faces.shape[0] else []
-    if not several_shells or len(shells) <= 1:
+    if len(shells) <= 1:
         dense = mesh_io.validate_surface(vertices, faces, source, check_extent=check_extent)
         return mesh_io.DenseMesh(dense.vertices, dense.faces, dense.source,
                                  tuple(notes) + dense.repairs)
-    parts = []
+    parts, inward = [], []
     for k, own in enumerate(shells):
         sub_v, sub_f, _ = mesh_io.drop_unused_vertices(vertices, faces[own])
-        part = mesh_io.validate_surface(sub_v, sub_f, f'{source} (shell {k + 1} of '
-                                        f'{len(shells)})', check_extent=check_extent)
-        parts.append(part)
+        inward.append(shell_union.given_inward(sub_v, sub_f))
+        parts.append(mesh_io.validate_surface(sub_v, sub_f, f'{source} (shell {k + 1} of '
+                                              f'{len(shells)})',
+                                              check_extent=check_extent and several_shells))
     offsets = np.cumsum([0] + [p.vertices.shape[0] for p in parts])
     merged_v = np.concatenate([p.vertices for p in parts])
     merged_f = np.concatenate([p.faces + o for p, o in zip(parts, offsets)])
     if shells_overlap(merged_v, merged_f):
-        raise MeshError(source, f'{len(shells)} shells that overlap',
-                        'the defect is in this file: union the shells into one closed '
-                        'surface in a mesh editor (a boolean union), or give each shell its '
-                        'own object')
+        if not unite:  # a union's own shells still overlap: numerically touching
+            raise MeshError(source, f'{len(shells)} shells that overlap', shell_union.UNION_FIX)
+        united_v, united_f, united = shell_union.unite_shells(parts, inward, source)
+        dense = prepare_surface(united_v, united_f, source, several_shells, check_extent,
+                                unite=False)
+        return mesh_io.DenseMesh(dense.vertices, dense.faces, dense.source,
+                                 tuple(notes) + tuple(united) + dense.repairs)
+    if not several_shells:  # separate bodies: refused with the reason and the fix
+        mesh_io.validate_surface(vertices, faces, source, check_extent=check_extent)
     notes.append(f'kept {len(shells)} separate closed shells together')
     return mesh_io.DenseMesh(merged_v, np.ascontiguousarray(merged_f), source,
                              tuple(notes) + tuple(r for p in parts for r in p.repairs))

@@ -1,4 +1,4 @@
-"""Open and multi-shell meshes: small holes closed, disjoint shells kept, the rest refused."""
+"""Open and multi-shell meshes: holes closed, overlapping shells united, disjoint ones kept."""
 
 from dftc_ros.core.errors import MeshError
 from dftc_ros.core.mesh.mesh_io import signed_volume, validate_surface
@@ -70,7 +70,7 @@ def test_a_large_hole_in_one_of_several_shells_is_refused():
         prepare_surface(two_v, two_f, 'two.obj', several_shells=True)
 
 
-def test_disjoint_shells_make_one_tree_input_and_overlapping_ones_are_refused(tmp_path):
+def test_disjoint_shells_make_one_tree_input_and_overlapping_ones_are_united(tmp_path):
     v, f = _blob()
     width = np.ptp(v[:, 0])
     apart = np.concatenate([v, v + [2.0 * width, 0, 0]]) * 1000.0   # millimetres: any unit
@@ -83,8 +83,59 @@ def test_disjoint_shells_make_one_tree_input_and_overlapping_ones_are_refused(tm
     with pytest.raises(MeshError, match='separate bodies'):
         validate_surface(apart / 1000.0, faces, 'two.obj')      # a scene object: one body
     overlapping = np.concatenate([v, v + [0.3 * width, 0, 0]])
-    with pytest.raises(MeshError, match='shells that overlap'):
-        prepare_surface(overlapping, faces, 'two.obj', several_shells=True)
+    united = prepare_surface(overlapping, faces, 'two.obj', several_shells=True)
+    assert any('united 2 overlapping closed shells' in r for r in united.repairs)
+    validate_surface(united.vertices, united.faces, 'united')   # one closed body
+
+
+def _two(first, second, offset):
+    (v1, f1), (v2, f2) = first, second
+    return np.concatenate([v1, v2 + offset]), np.concatenate([f1, f2 + v1.shape[0]])
+
+
+def test_two_overlapping_spheres_become_their_union_with_the_lens_volume_counted_once():
+    pytest.importorskip('manifold3d')
+    r, d = 0.05, 0.06
+    ball = make_shape('sphere', radius=r, subdivisions=4)
+    v, f = _two(ball, ball, [d, 0.0, 0.0])
+    dense = prepare_surface(v, f, 'two_balls.stl')          # a scene object: one body
+    one = signed_volume(*ball)
+    lens = np.pi * (4 * r + d) * (2 * r - d) ** 2 / 12.0     # the two caps' common volume
+    assert dense.volume() == pytest.approx(2.0 * one - lens * one / (4 / 3 * np.pi * r ** 3),
+                                           rel=0.01)
+    assert any('united 2 overlapping closed shells' in r for r in dense.repairs)
+    validate_surface(dense.vertices, dense.faces, 'again')   # closed, manifold, outward
+
+
+def test_crossing_bars_with_no_vertex_inside_each_other_are_united():
+    pytest.importorskip('manifold3d')
+    bar = make_shape('box', extents=(0.2, 0.02, 0.02), resolution=0.1)   # a coarse grid
+    turned = (bar[0][:, [1, 0, 2]], bar[1][:, ::-1])                     # along y
+    v, f = _two(bar, turned, [0.0, 0.0, 0.0])
+    dense = prepare_surface(v, f, 'plus.obj')
+    assert dense.volume() == pytest.approx(2 * 0.2 * 0.02 * 0.02 - 0.02 ** 3, rel=1e-6)
+
+
+def test_a_shell_inside_another_is_dropped_and_an_inward_one_refused_as_a_cavity():
+    pytest.importorskip('manifold3d')
+    outer, inner = make_shape('sphere', radius=0.05), make_shape('sphere', radius=0.02)
+    v, f = _two(outer, inner, [0.005, 0.0, 0.0])
+    dense = prepare_surface(v, f, 'eye.obj')
+    assert dense.volume() == pytest.approx(signed_volume(*outer), rel=1e-6)
+    assert any('shell 2 of 2 lies inside shell 1: dropped' in r for r in dense.repairs)
+    hollow = _two(outer, (inner[0], inner[1][:, ::-1]), [0.005, 0.0, 0.0])
+    with pytest.raises(MeshError, match='a hollow body') as info:
+        prepare_surface(*hollow, 'hollow.obj')
+    assert 'hollow.obj' in str(info.value) and 'delete the inner shell' in str(info.value)
+
+
+def test_overlapping_shells_without_manifold3d_are_refused_with_the_fix(monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, 'manifold3d', None)     # import fails
+    ball = make_shape('sphere', radius=0.05)
+    with pytest.raises(MeshError, match='manifold3d is not installed') as info:
+        prepare_surface(*_two(ball, ball, [0.03, 0.0, 0.0]), 'two.obj')
+    assert 'pip install manifold3d' in str(info.value) and 'boolean union' in str(info.value)
 
 
 def test_holes_meeting_at_a_vertex_are_closed_by_meshfix():
