@@ -231,6 +231,8 @@ class StatePublishing:
         i = o.index
         values: Dict[str, object] = {
             'dynamics': o.dynamics, 'sphere_tree': o.has_tree,
+            # read with the counts: a per-object rate over two samples needs nothing else
+            'sim_time_s': self.world.time, 'wall_s': time.monotonic(),
             'fem_steps': c.fem_steps[i], 'rigid_steps': c.rigid_steps[i],
             'pose_updates': c.pose_updates[i], 'dense_updates': c.dense_updates[i],
             'substeps': c.substeps[i], 'refused_steps': c.refused_steps[i],

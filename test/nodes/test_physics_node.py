@@ -145,6 +145,7 @@ def test_rigid_and_static_objects_run_no_fem_and_report_it(ros, tmp_path, node_c
     values = {name: diagnostics_values(diagnostics.last, f'dftc physics: {name}')
               for name in ('soft', 'wall', 'ball')}
     assert values['soft']['dynamics'] == 'fem' and int(values['soft']['fem_steps']) > 0
+    assert float(values['soft']['wall_s']) > 0.0 and float(values['ball']['sim_time_s']) > 0.0
     assert int(values['soft']['rigid_steps']) == 0
     for key in ('blowups', 'refused_steps', 'adapted_steps'):
         assert int(values['soft'][key]) == 0
