@@ -462,12 +462,17 @@ class Simulation:
     """Physics and collision in one process, closed loop (no ROS).
 
     Each :meth:`cycle` answers the collision query on the current state, applies those forces
-    and steps the physics once: the same order as the two ROS nodes in lockstep mode.
+    and steps the physics once: the same order as the two ROS nodes in lockstep mode. A
+    stalled answer (:attr:`CollisionAnswer.stalled`: no time was left for its response, its
+    forces are unknown, not zero) does not release the contacts: the step applies the forces
+    of the last answer that was not stalled again, if it is at most ``stalled_hold_steps``
+    steps old (``stalled_held`` counts such steps; older, the stalled answer's 0 N apply).
     """
 
     def __init__(self, scene: Scene, prepared: Optional[Sequence[PreparedObject]] = None,
                  cache: Optional[PreparedCache] = None, tree_update: Optional[str] = None,
-                 order: str = 'breadth_first', clock: Callable[[], float] = time.perf_counter):
+                 order: str = 'breadth_first', clock: Callable[[], float] = time.perf_counter,
+                 stalled_hold_steps: int = 4):
         self.scene = scene
         self.plan = plan_scene(scene)
         self.prepared = list(prepared) if prepared is not None else prepare_scene(
@@ -477,6 +482,10 @@ class Simulation:
                                         clock)
         self.clock = clock
         self.last_answer: Optional[CollisionAnswer] = None
+        #: steps that applied the previous forces again because their answer was stalled
+        self.stalled_held = 0
+        self.stalled_hold_steps = int(stalled_hold_steps)
+        self._last_forces = None   # (step index, forces) of the last answer not stalled
 
     def warm_up(self) -> None:
         self.collision.warm_up()
@@ -487,8 +496,16 @@ class Simulation:
         answer = self.collision.answer(positions, velocities, budget)
         objects = answer.objects
         forces_of = getattr(objects, 'forces', None)  # the forces alone (AnswerObjects)
-        forces = ([forces_of(i) for i in range(len(objects))] if forces_of is not None else
-                  [o.forces for o in objects])
+        held = self._last_forces
+        if answer.stalled and held is not None and (
+                self.physics.step_index - held[0] <= self.stalled_hold_steps):
+            forces = held[1]   # unknown, not zero: hold what the last answer said
+            self.stalled_held += 1
+        else:
+            forces = ([forces_of(i) for i in range(len(objects))] if forces_of is not None
+                      else [o.forces for o in objects])
+            if not answer.stalled:
+                self._last_forces = (self.physics.step_index, forces)
         step = self.physics.step(forces)
         self.last_answer = answer
         return CycleReport(answer, step, self.clock() - start)

@@ -28,6 +28,7 @@ class CollisionCounters:
     deadline_missed: int = 0
     root_level: int = 0          # answers whose contacts all came from root spheres
     response_skipped_rows: int = 0   # rows the response left out because time was out
+    stalled: int = 0             # answers whose response had time for none of its rows
     spheres_updated: int = 0     # spheres the (lazy) packed update computed
 
 
@@ -101,6 +102,21 @@ class CollisionAnswer:
         return self.contact_count > 0 and self.contact_level == 0
 
     @property
+    def stalled(self) -> bool:
+        """Tell whether the query ran out of time before its response took any row.
+
+        A query stalled (preempted) near its deadline, or given a deadline below its
+        floor, answers no force for its candidate pairs although they may be in contact:
+        its forces are unknown, not zero (a consumer holds the ones it had, see
+        :class:`~dftc_ros.core.world.Simulation`).
+        """
+        response = self.response
+        if response is None or response.skipped_rows <= 0:
+            return False
+        t = self.traversal
+        return response.skipped_rows == t.collisions.shape[0] + t.pending.shape[0]
+
+    @property
     def skipped_rows(self) -> int:
         """Rows the response left out because the deadline came."""
         return 0 if self.response is None else int(self.response.skipped_rows)
@@ -123,6 +139,7 @@ class CollisionAnswer:
             'contacts': self.contact_count,
             'contact_level': self.contact_level, 'leaf_level': self.leaf_level,
             'root_level': self.root_level, 'response_skipped_rows': self.skipped_rows,
+            'stalled': self.stalled,
         }
 
 

@@ -50,14 +50,13 @@ from dftc_ros.core.collision.query_kernel import (TIME_CLOCK_DONE, TIME_CLOCK_ST
                                                   TIME_START, TIME_TRAVERSED, TIME_UPDATED)
 from dftc_ros.core.collision.reserve import MissRateMargin, RobustReserve
 from dftc_ros.core.collision.response import mass_weights
-from dftc_ros.core.collision.rigid_update import move_rigid_tree
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
+from dftc_ros.core.collision.unpacked_moves import UnpackedMoves
 from dftc_ros.core.errors import DftcError
 from dftc_ros.core.plan import plan_scene, ScenePlan
 from dftc_ros.core.prepare import PreparedObject
 from dftc_ros.core.scene import Scene
-from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
-                                             update_conservative_kernel, update_heuristic_kernel)
+from dftc_ros.core.spheretree.update import bind_conservative, bind_heuristic
 import numpy as np
 
 _shape_of = attrgetter('shape')
@@ -122,8 +121,7 @@ class CollisionWorld:
         self._packed: Optional[PackedHeuristic] = None
         self._packed_objects = np.zeros(0, dtype=np.int64)
         self._fused: Optional[FusedQuery] = None
-        self._static_done = set()
-        self._moves = None   # built at the first query (_unpacked_moves)
+        self._unpacked: Optional[UnpackedMoves] = None   # built at the first query
         mode = tree_update or scene.collision.tree_update
         if self.tree_objects:
             for obj in self.tree_objects:
@@ -289,7 +287,8 @@ class CollisionWorld:
         self.answer(positions, velocities, Budget.cpu(1e-3))
         self.query_floor_s = self._measure_floor(positions, velocities)
         self.counters = CollisionCounters(np.zeros(len(self.names), dtype=np.int64))
-        self._static_done.clear()
+        if self._unpacked is not None:
+            self._unpacked.forget_static()
         # The first answers loaded or compiled the response kernels: their times are no
         # guide to what later responses need, so do not reserve them from later deadlines.
         self.response_reserve.reset()
@@ -314,63 +313,6 @@ class CollisionWorld:
             times.append(self.answer(positions, velocities,
                                      Budget.seconds(1e-9, self.clock)).total_s)
         return float(np.median(times))
-
-    def _unpacked_moves(self):
-        """Per object the one-call query does not move: what ``_update_unpacked`` needs.
-
-        (object, kernel or None for a rigid fit, binding, its rows of the coarse array, the
-        tree's centre and radius views, the heuristic force binding, force centre and radius
-        views, static); built once, so a query does no per-object lookups.
-        """
-        moves = []
-        starts = self._vertex_starts
-        for obj in self._unpacked_objects:
-            slot = self.slot_of[obj]
-            rows = self.trees.sphere_range(slot)
-            vertices = slice(int(starts[obj]), int(starts[obj + 1]))
-            updater = self._updaters.get(obj)
-            dynamics = self.plan.objects[obj].dynamics
-            if updater is None and dynamics == 'fem':
-                continue
-            force = self._force_updaters.get(obj)
-            force_views = (None, None) if self._force_centers is None else (
-                self._force_centers[rows], self._force_radii[rows])
-            if updater is not None:
-                kind, binding = updater
-                kernel = (update_heuristic_kernel if kind == 'heuristic'
-                          else update_conservative_kernel)
-            else:
-                kernel, binding = None, None
-            moves.append((obj, kernel, binding, vertices, self.trees.centers[rows],
-                          self.trees.radii[rows], None if force is None else force[1],
-                          force_views[0], force_views[1], dynamics == 'static'))
-        return moves
-
-    def _update_unpacked(self, all_positions: np.ndarray) -> None:
-        """Move the spheres the one-call query does not: conservative, rigid and static trees.
-
-        all_positions: the checked positions of all objects (scene order), (M, 3) float64.
-        """
-        if self._moves is None:
-            self._moves = self._unpacked_moves()
-        for (obj, kernel, binding, vertices, centers, radii, force_binding, force_centers,
-             force_radii, static) in self._moves:
-            mine = all_positions[vertices]   # checked float64 rows
-            if kernel is not None:
-                kernel(binding, mine, centers, radii)
-                if force_binding is not None:
-                    update_heuristic_kernel(force_binding, mine, force_centers, force_radii)
-            else:
-                if static and obj in self._static_done:
-                    continue
-                tree = self.prepared[obj].tree
-                move_rigid_tree(self._rest_vertices[obj], mine, tree.rest_centers, centers)
-                radii[...] = tree.rest_radii
-                if force_centers is not None:
-                    force_centers[...] = centers
-                    force_radii[...] = tree.rest_radii
-                self._static_done.add(obj)
-            self.counters.tree_updates[obj] += 1
 
     def answer(self, positions: Sequence[np.ndarray], velocities: Sequence[np.ndarray],
                budget: Optional[Budget] = None) -> CollisionAnswer:
@@ -419,7 +361,9 @@ class CollisionWorld:
         else:
             coarse = self._tree_states(all_positions, 'positions')
             coarse_velocities = self._tree_states(all_velocities, 'velocities')
-        self._update_unpacked(all_positions)
+        if self._unpacked is None:
+            self._unpacked = UnpackedMoves(self)
+        self._unpacked.run(all_positions, self.counters.tree_updates)
         if self._packed_objects.size:
             self.counters.tree_updates += self._packed_increment
         unit = self.response_reserve.value
@@ -471,6 +415,8 @@ class CollisionWorld:
         if traversal.interrupted:
             self.counters.interrupted += 1
         self.counters.response_skipped_rows += response.skipped_rows
+        if response.skipped_rows and rows == 0:
+            self.counters.stalled += 1   # no row answered (CollisionAnswer.stalled)
         if fused.level == 0:
             self.counters.root_level += 1
         objects = AnswerObjects(self, response, positions, fused.used, fused.used_centers,

@@ -13,7 +13,8 @@ the same kernels in nopython code, in stages the caller picks:
   (:func:`~dftc_ros.core.collision.traversal_kernels.start_kernel`), and the deadline timer
   started (:mod:`~dftc_ros.core.collision.clock`);
 - ``STAGE_TRAVERSE``: the time-critical traversal (the timed kernel that reads its own clock,
-  or a test allowance);
+  or a test allowance), which leaves the response the time of its first row's honest answer
+  (:func:`~dftc_ros.core.collision.traversal_kernels.first_row_cost`);
 - ``STAGE_BACK``: the penalty response (:func:`~dftc_ros.core.collision.response_kernels.
   checked_response_kernel`: the response kernel without a second finiteness pass over the
   states the front stage checked, under the same timer) and the spheres of the active
@@ -237,7 +238,8 @@ def query_kernel(stages, positions, velocities,
         status = traverse_lazy(first_child, child_count, level, centers, radii, queue,
                                second_descends, collisions, counters, pair_pushed, pair_level,
                                allowance, max_children, depth_first, timed, timer,
-                               reserve_fixed, reserve_row, check_every, lazy)
+                               reserve_fixed, reserve_row, check_every, lazy, leaf_start,
+                               leaf_stop, leaf_cost)
         result[RESULT_STATUS] = status
         if status == STATUS_QUEUE_FULL or status == STATUS_COLLISIONS_FULL:
             result[RESULT_CODE] = CODE_LISTS_FULL

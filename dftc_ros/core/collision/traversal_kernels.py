@@ -10,6 +10,12 @@ check interval plus one expansion of the moment it should. With the lazy sphere 
 are current: the broad phase moves the roots, the first descent into an object its whole tree
 (when the time left allows it: ``timer[TIMER_SPHERE_COST]`` seconds per sphere), and each
 sphere computed counts as ``UPDATE_TESTS`` tests towards the next clock reading.
+
+The reserve the timed kernels leave is the caller's (``reserve_fixed + reserve_row * rows``)
+plus, while COLLISIONLIST is empty, what the response's first row costs beyond its per-row
+share (:func:`first_row_cost`): the response takes PAIRLIST from its end, and a root row's
+honest answer is a pass over both trees' leaves (its depth bound), so a traversal cut at the
+roots leaves the response the time to answer at least that row instead of none.
 """
 
 from dftc_ros.core.collision.clock import (add_move, CLOCK_MONOTONIC, clock_seconds, time_left,
@@ -43,13 +49,48 @@ _UNLIMITED = np.iinfo(np.int64).max
 FINISH_ROWS = 4096  # the packaging cost model: unit * (1 + rows copied / FINISH_ROWS)
 CHECK_EVERY = 64    # sphere tests between two clock reads of the timed kernels
 UPDATE_TESTS = 8    # a lazy sphere update costs about this many sphere tests
+_NO_LEAVES = np.zeros(0, dtype=np.int64)   # no first-row reserve (leaf_cost 0)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def first_row_cost(queue, head, tail, found, leaf_start, leaf_stop, leaf_cost, sphere_cost,
+                   lazy):
+    """Return the seconds the response's first row costs beyond its per-row share.
+
+    0 when COLLISIONLIST holds a row (the response starts with that leaf pair) or PAIRLIST
+    is empty; else the last PAIRLIST row (queue row ``tail - 1``, the response's first)
+    costs ``leaf_cost`` seconds per leaf beneath its two spheres (``leaf_start`` /
+    ``leaf_stop``, the TreeSet's; its depth bound reads them) and, with the lazy update
+    (``lazy``, packed_update), ``sphere_cost`` seconds per sphere of its objects not moved
+    yet. ``leaf_cost`` 0: not estimated (0).
+    """
+    if found > 0 or tail <= head or leaf_cost <= 0.0:
+        return 0.0
+    a = queue[tail - 1, 0]
+    b = queue[tail - 1, 1]
+    cost = leaf_cost * (leaf_stop[a] - leaf_start[a] + leaf_stop[b] - leaf_start[b])
+    object_stamp = lazy[0]
+    if object_stamp.shape[0] > 0:
+        epoch = lazy[1][0]
+        o = lazy[4][a]
+        if object_stamp[o] != epoch:
+            cost += sphere_cost * (lazy[3][o] - lazy[2][o])
+        o_b = lazy[4][b]
+        if o_b != o and object_stamp[o_b] != epoch:
+            cost += sphere_cost * (lazy[3][o_b] - lazy[2][o_b])
+    return cost
 
 
 @njit(cache=True, nogil=True, inline='always')
 def traverse_pairs(first_child, child_count, level, centers, radii, queue, second_descends,
                    collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                   depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
-    """Pop and test queued pairs (arguments as for the kernels below; lazy: packed_update)."""
+                   depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy,
+                   leaf_start, leaf_stop, leaf_cost):
+    """Pop and test queued pairs (arguments as for the kernels below; lazy: packed_update).
+
+    leaf_start, leaf_stop, leaf_cost: for the reserve of the response's first row
+    (:func:`first_row_cost`; leaf_cost 0: none).
+    """
     object_stamp, epochs, object_start, object_stop, sphere_owner = (
         lazy[0], lazy[1], lazy[2], lazy[3], lazy[4])
     epoch = epochs[0]
@@ -69,8 +110,11 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
             status = STATUS_BUDGET
             break
         if timed and done >= next_check:
-            # leave what packaging and answering (the response) this many rows will need
-            needed = reserve_fixed + reserve_row * (tail - head + found)
+            # leave what packaging and answering (the response) this many rows will need,
+            # and what its first row's honest answer costs beyond its share
+            needed = reserve_fixed + reserve_row * (tail - head + found) + first_row_cost(
+                queue, head, tail, found, leaf_start, leaf_stop, leaf_cost,
+                timer[TIMER_SPHERE_COST], lazy)
             if time_left(timer, needed) < needed:
                 status = STATUS_DEADLINE
                 break
@@ -146,7 +190,9 @@ def traverse_pairs(first_child, child_count, level, centers, radii, queue, secon
                         spheres = object_stop[o] - object_start[o]
                         if timed:
                             needed = (reserve_fixed + reserve_row * (tail - head + found)
-                                      + timer[TIMER_SPHERE_COST] * spheres)
+                                      + timer[TIMER_SPHERE_COST] * spheres + first_row_cost(
+                                          queue, head, tail, found, leaf_start, leaf_stop,
+                                          leaf_cost, timer[TIMER_SPHERE_COST], lazy))
                             if time_left(timer, needed) < needed:
                                 status = STATUS_DEADLINE
                                 break
@@ -223,7 +269,7 @@ def breadth_first_chunk(first_child, child_count, level, centers, radii, queue,
     return traverse_pairs(first_child, child_count, level, centers, radii, queue,
                           second_descends, collisions, counters, pair_pushed, pair_level,
                           max_tests, max_children, False, False, np.zeros(1), 0.0, 0.0, 1,
-                          no_lazy())
+                          no_lazy(), _NO_LEAVES, _NO_LEAVES, 0.0)
 
 
 @njit(cache=True, nogil=True)
@@ -234,7 +280,7 @@ def depth_first_chunk(first_child, child_count, level, centers, radii, queue,
     return traverse_pairs(first_child, child_count, level, centers, radii, queue,
                           second_descends, collisions, counters, pair_pushed, pair_level,
                           max_tests, max_children, True, False, np.zeros(1), 0.0, 0.0, 1,
-                          no_lazy())
+                          no_lazy(), _NO_LEAVES, _NO_LEAVES, 0.0)
 
 
 @njit(cache=True, nogil=True)
@@ -251,7 +297,8 @@ def breadth_first_timed(first_child, child_count, level, centers, radii, queue,
     return traverse_pairs(first_child, child_count, level, centers, radii, queue,
                           second_descends, collisions, counters, pair_pushed, pair_level,
                           np.iinfo(np.int64).max, max_children, False, True, timer,
-                          reserve_fixed, reserve_row, check_every, no_lazy())
+                          reserve_fixed, reserve_row, check_every, no_lazy(), _NO_LEAVES,
+                          _NO_LEAVES, 0.0)
 
 
 @njit(cache=True, nogil=True)
@@ -262,28 +309,33 @@ def depth_first_timed(first_child, child_count, level, centers, radii, queue,
     return traverse_pairs(first_child, child_count, level, centers, radii, queue,
                           second_descends, collisions, counters, pair_pushed, pair_level,
                           np.iinfo(np.int64).max, max_children, True, True, timer,
-                          reserve_fixed, reserve_row, check_every, no_lazy())
+                          reserve_fixed, reserve_row, check_every, no_lazy(), _NO_LEAVES,
+                          _NO_LEAVES, 0.0)
 
 
 @njit(cache=True, nogil=True)
 def traverse_lazy(first_child, child_count, level, centers, radii, queue, second_descends,
                   collisions, counters, pair_pushed, pair_level, max_tests, max_children,
-                  depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy):
+                  depth_first, timed, timer, reserve_fixed, reserve_row, check_every, lazy,
+                  leaf_start, leaf_stop, leaf_cost):
     """Run the traversal of the one-call query: either order, timed or by test allowance.
 
     Arguments as for :func:`breadth_first_timed` (max_tests: the test allowance when not
     timed); lazy: the lazy sphere update (:mod:`~dftc_ros.core.collision.packed_update`):
-    an object's tree is moved at the first descent into it.
+    an object's tree is moved at the first descent into it. leaf_start, leaf_stop (S,)
+    int64, the TreeSet's leaf ranges, and leaf_cost (seconds per leaf): the reserve of the
+    response's first row (:func:`first_row_cost`).
     """
     if depth_first:
         return traverse_pairs(first_child, child_count, level, centers, radii, queue,
                               second_descends, collisions, counters, pair_pushed, pair_level,
                               max_tests, max_children, True, timed, timer, reserve_fixed,
-                              reserve_row, check_every, lazy)
+                              reserve_row, check_every, lazy, leaf_start, leaf_stop,
+                              leaf_cost)
     return traverse_pairs(first_child, child_count, level, centers, radii, queue,
                           second_descends, collisions, counters, pair_pushed, pair_level,
                           max_tests, max_children, False, timed, timer, reserve_fixed,
-                          reserve_row, check_every, lazy)
+                          reserve_row, check_every, lazy, leaf_start, leaf_stop, leaf_cost)
 
 
 @njit(cache=True)
