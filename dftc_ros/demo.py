@@ -380,8 +380,10 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
     counters = collision.world.counters
     lines.append(f'traversal: interrupted in {counters.interrupted} queries, '
                  f'{counters.root_level} answers from root spheres only, response skipped '
-                 f'{counters.response_skipped_rows} rows for time; broad phase ruled out '
-                 f'{counters.pairs_ruled_out} of {counters.pairs_considered} pair checks')
+                 f'{counters.response_skipped_rows} rows for time, every row of '
+                 f'{counters.stalled} stalled answers (the forces before them held); broad '
+                 f'phase ruled out {counters.pairs_ruled_out} of {counters.pairs_considered} '
+                 'pair checks')
     touching = [row for row in recorder.rows if row['contacts'] > 0]
     if touching:
         most = max(row['contacts'] for row in touching)
@@ -397,7 +399,9 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
     lines.append('physics: FEM steps ' + ', '.join(
         f'{o.name} {counters.fem_steps[o.index]}' for o in physics.objects)
         + '; ' + physics_problems(counters, [o.name for o in physics.objects])
-        + f'; lockstep timeouts {physics.counters["lockstep_timeouts"]}')
+        + f'; lockstep timeouts {physics.counters["lockstep_timeouts"]}'
+        + f'; steps holding forces over a stalled answer '
+        f'{physics.counters["stalled_forces_held"]}')
     return '\n'.join(lines)
 
 

@@ -137,8 +137,10 @@ DENSE_LAYOUT = CloudLayout(('x', 'y', 'z'), FLOAT32)
 #: Every tree object's coarse state in one message; ``object`` is the scene index.
 SCENE_STATE_LAYOUT = CloudLayout(('x', 'y', 'z', 'vx', 'vy', 'vz'), FLOAT64, ('object',))
 #: Every tree object's per-vertex forces (N) in one message; ``object`` is the scene index,
-#: ``shard`` / ``shards`` say which of how many collision nodes answered (0 / 1 unsharded).
-SCENE_FORCES_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64, ('object', 'shard', 'shards'))
+#: ``shard`` / ``shards`` say which of how many collision nodes answered (0 / 1 unsharded),
+#: ``stalled`` 1 when the query had no time left for its response (forces unknown, not 0 N).
+SCENE_FORCES_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64,
+                                  ('object', 'shard', 'shards', 'stalled'))
 
 
 class CloudWriter:

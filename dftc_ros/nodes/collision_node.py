@@ -367,7 +367,7 @@ class CollisionNode(StateIntake, Node):
                     writer = self._forces_writer = SceneForcesWriter(
                         self.rows, params['frame_id'], self.forces_pub.topic_name,
                         self.shard, self.shards)
-                self._answer_bytes = writer.serialize(stamp, forces)
+                self._answer_bytes = writer.serialize(stamp, forces, answer.stalled)
                 self.forces_pub.publish(self._answer_bytes)
             elif not self._direct:  # a state came, yet no scene_forces subscriber matched
                 self.counters['answers_unsent'] += 1
@@ -513,6 +513,7 @@ class CollisionNode(StateIntake, Node):
             'interrupted': c.interrupted, 'deadline_missed': c.deadline_missed,
             'root_level_answers': c.root_level,
             'response_skipped_rows': c.response_skipped_rows,
+            'stalled_answers': c.stalled,
             'deadline_margin_percent': 100.0 * self.world.deadline_margin.share,
             'pairs_considered': c.pairs_considered, 'pairs_ruled_out': c.pairs_ruled_out,
             'pairs_traversed': c.pairs_traversed,

@@ -8,6 +8,10 @@ called directly instead (:meth:`ForceIntake._answer_locally`). Holding an answer
 the state-to-forces latency and brings a lost collision node (or shard) back. A shard silent
 while the others answer is lost alone (:meth:`ForceIntake._lose_silent_shards`); answers of
 another shard layout replace every held answer, and a late one of another layout is refused.
+An answer marked stalled (its query had no time left for its response: its forces are
+unknown, not 0 N) does not release the contacts: the shard's forces held before it stay, if
+they answer a state at most ``stale_force_steps`` steps before (``stalled_answers``,
+``stalled_forces_held``).
 """
 
 import math
@@ -41,15 +45,13 @@ class ForceIntake:
     def _wait_resending(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for an answer; return whether one is ready to take.
 
-        The loop streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): in lockstep
-        (``lockstep_lag`` 0) after each :data:`RESEND_S` without an answer the state sent
-        last, the one whose answer is awaited, goes out again (``states_resent``), so a lost
-        state or answer costs one resend interval, not a ``lockstep_timeout``. A wait that
-        returns "nothing ready" before its time is counted (``early_wakeups``) and ends
-        the wait, as a timeout does. Pipelined
-        (lag 1) the awaited answer is of the state before the last: sending the last again
-        could push the awaited one out of a slow collision node's queue, so nothing is
-        resent there (a loss costs a ``lockstep_timeout``).
+        The loop streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): after each
+        silent ``_resend_interval_s()`` (lockstep: :data:`RESEND_S`; pipelined, where the
+        awaited answer is of the state before the last, a few usual latencies:
+        :mod:`~dftc_ros.nodes.lockstep_wait`) the state sent last goes out again
+        (``states_resent``), so a lost state or answer costs one resend interval, not a
+        ``lockstep_timeout``. A wait that returns "nothing ready" before its time is counted
+        (``early_wakeups``) and ends the wait, as a timeout does.
         """
         counters = self.counters
         counters.setdefault('states_resent', 0)
@@ -71,9 +73,10 @@ class ForceIntake:
             # checked on early returns too, which can repeat for as long as the loss lasts
             stamp, state = getattr(self, '_state_bytes', (None, None))
             if (now - sent >= RESEND_S and now < end and stamp == self._stamp_ns
-                    and self.context.ok() and self.params['lockstep_lag'] == 0):
+                    and self.context.ok() and now - sent >= self._resend_interval_s()):
                 self.scene_state_pub.publish(state)
                 counters['states_resent'] += 1
+                self._count_resend(now - sent)
                 sent = self._resent_at = now
             if now < end and now - started < 0.9 * wait_s:
                 # rmw's wait returned "nothing ready" early: end the wait as before (the
@@ -119,7 +122,7 @@ class ForceIntake:
         by_index: List[Optional[np.ndarray]] = [None] * len(self.objects)
         for index, values in zip(self.rows.indices, self.rows.split(block)):
             by_index[index] = values
-        self._keep_answer(stamp, by_index, shard, shards, arrived)
+        self._keep_answer(stamp, by_index, shard, shards, arrived, self._forces_reader.stalled)
         return stamp
 
     def _comes_early(self, stamp: int) -> bool:
@@ -143,15 +146,21 @@ class ForceIntake:
             self._store_forces(data, arrived)
 
     def _keep_answer(self, stamp: int, forces: List[Optional[np.ndarray]], shard: int = 0,
-                     shards: int = 1, arrived: Optional[float] = None) -> None:
+                     shards: int = 1, arrived: Optional[float] = None,
+                     stalled: bool = False) -> None:
         """Hold the forces of ``shard`` answering the state at ``stamp`` (ns).
 
         Notes the latency once every shard answered that state, and the liveness, at
-        ``arrived`` (monotonic s; None: now).
+        ``arrived`` (monotonic s; None: now). stalled: the answer says its query had no
+        time for its response (:meth:`_over_stall`).
         """
         now = time.monotonic() if arrived is None else arrived
         if shards != self._shard_count:
             self._change_layout(shards, now)
+        if stalled:
+            forces = self._over_stall(shard, stamp, forces)
+        else:
+            self._forces_origin[shard] = stamp
         was_answered = self._answered(stamp)
         self._shard_answers[shard] = (stamp, forces)
         self._force_stamp_ns = min(s for s, _ in self._shard_answers.values())
@@ -177,6 +186,30 @@ class ForceIntake:
             self._set_timer_modes()
         if self.params['mode'] == 'free_running' and self._local is None:
             self._watchdog.reset()
+
+    def _over_stall(self, shard: int, stamp: int, forces: List[Optional[np.ndarray]]):
+        """Return the forces to hold for a stalled answer of ``shard`` to the state at ``stamp``.
+
+        Its forces are unknown, not 0 N: the shard's forces held before it stay when they
+        answer a state at most ``stale_force_steps`` steps before ``stamp`` (counted in
+        ``stalled_forces_held``); otherwise the stalled answer's own forces. Every stalled
+        answer counts in ``stalled_answers``; the first is logged.
+        """
+        counters = self.counters
+        counters['stalled_answers'] += 1
+        if counters['stalled_answers'] == 1:
+            self.get_logger().warning(
+                f'collision shard {shard}: the query of the state at {stamp * 1e-9:.6f} s had '
+                'no time left for its response (a stall near its deadline, or a deadline '
+                'below the query floor): the forces held before it stay for that step '
+                '(stalled_answers, stalled_forces_held in /diagnostics)')
+        held = self._shard_answers.get(shard)
+        origin = self._forces_origin.get(shard)
+        if held is None or origin is None or (
+                (stamp - origin) // self._dt_ns > self.params['stale_force_steps']):
+            return forces
+        counters['stalled_forces_held'] += 1
+        return held[1]
 
     def _answered(self, stamp_ns: int) -> bool:
         """Whether every live collision shard has answered the state at ``stamp_ns`` or later.
@@ -244,8 +277,9 @@ class ForceIntake:
                                           [b.velocities for b in bodies])
         if answer is None:
             return None
-        if self._shard_count != 1 or self._lost_shards or self._lost:
-            self._keep_answer(stamp, list(answer))
+        stalled = self._local.last_answer.stalled
+        if self._shard_count != 1 or self._lost_shards or self._lost or stalled:
+            self._keep_answer(stamp, list(answer), stalled=stalled)
             return None
         now = time.monotonic()
         forces: List[Optional[np.ndarray]] = [None] * len(self.objects)
@@ -255,6 +289,7 @@ class ForceIntake:
             if answer[o.index] is not None:
                 o.counts['forces_applied'] += 1
         self._shard_answers[0] = (stamp, forces)
+        self._forces_origin[0] = stamp
         self._force_stamp_ns = stamp
         self._last_answer_wall = self._shard_seen[0] = now
         self.latency.add(now - asked)

@@ -4,9 +4,11 @@ Between the physics and the collision node one ``sensor_msgs/PointCloud2`` per c
 the coarse state of *every* object that has a sphere tree (``scene_state``: fields
 ``x y z vx vy vz`` FLOAT64 and ``object`` UINT32, the object's scene index, 56 bytes per
 vertex), and one carries the per-vertex contact forces back (``scene_forces``: ``fx fy fz``
-FLOAT64, then ``object``, ``shard`` and ``shards`` UINT32, 40 bytes per vertex, stamped with
-the state it answers; when n collision nodes split the pairs, ``shard`` k of ``shards`` n
-says which one answered, and the physics node sums the n answers). The
+FLOAT64, then ``object``, ``shard``, ``shards`` and ``stalled`` UINT32, 40 bytes per vertex,
+stamped with the state it answers; when n collision nodes split the pairs, ``shard`` k of
+``shards`` n says which one answered, and the physics node sums the n answers; ``stalled``
+1 says the query had no time left for its response, so its forces are unknown, not 0 N:
+the physics node holds the ones it had). The
 objects appear in scene order, each with all its coarse vertices, so the ``object`` column is
 the same in every message of a scene: a reader compares it with the one its own scene gives
 (one vectorized comparison) and refuses a message from a node running another scene.
@@ -138,14 +140,22 @@ class SceneForcesWriter:
         self._writer.set_index('object', rows.object_column)
         self._writer.set_index('shard', np.full(rows.total, int(shard)))
         self._writer.set_index('shards', np.full(rows.total, int(shards)))
+        self._stalled = False
 
     @property
     def frame_id(self) -> str:
         """Return the frame written in every message."""
         return self._writer.frame_id
 
-    def serialize(self, stamp_ns: int, forces: Sequence[np.ndarray]) -> bytes:
-        """Return the CDR bytes of one answer; forces: per scene object (M, 3) newtons."""
+    def serialize(self, stamp_ns: int, forces: Sequence[np.ndarray],
+                  stalled: bool = False) -> bytes:
+        """Return the CDR bytes of one answer; forces: per scene object (M, 3) newtons.
+
+        stalled: the query had no time for its response (its forces say nothing).
+        """
+        if bool(stalled) != self._stalled:
+            self._stalled = bool(stalled)
+            self._writer.set_index('stalled', np.full(self.rows.total, int(self._stalled)))
         floats = self._writer.floats
         for index, rows in zip(self.rows.indices, self.rows.slices):
             floats[rows, 0:3] = forces[index]
@@ -159,23 +169,30 @@ class SceneForcesReader:
         self.rows = rows
         self.topic = topic
         self._reader = CloudReader(SCENE_FORCES_LAYOUT, rows.total, topic)
-        #: (shard, shards) -> the index columns of a well-formed answer from that shard
+        #: (shard, shards, stalled) -> the index columns of a well-formed answer of that kind
         self._columns = {}
+        #: whether the last answer parsed is marked stalled (no time was left for its
+        #: response: its forces are unknown, not zero)
+        self.stalled = False
 
     def parse_block(self, data: bytes) -> Tuple[int, str, np.ndarray, int, int]:
         """Return ``(stamp_ns, frame_id, forces, shard, shards)`` with the forces of every row.
 
         forces: (rows.total, 3) float64 (N), C-contiguous, objects in the order of ``rows``
         (:meth:`SceneRows.split` cuts them per object); shard / shards: which of how many
-        collision nodes answered.
+        collision nodes answered. Whether the answer is marked stalled is then in
+        :attr:`stalled`.
 
         Raises:
-            MessageError: on any defect (layout, count, objects, shard, non-finite values).
+            MessageError: on any defect (layout, count, objects, shard, stalled, non-finite
+                values).
 
         """
         stamp, frame, floats, columns = self._reader.parse(data)
-        shard, shards = (int(columns[0, 1]), int(columns[0, 2])) if len(columns) else (0, 1)
-        expected = self._columns.get((shard, shards))
+        shard, shards, stalled = ((int(columns[0, 1]), int(columns[0, 2]), int(columns[0, 3]))
+                                  if len(columns) else (0, 1, 0))
+        key = (shard, shards, stalled)
+        expected = self._columns.get(key)
         if expected is None or not np.array_equal(columns, expected):
             self.rows.check_objects(columns[:, 0], self.topic)
             if not (0 <= shard < shards <= MAX_SHARDS) or not (
@@ -183,8 +200,12 @@ class SceneForcesReader:
                 raise MessageError(self.topic, 'data.shard', 'malformed shard columns',
                                    (shard, shards),
                                    f'one shard k < n <= {MAX_SHARDS} per message')
-            if len(self._columns) < MAX_SHARDS:
-                self._columns[(shard, shards)] = columns
+            if stalled not in (0, 1) or not np.all(columns[:, 3] == stalled):
+                raise MessageError(self.topic, 'data.stalled', 'malformed stalled column',
+                                   stalled, 'the same 0 or 1 in every point')
+            if len(self._columns) < 2 * MAX_SHARDS:
+                self._columns[key] = columns
+        self.stalled = bool(stalled)
         return stamp, frame, floats, shard, shards
 
     def parse(self, data: bytes) -> Tuple[int, str, List[np.ndarray], int, int]:

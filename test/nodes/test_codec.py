@@ -231,3 +231,23 @@ def test_huge_finite_states_are_split_per_half_non_finite_ones_refused():
         bad = -huge.copy()
         bad[2, 1] = np.nan
         SceneStateWriter(rows, 'world').serialize(5, [huge], [bad])
+
+
+def test_a_stalled_answer_says_so_and_a_malformed_stalled_column_is_refused():
+    """``stalled`` 1: the query had no time for its response (forces unknown, not 0 N)."""
+    rows = SceneRows([0], [4])
+    writer = SceneForcesWriter(rows, 'world')
+    reader = SceneForcesReader(rows)
+    for stalled in (False, True, True, False):   # the writer's column follows each answer
+        reader.parse_block(writer.serialize(1, [np.zeros((4, 3))], stalled))
+        assert reader.stalled is stalled
+    data = bytearray(writer.serialize(2, [np.zeros((4, 3))], True))
+    start = len(data) - 1 - 40 * 4
+    assert data[start + 36:start + 40] == (1).to_bytes(4, 'little')
+    data[start + 40 + 36:start + 40 + 40] = (0).to_bytes(4, 'little')  # row 1 not stalled
+    with pytest.raises(conv.MessageError, match='malformed stalled column'):
+        reader.parse_block(bytes(data))
+    for row in range(4):
+        data[start + 40 * row + 36:start + 40 * row + 40] = (2).to_bytes(4, 'little')
+    with pytest.raises(conv.MessageError, match='data.stalled'):
+        reader.parse_block(bytes(data))

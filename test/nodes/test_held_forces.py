@@ -44,14 +44,15 @@ class Shards:
     def dropped(self) -> int:
         return self.physics.guard.dropped.get(self.topic, 0)
 
-    def send(self, step: int, push=UP, shard: int = 0, shards: int = 1) -> None:
+    def send(self, step: int, push=UP, shard: int = 0, shards: int = 1,
+             stalled: bool = False) -> None:
         """Publish the answer to state ``step`` from shard ``shard`` of ``shards``."""
         writer = SceneForcesWriter(self.physics.rows, 'world', shard=shard, shards=shards)
         forces = [np.zeros((o.vertex_count, 3)) for o in self.physics.objects]
         forces[0][:] = push
         received = self.left.counts['forces_received']
         dropped = self.dropped()
-        self.publisher.publish(writer.serialize(step * self.dt_ns, forces))
+        self.publisher.publish(writer.serialize(step * self.dt_ns, forces, stalled))
         assert self.ros.spin_until(
             lambda: self.left.counts['forces_received'] > received or self.dropped() > dropped,
             timeout_sec=10.0), f'answer to state {step} from shard {shard} of {shards} lost'
@@ -114,4 +115,35 @@ def test_forces_older_than_the_ones_held_from_the_same_shard_are_refused(
     hand.wait_step(8)
     assert physics.statistics()['collision_shards'] == 2
     assert physics.world.coarse_velocities(0)[:, 2].mean() > 0.0
+    assert physics.guard.internal_errors == 0
+
+
+def test_a_stalled_answer_holds_the_forces_before_it_while_they_are_fresh(
+        ros, tmp_path, node_cache):
+    """An answer marked stalled says nothing about the forces: no 0 N release for a step."""
+    physics = start_physics(ros, write_scene(tmp_path, two_blobs_scene(speed=0.0, gap=0.02)),
+                            node_cache, mode='lockstep', real_time_factor=0.0,
+                            lockstep_timeout=60.0, stale_force_steps=1)
+    hand = Shards(ros, physics)
+
+    def held():
+        return physics._shard_answers[0][1][0]
+
+    hand.accepted(0)
+    hand.wait_step(1)
+    hand.accepted(1, push=(0.0, 0.0, 0.0), stalled=True)   # what a stalled query sends
+    hand.wait_step(2)   # it answers the state: the step goes on, with the forces of state 0
+    np.testing.assert_array_equal(held(), np.broadcast_to(UP, held().shape))
+    values = physics.statistics()
+    assert values['stalled_answers'] == 1 and values['stalled_forces_held'] == 1
+    # the forces held are of state 0, two steps before state 2: older than
+    # stale_force_steps 1, so a second stall gets its own (0 N), not UP again
+    hand.accepted(2, push=(0.0, 0.0, 0.0), stalled=True)
+    hand.wait_step(3)
+    assert not np.any(held())
+    values = physics.statistics()
+    assert values['stalled_answers'] == 2 and values['stalled_forces_held'] == 1
+    hand.accepted(3)   # an answer that is not stalled applies as it is
+    hand.wait_step(4)
+    np.testing.assert_array_equal(held(), np.broadcast_to(UP, held().shape))
     assert physics.guard.internal_errors == 0
