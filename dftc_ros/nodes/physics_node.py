@@ -47,7 +47,8 @@ executor round. The node is split by what it does: its parameters
 (:mod:`~dftc_ros.nodes.physics_parameters`), the force intake
 (:mod:`~dftc_ros.nodes.physics_forces`), what it publishes per step and its diagnostics
 (:mod:`~dftc_ros.nodes.physics_publishing`), the rate-limited listener topics
-(:mod:`~dftc_ros.nodes.physics_listeners`); this module sets it up and steps.
+(:mod:`~dftc_ros.nodes.physics_listeners`), the lockstep waits, resends and timeouts
+(:mod:`~dftc_ros.nodes.lockstep_wait`); this module sets it up and steps.
 """
 
 from collections import OrderedDict
@@ -61,10 +62,11 @@ from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes import physics_listeners as listeners
 from dftc_ros.nodes import topics
-from dftc_ros.nodes.fast_spin import FAST_PHASE_S, OVERRUN_S, seconds_to_next_timer
+from dftc_ros.nodes.fast_spin import FAST_PHASE_S, seconds_to_next_timer
 from dftc_ros.nodes.fast_spin import spin_with_fast_phases
 from dftc_ros.nodes.fast_spin import SubscriptionWait
 from dftc_ros.nodes.graph_watch import PublisherWatch
+from dftc_ros.nodes.lockstep_wait import LockstepWait
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id
 from dftc_ros.nodes.node_support import InputGuard, ListenerCache, log_preparation_notes
 from dftc_ros.nodes.node_support import load_node_scene, start_or_destroy
@@ -88,7 +90,7 @@ from rclpy.node import Node
 OK_CHECK_S = 0.01
 
 
-class PhysicsNode(ForceIntake, StatePublishing, Node):
+class PhysicsNode(ForceIntake, StatePublishing, LockstepWait, Node):
     """The physics half of the loop as a ROS 2 node (see the module docstring).
 
     Keyword arguments go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``,
@@ -138,7 +140,8 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                          'steps_with_stale_forces': 0, 'steps_without_answer': 0,
                          'behind_real_time': 0, 'publish_errors': 0,
                          'collision_shards_lost': 0, 'collision_shards_returned': 0,
-                         'shard_layout_changes': 0}
+                         'shard_layout_changes': 0, 'stalled_answers': 0,
+                         'stalled_forces_held': 0, 'pipelined_resends': 0}
         self.latency = Timings(self.params['statistics_window'])
         self.step_wall = Timings(self.params['statistics_window'])
         #: the physics world's own step (FEM, rigid, kinematic), without query or publishing
@@ -147,6 +150,9 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         self._local = None  # the collision node called directly (simulation executable)
         #: newest answer of each collision shard: shard -> (stamp ns, forces by scene index)
         self._shard_answers: Dict[int, Tuple[int, List[Optional[np.ndarray]]]] = {}
+        #: shard -> stamp (ns) of the answer its held forces came from (a stalled answer
+        #: holds the forces before it, see physics_forces)
+        self._forces_origin: Dict[int, int] = {}
         self._shard_count = 1
         #: shards of the current layout that stopped answering (lockstep goes on without them)
         self._lost_shards = set()
@@ -239,22 +245,6 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             self._awaiting_since = time.monotonic()  # the current state awaits its answer
             self._arm_watchdog()
 
-    def _has_answer_for_step(self) -> bool:
-        """Whether the answers the next lockstep step needs are held.
-
-        Lockstep over topics waits for the state ``lockstep_lag`` steps before the current
-        one (a newer answer does too); the first steps of a pipelined run have none to wait
-        for. Direct calls (simulation) answer the current state.
-        """
-        lag = self.params['lockstep_lag'] if self._local is None else 0
-        required = self._stamp_ns - lag * self._dt_ns
-        return required < 0 or self._answered(required)
-
-    def _waits_for_answers(self) -> bool:
-        """Whether steps start from collision answers (lockstep over topics, nothing lost)."""
-        return (self.params['mode'] == 'lockstep' and bool(self._awaited)
-                and self._local is None and not self._lost)
-
     def _restart_timers(self) -> None:
         timers = [self._tick_timer, self._watchdog, self._diagnostics_timer]
         for timer in timers + list(self._listener_timers.values()):
@@ -303,11 +293,6 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             self._watchdog.cancel()
         elif self._watchdog.is_canceled():
             self._watchdog.reset()
-
-    def _on_connection_changed(self) -> None:
-        """Send the first lockstep state once a collision node is there (it came or went)."""
-        if self._waits_for_answers() and not self._state_out:
-            self._advance()
 
     def _on_listeners_changed(self) -> None:
         """Run each listener timer only while its topic has a subscriber (or always-dense)."""
@@ -389,39 +374,6 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
             if data is not None:
                 self._guarded(self._store_forces, data)
 
-    def _on_watchdog(self) -> None:
-        """Notice a silent collision node (lockstep: the current state; else any answer)."""
-        now = time.monotonic()
-        timeout = self.params['lockstep_timeout']
-        if self._local is not None or not self._awaited:
-            self._watchdog.cancel()
-            return
-        if self.params['mode'] == 'lockstep' and not self._lost:
-            if not self._state_out:
-                self._advance()  # not connected yet: check again
-                return
-            if self._has_answer_for_step() or now - self._awaiting_since < 0.999 * timeout:
-                return
-            self.counters['lockstep_timeouts'] += 1
-            if self._lose_silent_shards(now):
-                self._advance()  # the live shards answered: step on without the silent ones
-                return
-            self._lose(f'no answer for the state at {self._stamp_ns * 1e-9:.6f} s within '
-                       f'lockstep_timeout {timeout:g} s')
-            self._advance()
-        elif not self._lost and now - self._last_answer_wall >= 0.999 * timeout:
-            self._lose(f'no answer for {now - self._last_answer_wall:.2f} s (lockstep_timeout '
-                       f'{timeout:g} s)')
-
-    def _lose(self, reason: str) -> None:
-        """Count and log (once) a collision node that stopped answering; step on without it."""
-        self._lost = True
-        self._lost_since = time.monotonic()
-        self.counters['collision_lost'] += 1
-        self.get_logger().warning(f'collision node lost: {reason}; stepping on without '
-                                  'contact forces until it answers again')
-        self._set_timer_modes()
-
     # --- stepping -------------------------------------------------------------------------
 
     def collision_connected(self) -> bool:
@@ -453,68 +405,6 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
                     break
                 ok_check = now + OK_CHECK_S
             self._take_inputs()
-
-    def fast_phase(self, until: float) -> bool:
-        """Lockstep over topics: take each answer as it arrives and step, until ``until``.
-
-        Waits on the answers' own wait set (no executor round, see
-        :mod:`dftc_ros.nodes.fast_spin`) and returns True after the first step that ends
-        past the monotonic time ``until`` (or once no answer came for ``OVERRUN_S`` more);
-        returns False at once when the node does not wait for answers (free-running, lost,
-        direct, no state out yet).
-        """
-        if self._answer_wait is None:
-            return False
-        if self._paced_in_fast_phases():
-            return self._paced_phase(until)
-        waited = False
-        while self._waits_for_answers() and self._state_out and self.context.ok() and (
-                self.step_limit is None or self.world.step_index < self.step_limit):
-            waited = True
-            remaining = until - time.monotonic()
-            if remaining <= 0.0:
-                return True
-            if self._has_answer_for_step():  # pipelined: what it needs may be held already
-                self._take_inputs(forces=False)
-                if not self._guarded(self._advance):
-                    return True
-                continue
-            if not self._wait_resending(remaining + OVERRUN_S):
-                return True
-            data = take_pending(self.forces_sub)
-            if data is not None:
-                self._guarded(self._on_forces, data)
-        return waited
-
-    def _paced_phase(self, until: float) -> bool:
-        """At a real_time_factor > 0: step when a step is due, take answers in between.
-
-        One wait on the answers' own wait set until the next step is due (or an answer
-        comes), no executor round per step; in lockstep a due step also waits for its
-        answer. Returns True at the monotonic time ``until``.
-        """
-        rate = self.params['real_time_factor']
-        while self.context.ok() and self._paced_in_fast_phases() and (
-                self.step_limit is None or self.world.step_index < self.step_limit):
-            now = time.monotonic()
-            if now >= until:
-                break
-            due_in = (self.world.time - self._pace_sim) / rate - (now - self._pace_wall)
-            if due_in <= 0.0:
-                # behind real time the steps follow each other without a wait: take the
-                # commands and every answer that arrived meanwhile before each one
-                self._take_inputs(forces=False)
-                data = take_pending(self.forces_sub)
-                if data is not None:
-                    self._guarded(self._on_forces, data)
-                if self._guarded(self._advance):
-                    continue
-                due_in = until - now  # not now (lockstep: its answer is awaited)
-            if self._answer_wait.wait(min(due_in, until - now)):
-                data = take_pending(self.forces_sub)
-                if data is not None:
-                    self._guarded(self._on_forces, data)
-        return True
 
     def _advance(self) -> bool:
         """Step once if the mode allows it now; return whether it stepped."""
@@ -570,11 +460,6 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         if self._listener_timers:
             self._publish_due_listeners()
         self.step_wall.add(time.perf_counter() - started)
-
-    def _arm_watchdog(self) -> None:
-        if self._watchdog is not None and self._local is None and self._awaited and (
-                not self._lost):
-            self._watchdog.reset()
 
 
 def _without_trees(plan):

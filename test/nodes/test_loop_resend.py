@@ -8,6 +8,8 @@ pytest.importorskip('rclpy')
 
 from dftc_ros.nodes import qos  # noqa: E402, I100
 from dftc_ros.nodes.fast_spin import RESEND_S  # noqa: E402
+from dftc_ros.nodes.lockstep_wait import LockstepWait  # noqa: E402
+from dftc_ros.nodes.node_support import Timings  # noqa: E402
 from dftc_ros.nodes.physics_forces import ForceIntake  # noqa: E402
 from rclpy.qos import ReliabilityPolicy  # noqa: E402
 
@@ -44,17 +46,33 @@ class _Context:
         return True
 
 
-class _Intake(ForceIntake):
+class _Logger:
+
+    def __init__(self):
+        self.warnings = []
+
+    def warning(self, text, **_):
+        self.warnings.append(text)
+
+
+class _Intake(ForceIntake, LockstepWait):
     """Just what ForceIntake._wait_resending reads of a physics node."""
 
-    def __init__(self, silent, stamp_ns=7, state_stamp_ns=7, lag=0):
-        self.params = {'lockstep_lag': lag}
+    def __init__(self, silent, stamp_ns=7, state_stamp_ns=7, lag=0, latencies=()):
+        self.params = {'lockstep_lag': lag, 'lockstep_timeout': 1.0}
         self._answer_wait = _Waits(silent)
         self.scene_state_pub = _Publisher()
-        self.counters = {}
+        self.counters = {'pipelined_resends': 0}
         self.context = _Context()
         self._stamp_ns = stamp_ns
         self._state_bytes = (state_stamp_ns, b'state bytes')
+        self.latency = Timings()
+        for seconds in latencies:
+            self.latency.add(seconds)
+        self.logger = _Logger()
+
+    def get_logger(self):
+        return self.logger
 
 
 def test_the_current_state_goes_again_after_each_silent_resend_interval():
@@ -86,11 +104,31 @@ def test_an_older_state_is_never_sent_again():
     assert intake.scene_state_pub.sent == []
 
 
-def test_a_pipelined_node_never_sends_its_last_state_again():
-    # it awaits the answer to the state before: a resend could push that one out
-    intake = _Intake(silent=2, lag=1)
+def test_a_pipelined_node_sends_its_newest_state_again_once_the_answer_is_overdue():
+    """Lag 1: the newest state goes again, counted and logged once, when no answer came.
+
+    Before any answer (the first states lost while DDS matched the nodes) after RESEND_S,
+    as in lockstep; the collision node answers it, and that answer serves the step.
+    """
+    intake = _Intake(silent=3, lag=1)
     assert intake._wait_resending(10.0)
+    assert intake.scene_state_pub.sent == [b'state bytes'] * 3
+    assert intake.counters['pipelined_resends'] == intake.counters['states_resent'] == 3
+    assert len(intake.logger.warnings) == 1 and 'pipelined' in intake.logger.warnings[0]
+
+
+def test_a_pipelined_node_waits_a_few_usual_latencies_before_it_sends_again():
+    """A collision node still working on the state before is not pushed by a resend."""
+    intake = _Intake(silent=2, lag=1, latencies=[0.1] * 50)   # p99 0.1 s: 0.4 s interval
+    assert intake._resend_interval_s() == pytest.approx(0.4)
+    assert intake._wait_resending(10.0)   # 2 x RESEND_S silent: not overdue yet
     assert intake.scene_state_pub.sent == []
+    slow = _Intake(silent=10, lag=1, latencies=[0.1] * 50)
+    assert slow._wait_resending(10.0)     # 10 x RESEND_S = 0.5 s silent: once
+    assert slow.scene_state_pub.sent == [b'state bytes']
+    # never more than half of lockstep_timeout, whatever the latencies
+    assert _Intake(silent=0, lag=1, latencies=[2.0])._resend_interval_s() == 0.5
+    assert _Intake(silent=0, lag=0, latencies=[2.0])._resend_interval_s() == RESEND_S
 
 
 def test_a_wait_shorter_than_the_interval_ends_without_a_resend():
