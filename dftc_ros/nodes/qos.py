@@ -205,7 +205,9 @@ PROFILES: Dict[str, ProfileInfo] = {
         loop_qos, '/scene_state, /scene_forces', 'sensor_msgs/PointCloud2',
         'every physics / collision cycle',
         'between our own nodes: no acknowledgement per message (a third of the cost); '
-        'lockstep sends a state again when its answer is lost; depth 1: the newest state'),
+        'lockstep sends a state again when its answer is lost (pipelined: its newest '
+        'state, once the awaited answer is overdue, `pipelined_resends`); depth 1: the newest '
+        'state'),
     'command': ProfileInfo(
         command_qos, 'pose_command (subscribed)', 'geometry_msgs/PoseStamped',
         'as the driver sends',

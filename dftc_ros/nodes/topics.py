@@ -52,7 +52,7 @@ TOPICS: Tuple[TopicInfo, ...] = (
               'every physics step while subscribed; every object with a sphere tree, scene '
               'order; stamp = sim time of the state', 'physics_node', 'collision_node'),
     TopicInfo('scene_forces', 'sensor_msgs/PointCloud2 (fx fy fz FLOAT64, object shard '
-              'shards UINT32; N), serialized', 'loop',
+              'shards stalled UINT32; N), serialized', 'loop',
               'every collision query while subscribed; stamp echoes the state answered',
               'collision_node', 'physics_node'),
     TopicInfo('<object>/coarse_state', 'sensor_msgs/PointCloud2 (x y z vx vy vz; m, m/s)',
