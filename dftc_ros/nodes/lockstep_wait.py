@@ -6,9 +6,10 @@ state before), taken from the answers' own wait set in fast phases
 (:mod:`dftc_ros.nodes.fast_spin`). The loop streams are BEST_EFFORT: a state or an answer
 can be lost, and in both modes the newest state goes out again after a silent
 :meth:`LockstepWait._resend_interval_s` (the collision node answers a repeated state with
-the answer it sent, and a pipelined step takes the answer to the newest state in place of
-the one before). Without it a pipelined run whose first states were lost while DDS
-matched the two nodes waited for ``lockstep_timeout``. A collision node silent for
+the answer it sent). A pipelined run's first step waits for the answer to the first state,
+as lockstep does: before, it stepped at once and sent its second state too, both could go
+out before the collision node's reader had matched (lost), and nothing was ever sent
+again until ``lockstep_timeout`` ran out. A collision node silent for
 ``lockstep_timeout`` counts as lost (:meth:`LockstepWait._on_watchdog`).
 """
 
@@ -17,23 +18,29 @@ import time
 from dftc_ros.nodes.fast_spin import OVERRUN_S, RESEND_S
 from dftc_ros.nodes.node_support import take_pending
 
-#: Pipelined lockstep: the newest state goes out again after this many p99 state-to-forces
-#: latencies without the awaited answer (see LockstepWait._resend_interval_s).
-PIPELINED_RESEND_LATENCIES = 4.0
-
 
 class LockstepWait:
     """Waiting for answers in lockstep (a mixin of the physics node)."""
 
-    def _has_answer_for_step(self) -> bool:
-        """Whether the answers the next lockstep step needs are held.
+    def _required_stamp(self) -> int:
+        """Return the stamp (ns) of the state whose answer the next lockstep step needs.
 
-        Lockstep over topics waits for the state ``lockstep_lag`` steps before the current
-        one (a newer answer does too); the first steps of a pipelined run have none to wait
-        for. Direct calls (simulation) answer the current state.
+        Lockstep over topics: the state ``lockstep_lag`` steps before the current one (a
+        newer answer does too); direct calls (simulation) answer the current state. A
+        pipelined run's first step waits for the answer to its first state as lockstep
+        does (applied like any answer): only then do both directions of the loop stream
+        carry messages, so no later state is sent while the collision node's reader may
+        not have matched yet (lost, never answered). Negative: no answer needed.
         """
         lag = self.params['lockstep_lag'] if self._local is None else 0
         required = self._stamp_ns - lag * self._dt_ns
+        if required < 0 and lag and self._stamp_ns == 0:
+            return 0
+        return required
+
+    def _has_answer_for_step(self) -> bool:
+        """Whether the answers the next lockstep step needs are held (_required_stamp)."""
+        required = self._required_stamp()
         return required < 0 or self._answered(required)
 
     def _waits_for_answers(self) -> bool:
@@ -150,18 +157,17 @@ class LockstepWait:
     def _resend_interval_s(self) -> float:
         """Return the wall seconds without the awaited answer before the newest state goes again.
 
-        Lockstep: :data:`~dftc_ros.nodes.fast_spin.RESEND_S`. Pipelined (``lockstep_lag``
-        1): the answer awaited is of the state before the newest, and the collision node
-        may still be working on it, so :data:`PIPELINED_RESEND_LATENCIES` times the p99 of
-        the state-to-forces latencies seen (at least RESEND_S; RESEND_S before the first
-        answer, when the first states may have been lost while DDS matched the two nodes),
-        at most half of ``lockstep_timeout``.
+        :data:`~dftc_ros.nodes.fast_spin.RESEND_S` while the answer awaited is of the newest
+        state (lockstep; a pipelined run's first step, whose first state may have been lost
+        while DDS matched the two nodes). Otherwise (pipelined, ``lockstep_lag`` 1) the
+        answer awaited is of the state before the newest, and a resend of the newest could
+        push that one out of a slow collision node's queue (a different answer applied):
+        half of ``lockstep_timeout``, at least RESEND_S (a lost state is answered by the
+        next one anyway; this repairs two losses in a row, or a lost answer).
         """
-        if self.params['lockstep_lag'] == 0:
+        if self._required_stamp() == self._stamp_ns:
             return RESEND_S
-        p99 = self.latency.percentile(99)
-        interval = RESEND_S if p99 is None else max(RESEND_S, PIPELINED_RESEND_LATENCIES * p99)
-        return min(interval, 0.5 * self.params['lockstep_timeout'])
+        return max(RESEND_S, 0.5 * self.params['lockstep_timeout'])
 
     def _count_resend(self, silent_s: float) -> None:
         """Count a pipelined resend (``pipelined_resends``) and log the first one."""
@@ -171,10 +177,10 @@ class LockstepWait:
         counters['pipelined_resends'] += 1
         if counters['pipelined_resends'] == 1:
             self.get_logger().warning(
-                f'pipelined lockstep: no answer for {silent_s * 1e3:.0f} ms to the state '
-                'before the newest (lost on the BEST_EFFORT loop stream, as the first states '
-                'are while DDS matches the nodes?); the newest state goes out again '
-                '(pipelined_resends in /diagnostics; logged once)')
+                f'pipelined lockstep: no answer for {silent_s * 1e3:.0f} ms to the state at '
+                f'{self._required_stamp() * 1e-9:.6f} s (lost on the BEST_EFFORT loop stream, '
+                'as a first state can be while DDS matches the nodes?); the newest state goes '
+                'out again (pipelined_resends in /diagnostics; logged once)')
 
     def _arm_watchdog(self) -> None:
         if self._watchdog is not None and self._local is None and self._awaited and (

@@ -136,7 +136,7 @@ class ForceIntake:
         lag = self.params['lockstep_lag']
         if lag == 0 or self._local is not None or not self._waits_for_answers():
             return False
-        required = self._stamp_ns - lag * self._dt_ns
+        required = self._required_stamp()
         return stamp > required and (required < 0 or self._answered(required))
 
     def _take_parked(self) -> None:

@@ -22,7 +22,9 @@ Modes (parameter ``mode``):
   collision node is connected. With the collision node's ``tests`` budget the run is
   deterministic. ``lockstep_lag: 1`` pipelines it: step k -> k+1 waits for (and applies) the
   answer to state k-1, so the collision node answers state k while the physics computes
-  step k+1 (two processes on two cores overlap); the first step has no forces. It is
+  step k+1 (two processes on two cores overlap); the first step waits for (and applies)
+  the answer to the first state, as lockstep does, so no state goes out before the loop
+  carries messages both ways (:mod:`~dftc_ros.nodes.lockstep_wait`). It is
   deterministic as long as the collision node answers every state (its
   ``answer_every_state``; ``steps_unanswered`` stays 0: a state left unanswered is
   answered by the next one, which the step then applies).
@@ -418,7 +420,7 @@ class PhysicsNode(ForceIntake, StatePublishing, LockstepWait, Node):
                     self._arm_watchdog()
                     return False
                 self._publish_state()  # state k goes out once its answerer is there
-            if not self._has_answer_for_step():  # (pipelined: the first step needs none)
+            if not self._has_answer_for_step():
                 return False
         rate = self.params['real_time_factor']
         if rate > 0.0:

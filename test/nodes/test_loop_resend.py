@@ -9,7 +9,6 @@ pytest.importorskip('rclpy')
 from dftc_ros.nodes import qos  # noqa: E402, I100
 from dftc_ros.nodes.fast_spin import RESEND_S  # noqa: E402
 from dftc_ros.nodes.lockstep_wait import LockstepWait  # noqa: E402
-from dftc_ros.nodes.node_support import Timings  # noqa: E402
 from dftc_ros.nodes.physics_forces import ForceIntake  # noqa: E402
 from rclpy.qos import ReliabilityPolicy  # noqa: E402
 
@@ -58,17 +57,16 @@ class _Logger:
 class _Intake(ForceIntake, LockstepWait):
     """Just what ForceIntake._wait_resending reads of a physics node."""
 
-    def __init__(self, silent, stamp_ns=7, state_stamp_ns=7, lag=0, latencies=()):
-        self.params = {'lockstep_lag': lag, 'lockstep_timeout': 1.0}
+    def __init__(self, silent, stamp_ns=7, state_stamp_ns=7, lag=0, timeout=1.0):
+        self.params = {'lockstep_lag': lag, 'lockstep_timeout': timeout}
+        self._dt_ns = 1
+        self._local = None
         self._answer_wait = _Waits(silent)
         self.scene_state_pub = _Publisher()
         self.counters = {'pipelined_resends': 0}
         self.context = _Context()
         self._stamp_ns = stamp_ns
         self._state_bytes = (state_stamp_ns, b'state bytes')
-        self.latency = Timings()
-        for seconds in latencies:
-            self.latency.add(seconds)
         self.logger = _Logger()
 
     def get_logger(self):
@@ -104,31 +102,34 @@ def test_an_older_state_is_never_sent_again():
     assert intake.scene_state_pub.sent == []
 
 
-def test_a_pipelined_node_sends_its_newest_state_again_once_the_answer_is_overdue():
-    """Lag 1: the newest state goes again, counted and logged once, when no answer came.
+def test_a_pipelined_first_step_sends_its_first_state_again_as_lockstep_does():
+    """Lag 1, first step: it waits for the answer to state 0, resent every RESEND_S.
 
-    Before any answer (the first states lost while DDS matched the nodes) after RESEND_S,
-    as in lockstep; the collision node answers it, and that answer serves the step.
+    The first state can be lost while DDS matches the two nodes: nothing else would ever
+    be answered, and the run stood still for a lockstep_timeout. Counted, logged once.
     """
-    intake = _Intake(silent=3, lag=1)
+    intake = _Intake(silent=3, lag=1, stamp_ns=0, state_stamp_ns=0)
+    assert intake._required_stamp() == 0 and intake._resend_interval_s() == RESEND_S
     assert intake._wait_resending(10.0)
     assert intake.scene_state_pub.sent == [b'state bytes'] * 3
     assert intake.counters['pipelined_resends'] == intake.counters['states_resent'] == 3
     assert len(intake.logger.warnings) == 1 and 'pipelined' in intake.logger.warnings[0]
 
 
-def test_a_pipelined_node_waits_a_few_usual_latencies_before_it_sends_again():
-    """A collision node still working on the state before is not pushed by a resend."""
-    intake = _Intake(silent=2, lag=1, latencies=[0.1] * 50)   # p99 0.1 s: 0.4 s interval
-    assert intake._resend_interval_s() == pytest.approx(0.4)
-    assert intake._wait_resending(10.0)   # 2 x RESEND_S silent: not overdue yet
+def test_a_pipelined_node_waits_half_a_timeout_before_it_sends_its_newest_state_again():
+    """Later steps await the answer to the state before: a resend could push that one out.
+
+    A slow collision node may still hold it queued; only two losses in a row (or a lost
+    answer) need the resend, after half of lockstep_timeout (at least RESEND_S).
+    """
+    intake = _Intake(silent=2, lag=1, timeout=1.0)
+    assert intake._required_stamp() == 6 and intake._resend_interval_s() == 0.5
+    assert intake._wait_resending(10.0)   # 2 x RESEND_S silent: not overdue
     assert intake.scene_state_pub.sent == []
-    slow = _Intake(silent=10, lag=1, latencies=[0.1] * 50)
-    assert slow._wait_resending(10.0)     # 10 x RESEND_S = 0.5 s silent: once
+    slow = _Intake(silent=12, lag=1, timeout=1.0)
+    assert slow._wait_resending(10.0)     # 12 x RESEND_S = 0.6 s silent: once
     assert slow.scene_state_pub.sent == [b'state bytes']
-    # never more than half of lockstep_timeout, whatever the latencies
-    assert _Intake(silent=0, lag=1, latencies=[2.0])._resend_interval_s() == 0.5
-    assert _Intake(silent=0, lag=0, latencies=[2.0])._resend_interval_s() == RESEND_S
+    assert _Intake(silent=0, lag=1, timeout=0.01)._resend_interval_s() == RESEND_S
 
 
 def test_a_wait_shorter_than_the_interval_ends_without_a_resend():

@@ -76,10 +76,10 @@ def test_pipelined_lockstep_applies_the_previous_answer_and_is_deterministic(
         assert physics['mode'] == 'lockstep' and int(physics['steps']) > 1900
         assert int(physics['lockstep_timeouts']) == 0 and physics['collision_lost_now'] == 'false'
         # every step applies fresh forces, answering the state `lag` steps before (one more
-        # once it stepped, until the next answer comes); a pipelined run's first step has
-        # none to wait for
+        # once it stepped, until the next answer comes); a pipelined run's first step waits
+        # for the answer to the first state, as lockstep does
         assert lag <= int(physics['forces_age_steps']) <= lag + 1
-        assert int(physics['steps_with_forces']) == int(physics['steps']) - lag
+        assert int(physics['steps_with_forces']) == int(physics['steps'])
         assert int(collision['states_superseded']) == 0
         assert int(collision['steps_unanswered']) == 0
         assert int(collision['answers_unsent']) == 0  # it waited for scene_forces to match

@@ -1,11 +1,11 @@
 """A pipelined run whose physics node starts first: no lockstep_timeout stall at the start.
 
-The physics node (``lockstep_lag: 1``) waits for a collision node, sends state 0 once one is
-connected and steps on to state 1 at once (the first step needs no answer). Both states can
-go out before the new collision node's reader has matched the physics node's writer: lost
-(BEST_EFFORT), nothing would ever answer them, and the run stood still for a whole
-``lockstep_timeout``. The physics node sends its newest state again once the awaited answer
-is overdue (``pipelined_resends``), so the run goes on within a resend interval.
+The physics node (``lockstep_lag: 1``) waits for a collision node and sends state 0 once one
+is connected. It used to step on to state 1 at once (the first step needed no answer): both
+states could go out before the new collision node's reader had matched the physics node's
+writer, lost (BEST_EFFORT), nothing would ever answer them, and the run stood still for a
+whole ``lockstep_timeout``. Now the first step waits for the answer to state 0, which goes
+again every RESEND_S while none comes (``pipelined_resends``), as in lockstep.
 """
 
 import struct
@@ -60,7 +60,7 @@ def test_a_pipelined_physics_node_started_first_does_not_stall_for_lockstep_time
     # no wait ran out: the first answers came (or the newest state went again) in time
     assert int(values['lockstep_timeouts']) == 0, physics.log()
     assert int(values['collision_lost']) == 0 and values['collision_lost_now'] == 'false'
-    assert int(values['steps_with_forces']) >= int(values['steps']) - 2
+    assert int(values['steps_with_forces']) == int(values['steps'])   # the first one too
     # what came back on scene_forces: answers to the states from the first ones on
     stamps = [_stamp_ns(data) for data in answers.messages]
     assert stamps and stamps == sorted(stamps)
