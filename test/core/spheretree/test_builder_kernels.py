@@ -52,6 +52,24 @@ def test_filtered_stored_lists_are_the_smaller_balls():
         assert set(small[small_start[c]:small_start[c + 1]]) == expected[c], c
 
 
+def test_ball_lists_scan_only_reached_cells_and_keep_the_cell_order():
+    """Balls nearly inscribed in a shell (a smooth shape's poles) and balls off the grid."""
+    rng = np.random.default_rng(11)
+    shell = rng.normal(size=(4000, 3))
+    shell *= (1.0 + 0.2 * rng.random(4000))[:, None] / np.linalg.norm(shell, axis=1)[:, None]
+    centers = np.concatenate([rng.normal(0.0, 0.05, (40, 3)), rng.uniform(-2.5, 2.5, (40, 3))])
+    radii = np.concatenate([rng.uniform(0.95, 1.25, 40), rng.uniform(0.0, 1.5, 40)])
+    radii[::9] = -1.0
+    for per_side in (6, 17, 48):
+        cells = point_cells(shell, per_side)
+        start, members = _lists(cells, centers, radii)
+        for c in range(centers.shape[0]):
+            d2 = ((cells.points - centers[c]) ** 2).sum(axis=1)
+            expected = cells.cell_items[np.flatnonzero(d2 <= radii[c] ** 2)] \
+                if radii[c] > 0 else np.zeros(0, dtype=np.int64)
+            np.testing.assert_array_equal(members[start[c]:start[c + 1]], expected)
+
+
 def _replay_is_greedy(sets, n, chosen, count):
     """Every pick has the largest gain of all candidates at its step (exact greedy)."""
     covered = np.zeros(n, dtype=bool)
@@ -246,3 +264,4 @@ def test_capped_error_tables_give_the_same_radius_below_the_cap(blob):
         radius_for_budget(full_r, full_e, budget, a)
         radius_for_budget(cut_r, cut_e, budget, b)
         np.testing.assert_array_equal(a, b)
+
