@@ -23,7 +23,8 @@ from dftc_ros.core.spheretree.sampling import face_areas, sample_surface, sphere
 import numpy as np
 
 # Bump when a change alters the trees built from the same inputs (cache key of prepare.py).
-BUILDER_VERSION = 7  # 7: a split of a level of > 16 spheres tries <= 8000 candidates
+BUILDER_VERSION = 8  # 8: error tables skip sphere samples that cannot reach the row's error
+# (7: a split of a level of > 16 spheres tries <= 8000 candidates)
 # (6, never on main: adaptive rounds took the poles of their new samples only)
 # (5: tables grown on demand, Voronoi-vertex signs remembered)
 # (4: capped tables of the poles adaptive rounds add)

@@ -7,7 +7,8 @@ a table of sphere error against radius (so a budget maps to a radius without new
 
 from typing import NamedTuple, Tuple
 
-from dftc_ros.core.spheretree.distance_field import DistanceGrid, grid_sphere_error
+from dftc_ros.core.spheretree.distance_field import DistanceGrid, _lookup, \
+    slow_signed_distance
 from dftc_ros.core.spheretree.mesh_query import closest_point_query, MeshQuery, \
     winding_number
 from numba import njit
@@ -234,20 +235,51 @@ def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None, memo=None,
     return np.ascontiguousarray(centres[poles]), -sd[poles]
 
 
+# The grid's values are trilinear interpolants of exact signed distances, which are
+# 1-Lipschitz: along each axis a cell's nodes differ by at most the spacing, so the interpolant
+# changes by at most sqrt(3) x the distance moved. A table row moves each sample point of its
+# sphere outwards by the radius increment, so a sample that was far below the row's running
+# error cannot reach it for several columns: it is not looked up again until it could.
+TABLE_LIPSCHITZ = np.sqrt(3.0) * (1.0 + 1e-9)
+
+
 @njit(cache=True)
-def _fill_row(q, g, directions, cx, cy, cz, radii, errors, c, j, running, cap):
+def _fill_row(q, g, directions, cx, cy, cz, radii, errors, c, j, running, cap, last_s,
+              last_r):
     """Evaluate row c of a table from column j on while the error is within cap.
 
     radii[c] is filled already; running is the row's error before column j. The first
-    column past the cap is still evaluated; the rest read +inf.
+    column past the cap is still evaluated; the rest read +inf. last_s, last_r: (D,) scratch,
+    the value of each direction's sample at the radius it was last looked up at (last_r < 0:
+    never in this row). A sample whose bound last_s + TABLE_LIPSCHITZ * (r - last_r) is below
+    the running error is skipped: it cannot raise the row's running maximum.
     """
     columns = radii.shape[1]
+    count = directions.shape[0]
+    for d in range(count):
+        last_r[d] = -1.0
+    fine = g.fine
+    coarse = g.coarse
+    frame = g.frame
+    dims = g.dims
     while j < columns:
         if running > cap:
             errors[c, j] = np.inf
         else:
-            e = grid_sphere_error(q, g, directions, cx, cy, cz, radii[c, j])
-            running = max(running, e)
+            r = radii[c, j]
+            for d in range(count):
+                if last_r[d] >= 0.0 and last_s[d] + TABLE_LIPSCHITZ * (r - last_r[d]) < running:
+                    continue
+                x = cx + r * directions[d, 0]
+                y = cy + r * directions[d, 1]
+                z = cz + r * directions[d, 2]
+                s, ok = _lookup(fine, coarse, frame, dims, x, y, z)
+                if not ok:
+                    s = slow_signed_distance(q, g, x, y, z)
+                last_s[d] = s
+                last_r[d] = r
+                if s > running:
+                    running = s
             errors[c, j] = running
         j += 1
 
@@ -258,7 +290,8 @@ def error_table(q, g, directions, centers, medial, step_low, step_high, columns,
 
     The increments grow geometrically from step_low to step_high (metres), so small spheres
     near the medial radius are resolved finely and upper-level sizes are still reached.
-    Errors are made non-decreasing along j. Once the error passes ``cap`` (metres) the rest
+    Errors are made non-decreasing along j (each is the running maximum of the sampled
+    spheres' errors up to j). Once the error passes ``cap`` (metres) the rest
     of the row is not evaluated and reads +inf (no budget up to cap selects those radii;
     :func:`extend_rows` evaluates more of it when a larger budget is asked).
     Returns radii and errors, (C, columns) each.
@@ -266,6 +299,8 @@ def error_table(q, g, directions, centers, medial, step_low, step_high, columns,
     k = centers.shape[0]
     radii = np.empty((k, columns))
     errors = np.empty((k, columns))
+    last_s = np.empty(directions.shape[0])
+    last_r = np.empty(directions.shape[0])
     ratio = (step_high / step_low) ** (1.0 / max(columns - 1, 1))
     for c in range(k):
         step = step_low
@@ -273,7 +308,7 @@ def error_table(q, g, directions, centers, medial, step_low, step_high, columns,
             radii[c, j] = medial[c] + step
             step *= ratio
         _fill_row(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2], radii,
-                  errors, c, 0, 0.0, cap)
+                  errors, c, 0, 0.0, cap, last_s, last_r)
     return radii, errors
 
 
@@ -313,6 +348,8 @@ def extend_rows(q, g, directions, centers, radii, errors, rows, cap):
     The row then holds what :func:`error_table` with that cap would have computed.
     """
     columns = radii.shape[1]
+    last_s = np.empty(directions.shape[0])
+    last_r = np.empty(directions.shape[0])
     for i in range(rows.shape[0]):
         c = rows[i]
         j = 0
@@ -322,7 +359,7 @@ def extend_rows(q, g, directions, centers, radii, errors, rows, cap):
             continue
         running = errors[c, j - 1] if j > 0 else 0.0
         _fill_row(q, g, directions, centers[c, 0], centers[c, 1], centers[c, 2], radii,
-                  errors, c, j, running, cap)
+                  errors, c, j, running, cap, last_s, last_r)
 
 
 @njit(cache=True, inline='always')

@@ -265,3 +265,40 @@ def test_capped_error_tables_give_the_same_radius_below_the_cap(blob):
         radius_for_budget(cut_r, cut_e, budget, b)
         np.testing.assert_array_equal(a, b)
 
+
+def _plain_error_table(q, g, dirs, centres, radii, cap):
+    """Every sample of every tabulated sphere looked up: running maximum, +inf past the cap."""
+    points = centres[:, None, None, :] + radii[:, :, None, None] * dirs[None, None, :, :]
+    values = grid_signed_distances(q, g, points.reshape(-1, 3)).reshape(points.shape[:3])
+    errors = np.maximum.accumulate(np.maximum(values.max(axis=2), 0.0), axis=1)
+    past = np.zeros_like(errors, dtype=bool)
+    past[:, 1:] = errors[:, :-1] > cap   # the first column past the cap is still evaluated
+    return np.where(past, np.inf, errors)
+
+
+@pytest.mark.parametrize('cap_share', [np.inf, 0.05])
+def test_error_tables_skipping_samples_match_every_sample_looked_up(blob, cap_share):
+    from dftc_ros.core.spheretree.medial_axis import error_table, extend_rows
+
+    dense, q = blob
+    extent = float(np.ptp(dense.vertices, axis=0).max())
+    g = make_distance_grid(dense.vertices, 40)
+    samples, _ = sample_surface(dense.vertices, dense.faces, 800, 0, seed=5)
+    centres, medial = inner_poles(q, samples)
+    dirs = sphere_directions(1)
+    cap = cap_share * extent
+    radii, _ = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, cap)
+    step = 1e-3 * extent * (1000.0 ** (1.0 / 27)) ** np.arange(28)
+    np.testing.assert_allclose(radii, medial[:, None] + step[None], rtol=1e-12)
+    # fill every grid cell a sample can fall in, so both read the same nodes
+    _plain_error_table(q, g, dirs, centres, radii, cap)
+    _, errors = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, cap)
+    expected = _plain_error_table(q, g, dirs, centres, radii, cap)
+    np.testing.assert_array_equal(errors, expected)
+    if np.isfinite(cap):
+        assert np.isinf(errors).any()
+        wider = 4.0 * cap
+        rows = np.arange(centres.shape[0], dtype=np.int64)
+        extend_rows(q, g, dirs, centres, radii, errors, rows, wider)
+        np.testing.assert_array_equal(errors, _plain_error_table(q, g, dirs, centres, radii,
+                                                                 wider))
