@@ -239,7 +239,11 @@ def inner_poles(q: MeshQuery, samples: np.ndarray, ids=None, memo=None,
 # 1-Lipschitz: along each axis a cell's nodes differ by at most the spacing, so the interpolant
 # changes by at most sqrt(3) x the distance moved. A table row moves each sample point of its
 # sphere outwards by the radius increment, so a sample that was far below the row's running
-# error cannot reach it for several columns: it is not looked up again until it could.
+# error cannot reach it for several columns: it is not looked up again until it could. (The
+# bound holds within one grid; a sample passing from the coarse grid's answer to the fine
+# one's can differ by their interpolation gap. The per-direction bound |u_x| + |u_y| + |u_z|
+# was tried: tighter, and a test caught it missing such steps; with sqrt(3) the tables equal
+# those of every sample looked up in that test.)
 TABLE_LIPSCHITZ = np.sqrt(3.0) * (1.0 + 1e-9)
 
 
