@@ -7,7 +7,7 @@ a table of sphere error against radius (so a budget maps to a radius without new
 
 from typing import NamedTuple, Tuple
 
-from dftc_ros.core.spheretree.distance_field import DistanceGrid, _lookup, \
+from dftc_ros.core.spheretree.distance_field import _lookup, DistanceGrid, \
     slow_signed_distance
 from dftc_ros.core.spheretree.mesh_query import closest_point_query, MeshQuery, \
     winding_number

@@ -1,7 +1,8 @@
 """Tables grown on demand, remembered pole signs, candidates pruned from a cover."""
 
 from dftc_ros.core.mesh.mesh_io import load_shape
-from dftc_ros.core.spheretree.distance_field import make_distance_grid
+from dftc_ros.core.spheretree.distance_field import grid_signed_distances, \
+    make_distance_grid
 from dftc_ros.core.spheretree.medial_axis import Candidates, Context, ensure_tables, \
     inner_poles, make_candidates, MedialOptions, radius_for_budget
 from dftc_ros.core.spheretree.medial_cover import expand_cover
@@ -27,8 +28,11 @@ def test_capped_tables_grown_on_demand_read_as_full_tables():
     samples = np.sort(np.argsort(ctx.key)[:400])
     centres, medial = inner_poles(ctx.q, ctx.points[samples])
     # the lazy grid answers a point from the coarse or the fine nodes depending on what is
-    # filled already: fill it with a first full pass, then compare on the same nodes
-    make_candidates(ctx, centres, medial, 0.25, np.inf)
+    # filled already: look every sample of every tabulated sphere up first (a table pass
+    # skips the samples that cannot reach its row's error), then compare on the same nodes
+    radii = make_candidates(ctx, centres, medial, 0.25, np.inf).table_r
+    grid_signed_distances(ctx.q, ctx.g, (centres[:, None, None, :] + radii[:, :, None, None]
+                                         * ctx.coarse_dirs[None, None]).reshape(-1, 3))
     full = make_candidates(ctx, centres, medial, 0.25, np.inf)
     capped = make_candidates(ctx, centres, medial, 0.25, 0.004)
     assert np.isinf(capped.table_e).any() and np.isfinite(full.table_e).all()
