@@ -132,12 +132,8 @@ def _ball_pass(points, cell_start, cell_items, origin, h, dims, centers, radii, 
                members, fill):
     """Count (fill=False: start[c + 1] = count) or write the points of every ball.
 
-    points: (n, 3) sorted by cell (points[t] is original point cell_items[t]). Only the cells
-    the ball reaches are scanned: per grid column (fixed i, j) the run of cells within the
-    ball's chord over that column (a big ball nearly inscribed in a smooth shape spans the
-    whole grid, but the surface points near its boundary are few of those in its box).
+    points: (n, 3) sorted by cell (points[t] is original point cell_items[t]).
     """
-    slack = 1e-9 * h
     for c in range(centers.shape[0]):
         r = radii[c]
         if r <= 0.0:
@@ -150,29 +146,18 @@ def _ball_pass(points, cell_start, cell_items, origin, h, dims, centers, radii, 
         i1 = min(max(int((cx + r - origin[0]) / h), 0), dims[0] - 1)
         j0 = min(max(int((cy - r - origin[1]) / h), 0), dims[1] - 1)
         j1 = min(max(int((cy + r - origin[1]) / h), 0), dims[1] - 1)
+        k0 = min(max(int((cz - r - origin[2]) / h), 0), dims[2] - 1)
+        k1 = min(max(int((cz + r - origin[2]) / h), 0), dims[2] - 1)
         at = start[c]
         count = 0
         for i in range(i0, i1 + 1):
-            # the part of the ball over cell column i: distance from cx to its x interval
-            low = origin[0] + i * h
-            dx = max(low - cx, cx - (low + h), 0.0)
-            dx = max(dx - slack, 0.0) if i < dims[0] - 1 else 0.0
             for j in range(j0, j1 + 1):
-                low = origin[1] + j * h
-                dy = max(low - cy, cy - (low + h), 0.0)
-                dy = max(dy - slack, 0.0) if j < dims[1] - 1 else 0.0
-                rest = r2 - dx * dx - dy * dy
-                if rest < 0.0:
-                    continue
-                half = np.sqrt(rest) + slack
-                k0 = min(max(int((cz - half - origin[2]) / h), 0), dims[2] - 1)
-                k1 = min(max(int((cz + half - origin[2]) / h), 0), dims[2] - 1)
                 row = (i * dims[1] + j) * dims[2]
                 for t in range(cell_start[row + k0], cell_start[row + k1 + 1]):
-                    dx2 = points[t, 0] - cx
-                    dy2 = points[t, 1] - cy
-                    dz2 = points[t, 2] - cz
-                    if dx2 * dx2 + dy2 * dy2 + dz2 * dz2 <= r2:
+                    dx = points[t, 0] - cx
+                    dy = points[t, 1] - cy
+                    dz = points[t, 2] - cz
+                    if dx * dx + dy * dy + dz * dz <= r2:
                         if fill:
                             members[at + count] = cell_items[t]
                         count += 1
