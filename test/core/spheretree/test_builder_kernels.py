@@ -52,6 +52,24 @@ def test_filtered_stored_lists_are_the_smaller_balls():
         assert set(small[small_start[c]:small_start[c + 1]]) == expected[c], c
 
 
+def test_ball_lists_scan_only_reached_cells_and_keep_the_cell_order():
+    """Balls nearly inscribed in a shell (a smooth shape's poles) and balls off the grid."""
+    rng = np.random.default_rng(11)
+    shell = rng.normal(size=(4000, 3))
+    shell *= (1.0 + 0.2 * rng.random(4000))[:, None] / np.linalg.norm(shell, axis=1)[:, None]
+    centers = np.concatenate([rng.normal(0.0, 0.05, (40, 3)), rng.uniform(-2.5, 2.5, (40, 3))])
+    radii = np.concatenate([rng.uniform(0.95, 1.25, 40), rng.uniform(0.0, 1.5, 40)])
+    radii[::9] = -1.0
+    for per_side in (6, 17, 48):
+        cells = point_cells(shell, per_side)
+        start, members = _lists(cells, centers, radii)
+        for c in range(centers.shape[0]):
+            d2 = ((cells.points - centers[c]) ** 2).sum(axis=1)
+            expected = cells.cell_items[np.flatnonzero(d2 <= radii[c] ** 2)] \
+                if radii[c] > 0 else np.zeros(0, dtype=np.int64)
+            np.testing.assert_array_equal(members[start[c]:start[c + 1]], expected)
+
+
 def _replay_is_greedy(sets, n, chosen, count):
     """Every pick has the largest gain of all candidates at its step (exact greedy)."""
     covered = np.zeros(n, dtype=bool)
@@ -246,3 +264,41 @@ def test_capped_error_tables_give_the_same_radius_below_the_cap(blob):
         radius_for_budget(full_r, full_e, budget, a)
         radius_for_budget(cut_r, cut_e, budget, b)
         np.testing.assert_array_equal(a, b)
+
+
+def _plain_error_table(q, g, dirs, centres, radii, cap):
+    """Every sample of every tabulated sphere looked up: running maximum, +inf past the cap."""
+    points = centres[:, None, None, :] + radii[:, :, None, None] * dirs[None, None, :, :]
+    values = grid_signed_distances(q, g, points.reshape(-1, 3)).reshape(points.shape[:3])
+    errors = np.maximum.accumulate(np.maximum(values.max(axis=2), 0.0), axis=1)
+    past = np.zeros_like(errors, dtype=bool)
+    past[:, 1:] = errors[:, :-1] > cap   # the first column past the cap is still evaluated
+    return np.where(past, np.inf, errors)
+
+
+@pytest.mark.parametrize('cap_share', [np.inf, 0.05])
+def test_error_tables_skipping_samples_match_every_sample_looked_up(blob, cap_share):
+    from dftc_ros.core.spheretree.medial_axis import error_table, extend_rows
+
+    dense, q = blob
+    extent = float(np.ptp(dense.vertices, axis=0).max())
+    g = make_distance_grid(dense.vertices, 40)
+    samples, _ = sample_surface(dense.vertices, dense.faces, 800, 0, seed=5)
+    centres, medial = inner_poles(q, samples)
+    dirs = sphere_directions(1)
+    cap = cap_share * extent
+    radii, _ = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, cap)
+    step = 1e-3 * extent * (1000.0 ** (1.0 / 27)) ** np.arange(28)
+    np.testing.assert_allclose(radii, medial[:, None] + step[None], rtol=1e-12)
+    # fill every grid cell a sample can fall in, so both read the same nodes
+    _plain_error_table(q, g, dirs, centres, radii, cap)
+    _, errors = error_table(q, g, dirs, centres, medial, 1e-3 * extent, extent, 28, cap)
+    expected = _plain_error_table(q, g, dirs, centres, radii, cap)
+    np.testing.assert_array_equal(errors, expected)
+    if np.isfinite(cap):
+        assert np.isinf(errors).any()
+        wider = 4.0 * cap
+        rows = np.arange(centres.shape[0], dtype=np.int64)
+        extend_rows(q, g, dirs, centres, radii, errors, rows, wider)
+        np.testing.assert_array_equal(errors, _plain_error_table(q, g, dirs, centres, radii,
+                                                                 wider))
