@@ -1,105 +1,100 @@
-"""The implicit integrator (linearized backward Euler) and its conjugate-gradient solver.
+"""The implicit integrator: backward Euler linearized once per substep (one Newton step).
 
-See integrators.py for the interface and the ground treatment. Split from it by topic.
+See integrators.py for the interface and the ground treatment, implicit_system.py for the
+one-pass assembly of the linear system and its block-Jacobi conjugate gradients.
+
+Tolerance. CG stops at a relative residual of CG_TOLERANCE, started from the last
+substep's solution. A 1 ms step linearized once is itself first-order accurate: its
+linearization error is far above 1e-4 of the velocity change, so iterating further changes
+nothing the step's own error does not already swamp (1e-13 cost 145-280 iterations a step;
+the figures of the choice are in the bench and test_implicit_system). The momentum the
+truncated solve leaves out is put back as a uniform velocity change (free bodies).
+
+Jacobian reuse. Assembling the system costs ~15-20 force evaluations, so a substep reuses the
+last assembled element matrix (``A = M - dt D~ - dt^2 K~`` at positions x~) while the state
+is close to x~, with the right-hand side of the current state: the forces at (x, v) and
+``dt^2 K~ v = M v - dt D~ v - A v`` (``D~ v`` the viscous force at x~, one force pass of the
+viscous terms only, and one product with A). This is a linearly implicit step with an
+approximate Jacobian (a W-method): the forces are exact, only the implicit correction uses
+K~. It is reassembled after JACOBIAN_INTERVAL substeps, when dt changes, when a vertex
+moved more than JACOBIAN_DRIFT of the median tet size away from x~ (relative to the mean
+motion: a rotation counts), when min J fell by VOLUME_DRIFT or a tet inverted since, and
+after a failed run. The ground springs are added to a copy every substep (current contacts).
 """
 
 import warnings
 
+from dftc_ros.core.physics.elements import accumulate_tet_forces
 from dftc_ros.core.physics.ground import vertex_ground_correction
+from dftc_ros.core.physics.implicit_system import (_block_matvec, assemble_implicit_system,
+                                                   block_jacobi_cg, has_vertex_blocks,
+                                                   invert_vertex_blocks)
 from dftc_ros.core.physics.integrators import (_driven_power, _first_forces, Bounds,
                                                check_state, finish_run, ForceModel, RunResult,
                                                STATUS_OK, STATUS_SOLVE_FAILED)
 from dftc_ros.core.physics.tangent import TangentAssembler
-from numba import njit
 import numpy as np
 import scipy.sparse.linalg
 
 
-@njit(cache=True, nogil=True)
-def _csr_matvec(indptr, indices, data, x, out):
-    for row in range(indptr.shape[0] - 1):
-        total = 0.0
-        for k in range(indptr[row], indptr[row + 1]):
-            total += data[k] * x[indices[k]]
-        out[row] = total
-
-
-@njit(cache=True, nogil=True)
-def conjugate_gradient(indptr, indices, data, diagonal, rhs, x, tolerance, max_iterations):
-    """Solve the SPD CSR system A x = rhs by Jacobi-preconditioned conjugate gradients.
-
-    indptr, indices, data: CSR of A (n x n); diagonal: (n,) diagonal of A (> 0); rhs: (n,);
-    x: (n,) start value, overwritten with the solution. Stops when |r| <= tolerance |rhs|.
-    Returns (iterations, |r| / |rhs|); iterations == max_iterations means not converged.
-    """
-    n = rhs.shape[0]
-    r = np.empty(n)
-    z = np.empty(n)
-    p = np.empty(n)
-    q = np.empty(n)
-    _csr_matvec(indptr, indices, data, x, q)
-    norm_b = 0.0
-    rz = 0.0
-    for i in range(n):
-        r[i] = rhs[i] - q[i]
-        z[i] = r[i] / diagonal[i]
-        p[i] = z[i]
-        rz += r[i] * z[i]
-        norm_b += rhs[i] * rhs[i]
-    norm_b = np.sqrt(norm_b)
-    if norm_b == 0.0:
-        x[:] = 0.0
-        return 0, 0.0
-    for iteration in range(max_iterations):
-        norm_r = 0.0
-        for i in range(n):
-            norm_r += r[i] * r[i]
-        norm_r = np.sqrt(norm_r)
-        if norm_r <= tolerance * norm_b:
-            return iteration, norm_r / norm_b
-        _csr_matvec(indptr, indices, data, p, q)
-        pq = 0.0
-        for i in range(n):
-            pq += p[i] * q[i]
-        if not (pq > 0.0):
-            return max_iterations, norm_r / norm_b  # not positive definite here: give up
-        alpha = rz / pq
-        rz_new = 0.0
-        for i in range(n):
-            x[i] += alpha * p[i]
-            r[i] -= alpha * q[i]
-            z[i] = r[i] / diagonal[i]
-            rz_new += r[i] * z[i]
-        beta = rz_new / rz
-        rz = rz_new
-        for i in range(n):
-            p[i] = z[i] + beta * p[i]
-    norm_r = 0.0
-    for i in range(n):
-        norm_r += r[i] * r[i]
-    return max_iterations, np.sqrt(norm_r) / norm_b
+#: Relative residual at which the CG of a substep stops (see the module docstring).
+CG_TOLERANCE = 1e-4
+#: Most CG iterations before the sparse LU takes over.
+CG_MAX_ITERATIONS = 400
+#: Most substeps one assembled system serves (1: a fresh Jacobian every substep).
+JACOBIAN_INTERVAL = 8
+#: Largest move of a vertex (relative to the body's mean move) since the assembly, as a
+#: share of the median tet size (cube root of the median rest volume), before reassembly.
+JACOBIAN_DRIFT = 0.05
+#: Fall of min J since the assembly that forces a reassembly.
+VOLUME_DRIFT = 0.02
 
 
 class BackwardEuler:
-    """Linearized backward Euler with a sparse direct solve; unconditionally stable (linear).
+    """Linearized backward Euler, solved by block-Jacobi CG; unconditionally stable (linear).
 
-    masses: (M,) float64 kg. project: make indefinite element stiffness blocks definite.
+    masses: (M,) float64 kg. The element stiffness is made definite (tangent.py), so the
+    system is symmetric positive definite; sparse LU when CG does not converge.
     """
 
     name = 'implicit'
     explicit = False
     ACTIVE_SET_ROUNDS = 3
 
-    def __init__(self, geometry, masses: np.ndarray, project: bool = True,
-                 cg_tolerance: float = 1e-5, cg_max_iterations: int = 400):
+    def __init__(self, geometry, masses: np.ndarray, cg_tolerance: float = CG_TOLERANCE,
+                 cg_max_iterations: int = CG_MAX_ITERATIONS,
+                 jacobian_interval: int = JACOBIAN_INTERVAL):
         self.assembler = TangentAssembler(geometry, masses.shape[0])
-        self.project = project
+        self.geometry = geometry
         self.cg_tolerance = cg_tolerance
         self.cg_max_iterations = cg_max_iterations
+        #: CG iterations of the last solve, and summed over all solves (with their count).
         self.cg_iterations = 0
-        self._warm = np.zeros(3 * masses.shape[0])
+        self.cg_iterations_total = 0
+        self.solves = 0
+        self.lu_solves = 0
+        #: Substeps so far, and those that assembled the system.
+        self.substeps_total = 0
+        self.assemblies = 0
+        self.jacobian_interval = int(jacobian_interval)
+        self._jacobian_age = -1  # < 0: assemble at the next substep
+        self._jacobian_dt = 0.0
+        self._jacobian_min_j = 1.0
+        self._jacobian_inverted = 0.0
+        self._drift_limit = JACOBIAN_DRIFT * float(np.median(geometry.rest_volumes)) ** (1 / 3)
+        self._jacobian_x = np.zeros((masses.shape[0], 3))
+        self._viscous = np.zeros((masses.shape[0], 3))
+        self._product = np.zeros(3 * masses.shape[0])
+        count = masses.shape[0]
+        self._warm = np.zeros(3 * count)
         self._dof_masses = np.repeat(np.asarray(masses, dtype=np.float64), 3)
-        self._forces = np.zeros((masses.shape[0], 3))
+        self._forces = np.zeros((count, 3))
+        self._stiffness_velocity = np.zeros((count, 3))
+        self._base = np.zeros(self.assembler.nnz)
+        self._inverse_blocks = np.zeros((count, 3, 3))
+        self._block_slots = self.assembler.block_slots
+        if not has_vertex_blocks(self.assembler.indptr, self.assembler.indices):
+            raise ValueError('implicit: the tangent pattern is not made of 3 x 3 vertex blocks')
         counts = np.diff(self.assembler.indptr)
         self._slot_rows = np.repeat(np.arange(counts.size), counts)
         self._driven_key = None
@@ -132,14 +127,14 @@ class BackwardEuler:
         filtered_total = 0
         mask, driven_dofs = self._driven_slots(model.driven_ids)
         normal = model.ground_normal
-        outer = np.outer(normal, normal).ravel()
-        blocks = assembler.vertex_block_slots.ravel()
+        outer = np.outer(normal, normal)
+        block_slots = assembler.vertex_block_slots
         free = model.inv_masses > 0.0
+        dt = float(dt)
         model.ground_push[:] = 0.0  # the ground is in the linear system here
         for step in range(int(substeps)):
             _first_forces(x, v, model, self._forces, bool(reuse) and step == 0)
-            stiffness, damping, filtered = assembler.assemble(x, v, params, self.project)
-            filtered_total += filtered
+            filtered_total += self._system(x, v, dt, model, params)
             active = np.zeros(x.shape[0], dtype=bool)
             if model.has_ground:
                 depth = model.ground_height - x @ normal
@@ -149,27 +144,28 @@ class BackwardEuler:
             v0 = v.copy()
             for _ in range(self.ACTIVE_SET_ROUNDS):
                 forces = self._forces
-                k_data, d_data = stiffness, damping
+                kv = self._stiffness_velocity
+                system = self._base
+                if active.any() or driven_dofs.size:
+                    system = self._base.copy()
                 if active.any():
+                    ids = np.flatnonzero(active)
+                    spring = model.ground_stiffness[ids]
+                    dashpot = model.ground_damping[ids]
                     forces = self._forces.copy()
-                    forces[active] += ((model.ground_stiffness[active] * depth[active]
-                                        - model.ground_damping[active] * speed[active])[:, None]
-                                       * normal)
-                    spring = np.where(active, model.ground_stiffness, 0.0)
-                    dashpot = np.where(active, model.ground_damping, 0.0)
-                    k_data = stiffness.copy()
-                    d_data = damping.copy()
-                    np.add.at(k_data, blocks, (-spring[:, None] * outer).ravel())
-                    np.add.at(d_data, blocks, (-dashpot[:, None] * outer).ravel())
-                rhs = dt * (forces.ravel() + dt * (assembler.matrix(k_data) @ v0.ravel()))
-                system = -dt * d_data - dt * dt * k_data
-                system[assembler.diagonal_slots] += self._dof_masses
+                    forces[ids] += (spring * depth[ids] - dashpot * speed[ids])[:, None] * normal
+                    kv = kv.copy()
+                    kv[ids] -= (spring * speed[ids])[:, None] * normal
+                    system[block_slots[ids]] += (dt * dashpot + dt * dt * spring)[:, None, None] \
+                        * outer
+                rhs = dt * (forces + dt * kv).ravel()
                 if driven_dofs.size:
                     system[mask] = 0.0
                     system[assembler.diagonal_slots[driven_dofs]] = 1.0
                     rhs[driven_dofs] = 0.0
                 dv = self._solve(system, rhs)
                 if dv is None or not np.all(np.isfinite(dv)):
+                    self._jacobian_age = -1
                     return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
                 if not active.any() and driven_dofs.size == 0:
                     # the exact solution changes the momentum by exactly sum(rhs) (the
@@ -201,23 +197,71 @@ class BackwardEuler:
                                          False, np.zeros(x.shape[0]))
             status = check_state(x, v, bounds)
             if status != STATUS_OK:
+                self._jacobian_age = -1
                 return RunResult(int(status), step + 1, work, filtered_total)
         monitor = finish_run(x, v, model)
         return RunResult(STATUS_OK, int(substeps), work, filtered_total, float(monitor))
 
+    def _jacobian_due(self, x, dt, model) -> bool:
+        """Say whether the substep must assemble the system (see the module docstring)."""
+        if self._jacobian_age < 0 or self._jacobian_age + 1 >= self.jacobian_interval \
+                or dt != self._jacobian_dt:
+            return True
+        stats = model.stats
+        if stats[1] < self._jacobian_min_j - VOLUME_DRIFT or stats[2] > self._jacobian_inverted:
+            return True
+        moved = x - self._jacobian_x
+        moved -= moved.mean(axis=0)
+        return bool(np.einsum('ij,ij->i', moved, moved).max() > self._drift_limit ** 2)
+
+    def _system(self, x, v, dt, model, params) -> int:
+        """Assemble the system into _base and K v, or reuse _base; return the filtered tets."""
+        geometry = self.geometry
+        self.substeps_total += 1
+        if self._jacobian_due(x, dt, model):
+            filtered = assemble_implicit_system(
+                x, v, geometry.tets, geometry.inv_rest_edges, geometry.rest_volumes,
+                params.lame_lambda, params.lame_mu, params.damping_phi, params.damping_psi,
+                params.inversion_stiffness, params.inversion_threshold, dt, self._dof_masses,
+                self._block_slots, self.assembler.diagonal_slots, self._base,
+                self._stiffness_velocity)
+            self.assemblies += 1
+            self._jacobian_age = 0
+            self._jacobian_dt = dt
+            self._jacobian_x[:] = x
+            self._jacobian_min_j = float(model.stats[1])
+            self._jacobian_inverted = float(model.stats[2])
+            return int(filtered)
+        self._jacobian_age += 1
+        # dt^2 K~ v = M v - dt D~ v - A v, D~ v the viscous force at the assembly positions
+        self._viscous[:] = 0.0
+        if params.damped:
+            accumulate_tet_forces(self._jacobian_x, v, geometry.tets, geometry.inv_rest_edges,
+                                  geometry.rest_volumes, 0.0, 0.0, params.damping_phi,
+                                  params.damping_psi, 0.0, params.inversion_threshold, True,
+                                  self._viscous)
+        flat = v.reshape(-1)
+        _block_matvec(self.assembler.indptr, self.assembler.indices, self._base, flat,
+                      self._product)
+        self._stiffness_velocity[:] = ((self._dof_masses * flat - self._product).reshape(-1, 3)
+                                       - dt * self._viscous) / (dt * dt)
+        return 0
+
     def _solve(self, system, rhs):
-        """Solve the step's SPD system: Jacobi-CG first, sparse LU if CG does not converge."""
+        """Solve the step's SPD system: block-Jacobi CG, sparse LU if CG does not converge."""
         assembler = self.assembler
         dv = self._warm.copy()  # warm start: the last substep's velocity change
-        diagonal = system[assembler.diagonal_slots]
-        if np.all(diagonal > 0.0) and self.project:
-            iterations, _ = conjugate_gradient(assembler.indptr, assembler.indices, system,
-                                               diagonal, rhs, dv, self.cg_tolerance,
-                                               self.cg_max_iterations)
-            self.cg_iterations = int(iterations)
-            if iterations < self.cg_max_iterations:
-                self._warm[:] = dv
-                return dv
+        invert_vertex_blocks(system, assembler.vertex_block_slots, self._inverse_blocks)
+        iterations, _ = block_jacobi_cg(assembler.indptr, assembler.indices, system,
+                                        self._inverse_blocks, rhs, dv, self.cg_tolerance,
+                                        self.cg_max_iterations)
+        self.cg_iterations = int(iterations)
+        self.cg_iterations_total += int(iterations)
+        self.solves += 1
+        if iterations < self.cg_max_iterations:
+            self._warm[:] = dv
+            return dv
+        self.lu_solves += 1
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
             try:

@@ -37,13 +37,52 @@ def _symmetric_psd(m):
     return _det3(m) >= 0.0
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _remove_eigenpair(m, value, out):
+    """Subtract ``value v v^T`` from ``out``, v the unit eigenvector of ``m`` for ``value``.
+
+    The eigenvector is the largest cross product of two rows of ``m - value I`` (a simple
+    eigenvalue: the rows span a plane).
+    """
+    r00 = m[0, 0] - value
+    r11 = m[1, 1] - value
+    r22 = m[2, 2] - value
+    r01 = m[0, 1]
+    r02 = m[0, 2]
+    r12 = m[1, 2]
+    # rows 0 x 1, 0 x 2, 1 x 2 of the symmetric shifted matrix
+    ax, ay, az = r01 * r12 - r02 * r11, r02 * r01 - r00 * r12, r00 * r11 - r01 * r01
+    bx, by, bz = r01 * r22 - r02 * r12, r02 * r02 - r00 * r22, r00 * r12 - r01 * r02
+    cx, cy, cz = r11 * r22 - r12 * r12, r12 * r02 - r01 * r22, r01 * r12 - r11 * r02
+    na = ax * ax + ay * ay + az * az
+    nb = bx * bx + by * by + bz * bz
+    nc = cx * cx + cy * cy + cz * cz
+    if nb > na and nb >= nc:
+        ax, ay, az, na = bx, by, bz, nb
+    elif nc > na:
+        ax, ay, az, na = cx, cy, cz, nc
+    inv = 1.0 / np.sqrt(na)
+    ax *= inv
+    ay *= inv
+    az *= inv
+    out[0, 0] -= value * ax * ax
+    out[0, 1] -= value * ax * ay
+    out[0, 2] -= value * ax * az
+    out[1, 0] -= value * ay * ax
+    out[1, 1] -= value * ay * ay
+    out[1, 2] -= value * ay * az
+    out[2, 0] -= value * az * ax
+    out[2, 1] -= value * az * ay
+    out[2, 2] -= value * az * az
+
+
 @njit(cache=True, nogil=True)
 def _clamp_negative_eigenvalues(m, out):
     """Write the positive part of the symmetric 3x3 ``m`` (negative eigenvalues set to 0).
 
     Eigenvalues by the closed-form trigonometric method; the eigenvector of a simple negative
     eigenvalue from the largest cross product of two rows of ``m - lambda I``; LAPACK only
-    when that is ill-conditioned (repeated eigenvalues).
+    when that is ill-conditioned (repeated eigenvalues). Allocates nothing on that path.
     """
     p1 = m[0, 1] * m[0, 1] + m[0, 2] * m[0, 2] + m[1, 2] * m[1, 2]
     q = (m[0, 0] + m[1, 1] + m[2, 2]) / 3.0
@@ -54,61 +93,38 @@ def _clamp_negative_eigenvalues(m, out):
             out[:, :] = 0.0
         return
     p = np.sqrt(p2 / 6.0)
-    b = np.empty((3, 3))
-    for r in range(3):
-        for c in range(3):
-            b[r, c] = (m[r, c] - (q if r == c else 0.0)) / p
-    half_det = 0.5 * _det3(b)
+    b00 = (m[0, 0] - q) / p
+    b11 = (m[1, 1] - q) / p
+    b22 = (m[2, 2] - q) / p
+    b01 = m[0, 1] / p
+    b02 = m[0, 2] / p
+    b12 = m[1, 2] / p
+    half_det = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+                      + b02 * (b01 * b12 - b11 * b02))
     half_det = min(1.0, max(-1.0, half_det))
     phi = np.arccos(half_det) / 3.0
     largest = q + 2.0 * p * np.cos(phi)
     smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    values = (largest, 3.0 * q - largest - smallest, smallest)
+    middle = 3.0 * q - largest - smallest
     if smallest >= 0.0:
         return
     if largest < 0.0:
         out[:, :] = 0.0
         return
-    shifted = np.empty((3, 3))
     scale = abs(largest) + abs(smallest)
-    for k in range(1, 3):
-        value = values[k]
-        if value >= 0.0:
-            continue
-        if min(abs(value - values[k - 1]), abs(value - values[(k + 1) % 3])) < 1e-6 * scale:
-            full_values, vectors = np.linalg.eigh(m)
-            out[:, :] = 0.0
-            for j in range(3):
-                if full_values[j] > 0.0:
-                    for r in range(3):
-                        for c in range(3):
-                            out[r, c] += full_values[j] * vectors[r, j] * vectors[c, j]
-            return
-        for r in range(3):
-            for c in range(3):
-                shifted[r, c] = m[r, c] - (value if r == c else 0.0)
-        best = -1.0
-        vx = 0.0
-        vy = 0.0
-        vz = 0.0
-        for i, j in ((0, 1), (0, 2), (1, 2)):
-            cx = shifted[i, 1] * shifted[j, 2] - shifted[i, 2] * shifted[j, 1]
-            cy = shifted[i, 2] * shifted[j, 0] - shifted[i, 0] * shifted[j, 2]
-            cz = shifted[i, 0] * shifted[j, 1] - shifted[i, 1] * shifted[j, 0]
-            norm = cx * cx + cy * cy + cz * cz
-            if norm > best:
-                best = norm
-                vx = cx
-                vy = cy
-                vz = cz
-        inv = 1.0 / np.sqrt(best)
-        vx *= inv
-        vy *= inv
-        vz *= inv
-        vec = (vx, vy, vz)
-        for r in range(3):
-            for c in range(3):
-                out[r, c] -= value * vec[r] * vec[c]
+    if abs(smallest - middle) < 1e-6 * scale or (middle < 0.0 and
+                                                 abs(middle - largest) < 1e-6 * scale):
+        full_values, vectors = np.linalg.eigh(m)
+        out[:, :] = 0.0
+        for j in range(3):
+            if full_values[j] > 0.0:
+                for r in range(3):
+                    for c in range(3):
+                        out[r, c] += full_values[j] * vectors[r, j] * vectors[c, j]
+        return
+    if middle < 0.0:
+        _remove_eigenpair(m, middle, out)
+    _remove_eigenpair(m, smallest, out)
 
 
 @njit(cache=True, nogil=True)
@@ -247,6 +263,11 @@ class TangentAssembler:
         count = geometry.tets.shape[0]
         self._stiffness_blocks = np.empty((count, 12, 12))
         self._damping_blocks = np.empty((count, 12, 12))
+
+    @property
+    def block_slots(self) -> np.ndarray:
+        """(T, 12, 12) int64: the CSR slot of entry (3a + i, 3b + j) of each tet's block."""
+        return self._slots.reshape(-1, 12, 12)
 
     def matrix(self, data: np.ndarray) -> scipy.sparse.csr_matrix:
         """Wrap ``data`` (nnz,) as a CSR matrix on the pattern."""
