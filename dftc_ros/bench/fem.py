@@ -10,7 +10,12 @@ N/m, c 20 N s/m). Measured in one run, medians of repeated timings:
    that does not fit the caches; ns per tet of the damped kernel and of the fully monitored
    pass (forces, energy, health, stable-step bounds) that ends every step;
 2. simulated seconds per wall second of a DeformableBody dropped on the ground, per
-   integrator, at the scenes' 1 ms cycle (substeps as the body plans them);
+   integrator, at the scenes' 1 ms cycle (substeps as the body plans them): rk4 and
+   symplectic (leapfrog) at 0.9 of their predicted stable substep (leapfrog at 0.2 of it, its
+   accuracy factor), implicit (backward Euler linearized once, one 1 ms substep, block-Jacobi
+   CG to a relative residual of 1e-4, the assembled system reused while the state stays
+   close: implicit.py), with the implicit's CG iterations per solve and the share of its
+   substeps that assembled the system;
 3. dense steering (rigid links and barycentric) of 5k, 50k and 500k dense vertices (the
    dense mesh subdivided), ms per call and per 100k vertices;
 4. peers on the same tets, material and ground, side by side: PyBullet's deformable FEM
@@ -154,11 +159,12 @@ def force_throughput(models, repeats):
               f'{monitored_ns:>17.1f}')
 
 
-def ours_realtime(model, integrator, seconds):
+def ours_realtime(model, integrator, seconds, solver=None):
     """Return (ms per 1 ms step, mean substeps, sim s per wall s, ok, monitoring fraction).
 
     The monitoring fraction is DeformableBody's own measure (StepReport.monitoring_fraction)
-    over the timed steps.
+    over the timed steps. solver: a dict that gets the implicit integrator's CG iterations
+    per solve ('cg') and share of substeps that assembled the system ('assembled').
     """
     rest = model.vertices
     body = DeformableBody(rest, model.tets, MATERIAL, integrator=integrator, ground=GROUND,
@@ -176,6 +182,10 @@ def ours_realtime(model, integrator, seconds):
         ok = ok and report.ok
     wall = (time.perf_counter() - began) / steps
     ok = ok and bool(np.all(np.isfinite(body.positions)))
+    if solver is not None and integrator == 'implicit':
+        implicit = body._integrator('implicit')
+        solver['cg'] = implicit.cg_iterations_total / max(implicit.solves, 1)
+        solver['assembled'] = implicit.assemblies / max(implicit.substeps_total, 1)
     return (wall * 1e3, float(np.mean(substeps)), CYCLE / wall, ok,
             body.monitoring_fraction)
 
@@ -187,12 +197,16 @@ def integrator_speed(models, seconds):
     results = {}
     for model in models:
         for integrator in ('rk4', 'symplectic', 'implicit'):
-            ms, substeps, ratio, ok, monitoring = ours_realtime(model, integrator, seconds)
+            solver = {}
+            ms, substeps, ratio, ok, monitoring = ours_realtime(model, integrator, seconds,
+                                                                solver)
             evals = {'rk4': 4, 'symplectic': 1, 'implicit': 1}[integrator]
             rate = len(model.tets) * substeps * evals / (ms * 1e-3) / 1e6
             results[(model.name, integrator)] = ratio
             print(f'{model.name:>8} {len(model.tets):>6} {integrator:>11} {ms:>8.2f} '
                   f'{substeps:>9.1f} {ratio:>13.2f} {rate:>13.1f} {monitoring:>10.1%}'
+                  + (f'  CG {solver["cg"]:.1f} iterations/solve, {solver["assembled"]:.0%} '
+                     'of substeps assembled' if solver else '')
                   + ('' if ok else '  FAILED'))
     return results
 

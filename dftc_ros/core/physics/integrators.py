@@ -11,13 +11,15 @@ plus external loads, N) and an optional penalty ground plane:
   (``v += dt a; x += dt v``) gained 71 % energy on an undamped five-split cube released from
   50 % compression at 0.4 of its stable step, leapfrog 7 % (0.7 % at 0.2). Same stable step.
 * ``'implicit'`` -- backward Euler linearized once per substep (Baraff & Witkin):
-  ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``; ``K`` and ``D`` are the force Jacobians of
-  fem.TangentAssembler (filtered to be definite) plus the springs and dashpots of the
-  ground contacts (an active set, see BackwardEuler.run), so the system is symmetric
-  positive definite: Jacobi-preconditioned conjugate gradients (numba), warm-started from
-  the previous substep's velocity change, to a relative residual of 1e-5 (the linearization
-  error of a 1 ms step is larger than that: 1e-13 cost 145-280 iterations a step for no
-  visible change); scipy's sparse LU when CG does not converge in 400 iterations.
+  ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``; ``K`` and ``D`` are the force Jacobians
+  (filtered to be definite, assembled in one pass: implicit_system.py) plus the springs and
+  dashpots of the ground contacts (an active set, see BackwardEuler.run), so the system is
+  symmetric positive definite: block-Jacobi-preconditioned conjugate gradients (numba),
+  warm-started from the previous substep's velocity change, to a relative residual of 1e-4
+  (implicit.CG_TOLERANCE; the linearization error of a 1 ms step is far larger: 1e-13 cost
+  145-280 iterations a step for no visible change); the assembled system is reused while the
+  state stays close to where it was assembled (implicit.py); scipy's sparse LU when CG does
+  not converge in 400 iterations.
 
 Ground. The ground is per vertex (springs and dashpots scaled by each surface vertex's area,
 with a mass-aware floor: ground.vertex_ground_parameters). The explicit integrators apply
