@@ -12,6 +12,8 @@ Each check compares what the model does with an analytic (or the model's own exa
   two first bending modes (a square beam has a degenerate pair);
 * energy drift: undamped cube released from 50 % compression, total energy after 0.3 s
   (symplectic Euler and RK4) against the start;
+* implicit cantilever: a damped clamped beam stepped by the implicit integrator at 1 ms
+  until it rests, tip deflection against the model's own static solution;
 * rotation invariance: elastic energy and force magnitudes of a deformed mesh rotated;
 * Hertz contact: a ball pressed on the ground by its weight (static), centre approach against
   Hertz ``(9 F^2 / (16 R E*^2))^(1/3)``, E* = E / (1 - nu^2) (rigid plane);
@@ -120,6 +122,21 @@ def frequency_rows(cells):
         BEAM.density * WIDTH * WIDTH * LENGTH ** 4))
     return [_row('first bending frequency (rad/s)', label, expected, omega[0]),
             _row('bending pair, second / first mode', label, 1.0, omega[1] / omega[0])]
+
+
+def implicit_rows():
+    """Tip deflection of a damped beam at rest after implicit 1 ms steps vs its static solution."""
+    rest, tets = symmetric_box_mesh((LENGTH, WIDTH, WIDTH), (10, 1, 1))
+    beam = Material(1e7, 0.3, 1000.0, damping_phi=0.0, damping_psi=2e5)  # ~0.5 of critical
+    clamped = np.flatnonzero(rest[:, 0] < 1e-9)
+    tip = np.flatnonzero(rest[:, 0] > LENGTH - 1e-9)
+    body = DeformableBody(rest, tets, beam, 'implicit', fixed=clamped)
+    for _ in range(600):
+        body.step(1e-3)
+    static = body_static_equilibrium(body, start=rest)
+    return [_row('implicit 1 ms steps: cantilever tip deflection at rest (m)',
+                 f'10x1x1 cells, {len(tets)} tets, E 10 MPa', -(static - rest)[tip, 2].mean(),
+                 -(body.positions - rest)[tip, 2].mean())]
 
 
 def energy_rows(duration):
@@ -246,6 +263,7 @@ def run(args) -> int:
     rows += axial_rows(resolutions[1])
     rows += frequency_rows(resolutions[1])
     rows += energy_rows(0.1 if quick else 0.3)
+    rows += implicit_rows()
     rows += rotation_rows()
     rows += hertz_rows()
     rows += resting_rows(0.6 if quick else 1.2)

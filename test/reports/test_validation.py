@@ -38,6 +38,7 @@ def test_bar_frequency_rotation_and_energy(rows):
         assert ratio == pytest.approx(1.0, abs=1e-9)
     for ratio in ratios(rows, 'energy after'):
         assert ratio == pytest.approx(1.0, abs=0.05)
+    assert ratios(rows, 'implicit 1 ms steps')[0] == pytest.approx(1.0, abs=0.01)
 
 
 def test_contact_checks(rows):
