@@ -7,8 +7,9 @@ Tolerance. CG stops at a relative residual of CG_TOLERANCE, started from the las
 substep's solution. A 1 ms step linearized once is itself first-order accurate: its
 linearization error is far above 1e-4 of the velocity change, so iterating further changes
 nothing the step's own error does not already swamp (1e-13 cost 145-280 iterations a step;
-the figures of the choice are in the bench and test_implicit_system). The momentum the
-truncated solve leaves out is put back as a uniform velocity change (free bodies).
+on the bunny 1e-3 and 1e-4 end 0.011 and 0.003 mm from a 1e-10 solve after 0.15 s, see the
+README's Limitations). The momentum the truncated solve leaves out is put back as a
+uniform velocity change (free bodies).
 
 Jacobian reuse. Assembling the system costs ~15-20 force evaluations, so a substep reuses the
 last assembled element matrix (``A = M - dt D~ - dt^2 K~`` at positions x~) while the state
