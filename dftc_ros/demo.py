@@ -371,6 +371,8 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
                      f'on {recorder.peak_object} at t = {recorder.peak["time"]:.3f} s')
     else:
         lines.append('contacts: none')
+    for warning in getattr(collision.world, 'warnings', ()):
+        lines.append(f'contact warning: {warning}')
     counters = physics.world.counters
     lines.append('physics: FEM steps ' + ', '.join(
         f'{o.name} {counters.fem_steps[o.index]}' for o in physics.objects)

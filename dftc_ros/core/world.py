@@ -212,6 +212,8 @@ class PhysicsCounters:
     way than planned (fallback integrator, or a retry with more substeps after a blow-up).
     blowups: attempts stopped by the blow-up protection (non-finite state, speed bound, a
     vertex leaving the body's ball, energy growth), whether a retry then succeeded or not.
+    contact_vertices: coarse vertices whose contact the last step re-evaluated in its
+    substeps (physics.vertex_contact).
     """
 
     fem_steps: List[int]
@@ -222,6 +224,7 @@ class PhysicsCounters:
     substeps: List[int]
     adapted_steps: List[int] = field(default_factory=list)
     blowups: List[int] = field(default_factory=list)
+    contact_vertices: List[int] = field(default_factory=list)
 
 
 @dataclass
@@ -248,7 +251,7 @@ class PhysicsWorld:
         self.names = [spec.name for spec in scene.objects]
         self.bodies = []
         n = len(scene.objects)
-        self.counters = PhysicsCounters(*([0] * n for _ in range(8)))
+        self.counters = PhysicsCounters(*([0] * n for _ in range(9)))
         self._links: Dict[int, object] = {}
         for i, (spec, prep) in enumerate(zip(scene.objects, self.prepared)):
             self.bodies.append(self._make_body(i, spec, prep))
@@ -381,16 +384,24 @@ class PhysicsWorld:
     # --- stepping ---------------------------------------------------------------------
 
     def step(self, contact_forces: Optional[Sequence[Optional[np.ndarray]]] = None,
-             dt: Optional[float] = None) -> PhysicsStep:
+             dt: Optional[float] = None,
+             contact_springs: Optional[Sequence[Optional[np.ndarray]]] = None) -> PhysicsStep:
         """Advance every object by ``dt`` (default: the scene's time step) seconds.
 
         contact_forces: per object (scene order) an (M, 3) float64 array of newtons on its
         coarse vertices, or None. Forces on kinematic and static bodies are not applied.
+        contact_springs: per object an (M, 6) array (collision.contact_springs) or None: an
+        explicit FEM body re-evaluates those contacts in every substep
+        (physics.vertex_contact) instead of holding their forces over the step.
         """
         dt = self.scene.time_step if dt is None else float(dt)
         reports = []
         events = []
         c = self.counters
+        for i, body in enumerate(self.bodies):
+            if self._kinds[i] is _FEM:
+                springs = None if contact_springs is None else contact_springs[i]
+                c.contact_vertices[i] = body._buffers.load_contact_springs(springs)
         # large explicit bodies step together, in parallel over the bodies (or {}: serial)
         stepped = step_bodies(self.bodies, contact_forces, dt, chosen=self._concurrent) \
             if self._concurrent else _NOTHING_STEPPED
@@ -477,6 +488,9 @@ class Simulation:
                                         clock)
         self.clock = clock
         self.last_answer: Optional[CollisionAnswer] = None
+        #: Re-evaluate contacts in the FEM substeps (physics.vertex_contact); False holds the
+        #: answer's forces over the cycle (the ROS nodes' scene_forces stream).
+        self.substep_contact = True
 
     def warm_up(self) -> None:
         self.collision.warm_up()
@@ -489,6 +503,8 @@ class Simulation:
         forces_of = getattr(objects, 'forces', None)  # the forces alone (AnswerObjects)
         forces = ([forces_of(i) for i in range(len(objects))] if forces_of is not None else
                   [o.forces for o in objects])
-        step = self.physics.step(forces)
+        springs = self.collision.contact_springs(answer, velocities) \
+            if self.substep_contact else None
+        step = self.physics.step(forces, contact_springs=springs)
         self.last_answer = answer
         return CycleReport(answer, step, self.clock() - start)

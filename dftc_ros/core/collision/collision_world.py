@@ -34,6 +34,7 @@ from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, kernel_clock
 from dftc_ros.core.collision.contact_model import (contact_limits, contact_warnings,
                                                    lumped_vertex_masses, pair_contacts,
                                                    scaled_density)
+from dftc_ros.core.collision.contact_springs import AnswerSprings
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
 from dftc_ros.core.collision.query_kernel import (TIME_SCREENED, TIME_SPREAD, TIME_START,
@@ -174,6 +175,7 @@ class CollisionWorld:
             self._stiffness[a, b] = self._stiffness[b, a] = k
             self._damping[a, b] = self._damping[b, a] = contact.damping
         self._weights = self._limits = None
+        self._springs = None   # AnswerSprings, built on first use
         if self.trees is not None:
             # spread each sphere's force over V_i by vertex mass (contact_model docstring)
             masses = np.concatenate([lumped_vertex_masses(
@@ -454,6 +456,23 @@ class CollisionWorld:
                                traversal.pair_level, update_s, screen_s,
                                t[TIME_TRAVERSED] - t[TIME_SCREENED], response.response_s,
                                end - start, deadline, fused.level, self._leaf_level)
+
+    def contact_springs(self, answer: CollisionAnswer, velocities: Sequence[np.ndarray]):
+        """Return per object (scene order) the (M, 6) contact springs of ``answer``, or None.
+
+        velocities: the query's (scene order). See collision.contact_springs; None for an
+        object without a tree or when nothing is in contact (the FEM then holds the forces).
+        """
+        if self.trees is None or answer.response is None \
+                or answer.response.contacts.shape[0] == 0:
+            return None
+        if self._springs is None:
+            self._springs = AnswerSprings(self.trees, self._weights, self._limits,
+                                          self._stiffness, self._damping)
+        joined = np.concatenate([velocities[o] for o in self.tree_objects])
+        self._springs.compute(answer.response, answer.traversal.pairs, joined)
+        return [self._springs.of(self.slot_of[o]) if o in self.slot_of else None
+                for o in range(len(self.names))]
 
     def _checked_states(self, arrays, what: str) -> np.ndarray:
         """Return all objects' arrays as one (M, 3) float64 array; refuse wrong or non-finite.

@@ -30,6 +30,11 @@ from dftc_ros.core.physics.integrators import (Bounds, ForceModel, HEALTH_AGE, r
                                                STATS_SIZE, STATUS_OK, symplectic_euler_run)
 from dftc_ros.core.physics.step_limit import (INTEGRATOR_CODES, rk4_limit_table,
                                               SYMPLECTIC_CODE, tabulated_step_limit)
+from dftc_ros.core.physics.vertex_contact import (C_IMPULSE, C_NX, C_NZ, C_PUSH,
+                                                  C_SAVED_PUSH, C_STIFFNESS,
+                                                  clear_contact_springs, CLOCK_WORK,
+                                                  CONTACT_ROWS, contact_force_bound,
+                                                  load_contact_springs)
 from numba import njit
 import numpy as np
 
@@ -42,13 +47,15 @@ HISTORY_SIZE = ENERGY_WINDOW + 1
  SET_M_MIN, SET_ANY_FREE, SET_REST_OMEGA_SQ, SET_REST_RATE, SET_TOTAL_MASS, SET_G_NORM,
  SET_REST_RADIUS, SET_MAX_STRETCH, SET_ENERGY_FLOOR, SET_LAM, SET_MU, SET_PHI, SET_PSI,
  SET_KAPPA, SET_J_THRESHOLD, SET_DAMPED, SET_DENSITY, SET_HAS_GROUND, SET_GROUND_HEIGHT,
- SET_GRAVITY, _, _, SET_NORMAL, _, _) = range(30)
-SETTINGS_SIZE = 30
+ SET_GRAVITY, _, _, SET_NORMAL, _, _, SET_CONTACT_CLOCK, _) = range(32)
+SETTINGS_SIZE = 32
 
 # rows of vertex_rows (R, M) and vector_rows (R, M, 3).
+# Rows ROW_CONTACT .. + CONTACT_ROWS are the contact planes (physics.vertex_contact): a
+# vertex with a contact stiffness there takes its contact from them, not from ``external``.
 (ROW_MASS, ROW_INV_MASS, ROW_GROUND_STIFFNESS, ROW_GROUND_DAMPING, ROW_PUSH, ROW_IMPULSE,
- ROW_SAVED_PUSH) = range(7)
-VERTEX_ROWS = 7
+ ROW_SAVED_PUSH, ROW_CONTACT) = range(8)
+VERTEX_ROWS = ROW_CONTACT + CONTACT_ROWS
 (ROW_CONSTANT, ROW_INTERNAL, ROW_GRAVITY_FORCE, ROW_SAVED_X, ROW_SAVED_V,
  ROW_SAVED_INTERNAL, ROW_SCRATCH) = range(7)
 VECTOR_ROWS = ROW_SCRATCH + 5
@@ -159,12 +166,19 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
     inv_masses = vertex_rows[ROW_INV_MASS]
     constant = vector_rows[ROW_CONSTANT]
     gravity_forces = vector_rows[ROW_GRAVITY_FORCE]
+    contact = vertex_rows[ROW_CONTACT:]
+    contact_clock = settings[SET_CONTACT_CLOCK:SET_CONTACT_CLOCK + 2]
     external_max_sq = 0.0
     for i in range(count):
         f_sq = 0.0
-        for d in range(3):
-            constant[i, d] = gravity_forces[i, d] + external[i, d]
-            f_sq += external[i, d] * external[i, d]
+        if contact[C_STIFFNESS, i] > 0.0:  # its contact comes from its plane
+            for d in range(3):
+                constant[i, d] = gravity_forces[i, d]
+            f_sq = contact_force_bound(contact, x, v, i) ** 2
+        else:
+            for d in range(3):
+                constant[i, d] = gravity_forces[i, d] + external[i, d]
+                f_sq += external[i, d] * external[i, d]
         external_max_sq = max(external_max_sq, f_sq)
     external_max = math.sqrt(external_max_sq)
     model = ForceModel(
@@ -175,7 +189,7 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         vertex_rows[ROW_GROUND_STIFFNESS], vertex_rows[ROW_GROUND_DAMPING], driven_ids,
         gradient_norms, settings[SET_DENSITY], vector_rows[ROW_INTERNAL], stats,
         vertex_rows[ROW_IMPULSE], vertex_rows[ROW_MASS], settings[SET_GRAVITY:SET_GRAVITY + 3],
-        vertex_stats, vertex_rows[ROW_PUSH])
+        vertex_stats, vertex_rows[ROW_PUSH], contact, contact_clock)
     # blow-up bounds of the step start (DeformableBody._bounds)
     m_min = settings[SET_M_MIN]
     speed = vertex_stats[3]
@@ -207,6 +221,7 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
     v0[:] = v
     saved_internal[:] = internal
     saved_push[:] = push
+    contact[C_SAVED_PUSH] = contact[C_PUSH]
     saved_stats[0, :stats.shape[0]] = stats
     saved_stats[1, :vertex_stats.shape[0]] = vertex_stats
     oldest = history_state[0]
@@ -220,6 +235,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         attempt_substeps = substeps * (1 if attempt == 0 else 4)
         sub_dt = dt / attempt_substeps
         impulses[:] = 0.0
+        contact[C_IMPULSE] = 0.0
+        contact_clock[:] = 0.0
         run_began = monotonic_seconds()
         if integrator == SYMPLECTIC_CODE:
             status, done, work, monitor = symplectic_euler_run(
@@ -239,8 +256,9 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         else:
             plain = run_seconds - monitor
             integration -= monitor - min(monitor, plain / max(evaluations, 1))
+            work += contact_clock[CLOCK_WORK]
             for i in range(count):
-                if inv_masses[i] > 0.0:
+                if inv_masses[i] > 0.0 and not contact[C_STIFFNESS, i] > 0.0:
                     for d in range(3):
                         work += external[i, d] * (x[i, d] - x0[i, d])
             end_energy = _end_energy(stats, vertex_stats)
@@ -274,6 +292,7 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         v[:] = v0
         internal[:] = saved_internal
         push[:] = saved_push
+        contact[C_PUSH] = contact[C_SAVED_PUSH]
         stats[:] = saved_stats[0, :stats.shape[0]]
         vertex_stats[:] = saved_stats[1, :vertex_stats.shape[0]]
         if stats.shape[0] > HEALTH_AGE:
@@ -304,6 +323,7 @@ class ExplicitStepBuffers:
         self.external = np.zeros((vertex_count, 3))
         self.table = rk4_limit_table()
         self._arguments = None
+        self._contact_loaded = False
 
     def write_settings(self, integrator, safety, plan_factor, max_substeps, energy_tolerance,
                        m_min, any_free, rest_omega_sq, rest_rate, total_mass, gravity,
@@ -345,6 +365,29 @@ class ExplicitStepBuffers:
                            self.vector_rows, stats, vertex_stats, self.saved_stats,
                            self.settings, self.history, self.history_state, self.table,
                            self.out)
+
+    def load_contact_springs(self, springs) -> int:
+        """Load the collision answer's per-vertex springs ((M, 6), or None: no contact).
+
+        The next explicit steps re-evaluate those contacts in every substep
+        (physics.vertex_contact) instead of holding their forces; returns the vertices
+        with a spring (0 before the buffers are bound: the held forces act then).
+        """
+        contact = self.vertex_rows[ROW_CONTACT:]
+        if springs is None or self._arguments is None:
+            if self._contact_loaded:
+                clear_contact_springs(contact)
+                self._contact_loaded = False
+            return 0
+        x, v = self._arguments[0], self._arguments[1]
+        loaded = load_contact_springs(contact, springs, x, v, self.vertex_rows[ROW_INV_MASS])
+        self._contact_loaded = loaded > 0
+        return loaded
+
+    def contact_force(self, dt: float) -> np.ndarray:
+        """(3,) N: the mean force of the contact planes on the body over the last step."""
+        contact = self.vertex_rows[ROW_CONTACT:]
+        return contact[C_NX:C_NZ + 1] @ contact[C_IMPULSE] / dt
 
     @property
     def arguments(self):

@@ -66,6 +66,8 @@ from dftc_ros.core.physics.clock import monotonic_seconds
 from dftc_ros.core.physics.elements import (accumulate_tet_forces,
                                             accumulate_tet_forces_monitored, MONITOR_SIZE)
 from dftc_ros.core.physics.ground import vertex_ground_correction
+from dftc_ros.core.physics.vertex_contact import (add_contact_push, CLOCK_ELAPSED, CLOCK_WORK,
+                                                  CONTACT_ROWS, vertex_contact_correction)
 from dftc_ros.core.physics.health import vertex_monitor
 from numba import njit
 import numpy as np
@@ -125,6 +127,10 @@ class ForceModel(NamedTuple):
     ground_push: (M,) float64 N, the ground force of the last explicit substep on each vertex,
     applied along the normal as a constant force by the explicit integrators (see
     ground.vertex_ground_correction).
+    contact_rows: (CONTACT_ROWS, M) float64, the contact planes of the collision answer
+    re-evaluated in every explicit substep (physics.vertex_contact; M = 0: none);
+    contact_clock: (2,) float64, the elapsed time of the step (s) and the contact work (J)
+    the explicit runs add to.
     """
 
     tets: np.ndarray
@@ -154,6 +160,8 @@ class ForceModel(NamedTuple):
     gravity: np.ndarray
     vertex_stats: np.ndarray
     ground_push: np.ndarray
+    contact_rows: np.ndarray = np.zeros((CONTACT_ROWS, 0))
+    contact_clock: np.ndarray = np.zeros(2)
 
 
 class Bounds(NamedTuple):
@@ -201,6 +209,8 @@ def compute_forces(x, v, model, forces):
 
 @njit(cache=True, nogil=True)
 def _add_push(model, forces):
+    if model.contact_rows.shape[1] > 0:
+        add_contact_push(model.contact_rows, forces)
     if model.has_ground:
         n = model.ground_normal
         for i in range(forces.shape[0]):
@@ -281,6 +291,12 @@ def finish_run(x, v, model):
 
 @njit(cache=True, nogil=True)
 def _ground_step(x, v, dt, model, theta, starts, consistent):
+    if model.contact_rows.shape[1] > 0:
+        clock = model.contact_clock
+        clock[CLOCK_ELAPSED] += dt
+        clock[CLOCK_WORK] += vertex_contact_correction(
+            x, v, model.inv_masses, dt, clock[CLOCK_ELAPSED], model.contact_rows, theta,
+            starts, consistent)
     if model.has_ground:
         vertex_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
                                  model.ground_height, model.ground_stiffness,

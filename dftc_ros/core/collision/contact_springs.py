@@ -1,0 +1,172 @@
+"""Per-vertex contact springs: what the FEM substeps need to re-evaluate contact in the cycle.
+
+The collision answer's forces are held constant over the whole cycle ``dt`` (backward Euler
+per contact, contact_model), which caps what a light contact can carry at ``m / dt^2``: a
+0.2 kg mm-scale torus sank through a puck's rim. :func:`contact_springs` turns the same
+active contacts into a linear spring and dashpot per coarse vertex, spread like the forces
+(the V_i mass weights, divided by the vertex sharing of the averaging):
+
+* ``springs[v, 0:3]`` -- the spring force ``sum w k d n`` at the queried state, N, on v;
+* ``springs[v, 3]`` -- the stiffness ``sum w k``, N/m, along that force;
+* ``springs[v, 4]`` -- the damping ``sum w c``, N s/m;
+* ``springs[v, 5]`` -- the damping force ``sum w c u`` at the queried state, N (u: the
+  contact's closing rate, positive into contact).
+
+The physics treats each vertex's springs as a plane moving with the other side
+(physics.vertex_contact) and applies them per substep with backward Euler on the vertex's
+own mass, so a vertex sinking further feels more force within the cycle and the static
+stiffness is the material's ``k``, not ``m / dt^2``. k and c are the response's own
+(the material estimate of contact_model and its auto damping on the real reduced mass).
+"""
+
+from numba import njit
+import numpy as np
+
+#: Columns of a springs array (module docstring).
+SPRING_FIELDS = 6
+
+
+@njit(cache=True, nogil=True)
+def contact_springs(contacts, depth, normal, pair_stiffness, pair_damping, assoc_start,
+                    assoc_vertices, assoc_weights, inverse_mass, limits, velocities, uses,
+                    springs):
+    """Write the per-vertex springs of the active contacts into ``springs`` ((M, 6), zeroed).
+
+    contacts (A, 3) int32, depth (A,) m, normal (A, 3): the response's active contacts
+    (ContactResponse); pair_stiffness / pair_damping (P,): N/m and N s/m per traversal pair
+    (contacts[:, 2]); assoc_*: the TreeSet's V_i and their mass weights; inverse_mass (S,)
+    1/kg and limits (5,): contact_model.contact_limits (empty inverse_mass: the pair damping
+    as given); velocities (M, 3) m/s; uses (M,) scratch. Returns the vertices with a spring.
+    """
+    count = contacts.shape[0]
+    springs[:] = 0.0
+    uses[:] = 0.0
+    for k in range(count):
+        for side in range(2):
+            s = contacts[k, side]
+            for j in range(assoc_start[s], assoc_start[s + 1]):
+                uses[assoc_vertices[j]] += 1.0
+    for k in range(count):
+        a = contacts[k, 0]
+        b = contacts[k, 1]
+        pair = contacts[k, 2]
+        k_c = pair_stiffness[pair]
+        c_c = pair_damping[pair]
+        if inverse_mass.shape[0] > 0:
+            inv = inverse_mass[a] + inverse_mass[b]
+            if inv > 0.0 and limits[4] > 0.0:
+                c_c = max(limits[2] * k_c, limits[3] * np.sqrt(k_c / inv))
+        nx = normal[k, 0]
+        ny = normal[k, 1]
+        nz = normal[k, 2]
+        approach = 0.0
+        sharing = 0.0
+        for side in range(2):
+            s = a if side == 0 else b
+            sign = 1.0 if side == 0 else -1.0
+            start = assoc_start[s]
+            stop = assoc_start[s + 1]
+            total = 0.0
+            for j in range(start, stop):
+                v = assoc_vertices[j]
+                approach += sign * assoc_weights[j] * (
+                    velocities[v, 0] * nx + velocities[v, 1] * ny + velocities[v, 2] * nz)
+                total += uses[v]
+            sharing += 0.5 * total / max(stop - start, 1)
+        if sharing <= 0.0:
+            continue
+        spring = k_c * depth[k] / sharing
+        stiff = k_c / sharing
+        damp = c_c / sharing
+        damp_force = c_c * approach / sharing
+        for side in range(2):
+            s = a if side == 0 else b
+            sign = -1.0 if side == 0 else 1.0
+            for j in range(assoc_start[s], assoc_start[s + 1]):
+                v = assoc_vertices[j]
+                w = assoc_weights[j]
+                springs[v, 0] += sign * w * spring * nx
+                springs[v, 1] += sign * w * spring * ny
+                springs[v, 2] += sign * w * spring * nz
+                springs[v, 3] += w * stiff
+                springs[v, 4] += w * damp
+                springs[v, 5] += w * damp_force
+    touched = 0
+    for v in range(springs.shape[0]):
+        if springs[v, 3] > 0.0:
+            touched += 1
+    return touched
+
+
+def contact_springs_reference(contacts, depth, normal, pair_stiffness, pair_damping,
+                              assoc_start, assoc_vertices, assoc_weights, inverse_mass, limits,
+                              velocities, vertex_count):
+    """Return the (M, 6) springs of :func:`contact_springs` (plain numpy, for tests)."""
+    springs = np.zeros((vertex_count, SPRING_FIELDS))
+    uses = np.zeros(vertex_count)
+    members = [assoc_vertices[assoc_start[s]:assoc_start[s + 1]]
+               for s in range(len(assoc_start) - 1)]
+    weights = [assoc_weights[assoc_start[s]:assoc_start[s + 1]]
+               for s in range(len(assoc_start) - 1)]
+    for a, b, _ in contacts:
+        np.add.at(uses, members[a], 1.0)
+        np.add.at(uses, members[b], 1.0)
+    for (a, b, pair), d, n in zip(contacts, depth, normal):
+        k_c, c_c = pair_stiffness[pair], pair_damping[pair]
+        if len(inverse_mass):
+            inv = inverse_mass[a] + inverse_mass[b]
+            if inv > 0.0 and limits[4] > 0.0:
+                c_c = max(limits[2] * k_c, limits[3] * np.sqrt(k_c / inv))
+        approach = weights[a] @ (velocities[members[a]] @ n) \
+            - weights[b] @ (velocities[members[b]] @ n)
+        sharing = 0.5 * (uses[members[a]].mean() + uses[members[b]].mean())
+        for s, sign in ((a, -1.0), (b, 1.0)):
+            for v, w in zip(members[s], weights[s]):
+                springs[v, :3] += sign * w * k_c * d / sharing * n
+                springs[v, 3] += w * k_c / sharing
+                springs[v, 4] += w * c_c / sharing
+                springs[v, 5] += w * c_c * approach / sharing
+    return springs
+
+
+class AnswerSprings:
+    """The springs of a collision world's answers, in reused buffers (one per world).
+
+    trees: the world's TreeSet; weights: its V_i mass weights; limits: contact_model
+    .contact_limits' (inverse_mass, limits); stiffness, damping: (N, N) N/m and N s/m per
+    tree-slot pair, as the fused query reads them.
+    """
+
+    def __init__(self, trees, weights, limits, stiffness, damping):
+        packed = trees.packed
+        self._packed = packed
+        self._weights = weights
+        self._inverse_mass, self._limits = limits
+        self._stiffness = stiffness
+        self._damping = damping
+        vertices = int(packed.vertex_offsets[-1])
+        self.springs = np.zeros((vertices, SPRING_FIELDS))
+        self._uses = np.zeros(vertices)
+
+    def compute(self, response, pairs, velocities) -> np.ndarray:
+        """Return the (M, 6) springs (global vertex numbering) of one answer's response.
+
+        response: ContactResponse (or None: no contact); pairs: the traversal's (P, 2) slot
+        pairs; velocities: (M, 3) m/s of the tree objects, in slot order.
+        """
+        if response is None or response.contacts.shape[0] == 0:
+            self.springs[:] = 0.0
+            return self.springs
+        pair_stiffness = self._stiffness[pairs[:, 0], pairs[:, 1]]
+        pair_damping = self._damping[pairs[:, 0], pairs[:, 1]]
+        packed = self._packed
+        contact_springs(response.contacts, response.depth, response.normal, pair_stiffness,
+                        pair_damping, packed.assoc_start, packed.assoc_vertices,
+                        self._weights, self._inverse_mass, self._limits, velocities,
+                        self._uses, self.springs)
+        return self.springs
+
+    def of(self, slot: int) -> np.ndarray:
+        """(M_o, 6) view of one tree slot's springs (after :meth:`compute`)."""
+        offsets = self._packed.vertex_offsets
+        return self.springs[offsets[slot]:offsets[slot + 1]]

@@ -1,0 +1,81 @@
+"""Contact planes re-evaluated in the explicit substeps (physics.vertex_contact)."""
+
+from dftc_ros.core.physics.vertex_contact import (add_contact_push, C_IMPULSE, C_PUSH,
+                                                  C_STIFFNESS, CONTACT_ROWS,
+                                                  load_contact_springs,
+                                                  vertex_contact_correction)
+import numpy as np
+import pytest
+
+
+def one_vertex(mass, k, c, depth, normal=(0.0, 0.0, 1.0)):
+    """Rows of one vertex at the origin penetrating ``depth`` m into a static plane."""
+    n = np.asarray(normal, dtype=np.float64)
+    springs = np.zeros((1, 6))
+    springs[0, :3] = k * depth * n
+    springs[0, 3] = k
+    springs[0, 4] = c
+    rows = np.zeros((CONTACT_ROWS, 1))
+    x = np.zeros((1, 3))
+    v = np.zeros((1, 3))
+    inv = np.array([1.0 / mass])
+    assert load_contact_springs(rows, springs, x, v, inv) == 1
+    return rows, x, v, inv
+
+
+def run(rows, x, v, inv, weight, dt, substeps, theta=1.0):
+    """Leapfrog-like substeps of a point mass under gravity (-z) and its contact plane."""
+    elapsed = 0.0
+    for _ in range(substeps):
+        force = np.array([[0.0, 0.0, -weight]])
+        add_contact_push(rows, force)
+        v += dt * inv[:, None] * force
+        starts = x.copy()
+        x += dt * v
+        elapsed += dt
+        vertex_contact_correction(x, v, inv, dt, elapsed, rows, theta, starts, False)
+
+
+@pytest.mark.parametrize('mass', [1e-6, 1e-3, 1.0])
+def test_a_resting_vertex_settles_at_the_static_depth_for_any_mass(mass):
+    # k dt^2 / m from 1e-1 to 1e5: backward Euler on the vertex mass is stable for all
+    k, dt, g = 100.0, 2.5e-4, 9.81
+    rows, x, v, inv = one_vertex(mass, k, 0.6 * np.sqrt(k * mass), 1e-6)  # zeta 0.3
+    run(rows, x, v, inv, mass * g, dt, 20000 if mass == 1.0 else 4000)
+    static = mass * g / k
+    # the plane is 1 um above the start (its depth there): rest k d = m g below it
+    assert abs(1e-6 - x[0, 2] - static) < 0.02 * static, (x[0, 2], static)
+    assert abs(v[0, 2]) < 0.05 * np.sqrt(g * static) + 1e-9
+    assert rows[C_PUSH, 0] == pytest.approx(mass * g, rel=0.02)
+
+
+def test_the_plane_never_pulls_and_lets_go():
+    rows, x, v, inv = one_vertex(1e-3, 1e3, 0.1, 1e-3)
+    v[0, 2] = 5.0   # leaving fast
+    for _ in range(50):
+        run(rows, x, v, inv, 0.0, 1e-4, 1)
+        assert rows[C_PUSH, 0] >= 0.0
+    assert rows[C_PUSH, 0] == 0.0 and x[0, 2] > 1e-3
+
+
+def test_work_and_impulse_of_a_push():
+    rows, x, v, inv = one_vertex(1e-2, 1e3, 0.0, 1e-3)
+    rows[C_IMPULSE] = 0.0
+    dt = 1e-4
+    starts = x.copy()
+    work = vertex_contact_correction(x, v, inv, dt, dt, rows, 1.0, starts, False)
+    force = rows[C_PUSH, 0]
+    # backward Euler: f = k (d - dt^2 f / m)  ->  f = k d / (1 + k dt^2 / m)
+    assert force == pytest.approx(1e3 * 1e-3 / (1.0 + 1e3 * dt * dt / 1e-2))
+    assert rows[C_IMPULSE, 0] == pytest.approx(force * dt)
+    assert work == pytest.approx(force * dt * v[0, 2])
+
+
+def test_a_driven_or_springless_vertex_gets_no_plane():
+    rows = np.zeros((CONTACT_ROWS, 2))
+    springs = np.zeros((2, 6))
+    springs[:, 2] = 1.0
+    springs[:, 3] = 100.0
+    assert load_contact_springs(rows, springs, np.zeros((2, 3)), np.zeros((2, 3)),
+                                np.array([0.0, 1.0])) == 1
+    assert rows[C_STIFFNESS, 0] == 0.0 and rows[C_STIFFNESS, 1] == 100.0
