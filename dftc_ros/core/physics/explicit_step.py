@@ -33,7 +33,7 @@ from dftc_ros.core.physics.step_limit import (INTEGRATOR_CODES, rk4_limit_table,
 from dftc_ros.core.physics.vertex_contact import (C_IMPULSE, C_NX, C_NZ, C_PUSH,
                                                   C_SAVED_PUSH, C_STIFFNESS,
                                                   clear_contact_springs, CLOCK_WORK,
-                                                  CONTACT_ROWS, contact_force_bound,
+                                                  contact_force_bound, CONTACT_ROWS,
                                                   load_contact_springs)
 from numba import njit
 import numpy as np

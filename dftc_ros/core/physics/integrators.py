@@ -66,9 +66,9 @@ from dftc_ros.core.physics.clock import monotonic_seconds
 from dftc_ros.core.physics.elements import (accumulate_tet_forces,
                                             accumulate_tet_forces_monitored, MONITOR_SIZE)
 from dftc_ros.core.physics.ground import vertex_ground_correction
+from dftc_ros.core.physics.health import vertex_monitor
 from dftc_ros.core.physics.vertex_contact import (add_contact_push, CLOCK_ELAPSED, CLOCK_WORK,
                                                   CONTACT_ROWS, vertex_contact_correction)
-from dftc_ros.core.physics.health import vertex_monitor
 from numba import njit
 import numpy as np
 

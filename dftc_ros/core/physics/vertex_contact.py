@@ -16,8 +16,8 @@ substep, backward Euler on the vertex's own mass for the one-sided spring and da
 ``dv (1 + dt c / m + theta dt^2 k / m) = dt / m (k depth - c (n . v - p) - push)``, the total
 force kept >= 0. Whether the vertex touches its plane is judged without the substep's own
 push (a light vertex's push alone can carry it off: letting go there kept a vertex with
-``k dt^2 / m ~ 6`` in a push / release two-cycle at 5x its static depth). That is stable for any k and c on any mass, so the static stiffness is the
-material's k (a resting body settles where ``k depth`` carries its weight, exactly, with no
+``k dt^2 / m ~ 6`` in a push / release two-cycle at 5x its static depth). That is stable
+for any k and c on any mass, so the static stiffness is the material's k (a resting body settles where ``k depth`` carries its weight, exactly, with no
 velocity left), and a vertex sinking further within the cycle feels more force at once.
 The spring's mass is the vertex's: the V_i weights spread k like the force (by vertex mass),
 so every vertex of a V_i sees the same ``k / m`` as V_i as a whole.
