@@ -58,3 +58,54 @@ def test_a_stiff_contact_on_light_sphere_sets_throws_nothing(tmp_path, stiffness
     assert touched > 20, f'the ring touched the puck in only {touched} cycles'
     c = sim.physics.counters
     assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0
+
+
+def resting_ring_on_puck(folder, substep_contact):
+    """Return (Simulation, ring mass kg): the default-material ring laid on the puck's rim."""
+    ring = trimesh.creation.torus(40.0, 15.0, major_sections=48, minor_sections=24)
+    puck = trimesh.creation.cylinder(radius=30.0, height=20.0, sections=40)
+    ring.export(str(folder / 'torus_mm.stl'))
+    puck.export(str(folder / 'puck_mm.obj'))
+    scene = scene_from_mapping({
+        'name': 'ring_rests_on_puck', 'time_step': 1e-3, 'gravity': [0.0, 0.0, -9.81],
+        'ground': {'height': 0.0},
+        'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 7},
+        'objects': [
+            {'name': 'ring', 'kind': 'deformable', 'mesh': str(folder / 'torus_mm.stl'),
+             'units': 'mm', 'pose': {'position': [0.0, 0.0, 0.033]}},
+            {'name': 'puck', 'kind': 'deformable', 'mesh': str(folder / 'puck_mm.obj'),
+             'units': 'mm', 'pose': {'position': [0.0, 0.0, 0.0105]}}]})
+    sim = Simulation(scene, prepare_scene(scene, PreparedCache(folder / 'cache')))
+    sim.substep_contact = substep_contact
+    return sim, float(sim.physics.bodies[0].masses.sum())
+
+
+@pytest.mark.parametrize('substep_contact', [True, False])
+def test_a_light_ring_laid_on_a_puck_rim_rests_there_with_contact_in_the_substeps(
+        tmp_path, substep_contact):
+    # 0.175 kg, E 5e4 Pa: its lightest contact sets weigh 0.36 mg, so a force held over the
+    # 1 ms cycle carries 8.9 N/m of the 637 N/m asked and the ring sinks through the rim
+    # (held: ring centre 22 mm after 50 ms, on the ground at 15.3 mm after 0.3 s);
+    # re-evaluated in the substeps the rim carries it at ~31 mm (tube centre 11 mm above
+    # the 20.5 mm rim). Known limit: frictionless, it starts drifting sideways after ~0.2 s
+    # and slides off the rim by ~0.25 s (kinetic energy grows again from ~2e-4 J).
+    sim, mass = resting_ring_on_puck(tmp_path, substep_contact)
+    ring = sim.physics.bodies[0]
+    heights, lifts, kinetic = [], [], []
+    for k in range(180 if substep_contact else 60):
+        sim.cycle()
+        heights.append(float(sim.physics.coarse_positions(0)[:, 2].mean()))
+        lifts.append(float(ring._buffers.contact_force(1e-3)[2]))
+        v = sim.physics.coarse_velocities(0)
+        kinetic.append(0.5 * float((ring.masses[:, None] * v ** 2).sum()))
+    if not substep_contact:
+        assert heights[-1] < 0.025, 'the held force carried the ring (update the docstrings)'
+        return
+    assert min(heights[60:]) > 0.028, f'the ring sank to {min(heights[60:]) * 1e3:.1f} mm'
+    weight = mass * 9.81
+    lift = float(np.mean(lifts[60:]))
+    assert 0.8 * weight < lift < 1.2 * weight, f'the rim carries {lift:.3f} N of {weight:.3f}'
+    # bounded: below the energy of a 0.6 mm drop (nothing is thrown)
+    assert max(kinetic) < 1e-3, f'kinetic energy reached {max(kinetic):.2e} J'
+    c = sim.physics.counters
+    assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0 and c.contact_vertices[0] > 0

@@ -167,6 +167,6 @@ class AnswerSprings:
         return self.springs
 
     def of(self, slot: int) -> np.ndarray:
-        """(M_o, 6) view of one tree slot's springs (after :meth:`compute`)."""
+        """Return the (M_o, 6) view of one tree slot's springs (after :meth:`compute`)."""
         offsets = self._packed.vertex_offsets
         return self.springs[offsets[slot]:offsets[slot + 1]]

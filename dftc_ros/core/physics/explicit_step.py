@@ -385,7 +385,7 @@ class ExplicitStepBuffers:
         return loaded
 
     def contact_force(self, dt: float) -> np.ndarray:
-        """(3,) N: the mean force of the contact planes on the body over the last step."""
+        """Return the mean force (3,) N of the contact planes on the body over the last step."""
         contact = self.vertex_rows[ROW_CONTACT:]
         return contact[C_NX:C_NZ + 1] @ contact[C_IMPULSE] / dt
 

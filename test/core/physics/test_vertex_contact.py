@@ -9,7 +9,7 @@ import pytest
 
 
 def one_vertex(mass, k, c, depth, normal=(0.0, 0.0, 1.0)):
-    """Rows of one vertex at the origin penetrating ``depth`` m into a static plane."""
+    """Return the rows of one vertex at the origin ``depth`` m deep in a static plane."""
     n = np.asarray(normal, dtype=np.float64)
     springs = np.zeros((1, 6))
     springs[0, :3] = k * depth * n
@@ -24,7 +24,7 @@ def one_vertex(mass, k, c, depth, normal=(0.0, 0.0, 1.0)):
 
 
 def run(rows, x, v, inv, weight, dt, substeps, theta=1.0):
-    """Leapfrog-like substeps of a point mass under gravity (-z) and its contact plane."""
+    """Run leapfrog-like substeps of a point mass under gravity (-z) and its plane."""
     elapsed = 0.0
     for _ in range(substeps):
         force = np.array([[0.0, 0.0, -weight]])
