@@ -488,9 +488,12 @@ class Simulation:
                                         clock)
         self.clock = clock
         self.last_answer: Optional[CollisionAnswer] = None
-        #: Re-evaluate contacts in the FEM substeps (physics.vertex_contact); False holds the
-        #: answer's forces over the cycle (the ROS nodes' scene_forces stream).
-        self.substep_contact = True
+        #: Re-evaluate contacts in the FEM substeps (physics.vertex_contact); False (the
+        #: default, as the ROS nodes' scene_forces stream) holds the answer's forces over the
+        #: cycle. Opt-in: it carries a light ring on a puck rim the held force lets sink, but
+        #: test_world's two 5 cm blobs did not bounce apart with it (left blob still at
+        #: vx +0.20 m/s after 0.4 s): not yet understood.
+        self.substep_contact = False
 
     def warm_up(self) -> None:
         self.collision.warm_up()

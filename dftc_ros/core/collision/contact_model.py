@@ -10,8 +10,8 @@ damping; shared vertices made even ``0.1 m / dt^2`` gain energy, so an explicit 
 light contacts far below the material (a mm-scale torus on a puck: 12.7 N/m of 336, it fell
 through the rim).
 
-The in-process loop (core.world.Simulation) therefore no longer holds the forces on FEM
-bodies: it hands the same contacts to the physics as per-vertex springs
+The in-process loop (core.world.Simulation) can therefore stop holding the forces on FEM
+bodies (``substep_contact``, opt-in for now): it hands the same contacts to the physics as per-vertex springs
 (collision.contact_springs) that every explicit substep re-evaluates with backward Euler on
 the vertex mass (physics.vertex_contact), so a light contact carries the material's k. The
 held force below stays what the answer's forces are (the ROS scene_forces stream, rigid
