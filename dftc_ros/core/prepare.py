@@ -9,7 +9,7 @@ so changing an algorithm invalidates exactly its own entries. Entries are ``.npz
 atomically (temporary file, then rename), so concurrent preparers never see half a file.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import hashlib
 import json
 import os
@@ -20,7 +20,7 @@ from typing import Callable, Dict, Optional, Tuple
 
 from dftc_ros.core.cache_dir import default_cache_dir
 from dftc_ros.core.coarse.coarse import build_coarse_model, CoarseModel
-from dftc_ros.core.errors import DftcError, PreparationError
+from dftc_ros.core.errors import DftcError, MeshError, PreparationError
 from dftc_ros.core.mesh.mesh_io import DenseMesh, mesh_from_spec
 from dftc_ros.core.scene import ObjectSpec
 import numpy as np
@@ -99,6 +99,8 @@ class PreparedObject:
     kernels_s: seconds this object's preparation spent compiling (or loading from numba's
     cache) the kernels of the stages it had to build -- once per process, so only the
     first object that builds a coarse model or a tree pays; not inside ``stages``.
+    attention: what the user should know (a fallback of the sphere tree, a unit hint); also
+    in ``coarse.notes``, which hold the builder's routine notes too.
     """
 
     spec: ObjectSpec
@@ -107,6 +109,7 @@ class PreparedObject:
     tree: Optional[object] = None
     stages: Dict[str, StageResult] = field(default_factory=dict)
     kernels_s: float = 0.0
+    attention: Tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -207,8 +210,15 @@ def prepare_coarse(dense: DenseMesh, spec: ObjectSpec, cache: PreparedCache,
 
 
 def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
-                 cache: PreparedCache, stages: Dict[str, StageResult], progress=None):
-    """Build the object's sphere tree (cached); progress(fraction, text) while building."""
+                 cache: PreparedCache, stages: Dict[str, StageResult], progress=None,
+                 notes: Optional[list] = None):
+    """Build the object's sphere tree (cached); progress(fraction, text) while building.
+
+    A medial tree whose deepest level holds fewer spheres than one sphere's children (the
+    medial axis of a round mesh is nearly a point, so one leaf covers it all and would take
+    every contact force on a few vertices) is replaced by the octree of the same parameters;
+    what happened is appended to ``notes``.
+    """
     from dftc_ros.core.spheretree import build as tree_build
     from dftc_ros.core.spheretree.layout import SphereTree
 
@@ -219,13 +229,32 @@ def prepare_tree(dense: DenseMesh, coarse: CoarseModel, spec: ObjectSpec,
     key = _digest('tree', tree_build.BUILDER_VERSION, method, dense.vertices, dense.faces,
                   coarse.vertices, params.cache_key())
 
+    def too_few_leaves(level) -> bool:
+        """Return whether a medial tree's deepest level is smaller than ``branching``."""
+        return method == 'medial' and params.depth >= 2 and int(
+            (level == level.max()).sum()) < params.branching
+
     def build():
         tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
                                                          coarse.vertices, params, method,
                                                          progress=progress)
-        return dict(tree._asdict())
+        leaves = int((tree.level == tree.level.max()).sum())
+        if not too_few_leaves(tree.level):
+            return dict(tree._asdict())
+        tree, _ = tree_build.build_sphere_tree_with_info(dense.vertices, dense.faces,
+                                                         coarse.vertices, params, 'octree',
+                                                         progress=progress)
+        note = (f'sphere tree: the medial method left {leaves} sphere(s) on the deepest '
+                f'level (fewer than branching {params.branching}: a nearly round mesh); '
+                f'built the octree tree instead ({tree.sphere_count} spheres)')
+        return {**tree._asdict(), 'notes': _text_array([note])}
 
     a = _cached(cache, 'tree', key, build, stages, lambda: warm_up_kernels('tree', method))
+    if 'notes' not in a and too_few_leaves(a['level']):  # cached before the fallback
+        a = build()
+        cache.store('tree', key, a)
+    if notes is not None and 'notes' in a:
+        notes.extend(str(n) for n in a['notes'])
     return SphereTree(**{name: a[name] for name in SphereTree._fields})
 
 
@@ -239,6 +268,10 @@ _STAGE_NAMES = {'dense': 'dense mesh', 'coarse': 'coarse model', 'tree': 'sphere
 def _whose(spec: ObjectSpec, stage: str) -> Tuple[str, str, str]:
     """Return (field, whose mesh has the defect, the fix) for a failed stage."""
     if stage == 'dense':
+        if spec.mesh is not None and not Path(spec.mesh).is_file():
+            return ('mesh', f'the mesh path {spec.mesh}',
+                    'correct the path (a relative path is resolved against the folder of '
+                    'the scene file, ${NAME} from the environment)')
         if spec.mesh is not None:
             return ('mesh', f'your mesh file {spec.mesh}',
                     'repair the file (or set units:/size: if only the scale is wrong)')
@@ -258,9 +291,15 @@ def _stage(spec: ObjectSpec, where: str, stage: str, run: Callable):
         if not where or isinstance(error, ObjectPreparationError):
             raise
         field, whose, fix = _whose(spec, stage)
+        defect = str(error)
+        if isinstance(error, MeshError) and whose.endswith(str(error.source)):
+            # the loader's own fix for this defect replaces the generic one, the path once
+            defect = error.defect
+            hint = (error.hint or '').replace('the defect is in this file: ', '', 1)
+            fix = hint or fix
         raise ObjectPreparationError(
             f'{where} ({spec.name}), field {field}', _STAGE_NAMES[stage],
-            f'the defect is in {whose}: {error}; fix: {fix}') from None
+            f'the defect is in {whose}: {defect}; fix: {fix}') from None
 
 
 def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
@@ -286,10 +325,82 @@ def prepare_object(spec: ObjectSpec, needs_tree: bool = True,
     report(0.0, 'coarse model')
     coarse = _stage(spec, where, 'coarse', lambda: prepare_coarse(dense, spec, cache, stages))
     tree = None
+    tree_notes: list = []
     if needs_tree:
         report(0.0, 'sphere tree')
         tree = _stage(spec, where, 'tree', lambda: prepare_tree(dense, coarse, spec, cache,
-                                                                stages, report))
+                                                                stages, report, tree_notes))
+    unit_hint = large_extent_hint(spec, dense)
+    attention = tuple(tree_notes) + ((unit_hint,) if unit_hint else ())
+    if attention:
+        coarse = replace(coarse, notes=tuple(coarse.notes) + attention)
     report(1.0, 'done')
     kernels = stages.pop('_kernels', StageResult(0.0, False)).seconds
-    return PreparedObject(spec, dense, coarse, tree, stages, kernels)
+    return PreparedObject(spec, dense, coarse, tree, stages, kernels, attention)
+
+
+#: Largest extent (m) of a mesh file read in metres above which preparation notes that the
+#: file may be in another unit (a 60 mm part read as 60 m is inside the accepted range).
+LARGE_EXTENT_HINT_M = 10.0
+
+
+def large_extent_hint(spec: ObjectSpec, dense: DenseMesh) -> str:
+    """Return a note when a mesh file read at scale 1 is larger than LARGE_EXTENT_HINT_M ('')."""
+    if spec.mesh is None or spec.size is not None or spec.scale != 1.0:
+        return ''
+    extent = float(np.ptp(dense.vertices, axis=0).max())
+    if extent <= LARGE_EXTENT_HINT_M:
+        return ''
+    return (f'{spec.mesh}: largest extent {extent:.4g} m, read in metres; if the file is in '
+            "another unit set the object's units: (mm, cm, inch) or size: (largest extent, m)")
+
+
+def check_mesh_files(scene) -> None:
+    """Refuse a scene naming a mesh file that does not exist, before any object is built.
+
+    Raise ObjectPreparationError (scene file, object, field mesh, the resolved path, the fix),
+    so a wrong path in the last object does not cost the minutes of the others' trees first.
+    """
+    for i, spec in enumerate(scene.objects):
+        if spec.mesh is not None and not Path(spec.mesh).is_file():
+            _stage(spec, f'{scene.path}: objects[{i}]', 'dense',
+                   lambda: mesh_from_spec(spec.mesh, None, spec.scale, spec.size))
+
+
+#: How deep (a share of its largest extent) a body may start inside the ground plane.
+GROUND_START_TOLERANCE = 0.01
+
+
+def check_ground_clearance(scene, prepared) -> None:
+    """Refuse a scene whose moving body starts inside its ground plane.
+
+    The ground is a penalty spring per coarse vertex, so a deformable or rigid body placed
+    deeper in it than GROUND_START_TOLERANCE of its largest extent would be thrown out with
+    the energy of every compressed spring (a body 24 mm deep leaves at metres per second).
+    Kinematic and static bodies feel no ground and are not checked. Raise SceneError naming
+    the scene file, the object's pose.position, the depth and the lowest position that fits.
+    """
+    from dftc_ros.core.errors import SceneError
+    from dftc_ros.core.plan import pose_matrix
+
+    ground = scene.ground
+    if ground is None:
+        return
+    normal = np.asarray(ground.normal, dtype=np.float64)
+    for i, (spec, prep) in enumerate(zip(scene.objects, prepared)):
+        if spec.kind not in ('deformable', 'rigid'):
+            continue
+        vertices = prep.dense.vertices
+        world = vertices @ pose_matrix(spec.pose.orientation).T + np.asarray(
+            spec.pose.position, dtype=np.float64)
+        depth = ground.height - float((world @ normal).min())
+        extent = float(np.ptp(vertices, axis=0).max())
+        if depth > GROUND_START_TOLERANCE * extent:
+            position = np.asarray(spec.pose.position, dtype=np.float64) + depth * normal
+            raise SceneError(
+                scene.path, f'objects[{i}].pose.position ({spec.name})',
+                f'the {spec.kind} body starts {depth * 1e3:.3g} mm inside the ground plane '
+                f'(height {ground.height:g} m) and would be thrown out of it',
+                list(spec.pose.position),
+                'a position with the body above the ground, e.g. '
+                f'{[round(float(c), 6) for c in position]}')

@@ -40,7 +40,7 @@ from dftc_ros.nodes.force_bound import bounded_contact
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
 from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
-from dftc_ros.nodes.node_support import load_node_scene
+from dftc_ros.nodes.node_support import load_node_scene, log_preparation_notes
 from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
 from dftc_ros.nodes.node_support import Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
@@ -187,6 +187,7 @@ class CollisionNode(StateIntake, Node):
         log.info(f'scene {self.scene.name} ({self.scene.path}): {len(self.scene.objects)} '
                  f'objects')
         self.prepared = prepare_scene(self.scene, make_cache(startup['cache_dir']), full)
+        log_preparation_notes(log, self.prepared)
         # a shard: every tree object (in the messages), its region's pairs (shard_split.py)
         self.plan = replace(full, pairs=tuple(scene_shard_pairs(
             self.scene, self.prepared, full.pairs, self.shard, self.shards)))
@@ -220,12 +221,14 @@ class CollisionNode(StateIntake, Node):
         self._dt_ns = max(1, seconds_to_nanoseconds(self.scene.time_step))
         self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0,
                          'states_superseded': 0, 'steps_unanswered': 0, 'answers_unsent': 0,
+                         'answers_resent': 0,
                          'clamped_answers': 0, 'clamped_vertices': 0}
         self.answer_latency = Timings(self.params['statistics_window'])
         self.query_time = Timings(self.params['statistics_window'])
         self.last_answer: Optional[CollisionAnswer] = None
         self._last_stamp_ns = -1
         self._forces_writer: Optional[SceneForcesWriter] = None
+        self._budget_key = self._budget = None
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                                      qos.diagnostics_qos())
         for o in self.objects:
@@ -237,7 +240,9 @@ class CollisionNode(StateIntake, Node):
             o.marker_pub = self.create_publisher(
                 MarkerArray, topics.object_topic(o.name, topics.SPHERES), qos.markers_qos())
         self.forces_pub = self.create_publisher(PointCloud2, topics.SCENE_FORCES,
-                                                qos.state_qos())
+                                                qos.loop_qos())
+        #: the scene_forces bytes last published (sent again for a repeated state)
+        self._answer_bytes: Optional[bytes] = None
         # in simulation only a logger reads scene_forces: ask rcl for it every 50 ms only;
         # over topics the physics node waits for it: sent from its first match on
         self._forces_listeners = ListenerCache([self.forces_pub],
@@ -330,9 +335,11 @@ class CollisionNode(StateIntake, Node):
             self.counters['steps_unanswered'] += max(0, int(skipped))
         self._last_stamp_ns = stamp
         params = self.params
-        budget = self.world.budget(deadline=params['deadline'],
-                                   test_budget=params['test_budget'],
-                                   mode=params['budget_mode'])
+        key = (params['deadline'], params['test_budget'], params['budget_mode'])
+        if self._budget_key != key:  # a Budget is immutable: made again only when changed
+            self._budget = self.world.budget(deadline=key[0], test_budget=key[1], mode=key[2])
+            self._budget_key = key
+        budget = self._budget
         answer = self.world.answer(positions, velocities, budget)
         self.last_answer = answer
         self.counters['queries'] += 1
@@ -351,7 +358,8 @@ class CollisionNode(StateIntake, Node):
                     writer = self._forces_writer = SceneForcesWriter(
                         self.rows, params['frame_id'], self.forces_pub.topic_name,
                         self.shard, self.shards)
-                self.forces_pub.publish(writer.serialize(stamp, forces))
+                self._answer_bytes = writer.serialize(stamp, forces)
+                self.forces_pub.publish(self._answer_bytes)
             elif not self._direct:  # a state came, yet no scene_forces subscriber matched
                 self.counters['answers_unsent'] += 1
             answered = time.monotonic()
@@ -374,6 +382,11 @@ class CollisionNode(StateIntake, Node):
         return forces
 
     def _count_pairs(self, answer: CollisionAnswer) -> None:
+        if not answer.candidate_pairs.shape[0]:  # the broad phase ruled every pair out
+            for counts in self._pair_counts:
+                counts['ruled_out'] += 1
+                counts['level_reached'] = -1
+            return
         traversed = {}
         for row, (a, b) in enumerate(answer.candidate_pairs.tolist()):
             traversed[self._pair_index[(min(a, b), max(a, b))]] = int(answer.level_reached[row])
@@ -469,6 +482,7 @@ class CollisionNode(StateIntake, Node):
             'time_jumps': self.counters['time_jumps'],
             'states_superseded': self.counters['states_superseded'],
             'answers_unsent': self.counters['answers_unsent'],
+            'answers_resent': self.counters['answers_resent'],
             'steps_unanswered': self.counters['steps_unanswered'],
             'clamped_answers': self.counters['clamped_answers'],
             'clamped_vertices': self.counters['clamped_vertices'],
@@ -488,6 +502,7 @@ class CollisionNode(StateIntake, Node):
 
     def publish_diagnostics(self) -> None:
         """Publish one DiagnosticArray: the node, each pair, each object."""
+        self.guard.flush()  # drops counted in a throttle period that has ended
         stamp = max(self._last_stamp_ns, 0)
         header = conv.make_header(self.params['frame_id'], stamp)
         extra = self.publisher_watch.check()

@@ -10,11 +10,13 @@ while the others answer is lost alone (:meth:`ForceIntake._lose_silent_shards`);
 another shard layout replace every held answer, and a late one of another layout is refused.
 """
 
+import math
 import time
 from typing import List, Optional
 
 from dftc_ros.nodes import conversions as conv
 from dftc_ros.nodes import input_limits as limits
+from dftc_ros.nodes.fast_spin import RESEND_S
 from dftc_ros.nodes.node_support import take_pending
 from dftc_ros.nodes.scene_messages import MAX_SHARDS
 import numpy as np
@@ -35,6 +37,50 @@ class ForceIntake:
                 self._advance()
                 return
             data = take_pending(self.forces_sub)
+
+    def _wait_resending(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for an answer; return whether one is ready to take.
+
+        The loop streams are BEST_EFFORT (:func:`dftc_ros.nodes.qos.loop_qos`): in lockstep
+        (``lockstep_lag`` 0) after each :data:`RESEND_S` without an answer the state sent
+        last, the one whose answer is awaited, goes out again (``states_resent``), so a lost
+        state or answer costs one resend interval, not a ``lockstep_timeout``. A wait that
+        returns "nothing ready" before its time is counted (``early_wakeups``) and ends
+        the wait, as a timeout does. Pipelined
+        (lag 1) the awaited answer is of the state before the last: sending the last again
+        could push the awaited one out of a slow collision node's queue, so nothing is
+        resent there (a loss costs a ``lockstep_timeout``).
+        """
+        counters = self.counters
+        counters.setdefault('states_resent', 0)
+        counters.setdefault('early_wakeups', 0)
+        started = time.monotonic()
+        end = started + timeout_s
+        # the state went out when the wait for its answer began, or was last sent again
+        sent = max(getattr(self, '_awaiting_since', started),
+                   getattr(self, '_resent_at', -math.inf))
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                return False
+            wait_s = min(end - now, RESEND_S)
+            if self._answer_wait.wait(wait_s):
+                return True
+            now = time.monotonic()
+            # (stamp, bytes) of the last scene_state: only the current state goes again;
+            # checked on early returns too, which can repeat for as long as the loss lasts
+            stamp, state = getattr(self, '_state_bytes', (None, None))
+            if (now - sent >= RESEND_S and now < end and stamp == self._stamp_ns
+                    and self.context.ok() and self.params['lockstep_lag'] == 0):
+                self.scene_state_pub.publish(state)
+                counters['states_resent'] += 1
+                sent = self._resent_at = now
+            if now < end and now - started < 0.9 * wait_s:
+                # rmw's wait returned "nothing ready" early: end the wait as before (the
+                # executor round follows); waiting on here would spin while it does so
+                counters['early_wakeups'] += 1
+                return False
+            started = now
 
     def _store_forces(self, data: bytes, arrived: Optional[float] = None) -> Optional[int]:
         """Check and keep one answer; return its stamp (ns), or None when dropped or parked.
@@ -181,14 +227,39 @@ class ForceIntake:
             forces[o.index] = parts[0] if len(parts) == 1 else np.sum(parts, axis=0)
         return forces
 
-    def _answer_locally(self) -> None:
-        """Run the attached collision node's query on the current state (no serialization)."""
+    def _answer_locally(self) -> Optional[List[Optional[np.ndarray]]]:
+        """Run the attached collision node's query on the current state (no serialization).
+
+        Returns the forces of the next step, or None when no answer came (then the held
+        ones apply as :meth:`_forces_for_step` says). Direct calls have one shard that is
+        never lost and answers the current state (0 steps old): the bookkeeping of
+        :meth:`_keep_answer` and :meth:`_forces_for_step` for that case, without their
+        searches over shards (the same counters and latency).
+        """
         bodies = self.world.bodies
-        self._published_at[self._stamp_ns] = time.monotonic()  # latency: the query itself
-        forces = self._local.answer_state(self._stamp_ns, [b.positions for b in bodies],
+        stamp = self._stamp_ns
+        asked = time.monotonic()
+        self._published_at[stamp] = asked  # latency: the query itself
+        answer = self._local.answer_state(stamp, [b.positions for b in bodies],
                                           [b.velocities for b in bodies])
-        if forces is not None:
-            self._keep_answer(self._stamp_ns, list(forces))
+        if answer is None:
+            return None
+        if self._shard_count != 1 or self._lost_shards or self._lost:
+            self._keep_answer(stamp, list(answer))
+            return None
+        now = time.monotonic()
+        forces: List[Optional[np.ndarray]] = [None] * len(self.objects)
+        for o in self._awaited:
+            forces[o.index] = answer[o.index]
+            o.counts['forces_received'] += 1
+            if answer[o.index] is not None:
+                o.counts['forces_applied'] += 1
+        self._shard_answers[0] = (stamp, forces)
+        self._force_stamp_ns = stamp
+        self._last_answer_wall = self._shard_seen[0] = now
+        self.latency.add(now - asked)
+        self.counters['steps_with_forces'] += 1
+        return forces
 
     def _change_layout(self, shards: int, now: float) -> None:
         """Answers now come from ``shards`` shards: forget every answer of the old layout.
