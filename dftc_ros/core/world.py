@@ -490,9 +490,9 @@ class Simulation:
         self.last_answer: Optional[CollisionAnswer] = None
         #: Re-evaluate contacts in the FEM substeps (physics.vertex_contact); False (the
         #: default, as the ROS nodes' scene_forces stream) holds the answer's forces over the
-        #: cycle. Opt-in: it carries a light ring on a puck rim the held force lets sink, but
-        #: test_world's two 5 cm blobs did not bounce apart with it (left blob still at
-        #: vx +0.20 m/s after 0.4 s): not yet understood.
+        #: cycle. With it a light ring rests on a puck's rim the held force lets sink and
+        #: test_world's two blobs bounce apart (restitution ~0.75, held ~0.83). Opt-in until
+        #: the ROS nodes carry the springs too (their direct loop must equal this one).
         self.substep_contact = False
 
     def warm_up(self) -> None:

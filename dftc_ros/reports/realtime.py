@@ -72,6 +72,10 @@ def add_arguments(parser) -> None:
                         help="simulated seconds per row (default: each scene's duration)")
     parser.add_argument('--warmup', type=int, default=20,
                         help='cycles run before timing starts (default: 20)')
+    parser.add_argument('--contact', choices=('held', 'substep'), default='held',
+                        help="FEM contact: 'held' (the collision answer's forces held over "
+                             "the cycle) or 'substep' (re-evaluated in the FEM substeps, "
+                             'core.world.Simulation.substep_contact; default: held)')
     parser.add_argument('--cache-dir', default=None,
                         help='prepared-object cache root (default: $DFTC_CACHE_DIR or '
                              '~/.cache/dftc_ros)')
@@ -181,11 +185,15 @@ def coarse_summary(prepared) -> Dict[str, object]:
 
 
 def measure(scene: Scene, integrator: str, cache: PreparedCache, duration: Optional[float],
-            warmup: int) -> Tuple[Dict[str, object], str]:
-    """Run one row; return (CSV row, how monitoring_fraction was obtained)."""
+            warmup: int, substep_contact: bool = False) -> Tuple[Dict[str, object], str]:
+    """Run one row; return (CSV row, how monitoring_fraction was obtained).
+
+    substep_contact: Simulation.substep_contact (contact re-evaluated in the FEM substeps).
+    """
     from dftc_ros.core.world import Simulation
 
     simulation = Simulation(scene, cache=cache)
+    simulation.substep_contact = substep_contact
     simulation.warm_up()
     physics = simulation.physics
     fem = [i for i, b in enumerate(physics.bodies) if isinstance(b, DeformableBody)]
@@ -324,7 +332,8 @@ def run(args) -> int:
                 skipped.append(reason)
                 print(reason)
                 break
-            row, source = measure(scene, integrator, cache, args.duration, args.warmup)
+            row, source = measure(scene, integrator, cache, args.duration, args.warmup,
+                                  getattr(args, 'contact', 'held') == 'substep')
             rows.append(row)
             sources[f'{row["scene"]} {integrator}'] = source
             print(f'{row["scene"]:>14} {integrator:>10}: core_rtf {row["core_rtf"]:.3g}, '

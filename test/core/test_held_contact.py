@@ -60,19 +60,42 @@ def test_a_stiff_contact_on_light_sphere_sets_throws_nothing(tmp_path, stiffness
     assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0
 
 
-def resting_ring_on_puck(folder, substep_contact):
-    """Return (Simulation, ring mass kg): the default-material ring laid on the puck's rim."""
+def total_energy(sim):
+    """Return the mechanical energy (J) of every body and their contact springs.
+
+    Each body's EnergyTerms total (kinetic, elastic, gravity, ground) plus the contact
+    planes' springs at their last force f, ``f^2 / 2k`` per vertex, halved: both sides of a
+    contact carry the same force on a spring of the pair's stiffness.
+    """
+    from dftc_ros.core.physics.explicit_step import ROW_CONTACT
+    from dftc_ros.core.physics.vertex_contact import C_PUSH, C_STIFFNESS
+    energy = 0.0
+    for body in sim.physics.bodies:
+        rows = body._buffers.vertex_rows[ROW_CONTACT:]
+        k = rows[C_STIFFNESS]
+        springs = float((rows[C_PUSH][k > 0.0] ** 2 / k[k > 0.0]).sum()) / 4.0
+        energy += body.energy().total + springs
+    return energy
+
+
+def resting_ring_on_puck(folder, substep_contact, integrator='rk4', puck_radius=30.0,
+                         height=0.033):
+    """Return (Simulation, ring mass kg): the default-material ring laid on the puck's rim.
+
+    puck_radius mm: 30 lays the ring's tube (centre circle 40 mm) on the puck's rim, 60 on
+    its flat top; height m: the ring's centre.
+    """
     ring = trimesh.creation.torus(40.0, 15.0, major_sections=48, minor_sections=24)
-    puck = trimesh.creation.cylinder(radius=30.0, height=20.0, sections=40)
+    puck = trimesh.creation.cylinder(radius=puck_radius, height=20.0, sections=40)
     ring.export(str(folder / 'torus_mm.stl'))
     puck.export(str(folder / 'puck_mm.obj'))
     scene = scene_from_mapping({
         'name': 'ring_rests_on_puck', 'time_step': 1e-3, 'gravity': [0.0, 0.0, -9.81],
-        'ground': {'height': 0.0},
+        'ground': {'height': 0.0}, 'integrator': integrator,
         'collision': {'budget_mode': 'tests', 'test_budget': 10 ** 7},
         'objects': [
             {'name': 'ring', 'kind': 'deformable', 'mesh': str(folder / 'torus_mm.stl'),
-             'units': 'mm', 'pose': {'position': [0.0, 0.0, 0.033]}},
+             'units': 'mm', 'pose': {'position': [0.0, 0.0, height]}},
             {'name': 'puck', 'kind': 'deformable', 'mesh': str(folder / 'puck_mm.obj'),
              'units': 'mm', 'pose': {'position': [0.0, 0.0, 0.0105]}}]})
     sim = Simulation(scene, prepare_scene(scene, PreparedCache(folder / 'cache')))
@@ -87,8 +110,10 @@ def test_a_light_ring_laid_on_a_puck_rim_rests_there_with_contact_in_the_substep
     # 1 ms cycle carries 8.9 N/m of the 637 N/m asked and the ring sinks through the rim
     # (held: ring centre 22 mm after 50 ms, on the ground at 15.3 mm after 0.3 s);
     # re-evaluated in the substeps the rim carries it at ~31 mm (tube centre 11 mm above
-    # the 20.5 mm rim). Known limit: frictionless, it starts drifting sideways after ~0.2 s
-    # and slides off the rim by ~0.25 s (kinetic energy grows again from ~2e-4 J).
+    # the 20.5 mm rim). Frictionless, that is an unstable equilibrium (the rim circle is
+    # inside the tube's centre circle: a shifted ring's centre sinks), so it drifts sideways
+    # (~0.1 mm at 0.1 s, doubling every ~40 ms) and slides off after ~0.25 s: its kinetic
+    # energy then grows, from the height it loses.
     sim, mass = resting_ring_on_puck(tmp_path, substep_contact)
     ring = sim.physics.bodies[0]
     heights, lifts, kinetic = [], [], []
@@ -107,5 +132,37 @@ def test_a_light_ring_laid_on_a_puck_rim_rests_there_with_contact_in_the_substep
     assert 0.8 * weight < lift < 1.2 * weight, f'the rim carries {lift:.3f} N of {weight:.3f}'
     # bounded: below the energy of a 0.6 mm drop (nothing is thrown)
     assert max(kinetic) < 1e-3, f'kinetic energy reached {max(kinetic):.2e} J'
+    c = sim.physics.counters
+    assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0 and c.contact_vertices[0] > 0
+
+
+@pytest.mark.parametrize('integrator', ['rk4', 'symplectic'])
+def test_a_ring_resting_on_a_puck_settles_with_contact_in_the_substeps(tmp_path, integrator):
+    # the ring laid 0.2 mm above a wide puck's flat top (both soft, the puck on the ground):
+    # it lands, rings down and rests. Its kinetic energy decays (it did not, and a ring on
+    # a rim slid off, while the contact planes moved with each vertex's own velocity and
+    # RK4's normal speeds were rewritten to their substep means), the puck carries its
+    # weight, and the total energy (kinetic, elastic, gravity) never rises.
+    sim, mass = resting_ring_on_puck(tmp_path, True, integrator, puck_radius=60.0,
+                                     height=0.0357)
+    ring = sim.physics.bodies[0]
+    lifts, kinetic, totals = [], [], []
+    for _ in range(250):
+        sim.cycle()
+        lifts.append(float(ring._buffers.contact_force(1e-3)[2]))
+        v = sim.physics.coarse_velocities(0)
+        glide = ring.masses @ v[:, :2] / mass   # frictionless: it may glide on the top
+        kinetic.append(0.5 * float((ring.masses[:, None] * v ** 2).sum())
+                       - 0.5 * mass * float(glide @ glide))
+        totals.append(total_energy(sim))
+    early, late = max(kinetic[:50]), max(kinetic[200:])
+    assert late < 0.1 * early, f'kinetic energy {early:.2e} J early, {late:.2e} J late'
+    weight = mass * 9.81
+    lift = float(np.mean(lifts[200:]))
+    assert abs(lift - weight) < 0.02 * weight, f'the puck carries {lift:.3f} N of {weight:.3f}'
+    # after the puck has landed on the ground (its stiff ground springs' energy swings by
+    # mJ over the first ~40 cycles): below 6 % of the ring's weight times 1 mm
+    rise = max(np.max(np.array(totals[k:]) - totals[k]) for k in range(50, 250, 10))
+    assert rise < 1e-4, f'the total energy rose by {rise:.2e} J'
     c = sim.physics.counters
     assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0 and c.contact_vertices[0] > 0

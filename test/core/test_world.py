@@ -119,16 +119,26 @@ def run(scene, prepared, cycles, budget=None):
     return sim, history
 
 
-def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs):
+@pytest.mark.parametrize('substep_contact', [False, True])
+def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs,
+                                                             substep_contact):
+    # substep_contact: the contacts re-evaluated in the FEM substeps (physics.vertex_contact)
+    # bounce them too (restitution ~0.75 against ~0.83 held; they froze on the energy
+    # check while RK4's normal speeds were rewritten to their substep means)
     scene = two_blobs()
     sim = Simulation(scene, prepared_two_blobs)
+    sim.substep_contact = substep_contact
     assert sim.physics.warnings == []
 
     def energy():
         return sum(b.energy().kinetic + b.energy().elastic for b in sim.physics.bodies)
 
     before = energy()
-    history = [sim.cycle().answer for _ in range(400)]
+    history, sprung = [], 0
+    for _ in range(400):
+        history.append(sim.cycle().answer)
+        sprung = max(sprung, max(sim.physics.counters.contact_vertices))
+    assert (sprung > 0) == substep_contact
     touching = [a for a in history if a.contact_count]
     assert len(touching) > 10, 'the blobs never touched'
     for answer in touching:
@@ -138,7 +148,9 @@ def test_two_blobs_meet_receive_opposite_forces_and_separate(prepared_two_blobs)
     vx_left = sim.physics.coarse_velocities(0)[:, 0].mean()
     vx_right = sim.physics.coarse_velocities(1)[:, 0].mean()
     assert vx_left < 0 < vx_right, 'the blobs did not bounce apart'
+    assert vx_right - vx_left > 0.5 * 0.8, 'the blobs bounced apart at under half the speed'
     assert energy() <= before, 'the contact created energy'
+    assert sum(sim.physics.counters.blowups) == 0
     for i in range(2):
         assert np.isfinite(sim.physics.coarse_positions(i)).all()
     assert not any(sim.physics.counters.refused_steps)

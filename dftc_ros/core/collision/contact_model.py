@@ -11,9 +11,10 @@ light contacts far below the material (a mm-scale torus on a puck: 12.7 N/m of 3
 through the rim).
 
 The in-process loop (core.world.Simulation) can therefore stop holding the forces on FEM
-bodies (``substep_contact``, opt-in for now): it hands the same contacts to the physics as per-vertex springs
-(collision.contact_springs) that every explicit substep re-evaluates with backward Euler on
-the vertex mass (physics.vertex_contact), so a light contact carries the material's k. The
+bodies (``substep_contact``, opt-in for now): it hands the same contacts to the physics as
+per-vertex springs (collision.contact_springs) that every explicit substep re-evaluates
+implicitly on the vertex mass (physics.vertex_contact), so a light contact carries the
+material's k. The
 held force below stays what the answer's forces are (the ROS scene_forces stream, rigid
 bodies, the wrenches and the display), so the warnings below still hold for the nodes.
 

@@ -9,8 +9,12 @@ active contacts into a linear spring and dashpot per coarse vertex, spread like 
 * ``springs[v, 0:3]`` -- the spring force ``sum w k d n`` at the queried state, N, on v;
 * ``springs[v, 3]`` -- the stiffness ``sum w k``, N/m, along that force;
 * ``springs[v, 4]`` -- the damping ``sum w c``, N s/m;
-* ``springs[v, 5]`` -- the damping force ``sum w c u`` at the queried state, N (u: the
-  contact's closing rate, positive into contact).
+* ``springs[v, 5]`` -- ``sum w k s_o``, N/s: the stiffness-weighted speed ``s_o`` of the
+  other side (its V_j's mass-weighted velocity) along the force on v, so
+  ``springs[v, 5] / springs[v, 3]`` is how fast v's contact plane moves (m/s). The plane
+  moves with the other side, not with v: a plane that followed v's own velocity (its
+  deviation from its V_i's mean) pushed a vibrating vertex along and pumped energy in (a
+  ring resting on a rim slid off, two blobs froze on the energy check).
 
 The physics treats each vertex's springs as a plane moving with the other side
 (physics.vertex_contact) and applies them per substep with backward Euler on the vertex's
@@ -59,29 +63,35 @@ def contact_springs(contacts, depth, normal, pair_stiffness, pair_damping, assoc
         nx = normal[k, 0]
         ny = normal[k, 1]
         nz = normal[k, 2]
-        approach = 0.0
+        speed_a = 0.0   # each side's mean velocity along n
+        speed_b = 0.0
         sharing = 0.0
         for side in range(2):
             s = a if side == 0 else b
-            sign = 1.0 if side == 0 else -1.0
             start = assoc_start[s]
             stop = assoc_start[s + 1]
             total = 0.0
+            speed = 0.0
             for j in range(start, stop):
                 v = assoc_vertices[j]
-                approach += sign * assoc_weights[j] * (
+                speed += assoc_weights[j] * (
                     velocities[v, 0] * nx + velocities[v, 1] * ny + velocities[v, 2] * nz)
                 total += uses[v]
+            if side == 0:
+                speed_a = speed
+            else:
+                speed_b = speed
             sharing += 0.5 * total / max(stop - start, 1)
         if sharing <= 0.0:
             continue
         spring = k_c * depth[k] / sharing
         stiff = k_c / sharing
         damp = c_c / sharing
-        damp_force = c_c * approach / sharing
         for side in range(2):
             s = a if side == 0 else b
             sign = -1.0 if side == 0 else 1.0
+            # the other side's speed along the force on this side (-n on a, +n on b)
+            other = sign * (speed_b if side == 0 else speed_a)
             for j in range(assoc_start[s], assoc_start[s + 1]):
                 v = assoc_vertices[j]
                 w = assoc_weights[j]
@@ -90,7 +100,7 @@ def contact_springs(contacts, depth, normal, pair_stiffness, pair_damping, assoc
                 springs[v, 2] += sign * w * spring * nz
                 springs[v, 3] += w * stiff
                 springs[v, 4] += w * damp
-                springs[v, 5] += w * damp_force
+                springs[v, 5] += w * stiff * other
     touched = 0
     for v in range(springs.shape[0]):
         if springs[v, 3] > 0.0:
@@ -117,15 +127,15 @@ def contact_springs_reference(contacts, depth, normal, pair_stiffness, pair_damp
             inv = inverse_mass[a] + inverse_mass[b]
             if inv > 0.0 and limits[4] > 0.0:
                 c_c = max(limits[2] * k_c, limits[3] * np.sqrt(k_c / inv))
-        approach = weights[a] @ (velocities[members[a]] @ n) \
-            - weights[b] @ (velocities[members[b]] @ n)
+        speed = {a: weights[a] @ (velocities[members[a]] @ n),
+                 b: weights[b] @ (velocities[members[b]] @ n)}
         sharing = 0.5 * (uses[members[a]].mean() + uses[members[b]].mean())
-        for s, sign in ((a, -1.0), (b, 1.0)):
+        for s, other, sign in ((a, b, -1.0), (b, a, 1.0)):
             for v, w in zip(members[s], weights[s]):
                 springs[v, :3] += sign * w * k_c * d / sharing * n
                 springs[v, 3] += w * k_c / sharing
                 springs[v, 4] += w * c_c / sharing
-                springs[v, 5] += w * c_c * approach / sharing
+                springs[v, 5] += w * k_c / sharing * sign * speed[other]
     return springs
 
 

@@ -3,22 +3,35 @@
 A force held over the whole cycle ``dt`` carries at most ``m / dt^2`` of stiffness on a mass
 m (collision.contact_model), so light contacts sank through thin parts. The collision answer
 therefore also carries per coarse vertex a linear spring and dashpot (collision
-.contact_springs: spring force ``s`` N, stiffness k N/m, damping c N s/m, damping force
-``c u`` N at the queried state). :func:`load_contact_springs` turns them at the step start
-into a moving plane per vertex: normal ``n = s / |s|``, depth ``d0 = |s| / k`` at the step
-start position ``x0``, the other side's normal speed ``p = u + n . v0``; at elapsed time t of
-the step the vertex penetrates ``plane + p t - n . x`` with ``plane = d0 + n . x0``.
+.contact_springs: spring force ``s`` N, stiffness k N/m, damping c N s/m and ``k`` times
+the other side's speed along the force). :func:`load_contact_springs`
+turns them at the step start into a moving plane per vertex: normal ``n = s / |s|``, depth
+``d0 = |s| / k`` at the step start position ``x0``, moving with the other side at
+``p = springs[5] / k`` along n; at elapsed time t of the step the vertex penetrates
+``plane + p t - n . x`` with ``plane = d0 + n . x0``. (The plane does not follow the vertex:
+one moving at ``u + n . v0`` followed the vertex's own vibration and pumped energy in.)
 
 Each substep treats that plane like the ground (ground.vertex_ground_correction): the last
 substep's contact force ``push`` is applied as a constant force in the integrator's stages
 (:func:`add_contact_push`) and :func:`vertex_contact_correction` applies the rest after the
-substep, backward Euler on the vertex's own mass for the one-sided spring and dashpot,
-``dv (1 + dt c / m + theta dt^2 k / m) = dt / m (k depth - c (n . v - p) - push)``, the total
-force kept >= 0. Whether the vertex touches its plane is judged without the substep's own
-push (a light vertex's push alone can carry it off: letting go there kept a vertex with
-``k dt^2 / m ~ 6`` in a push / release two-cycle at 5x its static depth). That is stable
-for any k and c on any mass, so the static stiffness is the material's k (a resting body settles where ``k depth`` carries its weight, exactly, with no
-velocity left), and a vertex sinking further within the cycle feels more force at once.
+substep, implicit in the end state on the vertex's own mass for the one-sided spring and
+dashpot, from the free state (the substep without its push: depth ``d_f``, normal speed
+``v_f``): ``f (1 + dt c / m + theta dt^2 k / m) = k d_f - c (v_f - p)``, ``f >= 0``, moving
+the vertex by ``theta dt^2 f / m`` and changing its normal speed by ``dt f / m`` in all,
+push included, as the integrator does with a constant force (theta 1 after leapfrog:
+backward Euler; 1/2 after RK4: Newmark gamma 1, beta 1/2, whose step matrix has
+determinant ``1 / (1 + theta dt^2 k / m)``: it only dissipates), so the static solution
+``k d = load`` is its fixed point. (A rewrite of the normal speed to its mean over the
+substep after RK4 halved the normal acceleration of every pushed vertex and created energy
+the balance did not see: two blobs froze on the energy check; moving the vertex by
+``dt^2 f / m`` after RK4 broke the static balance with gravity's ``dt^2 g / 2``.) The work
+counted for the energy balance is the force times the vertex's normal
+displacement over the substep. Whether the vertex touches its plane is judged without the
+substep's own push (a light vertex's push alone can carry it off: letting go there kept a
+vertex with ``k dt^2 / m ~ 6`` in a push / release two-cycle at 5x its static depth). That
+is stable for any k and c on any mass, so the static stiffness is the material's k (a
+resting body settles where ``k depth`` carries its weight, exactly, with no velocity left),
+and a vertex sinking further within the cycle feels more force at once.
 The spring's mass is the vertex's: the V_i weights spread k like the force (by vertex mass),
 so every vertex of a V_i sees the same ``k / m`` as V_i as a whole.
 
@@ -61,13 +74,12 @@ def load_contact_springs(rows, springs, x, v, inv_masses):
         ny = sy / size
         nz = sz / size
         c = springs[i, 4]
-        u = springs[i, 5] / c if c > 0.0 else 0.0
         if rows[C_STIFFNESS, i] <= 0.0:
             rows[C_PUSH, i] = 0.0
         rows[C_STIFFNESS, i] = k
         rows[C_DAMPING, i] = c if c > 0.0 else 0.0
         rows[C_PLANE, i] = size / k + nx * x[i, 0] + ny * x[i, 1] + nz * x[i, 2]
-        rows[C_SPEED, i] = u + nx * v[i, 0] + ny * v[i, 1] + nz * v[i, 2]
+        rows[C_SPEED, i] = springs[i, 5] / k
         rows[C_NX, i] = nx
         rows[C_NY, i] = ny
         rows[C_NZ, i] = nz
@@ -112,10 +124,14 @@ def add_contact_push(rows, forces):
 def vertex_contact_correction(x, v, inv_masses, dt, elapsed, rows, theta, starts, consistent):
     """Apply the contact planes over one substep of ``dt`` s ending ``elapsed`` s into the step.
 
-    theta and consistent as ground.vertex_ground_correction (1 / False after leapfrog, 1/2 /
-    True after RK4, starts: (M, 3) positions at the substep start). The total force of each
-    vertex becomes its next push; its impulse (N s) is added to rows[C_IMPULSE]. Returns the
-    work (J) the contact forces did on the body over the substep.
+    theta: how far the integrator moves a vertex by a constant force f over the substep,
+    ``theta dt^2 f / m`` (1 after leapfrog, 1/2 after RK4); the correction moves it so for
+    the substep's contact force (module docstring). consistent: ``starts`` ((M, 3)) are the
+    positions at the substep start (RK4); else the substep's displacement is ``dt v`` at its
+    end (leapfrog's drift). The total
+    force of each vertex becomes its next push; its impulse (N s) is added to
+    rows[C_IMPULSE]. Returns the work (J) the contact forces did on the body over the
+    substep (force times normal displacement).
     """
     work = 0.0
     for i in range(x.shape[0]):
@@ -135,31 +151,27 @@ def vertex_contact_correction(x, v, inv_masses, dt, elapsed, rows, theta, starts
         if free_depth <= 0.0 and pushed <= 0.0:
             rows[C_PUSH, i] = 0.0
             continue
-        normal_speed = nx * v[i, 0] + ny * v[i, 1] + nz * v[i, 2]
-        if free_depth <= 0.0:
-            change = -dt * inv_m * pushed  # off the plane: take the push back
-            total = 0.0
-        else:
-            relative = normal_speed - rows[C_SPEED, i]
+        total = 0.0   # the contact force of the substep (N): 0 off the plane, never a pull
+        if free_depth > 0.0:
+            # implicit in the end state, from the free state (the substep without its
+            # push): the force moves the vertex by theta dt^2 f / m, its speed by dt f / m
+            free_speed = nx * v[i, 0] + ny * v[i, 1] + nz * v[i, 2] - dt * inv_m * pushed
             c = rows[C_DAMPING, i]
-            change = dt * inv_m * (k * depth - c * relative - pushed) / (
-                1.0 + dt * c * inv_m + theta * dt * dt * k * inv_m)
-            total = pushed + change / (inv_m * dt)
-            if total < 0.0:
-                change = -dt * inv_m * pushed  # the contact lets go: no pull
-                total = 0.0
+            total = max(0.0, (k * free_depth - c * (free_speed - rows[C_SPEED, i])) / (
+                1.0 + dt * c * inv_m + theta * dt * dt * k * inv_m))
+        change = dt * inv_m * (total - pushed)
         move = theta * dt * change
         x[i, 0] += move * nx
         x[i, 1] += move * ny
         x[i, 2] += move * nz
-        if consistent and free_depth > 0.0 and change != 0.0:
-            # the normal velocity of a pushed vertex: its mean over the substep (RK4)
-            change = (nx * (x[i, 0] - starts[i, 0]) + ny * (x[i, 1] - starts[i, 1])
-                      + nz * (x[i, 2] - starts[i, 2])) / dt - normal_speed
         v[i, 0] += change * nx
         v[i, 1] += change * ny
         v[i, 2] += change * nz
         rows[C_IMPULSE, i] += total * dt
-        work += total * dt * (nx * v[i, 0] + ny * v[i, 1] + nz * v[i, 2])
+        if consistent:
+            work += total * (nx * (x[i, 0] - starts[i, 0]) + ny * (x[i, 1] - starts[i, 1])
+                             + nz * (x[i, 2] - starts[i, 2]))
+        else:
+            work += total * dt * (nx * v[i, 0] + ny * v[i, 1] + nz * v[i, 2])
         rows[C_PUSH, i] = total
     return work

@@ -1,7 +1,8 @@
 """Contact planes re-evaluated in the explicit substeps (physics.vertex_contact)."""
 
-from dftc_ros.core.physics.vertex_contact import (add_contact_push, C_IMPULSE, C_PUSH,
-                                                  C_STIFFNESS, CONTACT_ROWS,
+from dftc_ros.core.physics.vertex_contact import (add_contact_push, C_IMPULSE, C_PLANE,
+                                                  C_PUSH, C_SPEED, C_STIFFNESS,
+                                                  CONTACT_ROWS,
                                                   load_contact_springs,
                                                   vertex_contact_correction)
 import numpy as np
@@ -23,25 +24,40 @@ def one_vertex(mass, k, c, depth, normal=(0.0, 0.0, 1.0)):
     return rows, x, v, inv
 
 
-def run(rows, x, v, inv, weight, dt, substeps, theta=1.0):
-    """Run leapfrog-like substeps of a point mass under gravity (-z) and its plane."""
+def run(rows, x, v, inv, weight, dt, substeps, theta=1.0, energies=None):
+    """Run substeps of a point mass under gravity (-z) and its plane.
+
+    theta 1: leapfrog's kick-drift (the correction sees the drift velocity); 1/2: RK4 of a
+    constant force (exact: ``x += v dt + a dt^2 / 2``, ``v += a dt``), then the correction
+    with the substep start. energies: a list to append ``m v^2 / 2 + m g z + k d^2 / 2``.
+    """
     elapsed = 0.0
+    mass = 1.0 / inv[0]
     for _ in range(substeps):
         force = np.array([[0.0, 0.0, -weight]])
         add_contact_push(rows, force)
-        v += dt * inv[:, None] * force
         starts = x.copy()
-        x += dt * v
+        if theta == 1.0:
+            v += dt * inv[:, None] * force
+            x += dt * v
+        else:
+            x += dt * v + 0.5 * dt * dt * inv[:, None] * force
+            v += dt * inv[:, None] * force
         elapsed += dt
-        vertex_contact_correction(x, v, inv, dt, elapsed, rows, theta, starts, False)
+        vertex_contact_correction(x, v, inv, dt, elapsed, rows, theta, starts, theta != 1.0)
+        if energies is not None:
+            depth = max(rows[C_PLANE, 0] + rows[C_SPEED, 0] * elapsed - x[0, 2], 0.0)
+            energies.append(0.5 * mass * float(v[0] @ v[0]) + weight * x[0, 2]
+                            + 0.5 * rows[C_STIFFNESS, 0] * depth ** 2)
 
 
+@pytest.mark.parametrize('theta', [1.0, 0.5])
 @pytest.mark.parametrize('mass', [1e-6, 1e-3, 1.0])
-def test_a_resting_vertex_settles_at_the_static_depth_for_any_mass(mass):
+def test_a_resting_vertex_settles_at_the_static_depth_for_any_mass(mass, theta):
     # k dt^2 / m from 1e-1 to 1e5: backward Euler on the vertex mass is stable for all
     k, dt, g = 100.0, 2.5e-4, 9.81
     rows, x, v, inv = one_vertex(mass, k, 0.6 * np.sqrt(k * mass), 1e-6)  # zeta 0.3
-    run(rows, x, v, inv, mass * g, dt, 20000 if mass == 1.0 else 4000)
+    run(rows, x, v, inv, mass * g, dt, 20000 if mass == 1.0 else 4000, theta)
     static = mass * g / k
     # the plane is 1 um above the start (its depth there): rest k d = m g below it
     assert abs(1e-6 - x[0, 2] - static) < 0.02 * static, (x[0, 2], static)
@@ -79,3 +95,31 @@ def test_a_driven_or_springless_vertex_gets_no_plane():
     assert load_contact_springs(rows, springs, np.zeros((2, 3)), np.zeros((2, 3)),
                                 np.array([0.0, 1.0])) == 1
     assert rows[C_STIFFNESS, 0] == 0.0 and rows[C_STIFFNESS, 1] == 100.0
+
+
+@pytest.mark.parametrize('theta', [1.0, 0.5])
+@pytest.mark.parametrize('mass', [1e-6, 1e-3, 1.0])
+def test_a_bouncing_vertex_never_gains_energy(mass, theta):
+    # undamped spring, k dt^2 / m from 6e-4 to 6e2: dropped from 1 mm at 0.1 m/s, the
+    # energy (kinetic, gravity, spring) only falls, and the vertex does not leave faster
+    # than it came (the old RK4 correction, dt^2 f / 2m with the mean-speed rewrite,
+    # halved the normal acceleration and let two blobs gain energy)
+    k, dt, g = 100.0, 2.5e-4, 9.81
+    rows, x, v, inv = one_vertex(mass, k, 0.0, 1e-9)
+    x[0, 2] = 1e-3
+    v[0, 2] = -0.1
+    energies = []
+    run(rows, x, v, inv, mass * g, dt, 4000, theta, energies)
+    start = 0.5 * mass * 0.01 + mass * g * 1e-3
+    assert max(energies) <= start * (1.0 + 1e-9), (max(energies), start)
+
+
+def test_the_plane_moves_with_the_other_side_not_with_the_vertex():
+    # springs[:, 5] / k is the other side's speed along the force: a static side (0) gives
+    # a plane that stays put whatever the vertex's own velocity
+    rows, x, v, inv = one_vertex(1e-3, 1e3, 0.1, 1e-3)
+    assert rows[C_SPEED, 0] == 0.0
+    springs = np.array([[0.0, 0.0, 1.0, 1e3, 0.1, 1e3 * 0.05]])
+    v[0, 2] = -0.3
+    load_contact_springs(rows, springs, x, v, inv)
+    assert rows[C_SPEED, 0] == pytest.approx(0.05)
