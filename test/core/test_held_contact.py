@@ -116,9 +116,11 @@ def test_a_light_ring_laid_on_a_puck_rim_rests_there_with_contact_in_the_substep
     # energy then grows, from the height it loses.
     sim, mass = resting_ring_on_puck(tmp_path, substep_contact)
     ring = sim.physics.bodies[0]
-    heights, lifts, kinetic = [], [], []
+    heights, lifts, kinetic, centres = [], [], [], []
+    start = float(ring.masses @ ring.positions[:, 2]) / mass
     for k in range(180 if substep_contact else 60):
         sim.cycle()
+        centres.append(float(ring.masses @ ring.positions[:, 2]) / mass)
         heights.append(float(sim.physics.coarse_positions(0)[:, 2].mean()))
         lifts.append(float(ring._buffers.contact_force(1e-3)[2]))
         v = sim.physics.coarse_velocities(0)
@@ -130,8 +132,10 @@ def test_a_light_ring_laid_on_a_puck_rim_rests_there_with_contact_in_the_substep
     weight = mass * 9.81
     lift = float(np.mean(lifts[60:]))
     assert 0.8 * weight < lift < 1.2 * weight, f'the rim carries {lift:.3f} N of {weight:.3f}'
-    # bounded: below the energy of a 0.6 mm drop (nothing is thrown)
-    assert max(kinetic) < 1e-3, f'kinetic energy reached {max(kinetic):.2e} J'
+    # nothing is thrown: the kinetic energy stays below the height the ring lost (it lands
+    # from 33 mm with ~2 mJ; the planes that followed each vertex pushed it up instead)
+    gained = max(e - weight * (start - h) for e, h in zip(kinetic, centres))
+    assert gained < 1e-4, f'kinetic energy exceeds the height lost by {gained:.2e} J'
     c = sim.physics.counters
     assert sum(c.blowups) == 0 and sum(c.refused_steps) == 0 and c.contact_vertices[0] > 0
 
