@@ -36,13 +36,13 @@ from dftc_ros.nodes import qos
 from dftc_ros.nodes import topics
 from dftc_ros.nodes.collision_states import ANSWER_EVERY_STATE, StateIntake
 from dftc_ros.nodes.fast_spin import spin_with_fast_phases
-from dftc_ros.nodes.force_bound import bounded_contact
+from dftc_ros.nodes.force_bound import bounded_contact, clamp_vertex_forces
 from dftc_ros.nodes.graph_watch import PublisherWatch
 from dftc_ros.nodes.node_support import call_guarded, check_frame_id, finite_statistics
-from dftc_ros.nodes.node_support import InputGuard, ListenerCache, start_or_destroy
-from dftc_ros.nodes.node_support import load_node_scene, log_preparation_notes
-from dftc_ros.nodes.node_support import make_cache, run_executable, seconds_to_nanoseconds
-from dftc_ros.nodes.node_support import Timings
+from dftc_ros.nodes.node_support import InputGuard, ListenerCache, load_node_scene
+from dftc_ros.nodes.node_support import log_preparation_notes, make_cache, PeriodChanges
+from dftc_ros.nodes.node_support import run_executable, seconds_to_nanoseconds
+from dftc_ros.nodes.node_support import start_or_destroy, status_reasons, Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
 from dftc_ros.nodes.parameters import DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
 from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesWriter, SceneRows
@@ -218,6 +218,8 @@ class CollisionNode(StateIntake, Node):
                              for _ in self.plan.pairs]
         self.rows = SceneRows([o.index for o in self.objects],
                               [o.vertex_count for o in self.objects])
+        # a scene_state of every scene object in scene order goes to the query as it is
+        self._rows_cover_scene = self.rows.indices == list(range(len(self.scene.objects)))
         self._dt_ns = max(1, seconds_to_nanoseconds(self.scene.time_step))
         self.counters = {'queries': 0, 'deadline_met': 0, 'time_jumps': 0, 'publish_errors': 0,
                          'states_superseded': 0, 'steps_unanswered': 0, 'answers_unsent': 0,
@@ -260,6 +262,7 @@ class CollisionNode(StateIntake, Node):
             [self.forces_pub.topic_name] + [p.topic_name for o in self.objects
                                             for p in (o.force_pub, o.wrench_pub)])
         self._diagnostics_timer = None
+        self._period = PeriodChanges()   # counters at the last diagnostics report
         self._restart_diagnostics()
         for o in self.objects:
             log.info(f'loaded {o.name}: sphere tree of {o.sphere_count} spheres over '
@@ -318,9 +321,13 @@ class CollisionNode(StateIntake, Node):
     def _guarded(self, callback, *args) -> None:
         call_guarded(self, self.guard, callback, *args)
 
-    def _answer(self, stamp: int, received: float, positions,
-                velocities) -> Optional[List[np.ndarray]]:
-        """Run one query on the states of time ``stamp`` and publish the answers."""
+    def _answer(self, stamp: int, received: float, positions, velocities,
+                joined=None) -> Optional[List[np.ndarray]]:
+        """Run one query on the states of time ``stamp`` and publish the answers.
+
+        positions / velocities: per scene object; joined: None, or the same states as one
+        (M, 3) array each, every scene object in scene order (what the query takes as is).
+        """
         if stamp < self._last_stamp_ns:
             # Time went backwards (a restarted physics node, a replayed bag): start over.
             self.counters['time_jumps'] += 1
@@ -340,15 +347,17 @@ class CollisionNode(StateIntake, Node):
             self._budget = self.world.budget(deadline=key[0], test_budget=key[1], mode=key[2])
             self._budget_key = key
         budget = self._budget
-        answer = self.world.answer(positions, velocities, budget)
+        if joined is not None:
+            answer = self.world.answer(joined[0], joined[1], budget)
+        else:
+            answer = self.world.answer(positions, velocities, budget)
         self.last_answer = answer
         self.counters['queries'] += 1
         if answer.deadline_s is None or answer.total_s <= answer.deadline_s:
             self.counters['deadline_met'] += 1
         self.query_time.add(answer.total_s)
         self._count_pairs(answer)
-        contacts = self._bounded_contacts(answer, positions, stamp)
-        forces = [contact.forces for contact in contacts]
+        forces, clamped = self._bounded_forces(answer, positions, stamp)
         try:
             # Forces first: they close the loop (the physics node waits for them in
             # lockstep); the per-object topics follow, each only while someone listens.
@@ -366,11 +375,17 @@ class CollisionNode(StateIntake, Node):
             header = None
             wanted = self._extras.wanted()  # per object: forces, wrench, spheres
             for k, o in enumerate(self.objects):
-                contact = contacts[o.index]
-                if contact.contact_vertices.shape[0]:
+                contact = clamped.get(o.index)
+                if contact is not None:
+                    net_force = contact.net_force
+                else:
+                    net_force = self._net_force(answer, o.index)
+                if net_force is not None:
                     o.peak_force_n = max(o.peak_force_n, math.sqrt(float(
-                        contact.net_force @ contact.net_force)))
-                if self._extras.any:
+                        net_force @ net_force)))
+                if self._extras.any and True in wanted[3 * k:3 * k + 3]:
+                    if contact is None:  # the full view only for a listener
+                        contact = answer.objects[o.index]
                     header = self._publish_extras(o, contact, positions, stamp, header,
                                                   wanted[3 * k:3 * k + 3])
         except conv.MessageError as error:  # never publish a non-finite force
@@ -398,30 +413,53 @@ class CollisionNode(StateIntake, Node):
                 counts['ruled_out'] += 1
                 counts['level_reached'] = -1
 
-    def _bounded_contacts(self, answer: CollisionAnswer, positions, stamp: int) -> List:
-        """Return the answer's per-object contacts, forces clamped to max_force_per_vertex.
+    def _net_force(self, answer: CollisionAnswer, index: int) -> Optional[np.ndarray]:
+        """Return the net contact force (N) on object ``index`` (None: no response)."""
+        slot = self.world.slot_of.get(index)
+        if answer.response is None or slot is None:
+            return None
+        return answer.response.net_force[slot]
+
+    def _bounded_forces(self, answer: CollisionAnswer, positions,
+                        stamp: int) -> Tuple[List[np.ndarray], Dict[int, object]]:
+        """Return the per-object forces clamped to max_force_per_vertex, and what clamped.
 
         The physics node drops a whole answer with a larger per-vertex force: sending one
         would leave a deep press without any force (see :mod:`dftc_ros.nodes.force_bound`).
+        Only the forces are read (the answer's per-object contact views, ~15 us each, are
+        built only for an object with a clamped force or a listener of its extras). Returns
+        the forces in scene order (zeros for objects without a tree) and, by scene index,
+        the clamped contacts (forces, net force and torque of what is sent).
         """
-        contacts = list(answer.objects)
+        response = answer.response
+        slot_of = self.world.slot_of
+        # zeros without a response (every pair ruled out) or a tree
+        forces = [answer.objects.forces(index) if response is not None and index in slot_of
+                  else np.zeros_like(vertices) for index, vertices in enumerate(self._rest)]
         bound = self.params['max_force_per_vertex']
+        clamped_contacts: Dict[int, object] = {}
         clamped_now = 0
-        for o in self.objects:
-            contact, clamped, largest = bounded_contact(contacts[o.index], positions[o.index],
-                                                        bound)
-            if clamped:
-                contacts[o.index] = contact
-                o.counts['clamped_vertices'] += clamped
-                clamped_now += clamped
-                self.get_logger().warning(
-                    f'{o.name}: {clamped} coarse vertex force(s) up to {largest:.6g} N '
-                    f'clamped to max_force_per_vertex {bound:g} N (state at '
-                    f'{stamp * 1e-9:.6f} s; a deep penetration)', throttle_duration_sec=2.0)
+        for o in self.objects if response is not None else ():
+            slot = slot_of.get(o.index)
+            if slot is None:
+                continue  # no force at all
+            rows = response.contact_vertices(slot)  # the only vertices with a force
+            if not rows.shape[0] or not clamp_vertex_forces(forces[o.index][rows], bound)[1]:
+                continue  # (the common case: no contact view built)
+            contact, clamped, largest = bounded_contact(answer.objects[o.index],
+                                                        positions[o.index], bound)
+            clamped_contacts[o.index] = contact
+            forces[o.index] = contact.forces
+            o.counts['clamped_vertices'] += clamped
+            clamped_now += clamped
+            self.get_logger().warning(
+                f'{o.name}: {clamped} coarse vertex force(s) up to {largest:.6g} N '
+                f'clamped to max_force_per_vertex {bound:g} N (state at '
+                f'{stamp * 1e-9:.6f} s; a deep penetration)', throttle_duration_sec=2.0)
         if clamped_now:
             self.counters['clamped_answers'] += 1
             self.counters['clamped_vertices'] += clamped_now
-        return contacts
+        return forces, clamped_contacts
 
     def _publish_extras(self, o: _TreeObject, contact, positions, stamp: int, header,
                         wanted):
@@ -475,6 +513,7 @@ class CollisionNode(StateIntake, Node):
             'interrupted': c.interrupted, 'deadline_missed': c.deadline_missed,
             'root_level_answers': c.root_level,
             'response_skipped_rows': c.response_skipped_rows,
+            'deadline_margin_percent': 100.0 * self.world.deadline_margin.share,
             'pairs_considered': c.pairs_considered, 'pairs_ruled_out': c.pairs_ruled_out,
             'pairs_traversed': c.pairs_traversed,
             'tree_objects': len(self.objects),
@@ -507,14 +546,24 @@ class CollisionNode(StateIntake, Node):
         header = conv.make_header(self.params['frame_id'], stamp)
         extra = self.publisher_watch.check()
         values = finite_statistics(self.statistics())
-        missed = self.world.counters.deadline_missed
         # shards of one scene publish side by side: each names itself (shard k of n)
         prefix = 'dftc collision' + (f' (shard {self.shard}/{self.shards})'
                                      if self.shards > 1 else '')
+        # WARN for what went wrong since the last report, saying what it was
+        grown = self._period.since_last({
+            'queries': self.counters['queries'],
+            'missed': self.world.counters.deadline_missed, 'dropped': self.guard.total})
+        reasons = []
+        if grown['missed'] > 0.01 * max(grown['queries'], 1):   # twice the 0.5 % the margin holds
+            reasons.append(f'deadline missed in {grown["missed"]:.0f} of '
+                           f'{grown["queries"]:.0f} queries since the last report')
+        reasons += status_reasons(grown, {'dropped': 'dropped %d messages'})
+        reasons += [f'{count} publishers on {topic}' for topic, count in extra.items()]
+        message = self._budget_text() + (f'; shard {self.shard} of {self.shards}'
+                                         if self.shards > 1 else '')
         statuses = [conv.diagnostic_status(
-            prefix, values, level=1 if missed or self.guard.total or extra else 0,
-            message=self._budget_text() + (f'; shard {self.shard} of {self.shards}'
-                                           if self.shards > 1 else ''),
+            prefix, values, level=1 if reasons else 0,
+            message='; '.join([message] + reasons),
             hardware_id=self.get_fully_qualified_name())]
         for name, counts in zip(self._pair_names, self._pair_counts):
             statuses.append(conv.diagnostic_status(f'{prefix}: {name}', counts,

@@ -118,6 +118,13 @@ def reason_kind(reason: str, length: int = 160) -> str:
     return kind if len(kind) <= length else kind[:length] + '...'
 
 
+def _kind_text(kind: str, count: int, example: str) -> str:
+    """Return one kind of drop reason for a report: the reason itself if it came once."""
+    if count == 1:
+        return example
+    return f'{count} x {kind} (the last: {example})'
+
+
 _NUMBER = re.compile(r'[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\b(?:nan|inf)\b')
 
 
@@ -140,8 +147,9 @@ class InputGuard:
         self.internal_errors = 0
         self._last_log: Dict[str, float] = {}
         self._suppressed: Dict[str, int] = {}
-        # per topic: reason kind (numbers replaced by '#') -> drops not logged yet
-        self._suppressed_kinds: Dict[str, Dict[str, int]] = {}
+        # per topic: reason kind (numbers replaced by '#') -> [drops not logged yet, the
+        # latest full reason of that kind (its values)]
+        self._suppressed_kinds: Dict[str, Dict[str, list]] = {}
 
     #: Distinct reasons kept per topic between two reports (the rest are counted as other).
     MAX_REASON_KINDS = 4
@@ -170,7 +178,9 @@ class InputGuard:
             kind = reason_kind(reason)
             if kind not in kinds and len(kinds) >= self.MAX_REASON_KINDS:
                 kind = 'other reasons'
-            kinds[kind] = kinds.get(kind, 0) + 1
+            seen = kinds.setdefault(kind, [0, reason])
+            seen[0] += 1
+            seen[1] = reason
             return
         more = self._take_suppressed(topic)
         more = f' ({more})' if more else ''
@@ -196,8 +206,8 @@ class InputGuard:
         kinds = self._suppressed_kinds.pop(topic, {})
         if not skipped:
             return ''
-        listing = '; '.join(f'{count} x {kind}' for kind, count in
-                            sorted(kinds.items(), key=lambda item: -item[1]))
+        listing = '; '.join(_kind_text(kind, count, example) for kind, (count, example)
+                            in sorted(kinds.items(), key=lambda item: -item[1][0]))
         return f'{skipped} more dropped since the last report: {listing}'
 
     def internal_error(self, where: str, error: BaseException) -> None:
@@ -236,11 +246,15 @@ class ListenerCache:
     subscriber is served from its first message on (the loop's own streams: a lockstep
     answer must not be left out because a cached answer predates its subscriber); only the
     presence is cached then (a publication to a subscriber that just left is harmless).
+    count: how to ask one endpoint (default: its subscription count; for subscriptions,
+    ``lambda s: s.get_publisher_count()`` tells which have a sender).
     """
 
     def __init__(self, publishers, period_s: float = LISTENER_REFRESH_S,
-                 clock: Callable[[], float] = time.monotonic, ask_while_absent: bool = False):
+                 clock: Callable[[], float] = time.monotonic, ask_while_absent: bool = False,
+                 count: Callable[[object], int] = lambda p: p.get_subscription_count()):
         self._publishers = list(publishers)
+        self._count = count
         self._period_s = float(period_s)
         self._clock = clock
         self._ask_while_absent = bool(ask_while_absent)
@@ -254,11 +268,33 @@ class ListenerCache:
         now = self._clock()
         if now - self._checked >= self._period_s or (self._ask_while_absent
                                                      and not self._all):
-            self._wanted = [p.get_subscription_count() > 0 for p in self._publishers]
+            self._wanted = [self._count(p) > 0 for p in self._publishers]
             self.any = any(self._wanted)
             self._all = all(self._wanted)
             self._checked = now
         return self._wanted
+
+
+class PeriodChanges:
+    """How much each counter grew since the last diagnostics report (the status judges those).
+
+    A status that looked at the totals would stay WARN for the rest of the run after one late
+    query or one dropped message; judged per report period it says what is wrong now.
+    """
+
+    def __init__(self):
+        self._seen: Dict[str, float] = {}
+
+    def since_last(self, totals: Dict[str, float]) -> Dict[str, float]:
+        """Return each counter's growth since the previous call (all of it the first time)."""
+        grown = {name: value - self._seen.get(name, 0) for name, value in totals.items()}
+        self._seen = dict(totals)
+        return grown
+
+
+def status_reasons(grown: Dict[str, float], wording: Dict[str, str]) -> List[str]:
+    """Return ``wording[name] % count`` for every counter in ``wording`` that grew."""
+    return [wording[name] % grown[name] for name in wording if grown.get(name, 0) > 0]
 
 
 class Timings:
@@ -301,6 +337,43 @@ class Timings:
 Runnable = TypeVar('Runnable')
 
 
+#: What each executable is, for its ``--help``.
+EXECUTABLES = {
+    'physics_node': ('steps the coarse FEM of a scene and publishes its states, dense '
+                     'meshes and poses', 'physics_node_params.yaml'),
+    'collision_node': ('answers each scene state with contact forces within the deadline',
+                       'collision_node_params.yaml'),
+    'simulation': ('both nodes in one process, the loop closed by direct calls',
+                   'physics_node_params.yaml and collision_node_params.yaml'),
+}
+
+
+def command_line_status(program: str, argv: List[str]) -> Optional[int]:
+    """Handle what is not a ROS argument: usage for -h / --help (0), a refusal (2), else None.
+
+    argv: the whole command line (``sys.argv``). Parameters go after ``--ros-args``; a bare
+    ``name:=value`` is what rcl would take as an old-style remap rule (the parameter would be
+    silently ignored), so it is refused with the right spelling.
+    """
+    words = argv[1:]
+    plain = words[:words.index('--ros-args')] if '--ros-args' in words else words
+    what, params_file = EXECUTABLES.get(program, ('a dftc_ros executable', 'the config folder'))
+    usage = (f'usage: {program} [--ros-args -p NAME:=VALUE ... --params-file FILE.yaml]\n'
+             f'{program}: {what}.\nIts parameters, ranges and defaults: config/{params_file} '
+             'of the package (e.g. -p scene:=tool_press -p deadline:=0.0005); its topics: '
+             'doc/topics.md.')
+    if '-h' in plain or '--help' in plain:
+        print(usage)
+        return 0
+    if plain:
+        hint = (f' (a parameter goes after --ros-args: {program} --ros-args -p {plain[0]})'
+                if ':=' in plain[0] else '')
+        print(f'{program}: error: unexpected argument(s) {" ".join(plain)}{hint}\n{usage}',
+              file=sys.stderr)
+        return 2
+    return None
+
+
 def run_executable(program: str, make: Callable[[], Runnable],
                    spin: Callable[[Runnable], None], close: Callable[[Runnable], None],
                    args=None) -> int:
@@ -310,8 +383,12 @@ def run_executable(program: str, make: Callable[[], Runnable],
     143 after SIGTERM (quietly, no traceback, whenever it comes: start-up included), or 2 when
     the start-up was refused (a bad scene, parameter or model, an unusable ``cache_dir``, a
     ROS parameter of the wrong type such as ``use_sim_time:=yes``: the reason is printed on
-    stderr, prefixed with ``program``).
+    stderr, prefixed with ``program``); ``-h`` / ``--help`` prints its usage (0), and any
+    other argument before ``--ros-args`` is refused (2, :func:`command_line_status`).
     """
+    status = command_line_status(program, list(sys.argv if args is None else args))
+    if status is not None:
+        return status
     with Interrupts() as interrupts:
         rclpy.init(args=args)
         made = None

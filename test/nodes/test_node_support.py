@@ -44,7 +44,7 @@ def test_drops_are_all_counted_but_logged_at_most_once_per_period_per_topic():
     clock.now += 2.5
     guard.drop('/a', 'late')
     assert logger.lines[-1][1] == ('dropped a message on /a: late (4 more dropped since the '
-                                   'last report: 4 x bad #)')
+                                   'last report: 4 x bad # (the last: bad 4))')
 
 
 def test_drops_inside_a_period_are_reported_with_their_reasons_when_it_ends():
@@ -61,10 +61,11 @@ def test_drops_inside_a_period_are_reported_with_their_reasons_when_it_ends():
     clock.now += 2.0
     guard.flush()
     assert logger.lines[-1] == ('warning', 'dropped messages on /pose: 10 more dropped since '
-                                'the last report: 4 x other reasons; '
-                                '3 x pose.position.x = # is outside [#, #] m; '
-                                "1 x frame 'map' is not 'world'; "
-                                '1 x kinda of defect; 1 x kindb of defect')
+                                'the last report: 4 x other reasons (the last: kindf of '
+                                'defect); 3 x pose.position.x = # is outside [#, #] m (the '
+                                'last: pose.position.x = 1e9 is outside [-100, 100] m); '
+                                "frame 'map' is not 'world'; "
+                                'kinda of defect; kindb of defect')
     assert guard.dropped == {'/pose': 11}
     clock.now += 10.0
     guard.flush()  # nothing new: nothing logged
@@ -167,6 +168,34 @@ def test_a_loop_stream_cache_sees_its_first_subscriber_at_once_and_caches_only_p
     assert cache.wanted() == [False] and stream.asked == 4
 
 
+class FakeSubscription:
+    """Counts how often rcl would be asked for the publishers it hears."""
+
+    def __init__(self, publishers=0):
+        self.publishers = publishers
+        self.asked = 0
+
+    def get_publisher_count(self):
+        self.asked += 1
+        return self.publishers
+
+
+def test_listener_cache_asks_subscriptions_for_their_senders_once_per_period():
+    from dftc_ros.nodes.node_support import ListenerCache
+
+    clock = FakeClock()
+    commands = FakeSubscription(0)
+    cache = ListenerCache([commands], period_s=0.05, clock=clock,
+                          count=lambda sub: sub.get_publisher_count())
+    assert cache.wanted() == [False] and not cache.any
+    commands.publishers = 1  # a driver came: seen one period later, not before
+    for _ in range(100):
+        assert cache.wanted() == [False]
+    assert commands.asked == 1
+    clock.now += 0.051
+    assert cache.wanted() == [True] and cache.any and commands.asked == 2
+
+
 class FakeTimer:
     """A timer due in ``due_ns`` (None: canceled)."""
 
@@ -219,3 +248,52 @@ def test_preparation_notes_are_logged_by_what_the_user_must_know():
     assert logger.lines == [('warning', f'part: {hint}'),
                             ('info', 'part: mesh repaired: merged 3 duplicate vertices'),
                             ('debug', 'part: lattice: 27 cells')]
+
+
+def test_an_extra_publisher_warning_names_the_likely_second_source():
+    from dftc_ros.nodes.graph_watch import PublisherWatch
+
+    class Graph:
+
+        def __init__(self):
+            self.logger = FakeLogger()
+
+        def count_publishers(self, topic):
+            return 2
+
+        def get_logger(self):
+            return self.logger
+
+    node = Graph()
+    watch = PublisherWatch(node, ['/scene_state', 'tool/pose_command'],
+                           ['/scene_forces', 'left/wrench'], clock=FakeClock())
+    assert set(watch.check()) == {'/scene_state', 'tool/pose_command', '/scene_forces',
+                                  'left/wrench'}
+    said = {text.split(' ', 1)[0]: text for _, text in node.logger.lines}
+    assert 'second physics node' in said['/scene_state']
+    assert 'second driver' in said['tool/pose_command']
+    assert 'second collision node' in said['/scene_forces']
+    assert 'second collision node' in said['left/wrench']
+
+
+def test_help_and_stray_arguments_are_answered_before_any_start(capsys):
+    from dftc_ros.nodes.node_support import command_line_status
+    assert command_line_status('physics_node', ['physics_node', '--help']) == 0
+    out = capsys.readouterr().out
+    assert out.startswith('usage: physics_node') and 'physics_node_params.yaml' in out
+    # rcl would take a bare name:=value as an old remap rule and ignore the parameter
+    assert command_line_status('collision_node', ['x', 'deadline:=0.002']) == 2
+    err = capsys.readouterr().err
+    assert 'unexpected argument(s) deadline:=0.002' in err
+    assert 'collision_node --ros-args -p deadline:=0.002' in err
+    assert command_line_status('simulation', ['x', '--ros-args', '-p', 'scene:=default']) is None
+    assert command_line_status('simulation', ['x', '--ros-args', '--', '--help']) is None
+
+
+def test_an_executable_prints_its_usage_for_help_without_starting():
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-m', 'dftc_ros.nodes.simulation', '-h'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith('usage: simulation') and 'ready' not in done.stderr

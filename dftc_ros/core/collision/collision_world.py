@@ -19,13 +19,18 @@ fixed work from the spreading to the answer handed back. All are learned on the 
 clock: with a CPU-clock deadline a kernel section counts the share of its wall time the
 thread ran, and the Python after the kernel is read on the CPU clock itself (learned on the
 wall clock, a loaded machine's preemption had grown the answer reserve to 350-420 us of a
-1 ms CPU-clock budget for a 64-object crowd).
+1 ms CPU-clock budget for a 64-object crowd). What no cost estimate covers, a thread stalled
+near the end of a query, a deadline margin covers: a share of the deadline held back from the
+traversal that grows after each late query and shrinks after each on time, so that about 0.5 %
+of the timed queries end late (:class:`~dftc_ros.core.collision.reserve.MissRateMargin`; 0 on
+a platform that misses less, at most a quarter of the deadline).
 
 ``pair_subset`` restricts a world to some of the scene's collision pairs (a shard of a
 crowd): the other pairs are never traversed.
 """
 
 import gc
+from operator import attrgetter
 import time
 from typing import Callable, Dict, Optional, Sequence
 
@@ -44,7 +49,7 @@ from dftc_ros.core.collision.packed_update import PackedHeuristic
 from dftc_ros.core.collision.query_kernel import (TIME_CLOCK_DONE, TIME_CLOCK_START,
                                                   TIME_DONE, TIME_SCREENED, TIME_SPREAD,
                                                   TIME_START, TIME_TRAVERSED, TIME_UPDATED)
-from dftc_ros.core.collision.reserve import RobustReserve
+from dftc_ros.core.collision.reserve import MissRateMargin, RobustReserve
 from dftc_ros.core.collision.response import mass_weights
 from dftc_ros.core.collision.rigid_update import move_rigid_tree
 from dftc_ros.core.collision.traversal import Budget, Traverser, TreeSet
@@ -55,6 +60,8 @@ from dftc_ros.core.scene import Scene
 from dftc_ros.core.spheretree.update import (bind_conservative, bind_heuristic,
                                              update_conservative_kernel, update_heuristic_kernel)
 import numpy as np
+
+_shape_of = attrgetter('shape')
 
 
 class CollisionWorld:
@@ -102,6 +109,8 @@ class CollisionWorld:
         self._rest_vertices = [np.ascontiguousarray(p.coarse.vertices, dtype=np.float64)
                                for p in self.prepared]
         self._joined: Dict[str, np.ndarray] = {}
+        self._views: Dict[str, tuple] = {}   # state_buffers: views of _joined
+        self._joined_shape = (int(self._vertex_starts[-1]), 3)
         self._tree_joined: Dict[str, np.ndarray] = {}   # a shard's objects' rows of them
         self.trees: Optional[TreeSet] = None
         self.traverser: Optional[Traverser] = None
@@ -209,6 +218,11 @@ class CollisionWorld:
         # seconds per leaf beneath a PAIRLIST row the response takes (lazy update of the
         # leaves + their support along the normal): 1.5 x the p90 of the last 32, at most 1 us
         self.leaf_reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
+        # a share of a timed query's deadline held back from the traversal so that about
+        # 0.5 % of the queries end late (half of the 1 % a caller may see missed): what the
+        # reserves cannot learn, the stalls of the platform near a query's end (0 where
+        # misses are rarer, at most a quarter)
+        self.deadline_margin = MissRateMargin(target=0.005, step=0.05, cap=0.25)
         if self.trees is not None:
             self._fused = FusedQuery(self.traverser, self.broad_phase, self._packed,
                                      self._stiffness, self._damping, self._weights,
@@ -285,6 +299,7 @@ class CollisionWorld:
         self.leaf_reserve.reset()
         self.row_reserve.reset()
         self.sphere_reserve.reset()
+        self.deadline_margin.reset()
 
     def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
         """Median time (s) of a query that gets no time for its traversal.
@@ -364,9 +379,12 @@ class CollisionWorld:
         """Run one collision query on the objects' current coarse states.
 
         positions / velocities: per object (scene order) (M, 3) float64 world arrays, metres
-        and m/s. budget: default :meth:`budget` of the scene. The deadline of a 'seconds'
-        budget covers the whole query, on the budget's clock (default: the world's). The
-        sphere update, broad phase, traversal and response run in one kernel call
+        and m/s; or the tuples of :meth:`state_buffers` written in place (no join); or one
+        (M_total, 3) float64 C-contiguous array of every object's rows, scene order (a
+        scene_state message's rows, used as they are). budget: default :meth:`budget` of
+        the scene. The deadline of a 'seconds' budget covers the whole query, on the
+        budget's clock (default: the world's). The sphere update, broad phase, traversal and
+        response run in one kernel call
         (:class:`~dftc_ros.core.collision.fused_query.FusedQuery`); the section times of
         the answer are that kernel's (perf_counter seconds; the Python before it counts to
         the update when the world's clock is perf_counter).
@@ -411,6 +429,8 @@ class CollisionWorld:
         row_cost = self.row_reserve.value
         if clock_id == CLOCK_THREAD_CPUTIME_ID:
             after += self.traverser.read_cost(clock_id)   # the final reading of the clock
+        if deadline is not None:
+            after += self.deadline_margin.seconds(deadline)
         fused = self._fused.run(coarse, coarse_velocities, budget, clock_id, start,
                                 unit + after, unit / self.RESPONSE_ROWS + row_cost, after,
                                 self.leaf_reserve.value, self.sphere_reserve.value, row_cost)
@@ -457,7 +477,7 @@ class CollisionWorld:
             self.counters.root_level += 1
         objects = AnswerObjects(self, response, positions, fused.used, fused.used_centers,
                                 fused.used_radii)
-        scene_pairs = self._slot_array[traversal.pairs]
+        scene_pairs = traversal.pairs if self._all_trees else self._slot_array[traversal.pairs]
         done = time.perf_counter()
         end = done if deadline_clock is time.perf_counter else deadline_clock()
         # from the response's forces spread: the summary, the spheres shown and this
@@ -468,8 +488,10 @@ class CollisionWorld:
                                     + share * (t[TIME_DONE] - t[TIME_SPREAD]))
         else:
             self.answer_reserve.add(done - t[TIME_SPREAD])
-        if deadline is not None and end - start > deadline:
-            self.counters.deadline_missed += 1
+        if deadline is not None:
+            late = end - start > deadline
+            self.counters.deadline_missed += late
+            self.deadline_margin.record(late)
         return CollisionAnswer(objects, traversal, response, scene_pairs,
                                traversal.pair_level, update_s, screen_s,
                                t[TIME_TRAVERSED] - t[TIME_SCREENED], response.response_s,
@@ -478,8 +500,9 @@ class CollisionWorld:
     def contact_springs(self, answer: CollisionAnswer, velocities: Sequence[np.ndarray]):
         """Return per object (scene order) the (M, 6) contact springs of ``answer``, or None.
 
-        velocities: the query's (scene order). See collision.contact_springs; None for an
-        object without a tree or when nothing is in contact (the FEM then holds the forces).
+        velocities: the query's (scene order, a list or joined as :meth:`answer` takes them).
+        See collision.contact_springs; None for an object without a tree or when nothing is in
+        contact (the FEM then holds the forces).
         """
         if self.trees is None or answer.response is None \
                 or answer.response.contacts.shape[0] == 0:
@@ -487,39 +510,83 @@ class CollisionWorld:
         if self._springs is None:
             self._springs = AnswerSprings(self.trees, self._weights, self._limits,
                                           self._stiffness, self._damping)
-        joined = np.concatenate([velocities[o] for o in self.tree_objects])
+        joined = np.concatenate([self.object_states(velocities, o) for o in self.tree_objects])
         self._springs.compute(answer.response, answer.traversal.pairs, joined)
         return [self._springs.of(self.slot_of[o]) if o in self.slot_of else None
                 for o in range(len(self.names))]
 
+    def state_buffers(self):
+        """Return (positions, velocities): per object (scene order) views of kept buffers.
+
+        Each is a tuple of (M_o, 3) float64 views into one (M, 3) array the world keeps. A
+        caller that writes its states into them in place (``views[o][...] = x``) and passes
+        the same tuples to :meth:`answer` spares the query the shape checks and the join of
+        the per-object arrays (for a 64-object crowd the two joins cost more than the whole
+        broad phase). The next query reads what they hold when it starts.
+        """
+        return self._state_views('positions'), self._state_views('velocities')
+
+    def _state_views(self, what: str):
+        views = self._views.get(what)
+        if views is None:
+            buffer = self._joined_buffer(what)
+            starts = self._vertex_starts.tolist()
+            views = tuple(buffer[a:b] for a, b in zip(starts[:-1], starts[1:]))
+            self._views[what] = views
+        return views
+
+    def _joined_buffer(self, what: str) -> np.ndarray:
+        """Return the kept (M, 3) buffer one kind of state is joined into (no answer keeps it)."""
+        joined = self._joined.get(what)
+        if joined is None:
+            joined = self._joined[what] = np.empty((int(self._vertex_starts[-1]), 3))
+        return joined
+
+    def object_states(self, states, obj: int) -> np.ndarray:
+        """Return object ``obj``'s (M_o, 3) rows of what :meth:`answer` took (list or joined)."""
+        if isinstance(states, np.ndarray):
+            starts = self._vertex_starts
+            return states[starts[obj]:starts[obj + 1]]
+        return states[obj]
+
     def _checked_states(self, arrays, what: str) -> np.ndarray:
         """Return all objects' arrays as one (M, 3) float64 array; refuse wrong or non-finite.
 
-        The one-call query checks finiteness itself when every object has a packed tree.
+        arrays: per object (scene order) (M_o, 3) arrays, the tuple of :meth:`state_buffers`
+        (used as it is), or one (M, 3) float64 C-contiguous array of all objects' rows in
+        scene order (used as it is). The one-call query checks finiteness itself when every
+        object has a packed tree.
         """
-        if len(arrays) != len(self.names):
-            raise DftcError(f'collision query: {len(arrays)} {what} arrays for '
-                            f'{len(self.names)} objects')
-        try:
-            same = [array.shape for array in arrays] == self._shapes
-        except AttributeError:   # not all numpy arrays
-            same = False
-        if not same:
-            for obj, array in enumerate(arrays):
-                if np.shape(array) != self._shapes[obj]:
-                    raise DftcError(f'{self.names[obj]}: coarse {what} must be '
-                                    f'{self._shapes[obj]}, got {np.shape(array)}')
-        if len(arrays) > 1:
-            # one buffer per kind, kept across queries (no answer keeps it)
-            joined = self._joined.get(what)
-            if joined is None:
-                joined = self._joined[what] = np.empty((int(self._vertex_starts[-1]), 3))
-            np.concatenate(arrays, out=joined)
+        if arrays is self._views.get(what):
+            joined = self._joined[what]
+        elif isinstance(arrays, np.ndarray):
+            if arrays.shape != self._joined_shape or arrays.dtype != np.float64 \
+                    or not arrays.flags.c_contiguous:
+                raise DftcError(f'collision query: joined coarse {what} must be a '
+                                f'C-contiguous float64 array of shape {self._joined_shape}, '
+                                f'got {arrays.dtype} {arrays.shape}')
+            joined = arrays
         else:
-            joined = np.ascontiguousarray(arrays[0], dtype=np.float64)
+            if len(arrays) != len(self.names):
+                raise DftcError(f'collision query: {len(arrays)} {what} arrays for '
+                                f'{len(self.names)} objects')
+            try:
+                same = list(map(_shape_of, arrays)) == self._shapes
+            except AttributeError:   # not all numpy arrays
+                same = False
+            if not same:
+                for obj, array in enumerate(arrays):
+                    if np.shape(array) != self._shapes[obj]:
+                        raise DftcError(f'{self.names[obj]}: coarse {what} must be '
+                                        f'{self._shapes[obj]}, got {np.shape(array)}')
+            if len(arrays) > 1:
+                joined = np.concatenate(arrays, out=self._joined_buffer(what))
+            else:
+                joined = np.ascontiguousarray(arrays[0], dtype=np.float64)
         if not self._finite_in_kernel and not np.isfinite(joined).all():
-            for obj, array in enumerate(arrays):
-                if not np.isfinite(array).all():
+            starts = self._vertex_starts
+            for obj in range(len(self.names)):
+                if not np.isfinite(joined[starts[obj]:starts[obj + 1]]).all():
                     raise DftcError(f'{self.names[obj]}: coarse {what} are not finite')
         return joined
 
