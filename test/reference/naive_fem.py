@@ -182,17 +182,18 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
 
 
 def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, height,
-                             stiffness, damping, theta, starts=None, push=None):
-    """Per-vertex ground after an explicit step, position moved by ``theta dt dv``.
+                             stiffness, damping, theta, push=None):
+    """Per-vertex ground after an explicit step that applied ``push`` as a constant force.
 
     stiffness, damping: (M,) per vertex; push: (M,) the ground force (N) the explicit step
-    already applied (default 0). Root of m dv = dt (F(dv) - push) with F = max(0, k d' - c
-    (v_n + dv)) and d' = d - theta dt dv by bisection (F = 0 off the plane); a root at or
-    beyond d' = 0 (the spring lets go during the step) is an inelastic landing: the vertex
-    is put on the plane and a normal velocity into the ground set to zero. With ``starts``
-    (the step's start positions) a pushed vertex's normal velocity becomes its mean over the
-    step, n . (x_end - start) / dt. Returns corrected copies (positions, velocities, total
-    normal impulses, next push).
+    already applied (default 0). From the free state (the step without the push: depth
+    d_f = d + theta dt^2 P / m, normal speed v_f = v_n - dt P / m) the ground force f is the
+    root of f = max(0, k d_e - c v_e) in the end state d_e = d_f - theta dt^2 f / m,
+    v_e = v_f + dt f / m, found by bisection (0 when d_f <= 0); a root that ends past the
+    plane is replaced by the force that ends the step on it. The vertex then moves by
+    theta dt^2 (f - P) / m and its speed changes by dt (f - P) / m. Returns corrected
+    copies (positions, velocities, normal impulses f dt, next push: f, 0 when it ends
+    off or on the plane).
     """
     normal = np.asarray(normal, dtype=float)
     x = np.array(positions, dtype=float)
@@ -202,46 +203,38 @@ def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, heig
     impulses = np.zeros(count)
     next_push = np.zeros(count)
     for i in range(count):
-        depth = height - normal @ x[i]
         pushed = pushed_all[i]
-        if inv_masses[i] <= 0 or (depth <= 0 and pushed <= 0):
+        if inv_masses[i] <= 0:
             continue
         mass = 1.0 / inv_masses[i]
-        speed = normal @ v[i]
-        if depth <= 0:
-            change = -dt * pushed / mass
-            x[i] += theta * dt * change * normal
-            v[i] += change * normal
+        reach = theta * dt * dt / mass
+        free_depth = height - normal @ x[i] + reach * pushed
+        free_speed = normal @ v[i] - dt * pushed / mass
+        if free_depth <= 0 and pushed <= 0:
             continue
-        k, c = stiffness[i], damping[i]
+        force = 0.0
+        if free_depth > 0:
+            k, c = stiffness[i], damping[i]
 
-        def residual(change):
-            end_depth = depth - theta * dt * change
-            force = max(0.0, k * end_depth - c * (speed + change)) if end_depth > 0 else 0.0
-            return mass * change - dt * (force - pushed)
+            def residual(f):
+                return f - max(0.0, k * (free_depth - reach * f)
+                               - c * (free_speed + dt * f / mass))
 
-        low, high = -dt * pushed / mass, depth / (theta * dt)
-        # the residual just before the vertex reaches the plane (spring force there 0+)
-        if mass * high - dt * (max(0.0, -c * (speed + high)) - pushed) < 0:
-            change = max(-speed, 0.0)
-            x[i] += depth * normal
-            v[i] += change * normal
-            impulses[i] = pushed * dt + mass * change
-            continue
-        if residual(low) >= 0:
-            high = low  # no spring force left: the push is taken back, nothing more
-        for _ in range(200):
-            middle = 0.5 * (low + high)
-            if residual(middle) < 0:
-                low = middle
-            else:
-                high = middle
-        change = high
-        total = pushed + mass * change / dt
+            low, high = 0.0, 1.0
+            while residual(high) < 0:
+                high *= 2.0
+            for _ in range(200):
+                middle = 0.5 * (low + high)
+                if residual(middle) < 0:
+                    low = middle
+                else:
+                    high = middle
+            force = high
+            if free_depth - reach * force < 0:
+                force = free_depth / reach
+        change = dt * (force - pushed) / mass
         x[i] += theta * dt * change * normal
-        if starts is not None and change != 0.0:
-            change = normal @ (x[i] - starts[i]) / dt - speed
         v[i] += change * normal
-        impulses[i] = total * dt
-        next_push[i] = total
+        impulses[i] = force * dt
+        next_push[i] = force if free_depth - reach * force > 0 else 0.0
     return x, v, impulses, next_push

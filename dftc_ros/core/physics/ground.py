@@ -153,31 +153,33 @@ def implicit_ground_correction(positions, velocities, inv_masses, dt, normal, he
 
 @njit(cache=True, nogil=True)
 def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, height, stiffness,
-                             damping, theta, impulses, starts, consistent, push):
+                             damping, theta, impulses, push):
     """Apply the ground over one step of ``dt`` seconds, per vertex, with per-vertex springs.
 
     The deformable body's ground (see implicit_ground_correction for the idea). stiffness,
     damping: (M,) float64, N/m and N s/m of each vertex's spring and dashpot. theta: how far
-    the velocity change moves the vertex, ``dx = theta dt dv``: 1 after symplectic Euler
-    (its position update uses the end velocity), 1/2 after RK4 (a force constant over the
-    step moves the vertex by ``dt^2 / 2`` per unit acceleration).
+    the integrator moves a vertex by a constant force f over the step, ``theta dt^2 f / m``:
+    1 after symplectic Euler (its position update uses the end velocity), 1/2 after RK4.
 
     push: (M,) float64 N, in and out: the normal ground force the explicit step already
     applied as a constant force (the integrators add ``push n`` to the forces; the last
-    substep's ground force, so a resting body's step is balanced and the scheme's fixed point
-    is the exact static solution ``k d = load``). The correction is backward Euler for the
-    rest of the spring force: ``dv (1 + dt c / m + theta dt^2 k / m) = dt / m (k d - c v_n -
-    push)``, with the total ground force ``push + m dv / dt`` kept >= 0 (it never pulls; a
-    vertex that ends off the plane gets its push taken back). When the correction would carry
-    the vertex past the plane it is put on the plane and a normal velocity into the ground
-    set to zero (an inelastic landing; no vertex is left on the plane moving into it). The
-    total force becomes the next push (0 after a landing or off the plane).
-    ``impulses`` (M,) float64 N s receives each vertex's total normal ground impulse (added).
-    With ``consistent`` the normal velocity of a pushed vertex is then set to its mean over
-    the step, ``n . (x_end - starts) / dt`` (starts: (M, 3) positions at the step start):
-    after RK4, whose position update does not follow ``theta`` when the forces vary within the
-    step (strong damping), this removes a spurious steady velocity of vertices resting on the
-    ground. Returns the number of vertices in contact.
+    substep's ground force, so a resting body's step is balanced). The correction is backward
+    Euler in the end state on the vertex's own mass, from the free state (the step without
+    its push: depth ``d_f = d + theta dt^2 push / m``, normal speed ``v_f = v_n - dt push /
+    m``): ``f (1 + dt c / m + theta dt^2 k / m) = k d_f - c v_f``, ``f >= 0`` (never a pull;
+    0 when the free state is off the plane), moving the vertex by ``theta dt^2 (f - push) /
+    m`` and changing its normal speed by ``dt (f - push) / m``, as the integrator does with a
+    constant force. Position and velocity so take the same force (theta 1/2 after RK4 is
+    Newmark gamma 1, beta 1/2, whose step only dissipates), and the static solution ``k d =
+    load`` is the fixed point with no velocity left. (Setting the normal speed of a pushed
+    vertex to its mean over the step after RK4, as this did before, halved the normal
+    acceleration and created energy: a resting body's kinetic energy did not decay.) When
+    that force would carry the vertex past the plane (a damped impact), the force is the
+    one that ends the step on the plane, ``f = m d_f / (theta dt^2)``: an inelastic landing
+    that keeps position and velocity consistent and the normal speed smaller than the
+    free one. The force becomes the next push (0 after a landing or off the plane).
+    ``impulses`` (M,) float64 N s receives each vertex's normal ground impulse ``f dt``
+    (added). Returns the number of vertices in contact.
     """
     n0 = normal[0]
     n1 = normal[1]
@@ -190,37 +192,26 @@ def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, heig
             continue
         depth = height - (n0 * positions[i, 0] + n1 * positions[i, 1] + n2 * positions[i, 2])
         pushed = push[i]
-        if depth <= 0.0 and pushed <= 0.0:
+        # the depth without this step's push: a light vertex's push alone can carry it off
+        # the plane, which is no reason to let go
+        reach = theta * dt * dt * inv_m
+        free_depth = depth + reach * pushed
+        if free_depth <= 0.0 and pushed <= 0.0:
             push[i] = 0.0
             continue
-        normal_speed = n0 * velocities[i, 0] + n1 * velocities[i, 1] + n2 * velocities[i, 2]
-        if depth <= 0.0:
-            change = -dt * inv_m * pushed  # off the plane: take the push back
-            move = theta * dt * change
-            total = 0.0
-        else:
+        total = 0.0
+        if free_depth > 0.0:
+            free_speed = n0 * velocities[i, 0] + n1 * velocities[i, 1] \
+                + n2 * velocities[i, 2] - dt * inv_m * pushed
             k = stiffness[i]
             c = damping[i]
-            change = dt * inv_m * (k * depth - c * normal_speed - pushed) / (
-                1.0 + dt * c * inv_m + theta * dt * dt * k * inv_m)
-            total = pushed + change / (inv_m * dt)
-            if total < 0.0:
-                change = -dt * inv_m * pushed  # the ground lets go: no pull
-                total = 0.0
-            move = theta * dt * change
-            if depth - move < 0.0:
-                move = depth
-                change = max(-normal_speed, 0.0)
-                total = pushed + change / (inv_m * dt)
-            elif consistent and change != 0.0:
-                positions[i, 0] += move * n0
-                positions[i, 1] += move * n1
-                positions[i, 2] += move * n2
-                move = 0.0
-                change = (n0 * (positions[i, 0] - starts[i, 0])
-                          + n1 * (positions[i, 1] - starts[i, 1])
-                          + n2 * (positions[i, 2] - starts[i, 2])) / dt - normal_speed
+            total = max(0.0, (k * free_depth - c * free_speed) / (
+                1.0 + dt * c * inv_m + reach * k))
+            if free_depth - reach * total < 0.0:
+                total = free_depth / reach  # ends the step on the plane
             active += 1
+        change = dt * inv_m * (total - pushed)
+        move = theta * dt * change
         positions[i, 0] += move * n0
         positions[i, 1] += move * n1
         positions[i, 2] += move * n2
@@ -228,7 +219,7 @@ def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, heig
         velocities[i, 1] += change * n1
         velocities[i, 2] += change * n2
         impulses[i] += total * dt
-        push[i] = total if depth - move > 0.0 else 0.0
+        push[i] = total if free_depth - reach * total > 0.0 else 0.0
     return active
 
 

@@ -197,8 +197,8 @@ class BackwardEuler:
                     model.ground_impulses[active] += dt * np.maximum(spring[active], 0.0)
                 vertex_ground_correction(x, v, np.where(active, 0.0, model.inv_masses), dt,
                                          normal, model.ground_height, model.ground_stiffness,
-                                         model.ground_damping, 1.0, model.ground_impulses, x,
-                                         False, np.zeros(x.shape[0]))
+                                         model.ground_damping, 1.0, model.ground_impulses,
+                                         np.zeros(x.shape[0]))
             status = check_state(x, v, bounds)
             if status != STATUS_OK:
                 return RunResult(int(status), step + 1, work, filtered_total)
