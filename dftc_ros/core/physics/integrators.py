@@ -23,13 +23,13 @@ Ground. The ground is per vertex (springs and dashpots scaled by each surface ve
 with a mass-aware floor: ground.vertex_ground_parameters). The explicit integrators apply
 the last substep's ground force of each vertex as a constant force (``ground_push``) and
 the rest after each substep with ground.vertex_ground_correction (backward Euler per vertex
-for the one-sided spring and dashpot, the position moved by ``theta dt dv`` with the
-integrator's own theta: 1 for symplectic Euler, 1/2 for RK4; after RK4 a pushed vertex's
-normal velocity is its mean over the substep). A resting body is then in exact equilibrium
-at its static solution with zero velocity, the ground force is measured (StepReport
-.ground_force) and a vertex that would overshoot the plane lands on it without a velocity
-into it. The implicit integrator puts the springs of the vertices in contact during the
-substep into its linear system (coupled with the elasticity: needed for stiff bodies; active
+for the one-sided spring and dashpot from the substep's free state, the position moved by
+``theta dt dv`` with the integrator's own theta: 1 for symplectic Euler, 1/2 for RK4, so it
+only dissipates). A resting body is then in exact equilibrium at its static solution with
+zero velocity, its kinetic energy decays, the ground force is measured (StepReport
+.ground_force) and a vertex that would overshoot the plane lands on it. The implicit
+integrator puts the springs of the vertices in contact during the substep into its linear
+system (coupled with the elasticity: needed for stiff bodies; active
 set) and gives the per-vertex correction to any vertex that still ends penetrating outside
 that set. Either way the ground's stiffness and damping never limit the step and a vertex
 never tunnels.
@@ -302,8 +302,8 @@ def _ground_step(x, v, dt, model, theta, starts, consistent):
     if model.has_ground:
         vertex_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
                                  model.ground_height, model.ground_stiffness,
-                                 model.ground_damping, theta, model.ground_impulses, starts,
-                                 consistent, model.ground_push)
+                                 model.ground_damping, theta, model.ground_impulses,
+                                 model.ground_push)
 
 
 @njit(cache=True, nogil=True)

@@ -122,7 +122,7 @@ def test_explicit_kernels_match_the_reference_step(name, step):
         count = len(xx)
         xx, vv, _, push = naive_fem.vertex_ground_correction(
             xx, vv, inv, dt, [0, 0, 1], height, np.full(count, k), np.full(count, c),
-            0.5 if name == 'rk4' else 1.0, start if name == 'rk4' else None, push)
+            0.5 if name == 'rk4' else 1.0, push)
         return xx, vv
 
     ref_x, ref_v = x.copy(), v.copy()
@@ -271,14 +271,13 @@ def test_check_state_codes():
     assert it.check_state(x, v, bounds) == it.STATUS_NOT_FINITE
 
 
-@pytest.mark.parametrize('theta,consistent', [(0.5, True), (1.0, False)])
-def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(theta,
-                                                                                consistent):
+@pytest.mark.parametrize('theta', [0.5, 1.0])
+def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(theta):
     rng = np.random.default_rng(3)
     count = 40
     x = np.zeros((count, 3))
     x[:, 2] = -np.abs(rng.normal(0.0, 1e-3, count))
-    x[::7, 2] = 1e-3  # above the plane: untouched
+    x[::7, 2] = 1e-3  # above the plane: untouched unless pushed
     v = rng.normal(0.0, 0.5, (count, 3))
     v[:5, 2] = -30.0  # fast impacts: the spring would let go during the step
     inv_m = 1.0 / rng.uniform(1e-4, 1e-2, count)
@@ -286,23 +285,64 @@ def test_vertex_ground_correction_matches_the_reference_and_lands_inelastically(
     k = rng.uniform(1e2, 1e7, count)
     c = rng.uniform(0.0, 20.0, count)
     normal = np.array([0.0, 0.0, 1.0])
+    landed = 0
     for dt in (1e-5, 1e-3):
         ours_x, ours_v, impulses = x.copy(), v.copy(), np.zeros(count)
-        starts = x - dt * v + 1e-4 * rng.standard_normal(x.shape)
         push = rng.uniform(0.0, 0.05, count) * (rng.uniform(size=count) < 0.5)
         ours_push = push.copy()
         ref_x, ref_v, ref_impulses, ref_push = naive_fem.vertex_ground_correction(
-            x, v, inv_m, dt, normal, 0.0, k, c, theta, starts if consistent else None, push)
+            x, v, inv_m, dt, normal, 0.0, k, c, theta, push)
         vertex_ground_correction(ours_x, ours_v, inv_m, dt, normal, 0.0, k, c, theta,
-                                 impulses, starts, consistent, ours_push)
+                                 impulses, ours_push)
         assert np.allclose(ours_push, ref_push, rtol=1e-9, atol=1e-12)
         assert np.allclose(ours_x, ref_x, rtol=1e-9, atol=1e-13)
         assert np.allclose(ours_v, ref_v, rtol=1e-9, atol=1e-9)
         assert np.allclose(impulses, ref_impulses, rtol=1e-9, atol=1e-12)
-        on_plane = np.abs(ours_x[:, 2]) < 1e-15
-        assert on_plane.any() or dt < 1e-3  # some vertices landed
-        assert np.all(ours_v[on_plane & (inv_m > 0), 2] >= 0.0)  # none keeps moving down
-        assert np.all(ours_x[:, 2] <= np.maximum(x[:, 2], 0.0) + 1e-15)  # never pushed past
+        assert np.all(impulses >= 0.0)  # never a pull
+        # the free state (the step without its push) against the corrected one
+        reach = theta * dt * dt * inv_m
+        free_z = x[:, 2] - reach * push
+        free_vz = v[:, 2] - dt * inv_m * push
+        touching = (free_z < 0.0) & (inv_m > 0)
+        assert np.all(ours_x[touching, 2] <= 1e-15)  # never pushed past the plane
+        on_plane = touching & (np.abs(ours_x[:, 2]) < 1e-15)
+        landed += int(on_plane.sum())
+        # a landing keeps position and velocity consistent and slows the vertex down
+        assert np.all(np.abs(ours_v[on_plane, 2]) <= np.abs(free_vz[on_plane]) + 1e-12)
+        assert np.allclose(ours_v[:, 2] - free_vz, (ours_x[:, 2] - free_z) / (theta * dt),
+                           rtol=1e-9, atol=1e-9)
+    assert landed > 0
+
+
+@pytest.mark.parametrize('theta', [0.5, 1.0])
+@pytest.mark.parametrize('mass', [1e-6, 1e-3, 1.0])
+def test_a_vertex_bouncing_on_the_ground_never_gains_energy(theta, mass):
+    # Undamped ground spring, k dt^2 / m from 2e-2 to 2e4: a vertex dropped from 1 mm at
+    # 0.1 m/s under gravity, stepped as the integrators do (the push as a constant force:
+    # leapfrog's kick-drift for theta 1, the exact constant-force step of RK4 for 1/2), never
+    # has more energy (kinetic, gravity, ground spring) than it started with (the normal
+    # speed rewritten to its substep mean after RK4 gained energy here).
+    k, g, dt = 2e4, 9.81, 1e-3
+    x = np.array([[0.0, 0.0, 1e-3]])
+    v = np.array([[0.0, 0.0, -0.1]])
+    push = np.zeros(1)
+    inv = np.array([1.0 / mass])
+    start = 0.5 * mass * 0.01 + mass * g * 1e-3
+    highest = -np.inf
+    for _ in range(3000):
+        accel = -g + push[0] / mass
+        if theta == 1.0:
+            v[0, 2] += accel * dt
+            x[0, 2] += v[0, 2] * dt
+        else:
+            x[0, 2] += v[0, 2] * dt + 0.5 * accel * dt * dt
+            v[0, 2] += accel * dt
+        vertex_ground_correction(x, v, inv, dt, np.array([0.0, 0.0, 1.0]), 0.0,
+                                 np.array([k]), np.zeros(1), theta, np.zeros(1), push)
+        energy = 0.5 * mass * v[0, 2] ** 2 + mass * g * x[0, 2] \
+            + 0.5 * k * min(x[0, 2], 0.0) ** 2
+        highest = max(highest, energy)
+    assert highest <= start * (1.0 + 1e-9), (highest, start)
 
 
 def test_rk4_resting_vertex_is_in_equilibrium_at_the_penalty_solution():
@@ -317,12 +357,10 @@ def test_rk4_resting_vertex_is_in_equilibrium_at_the_penalty_solution():
     for _ in range(100):
         # the explicit step: gravity and the ground push of the last step
         accel = -g + push[0] / mass
-        start = x.copy()
         x[0, 2] += v[0, 2] * dt + 0.5 * accel * dt * dt
         v[0, 2] += accel * dt
         vertex_ground_correction(x, v, np.array([1.0 / mass]), dt, np.array([0.0, 0.0, 1.0]),
-                                 0.0, np.array([k]), np.array([c]), 0.5, np.zeros(1), start,
-                                 True, push)
+                                 0.0, np.array([k]), np.array([c]), 0.5, np.zeros(1), push)
     assert x[0, 2] == pytest.approx(-depth, rel=1e-9)
     assert abs(v[0, 2]) < 1e-12
     assert push[0] == pytest.approx(mass * g, rel=1e-9)
