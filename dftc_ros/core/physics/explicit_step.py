@@ -27,6 +27,7 @@ A plain Python reference of the same step is test/reference/naive_step.py.
 """
 
 import math
+from typing import Optional
 
 from dftc_ros.core.physics.clock import monotonic_seconds
 from dftc_ros.core.physics.health import VERTEX_FIELDS
@@ -38,7 +39,7 @@ from dftc_ros.core.physics.vertex_contact import (C_IMPULSE, C_NX, C_NZ, C_PUSH,
                                                   C_SAVED_PUSH, C_STIFFNESS,
                                                   clear_contact_springs, CLOCK_WORK,
                                                   contact_force_bound, CONTACT_ROWS,
-                                                  load_contact_springs)
+                                                  load_contact_planes)
 from numba import njit
 import numpy as np
 
@@ -51,12 +52,14 @@ HISTORY_SIZE = ENERGY_WINDOW + 1
  SET_M_MIN, SET_ANY_FREE, SET_REST_OMEGA_SQ, SET_REST_RATE, SET_TOTAL_MASS, SET_G_NORM,
  SET_REST_RADIUS, SET_MAX_STRETCH, SET_ENERGY_FLOOR, SET_LAM, SET_MU, SET_PHI, SET_PSI,
  SET_KAPPA, SET_J_THRESHOLD, SET_DAMPED, SET_DENSITY, SET_HAS_GROUND, SET_GROUND_HEIGHT,
- SET_GRAVITY, _, _, SET_NORMAL, _, _, SET_CONTACT_CLOCK, _) = range(32)
-SETTINGS_SIZE = 32
+ SET_GRAVITY, _, _, SET_NORMAL, _, _, SET_CONTACT_CLOCK, _, SET_CONTACT_LOADED) = range(33)
+SETTINGS_SIZE = 33
 
 # rows of vertex_rows (R, M) and vector_rows (R, M, 3).
 # Rows ROW_CONTACT .. + CONTACT_ROWS are the contact planes (physics.vertex_contact): a
 # vertex with a contact stiffness there takes its contact from them, not from ``external``.
+# They are read only while settings[SET_CONTACT_LOADED] is set (a spring is loaded): a step
+# without one passes zero-width rows to the integrators, so held contact costs no pass.
 (ROW_MASS, ROW_INV_MASS, ROW_GROUND_STIFFNESS, ROW_GROUND_DAMPING, ROW_PUSH, ROW_IMPULSE,
  ROW_SAVED_PUSH, ROW_CONTACT) = range(8)
 VERTEX_ROWS = ROW_CONTACT + CONTACT_ROWS
@@ -162,6 +165,7 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
     gravity_forces = vector_rows[ROW_GRAVITY_FORCE]
     contact = vertex_rows[ROW_CONTACT:]
     contact_clock = settings[SET_CONTACT_CLOCK:SET_CONTACT_CLOCK + 2]
+    loaded = settings[SET_CONTACT_LOADED] != 0.0
     external_max_sq = 0.0
     for i in range(count):
         f_sq = 0.0
@@ -173,7 +177,7 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
                 out[OUT_OUTCOME] = OUTCOME_BAD_EXTERNAL
                 out[OUT_BAD_ROW] = i
                 return
-        if contact[C_STIFFNESS, i] > 0.0:
+        if loaded and contact[C_STIFFNESS, i] > 0.0:
             for d in range(3):
                 constant[i, d] = gravity_forces[i, d]
             f_sq = contact_force_bound(contact, x, v, i) ** 2
@@ -204,7 +208,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         vertex_rows[ROW_GROUND_STIFFNESS], vertex_rows[ROW_GROUND_DAMPING], driven_ids,
         gradient_norms, settings[SET_DENSITY], vector_rows[ROW_INTERNAL], stats,
         vertex_rows[ROW_IMPULSE], vertex_rows[ROW_MASS], settings[SET_GRAVITY:SET_GRAVITY + 3],
-        vertex_stats, vertex_rows[ROW_PUSH], contact, contact_clock)
+        vertex_stats, vertex_rows[ROW_PUSH], contact[:, :count if loaded else 0],
+        contact_clock)
     # blow-up bounds of the step start (DeformableBody._bounds)
     m_min = settings[SET_M_MIN]
     speed = vertex_stats[3]
@@ -236,7 +241,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
     v0[:] = v
     saved_internal[:] = internal
     saved_push[:] = push
-    contact[C_SAVED_PUSH] = contact[C_PUSH]
+    if loaded:
+        contact[C_SAVED_PUSH] = contact[C_PUSH]
     saved_stats[0, :stats.shape[0]] = stats
     saved_stats[1, :vertex_stats.shape[0]] = vertex_stats
     oldest = history_state[0]
@@ -250,8 +256,9 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         attempt_substeps = substeps * (1 if attempt == 0 else 4)
         sub_dt = dt / attempt_substeps
         impulses[:] = 0.0
-        contact[C_IMPULSE] = 0.0
-        contact_clock[:] = 0.0
+        if loaded:
+            contact[C_IMPULSE] = 0.0
+            contact_clock[:] = 0.0
         run_began = monotonic_seconds()
         if integrator == SYMPLECTIC_CODE:
             status, done, work, monitor = symplectic_euler_run(
@@ -271,9 +278,10 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         else:
             plain = run_seconds - monitor
             integration -= monitor - min(monitor, plain / max(evaluations, 1))
-            work += contact_clock[CLOCK_WORK]
+            if loaded:
+                work += contact_clock[CLOCK_WORK]
             for i in range(count):
-                if inv_masses[i] > 0.0 and not contact[C_STIFFNESS, i] > 0.0:
+                if inv_masses[i] > 0.0 and not (loaded and contact[C_STIFFNESS, i] > 0.0):
                     for d in range(3):
                         work += external[i, d] * (x[i, d] - x0[i, d])
             end_energy = _end_energy(stats, vertex_stats)
@@ -307,7 +315,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         v[:] = v0
         internal[:] = saved_internal
         push[:] = saved_push
-        contact[C_PUSH] = contact[C_SAVED_PUSH]
+        if loaded:
+            contact[C_PUSH] = contact[C_SAVED_PUSH]
         stats[:] = saved_stats[0, :stats.shape[0]]
         vertex_stats[:] = saved_stats[1, :vertex_stats.shape[0]]
         if stats.shape[0] > HEALTH_AGE:
@@ -381,28 +390,45 @@ class ExplicitStepBuffers:
                            self.settings, self.history, self.history_state, self.table,
                            self.out)
 
-    def load_contact_springs(self, springs) -> int:
-        """Load the collision answer's per-vertex springs ((M, 6), or None: no contact).
+    def load_contact_planes(self, planes, elapsed: float = 0.0) -> int:
+        """Load one object's contact planes (``(vertex_ids, planes)`` or None: no contact).
 
-        The next explicit steps re-evaluate those contacts in every substep
-        (physics.vertex_contact) instead of holding their forces; returns the vertices
-        with a spring (0 before the buffers are bound: the held forces act then).
+        vertex_ids: (S,) int32; planes: (S, PLANE_FIELDS) float64 (physics.vertex_contact);
+        elapsed: s from the query state to the step start. The next explicit steps
+        re-evaluate those contacts in every substep instead of holding their forces; returns
+        the vertices with a plane (0 before the buffers are bound: the held forces act then).
         """
         contact = self.vertex_rows[ROW_CONTACT:]
-        if springs is None or self._arguments is None:
+        if planes is None or self._arguments is None or len(planes[0]) == 0:
             if self._contact_loaded:
                 clear_contact_springs(contact)
                 self._contact_loaded = False
+                self.settings[SET_CONTACT_LOADED] = 0.0
             return 0
-        x, v = self._arguments[0], self._arguments[1]
-        loaded = load_contact_springs(contact, springs, x, v, self.vertex_rows[ROW_INV_MASS])
+        vertex_ids, rows = planes
+        loaded = load_contact_planes(contact, vertex_ids, rows, float(elapsed),
+                                     self.vertex_rows[ROW_INV_MASS])
         self._contact_loaded = loaded > 0
+        self.settings[SET_CONTACT_LOADED] = 1.0 if loaded > 0 else 0.0
         return loaded
 
-    def contact_force(self, dt: float) -> np.ndarray:
-        """Return the mean force (3,) N of the contact planes on the body over the last step."""
+    @property
+    def contact_loaded(self) -> bool:
+        """Return whether the contact planes act (a spring was loaded for the next steps)."""
+        return self._contact_loaded
+
+    def acting_forces(self, dt: float, held: Optional[np.ndarray]) -> np.ndarray:
+        """Return the (M, 3) contact forces (N) that acted over the last explicit step.
+
+        A vertex with a plane took its mean plane force (its impulse over the substeps over
+        ``dt``), the others the held force ``held`` ((M, 3) or None: none). Call after a
+        step the kernel accepted with the planes loaded (contact_loaded).
+        """
         contact = self.vertex_rows[ROW_CONTACT:]
-        return contact[C_NX:C_NZ + 1] @ contact[C_IMPULSE] / dt
+        out = np.zeros((contact.shape[1], 3)) if held is None else np.array(held, dtype=float)
+        planed = contact[C_STIFFNESS] > 0.0
+        out[planed] = (contact[C_NX:C_NZ + 1, planed] * (contact[C_IMPULSE, planed] / dt)).T
+        return out
 
     @property
     def arguments(self):

@@ -4,11 +4,12 @@ A force held over the whole cycle ``dt`` carries at most ``m / dt^2`` of stiffne
 m (collision.contact_model), so light contacts sank through thin parts. The collision answer
 therefore also carries per coarse vertex a linear spring and dashpot (collision
 .contact_springs: spring force ``s`` N, stiffness k N/m, damping c N s/m and ``k`` times
-the other side's speed along the force). :func:`load_contact_springs`
-turns them at the step start into a moving plane per vertex: normal ``n = s / |s|``, depth
-``d0 = |s| / k`` at the step start position ``x0``, moving with the other side at
-``p = springs[5] / k`` along n; at elapsed time t of the step the vertex penetrates
-``plane + p t - n . x`` with ``plane = d0 + n . x0``. (The plane does not follow the vertex:
+the other side's speed along the force), turned into a moving plane per vertex at the
+query state x_q (contact_springs.spring_planes: normal ``n = s / |s|``, offset ``plane =
+|s| / k + n . x_q``, speed ``p = springs[5] / k`` along n, the form the scene_forces message
+carries too). :func:`load_contact_planes` loads them at the step start, ``elapsed`` s after
+the query state (0 in lockstep); at elapsed time t of the step the vertex penetrates
+``plane + p (elapsed + t) - n . x``. (The plane does not follow the vertex:
 one moving at ``u + n . v0`` followed the vertex's own vibration and pumped energy in.)
 
 Each substep treats that plane like the ground (ground.vertex_ground_correction): the last
@@ -42,6 +43,13 @@ import math
 
 from numba import njit
 
+#: Columns of one object's contact planes ((S, PLANE_FIELDS) float64 with (S,) int32 vertex
+#: ids; collision.contact_springs.spring_planes, the scene_forces message): the plane normal
+#: times the stiffness (N/m, 3), the plane's offset along the normal at the query state (m:
+#: the vertex penetrates by ``offset - n . x``), the damping (N s/m) and the plane's speed
+#: along the normal (m/s, the other side's).
+PLANE_FIELDS = 6
+P_KNX, P_KNY, P_KNZ, P_OFFSET, P_DAMPING, P_SPEED = range(PLANE_FIELDS)
 # rows of a contact block (CONTACT_ROWS, M), by offset.
 (C_STIFFNESS, C_DAMPING, C_PLANE, C_SPEED, C_PUSH, C_SAVED_PUSH, C_IMPULSE, C_NX, C_NY,
  C_NZ) = range(10)
@@ -52,39 +60,49 @@ CLOCK_WORK = 1
 
 
 @njit(cache=True, nogil=True)
-def load_contact_springs(rows, springs, x, v, inv_masses):
-    """Load the answer's springs ((M, 6), collision.contact_springs) into ``rows``.
+def load_contact_planes(rows, vertex_ids, planes, elapsed, inv_masses):
+    """Load one object's contact planes into ``rows`` ((CONTACT_ROWS, M)); return how many.
 
-    rows: (CONTACT_ROWS, M). A vertex keeps the push of its last substep when it was in
-    contact at the end of the previous step (a resting body stays balanced); a new contact
-    starts without one. Driven vertices get no spring. Returns the vertices with a spring.
+    vertex_ids: (S,) int32 local vertex indices; planes: (S, PLANE_FIELDS) float64, see
+    PLANE_FIELDS (the offset at the query state); elapsed: s from the query state to the
+    step start (the offset moves on by the plane's speed times it). Every other vertex
+    loses its plane. A vertex keeps the push of its last substep when it had a plane in
+    the previous step (a resting body stays balanced); a new contact starts without one.
+    Driven vertices, ids out of range and rows without a positive stiffness get no plane.
     """
-    count = 0
-    for i in range(x.shape[0]):
-        k = springs[i, 3]
-        sx = springs[i, 0]
-        sy = springs[i, 1]
-        sz = springs[i, 2]
-        size = math.sqrt(sx * sx + sy * sy + sz * sz)
-        if not (k > 0.0 and size > 0.0 and inv_masses[i] > 0.0):
-            rows[C_STIFFNESS, i] = 0.0
-            rows[C_PUSH, i] = 0.0
+    count = rows.shape[1]
+    for i in range(count):
+        if rows[C_STIFFNESS, i] > 0.0:
+            rows[C_STIFFNESS, i] = -1.0   # had a plane: keeps its push if loaded again
+    for j in range(vertex_ids.shape[0]):
+        i = vertex_ids[j]
+        if i < 0 or i >= count or not inv_masses[i] > 0.0:
             continue
-        nx = sx / size
-        ny = sy / size
-        nz = sz / size
-        c = springs[i, 4]
-        if rows[C_STIFFNESS, i] <= 0.0:
+        kx = planes[j, P_KNX]
+        ky = planes[j, P_KNY]
+        kz = planes[j, P_KNZ]
+        k = math.sqrt(kx * kx + ky * ky + kz * kz)
+        if not (k > 0.0 and k < math.inf):
+            continue
+        if rows[C_STIFFNESS, i] == 0.0:
             rows[C_PUSH, i] = 0.0
+        c = planes[j, P_DAMPING]
+        speed = planes[j, P_SPEED]
         rows[C_STIFFNESS, i] = k
         rows[C_DAMPING, i] = c if c > 0.0 else 0.0
-        rows[C_PLANE, i] = size / k + nx * x[i, 0] + ny * x[i, 1] + nz * x[i, 2]
-        rows[C_SPEED, i] = springs[i, 5] / k
-        rows[C_NX, i] = nx
-        rows[C_NY, i] = ny
-        rows[C_NZ, i] = nz
-        count += 1
-    return count
+        rows[C_PLANE, i] = planes[j, P_OFFSET] + speed * elapsed
+        rows[C_SPEED, i] = speed
+        rows[C_NX, i] = kx / k
+        rows[C_NY, i] = ky / k
+        rows[C_NZ, i] = kz / k
+    loaded = 0
+    for i in range(count):
+        if rows[C_STIFFNESS, i] < 0.0:
+            rows[C_STIFFNESS, i] = 0.0
+            rows[C_PUSH, i] = 0.0
+        elif rows[C_STIFFNESS, i] > 0.0:
+            loaded += 1
+    return loaded
 
 
 @njit(cache=True, nogil=True)

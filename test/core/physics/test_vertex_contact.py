@@ -3,7 +3,7 @@
 from dftc_ros.core.physics.vertex_contact import (add_contact_push, C_IMPULSE, C_PLANE,
                                                   C_PUSH, C_SPEED, C_STIFFNESS,
                                                   CONTACT_ROWS,
-                                                  load_contact_springs,
+                                                  load_contact_planes, PLANE_FIELDS,
                                                   vertex_contact_correction)
 import numpy as np
 import pytest
@@ -12,15 +12,15 @@ import pytest
 def one_vertex(mass, k, c, depth, normal=(0.0, 0.0, 1.0)):
     """Return the rows of one vertex at the origin ``depth`` m deep in a static plane."""
     n = np.asarray(normal, dtype=np.float64)
-    springs = np.zeros((1, 6))
-    springs[0, :3] = k * depth * n
-    springs[0, 3] = k
-    springs[0, 4] = c
+    planes = np.zeros((1, PLANE_FIELDS))
+    planes[0, :3] = k * n
+    planes[0, 3] = depth   # the offset along n: the origin is depth deep
+    planes[0, 4] = c
     rows = np.zeros((CONTACT_ROWS, 1))
     x = np.zeros((1, 3))
     v = np.zeros((1, 3))
     inv = np.array([1.0 / mass])
-    assert load_contact_springs(rows, springs, x, v, inv) == 1
+    assert load_contact_planes(rows, np.zeros(1, dtype=np.int32), planes, 0.0, inv) == 1
     return rows, x, v, inv
 
 
@@ -87,14 +87,35 @@ def test_work_and_impulse_of_a_push():
     assert work == pytest.approx(force * dt * v[0, 2])
 
 
-def test_a_driven_or_springless_vertex_gets_no_plane():
+def test_a_driven_or_springless_vertex_gets_no_plane_and_old_planes_go():
+    rows = np.zeros((CONTACT_ROWS, 4))
+    planes = np.zeros((4, PLANE_FIELDS))
+    planes[:, 2] = 100.0
+    planes[2, 2] = 0.0   # no stiffness
+    ids = np.array([0, 1, 2, 7], dtype=np.int32)   # 7: out of range
+    inv = np.array([0.0, 1.0, 1.0, 1.0])
+    rows[C_STIFFNESS, 3] = 5.0   # vertex 3 had a plane: it loses it
+    rows[C_PUSH, 3] = 2.0
+    assert load_contact_planes(rows, ids, planes, 0.0, inv) == 1
+    assert rows[C_STIFFNESS].tolist() == [0.0, 100.0, 0.0, 0.0]
+    assert rows[C_PUSH, 3] == 0.0
+
+
+def test_a_kept_contact_keeps_its_push_and_a_late_plane_moves_on():
+    # a vertex with a plane in the last step keeps its push (a resting body stays
+    # balanced), a new one starts without; the offset moves by speed x age of the answer
     rows = np.zeros((CONTACT_ROWS, 2))
-    springs = np.zeros((2, 6))
-    springs[:, 2] = 1.0
-    springs[:, 3] = 100.0
-    assert load_contact_springs(rows, springs, np.zeros((2, 3)), np.zeros((2, 3)),
-                                np.array([0.0, 1.0])) == 1
-    assert rows[C_STIFFNESS, 0] == 0.0 and rows[C_STIFFNESS, 1] == 100.0
+    rows[C_STIFFNESS, 0] = 50.0
+    rows[C_PUSH] = [3.0, 4.0]
+    planes = np.zeros((2, PLANE_FIELDS))
+    planes[:, 0] = 200.0   # along +x, k 200 N/m
+    planes[:, 3] = [1e-3, 2e-3]
+    planes[:, 5] = [0.5, -0.25]
+    load_contact_planes(rows, np.array([0, 1], dtype=np.int32), planes, 4e-3,
+                        np.ones(2))
+    assert rows[C_PUSH].tolist() == [3.0, 0.0]
+    assert rows[C_STIFFNESS].tolist() == [200.0, 200.0]
+    np.testing.assert_allclose(rows[C_PLANE], [1e-3 + 2e-3, 2e-3 - 1e-3], rtol=1e-12)
 
 
 @pytest.mark.parametrize('theta', [1.0, 0.5])
@@ -117,9 +138,13 @@ def test_a_bouncing_vertex_never_gains_energy(mass, theta):
 def test_the_plane_moves_with_the_other_side_not_with_the_vertex():
     # springs[:, 5] / k is the other side's speed along the force: a static side (0) gives
     # a plane that stays put whatever the vertex's own velocity
+    from dftc_ros.core.collision.contact_springs import spring_planes
+
     rows, x, v, inv = one_vertex(1e-3, 1e3, 0.1, 1e-3)
     assert rows[C_SPEED, 0] == 0.0
     springs = np.array([[0.0, 0.0, 1.0, 1e3, 0.1, 1e3 * 0.05]])
     v[0, 2] = -0.3
-    load_contact_springs(rows, springs, x, v, inv)
+    ids, planes = spring_planes(springs, x)
+    load_contact_planes(rows, ids, planes, 0.0, inv)
     assert rows[C_SPEED, 0] == pytest.approx(0.05)
+    assert rows[C_PLANE, 0] == pytest.approx(1e-3)   # |s| / k deep at the query state
