@@ -229,12 +229,26 @@ class PhysicsCounters:
 
 @dataclass
 class PhysicsStep:
-    """One physics cycle: time after it (s), step index, per-object reports and events."""
+    """One physics cycle: time after it (s), step index, per-object reports and events.
+
+    acting: per object the (M, 3) contact forces (N) that acted on its coarse vertices over
+    the step when they differ from the ones given (contact planes re-evaluated in the
+    substeps: each vertex's mean plane force; a refused step: zeros), else None (the
+    given forces acted as given). :meth:`acting_forces` answers for every object.
+    """
 
     time: float
     step: int
     reports: List[object]
     events: List[str] = field(default_factory=list)
+    acting: List[Optional[np.ndarray]] = field(default_factory=list)
+    given: Optional[Sequence[Optional[np.ndarray]]] = None
+
+    def acting_forces(self, index: int) -> Optional[np.ndarray]:
+        """Return object ``index``'s (M, 3) contact forces that acted (None: no force)."""
+        if self.acting and self.acting[index] is not None:
+            return self.acting[index]
+        return None if self.given is None else self.given[index]
 
 
 class PhysicsWorld:
@@ -385,23 +399,30 @@ class PhysicsWorld:
 
     def step(self, contact_forces: Optional[Sequence[Optional[np.ndarray]]] = None,
              dt: Optional[float] = None,
-             contact_springs: Optional[Sequence[Optional[np.ndarray]]] = None) -> PhysicsStep:
+             contact_springs: Optional[Sequence[Optional[tuple]]] = None,
+             springs_age: float = 0.0) -> PhysicsStep:
         """Advance every object by ``dt`` (default: the scene's time step) seconds.
 
         contact_forces: per object (scene order) an (M, 3) float64 array of newtons on its
         coarse vertices, or None. Forces on kinematic and static bodies are not applied.
-        contact_springs: per object an (M, 6) array (collision.contact_springs) or None: an
-        explicit FEM body re-evaluates those contacts in every substep
-        (physics.vertex_contact) instead of holding their forces over the step.
+        contact_springs: per object ``(vertex_ids, planes)`` (CollisionWorld.contact_springs,
+        physics.vertex_contact) or None: an explicit FEM body re-evaluates those contacts in
+        every substep instead of holding their forces over the step (its planed vertices'
+        entries of contact_forces are not applied). springs_age: s from the state the
+        planes were made on to this step's start (a pipelined answer's age; 0 in lockstep).
+        The forces that acted are the returned step's ``acting_forces``.
         """
         dt = self.scene.time_step if dt is None else float(dt)
         reports = []
         events = []
         c = self.counters
+        planed = []
         for i, body in enumerate(self.bodies):
             if self._kinds[i] is _FEM:
-                springs = None if contact_springs is None else contact_springs[i]
-                c.contact_vertices[i] = body._buffers.load_contact_springs(springs)
+                planes = None if contact_springs is None else contact_springs[i]
+                c.contact_vertices[i] = body._buffers.load_contact_planes(planes, springs_age)
+                if c.contact_vertices[i]:
+                    planed.append(i)
         # large explicit bodies step together, in parallel over the bodies (or {}: serial)
         stepped = step_bodies(self.bodies, contact_forces, dt, chosen=self._concurrent) \
             if self._concurrent else _NOTHING_STEPPED
@@ -435,7 +456,19 @@ class PhysicsWorld:
             reports.append(report)
         self.time += dt
         self.step_index += 1
-        return PhysicsStep(self.time, self.step_index, reports, events)
+        acting = []
+        if planed:
+            acting = [None] * len(self.bodies)
+            for i in planed:
+                held = None if contact_forces is None else contact_forces[i]
+                report = reports[i]
+                if not report.ok:
+                    acting[i] = np.zeros((self.bodies[i].vertex_count, 3))
+                elif report.integrator == self.bodies[i].integrator_name:
+                    acting[i] = self.bodies[i]._buffers.acting_forces(dt, held)
+                # else: the fallback took the step with the held forces
+        return PhysicsStep(self.time, self.step_index, reports, events, acting,
+                           contact_forces)
 
 
 def _matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
@@ -467,6 +500,17 @@ class CycleReport:
     answer: CollisionAnswer
     physics: PhysicsStep
     wall_s: float
+
+    def net_force(self, index: int) -> np.ndarray:
+        """Return the (3,) net contact force (N) that acted on object ``index`` over the step.
+
+        With substep contact, the mean of the re-evaluated forces (PhysicsStep.acting),
+        not the answer's force at the queried state; else the answer's net force.
+        """
+        acting = self.physics.acting[index] if self.physics.acting else None
+        if acting is None:
+            return self.answer.objects[index].net_force
+        return acting.sum(axis=0)
 
 
 class Simulation:
@@ -506,7 +550,7 @@ class Simulation:
         forces_of = getattr(objects, 'forces', None)  # the forces alone (AnswerObjects)
         forces = ([forces_of(i) for i in range(len(objects))] if forces_of is not None else
                   [o.forces for o in objects])
-        springs = self.collision.contact_springs(answer, velocities) \
+        springs = self.collision.contact_springs(answer, positions, velocities) \
             if self.substep_contact else None
         step = self.physics.step(forces, contact_springs=springs)
         self.last_answer = answer

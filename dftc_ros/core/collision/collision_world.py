@@ -43,7 +43,7 @@ from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, kernel_clock
 from dftc_ros.core.collision.contact_model import (contact_limits, contact_warnings,
                                                    lumped_vertex_masses, pair_contacts,
                                                    scaled_density)
-from dftc_ros.core.collision.contact_springs import AnswerSprings
+from dftc_ros.core.collision.contact_springs import AnswerSprings, spring_planes
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
 from dftc_ros.core.collision.query_kernel import (TIME_CLOCK_DONE, TIME_CLOCK_START,
@@ -497,12 +497,13 @@ class CollisionWorld:
                                t[TIME_TRAVERSED] - t[TIME_SCREENED], response.response_s,
                                end - start, deadline, fused.level, self._leaf_level)
 
-    def contact_springs(self, answer: CollisionAnswer, velocities: Sequence[np.ndarray]):
-        """Return per object (scene order) the (M, 6) contact springs of ``answer``, or None.
+    def contact_springs(self, answer: CollisionAnswer, positions, velocities):
+        """Return per object (scene order) the contact planes of ``answer``, or None.
 
-        velocities: the query's (scene order, a list or joined as :meth:`answer` takes them).
-        See collision.contact_springs; None for an object without a tree or when nothing is in
-        contact (the FEM then holds the forces).
+        positions, velocities: the query's (scene order, a list or joined as :meth:`answer`
+        takes them). Each entry is ``(vertex_ids, planes)`` (contact_springs.spring_planes:
+        the answer's active contacts as per-vertex springs at the query state), or None for
+        an object without a tree or without a spring; None when nothing is in contact.
         """
         if self.trees is None or answer.response is None \
                 or answer.response.contacts.shape[0] == 0:
@@ -512,8 +513,12 @@ class CollisionWorld:
                                           self._stiffness, self._damping)
         joined = np.concatenate([self.object_states(velocities, o) for o in self.tree_objects])
         self._springs.compute(answer.response, answer.traversal.pairs, joined)
-        return [self._springs.of(self.slot_of[o]) if o in self.slot_of else None
-                for o in range(len(self.names))]
+        planes = [None] * len(self.names)
+        for o, slot in self.slot_of.items():
+            ids, rows = spring_planes(self._springs.of(slot), self.object_states(positions, o))
+            if ids.shape[0]:
+                planes[o] = (ids, rows)
+        return planes
 
     def state_buffers(self):
         """Return (positions, velocities): per object (scene order) views of kept buffers.

@@ -23,6 +23,7 @@ stiffness is the material's ``k``, not ``m / dt^2``. k and c are the response's 
 (the material estimate of contact_model and its auto damping on the real reduced mass).
 """
 
+from dftc_ros.core.physics.vertex_contact import PLANE_FIELDS
 from numba import njit
 import numpy as np
 
@@ -139,6 +140,28 @@ def contact_springs_reference(contacts, depth, normal, pair_stiffness, pair_damp
     return springs
 
 
+def spring_planes(springs: np.ndarray, positions: np.ndarray):
+    """Return one object's springs ((M, 6)) as contact planes at the query state.
+
+    positions: (M, 3) m, the state the answer was made on. Returns ``(vertex_ids, planes)``:
+    (S,) int32 local indices of the vertices with a spring and (S, PLANE_FIELDS) float64
+    (physics.vertex_contact): normal times stiffness ``k s / |s|``, offset ``|s| / k + n .
+    x``, damping and plane speed ``springs[5] / k``. The physics loads them at its step start
+    whatever its state is then (a pipelined physics steps a later state than the one queried).
+    """
+    stiffness = springs[:, 3]
+    size = np.sqrt(np.einsum('ij,ij->i', springs[:, :3], springs[:, :3]))
+    ids = np.flatnonzero((stiffness > 0.0) & (size > 0.0)).astype(np.int32)
+    k = stiffness[ids]
+    normal = springs[ids, :3] / size[ids, None]
+    planes = np.empty((ids.shape[0], PLANE_FIELDS))
+    planes[:, :3] = normal * k[:, None]
+    planes[:, 3] = size[ids] / k + np.einsum('ij,ij->i', normal, positions[ids])
+    planes[:, 4] = springs[ids, 4]
+    planes[:, 5] = springs[ids, 5] / k
+    return ids, planes
+
+
 class AnswerSprings:
     """The springs of a collision world's answers, in reused buffers (one per world).
 
@@ -180,3 +203,25 @@ class AnswerSprings:
         """Return the (M_o, 6) view of one tree slot's springs (after :meth:`compute`)."""
         offsets = self._packed.vertex_offsets
         return self.springs[offsets[slot]:offsets[slot + 1]]
+
+
+def sprung_contact(contact, vertex_ids: np.ndarray, planes: np.ndarray, positions: np.ndarray):
+    """Return ``contact`` (answer.ObjectContact) with its sprung vertices' spring forces.
+
+    vertex_ids, planes: the object's contact planes (:func:`spring_planes`); positions: (M, 3)
+    m, the state answered. Each sprung vertex's force becomes its spring's ``k d n`` at that
+    state (d = offset - n . x, >= 0), the force a physics that re-evaluates the contact in
+    its substeps starts the step with (the held force is smaller: it is capped by the mass
+    over the cycle); the net force and the torque about the centre of mass follow.
+    """
+    from dataclasses import replace
+
+    stiffness = np.sqrt(np.einsum('ij,ij->i', planes[:, :3], planes[:, :3]))
+    normal = planes[:, :3] / stiffness[:, None]
+    depth = np.maximum(planes[:, 3] - np.einsum('ij,ij->i', normal, positions[vertex_ids]),
+                       0.0)
+    forces = np.array(contact.forces, dtype=np.float64)
+    forces[vertex_ids] = (stiffness * depth)[:, None] * normal
+    arms = positions - contact.center_of_mass
+    return replace(contact, forces=forces, net_force=forces.sum(axis=0),
+                   net_torque=np.cross(arms, forces).sum(axis=0))

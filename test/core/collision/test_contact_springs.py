@@ -2,7 +2,7 @@
 
 from dftc_ros.core.collision.contact_springs import (contact_springs,
                                                      contact_springs_reference,
-                                                     SPRING_FIELDS)
+                                                     SPRING_FIELDS, spring_planes)
 from dftc_ros.core.collision.response import penalty_response
 from dftc_ros.core.collision.traversal import Traverser, TreeSet
 import numpy as np
@@ -67,3 +67,28 @@ def test_no_contact_no_spring():
     springs, reference, touched = springs_of(trees, empty, 100.0, 0.0, np.zeros((count, 3)),
                                              np.zeros(0), np.zeros(5))
     assert touched == 0 and not springs.any() and not reference.any()
+
+
+def test_spring_planes_give_back_the_spring_force_at_the_query_state():
+    trees, coarse, traversal = two_blobs()
+    response = penalty_response(trees, traversal, coarse, 300.0)
+    count = int(trees.packed.vertex_offsets[-1])
+    rng = np.random.default_rng(5)
+    velocities = rng.normal(scale=0.1, size=(count, 3))
+    springs, _, touched = springs_of(trees, response, 300.0, 0.2, velocities, np.zeros(0),
+                                     np.zeros(5))
+    positions = np.concatenate(coarse)
+    ids, planes = spring_planes(springs, positions)
+    assert ids.dtype == np.int32 and ids.shape[0] == touched == planes.shape[0]
+    stiffness = np.linalg.norm(planes[:, :3], axis=1)
+    normal = planes[:, :3] / stiffness[:, None]
+    depth = planes[:, 3] - np.einsum('ij,ij->i', normal, positions[ids])
+    # at the query state the plane pushes with the spring force k d n, damping and speed kept
+    np.testing.assert_allclose((stiffness * depth)[:, None] * normal, springs[ids, :3],
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(stiffness, springs[ids, 3], rtol=1e-12)
+    np.testing.assert_allclose(planes[:, 4], springs[ids, 4], rtol=1e-12)
+    np.testing.assert_allclose(planes[:, 5] * stiffness, springs[ids, 5], rtol=1e-9,
+                               atol=1e-12)
+    without = np.setdiff1d(np.arange(count), ids)
+    assert not springs[without, 3].any()
