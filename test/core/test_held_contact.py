@@ -150,10 +150,12 @@ def test_a_ring_resting_on_a_puck_settles_with_contact_in_the_substeps(tmp_path,
     sim, mass = resting_ring_on_puck(tmp_path, True, integrator, puck_radius=60.0,
                                      height=0.0357)
     ring = sim.physics.bodies[0]
-    lifts, kinetic, totals = [], [], []
+    lifts, kinetic, totals, reported, held = [], [], [], [], []
     for _ in range(250):
-        sim.cycle()
+        cycle = sim.cycle()
         lifts.append(float(ring._buffers.contact_force(1e-3)[2]))
+        reported.append(float(cycle.net_force(0)[2]))   # what the loop reports
+        held.append(float(cycle.answer.objects[0].net_force[2]))
         v = sim.physics.coarse_velocities(0)
         glide = ring.masses @ v[:, :2] / mass   # frictionless: it may glide on the top
         kinetic.append(0.5 * float((ring.masses[:, None] * v ** 2).sum())
@@ -164,6 +166,10 @@ def test_a_ring_resting_on_a_puck_settles_with_contact_in_the_substeps(tmp_path,
     weight = mass * 9.81
     lift = float(np.mean(lifts[200:]))
     assert abs(lift - weight) < 0.02 * weight, f'the puck carries {lift:.3f} N of {weight:.3f}'
+    # the reported force is the one that acted (the mean over the substeps), not the
+    # answer's held force (which the mass over the cycle caps far below the weight here)
+    np.testing.assert_allclose(reported, lifts, rtol=1e-12, atol=1e-12)
+    assert abs(float(np.mean(held[200:]))) < 0.5 * weight
     # after the puck has landed on the ground (its stiff ground springs' energy swings by
     # mJ over the first ~40 cycles): below 6 % of the ring's weight times 1 mm
     rise = max(np.max(np.array(totals[k:]) - totals[k]) for k in range(50, 250, 10))

@@ -430,6 +430,13 @@ class ExplicitStepBuffers:
         out[planed] = (contact[C_NX:C_NZ + 1, planed] * (contact[C_IMPULSE, planed] / dt)).T
         return out
 
+    def contact_force(self, dt: float) -> np.ndarray:
+        """Return the mean force (3,) N of the contact planes on the body over the last step."""
+        if not self._contact_loaded:
+            return np.zeros(3)
+        contact = self.vertex_rows[ROW_CONTACT:]
+        return contact[C_NX:C_NZ + 1] @ contact[C_IMPULSE] / dt
+
     @property
     def arguments(self):
         """Return the bound arguments of explicit_step before ``external, dt``, or None."""
