@@ -139,6 +139,10 @@ SCENE_STATE_LAYOUT = CloudLayout(('x', 'y', 'z', 'vx', 'vy', 'vz'), FLOAT64, ('o
 #: Every tree object's per-vertex forces (N) in one message; ``object`` is the scene index,
 #: ``shard`` / ``shards`` say which of how many collision nodes answered (0 / 1 unsharded).
 SCENE_FORCES_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64, ('object', 'shard', 'shards'))
+#: The same with the contact springs (scene_messages): ``spring`` is 0 on the force rows and
+#: the local vertex index + 1 on the spring rows appended after them (same point_step).
+SCENE_FORCES_SPRINGS_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64,
+                                          ('object', 'shard', 'shards', 'spring'))
 
 
 class CloudWriter:
