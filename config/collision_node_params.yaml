@@ -23,6 +23,8 @@ collision_node:
     marker_rate: 20.0
     # Frame of the published forces and markers; incoming states must be in it
     frame_id: world
+    # Send the active contacts with scene_forces as per-vertex contact springs (moving planes) for a physics node with substep_contact, which re-evaluates them in every FEM substep; the wrench and contact_forces then report the spring force k d at the state answered (what the step starts with) where a spring acts, not the held force (read-only)
+    contact_springs: false
     # Wall-clock time between two /diagnostics messages [s]; 0.01 .. 3600 s
     diagnostics_period: 0.5
     # Answer every scene_state in the order sent (subscription KEEP_LAST 2) instead of only the newest; for a pipelined physics node (lockstep_lag 1), whose next state may come before this node took the current one (read-only)

@@ -15,6 +15,8 @@ physics_node:
     stale_force_steps: 4
     # Lockstep over topics: step k -> k+1 waits for the answer to state k - lockstep_lag and applies it. 0: the answer to the current state (the core loop; deterministic with the collision node's tests budget). 1: pipelined, the collision node answers state k while the physics computes step k+1 (two processes overlap on two cores); forces are one step old, deterministic as long as the collision node answers every state (answer_every_state; its steps_unanswered stays 0). Ignored inside simulation (direct calls); 0 .. 1
     lockstep_lag: 0
+    # Re-evaluate contact in every FEM substep from the contact springs a collision node sends with scene_forces (its contact_springs) instead of holding the answered forces over the step: a light or pressing contact then carries the material stiffness and settles; /diagnostics reports the force that acted (contact_force_n). One collision node only (not sharded); an answer without springs is held as before
+    substep_contact: false
     # auto: steer and publish <object>/dense_points only while it has subscribers; always; never; one of 'auto', 'always', 'never'
     publish_dense: auto
     # Wall-clock rate of <object>/dense_points (from the newest state; at most once per physics step) [Hz]; 0.01 .. 10000 Hz

@@ -67,7 +67,11 @@ class _Recorder:
             return
         self._last = answer
         stats = answer.statistics()
-        forces = [float(np.linalg.norm(o.net_force)) for o in answer.objects]
+        if self.physics.params['substep_contact']:  # the force that acted (physics_springs)
+            forces = [self.physics.contact_statistics(i)['contact_force_n']
+                      for i in range(len(answer.objects))]
+        else:
+            forces = [float(np.linalg.norm(o.net_force)) for o in answer.objects]
         row = {'sim_time_s': self.collision.last_answer_stamp_ns * 1e-9,
                'total_s': answer.total_s, 'interrupted': int(answer.interrupted),
                'contacts': answer.contact_count, 'level_reached': stats['level_reached'],

@@ -26,6 +26,7 @@ import sys
 import time
 from typing import Dict, List, Optional, Tuple
 
+from dftc_ros.core.collision.contact_springs import sprung_contact
 from dftc_ros.core.collision.shard_split import scene_shard_pairs
 from dftc_ros.core.scene import BUDGET_MODES, TREE_UPDATES
 from dftc_ros.core.world import CollisionAnswer, CollisionWorld, plan_scene, prepare_scene
@@ -45,7 +46,8 @@ from dftc_ros.nodes.node_support import run_executable, seconds_to_nanoseconds
 from dftc_ros.nodes.node_support import start_or_destroy, status_reasons, Timings
 from dftc_ros.nodes.parameters import CACHE_DIR, DEADLINE, declare_parameters
 from dftc_ros.nodes.parameters import DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
-from dftc_ros.nodes.scene_messages import MAX_SHARDS, SceneForcesWriter, SceneRows
+from dftc_ros.nodes.scene_messages import (CONTACT_SPRINGS, MAX_SHARDS, SceneForcesWriter,
+                                           SceneRows)
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
@@ -103,6 +105,7 @@ QUERY_PARAMETERS = (
         'frame_id', 'world',
         'Frame of the published forces and markers; incoming states must be in it',
         constraints='letters, digits, _ . / -; not empty'),
+    CONTACT_SPRINGS,
     DIAGNOSTICS_PERIOD,
     ANSWER_EVERY_STATE,
     ParameterSpec(
@@ -228,6 +231,8 @@ class CollisionNode(StateIntake, Node):
         self.answer_latency = Timings(self.params['statistics_window'])
         self.query_time = Timings(self.params['statistics_window'])
         self.last_answer: Optional[CollisionAnswer] = None
+        #: (stamp, per-object contact planes or None) of the last answer (contact_springs)
+        self.last_planes = None
         self._last_stamp_ns = -1
         self._forces_writer: Optional[SceneForcesWriter] = None
         self._budget_key = self._budget = None
@@ -358,6 +363,8 @@ class CollisionNode(StateIntake, Node):
         self.query_time.add(answer.total_s)
         self._count_pairs(answer)
         forces, clamped = self._bounded_forces(answer, positions, stamp)
+        planes = self.last_planes = None if not self.params['contact_springs'] else (
+            stamp, self.world.contact_springs(answer, *(joined or (positions, velocities))))
         try:
             # Forces first: they close the loop (the physics node waits for them in
             # lockstep); the per-object topics follow, each only while someone listens.
@@ -366,8 +373,8 @@ class CollisionNode(StateIntake, Node):
                 if writer is None or writer.frame_id != params['frame_id']:
                     writer = self._forces_writer = SceneForcesWriter(
                         self.rows, params['frame_id'], self.forces_pub.topic_name,
-                        self.shard, self.shards)
-                self._answer_bytes = writer.serialize(stamp, forces)
+                        self.shard, self.shards, params['contact_springs'])
+                self._answer_bytes = writer.serialize(stamp, forces, planes and planes[1])
                 self.forces_pub.publish(self._answer_bytes)
             elif not self._direct:  # a state came, yet no scene_forces subscriber matched
                 self.counters['answers_unsent'] += 1
@@ -376,6 +383,9 @@ class CollisionNode(StateIntake, Node):
             wanted = self._extras.wanted()  # per object: forces, wrench, spheres
             for k, o in enumerate(self.objects):
                 contact = clamped.get(o.index)
+                if planes and planes[1] and planes[1][o.index] is not None:  # what acts
+                    contact = sprung_contact(contact or answer.objects[o.index],
+                                             *planes[1][o.index], positions[o.index])
                 if contact is not None:
                     net_force = contact.net_force
                 else:

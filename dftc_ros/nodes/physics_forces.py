@@ -120,6 +120,7 @@ class ForceIntake:
         for index, values in zip(self.rows.indices, self.rows.split(block)):
             by_index[index] = values
         self._keep_answer(stamp, by_index, shard, shards, arrived)
+        self._keep_planes(stamp, shard, self._forces_reader.planes)
         return stamp
 
     def _comes_early(self, stamp: int) -> bool:

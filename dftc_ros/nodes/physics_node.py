@@ -76,6 +76,7 @@ from dftc_ros.nodes.physics_parameters import BURST_S, check_lockstep_lag
 from dftc_ros.nodes.physics_parameters import parameters_file  # noqa: F401 (re-exported)
 from dftc_ros.nodes.physics_parameters import PHYSICS_PARAMETERS
 from dftc_ros.nodes.physics_publishing import ObjectIO, StatePublishing
+from dftc_ros.nodes.physics_springs import SpringIntake
 from dftc_ros.nodes.pose_codec import decode_pose_stamped
 from dftc_ros.nodes.scene_messages import SceneRows
 from dftc_ros.nodes.warm_up import warm_up_physics
@@ -88,7 +89,7 @@ from rclpy.node import Node
 OK_CHECK_S = 0.01
 
 
-class PhysicsNode(ForceIntake, StatePublishing, Node):
+class PhysicsNode(ForceIntake, SpringIntake, StatePublishing, Node):
     """The physics half of the loop as a ROS 2 node (see the module docstring).
 
     Keyword arguments go to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``,
@@ -556,7 +557,7 @@ class PhysicsNode(ForceIntake, StatePublishing, Node):
         if forces is None:
             forces = self._forces_for_step()
         stepping = time.perf_counter()
-        report = self.world.step(forces)
+        report = self._world_step(forces)  # (with the contact springs, physics_springs)
         self.world_step_wall.add(time.perf_counter() - stepping)
         for event in report.events:
             self.get_logger().warning(f'step {report.step}: {event}',

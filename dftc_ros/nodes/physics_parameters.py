@@ -9,6 +9,7 @@ from typing import Optional
 
 from dftc_ros.nodes import input_limits as limits
 from dftc_ros.nodes.parameters import CACHE_DIR, DIAGNOSTICS_PERIOD, ParameterSpec, SCENE
+from dftc_ros.nodes.scene_messages import SUBSTEP_CONTACT
 
 MODES = ('free_running', 'lockstep')
 DENSE_POLICIES = ('auto', 'always', 'never')
@@ -49,6 +50,7 @@ PHYSICS_PARAMETERS = (
         'state (answer_every_state; its steps_unanswered stays 0). Ignored inside simulation '
         '(direct calls)',
         minimum=0, maximum=1, constraints='at most stale_force_steps'),
+    SUBSTEP_CONTACT,
     ParameterSpec(
         'publish_dense', 'auto',
         'auto: steer and publish <object>/dense_points only while it has subscribers; '

@@ -236,6 +236,7 @@ class StatePublishing:
             'substeps': c.substeps[i], 'refused_steps': c.refused_steps[i],
             'adapted_steps': c.adapted_steps[i], 'blowups': c.blowups[i]}
         values.update(o.counts)
+        values.update(self.contact_statistics(i))  # (physics_springs)
         for sub in (self.forces_sub if o.applies_forces else None, o.command_sub):
             if sub is not None:
                 values[f'dropped {sub.topic_name}'] = self.guard.dropped.get(sub.topic_name, 0)

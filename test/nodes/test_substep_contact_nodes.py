@@ -1,0 +1,94 @@
+"""Substep contact between the real executables over DDS (physics_springs, scene_messages).
+
+The collision node (``contact_springs``) sends its contacts as per-vertex springs with
+scene_forces; the physics node (``substep_contact``) re-evaluates them in every FEM
+substep. A kinematic tool pressed into a soft block settles; what the topics say must be
+what acted: the springs ride on scene_forces, the physics reports the force that acted over
+its steps, and the block's wrench (the springs' force at the state answered) equals it.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from dftc_ros.nodes import conversions as conv  # noqa: E402, I100
+from dftc_ros.nodes import qos  # noqa: E402
+from dftc_ros.nodes.scene_messages import SceneForcesReader, SceneRows  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from node_scenes import latest_diagnostics_values, Recorder, tool_scene  # noqa: E402
+from node_scenes import write_scene  # noqa: E402
+from sensor_msgs.msg import PointCloud2  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.integration]
+
+START_TIMEOUT_S = 400.0  # an upper bound only: a first start in a session builds the trees
+END_NS = 400_000_000   # 0.4 s of simulated time: the press has settled
+
+
+def test_a_pressed_block_settles_and_the_wrench_is_the_force_that_acted(
+        ros, ros_process, tmp_path, node_cache):
+    scene = write_scene(tmp_path, tool_scene(tool_z=0.0425))   # the tool 3.5 mm in
+    common = {'scene': str(scene), 'cache_dir': node_cache, 'diagnostics_period': 0.1}
+    listener = ros.node('substep_contact_listener')
+    wrenches, diagnostics, answers = Recorder(), Recorder(), Recorder()
+    every = qos.state_qos()
+    every.depth = 1000
+    listener.create_subscription(WrenchStamped, 'block/wrench', wrenches, every)
+    listener.create_subscription(DiagnosticArray, '/diagnostics', diagnostics,
+                                 qos.diagnostics_qos())
+    listener.create_subscription(PointCloud2, '/scene_forces', answers, qos.loop_qos(),
+                                 raw=True)
+    collision = ros_process.start('collision_node', parameters={
+        **common, 'contact_springs': True})
+    assert collision.wait_for_log(r'\bready\b', START_TIMEOUT_S), collision.log()
+    physics = ros_process.start('physics_node', parameters={
+        **common, 'mode': 'lockstep', 'real_time_factor': 0.0, 'substep_contact': True})
+    assert physics.wait_for_log(r'\bready\b', START_TIMEOUT_S), physics.log()
+
+    def reached():
+        return wrenches.last is not None and conv.time_to_nanoseconds(
+            wrenches.last.header.stamp) >= END_NS
+
+    assert ros.spin_until(reached, 180.0), physics.log()
+    ros.spin_for(0.4)   # the diagnostics of the last steps
+    values = latest_diagnostics_values(diagnostics, 'dftc physics: block')
+    assert physics.stop() == 130 and collision.stop() == 130
+    # the springs rode on scene_forces and were loaded
+    assert answers.messages, 'no scene_forces heard'
+    block_vertices = None
+    planes = None
+    for data in reversed(answers.messages):
+        counts = _object_counts(data)
+        reader = SceneForcesReader(SceneRows(sorted(counts), [counts[k] for k in
+                                                              sorted(counts)]))
+        reader.parse(data)
+        if reader.planes:
+            planes = reader.planes
+            block_vertices = counts[0]
+            break
+    assert planes is not None and 0 in planes, 'no answer carried springs'
+    ids, rows = planes[0]
+    assert ids.max() < block_vertices and np.all(np.linalg.norm(rows[:, :3], axis=1) > 0)
+    assert int(values['contact_vertices']) > 0, values
+    assert int(values['blowups']) == 0 and int(values['refused_steps']) == 0
+    # settled: the last wrenches (the springs' force at the states answered) agree with
+    # each other and with the force that acted over the physics steps (its diagnostics)
+    forces = np.array([conv.wrench_to_arrays(m)[0] for m in wrenches.messages[-30:]])
+    norms = np.linalg.norm(forces, axis=1)
+    assert norms.mean() > 0.05, norms   # a real press
+    assert norms.std() < 0.01 * norms.mean(), norms
+    acting = float(values['contact_force_n'])
+    assert acting == pytest.approx(norms[-1], rel=0.03), (acting, norms[-1])
+
+
+def _object_counts(data):
+    """Return {object index: force rows} of a serialized scene_forces message."""
+    from dftc_ros.nodes import codec
+
+    reader = codec.CloudReader(codec.SCENE_FORCES_SPRINGS_LAYOUT)
+    _, _, _, columns = reader.parse(data)
+    force_rows = columns[columns[:, 3] == 0, 0]
+    objects, counts = np.unique(force_rows, return_counts=True)
+    return dict(zip(objects.tolist(), counts.tolist()))
