@@ -533,10 +533,10 @@ class Simulation:
         self.clock = clock
         self.last_answer: Optional[CollisionAnswer] = None
         #: Re-evaluate contacts in the FEM substeps (physics.vertex_contact); False (the
-        #: default, as the ROS nodes' scene_forces stream) holds the answer's forces over the
-        #: cycle. With it a light ring rests on a puck's rim the held force lets sink and
-        #: test_world's two blobs bounce apart (restitution ~0.75, held ~0.83). Opt-in until
-        #: the ROS nodes carry the springs too (their direct loop must equal this one).
+        #: default, as the nodes' substep_contact / contact_springs) holds the answer's
+        #: forces over the cycle. With it a light ring rests on a puck's rim the held force
+        #: lets sink and test_world's two blobs bounce apart (restitution ~0.75, held
+        #: ~0.83); CycleReport.net_force then reports the mean force that acted.
         self.substep_contact = False
 
     def warm_up(self) -> None:

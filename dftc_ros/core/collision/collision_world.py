@@ -289,6 +289,10 @@ class CollisionWorld:
         velocities = [np.zeros_like(x) for x in positions]
         self.answer(positions, velocities, Budget.tests(64))
         self.answer(positions, velocities, Budget.cpu(1e-3))
+        if self.trees is not None:   # the contact springs' kernel (substep contact)
+            self._springs = AnswerSprings(self.trees, self._weights, self._limits,
+                                          self._stiffness, self._damping)
+            self._springs.warm_up()
         self.query_floor_s = self._measure_floor(positions, velocities)
         self.counters = CollisionCounters(np.zeros(len(self.names), dtype=np.int64))
         self._static_done.clear()

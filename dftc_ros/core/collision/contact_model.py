@@ -10,13 +10,13 @@ damping; shared vertices made even ``0.1 m / dt^2`` gain energy, so an explicit 
 light contacts far below the material (a mm-scale torus on a puck: 12.7 N/m of 336, it fell
 through the rim).
 
-The in-process loop (core.world.Simulation) can therefore stop holding the forces on FEM
-bodies (``substep_contact``, opt-in for now): it hands the same contacts to the physics as
-per-vertex springs (collision.contact_springs) that every explicit substep re-evaluates
-implicitly on the vertex mass (physics.vertex_contact), so a light contact carries the
-material's k. The
-held force below stays what the answer's forces are (the ROS scene_forces stream, rigid
-bodies, the wrenches and the display), so the warnings below still hold for the nodes.
+The loop can therefore stop holding the forces on FEM bodies (opt-in: core.world
+.Simulation.substep_contact, the nodes' contact_springs / substep_contact): it hands the
+same contacts to the physics as per-vertex springs (collision.contact_springs, carried by
+scene_forces) that every explicit substep re-evaluates implicitly on the vertex mass
+(physics.vertex_contact), so a light contact carries the material's k, and what is
+reported is the force that acted. Without it the held force below is what acts and what
+the answer's forces, scene_forces and the wrenches say, so the warnings below hold.
 
 So each contact takes the backward-Euler force of its spring and damper on its own mass over
 the cycle: the force that holds at the end of the cycle it is held over, with ``u' = u - f dt / m``

@@ -199,6 +199,14 @@ class AnswerSprings:
                         self._uses, self.springs)
         return self.springs
 
+    def warm_up(self) -> None:
+        """Compile (or load) the springs kernel for the answers' types: no stall at a contact."""
+        packed = self._packed
+        contact_springs(np.zeros((0, 3), dtype=np.int32), np.zeros(0), np.zeros((0, 3)),
+                        np.zeros(1), np.zeros(1), packed.assoc_start, packed.assoc_vertices,
+                        self._weights, self._inverse_mass, self._limits,
+                        np.zeros((self.springs.shape[0], 3)), self._uses, self.springs)
+
     def of(self, slot: int) -> np.ndarray:
         """Return the (M_o, 6) view of one tree slot's springs (after :meth:`compute`)."""
         offsets = self._packed.vertex_offsets
