@@ -168,7 +168,9 @@ def test_a_ring_resting_on_a_puck_settles_with_contact_in_the_substeps(tmp_path,
     assert abs(lift - weight) < 0.02 * weight, f'the puck carries {lift:.3f} N of {weight:.3f}'
     # the reported force is the one that acted (the mean over the substeps), not the
     # answer's held force (which the mass over the cycle caps far below the weight here)
-    np.testing.assert_allclose(reported, lifts, rtol=1e-12, atol=1e-12)
+    # (the first step binds the body's kernel buffers: its contact is held, and reported so)
+    assert reported[0] == pytest.approx(held[0], rel=1e-12) and lifts[0] == 0.0
+    np.testing.assert_allclose(reported[1:], lifts[1:], rtol=1e-12, atol=1e-12)
     assert abs(float(np.mean(held[200:]))) < 0.5 * weight
     # after the puck has landed on the ground (its stiff ground springs' energy swings by
     # mJ over the first ~40 cycles): below 6 % of the ring's weight times 1 mm
