@@ -29,7 +29,7 @@ START_TIMEOUT_S = 400.0  # an upper bound only: a first start in a session build
 END_NS = 400_000_000   # 0.4 s of simulated time: the press has settled
 
 
-def test_a_pressed_block_settles_and_the_wrench_is_the_force_that_acted(
+def test_a_pressed_block_gets_springs_and_its_wrench_is_the_force_that_acted(
         ros, ros_process, tmp_path, node_cache):
     scene = write_scene(tmp_path, tool_scene(tool_z=0.0455))   # the tool 0.5 mm in
     common = {'scene': str(scene), 'cache_dir': node_cache, 'diagnostics_period': 0.1}
