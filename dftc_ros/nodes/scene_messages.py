@@ -257,13 +257,19 @@ class SceneForcesReader:
         self.planes = None
 
     def _parse(self, data: bytes):
-        """Return the reader's parse of a message of either layout (springs or not)."""
+        """Return the reader's parse of a message of either layout (springs or not).
+
+        A defective message is refused with the defect of the layout it has: a message
+        without the ``spring`` field is judged by the layout without springs.
+        """
         try:
             return self._spring_reader.parse(data)
         except MessageError as error:
             try:
                 return self._reader.parse(data)
-            except MessageError:
+            except MessageError as old:
+                if error.field == 'fields' and 'spring' in error.problem:
+                    raise old from None
                 raise error from None
 
     def parse_block(self, data: bytes) -> Tuple[int, str, np.ndarray, int, int]:

@@ -100,3 +100,11 @@ def test_zero_stiffness_and_odd_rows_are_refused():
     data = SceneForcesWriter(ROWS, 'world', springs=True).serialize(3, forces(), planes)
     with pytest.raises(conv.MessageError, match='spring.stiffness'):
         SceneForcesReader(ROWS).parse(data)
+
+
+def test_a_bad_old_message_is_refused_for_its_own_defect():
+    writer = SceneForcesWriter(ROWS, 'world')
+    data = bytearray(writer.serialize(5, forces()))
+    data[-1 - 40 * 8:-1 - 40 * 8 + 8] = np.array([np.nan]).tobytes()   # row 0 fx
+    with pytest.raises(conv.MessageError, match='not finite'):
+        SceneForcesReader(ROWS).parse(bytes(data))
