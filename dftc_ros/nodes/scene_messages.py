@@ -26,7 +26,7 @@ buffer, the reader views the received bytes with ``np.frombuffer``.
 
 from typing import List, Sequence, Tuple
 
-from dftc_ros.nodes.codec import CloudReader, CloudWriter
+from dftc_ros.nodes.codec import CloudReader, CloudWriter, MAX_FRAME_BYTES
 from dftc_ros.nodes.codec import (SCENE_FORCES_LAYOUT, SCENE_FORCES_SPRINGS_LAYOUT,
                                   SCENE_STATE_LAYOUT)
 from dftc_ros.nodes.message_error import MessageError
@@ -41,6 +41,9 @@ MAX_SPRING_STIFFNESS = 1e12
 MAX_SPRING_DAMPING = 1e9
 MAX_PLANE_SPEED = 1e3
 MAX_PLANE_OFFSET = 1e4
+
+#: How a cloud declares the ``spring`` field (its CDR name string): the layout it means.
+_SPRING_FIELD = b'\x07\x00\x00\x00spring\x00'
 
 #: The collision node's parameter: send the springs (the physics node's: use them).
 CONTACT_SPRINGS = ParameterSpec(
@@ -268,9 +271,8 @@ class SceneForcesReader:
             try:
                 return self._reader.parse(data)
             except MessageError as old:
-                if error.field == 'fields' and 'spring' in error.problem:
-                    raise old from None
-                raise error from None
+                declared = _SPRING_FIELD in bytes(data[:MAX_FRAME_BYTES + 512])
+                raise (error if declared else old) from None
 
     def parse_block(self, data: bytes) -> Tuple[int, str, np.ndarray, int, int]:
         """Return ``(stamp_ns, frame_id, forces, shard, shards)`` with the forces of every row.
