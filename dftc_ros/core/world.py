@@ -212,6 +212,8 @@ class PhysicsCounters:
     way than planned (fallback integrator, or a retry with more substeps after a blow-up).
     blowups: attempts stopped by the blow-up protection (non-finite state, speed bound, a
     vertex leaving the body's ball, energy growth), whether a retry then succeeded or not.
+    contact_vertices: coarse vertices whose contact the last step re-evaluated in its
+    substeps (physics.vertex_contact).
     """
 
     fem_steps: List[int]
@@ -222,16 +224,31 @@ class PhysicsCounters:
     substeps: List[int]
     adapted_steps: List[int] = field(default_factory=list)
     blowups: List[int] = field(default_factory=list)
+    contact_vertices: List[int] = field(default_factory=list)
 
 
 @dataclass
 class PhysicsStep:
-    """One physics cycle: time after it (s), step index, per-object reports and events."""
+    """One physics cycle: time after it (s), step index, per-object reports and events.
+
+    acting: per object the (M, 3) contact forces (N) that acted on its coarse vertices over
+    the step when they differ from the ones given (contact planes re-evaluated in the
+    substeps: each vertex's mean plane force; a refused step: zeros), else None (the
+    given forces acted as given). :meth:`acting_forces` answers for every object.
+    """
 
     time: float
     step: int
     reports: List[object]
     events: List[str] = field(default_factory=list)
+    acting: List[Optional[np.ndarray]] = field(default_factory=list)
+    given: Optional[Sequence[Optional[np.ndarray]]] = None
+
+    def acting_forces(self, index: int) -> Optional[np.ndarray]:
+        """Return object ``index``'s (M, 3) contact forces that acted (None: no force)."""
+        if self.acting and self.acting[index] is not None:
+            return self.acting[index]
+        return None if self.given is None else self.given[index]
 
 
 class PhysicsWorld:
@@ -248,7 +265,7 @@ class PhysicsWorld:
         self.names = [spec.name for spec in scene.objects]
         self.bodies = []
         n = len(scene.objects)
-        self.counters = PhysicsCounters(*([0] * n for _ in range(8)))
+        self.counters = PhysicsCounters(*([0] * n for _ in range(9)))
         self._links: Dict[int, object] = {}
         for i, (spec, prep) in enumerate(zip(scene.objects, self.prepared)):
             self.bodies.append(self._make_body(i, spec, prep))
@@ -381,16 +398,31 @@ class PhysicsWorld:
     # --- stepping ---------------------------------------------------------------------
 
     def step(self, contact_forces: Optional[Sequence[Optional[np.ndarray]]] = None,
-             dt: Optional[float] = None) -> PhysicsStep:
+             dt: Optional[float] = None,
+             contact_springs: Optional[Sequence[Optional[tuple]]] = None,
+             springs_age: float = 0.0) -> PhysicsStep:
         """Advance every object by ``dt`` (default: the scene's time step) seconds.
 
         contact_forces: per object (scene order) an (M, 3) float64 array of newtons on its
         coarse vertices, or None. Forces on kinematic and static bodies are not applied.
+        contact_springs: per object ``(vertex_ids, planes)`` (CollisionWorld.contact_springs,
+        physics.vertex_contact) or None: an explicit FEM body re-evaluates those contacts in
+        every substep instead of holding their forces over the step (its planed vertices'
+        entries of contact_forces are not applied). springs_age: s from the state the
+        planes were made on to this step's start (a pipelined answer's age; 0 in lockstep).
+        The forces that acted are the returned step's ``acting_forces``.
         """
         dt = self.scene.time_step if dt is None else float(dt)
         reports = []
         events = []
         c = self.counters
+        planed = []
+        for i, body in enumerate(self.bodies):
+            if self._kinds[i] is _FEM:
+                planes = None if contact_springs is None else contact_springs[i]
+                c.contact_vertices[i] = body._buffers.load_contact_planes(planes, springs_age)
+                if c.contact_vertices[i]:
+                    planed.append(i)
         # large explicit bodies step together, in parallel over the bodies (or {}: serial)
         stepped = step_bodies(self.bodies, contact_forces, dt, chosen=self._concurrent) \
             if self._concurrent else _NOTHING_STEPPED
@@ -424,7 +456,19 @@ class PhysicsWorld:
             reports.append(report)
         self.time += dt
         self.step_index += 1
-        return PhysicsStep(self.time, self.step_index, reports, events)
+        acting = []
+        if planed:
+            acting = [None] * len(self.bodies)
+            for i in planed:
+                held = None if contact_forces is None else contact_forces[i]
+                report = reports[i]
+                if not report.ok:
+                    acting[i] = np.zeros((self.bodies[i].vertex_count, 3))
+                elif report.integrator == self.bodies[i].integrator_name:
+                    acting[i] = self.bodies[i]._buffers.acting_forces(dt, held)
+                # else: the fallback took the step with the held forces
+        return PhysicsStep(self.time, self.step_index, reports, events, acting,
+                           contact_forces)
 
 
 def _matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
@@ -457,6 +501,17 @@ class CycleReport:
     physics: PhysicsStep
     wall_s: float
 
+    def net_force(self, index: int) -> np.ndarray:
+        """Return the (3,) net contact force (N) that acted on object ``index`` over the step.
+
+        With substep contact, the mean of the re-evaluated forces (PhysicsStep.acting),
+        not the answer's force at the queried state; else the answer's net force.
+        """
+        acting = self.physics.acting[index] if self.physics.acting else None
+        if acting is None:
+            return self.answer.objects[index].net_force
+        return acting.sum(axis=0)
+
 
 class Simulation:
     """Physics and collision in one process, closed loop (no ROS).
@@ -486,6 +541,12 @@ class Simulation:
         self.stalled_held = 0
         self.stalled_hold_steps = int(stalled_hold_steps)
         self._last_forces = None   # (step index, forces) of the last answer not stalled
+        #: Re-evaluate contacts in the FEM substeps (physics.vertex_contact); False (the
+        #: default, as the nodes' substep_contact / contact_springs) holds the answer's
+        #: forces over the cycle. With it a light ring rests on a puck's rim the held force
+        #: lets sink and test_world's two blobs bounce apart (restitution ~0.75, held
+        #: ~0.83); CycleReport.net_force then reports the mean force that acted.
+        self.substep_contact = False
 
     def warm_up(self) -> None:
         self.collision.warm_up()
@@ -497,6 +558,7 @@ class Simulation:
         objects = answer.objects
         forces_of = getattr(objects, 'forces', None)  # the forces alone (AnswerObjects)
         held = self._last_forces
+        springs = None
         if answer.stalled and held is not None and (
                 self.physics.step_index - held[0] <= self.stalled_hold_steps):
             forces = held[1]   # unknown, not zero: hold what the last answer said
@@ -506,6 +568,8 @@ class Simulation:
                       else [o.forces for o in objects])
             if not answer.stalled:
                 self._last_forces = (self.physics.step_index, forces)
-        step = self.physics.step(forces)
+            if self.substep_contact:
+                springs = self.collision.contact_springs(answer, positions, velocities)
+        step = self.physics.step(forces, contact_springs=springs)
         self.last_answer = answer
         return CycleReport(answer, step, self.clock() - start)

@@ -141,6 +141,10 @@ SCENE_STATE_LAYOUT = CloudLayout(('x', 'y', 'z', 'vx', 'vy', 'vz'), FLOAT64, ('o
 #: ``stalled`` 1 when the query had no time left for its response (forces unknown, not 0 N).
 SCENE_FORCES_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64,
                                   ('object', 'shard', 'shards', 'stalled'))
+#: The same with the contact springs (scene_messages): ``spring`` is 0 on the force rows and
+#: the local vertex index + 1 on the spring rows appended after them (point_step 48).
+SCENE_FORCES_SPRINGS_LAYOUT = CloudLayout(('fx', 'fy', 'fz'), FLOAT64,
+                                          ('object', 'shard', 'shards', 'stalled', 'spring'))
 
 
 class CloudWriter:

@@ -239,9 +239,9 @@ def test_a_stalled_answer_says_so_and_a_malformed_stalled_column_is_refused():
     writer = SceneForcesWriter(rows, 'world')
     reader = SceneForcesReader(rows)
     for stalled in (False, True, True, False):   # the writer's column follows each answer
-        reader.parse_block(writer.serialize(1, [np.zeros((4, 3))], stalled))
+        reader.parse_block(writer.serialize(1, [np.zeros((4, 3))], stalled=stalled))
         assert reader.stalled is stalled
-    data = bytearray(writer.serialize(2, [np.zeros((4, 3))], True))
+    data = bytearray(writer.serialize(2, [np.zeros((4, 3))], stalled=True))
     start = len(data) - 1 - 40 * 4
     assert data[start + 36:start + 40] == (1).to_bytes(4, 'little')
     data[start + 40 + 36:start + 40 + 40] = (0).to_bytes(4, 'little')  # row 1 not stalled

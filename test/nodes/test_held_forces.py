@@ -52,7 +52,7 @@ class Shards:
         forces[0][:] = push
         received = self.left.counts['forces_received']
         dropped = self.dropped()
-        self.publisher.publish(writer.serialize(step * self.dt_ns, forces, stalled))
+        self.publisher.publish(writer.serialize(step * self.dt_ns, forces, stalled=stalled))
         assert self.ros.spin_until(
             lambda: self.left.counts['forces_received'] > received or self.dropped() > dropped,
             timeout_sec=10.0), f'answer to state {step} from shard {shard} of {shards} lost'

@@ -43,6 +43,7 @@ from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, kernel_clock
 from dftc_ros.core.collision.contact_model import (contact_limits, contact_warnings,
                                                    lumped_vertex_masses, pair_contacts,
                                                    scaled_density)
+from dftc_ros.core.collision.contact_springs import AnswerSprings, spring_planes
 from dftc_ros.core.collision.fused_query import FusedQuery
 from dftc_ros.core.collision.packed_update import PackedHeuristic
 from dftc_ros.core.collision.query_kernel import (TIME_CLOCK_DONE, TIME_CLOCK_START,
@@ -186,6 +187,7 @@ class CollisionWorld:
             self._stiffness[a, b] = self._stiffness[b, a] = k
             self._damping[a, b] = self._damping[b, a] = contact.damping
         self._weights = self._limits = None
+        self._springs = None   # AnswerSprings, built on first use
         if self.trees is not None:
             # spread each sphere's force over V_i by vertex mass (contact_model docstring)
             masses = np.concatenate([lumped_vertex_masses(
@@ -285,6 +287,10 @@ class CollisionWorld:
         velocities = [np.zeros_like(x) for x in positions]
         self.answer(positions, velocities, Budget.tests(64))
         self.answer(positions, velocities, Budget.cpu(1e-3))
+        if self.trees is not None:   # the contact springs' kernel (substep contact)
+            self._springs = AnswerSprings(self.trees, self._weights, self._limits,
+                                          self._stiffness, self._damping)
+            self._springs.warm_up()
         self.query_floor_s = self._measure_floor(positions, velocities)
         self.counters = CollisionCounters(np.zeros(len(self.names), dtype=np.int64))
         if self._unpacked is not None:
@@ -440,6 +446,29 @@ class CollisionWorld:
                                traversal.pair_level, update_s, screen_s,
                                t[TIME_TRAVERSED] - t[TIME_SCREENED], response.response_s,
                                end - start, deadline, fused.level, self._leaf_level)
+
+    def contact_springs(self, answer: CollisionAnswer, positions, velocities):
+        """Return per object (scene order) the contact planes of ``answer``, or None.
+
+        positions, velocities: the query's (scene order, a list or joined as :meth:`answer`
+        takes them). Each entry is ``(vertex_ids, planes)`` (contact_springs.spring_planes:
+        the answer's active contacts as per-vertex springs at the query state), or None for
+        an object without a tree or without a spring; None when nothing is in contact.
+        """
+        if self.trees is None or answer.response is None \
+                or answer.response.contacts.shape[0] == 0:
+            return None
+        if self._springs is None:
+            self._springs = AnswerSprings(self.trees, self._weights, self._limits,
+                                          self._stiffness, self._damping)
+        joined = np.concatenate([self.object_states(velocities, o) for o in self.tree_objects])
+        self._springs.compute(answer.response, answer.traversal.pairs, joined)
+        planes = [None] * len(self.names)
+        for o, slot in self.slot_of.items():
+            ids, rows = spring_planes(self._springs.of(slot), self.object_states(positions, o))
+            if ids.shape[0]:
+                planes[o] = (ids, rows)
+        return planes
 
     def state_buffers(self):
         """Return (positions, velocities): per object (scene order) views of kept buffers.

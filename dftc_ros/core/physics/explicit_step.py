@@ -27,6 +27,7 @@ A plain Python reference of the same step is test/reference/naive_step.py.
 """
 
 import math
+from typing import Optional
 
 from dftc_ros.core.physics.clock import monotonic_seconds
 from dftc_ros.core.physics.health import VERTEX_FIELDS
@@ -34,6 +35,11 @@ from dftc_ros.core.physics.integrators import (Bounds, ForceModel, HEALTH_AGE, r
                                                STATS_SIZE, STATUS_OK, symplectic_euler_run)
 from dftc_ros.core.physics.step_limit import (INTEGRATOR_CODES, rk4_limit_table,
                                               SYMPLECTIC_CODE, tabulated_step_limit)
+from dftc_ros.core.physics.vertex_contact import (C_IMPULSE, C_NX, C_NZ, C_PUSH,
+                                                  C_SAVED_PUSH, C_STIFFNESS,
+                                                  clear_contact_springs, CLOCK_WORK,
+                                                  contact_force_bound, CONTACT_ROWS,
+                                                  load_contact_planes)
 from numba import njit
 import numpy as np
 
@@ -46,13 +52,17 @@ HISTORY_SIZE = ENERGY_WINDOW + 1
  SET_M_MIN, SET_ANY_FREE, SET_REST_OMEGA_SQ, SET_REST_RATE, SET_TOTAL_MASS, SET_G_NORM,
  SET_REST_RADIUS, SET_MAX_STRETCH, SET_ENERGY_FLOOR, SET_LAM, SET_MU, SET_PHI, SET_PSI,
  SET_KAPPA, SET_J_THRESHOLD, SET_DAMPED, SET_DENSITY, SET_HAS_GROUND, SET_GROUND_HEIGHT,
- SET_GRAVITY, _, _, SET_NORMAL, _, _) = range(30)
-SETTINGS_SIZE = 30
+ SET_GRAVITY, _, _, SET_NORMAL, _, _, SET_CONTACT_CLOCK, _, SET_CONTACT_LOADED) = range(33)
+SETTINGS_SIZE = 33
 
 # rows of vertex_rows (R, M) and vector_rows (R, M, 3).
+# Rows ROW_CONTACT .. + CONTACT_ROWS are the contact planes (physics.vertex_contact): a
+# vertex with a contact stiffness there takes its contact from them, not from ``external``.
+# They are read only while settings[SET_CONTACT_LOADED] is set (a spring is loaded): a step
+# without one passes zero-width rows to the integrators, so held contact costs no pass.
 (ROW_MASS, ROW_INV_MASS, ROW_GROUND_STIFFNESS, ROW_GROUND_DAMPING, ROW_PUSH, ROW_IMPULSE,
- ROW_SAVED_PUSH) = range(7)
-VERTEX_ROWS = 7
+ ROW_SAVED_PUSH, ROW_CONTACT) = range(8)
+VERTEX_ROWS = ROW_CONTACT + CONTACT_ROWS
 (ROW_CONSTANT, ROW_INTERNAL, ROW_GRAVITY_FORCE, ROW_SAVED_X, ROW_SAVED_V,
  ROW_SAVED_INTERNAL, ROW_SCRATCH) = range(7)
 VECTOR_ROWS = ROW_SCRATCH + 5
@@ -148,14 +158,18 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
     count = x.shape[0]
     input_began = monotonic_seconds()
     # one pass over the external forces: finite check, constant forces, largest norm (the
-    # constant row is scratch, rewritten every step: a refused input leaves the state as is)
+    # constant row is scratch, rewritten every step: a refused input leaves the state as is;
+    # a vertex with a contact stiffness takes its contact from its plane, vertex_contact,
+    # so its external force is not part of its constant force)
     constant = vector_rows[ROW_CONSTANT]
     gravity_forces = vector_rows[ROW_GRAVITY_FORCE]
+    contact = vertex_rows[ROW_CONTACT:]
+    contact_clock = settings[SET_CONTACT_CLOCK:SET_CONTACT_CLOCK + 2]
+    loaded = settings[SET_CONTACT_LOADED] != 0.0
     external_max_sq = 0.0
     for i in range(count):
         f_sq = 0.0
         for d in range(3):
-            constant[i, d] = gravity_forces[i, d] + external[i, d]
             f_sq += external[i, d] * external[i, d]
         if not np.isfinite(f_sq):
             if not (np.isfinite(external[i, 0]) and np.isfinite(external[i, 1])
@@ -163,6 +177,13 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
                 out[OUT_OUTCOME] = OUTCOME_BAD_EXTERNAL
                 out[OUT_BAD_ROW] = i
                 return
+        if loaded and contact[C_STIFFNESS, i] > 0.0:
+            for d in range(3):
+                constant[i, d] = gravity_forces[i, d]
+            f_sq = contact_force_bound(contact, x, v, i) ** 2
+        else:
+            for d in range(3):
+                constant[i, d] = gravity_forces[i, d] + external[i, d]
         external_max_sq = max(external_max_sq, f_sq)
     external_max = math.sqrt(external_max_sq)
     out[OUT_INPUT_SECONDS] = monotonic_seconds() - input_began
@@ -187,7 +208,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         vertex_rows[ROW_GROUND_STIFFNESS], vertex_rows[ROW_GROUND_DAMPING], driven_ids,
         gradient_norms, settings[SET_DENSITY], vector_rows[ROW_INTERNAL], stats,
         vertex_rows[ROW_IMPULSE], vertex_rows[ROW_MASS], settings[SET_GRAVITY:SET_GRAVITY + 3],
-        vertex_stats, vertex_rows[ROW_PUSH])
+        vertex_stats, vertex_rows[ROW_PUSH], contact[:, :count if loaded else 0],
+        contact_clock)
     # blow-up bounds of the step start (DeformableBody._bounds)
     m_min = settings[SET_M_MIN]
     speed = vertex_stats[3]
@@ -219,6 +241,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
     v0[:] = v
     saved_internal[:] = internal
     saved_push[:] = push
+    if loaded:
+        contact[C_SAVED_PUSH] = contact[C_PUSH]
     saved_stats[0, :stats.shape[0]] = stats
     saved_stats[1, :vertex_stats.shape[0]] = vertex_stats
     oldest = history_state[0]
@@ -232,6 +256,9 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         attempt_substeps = substeps * (1 if attempt == 0 else 4)
         sub_dt = dt / attempt_substeps
         impulses[:] = 0.0
+        if loaded:
+            contact[C_IMPULSE] = 0.0
+            contact_clock[:] = 0.0
         run_began = monotonic_seconds()
         if integrator == SYMPLECTIC_CODE:
             status, done, work, monitor = symplectic_euler_run(
@@ -251,8 +278,10 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         else:
             plain = run_seconds - monitor
             integration -= monitor - min(monitor, plain / max(evaluations, 1))
+            if loaded:
+                work += contact_clock[CLOCK_WORK]
             for i in range(count):
-                if inv_masses[i] > 0.0:
+                if inv_masses[i] > 0.0 and not (loaded and contact[C_STIFFNESS, i] > 0.0):
                     for d in range(3):
                         work += external[i, d] * (x[i, d] - x0[i, d])
             end_energy = _end_energy(stats, vertex_stats)
@@ -286,6 +315,8 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         v[:] = v0
         internal[:] = saved_internal
         push[:] = saved_push
+        if loaded:
+            contact[C_PUSH] = contact[C_SAVED_PUSH]
         stats[:] = saved_stats[0, :stats.shape[0]]
         vertex_stats[:] = saved_stats[1, :vertex_stats.shape[0]]
         if stats.shape[0] > HEALTH_AGE:
@@ -316,6 +347,7 @@ class ExplicitStepBuffers:
         self.external = np.zeros((vertex_count, 3))
         self.table = rk4_limit_table()
         self._arguments = None
+        self._contact_loaded = False
 
     def write_settings(self, integrator, safety, plan_factor, max_substeps, energy_tolerance,
                        m_min, any_free, rest_omega_sq, rest_rate, total_mass, gravity,
@@ -357,6 +389,53 @@ class ExplicitStepBuffers:
                            self.vector_rows, stats, vertex_stats, self.saved_stats,
                            self.settings, self.history, self.history_state, self.table,
                            self.out)
+
+    def load_contact_planes(self, planes, elapsed: float = 0.0) -> int:
+        """Load one object's contact planes (``(vertex_ids, planes)`` or None: no contact).
+
+        vertex_ids: (S,) int32; planes: (S, PLANE_FIELDS) float64 (physics.vertex_contact);
+        elapsed: s from the query state to the step start. The next explicit steps
+        re-evaluate those contacts in every substep instead of holding their forces; returns
+        the vertices with a plane (0 before the buffers are bound: the held forces act then).
+        """
+        contact = self.vertex_rows[ROW_CONTACT:]
+        if planes is None or self._arguments is None or len(planes[0]) == 0:
+            if self._contact_loaded:
+                clear_contact_springs(contact)
+                self._contact_loaded = False
+                self.settings[SET_CONTACT_LOADED] = 0.0
+            return 0
+        vertex_ids, rows = planes
+        loaded = load_contact_planes(contact, vertex_ids, rows, float(elapsed),
+                                     self.vertex_rows[ROW_INV_MASS])
+        self._contact_loaded = loaded > 0
+        self.settings[SET_CONTACT_LOADED] = 1.0 if loaded > 0 else 0.0
+        return loaded
+
+    @property
+    def contact_loaded(self) -> bool:
+        """Return whether the contact planes act (a spring was loaded for the next steps)."""
+        return self._contact_loaded
+
+    def acting_forces(self, dt: float, held: Optional[np.ndarray]) -> np.ndarray:
+        """Return the (M, 3) contact forces (N) that acted over the last explicit step.
+
+        A vertex with a plane took its mean plane force (its impulse over the substeps over
+        ``dt``), the others the held force ``held`` ((M, 3) or None: none). Call after a
+        step the kernel accepted with the planes loaded (contact_loaded).
+        """
+        contact = self.vertex_rows[ROW_CONTACT:]
+        out = np.zeros((contact.shape[1], 3)) if held is None else np.array(held, dtype=float)
+        planed = contact[C_STIFFNESS] > 0.0
+        out[planed] = (contact[C_NX:C_NZ + 1, planed] * (contact[C_IMPULSE, planed] / dt)).T
+        return out
+
+    def contact_force(self, dt: float) -> np.ndarray:
+        """Return the mean force (3,) N of the contact planes on the body over the last step."""
+        if not self._contact_loaded:
+            return np.zeros(3)
+        contact = self.vertex_rows[ROW_CONTACT:]
+        return contact[C_NX:C_NZ + 1] @ contact[C_IMPULSE] / dt
 
     @property
     def arguments(self):

@@ -25,13 +25,13 @@ Ground. The ground is per vertex (springs and dashpots scaled by each surface ve
 with a mass-aware floor: ground.vertex_ground_parameters). The explicit integrators apply
 the last substep's ground force of each vertex as a constant force (``ground_push``) and
 the rest after each substep with ground.vertex_ground_correction (backward Euler per vertex
-for the one-sided spring and dashpot, the position moved by ``theta dt dv`` with the
-integrator's own theta: 1 for symplectic Euler, 1/2 for RK4; after RK4 a pushed vertex's
-normal velocity is its mean over the substep). A resting body is then in exact equilibrium
-at its static solution with zero velocity, the ground force is measured (StepReport
-.ground_force) and a vertex that would overshoot the plane lands on it without a velocity
-into it. The implicit integrator puts the springs of the vertices in contact during the
-substep into its linear system (coupled with the elasticity: needed for stiff bodies; active
+for the one-sided spring and dashpot from the substep's free state, the position moved by
+``theta dt dv`` with the integrator's own theta: 1 for symplectic Euler, 1/2 for RK4, so it
+only dissipates). A resting body is then in exact equilibrium at its static solution with
+zero velocity, its kinetic energy decays, the ground force is measured (StepReport
+.ground_force) and a vertex that would overshoot the plane lands on it. The implicit
+integrator puts the springs of the vertices in contact during the substep into its linear
+system (coupled with the elasticity: needed for stiff bodies; active
 set) and gives the per-vertex correction to any vertex that still ends penetrating outside
 that set. Either way the ground's stiffness and damping never limit the step and a vertex
 never tunnels.
@@ -70,6 +70,8 @@ from dftc_ros.core.physics.elements import (accumulate_tet_forces,
                                             accumulate_tet_forces_monitored, MONITOR_SIZE)
 from dftc_ros.core.physics.ground import vertex_ground_correction
 from dftc_ros.core.physics.health import vertex_monitor
+from dftc_ros.core.physics.vertex_contact import (add_contact_push, CLOCK_ELAPSED, CLOCK_WORK,
+                                                  CONTACT_ROWS, vertex_contact_correction)
 from numba import njit
 import numpy as np
 
@@ -128,6 +130,10 @@ class ForceModel(NamedTuple):
     ground_push: (M,) float64 N, the ground force of the last explicit substep on each vertex,
     applied along the normal as a constant force by the explicit integrators (see
     ground.vertex_ground_correction).
+    contact_rows: (CONTACT_ROWS, M) float64, the contact planes of the collision answer
+    re-evaluated in every explicit substep (physics.vertex_contact; M = 0: none);
+    contact_clock: (2,) float64, the elapsed time of the step (s) and the contact work (J)
+    the explicit runs add to.
     """
 
     tets: np.ndarray
@@ -157,6 +163,8 @@ class ForceModel(NamedTuple):
     gravity: np.ndarray
     vertex_stats: np.ndarray
     ground_push: np.ndarray
+    contact_rows: np.ndarray = np.zeros((CONTACT_ROWS, 0))
+    contact_clock: np.ndarray = np.zeros(2)
 
 
 class Bounds(NamedTuple):
@@ -205,6 +213,8 @@ def compute_forces(x, v, model, forces):
 
 @njit(cache=True, nogil=True)
 def _add_push(model, forces):
+    if model.contact_rows.shape[1] > 0:
+        add_contact_push(model.contact_rows, forces)
     if model.has_ground:
         n = model.ground_normal
         for i in range(forces.shape[0]):
@@ -285,11 +295,17 @@ def finish_run(x, v, model):
 
 @njit(cache=True, nogil=True)
 def _ground_step(x, v, dt, model, theta, starts, consistent):
+    if model.contact_rows.shape[1] > 0:
+        clock = model.contact_clock
+        clock[CLOCK_ELAPSED] += dt
+        clock[CLOCK_WORK] += vertex_contact_correction(
+            x, v, model.inv_masses, dt, clock[CLOCK_ELAPSED], model.contact_rows, theta,
+            starts, consistent)
     if model.has_ground:
         vertex_ground_correction(x, v, model.inv_masses, dt, model.ground_normal,
                                  model.ground_height, model.ground_stiffness,
-                                 model.ground_damping, theta, model.ground_impulses, starts,
-                                 consistent, model.ground_push)
+                                 model.ground_damping, theta, model.ground_impulses,
+                                 model.ground_push)
 
 
 @njit(cache=True, nogil=True)
