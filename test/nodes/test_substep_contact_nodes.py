@@ -99,6 +99,7 @@ def _object_counts(data):
 
     reader = codec.CloudReader(codec.SCENE_FORCES_SPRINGS_LAYOUT)
     _, _, _, columns = reader.parse(data)
-    force_rows = columns[columns[:, 3] == 0, 0]
+    spring = codec.SCENE_FORCES_SPRINGS_LAYOUT.indices.index('spring')
+    force_rows = columns[columns[:, spring] == 0, 0]
     objects, counts = np.unique(force_rows, return_counts=True)
     return dict(zip(objects.tolist(), counts.tolist()))

@@ -85,9 +85,9 @@ def test_the_closed_loop_holds_the_last_forces_over_a_stalled_answer(crowd):
     applied = []
     step = simulation.physics.step
 
-    def recording(forces):
+    def recording(forces, **options):
         applied.append([None if f is None else np.array(f) for f in forces])
-        return step(forces)
+        return step(forces, **options)
 
     simulation.physics.step = recording
     first = simulation.cycle(Budget.seconds(1.0))
