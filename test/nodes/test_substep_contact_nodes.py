@@ -59,7 +59,10 @@ def test_a_pressed_block_gets_springs_and_its_wrench_is_the_force_that_acted(
     assert ros.spin_until(reached, 180.0), physics.log()
     ros.spin_for(0.4)   # the diagnostics of the last steps
     values = latest_diagnostics_values(diagnostics, 'dftc physics: block')
-    assert int(values['fem_steps']) < 1.5 * END_NS / 1e6, values   # never stepped on alone
+    node = latest_diagnostics_values(diagnostics, 'dftc physics')
+    # never stepped on alone: every step applied an answer (it steps on while we listen)
+    assert int(node['steps']) - int(node['steps_with_forces']) <= 1, node
+    assert node['lockstep_timeouts'] == '0', node
     assert physics.stop() == 130
     # (on a machine at load 9 the collision node twice needed SIGTERM after 5 s: an open
     # question of its shutdown, see the session report; its answers were all checked)
