@@ -13,6 +13,7 @@ import math
 from typing import Tuple
 
 from dftc_ros.core.errors import SceneError
+from dftc_ros.core.physics.vertex_contact import push_along_normal
 from numba import njit
 import numpy as np
 
@@ -210,14 +211,8 @@ def vertex_ground_correction(positions, velocities, inv_masses, dt, normal, heig
             if free_depth - reach * total < 0.0:
                 total = free_depth / reach  # ends the step on the plane
             active += 1
-        change = dt * inv_m * (total - pushed)
-        move = theta * dt * change
-        positions[i, 0] += move * n0
-        positions[i, 1] += move * n1
-        positions[i, 2] += move * n2
-        velocities[i, 0] += change * n0
-        velocities[i, 1] += change * n1
-        velocities[i, 2] += change * n2
+        push_along_normal(positions, velocities, i, n0, n1, n2, dt * inv_m * (total - pushed),
+                          theta * dt)
         impulses[i] += total * dt
         push[i] = total if free_depth - reach * total > 0.0 else 0.0
     return active

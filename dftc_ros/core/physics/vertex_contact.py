@@ -59,6 +59,22 @@ CLOCK_ELAPSED = 0
 CLOCK_WORK = 1
 
 
+@njit(cache=True, nogil=True, inline='always')
+def push_along_normal(x, v, i, nx, ny, nz, change, move_per_speed):
+    """Change vertex i's speed along the unit normal by ``change`` (m/s).
+
+    Its position moves by ``move_per_speed * change`` along the normal (theta dt: the
+    end-state weight of the implicit push).
+    """
+    move = move_per_speed * change
+    x[i, 0] += move * nx
+    x[i, 1] += move * ny
+    x[i, 2] += move * nz
+    v[i, 0] += change * nx
+    v[i, 1] += change * ny
+    v[i, 2] += change * nz
+
+
 @njit(cache=True, nogil=True)
 def load_contact_planes(rows, vertex_ids, planes, elapsed, inv_masses):
     """Load one object's contact planes into ``rows`` ((CONTACT_ROWS, M)); return how many.
@@ -177,14 +193,7 @@ def vertex_contact_correction(x, v, inv_masses, dt, elapsed, rows, theta, starts
             c = rows[C_DAMPING, i]
             total = max(0.0, (k * free_depth - c * (free_speed - rows[C_SPEED, i])) / (
                 1.0 + dt * c * inv_m + theta * dt * dt * k * inv_m))
-        change = dt * inv_m * (total - pushed)
-        move = theta * dt * change
-        x[i, 0] += move * nx
-        x[i, 1] += move * ny
-        x[i, 2] += move * nz
-        v[i, 0] += change * nx
-        v[i, 1] += change * ny
-        v[i, 2] += change * nz
+        push_along_normal(x, v, i, nx, ny, nz, dt * inv_m * (total - pushed), theta * dt)
         rows[C_IMPULSE, i] += total * dt
         if consistent:
             work += total * (nx * (x[i, 0] - starts[i, 0]) + ny * (x[i, 1] - starts[i, 1])

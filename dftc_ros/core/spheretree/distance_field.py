@@ -221,13 +221,19 @@ def _lookup(fine, coarse, frame, dims, x, y, z):
     return 0.0, False
 
 
-@njit(cache=True)
-def grid_signed_distance(q, g, x, y, z):
-    """Approximate signed distance at (x, y, z), metres (negative inside)."""
-    v, ok = _lookup(g.fine, g.coarse, g.frame, g.dims, x, y, z)
+@njit(cache=True, inline='always')
+def _signed_distance(q, g, fine, coarse, frame, dims, x, y, z):
+    """Signed distance at (x, y, z) from the cached grid nodes, else by the slow path."""
+    v, ok = _lookup(fine, coarse, frame, dims, x, y, z)
     if ok:
         return v
     return slow_signed_distance(q, g, x, y, z)
+
+
+@njit(cache=True)
+def grid_signed_distance(q, g, x, y, z):
+    """Approximate signed distance at (x, y, z), metres (negative inside)."""
+    return _signed_distance(q, g, g.fine, g.coarse, g.frame, g.dims, x, y, z)
 
 
 @njit(cache=True)
@@ -249,12 +255,8 @@ def _worst_sample(q, g, directions, cx, cy, cz, r, first, extra, limit):
         d = first + t
         if d >= count:
             d -= count
-        x = cx + r * directions[d, 0]
-        y = cy + r * directions[d, 1]
-        z = cz + r * directions[d, 2]
-        s, ok = _lookup(fine, coarse, frame, dims, x, y, z)
-        if not ok:
-            s = slow_signed_distance(q, g, x, y, z)
+        s = _signed_distance(q, g, fine, coarse, frame, dims, cx + r * directions[d, 0],
+                             cy + r * directions[d, 1], cz + r * directions[d, 2])
         if s > worst:
             worst = s
             best = d

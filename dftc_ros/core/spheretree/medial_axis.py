@@ -7,8 +7,7 @@ a table of sphere error against radius (so a budget maps to a radius without new
 
 from typing import NamedTuple, Tuple
 
-from dftc_ros.core.spheretree.distance_field import _lookup, DistanceGrid, \
-    slow_signed_distance
+from dftc_ros.core.spheretree.distance_field import _signed_distance, DistanceGrid
 from dftc_ros.core.spheretree.mesh_query import closest_point_query, MeshQuery, \
     winding_number
 from numba import njit
@@ -274,12 +273,9 @@ def _fill_row(q, g, directions, cx, cy, cz, radii, errors, c, j, running, cap, l
             for d in range(count):
                 if last_r[d] >= 0.0 and last_s[d] + TABLE_LIPSCHITZ * (r - last_r[d]) < running:
                     continue
-                x = cx + r * directions[d, 0]
-                y = cy + r * directions[d, 1]
-                z = cz + r * directions[d, 2]
-                s, ok = _lookup(fine, coarse, frame, dims, x, y, z)
-                if not ok:
-                    s = slow_signed_distance(q, g, x, y, z)
+                s = _signed_distance(q, g, fine, coarse, frame, dims,
+                                     cx + r * directions[d, 0], cy + r * directions[d, 1],
+                                     cz + r * directions[d, 2])
                 last_s[d] = s
                 last_r[d] = r
                 if s > running:
