@@ -187,15 +187,14 @@ class SceneForcesWriter:
         self._topic = topic
         self._shard = int(shard)
         self._shards = int(shards)
+        #: sprung count -> [its writer, the stalled value (0 / 1) its column holds now]
         self._writers = {}
-        #: sprung count -> the stalled value (0 / 1) its writer's column holds now
-        self._stalled_of = {}
-        self._writer = self._writer_for(0)
+        self._writer = self._writer_for(0)[0]   # the writer of an answer without springs
 
-    def _writer_for(self, sprung: int) -> CloudWriter:
-        writer = self._writers.get(sprung)
-        if writer is not None:
-            return writer
+    def _writer_for(self, sprung: int) -> list:
+        kept = self._writers.get(sprung)
+        if kept is not None:
+            return kept
         rows = self.rows
         width = rows.total + 2 * sprung
         layout = SCENE_FORCES_SPRINGS_LAYOUT if self.springs else SCENE_FORCES_LAYOUT
@@ -208,10 +207,8 @@ class SceneForcesWriter:
         writer.set_index('stalled', np.zeros(width, dtype=np.int64))
         if len(self._writers) >= 8:
             self._writers = {0: self._writers[0]}
-            self._stalled_of = {0: self._stalled_of.get(0, 0)}
-        self._writers[sprung] = writer
-        self._stalled_of[sprung] = 0
-        return writer
+        kept = self._writers[sprung] = [writer, 0]
+        return kept
 
     @property
     def frame_id(self) -> str:
@@ -231,11 +228,12 @@ class SceneForcesWriter:
         if self.springs and planes is not None:
             sprung = sum(_planes_of(planes, i)[0].shape[0] for i in self.rows.indices
                          if _planes_of(planes, i) is not None)
-        writer = self._writer_for(sprung)
+        kept = self._writer_for(sprung)
+        writer = kept[0]
         stalled = int(bool(stalled))
-        if self._stalled_of[sprung] != stalled:
+        if kept[1] != stalled:
             writer.set_index('stalled', np.full(writer.count, stalled))
-            self._stalled_of[sprung] = stalled
+            kept[1] = stalled
         floats = writer.floats
         for index, rows in zip(self.rows.indices, self.rows.slices):
             floats[rows, 0:3] = forces[index]
