@@ -105,6 +105,24 @@ def latest_diagnostics_values(recorder, name):
     return {}
 
 
+def spin_until_diagnostics(ros, recorder, names, sim_time_s, timeout_s=60.0):
+    """Spin until the newest status of every name in ``names`` reports ``sim_time_s`` or later.
+
+    A fixed listening time is not enough: DDS matches each writer with a reader on its own,
+    and a lost discovery packet can hold one topic (/diagnostics) back by seconds while the
+    others flow (a fresh-clone CI run heard no physics diagnostics in the 0.9 s its lockstep
+    run lasted). Returns the newest values of each name, in order; fails the test on timeout.
+    """
+    def reported():
+        return all(float(latest_diagnostics_values(recorder, name).get('sim_time_s', -1.0))
+                   >= sim_time_s - 1e-9 for name in names)
+
+    assert ros.spin_until(reported, timeout_s), (
+        f'no diagnostics of {names} at sim time {sim_time_s} s within {timeout_s} s: '
+        f'{[latest_diagnostics_values(recorder, name) for name in names]}')
+    return [latest_diagnostics_values(recorder, name) for name in names]
+
+
 class Recorder:
     """Collects messages of one subscription (a callable for ``create_subscription``)."""
 

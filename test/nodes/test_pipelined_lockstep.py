@@ -15,6 +15,7 @@ from dftc_ros.nodes import conversions as conv  # noqa: E402, I100
 from dftc_ros.nodes import qos  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from node_scenes import latest_diagnostics_values, Recorder, two_blobs_scene  # noqa: E402
+from node_scenes import spin_until_diagnostics  # noqa: E402
 from node_scenes import write_scene  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
@@ -53,11 +54,13 @@ def _run(ros, ros_process, scene, node_cache, lag, label, end_ns=END_NS):
     assert ros.spin_until(stamp_reached, 90.0), physics.log()
     first_ns = min(conv.time_to_nanoseconds(m.header.stamp) for m in states.messages)
     assert end_ns < END_NS or first_ns < COMPARED_FROM_NS, f'first state at {first_ns} ns'
-    ros.spin_for(0.3)  # one more diagnostics period of both nodes
+    # the diagnostics of the last steps (both nodes report every diagnostics_period)
+    physics_values, = spin_until_diagnostics(ros, diagnostics, ('dftc physics',), end_ns * 1e-9)
+    assert ros.spin_until(
+        lambda: latest_diagnostics_values(diagnostics, 'dftc collision'), 30.0)
     by_stamp = {conv.time_to_nanoseconds(m.header.stamp): conv.cloud_to_state(m)[0]
                 for m in states.messages}
-    values = (latest_diagnostics_values(diagnostics, 'dftc physics'),
-              latest_diagnostics_values(diagnostics, 'dftc collision'))
+    values = (physics_values, latest_diagnostics_values(diagnostics, 'dftc collision'))
     assert physics.stop() == 130 and collision.stop() == 130
     assert ros.spin_until(lambda: listener.count_publishers('/scene_state') == 0, 30.0)
     return by_stamp, values

@@ -19,7 +19,7 @@ from dftc_ros.nodes import qos  # noqa: E402
 from dftc_ros.nodes.scene_messages import SceneForcesReader, SceneRows  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from node_scenes import latest_diagnostics_values, Recorder, tool_scene  # noqa: E402
+from node_scenes import Recorder, spin_until_diagnostics, tool_scene  # noqa: E402
 from node_scenes import write_scene  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
@@ -57,9 +57,9 @@ def test_a_pressed_block_gets_springs_and_its_wrench_is_the_force_that_acted(
             wrenches.last.header.stamp) >= END_NS
 
     assert ros.spin_until(reached, 180.0), physics.log()
-    ros.spin_for(0.4)   # the diagnostics of the last steps
-    values = latest_diagnostics_values(diagnostics, 'dftc physics: block')
-    node = latest_diagnostics_values(diagnostics, 'dftc physics')
+    # the diagnostics of the last steps (the run may be over before /diagnostics matched)
+    values, node = spin_until_diagnostics(ros, diagnostics, (
+        'dftc physics: block', 'dftc physics'), END_NS * 1e-9)
     # never stepped on alone: every step applied an answer (it steps on while we listen)
     assert int(node['steps']) - int(node['steps_with_forces']) <= 1, node
     assert node['lockstep_timeouts'] == '0', node
