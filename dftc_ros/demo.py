@@ -402,7 +402,8 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
     lines.append(f'traversal: interrupted in {counters.interrupted} queries, '
                  f'{counters.root_level} answers from root spheres only, response skipped '
                  f'{counters.response_skipped_rows} rows for time, every row of '
-                 f'{counters.stalled} stalled answers (the forces before them held); broad '
+                 f'{counters.stalled} stalled answers, cost reserves relearned '
+                 f'{counters.reserve_resets} times; broad '
                  f'phase ruled out {counters.pairs_ruled_out} of {counters.pairs_considered} '
                  'pair checks')
     touching = [row for row in recorder.rows if row['contacts'] > 0]
@@ -416,6 +417,12 @@ def summarize(scene, physics, collision, recorder, wall_s: float) -> str:
         lines.append('contacts: none')
     for warning in getattr(collision.world, 'warnings', ()):
         lines.append(f'contact warning: {warning}')
+    if queries and counters.stalled > 0.01 * queries:
+        held = physics.counters['stalled_forces_held']
+        lines.append(
+            f'collision warning: {counters.stalled} of {queries} answers stalled (no time '
+            f'left for their response): {held} steps held the forces before them, the others '
+            'applied 0 N (a contact lets go); a longer deadline (or a quieter machine) avoids it')
     counters = physics.world.counters
     lines.append('physics: FEM steps ' + ', '.join(
         f'{o.name} {counters.fem_steps[o.index]}' for o in physics.objects)

@@ -524,7 +524,7 @@ class CollisionNode(StateIntake, Node):
             'interrupted': c.interrupted, 'deadline_missed': c.deadline_missed,
             'root_level_answers': c.root_level,
             'response_skipped_rows': c.response_skipped_rows,
-            'stalled_answers': c.stalled,
+            'stalled_answers': c.stalled, 'reserve_resets': c.reserve_resets,
             'deadline_margin_percent': 100.0 * self.world.deadline_margin.share,
             'pairs_considered': c.pairs_considered, 'pairs_ruled_out': c.pairs_ruled_out,
             'pairs_traversed': c.pairs_traversed,

@@ -30,6 +30,7 @@ class CollisionCounters:
     response_skipped_rows: int = 0   # rows the response left out because time was out
     stalled: int = 0             # answers whose response had time for none of its rows
     spheres_updated: int = 0     # spheres the (lazy) packed update computed
+    reserve_resets: int = 0      # cost reserves forgotten after overestimating (cut queries)
 
 
 @dataclass

@@ -83,6 +83,10 @@ class CollisionWorld:
     SPHERE_SAMPLE = 64
     #: fewest response rows for a sample of their spreading cost per row
     ROW_SAMPLE = 32
+    #: a timed query cut for time (traversal stopped, response rows skipped) that still
+    #: ended within this share of its deadline was cut by reserves that overestimate the
+    #: work: they are forgotten (:meth:`_forget_overestimates`)
+    OVERESTIMATED_SHARE = 0.5
 
     def __init__(self, scene: Scene, prepared: Sequence[PreparedObject],
                  plan: Optional[ScenePlan] = None, tree_update: Optional[str] = None,
@@ -304,6 +308,20 @@ class CollisionWorld:
         self.sphere_reserve.reset()
         self.deadline_margin.reset()
 
+    def _forget_overestimates(self) -> None:
+        """Start the cost reserves over after a query they cut with half its deadline unused.
+
+        A reserve learns only from the work it lets run: inflated (by samples the platform
+        stalled), it can stop every later traversal before its first test and skip the
+        root row in the response, so no sample ever corrects it. A torus resting on a slab
+        lost its contact for good that way (532 stalled answers in 600 queries, each ending
+        after 80 us of its 1 ms). Counted in ``CollisionCounters.reserve_resets``.
+        """
+        self.counters.reserve_resets += 1
+        for reserve in (self.response_reserve, self.answer_reserve, self.leaf_reserve,
+                        self.row_reserve, self.sphere_reserve, self.traverser.finish_reserve):
+            reserve.reset()
+
     def _measure_floor(self, positions, velocities, repeats: int = 15) -> float:
         """Median time (s) of a query that gets no time for its traversal.
 
@@ -442,6 +460,9 @@ class CollisionWorld:
             late = end - start > deadline
             self.counters.deadline_missed += late
             self.deadline_margin.record(late)
+            if (response.skipped_rows or traversal.reason == 'deadline') and (
+                    end - start < self.OVERESTIMATED_SHARE * deadline):
+                self._forget_overestimates()
         return CollisionAnswer(objects, traversal, response, scene_pairs,
                                traversal.pair_level, update_s, screen_s,
                                t[TIME_TRAVERSED] - t[TIME_SCREENED], response.response_s,

@@ -13,6 +13,16 @@ from typing import List, Optional, Tuple
 from dftc_ros.core.errors import DftcError
 
 
+def outliers_tolerated(count: int) -> int:
+    """Return how many of ``count`` samples may be outliers the quantile never picks.
+
+    Two (preempted samples come in bursts: a loaded machine stalled two of three responses
+    in a row), one in 16 beyond 32 samples; but always at least one sample (the smallest)
+    is taken.
+    """
+    return max(2, count // 16)
+
+
 class RobustReserve:
     """Quantile over the last ``window`` samples (seconds per unit of work), capped.
 
@@ -46,12 +56,20 @@ class RobustReserve:
 
     @property
     def value(self) -> float:
-        """Seconds per unit of work: the factor times the quantile, at most the cap."""
+        """Seconds per unit of work: the factor times the quantile, at most the cap.
+
+        The quantile leaves out the :func:`outliers_tolerated` largest samples: the p90 of a
+        window of ten or fewer is its largest sample, so before, the first few samples of a
+        rare kind of work (PAIRLIST leaves, taken only in contact) let one preempted sample
+        set the value; at the cap it stopped every later traversal before its first test,
+        none of them gave a sample again, and the contact was lost for good.
+        """
         if self._stale is not None:
             ordered = sorted(self._stale)
             self._stale = None
-            quantile = ordered[min(len(ordered) - 1, int(self.quantile * len(ordered)))]
-            self._value = min(quantile * self.factor, self.cap)
+            count = len(ordered)
+            index = min(int(self.quantile * count), count - 1 - outliers_tolerated(count))
+            self._value = min(ordered[max(0, index)] * self.factor, self.cap)
         return self._value
 
     @value.setter

@@ -90,3 +90,19 @@ def test_a_hopeless_platform_caps_the_margin():
 def test_bad_margin_settings_are_refused(kwargs):
     with pytest.raises(DftcError, match='MissRateMargin'):
         MissRateMargin(**kwargs)
+
+
+def test_the_first_few_samples_cannot_let_one_stall_set_the_reserve():
+    """A window of ten or fewer: its p90 was its largest sample, one preempted response."""
+    reserve = RobustReserve(initial=1e-7, cap=1e-6, factor=1.5)
+    reserve.add(6e-8)
+    reserve.add(9e-7)   # a response preempted for 4 ms over its few thousand leaves
+    assert reserve.value == pytest.approx(1.5 * 6e-8)
+    reserve.add(7e-7)   # stalls come in bursts: two in three responses on a loaded machine
+    assert reserve.value == pytest.approx(1.5 * 6e-8)
+    for _ in range(7):
+        reserve.add(5e-8)
+    assert reserve.value == pytest.approx(1.5 * 6e-8)   # the two stalls left out
+    for _ in range(40):
+        reserve.add(8e-7)   # a lasting slow-down still moves it
+    assert reserve.value == pytest.approx(1e-6)

@@ -104,3 +104,30 @@ def test_the_closed_loop_holds_the_last_forces_over_a_stalled_answer(crowd):
     assert simulation.stalled_held == 2
     fresh = simulation.cycle(Budget.seconds(1.0))
     assert not fresh.answer.stalled and simulation.stalled_held == 2
+
+
+def test_an_inflated_reserve_that_stalls_a_query_early_is_forgotten(crowd):
+    """A reserve gets samples only from the work it lets run: inflated, it must not lock.
+
+    The leaf reserve (seconds per leaf beneath a PAIRLIST row) at a value the platform's
+    stalls could teach it: the root row's leaf bound then looks longer than the deadline,
+    the traversal makes no test, the response skips the root row, and the answer is stalled
+    after a few microseconds. Before, no later query gave a sample (nothing ran), so every
+    answer stayed stalled; now the world forgets reserves that cut a query with half its
+    deadline unused, and the next query answers.
+    """
+    scene, prepared, positions, velocities = crowd
+    world = CollisionWorld(scene, prepared)
+    world.warm_up()
+    deadline = 5e-3
+    packed = world.trees.packed
+    roots = packed.sphere_offsets[:-1]
+    span = int(max(packed.leaf_stop[r] - packed.leaf_start[r] for r in roots))
+    world.leaf_reserve.value = 4.0 * deadline / span
+    stalled = world.answer(positions, velocities, Budget.seconds(deadline))
+    assert stalled.stalled and stalled.total_s < 0.5 * deadline
+    assert world.counters.reserve_resets == 1
+    answers = [world.answer(positions, velocities, Budget.seconds(deadline)) for _ in range(3)]
+    assert not any(a.stalled for a in answers)
+    assert all(a.contact_count > 0 for a in answers)
+    assert world.leaf_reserve.value < 2.0 * deadline / span

@@ -139,7 +139,8 @@ def test_reserve_value_read_late_is_the_one_of_its_refresh():
     for k in range(1, 9):
         reserve.add(k * 1e-6)
     reserve.add(1e-4)   # after the refresh of the 8th sample, before the next one
-    assert reserve.value == pytest.approx(8e-6)   # p90 of the window 1..8 us
+    # p90 of the window 1..8 us, its two largest left out (outliers_tolerated)
+    assert reserve.value == pytest.approx(6e-6)
     for _ in range(3):
         reserve.add(1e-4)   # the next refresh: the window now holds 4 of 100 us
     assert reserve.value == pytest.approx(1e-4)
