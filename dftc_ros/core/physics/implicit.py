@@ -3,8 +3,10 @@
 See integrators.py for the interface and the ground treatment, implicit_system.py for the
 one-pass assembly of the linear system and its block-Jacobi conjugate gradients.
 
-Tolerance. CG stops at a relative residual of CG_TOLERANCE, started from the last
-substep's solution. A 1 ms step linearized once is itself first-order accurate: its
+Tolerance. CG stops at a residual of CG_TOLERANCE relative to the right-hand side or, when
+that is smaller, to the impulse of the constant loads over the substep (gravity: near rest
+the right-hand side nearly vanishes and a tolerance relative to it alone asks for far more
+than the step's scale), started from the last substep's solution. A 1 ms step linearized once is itself first-order accurate: its
 linearization error is far above 1e-4 of the velocity change, so iterating further changes
 nothing the step's own error does not already swamp (1e-13 cost 145-280 iterations a step;
 on the bunny 1e-3 and 1e-4 end 0.011 and 0.003 mm from a 1e-10 solve after 0.15 s, see the
@@ -21,15 +23,26 @@ K~. It is reassembled after JACOBIAN_INTERVAL substeps, when dt changes, when a 
 moved more than JACOBIAN_DRIFT of the median tet size away from x~ (relative to the mean
 motion: a rotation counts), when min J fell by VOLUME_DRIFT or a tet inverted since, and
 after a failed run. The ground springs are added to a copy every substep (current contacts).
+
+Preconditioner. Block-Jacobi CG needs more iterations the stiffer the body (44-54 a solve at
+E 5 MPa on bunny/dragon, 100-140 at 50 MPa, each a product with the whole system). After a
+solve that took more than FACTOR_AFTER_ITERATIONS, the integrator preconditions CG by the
+sparse factor of a recent system instead (implicit_system.factored_cg): one iteration on the
+system it was factored from, a few on one assembled tens of steps later. The factor is
+renewed at the next solve once the iterations past the first, summed since it was made,
+exceed FACTOR_REFRESH_ITERATIONS (about what a factorization costs), or at once when a solve
+with it does not converge. The preconditioner changes the cost only: every solve still
+stops at the same relative residual, so the step is the same within CG_TOLERANCE.
 """
 
+from typing import Optional
 import warnings
 
 from dftc_ros.core.physics.elements import accumulate_tet_forces
 from dftc_ros.core.physics.ground import vertex_ground_correction
 from dftc_ros.core.physics.implicit_system import (_block_matvec, assemble_implicit_system,
-                                                   block_jacobi_cg, has_vertex_blocks,
-                                                   invert_vertex_blocks)
+                                                   block_jacobi_cg, factor_system, factored_cg,
+                                                   has_vertex_blocks, invert_vertex_blocks)
 from dftc_ros.core.physics.integrators import (_driven_power, _first_forces, Bounds,
                                                check_state, finish_run, ForceModel, RunResult,
                                                STATUS_OK, STATUS_SOLVE_FAILED)
@@ -49,13 +62,21 @@ JACOBIAN_INTERVAL = 8
 JACOBIAN_DRIFT = 0.05
 #: Fall of min J since the assembly that forces a reassembly.
 VOLUME_DRIFT = 0.02
+#: Block-Jacobi CG iterations of one solve beyond which the factored preconditioner is used
+#: from then on (a Jacobi iteration costs ~0.4 of a factored one plus the factor's share).
+FACTOR_AFTER_ITERATIONS = 12
+#: Iterations past the first of each solve, summed since the factor was made, after which it
+#: is renewed (a factorization costs about 40-60 factored iterations on bunny and dragon).
+FACTOR_REFRESH_ITERATIONS = 50
 
 
 class BackwardEuler:
-    """Linearized backward Euler, solved by block-Jacobi CG; unconditionally stable (linear).
+    """Linearized backward Euler, solved by preconditioned CG; unconditionally stable (linear).
 
     masses: (M,) float64 kg. The element stiffness is made definite (tangent.py), so the
     system is symmetric positive definite; sparse LU when CG does not converge.
+    factor_after_iterations: block-Jacobi iterations of a solve beyond which CG is
+    preconditioned by a sparse factor (module docstring); None: block-Jacobi always.
     """
 
     name = 'implicit'
@@ -64,7 +85,8 @@ class BackwardEuler:
 
     def __init__(self, geometry, masses: np.ndarray, cg_tolerance: float = CG_TOLERANCE,
                  cg_max_iterations: int = CG_MAX_ITERATIONS,
-                 jacobian_interval: int = JACOBIAN_INTERVAL):
+                 jacobian_interval: int = JACOBIAN_INTERVAL,
+                 factor_after_iterations: Optional[int] = FACTOR_AFTER_ITERATIONS):
         self.assembler = TangentAssembler(geometry, masses.shape[0])
         self.geometry = geometry
         self.cg_tolerance = cg_tolerance
@@ -74,6 +96,12 @@ class BackwardEuler:
         self.cg_iterations_total = 0
         self.solves = 0
         self.lu_solves = 0
+        #: Factorizations made for the factored preconditioner (0: block-Jacobi only so far).
+        self.factorizations = 0
+        self.factor_after_iterations = factor_after_iterations
+        self._factored = False
+        self._factor = None
+        self._factor_excess = 0
         #: Substeps so far, and those that assembled the system.
         self.substeps_total = 0
         self.assemblies = 0
@@ -133,6 +161,7 @@ class BackwardEuler:
         free = model.inv_masses > 0.0
         dt = float(dt)
         model.ground_push[:] = 0.0  # the ground is in the linear system here
+        load_impulse = dt * float(np.linalg.norm(model.constant_forces))
         for step in range(int(substeps)):
             _first_forces(x, v, model, self._forces, bool(reuse) and step == 0)
             filtered_total += self._system(x, v, dt, model, params)
@@ -164,7 +193,7 @@ class BackwardEuler:
                     system[mask] = 0.0
                     system[assembler.diagonal_slots[driven_dofs]] = 1.0
                     rhs[driven_dofs] = 0.0
-                dv = self._solve(system, rhs)
+                dv = self._solve(system, rhs, load_impulse)
                 if dv is None or not np.all(np.isfinite(dv)):
                     self._jacobian_age = -1
                     return RunResult(STATUS_SOLVE_FAILED, step + 1, work, filtered_total)
@@ -248,14 +277,30 @@ class BackwardEuler:
                                        - dt * self._viscous) / (dt * dt)
         return 0
 
-    def _solve(self, system, rhs):
-        """Solve the step's SPD system: block-Jacobi CG, sparse LU if CG does not converge."""
+    def _solve(self, system, rhs, load_impulse=0.0):
+        """Solve the step's SPD system by preconditioned CG, sparse LU if CG does not converge.
+
+        CG stops at a residual of cg_tolerance times the larger of |rhs| and
+        ``load_impulse`` (dt times the norm of the constant loads): near an equilibrium the
+        right-hand side is small and relative to it alone the tolerance would ask for far
+        more than the step's own scale.
+        """
         assembler = self.assembler
         dv = self._warm.copy()  # warm start: the last substep's velocity change
-        invert_vertex_blocks(system, assembler.vertex_block_slots, self._inverse_blocks)
-        iterations, _ = block_jacobi_cg(assembler.indptr, assembler.indices, system,
-                                        self._inverse_blocks, rhs, dv, self.cg_tolerance,
-                                        self.cg_max_iterations)
+        norm = float(np.linalg.norm(rhs))
+        tolerance = self.cg_tolerance * max(1.0, load_impulse / norm) if norm > 0.0 \
+            else self.cg_tolerance
+        iterations = self._factored_solve(system, rhs, dv, tolerance) if self._factored \
+            else None
+        if iterations is None:
+            dv[:] = self._warm
+            invert_vertex_blocks(system, assembler.vertex_block_slots, self._inverse_blocks)
+            iterations, _ = block_jacobi_cg(assembler.indptr, assembler.indices, system,
+                                            self._inverse_blocks, rhs, dv, tolerance,
+                                            self.cg_max_iterations)
+            if self.factor_after_iterations is not None \
+                    and iterations > self.factor_after_iterations:
+                self._factored = True  # from the next solve on
         self.cg_iterations = int(iterations)
         self.cg_iterations_total += int(iterations)
         self.solves += 1
@@ -270,3 +315,37 @@ class BackwardEuler:
                                                    permc_spec='MMD_AT_PLUS_A')
             except (RuntimeError, ValueError):
                 return None
+
+    def _refactor(self, system) -> bool:
+        """Factor ``system`` for the preconditioner; say whether that worked."""
+        self._factor = factor_system(self.assembler.matrix(system))
+        self._factor_excess = 0
+        self.factorizations += 1
+        return self._factor is not None
+
+    def _factored_solve(self, system, rhs, dv, tolerance) -> Optional[int]:
+        """Run CG preconditioned by the factor into ``dv``; return the iterations.
+
+        Renews the factor when due or when CG does not converge with it. None (and back to
+        block-Jacobi until a Jacobi solve is slow again) when the system cannot be factored.
+        """
+        assembler = self.assembler
+        fresh = False
+        if self._factor is None or self._factor_excess > FACTOR_REFRESH_ITERATIONS:
+            if not self._refactor(system):
+                self._factored = False
+                return None
+            fresh = True
+        while True:
+            iterations, _ = factored_cg(assembler.indptr, assembler.indices, system,
+                                        *self._factor, rhs, dv, tolerance,
+                                        self.cg_max_iterations)
+            if iterations < self.cg_max_iterations or fresh:
+                break
+            dv[:] = self._warm
+            if not self._refactor(system):
+                self._factored = False
+                return None
+            fresh = True
+        self._factor_excess += max(int(iterations) - 1, 0)
+        return iterations

@@ -19,14 +19,23 @@ test_implicit_system checks it against tet_tangent_blocks.
 
 :func:`block_jacobi_cg` is conjugate gradients preconditioned by the inverses of the
 vertices' own 3 x 3 diagonal blocks (:func:`invert_vertex_blocks`), started from the caller's
-guess (the last step's solution).
+guess (the last step's solution). Its iterations grow with the square root of the stiffness
+(as RK4's substeps do): on stiff bodies :func:`factored_cg` preconditions by the exact sparse
+factor of an earlier system instead (:func:`factor_system`, SuperLU with a minimum-degree
+ordering on the symmetric pattern, 1.6x fill on the bunny), kept while the system drifts:
+the factor of the current system converges in one iteration, one of a system tens of
+steps older in a few.
 """
+
+from typing import NamedTuple, Optional
 
 from dftc_ros.core.physics.elements import (_cofactor3, _deformation_gradient, _det3,
                                             _elastic_stress, FASTMATH)
 from dftc_ros.core.physics.tangent import _clamp_negative_eigenvalues, _symmetric_psd
 from numba import njit
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
@@ -282,6 +291,157 @@ def block_jacobi_cg(indptr, indices, data, inverse_blocks, rhs, x, tolerance, ma
         if not (pq > 0.0):
             return max_iterations, np.sqrt(rr) / norm_b  # not definite here: give up
         rz_new, rr = _update(x, r, p, q, z, rz / pq, inverse_blocks)
+        beta = rz_new / rz
+        rz = rz_new
+        for i in range(n):
+            p[i] = z[i] + beta * p[i]
+    return max_iterations, np.sqrt(rr) / norm_b
+
+
+class SystemFactor(NamedTuple):
+    """A sparse factor ``Pr A Pc = L U`` of a system, as the arrays :func:`factored_cg` takes.
+
+    lower_*: CSC of L below its unit diagonal; upper_*: CSC of U above its diagonal;
+    inverse_diagonal: 1 / diag(U); row_order, column_order: perm_r and perm_c of SuperLU
+    (row i of A is row row_order[i] of Pr A; column j of A Pc is column column_order[j] of A).
+    """
+
+    lower_indptr: np.ndarray
+    lower_indices: np.ndarray
+    lower_data: np.ndarray
+    upper_indptr: np.ndarray
+    upper_indices: np.ndarray
+    upper_data: np.ndarray
+    inverse_diagonal: np.ndarray
+    row_order: np.ndarray
+    column_order: np.ndarray
+
+    @property
+    def nnz(self) -> int:
+        """Return the stored entries of L and U (their diagonals included)."""
+        return int(self.lower_data.size + self.upper_data.size + 2 * self.inverse_diagonal.size)
+
+
+def _off_diagonal(matrix):
+    """Return (indptr, indices, data, diagonal) of a square CSC matrix without its diagonal."""
+    matrix = scipy.sparse.csc_matrix(matrix)
+    columns = np.repeat(np.arange(matrix.shape[1]), np.diff(matrix.indptr))
+    on_diagonal = matrix.indices == columns
+    diagonal = np.zeros(matrix.shape[0])
+    diagonal[columns[on_diagonal]] = matrix.data[on_diagonal]
+    keep = ~on_diagonal
+    indptr = np.zeros(matrix.shape[1] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(columns[keep], minlength=matrix.shape[1]), out=indptr[1:])
+    return (indptr, matrix.indices[keep].astype(np.int64),
+            matrix.data[keep].astype(np.float64), diagonal)
+
+
+def factor_system(matrix) -> Optional[SystemFactor]:
+    """Return the sparse LU factor of the SPD ``matrix`` (scipy sparse), or None if it fails.
+
+    Symmetric mode with diagonal pivots (no row exchanges: an SPD matrix needs none), the
+    minimum-degree ordering of ``A^T + A``. None when SuperLU finds the matrix singular or a
+    pivot is not positive and finite (the matrix is not definite, or holds NaN).
+    """
+    try:
+        lu = scipy.sparse.linalg.splu(scipy.sparse.csc_matrix(matrix),
+                                      permc_spec='MMD_AT_PLUS_A', diag_pivot_thresh=0.0,
+                                      options={'SymmetricMode': True})
+    except (RuntimeError, ValueError):
+        return None
+    lower_indptr, lower_indices, lower_data, _ = _off_diagonal(lu.L)
+    upper_indptr, upper_indices, upper_data, diagonal = _off_diagonal(lu.U)
+    if not (np.all(np.isfinite(diagonal) & (diagonal > 0.0)) and np.all(np.isfinite(lower_data))
+            and np.all(np.isfinite(upper_data))):
+        return None
+    return SystemFactor(lower_indptr, lower_indices, lower_data, upper_indptr, upper_indices,
+                        upper_data,
+                        1.0 / diagonal, lu.perm_r.astype(np.int64), lu.perm_c.astype(np.int64))
+
+
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def apply_factor(lower_indptr, lower_indices, lower_data, upper_indptr, upper_indices,
+                 upper_data, inverse_diagonal, row_order, column_order, r, work, out):
+    """Write ``A^-1 r`` into ``out`` for the factor ``Pr A Pc = L U`` (SystemFactor's arrays).
+
+    work: (n,) scratch. Forward substitution with the unit L, back substitution with U,
+    both column by column on their CSC parts.
+    """
+    n = r.shape[0]
+    for i in range(n):
+        work[row_order[i]] = r[i]
+    for j in range(n):
+        y = work[j]
+        for k in range(lower_indptr[j], lower_indptr[j + 1]):
+            work[lower_indices[k]] -= lower_data[k] * y
+    for j in range(n - 1, -1, -1):
+        y = work[j] * inverse_diagonal[j]
+        work[j] = y
+        for k in range(upper_indptr[j], upper_indptr[j + 1]):
+            work[upper_indices[k]] -= upper_data[k] * y
+    for j in range(n):
+        out[j] = work[column_order[j]]
+
+
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def _factored_update(x, r, p, q, alpha):
+    """Apply x += alpha p, r -= alpha q; return r . r."""
+    rr = 0.0
+    for k in range(x.shape[0]):
+        x[k] += alpha * p[k]
+        r[k] -= alpha * q[k]
+        rr += r[k] * r[k]
+    return rr
+
+
+@njit(cache=True, nogil=True)
+def factored_cg(indptr, indices, data, lower_indptr, lower_indices, lower_data, upper_indptr,
+                upper_indices, upper_data, inverse_diagonal, row_order, column_order, rhs, x,
+                tolerance, max_iterations):
+    """Solve the SPD system A x = rhs by CG preconditioned with the factor of a nearby system.
+
+    indptr, indices, data: CSR of A on a pattern of whole vertex blocks; the factor arrays:
+    :class:`SystemFactor` of an SPD matrix (any: the closer to A, the fewer iterations);
+    rhs, x, tolerance, max_iterations and the result as :func:`block_jacobi_cg`.
+    """
+    n = rhs.shape[0]
+    r = np.empty(n)
+    z = np.empty(n)
+    p = np.empty(n)
+    q = np.empty(n)
+    work = np.empty(n)
+    _block_matvec(indptr, indices, data, x, q)
+    norm_b = 0.0
+    rr = 0.0
+    for i in range(n):
+        r[i] = rhs[i] - q[i]
+        norm_b += rhs[i] * rhs[i]
+        rr += r[i] * r[i]
+    norm_b = np.sqrt(norm_b)
+    if norm_b == 0.0:
+        x[:] = 0.0
+        return 0, 0.0
+    limit = (tolerance * norm_b) ** 2
+    if rr <= limit:
+        return 0, np.sqrt(rr) / norm_b
+    apply_factor(lower_indptr, lower_indices, lower_data, upper_indptr, upper_indices,
+                 upper_data, inverse_diagonal, row_order, column_order, r, work, z)
+    rz = 0.0
+    for i in range(n):
+        p[i] = z[i]
+        rz += r[i] * z[i]
+    for iteration in range(max_iterations):
+        pq = _block_matvec(indptr, indices, data, p, q)
+        if not (pq > 0.0 and rz > 0.0):
+            return max_iterations, np.sqrt(rr) / norm_b  # not definite here: give up
+        rr = _factored_update(x, r, p, q, rz / pq)
+        if rr <= limit:
+            return iteration + 1, np.sqrt(rr) / norm_b
+        apply_factor(lower_indptr, lower_indices, lower_data, upper_indptr, upper_indices,
+                     upper_data, inverse_diagonal, row_order, column_order, r, work, z)
+        rz_new = 0.0
+        for i in range(n):
+            rz_new += r[i] * z[i]
         beta = rz_new / rz
         rz = rz_new
         for i in range(n):
