@@ -6,12 +6,16 @@ one-pass assembly of the linear system and its block-Jacobi conjugate gradients.
 Tolerance. CG stops at a residual of CG_TOLERANCE relative to the right-hand side or, when
 that is smaller, to the impulse of the constant loads over the substep (gravity: near rest
 the right-hand side nearly vanishes and a tolerance relative to it alone asks for far more
-than the step's scale), started from the last substep's solution. A 1 ms step linearized once is itself first-order accurate: its
-linearization error is far above 1e-4 of the velocity change, so iterating further changes
-nothing the step's own error does not already swamp (1e-13 cost 145-280 iterations a step;
-on the bunny 1e-3 and 1e-4 end 0.011 and 0.003 mm from a 1e-10 solve after 0.15 s, see the
-README's Limitations). The momentum the truncated solve leaves out is put back as a
-uniform velocity change (free bodies).
+than the step's scale), started from the last substep's solution. A 1 ms step linearized
+once is itself first-order accurate: its linearization error is far above 1e-4 of the
+velocity change, so iterating further changes nothing the step's own error does not already
+swamp (1e-13 cost 145-280 iterations a step; on the bunny 1e-3 and 1e-4 end 0.011 and 0.003
+mm from a 1e-10 solve after 0.15 s). On the scene of ``dftc bench implicit-stiffness``
+(bunny and dragon dropped on the ground, E 5e4-5e7 Pa) backward Euler at 1 ms ends 0.9-7.4
+mm RMS (centroid) from RK4 at 0.1 of its stable step, shipped RK4 0.01-0.75 mm: the
+bounces it damps, not the solve (block-Jacobi and factored runs: errors within 0.02 mm).
+The momentum the truncated solve leaves out is put back as a uniform velocity change (free
+bodies).
 
 Jacobian reuse. Assembling the system costs ~15-20 force evaluations, so a substep reuses the
 last assembled element matrix (``A = M - dt D~ - dt^2 K~`` at positions x~) while the state
@@ -25,8 +29,8 @@ motion: a rotation counts), when min J fell by VOLUME_DRIFT or a tet inverted si
 after a failed run. The ground springs are added to a copy every substep (current contacts).
 
 Preconditioner. Block-Jacobi CG needs more iterations the stiffer the body (44-54 a solve at
-E 5 MPa on bunny/dragon, 100-140 at 50 MPa, each a product with the whole system). After a
-solve that took more than FACTOR_AFTER_ITERATIONS, the integrator preconditions CG by the
+E 5 MPa on bunny/dragon, 100-140 at 50 MPa, each a product with the whole system). Once its solves
+take more than FACTOR_AFTER_ITERATIONS (running mean), the integrator preconditions CG by the
 sparse factor of a recent system instead (implicit_system.factored_cg): one iteration on the
 system it was factored from, a few on one assembled tens of steps later. The factor is
 renewed at the next solve once the iterations past the first, summed since it was made,
@@ -62,9 +66,13 @@ JACOBIAN_INTERVAL = 8
 JACOBIAN_DRIFT = 0.05
 #: Fall of min J since the assembly that forces a reassembly.
 VOLUME_DRIFT = 0.02
-#: Block-Jacobi CG iterations of one solve beyond which the factored preconditioner is used
-#: from then on (a Jacobi iteration costs ~0.4 of a factored one plus the factor's share).
-FACTOR_AFTER_ITERATIONS = 12
+#: Block-Jacobi CG iterations a solve (running mean) beyond which the factored preconditioner
+#: is used from then on: a Jacobi iteration costs ~0.05 ms on bunny/dragon, a factored solve
+#: ~0.7 ms plus ~0.4 ms of factorizations a step, even at ~24 Jacobi iterations.
+FACTOR_AFTER_ITERATIONS = 24
+#: Weight of the last solve in that running mean (a few slow solves of a contact do not
+#: switch a soft body).
+JACOBI_MEAN_WEIGHT = 0.25
 #: Iterations past the first of each solve, summed since the factor was made, after which it
 #: is renewed (a factorization costs about 40-60 factored iterations on bunny and dragon).
 FACTOR_REFRESH_ITERATIONS = 50
@@ -75,8 +83,8 @@ class BackwardEuler:
 
     masses: (M,) float64 kg. The element stiffness is made definite (tangent.py), so the
     system is symmetric positive definite; sparse LU when CG does not converge.
-    factor_after_iterations: block-Jacobi iterations of a solve beyond which CG is
-    preconditioned by a sparse factor (module docstring); None: block-Jacobi always.
+    factor_after_iterations: block-Jacobi iterations a solve (running mean) beyond which CG
+    is preconditioned by a sparse factor (module docstring); None: block-Jacobi always.
     """
 
     name = 'implicit'
@@ -102,6 +110,7 @@ class BackwardEuler:
         self._factored = False
         self._factor = None
         self._factor_excess = 0
+        self._jacobi_mean = 0.0
         #: Substeps so far, and those that assembled the system.
         self.substeps_total = 0
         self.assemblies = 0
@@ -298,8 +307,9 @@ class BackwardEuler:
             iterations, _ = block_jacobi_cg(assembler.indptr, assembler.indices, system,
                                             self._inverse_blocks, rhs, dv, tolerance,
                                             self.cg_max_iterations)
+            self._jacobi_mean += JACOBI_MEAN_WEIGHT * (iterations - self._jacobi_mean)
             if self.factor_after_iterations is not None \
-                    and iterations > self.factor_after_iterations:
+                    and self._jacobi_mean > self.factor_after_iterations:
                 self._factored = True  # from the next solve on
         self.cg_iterations = int(iterations)
         self.cg_iterations_total += int(iterations)

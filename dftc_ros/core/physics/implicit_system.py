@@ -21,10 +21,10 @@ test_implicit_system checks it against tet_tangent_blocks.
 vertices' own 3 x 3 diagonal blocks (:func:`invert_vertex_blocks`), started from the caller's
 guess (the last step's solution). Its iterations grow with the square root of the stiffness
 (as RK4's substeps do): on stiff bodies :func:`factored_cg` preconditions by the exact sparse
-factor of an earlier system instead (:func:`factor_system`, SuperLU with a minimum-degree
-ordering on the symmetric pattern, 1.6x fill on the bunny), kept while the system drifts:
-the factor of the current system converges in one iteration, one of a system tens of
-steps older in a few.
+factor of an earlier system instead (:func:`factor_system`: SuperLU with a minimum-degree
+ordering on the symmetric pattern; L holds 3.1x the entries of A's lower triangle on the
+bunny), kept while the system drifts: the factor of the current system converges in one
+iteration, that of a system tens of steps older in a few.
 """
 
 from typing import NamedTuple, Optional
