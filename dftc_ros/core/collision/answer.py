@@ -17,9 +17,15 @@ import numpy as np
 
 @dataclass
 class CollisionCounters:
-    """Work done by the collision half, per object (scene order) and in total."""
+    """Work done by the collision half, per object (scene order) and in total.
 
-    tree_updates: List[int]
+    moves: (N,) int64, per object the tree moves made outside the packed update (rigid,
+    static, conservative objects); packed: (N,) int64, 1 for an object the packed update
+    moves, which every query with a tree counts (``packed_queries``): ``tree_updates`` is
+    their sum, computed when read (a vector add per query cost ~1 us of its deadline).
+    """
+
+    moves: np.ndarray
     queries: int = 0
     pairs_considered: int = 0
     pairs_ruled_out: int = 0
@@ -30,6 +36,15 @@ class CollisionCounters:
     response_skipped_rows: int = 0   # rows the response left out because time was out
     stalled: int = 0             # answers whose response had time for none of its rows
     spheres_updated: int = 0     # spheres the (lazy) packed update computed
+    packed_queries: int = 0      # queries that ran the packed update
+    packed: Optional[np.ndarray] = None
+
+    @property
+    def tree_updates(self) -> np.ndarray:
+        """(N,) int64: sphere-tree updates per object (scene order) since the warm-up."""
+        if self.packed is None or not self.packed_queries:
+            return self.moves.copy()
+        return self.moves + self.packed_queries * self.packed
 
 
 @dataclass

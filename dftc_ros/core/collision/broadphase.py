@@ -15,7 +15,7 @@ by the exact sphere test. The result is sorted (i < j, lexicographic) whatever t
 
 from typing import Optional
 
-from dftc_ros.core.collision.packed_update import move_lazy_rows
+from dftc_ros.core.collision.packed_update import move_lazy_roots
 from dftc_ros.core.collision.traversal import TreeSet
 from dftc_ros.core.errors import DftcError
 from numba import njit
@@ -238,15 +238,10 @@ def root_candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower
     not overlap are left out.
     """
     n = sphere_offsets.shape[0] - 1
-    object_stamp, epochs, object_start, object_stop = lazy[0], lazy[1], lazy[2], lazy[3]
-    epoch = epochs[0]
-    lazy_on = object_stamp.shape[0] > 0
+    if lazy[0].shape[0] > 0:   # the root is each object's first packed row
+        lazy[1][1] += move_lazy_roots(lazy, centers, radii)
     for o in range(n):
         s = sphere_offsets[o]
-        if lazy_on and object_stamp[o] != epoch and object_stop[o] > object_start[o]:
-            # the root is the object's first packed row
-            epochs[1] += move_lazy_rows(lazy, object_start[o], object_start[o] + 1, centers,
-                                        radii)
         r = radii[s] + margin
         if not np.isfinite(r):
             return -1

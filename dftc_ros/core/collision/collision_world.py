@@ -94,7 +94,7 @@ class CollisionWorld:
         self.clock = clock
         self.names = [spec.name for spec in scene.objects]
         n = len(scene.objects)
-        self.counters = CollisionCounters(np.zeros(n, dtype=np.int64))
+        self.counters = self._new_counters(n)
         self.pairs = self._pair_subset(pair_subset)
         in_pair = {i for pair in self.pairs for i in pair}
         self.tree_objects = [p.index for p in self.plan.objects
@@ -166,9 +166,10 @@ class CollisionWorld:
         # the one-call query refuses non-finite tree rows; other rows are checked in Python
         self._finite_in_kernel = self._all_trees and not self._unpacked_objects
         self._slot_array = np.array(self.tree_objects, dtype=np.int32)
-        # one vector add per query counts the packed objects' tree updates
+        # the packed objects' tree updates: one per query (CollisionCounters.tree_updates)
         self._packed_increment = np.zeros(n, dtype=np.int64)
         self._packed_increment[self._packed_objects] = 1
+        self.counters = self._new_counters(n)
         self.tree_update = mode
         #: Penalty parameters per collision pair (contact_model), in plan.pairs order, and
         #: what is wrong with the scene's explicit ones (the collision node logs them).
@@ -231,6 +232,11 @@ class CollisionWorld:
         self._leaf_level = int(max((self.prepared[o].tree.level.max()
                                     for o in self.tree_objects), default=-1))
 
+    def _new_counters(self, n: int) -> CollisionCounters:
+        packed = getattr(self, '_packed_increment', None)
+        return CollisionCounters(np.zeros(n, dtype=np.int64),
+                                 packed=packed if packed is not None and packed.any() else None)
+
     def _pair_subset(self, subset):
         """Scene pairs (i < j) this world queries: the plan's, or the given subset of them."""
         pairs = [tuple(p) for p in self.plan.pairs]
@@ -292,7 +298,7 @@ class CollisionWorld:
                                           self._stiffness, self._damping)
             self._springs.warm_up()
         self.query_floor_s = self._measure_floor(positions, velocities)
-        self.counters = CollisionCounters(np.zeros(len(self.names), dtype=np.int64))
+        self.counters = self._new_counters(len(self.names))
         if self._unpacked is not None:
             self._unpacked.forget_static()
         # The first answers loaded or compiled the response kernels: their times are no
@@ -369,9 +375,8 @@ class CollisionWorld:
             coarse_velocities = self._tree_states(all_velocities, 'velocities')
         if self._unpacked is None:
             self._unpacked = UnpackedMoves(self)
-        self._unpacked.run(all_positions, self.counters.tree_updates)
-        if self._packed_objects.size:
-            self.counters.tree_updates += self._packed_increment
+        self._unpacked.run(all_positions, self.counters.moves)
+        self.counters.packed_queries += 1
         unit = self.response_reserve.value
         after = self.answer_reserve.value
         row_cost = self.row_reserve.value

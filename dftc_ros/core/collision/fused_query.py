@@ -142,6 +142,8 @@ class FusedQuery:
         self._response_args = (self.depth_centers, self.depth_radii, self.stiffness,
                                self.damping, self.inverse_mass, self.limits,
                                self.pair_stiffness, self.pair_damping)
+        # (M, 3), (N, 3) and (P, 3): the shapes of the per-query outputs (read once a query)
+        self._shapes = ((vertices, 3), (objects, 3), (self.allowed_count, 3))
         self._rows_capacity = 0
         self._ensure_rows()
 
@@ -203,15 +205,15 @@ class FusedQuery:
         pair_pushed = np.empty(self.allowed_count, dtype=np.int64)
         pair_level = np.empty(self.allowed_count, dtype=np.int32)
         t._pair_pushed, t._pair_level = pair_pushed, pair_level   # for the chunked driver
-        objects = trees.object_count
-        forces = np.empty((trees.vertex_count, 3))
-        in_contact = np.empty(trees.vertex_count, dtype=np.bool_)
-        net_force = np.empty((objects, 3))
-        net_torque = np.empty((objects, 3))
-        centers_of_mass = np.empty((objects, 3))
-        candidates = np.empty((self.allowed_count, 2), dtype=np.int32)
-        pair_force = np.empty((self.allowed_count, 3))
-        pair_max_depth = np.empty(self.allowed_count)
+        vertex_shape, object_shape, pair_shape = self._shapes
+        forces = np.empty(vertex_shape)
+        in_contact = np.empty(vertex_shape[0], dtype=np.bool_)
+        net_force = np.empty(object_shape)
+        net_torque = np.empty(object_shape)
+        centers_of_mass = np.empty(object_shape)
+        candidates = np.empty((pair_shape[0], 2), dtype=np.int32)
+        pair_force = np.empty(pair_shape)
+        pair_max_depth = np.empty(pair_shape[0])
         stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
         self._lazy_now = self.lazy and stages == STAGES_ALL
         self._leaf_cost = float(leaf_cost)

@@ -137,6 +137,35 @@ def move_lazy_rows(lazy, first, stop, centers, radii):
                      lazy[11], lazy[12], lazy[13], centers, radii)
 
 
+@njit(cache=True, nogil=True)
+def move_lazy_roots(lazy, centers, radii):
+    """Make the root (first packed row) of every packed object not current yet current.
+
+    Returns the spheres computed. One loop over the objects with the arrays taken out of the
+    lazy-update tuple once: a :func:`move_lazy_rows` call per object passed its 13 arrays
+    each time (~1 us a call, 30 us for the roots of a 32-object crowd).
+    """
+    object_stamp, epoch, object_start, object_stop = lazy[0], lazy[1][0], lazy[2], lazy[3]
+    sphere_index, rest_centers, rest_radii, assoc_start, assoc_vertices, weight, \
+        inverse_sq, displacement, coarse = (lazy[5], lazy[6], lazy[7], lazy[8], lazy[9],
+                                            lazy[10], lazy[11], lazy[12], lazy[13])
+    moved = 0
+    for o in range(object_stamp.shape[0]):
+        p = object_start[o]
+        if object_stamp[o] == epoch or object_stop[o] <= p:
+            continue
+        cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
+                                         assoc_vertices, weight, inverse_sq, displacement,
+                                         coarse)
+        s = sphere_index[p]
+        centers[s, 0] = cx
+        centers[s, 1] = cy
+        centers[s, 2] = cz
+        radii[s] = r
+        moved += 1
+    return moved
+
+
 def object_rows(packed: PackedHeuristic, object_count: int):
     """Return (start, stop) (N,) int64: each object's rows of the PackedHeuristic arrays.
 

@@ -44,6 +44,23 @@ from dftc_ros.core.spheretree.update import coarse_displacement
 from numba import njit
 import numpy as np
 
+
+def _inlined(kernel):
+    """Return an ``inline='always'`` twin of numba kernel ``kernel`` (the same function).
+
+    :func:`query_kernel` calls its stages through these: a call between compiled functions
+    passes (and reference-counts) every array argument, ~27 ns an array on this machine, and
+    the stages take 10 to 40 arrays each (several microseconds a query). The response is
+    called as it is: numba cannot inline a call of more than 30 arguments (Python passes
+    them as ``*args``); its own stages are inlined into it.
+    """
+    return njit(inline='always', nogil=True)(kernel.py_func)
+
+
+_root_candidates = _inlined(root_candidate_kernel)
+_start_lists = _inlined(start_kernel)
+_traverse = _inlined(traverse_lazy)
+
 STAGE_FRONT = 1
 STAGE_TRAVERSE = 2
 STAGE_BACK = 4
@@ -133,6 +150,9 @@ def contact_spheres(contacts, centers, radii, level, mark, used, used_centers, u
     return count, deepest
 
 
+_shown_spheres = _inlined(contact_spheres)
+
+
 @njit(cache=True, nogil=True)
 def query_kernel(stages, positions, velocities,
                  packed_count, rest_centers, rest_radii, packed_start, packed_vertices,
@@ -218,15 +238,15 @@ def query_kernel(stages, positions, velocities,
                              packed_weight, packed_inverse_sq, rest_coarse, sphere_index,
                              positions, displacement, centers, radii)
         timings[TIME_UPDATED] = clock_seconds(CLOCK_MONOTONIC)
-        found = root_candidate_kernel(centers, radii, sphere_offsets, margin, allowed, lower,
-                                      upper, order, candidates, lazy)
+        found = _root_candidates(centers, radii, sphere_offsets, margin, allowed, lower, upper,
+                                 order, candidates, lazy)
         if found < 0:
             result[RESULT_CODE] = CODE_SPHERES_NOT_FINITE
             return
         result[RESULT_PAIRS] = found
         result[RESULT_STATUS] = 0
         if found > 0:
-            start_kernel(candidates[:found], sphere_offsets, queue, second_descends, counters,
+            _start_lists(candidates[:found], sphere_offsets, queue, second_descends, counters,
                          pair_pushed[:found], pair_level[:found])
         timings[TIME_SCREENED] = clock_seconds(CLOCK_MONOTONIC)
         if found == 0:
@@ -235,11 +255,10 @@ def query_kernel(stages, positions, velocities,
     found = result[RESULT_PAIRS]
     if stages & STAGE_TRAVERSE:
         allowance = np.iinfo(np.int64).max if timed else max_tests - counters[3]
-        status = traverse_lazy(first_child, child_count, level, centers, radii, queue,
-                               second_descends, collisions, counters, pair_pushed, pair_level,
-                               allowance, max_children, depth_first, timed, timer,
-                               reserve_fixed, reserve_row, check_every, lazy, leaf_start,
-                               leaf_stop, leaf_cost)
+        status = _traverse(first_child, child_count, level, centers, radii, queue,
+                           second_descends, collisions, counters, pair_pushed, pair_level,
+                           allowance, max_children, depth_first, timed, timer, reserve_fixed,
+                           reserve_row, check_every, lazy, leaf_start, leaf_stop, leaf_cost)
         result[RESULT_STATUS] = status
         if status == STATUS_QUEUE_FULL or status == STATUS_COLLISIONS_FULL:
             result[RESULT_CODE] = CODE_LISTS_FULL
@@ -277,8 +296,8 @@ def query_kernel(stages, positions, velocities,
         result[RESULT_ACTIVE] = kept
         result[RESULT_PROCESSED] = processed
         result[RESULT_ROWS] = count
-        spheres, deepest = contact_spheres(contacts[:kept], shown_centers, shown_radii, level,
-                                           mark, used, used_centers, used_radii)
+        spheres, deepest = _shown_spheres(contacts[:kept], shown_centers, shown_radii, level,
+                                          mark, used, used_centers, used_radii)
         result[RESULT_SPHERES] = spheres
         result[RESULT_LEVEL] = deepest
         result[RESULT_UPDATED] = epoch[1] if lazy_on else packed_count

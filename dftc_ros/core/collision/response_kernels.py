@@ -33,7 +33,7 @@ def held_contact_force(stiffness, damping, depth, approach, inverse_mass, dt):
     return f if f > 0.0 else 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
                    assoc_vertices, assoc_weights, velocities, use_velocity, stiffness, damping,
                    inverse_mass, limits, centers_of_mass, averaging, depth, normal, magnitude,
@@ -333,9 +333,25 @@ def spread_shared(rows, processed, active, magnitude, normal, assoc_start, assoc
             k = after[k]
 
 
+@njit(cache=True, nogil=True, fastmath={'reassoc'})
+def _zero_when_finite(values):
+    """Return 0.0 when every entry of an (M, 3) array is finite, else NaN.
+
+    The sum of every entry times 0: a NaN or an infinity makes it NaN. Only reassociation is
+    allowed (not 'nnan'/'ninf', which would let the compiler assume the answer), so the sum
+    vectorizes: a pass over a crowd's coarse rows is several times faster than the scan.
+    """
+    total = 0.0
+    for i in range(values.shape[0]):
+        total += values[i, 0] * 0.0 + values[i, 1] * 0.0 + values[i, 2] * 0.0
+    return total
+
+
 @njit(cache=True, nogil=True)
 def first_non_finite(values):
     """Return the first row of an (M, 3) array holding a NaN or inf, or -1."""
+    if _zero_when_finite(values) == 0.0:
+        return -1
     for i in range(values.shape[0]):
         for k in range(3):
             if not np.isfinite(values[i, k]):
@@ -349,14 +365,21 @@ def mean_positions(positions, vertex_offsets, out):
     for o in range(vertex_offsets.shape[0] - 1):
         start = vertex_offsets[o]
         stop = vertex_offsets[o + 1]
-        for k in range(3):
-            total = 0.0
-            for v in range(start, stop):
-                total += positions[v, k]
-            out[o, k] = total / max(stop - start, 1)
+        # one pass over the rows, each axis summed in row order (as three passes would)
+        x = 0.0
+        y = 0.0
+        z = 0.0
+        for v in range(start, stop):
+            x += positions[v, 0]
+            y += positions[v, 1]
+            z += positions[v, 2]
+        count = max(stop - start, 1)
+        out[o, 0] = x / count
+        out[o, 1] = y / count
+        out[o, 2] = z / count
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline='always')
 def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, vertex_owner,
                    centers_of_mass, collision_count, uses, net_force, net_torque, pair_force,
                    pair_max_depth, contacts, from_pending, in_contact):
