@@ -14,6 +14,7 @@ into them.
 import time
 from typing import NamedTuple, Optional
 
+from dftc_ros.core.collision.buffer_ring import BufferRing
 from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, new_timer, NO_KERNEL_CLOCK,
                                            TIMER_MOVE_SECONDS, TIMER_MOVED, TIMER_READS,
                                            TIMER_ROW_COST, TIMER_SPHERE_COST)
@@ -142,10 +143,20 @@ class FusedQuery:
         self._response_args = (self.depth_centers, self.depth_radii, self.stiffness,
                                self.damping, self.inverse_mass, self.limits,
                                self.pair_stiffness, self.pair_damping)
-        # (M, 3), (N, 3) and (P, 3): the shapes of the per-query outputs (read once a query)
-        self._shapes = ((vertices, 3), (objects, 3), (self.allowed_count, 3))
+        self._outputs = BufferRing(self._new_outputs)
+        self._answer_rows = BufferRing(self._new_answer_rows)
         self._rows_capacity = 0
         self._ensure_rows()
+
+    def _new_outputs(self, _key) -> tuple:
+        """Return new arrays for the outputs of one query (see :meth:`run`)."""
+        vertices = self.trees.vertex_count
+        objects = self.trees.object_count
+        pairs = self.allowed_count
+        return (np.empty(pairs, dtype=np.int64), np.empty(pairs, dtype=np.int32),
+                np.empty((vertices, 3)), np.empty(vertices, dtype=np.bool_),
+                np.empty((objects, 3)), np.empty((objects, 3)), np.empty((objects, 3)),
+                np.empty((pairs, 2), dtype=np.int32), np.empty((pairs, 3)), np.empty(pairs))
 
     def _ensure_rows(self) -> None:
         """Scratch for every row the lists can hold (PAIRLIST + COLLISIONLIST)."""
@@ -155,19 +166,29 @@ class FusedQuery:
             return
         self._rows_capacity = need
         self.rows = np.zeros((need, 3), dtype=np.int32)
-        self.depth = np.zeros(need)
-        self.normal = np.zeros((need, 3))
-        self.magnitude = np.zeros(need)
         self.active = np.zeros(need, dtype=np.bool_)
-        self.contacts = np.zeros((need, 3), dtype=np.int32)
-        self.from_pending = np.zeros(need, dtype=np.bool_)
-        self.used = np.zeros(2 * need, dtype=np.int64)
-        self.used_centers = np.zeros((2 * need, 3))
-        self.used_radii = np.zeros(2 * need)
-        self._rows_args = (self.rows, self.depth, self.normal, self.magnitude, self.active,
-                           self.contacts, self.from_pending)
-        self._shown_args = (self.depth_centers, self.depth_radii, self.mark, self.used,
-                            self.used_centers, self.used_radii)
+
+    @staticmethod
+    def _new_answer_rows(need: int) -> tuple:
+        """Return new per-row arrays an answer keeps the first rows of, for ``need`` rows.
+
+        depth, normal, magnitude, contacts, from_pending (the response compacts its active
+        contacts to their front) and used, used_centers, used_radii (two spheres a row).
+        """
+        return (np.empty(need), np.empty((need, 3)), np.empty(need),
+                np.empty((need, 3), dtype=np.int32), np.empty(need, dtype=np.bool_),
+                np.empty(2 * need, dtype=np.int64), np.empty((2 * need, 3)),
+                np.empty(2 * need))
+
+    def _take_answer_rows(self) -> tuple:
+        """Take this query's answer rows (free ones of the current capacity) into the args."""
+        rows = self._answer_rows.take(self._rows_capacity)
+        depth, normal, magnitude, contacts, from_pending, used, used_centers, used_radii = rows
+        self._rows_args = (self.rows, depth, normal, magnitude, self.active, contacts,
+                           from_pending)
+        self._shown_args = (self.depth_centers, self.depth_radii, self.mark, used,
+                            used_centers, used_radii)
+        return rows
 
     def update_all(self, positions: np.ndarray) -> None:
         """Move every packed sphere now (a query moves only the spheres it reads)."""
@@ -195,6 +216,7 @@ class FusedQuery:
         t = self.traverser
         t.fresh_lists()
         self._ensure_rows()
+        answer_rows = self._take_answer_rows()
         trees = self.trees
         packed_trees = trees.packed
         seconds = budget.kind == 'seconds'
@@ -202,18 +224,10 @@ class FusedQuery:
         end = start + budget.value if seconds else 0.0
         read_cost = t.read_cost(clock_id) if clock_id == CLOCK_THREAD_CPUTIME_ID else 0.0
         max_tests = int(budget.value) if budget.kind == 'tests' else _UNLIMITED
-        pair_pushed = np.empty(self.allowed_count, dtype=np.int64)
-        pair_level = np.empty(self.allowed_count, dtype=np.int32)
+        # the answer's own arrays: a set no earlier answer holds any more, or new ones
+        (pair_pushed, pair_level, forces, in_contact, net_force, net_torque, centers_of_mass,
+         candidates, pair_force, pair_max_depth) = self._outputs.take(None)
         t._pair_pushed, t._pair_level = pair_pushed, pair_level   # for the chunked driver
-        vertex_shape, object_shape, pair_shape = self._shapes
-        forces = np.empty(vertex_shape)
-        in_contact = np.empty(vertex_shape[0], dtype=np.bool_)
-        net_force = np.empty(object_shape)
-        net_torque = np.empty(object_shape)
-        centers_of_mass = np.empty(object_shape)
-        candidates = np.empty((pair_shape[0], 2), dtype=np.int32)
-        pair_force = np.empty(pair_shape)
-        pair_max_depth = np.empty(pair_shape[0])
         stages = STAGES_ALL if timed or not seconds else STAGE_FRONT
         self._lazy_now = self.lazy and stages == STAGES_ALL
         self._leaf_cost = float(leaf_cost)
@@ -236,6 +250,7 @@ class FusedQuery:
                 chunks += 1
                 if t._grow(result[RESULT_STATUS]):
                     self._ensure_rows()
+                    answer_rows = self._take_answer_rows()
                     stages = STAGE_TRAVERSE | STAGE_BACK
                     continue
                 reason = 'queue_limit'
@@ -250,6 +265,7 @@ class FusedQuery:
             if stages == STAGE_FRONT:   # deadline on a clock only Python can read
                 reason, chunks = t._run_timed(start, budget.value, budget.clock)
                 self._ensure_rows()
+                answer_rows = self._take_answer_rows()
                 stages = STAGE_BACK
                 continue
             break
@@ -262,18 +278,19 @@ class FusedQuery:
                                    int(self.timer[TIMER_READS]) if timed else 0, timings[0],
                                    time.perf_counter, budget.value if seconds else None)
         kept = result[RESULT_ACTIVE]
+        depth, normal, magnitude, contacts, from_pending, used, used_centers, used_radii = \
+            answer_rows   # the answer's own (a BufferRing set): no copies
         response = ContactResponse(
-            forces, net_force, net_torque, centers_of_mass, self.contacts[:kept].copy(),
-            self.depth[:kept].copy(), self.normal[:kept].copy(), self.magnitude[:kept].copy(),
-            self.from_pending[:kept].copy(), pair_force[:found], pair_max_depth[:found],
+            forces, net_force, net_torque, centers_of_mass, contacts[:kept], depth[:kept],
+            normal[:kept], magnitude[:kept], from_pending[:kept], pair_force[:found],
+            pair_max_depth[:found],
             in_contact, traversal, timings[TIME_RESPONDED] - timings[TIME_TRAVERSED],
             packed_trees.vertex_offsets, packed_trees.sphere_offsets, packed_trees.owner,
             result[RESULT_ROWS] - result[RESULT_PROCESSED])
         spheres = result[RESULT_SPHERES]
         move_s, moved = self.timer[TIMER_MOVE_SECONDS:TIMER_MOVED + 1].tolist()
-        return FusedAnswer(traversal, response, timings, self.used[:spheres].copy(),
-                           self.used_centers[:spheres].copy(),
-                           self.used_radii[:spheres].copy(), result[RESULT_LEVEL],
+        return FusedAnswer(traversal, response, timings, used[:spheres],
+                           used_centers[:spheres], used_radii[:spheres], result[RESULT_LEVEL],
                            result[RESULT_UPDATED], result[RESULT_LEAVES],
                            timings[TIME_PENDING] - timings[TIME_RESPONSE_MOVES], int(moved),
                            move_s, timings[TIME_RESPONSE_MOVES], result[RESULT_PROCESSED],

@@ -47,6 +47,7 @@ themselves (no copy): the next run takes fresh lists.
 import time
 from typing import Callable, NamedTuple, Optional
 
+from dftc_ros.core.collision.buffer_ring import BufferRing
 from dftc_ros.core.collision.clock import (CLOCK_THREAD_CPUTIME_ID, kernel_clock,
                                            measure_read_cost, new_timer, NO_KERNEL_CLOCK,
                                            start_timer, TIMER_READS)
@@ -214,6 +215,13 @@ def check_pairs(pairs, object_count: int) -> np.ndarray:
     return pairs.astype(INDEX_DTYPE)
 
 
+def _new_lists(capacities):
+    """Return new (PAIRLIST, its flags, COLLISIONLIST) for (queue, collision) capacities."""
+    queue, collisions = capacities
+    return (np.empty((queue, 3), dtype=INDEX_DTYPE), np.empty(queue, dtype=np.uint8),
+            np.empty((collisions, 3), dtype=INDEX_DTYPE))
+
+
 class Traverser:
     """Reusable driver of the chunk kernels over a :class:`TreeSet`.
 
@@ -273,6 +281,7 @@ class Traverser:
         self._pair_level = np.zeros(0, dtype=INDEX_DTYPE)
         self._checked_pairs = None
         self._handed_over = False
+        self._free_lists = BufferRing(_new_lists)
 
     @property
     def tests_done(self) -> int:
@@ -349,11 +358,14 @@ class Traverser:
         return checked
 
     def fresh_lists(self) -> None:
-        """Replace the lists the last result kept by new ones of the same capacity."""
+        """Replace the lists the last result kept by free ones of the same capacity.
+
+        Free: lists of an earlier result that nothing holds any more (:class:`~dftc_ros.core.
+        collision.buffer_ring.BufferRing`), else new ones.
+        """
         if self._handed_over:
-            self._collisions = np.empty_like(self._collisions)
-            self._queue = np.empty_like(self._queue)
-            self._second_descends = np.empty_like(self._second_descends)
+            self._queue, self._second_descends, self._collisions = self._free_lists.take(
+                (self._queue.shape[0], self._collisions.shape[0]))
             self._handed_over = False
 
     def _start(self, pairs: np.ndarray) -> None:
