@@ -52,7 +52,9 @@ def _inlined(kernel):
     passes (and reference-counts) every array argument, ~27 ns an array on this machine, and
     the stages take 10 to 40 arrays each (several microseconds a query). The response is
     called as it is: numba cannot inline a call of more than 30 arguments (Python passes
-    them as ``*args``); its own stages are inlined into it.
+    them as ``*args``). Its own stages are not inlined into it either: the sphere moves the
+    penalty kernel makes for its depth bounds are fastmath code, and compiled into a larger
+    function they round differently in the last bit (answers must equal the base's).
     """
     return njit(inline='always', nogil=True)(kernel.py_func)
 

@@ -33,7 +33,7 @@ def held_contact_force(stiffness, damping, depth, approach, inverse_mass, dt):
     return f if f > 0.0 else 0.0
 
 
-@njit(cache=True, nogil=True, inline='always')
+@njit(cache=True, nogil=True)
 def penalty_kernel(collisions, pending, rows, centers, radii, owner, assoc_start,
                    assoc_vertices, assoc_weights, velocities, use_velocity, stiffness, damping,
                    inverse_mass, limits, centers_of_mass, averaging, depth, normal, magnitude,
@@ -379,7 +379,7 @@ def mean_positions(positions, vertex_offsets, out):
         out[o, 2] = z / count
 
 
-@njit(cache=True, nogil=True, inline='always')
+@njit(cache=True, nogil=True)
 def summary_kernel(rows, depth, normal, magnitude, active, forces, positions, vertex_owner,
                    centers_of_mass, collision_count, uses, net_force, net_torque, pair_force,
                    pair_max_depth, contacts, from_pending, in_contact):
