@@ -66,6 +66,7 @@ def test_the_traversal_leaves_the_time_of_the_first_root_rows_leaf_bound(crowd):
             0.0, 64, NO_LAZY, packed.leaf_start, packed.leaf_stop, leaf_cost)
         return status, int(traverser._counters[COUNTER_TESTS])
 
+    traverse(0.0)   # compiled (a cold numba cache) outside the timed calls below
     # the root row's leaf bound at 0.3 s: 0.5 s + 0.3 s fit into 1 s, the traversal runs
     assert traverse(0.3 / span) == (STATUS_DONE, traverse(0.0)[1])
     # at 0.6 s they do not: no test, the response keeps the time to answer the root row
