@@ -84,6 +84,12 @@ def main(argv: Optional[List[str]] = None) -> int:
             if interrupts.status is None:
                 print(f'{command}: error: {error}', file=sys.stderr)
                 return 2
+        except Exception:
+            # after a signal, an error is its consequence: a KeyboardInterrupt raised while
+            # numba ran compiled code surfaces as "SystemError: ... returned a result with
+            # an exception set" (seen in test_interrupts, 1 run in 2)
+            if interrupts.status is None:
+                raise
     print(f'{command}: interrupted', file=sys.stderr)
     return interrupts.status or 130
 
