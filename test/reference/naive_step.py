@@ -1,9 +1,10 @@
 """Plain numpy/Python reference of one explicit DeformableBody step (no ground).
 
 The rules of dftc_ros.core.physics.explicit_step.explicit_step written out naively: the
-stable substep from the element bounds and the rest spectrum through the exact stability
-solver (integrators.explicit_step_limit), the substep count, RK4 or leapfrog with the
-reference element forces, the energy of the end state and the energy growth of the step.
+stable substep from the element bounds, the rest spectrum and the top-mode estimate
+through the exact stability solver (integrators.explicit_step_limit), the substep count,
+RK4 or leapfrog with the reference element forces, the energy of the end state and the
+energy growth of the step.
 Only for bodies without ground (the per-vertex ground correction has its own reference in
 naive_fem).
 """
@@ -11,14 +12,22 @@ naive_fem).
 import math
 
 from dftc_ros.core.physics.integrators import explicit_step_limit
+from dftc_ros.core.physics.step_limit import SPECTRUM_MARGIN
 import numpy as np
 from reference import naive_fem
 
 
 def planned_substeps(integrator, dt, health, rest_omega_squared, rest_damping_rate, safety,
                      plan_factor=1.0):
-    """Return (stable substep s, substeps) of the plan from an ElementHealth."""
+    """Return (stable substep s, substeps) of the plan from an ElementHealth.
+
+    With a top-mode estimate, at most SPECTRUM_MARGIN times the larger of it and the rest
+    value (step_limit.planned_omega_squared).
+    """
     omega_sq = min(health.omega_squared_bound, rest_omega_squared * health.stiffness_factor)
+    if health.omega_squared_estimate > 0.0:
+        omega_sq = min(omega_sq, SPECTRUM_MARGIN * max(health.omega_squared_estimate,
+                                                       rest_omega_squared))
     rate = min(health.damping_rate_bound, rest_damping_rate * health.stretch_factor)
     stable = safety * plan_factor * explicit_step_limit(integrator, math.sqrt(omega_sq), rate)
     return stable, max(1, math.ceil(dt / stable - 1e-9))

@@ -53,7 +53,7 @@ from dftc_ros.core.physics.explicit_step import (  # noqa: F401 (ENERGY_WINDOW r
     PROBLEM_ENERGY_GREW, PROBLEM_ENERGY_NOT_FINITE, PROBLEM_WINDOW_GREW, ROW_CONSTANT,
     ROW_GRAVITY_FORCE,
     ROW_GROUND_DAMPING, ROW_GROUND_STIFFNESS, ROW_IMPULSE, ROW_INTERNAL, ROW_INV_MASS, ROW_MASS,
-    ROW_PUSH)
+    ROW_MODE, ROW_PUSH)
 from dftc_ros.core.physics.fem import (elastic_parameters, ElementHealth, lumped_masses,
                                        prepare_tets, REAL_DTYPE, rest_spectrum)
 from dftc_ros.core.physics.general_step import GeneralStepping
@@ -61,9 +61,9 @@ from dftc_ros.core.physics.ground import GroundPlane, vertex_ground_parameters
 from dftc_ros.core.physics.health import VERTEX_FIELDS
 from dftc_ros.core.physics.integrators import (EXPLICIT_INTEGRATORS, finish_run, ForceModel,
                                                HEALTH_AGE, INTEGRATORS, make_integrator,
-                                               STATS_SIZE, STATUS_TEXT)
+                                               SPECTRUM_OMEGA_SQ, STATS_SIZE, STATUS_TEXT)
 from dftc_ros.core.physics.material import Material
-from dftc_ros.core.physics.step_limit import cached_step_limit
+from dftc_ros.core.physics.step_limit import cached_step_limit, planned_omega_squared
 from dftc_ros.core.physics.step_report import (  # noqa: F401 (OUTCOMES re-exported)
     ENERGY_NOTICE, EnergyTerms, finite_vectors, index_array, OUTCOMES, StepReport)
 from dftc_ros.core.physics.step_state import (bound_step_call, ExplicitReporting,
@@ -316,7 +316,8 @@ class DeformableBody(GeneralStepping, ExplicitReporting):
 
     def _cached_health(self) -> ElementHealth:
         st = self._stats.tolist()
-        return ElementHealth(st[1], int(st[2]), st[3], st[4], st[5], st[6])
+        return ElementHealth(st[1], int(st[2]), st[3], st[4], st[5], st[6],
+                             st[SPECTRUM_OMEGA_SQ])
 
     def energy(self) -> EnergyTerms:
         """Return the EnergyTerms (J) of the current state."""
@@ -365,9 +366,10 @@ class DeformableBody(GeneralStepping, ExplicitReporting):
         stiffness = float(extra_stiffness)
         damping = float(extra_damping)
         # Exact rest spectrum scaled by the worst element's stiffening, capped by the
-        # rigorous (looser) element bound.
-        omega_sq = min(health.omega_squared_bound,
-                       self.rest_omega_squared * health.stiffness_factor) + stiffness / m_min
+        # rigorous (looser) element bound and the top-mode estimate (step_limit).
+        omega_sq = planned_omega_squared(
+            health.omega_squared_bound, health.stiffness_factor, self.rest_omega_squared,
+            health.omega_squared_estimate) + stiffness / m_min
         rate = min(health.damping_rate_bound,
                    self.rest_damping_rate * health.stretch_factor) + damping / m_min
         limit = cached_step_limit(name, math.sqrt(omega_sq), rate)
@@ -406,7 +408,9 @@ class DeformableBody(GeneralStepping, ExplicitReporting):
             self._ground_stiffness, self._ground_damping,
             np.flatnonzero(self._driven).astype(np.int32), self.geometry.gradient_norms,
             float(self.material.density), self._internal, self._stats, self._impulses,
-            self.masses, self.gravity, self._vertex_stats, self._push)
+            self.masses, self.gravity, self._vertex_stats, self._push,
+            mode_rows=self._buffers.vector_rows[ROW_MODE:] if self.explicit
+            else ForceModel._field_defaults['mode_rows'])
         free = ~self._driven
         self._any_free = bool(free.any())
         self._m_min = float(self.masses[free].min()) if free.any() else float(

@@ -4,7 +4,8 @@
 does in Python for the explicit integrators (rk4, symplectic), with the same rules:
 
 1. plan: the stable substep from the end-state monitoring of the previous step (element
-   bounds capped by the rest spectrum times the stiffening, step_limit.tabulated_step_limit,
+   bounds capped by the rest spectrum times the stiffening and by the top-mode estimate,
+   step_limit.planned_omega_squared and tabulated_step_limit,
    the body's safety factor and, for symplectic, its accuracy factor); when that needs more
    than max_substeps the kernel returns OUTCOME_NEEDS_FALLBACK before touching the state;
 2. the constant forces (gravity + external) and the blow-up bounds (speed, ball) of the
@@ -30,11 +31,15 @@ import math
 from typing import Optional
 
 from dftc_ros.core.physics.clock import monotonic_seconds
-from dftc_ros.core.physics.health import VERTEX_FIELDS
+from dftc_ros.core.physics.health import MODE_ROWS, VERTEX_FIELDS
 from dftc_ros.core.physics.integrators import (Bounds, ForceModel, HEALTH_AGE, rk4_run,
-                                               STATS_SIZE, STATUS_OK, symplectic_euler_run)
-from dftc_ros.core.physics.step_limit import (INTEGRATOR_CODES, rk4_limit_table,
-                                              SYMPLECTIC_CODE, tabulated_step_limit)
+                                               SPECTRUM_IDLE, SPECTRUM_OMEGA_SQ, STATS_SIZE,
+                                               STATUS_OK,
+                                               symplectic_euler_run)
+from dftc_ros.core.physics.step_limit import (estimate_idle, INTEGRATOR_CODES,
+                                              planned_omega_squared,
+                                              rk4_limit_table, SYMPLECTIC_CODE,
+                                              tabulated_step_limit)
 from dftc_ros.core.physics.vertex_contact import (C_IMPULSE, C_NX, C_NZ, C_PUSH,
                                                   C_SAVED_PUSH, C_STIFFNESS,
                                                   clear_contact_springs, CLOCK_WORK,
@@ -63,9 +68,11 @@ SETTINGS_SIZE = 33
 (ROW_MASS, ROW_INV_MASS, ROW_GROUND_STIFFNESS, ROW_GROUND_DAMPING, ROW_PUSH, ROW_IMPULSE,
  ROW_SAVED_PUSH, ROW_CONTACT) = range(8)
 VERTEX_ROWS = ROW_CONTACT + CONTACT_ROWS
+# Rows ROW_MODE .. + MODE_ROWS: the top-mode estimate's vector and scratch (health).
 (ROW_CONSTANT, ROW_INTERNAL, ROW_GRAVITY_FORCE, ROW_SAVED_X, ROW_SAVED_V,
  ROW_SAVED_INTERNAL, ROW_SCRATCH) = range(7)
-VECTOR_ROWS = ROW_SCRATCH + 5
+ROW_MODE = ROW_SCRATCH + 5
+VECTOR_ROWS = ROW_MODE + MODE_ROWS
 
 # out: what the kernel reports, by index.
 (OUT_OUTCOME, OUT_ATTEMPTS, OUT_SUBSTEPS, OUT_PLANNED_SUBSTEPS, OUT_STABLE_DT, OUT_GROWTH,
@@ -95,8 +102,13 @@ def _plan(dt, settings, stats, table):
     """Return (stable substep s, substeps as a float) of the configured integrator."""
     if settings[SET_ANY_FREE] == 0.0:
         return np.inf, 1.0
-    omega_sq = min(stats[3], settings[SET_REST_OMEGA_SQ] * stats[5])
+    estimate = stats[SPECTRUM_OMEGA_SQ] if stats.shape[0] > SPECTRUM_OMEGA_SQ else 0.0
+    omega_sq = planned_omega_squared(stats[3], stats[5], settings[SET_REST_OMEGA_SQ], estimate)
     rate = min(stats[4], settings[SET_REST_RATE] * stats[6])
+    if stats.shape[0] > SPECTRUM_IDLE:
+        stats[SPECTRUM_IDLE] = 1.0 if estimate_idle(
+            int(settings[SET_INTEGRATOR]), dt, settings[SET_SAFETY] * settings[SET_PLAN_FACTOR],
+            stats[3], stats[5], settings[SET_REST_OMEGA_SQ], rate, table) else 0.0
     limit = tabulated_step_limit(int(settings[SET_INTEGRATOR]), math.sqrt(omega_sq), rate,
                                  table) * settings[SET_PLAN_FACTOR]
     stable = settings[SET_SAFETY] * limit
@@ -209,7 +221,7 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
         gradient_norms, settings[SET_DENSITY], vector_rows[ROW_INTERNAL], stats,
         vertex_rows[ROW_IMPULSE], vertex_rows[ROW_MASS], settings[SET_GRAVITY:SET_GRAVITY + 3],
         vertex_stats, vertex_rows[ROW_PUSH], contact[:, :count if loaded else 0],
-        contact_clock)
+        contact_clock, vector_rows[ROW_MODE:])
     # blow-up bounds of the step start (DeformableBody._bounds)
     m_min = settings[SET_M_MIN]
     speed = vertex_stats[3]
@@ -250,7 +262,7 @@ def _explicit_step(x, v, tets, inv_rest_edges, rest_volumes, gradient_norms, dri
     window_work = history[oldest, 1]
     last = (history_state[0] + history_state[1] - 1) % history.shape[0]
     work_total = history[last, 1]
-    scratch = vector_rows[ROW_SCRATCH:]
+    scratch = vector_rows[ROW_SCRATCH:ROW_MODE]
     integration = 0.0
     for attempt in range(2):
         attempt_substeps = substeps * (1 if attempt == 0 else 4)

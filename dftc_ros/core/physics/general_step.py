@@ -11,8 +11,11 @@ ended in OUTCOME_EXPLICIT_FAILED it continues with the fallback attempts.
 import math
 import time
 
-from dftc_ros.core.physics.explicit_step import OUT_INTEGRATION_SECONDS, OUTCOME_EXPLICIT_FAILED
-from dftc_ros.core.physics.integrators import Bounds, HEALTH_AGE, STATUS_OK, STATUS_TEXT
+from dftc_ros.core.physics.explicit_step import (OUT_INTEGRATION_SECONDS,
+                                                 OUTCOME_EXPLICIT_FAILED, SET_PLAN_FACTOR)
+from dftc_ros.core.physics.integrators import (Bounds, HEALTH_AGE, SPECTRUM_IDLE, STATUS_OK,
+                                               STATUS_TEXT)
+from dftc_ros.core.physics.step_limit import estimate_idle, INTEGRATOR_CODES
 from dftc_ros.core.physics.step_report import ENERGY_NOTICE, EnergyTerms, StepReport
 import numpy as np
 
@@ -49,6 +52,14 @@ class GeneralStepping:
         if name == 'implicit':
             return name, self._implicit_substeps(dt), math.inf, events
         stable = self.safety * self._limit(name, health)
+        if self._any_free:  # as the kernel's plan: is a top-mode estimate of use?
+            self._stats[SPECTRUM_IDLE] = 1.0 if estimate_idle(
+                INTEGRATOR_CODES[name], dt,
+                self.safety * float(self._buffers.settings[SET_PLAN_FACTOR]),
+                health.omega_squared_bound, health.stiffness_factor, self.rest_omega_squared,
+                min(health.damping_rate_bound,
+                    self.rest_damping_rate * health.stretch_factor),
+                self._buffers.table) else 0.0
         substeps = max(1, math.ceil(dt / stable - 1e-9)) if math.isfinite(stable) else 1
         if substeps > self.max_substeps:
             events.append(f'{name} needs {substeps} substeps of {stable:.3g} s for '

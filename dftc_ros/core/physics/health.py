@@ -3,12 +3,16 @@
 tet_state_bounds is the stand-alone pass (elements.accumulate_tet_forces_monitored computes
 the same figures inside a force evaluation). vertex_monitor is the per-vertex half of a step's
 monitoring: kinetic, gravity and ground energy, largest speed and the extent of the body.
+top_mode_estimate estimates the highest squared frequency of the deformed mesh itself (power
+iteration on its stiffness, warm-started): the element bounds scale the rest spectrum by the
+stiffening of the worst element, which a body resting on the ground raises 2.5-2.9x on the
+bunny and dragon models while the true highest frequency moves by under 2 %.
 """
 
 from typing import NamedTuple
 
 from dftc_ros.core.physics.elements import (_cofactor3, _deformation_gradient, _det3,
-                                            _elastic_stress, REAL_DTYPE)
+                                            _elastic_stress, accumulate_tet_forces, REAL_DTYPE)
 from numba import njit
 import numpy as np
 
@@ -26,6 +30,8 @@ class ElementHealth(NamedTuple):
     deformation to its rest value ``3 lambda + 2 mu`` (1 at rest).
     stretch_factor: largest squared principal stretch bound over tets (1 at rest); the
     viscous damping matrix scales with it.
+    omega_squared_estimate: rad^2/s^2, the converged estimate of the highest eigenvalue of
+    ``M^-1 K`` at the state where it was last refreshed (top_mode_estimate), 0 when none.
     """
 
     min_volume_ratio: float
@@ -34,6 +40,7 @@ class ElementHealth(NamedTuple):
     damping_rate_bound: float
     stiffness_factor: float
     stretch_factor: float
+    omega_squared_estimate: float = 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -179,3 +186,104 @@ def vertex_monitor(x, v, masses, gravity, has_ground, normal, height, stiffness,
     out[6] = cz
     out[7] = np.sqrt(radius_sq)
     out[8] = 1.0 if finite else 0.0
+
+
+#: Rows of top_mode_estimate's ``rows`` ((MODE_ROWS, M, 3)): the mass-weighted mode vector
+#: (kept between calls: the warm start), the elastic forces at the state, the product of the
+#: mode and the probe positions.
+MODE_ROWS = 4
+#: Relative size of the probe displacement (times the body radius): the forces are
+#: differenced, so it must be small against the deformation and large against roundoff.
+PROBE_SCALE = 1e-7
+
+
+@njit(cache=True, nogil=True)
+def _stiffness_product(x, vector, out, base, shifted, tets, inv_rest_edges, rest_volumes, lam,
+                       mu, kappa, j_threshold, inv_masses, radius):
+    """Write ``M^-1/2 K M^-1/2 vector`` into ``out`` (a difference of the elastic forces).
+
+    base: the undamped tet forces at x. Returns False when the vector is zero.
+    """
+    count = x.shape[0]
+    largest = 0.0
+    for i in range(count):
+        root = np.sqrt(inv_masses[i])
+        for d in range(3):
+            largest = max(largest, abs(root * vector[i, d]))
+    if not largest > 0.0:
+        return False
+    step = PROBE_SCALE * radius / largest
+    for i in range(count):
+        root = np.sqrt(inv_masses[i])
+        for d in range(3):
+            shifted[i, d] = x[i, d] + step * root * vector[i, d]
+    out[:] = 0.0
+    accumulate_tet_forces(shifted, shifted, tets, inv_rest_edges, rest_volumes, lam, mu, 0.0,
+                          0.0, kappa, j_threshold, False, out)
+    for i in range(count):
+        root = np.sqrt(inv_masses[i])
+        for d in range(3):
+            out[i, d] = -root * (out[i, d] - base[i, d]) / step
+    return True
+
+
+@njit(cache=True, nogil=True)
+def top_mode_estimate(x, tets, inv_rest_edges, rest_volumes, lam, mu, kappa, j_threshold,
+                      inv_masses, radius, rows, previous, iterations, tolerance):
+    """Return (omega^2 estimate, relative change of the last iteration) of the state ``x``.
+
+    Power iteration on ``A = M^-1/2 K M^-1/2`` (K the elastic stiffness at x, its products
+    taken as differences of the undamped tet forces: one force evaluation per product plus
+    one at x), from the mode vector in rows[0] (seeded with a fixed pseudo-random vector
+    when it is zero), left there one power step ahead for the next call. Every estimate is
+    a Rayleigh quotient: a lower bound of the highest eigenvalue, converging to it as the
+    iterations add up over calls (slowly for a mode that has just become the highest from
+    a small component: the caller plans with a margin and only from settled estimates).
+    Driven vertices (inv_masses 0) take no part. rows: (MODE_ROWS, M, 3) float64; radius:
+    m, sets the probe size (0: the extent of x); previous: the estimate the first
+    iteration's change is taken against (0: none); iterations: the most; it stops once the
+    change is at most ``tolerance``.
+    """
+    count = x.shape[0]
+    mode = rows[0]
+    base = rows[1]
+    product = rows[2]
+    shifted = rows[3]
+    for i in range(count):
+        if inv_masses[i] == 0.0:
+            mode[i] = 0.0
+    norm_sq = np.sum(mode * mode)
+    if not (norm_sq > 0.0 and np.isfinite(norm_sq)):
+        for i in range(count):
+            for d in range(3):
+                value = ((i * 7919 + d * 104729 + 31) % 1013) / 1013.0 - 0.5
+                mode[i, d] = value if inv_masses[i] > 0.0 else 0.0
+        norm_sq = np.sum(mode * mode)
+        if norm_sq == 0.0:
+            return 0.0, 0.0
+    if not radius > 0.0:
+        for i in range(count):
+            for d in range(3):
+                radius = max(radius, abs(x[i, d] - x[0, d]))
+        radius = radius if radius > 0.0 else 1.0
+    base[:] = 0.0
+    accumulate_tet_forces(x, x, tets, inv_rest_edges, rest_volumes, lam, mu, 0.0, 0.0, kappa,
+                          j_threshold, False, base)
+    estimate = previous
+    change = np.inf
+    for _ in range(iterations):
+        mode /= np.sqrt(norm_sq)
+        if not _stiffness_product(x, mode, product, base, shifted, tets, inv_rest_edges,
+                                  rest_volumes, lam, mu, kappa, j_threshold, inv_masses,
+                                  radius):
+            return 0.0, 0.0
+        quotient = np.sum(mode * product)
+        mode[:] = product
+        norm_sq = np.sum(mode * mode)
+        if not (norm_sq > 0.0 and np.isfinite(norm_sq)):
+            return 0.0, 0.0
+        change = abs(quotient - estimate) / abs(quotient) if quotient != 0.0 else np.inf
+        estimate = quotient
+        if change <= tolerance:
+            break
+    return estimate, change

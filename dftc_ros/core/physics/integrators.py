@@ -48,7 +48,13 @@ moved since the last full pass (largest squared stretch up by STRETCH_TRIGGER, m
 VOLUME_TRIGGER, a tet more inverted), or when the caller asks (stats[HEALTH_AGE] < 0: after a
 teleport, a failed attempt, or a health() query). Between full passes the plan uses bounds at
 most STRETCH_TRIGGER in squared stretch behind the state, inside the 10 % margin of
-deformable.DEFAULT_SAFETY.
+deformable.DEFAULT_SAFETY. Some full passes also refresh the top-mode estimate
+(refresh_spectrum, SPECTRUM_*: a warm-started power iteration on the stiffness of the state,
+usually two force evaluations): the rest spectrum times the worst element's stiffening
+overstates the highest frequency of a body whose worst tets are squeezed by a contact
+(bunny and dragon resting on the ground: 2.5-2.9x in omega^2, while the exact value moved by
+under 2 %), and the plan takes the settled estimate with a margin instead
+(step_limit.planned_omega_squared): the bunny's 1 ms step needs one RK4 substep, not two.
 
 Driven vertices (fixed or prescribed) have zero inverse mass: they keep their velocity and move
 ``x += dt v`` exactly. Each run stops at the first substep whose state is not finite, exceeds
@@ -69,7 +75,7 @@ from dftc_ros.core.physics.clock import monotonic_seconds
 from dftc_ros.core.physics.elements import (accumulate_tet_forces,
                                             accumulate_tet_forces_monitored, MONITOR_SIZE)
 from dftc_ros.core.physics.ground import vertex_ground_correction
-from dftc_ros.core.physics.health import vertex_monitor
+from dftc_ros.core.physics.health import MODE_ROWS, top_mode_estimate, vertex_monitor
 from dftc_ros.core.physics.vertex_contact import (add_contact_push, CLOCK_ELAPSED, CLOCK_WORK,
                                                   CONTACT_ROWS, vertex_contact_correction)
 from numba import njit
@@ -85,7 +91,38 @@ HEALTH_AGE = MONITOR_SIZE
 HEALTH_STRETCH = MONITOR_SIZE + 1
 HEALTH_MIN_J = MONITOR_SIZE + 2
 HEALTH_INVERTED = MONITOR_SIZE + 3
-STATS_SIZE = MONITOR_SIZE + 4
+#: Then the top-mode estimate (health.top_mode_estimate): the settled omega^2 estimate the
+#: plan uses (0: none, the plan uses the element bounds alone), the full passes since the
+#: last refresh and that refresh's own estimate (0: it did not converge).
+SPECTRUM_OMEGA_SQ = MONITOR_SIZE + 4
+SPECTRUM_AGE = MONITOR_SIZE + 5
+SPECTRUM_LAST = MONITOR_SIZE + 6
+#: 1 when the last plan could not have used an estimate (step_limit.estimate_idle: the
+#: element bounds already give the fewest substeps): refreshes are skipped then.
+SPECTRUM_IDLE = MONITOR_SIZE + 7
+STATS_SIZE = MONITOR_SIZE + 8
+#: Most full passes between two refreshes of the top-mode estimate. A full pass refreshes it
+#: at once when the caller asked for the pass (after a failed attempt, a teleport, a health()
+#: query), when there is none, or when the pass was triggered (the state moved past
+#: STRETCH_TRIGGER / VOLUME_TRIGGER / a tet more inverted) and the estimate is older than
+#: the last full pass (a settling bunny triggers a full pass every ~4 steps as its worst tets
+#: vibrate; a refresh at each cost 15 % of its step).
+SPECTRUM_INTERVAL = 4
+#: Most power iterations of a refresh from a converged estimate, and from none; a refresh
+#: stops at the first iteration whose estimate is within SPECTRUM_TOLERANCE of the one
+#: before (for the first iteration of a warm refresh: the estimate it refreshes), so a
+#: refresh of a slowly changing state costs two force evaluations.
+SPECTRUM_ITERATIONS = 6
+SPECTRUM_COLD_ITERATIONS = 16
+#: Largest relative change of the estimate over its last iteration for it to count as
+#: converged (else it is dropped: 0, and the vector kept for the next refresh).
+SPECTRUM_TOLERANCE = 0.01
+#: Largest relative change between two refreshes' estimates for the plan to use them: the
+#: estimate is a lower bound that lags a fast-changing spectrum (a box released from a 30 %
+#: squash with a corner crushed: the spectrum doubles and halves within a few steps, and the
+#: estimate planned up to 1.7x the exact stable step), so a body whose spectrum moves plans
+#: from the element bounds until two refreshes agree again.
+SPECTRUM_SETTLED = 0.02
 #: Most end-of-run passes between two full recomputations of the stable-step bounds.
 HEALTH_INTERVAL = 8
 #: Relative rise of the largest squared stretch that makes a light pass a full one at once
@@ -134,6 +171,9 @@ class ForceModel(NamedTuple):
     re-evaluated in every explicit substep (physics.vertex_contact; M = 0: none);
     contact_clock: (2,) float64, the elapsed time of the step (s) and the contact work (J)
     the explicit runs add to.
+    mode_rows: (health.MODE_ROWS, M, 3) float64, the top-mode estimate's vector and scratch
+    (refreshed by the full passes of monitor_tets into stats[SPECTRUM_OMEGA_SQ]; an empty
+    array: no estimate, e.g. for the implicit integrator, which needs no stable step).
     """
 
     tets: np.ndarray
@@ -165,6 +205,7 @@ class ForceModel(NamedTuple):
     ground_push: np.ndarray
     contact_rows: np.ndarray = np.zeros((CONTACT_ROWS, 0))
     contact_clock: np.ndarray = np.zeros(2)
+    mode_rows: np.ndarray = np.zeros((0, 0, 3))
 
 
 class Bounds(NamedTuple):
@@ -279,8 +320,39 @@ def monitor_tets(x, v, model):
         stats[HEALTH_STRETCH] = stats[6]
         stats[HEALTH_MIN_J] = stats[1]
         stats[HEALTH_INVERTED] = stats[2]
+        refresh_spectrum(x, model, age < 0.0, age + 1.0 < HEALTH_INTERVAL)
     else:
         stats[HEALTH_AGE] = age + 1.0
+
+
+@njit(cache=True, nogil=True)
+def refresh_spectrum(x, model, asked, triggered):
+    """Refresh the top-mode estimate in stats at a full pass when due; see SPECTRUM_*.
+
+    asked: the caller asked for the full pass; triggered: the state moved past a trigger.
+    """
+    stats = model.stats
+    if model.mode_rows.shape[0] < MODE_ROWS or stats.shape[0] < STATS_SIZE:
+        return
+    if stats[SPECTRUM_IDLE] != 0.0:
+        stats[SPECTRUM_OMEGA_SQ] = 0.0  # stale by the time a plan needs one
+        return
+    last = stats[SPECTRUM_LAST]
+    age = stats[SPECTRUM_AGE]
+    if not (asked or stats[SPECTRUM_OMEGA_SQ] <= 0.0 or age + 1.0 >= SPECTRUM_INTERVAL
+            or (triggered and age >= 1.0)):
+        stats[SPECTRUM_AGE] = age + 1.0
+        return
+    value, change = top_mode_estimate(
+        x, model.tets, model.inv_rest_edges, model.rest_volumes, model.lam, model.mu,
+        model.kappa, model.j_threshold, model.inv_masses, model.vertex_stats[7],
+        model.mode_rows, last,
+        SPECTRUM_ITERATIONS if last > 0.0 else SPECTRUM_COLD_ITERATIONS, SPECTRUM_TOLERANCE)
+    value = value if value > 0.0 and change <= SPECTRUM_TOLERANCE else 0.0
+    settled = value > 0.0 and abs(value - last) <= SPECTRUM_SETTLED * value
+    stats[SPECTRUM_OMEGA_SQ] = value if settled else 0.0
+    stats[SPECTRUM_LAST] = value
+    stats[SPECTRUM_AGE] = 0.0
 
 
 @njit(cache=True, nogil=True)

@@ -71,6 +71,47 @@ def tabulated_step_limit(integrator_code, omega, c, table):
     return min(table[k], table[k + 1]) / _largest_root(omega, c)
 
 
+#: Margin on the top-mode estimate in the plan: the estimate is a lower bound refreshed every
+#: few steps (integrators.SPECTRUM_*), and between refreshes the state may stiffen up to the
+#: health triggers. Measured: the estimate within 1 % of the exact highest eigenvalue on
+#: the bunny and dragon dropped on the ground (0.991-1.008 over 300 steps); it lags a
+#: spectrum that changes fast (test_top_mode: a crushed box, a box rocking on a corner).
+SPECTRUM_MARGIN = 1.1
+
+
+@njit(cache=True, nogil=True)
+def planned_omega_squared(omega_squared_bound, stiffness_factor, rest_omega_squared, estimate):
+    """Return the omega^2 (rad^2/s^2) the stable step is planned for.
+
+    The rest spectrum times the worst element's stiffening, capped by the element bound;
+    with a converged top-mode estimate (``estimate`` > 0, health.top_mode_estimate) no more
+    than SPECTRUM_MARGIN times the larger of it and the rest value: the stiffening of the
+    worst element is a bound for the mode that lives in it, not for the mesh.
+    """
+    omega_sq = min(omega_squared_bound, rest_omega_squared * stiffness_factor)
+    if estimate > 0.0:
+        omega_sq = min(omega_sq, SPECTRUM_MARGIN * max(estimate, rest_omega_squared))
+    return omega_sq
+
+
+@njit(cache=True, nogil=True)
+def estimate_idle(integrator_code, dt, scale, omega_squared_bound, stiffness_factor,
+                  rest_omega_squared, rate, table):
+    """Say whether no top-mode estimate could lower the substeps of a step of ``dt`` s.
+
+    scale: the factor on the stable step (safety, and the symplectic accuracy factor);
+    rate: the damping rate of the plan (1/s). The best an estimate can give is
+    SPECTRUM_MARGIN times the rest spectrum.
+    """
+    bound = min(omega_squared_bound, rest_omega_squared * stiffness_factor)
+    best = min(bound, SPECTRUM_MARGIN * rest_omega_squared)
+    if not (bound > 0.0 and best > 0.0 and dt > 0.0):
+        return True
+    plain = scale * tabulated_step_limit(integrator_code, math.sqrt(bound), rate, table)
+    least = scale * tabulated_step_limit(integrator_code, math.sqrt(best), rate, table)
+    return math.ceil(dt / plain - 1e-9) <= math.ceil(dt / least - 1e-9)
+
+
 def cached_step_limit(integrator: str, omega: float, damping_rate: float) -> float:
     """Return the stable step (s) of 'rk4' or 'symplectic' from the table (see module)."""
     from dftc_ros.core.physics.integrators import explicit_step_limit
