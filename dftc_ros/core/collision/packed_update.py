@@ -114,19 +114,26 @@ def no_lazy():
 NO_LAZY = no_lazy.py_func()
 
 
+@njit(cache=True, nogil=True, fastmath=True, inline='always')
+def move_row(p, sphere_index, rest_centers, rest_radii, assoc_start, assoc_vertices, weight,
+             inverse_sq, displacement, coarse, centers, radii):
+    """Compute packed row ``p`` into its global sphere (centres, radii written)."""
+    cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
+                                     assoc_vertices, weight, inverse_sq, displacement, coarse)
+    s = sphere_index[p]
+    centers[s, 0] = cx
+    centers[s, 1] = cy
+    centers[s, 2] = cz
+    radii[s] = r
+
+
 @njit(cache=True, nogil=True, fastmath=True)
 def move_rows(first, stop, sphere_index, rest_centers, rest_radii, assoc_start,
               assoc_vertices, weight, inverse_sq, displacement, coarse, centers, radii):
     """Compute packed rows first .. stop - 1 into their global spheres; return how many."""
     for p in range(first, stop):
-        cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
-                                         assoc_vertices, weight, inverse_sq, displacement,
-                                         coarse)
-        s = sphere_index[p]
-        centers[s, 0] = cx
-        centers[s, 1] = cy
-        centers[s, 2] = cz
-        radii[s] = r
+        move_row(p, sphere_index, rest_centers, rest_radii, assoc_start, assoc_vertices,
+                 weight, inverse_sq, displacement, coarse, centers, radii)
     return max(stop - first, 0)
 
 
@@ -154,14 +161,8 @@ def move_lazy_roots(lazy, centers, radii):
         p = object_start[o]
         if object_stamp[o] == epoch or object_stop[o] <= p:
             continue
-        cx, cy, cz, r = heuristic_sphere(p, rest_centers, rest_radii, assoc_start,
-                                         assoc_vertices, weight, inverse_sq, displacement,
-                                         coarse)
-        s = sphere_index[p]
-        centers[s, 0] = cx
-        centers[s, 1] = cy
-        centers[s, 2] = cz
-        radii[s] = r
+        move_row(p, sphere_index, rest_centers, rest_radii, assoc_start, assoc_vertices,
+                 weight, inverse_sq, displacement, coarse, centers, radii)
         moved += 1
     return moved
 
