@@ -98,7 +98,6 @@ class CollisionWorld:
         self.clock = clock
         self.names = [spec.name for spec in scene.objects]
         n = len(scene.objects)
-        self.counters = self._new_counters(n)
         self.pairs = self._pair_subset(pair_subset)
         in_pair = {i for pair in self.pairs for i in pair}
         self.tree_objects = [p.index for p in self.plan.objects
@@ -237,9 +236,9 @@ class CollisionWorld:
                                     for o in self.tree_objects), default=-1))
 
     def _new_counters(self, n: int) -> CollisionCounters:
-        packed = getattr(self, '_packed_increment', None)
+        packed = self._packed_increment
         return CollisionCounters(np.zeros(n, dtype=np.int64),
-                                 packed=packed if packed is not None and packed.any() else None)
+                                 packed=packed if packed.any() else None)
 
     def _pair_subset(self, subset):
         """Scene pairs (i < j) this world queries: the plan's, or the given subset of them."""
