@@ -62,6 +62,8 @@ def test_a_pipelined_physics_node_started_first_does_not_stall_for_lockstep_time
     assert int(values['collision_lost']) == 0 and values['collision_lost_now'] == 'false'
     assert int(values['steps_with_forces']) == int(values['steps'])   # the first one too
     # what came back on scene_forces: answers to the states from the first ones on
+    # (DDS matches this listener's scene_forces reader on its own: it may hear the loop late)
+    assert ros.spin_until(lambda: answers.messages, 60.0), 'no scene_forces heard'
     stamps = [_stamp_ns(data) for data in answers.messages]
     assert stamps and stamps == sorted(stamps)
     # sim time advanced steadily over wall time: no report of the physics node without a
